@@ -1,0 +1,41 @@
+name: ch2-full
+title: Fully linearizable third-order example (thesis section 2.5)
+kind: discrete
+states: [x1, x2, x3]
+input: u
+parameters:
+  theta1: {value: 1.0, unknown: true}
+  theta2: {value: 2.0, unknown: true}
+  theta3: {value: 3.0, unknown: true}
+dynamics:
+  x1: theta1*x2
+  x2: theta1*x3 + theta2*x1*x2
+  x3: theta2*x2 + theta3*(1 + x2)*u
+output: theta1*x1
+tracking:
+  poles: [-0.1, -0.15, -0.33]       # thesis section 2.5
+lyapunov:
+  Q: 1
+reference:                          # y_m = 0.1 [sin(2 pi k/50) + sin(2 pi k/30)]
+  type: sines
+  terms:
+    - {amplitude: 0.1, period: 50}
+    - {amplitude: 0.1, period: 30}
+estimator:
+  type: rls
+  P0: 100                           # not printed in the thesis: our choice
+  R: 1
+  # Initial estimates are not printed; 20 % below the nominal values (starting at the
+  # true values would make the adaptive run identical to the nominal one).
+  initial: {theta1: 0.8, theta2: 1.6, theta3: 2.4}
+scenarios:                          # Table 2.1
+  adaptive:    {controller: adaptive, plant: discrete, steps: 300}
+  nominal:     {controller: nominal,  plant: discrete, steps: 300}
+  adaptive-20: {controller: adaptive, plant: discrete, steps: 300, truth: {scale: 1.2}}
+  nominal-20:  {controller: nominal,  plant: discrete, steps: 300, truth: {scale: 1.2}}
+published:
+  table: "2.1"
+  adaptive: {max_error: 3.9, steady_state_error: 0, max_input: 6.25, estimation_error: 0}
+  nominal: {max_error: 1.44, steady_state_error: 0, max_input: 4.6}
+  adaptive-20: {max_error: 12.3, steady_state_error: 0, max_input: 10, estimation_error: 0}
+  nominal-20: {stable: false}

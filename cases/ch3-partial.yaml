@@ -1,0 +1,49 @@
+name: ch3-partial
+title: Partially linearizable fourth-order example (thesis section 3.5)
+kind: discrete
+states: [x1, x2, x3, x4]
+input: u
+parameters:
+  theta1: {value: 0.01, unknown: true, bounds: [0.0, 0.1]}
+  theta2: {value: 0.05, unknown: true}
+  theta3: {value: 0.1,  unknown: true}
+  theta4: {value: 0.15, unknown: true}
+dynamics:                           # thesis eq 3.30
+  x1: x1 + theta1*(1 + x2)*u
+  x2: 0.2*x2 + theta2*x1*x3
+  x3: 0.5*x3 + theta3*x4**2
+  x4: x4 + theta4*x1
+output: x3 + x4
+internal: [x4, x2]                  # thesis eq 3.35
+tracking:
+  poles: [0.9, 0.9]
+lyapunov:
+  Q: 1
+reference:                          # y_m = 0.3 [sin(0.3 k) + sin(0.05 k)]: periods 2 pi/0.3 and 2 pi/0.05 samples
+  type: sines
+  terms:
+    - {amplitude: 0.3, period: 20.943951023931955}
+    - {amplitude: 0.3, period: 125.66370614359172}
+published:
+  table: "3.1"
+  adaptive: {max_error: 0.175, steady_state_error: 0, max_input: 19.8, estimation_error: 0}
+  nominal: {max_error: 0.166, steady_state_error: 0, max_input: 18.8}
+  adaptive-30: {max_error: 0.2, steady_state_error: 0, max_input: 15.5, estimation_error: 0}
+  nominal-30: {max_error: 0.24, steady_state_error: 0.17, max_input: 19.1}
+  adaptive-120: {max_error: 0.45, steady_state_error: 0, max_input: 6.5, estimation_error: 0}
+  nominal-120: {stable: false}
+estimator:
+  type: rls                         # multi-output RLS, eqs 2.8-2.9
+  P0: 100                           # not printed in the thesis: our choice
+  R: 1
+  # The thesis does not print the initial estimates.  Starting exactly at the true values
+  # would make the adaptive run identical to the nominal one (the RLS innovation is then
+  # zero), while Table 3.1 reports different figures; we start 20 % below the nominal values.
+  initial: {theta1: 0.008, theta2: 0.04, theta3: 0.08, theta4: 0.12}
+scenarios:                          # Table 3.1; horizon 600 samples as in Figures 3.1-3.5
+  adaptive:     {controller: adaptive, plant: discrete, steps: 600}
+  nominal:      {controller: nominal,  plant: discrete, steps: 600}
+  adaptive-30:  {controller: adaptive, plant: discrete, steps: 600, truth: {scale: 1.3}}
+  nominal-30:   {controller: nominal,  plant: discrete, steps: 600, truth: {scale: 1.3}}
+  adaptive-120: {controller: adaptive, plant: discrete, steps: 600, truth: {scale: 2.2}}
+  nominal-120:  {controller: nominal,  plant: discrete, steps: 600, truth: {scale: 2.2}}

@@ -1,0 +1,34 @@
+name: ch5-io
+title: Input-output model y(k+1) = w1 [y(k) y(k-1) + u(k-1)] + v1 u(k) in the state form 5.32 (thesis section 5.6)
+kind: discrete
+# z11 = y(k-1), z12 = y(k), z21 = u(k-1)
+states: [z11, z12, z21]
+input: u
+parameters:
+  # The thesis does not print w1 and v1.  The zero dynamics z21(k+1) = -(w1/v1) z21(k)
+  # must be stable (|w1/v1| < 1, section 5.6); the initial estimates the text uses for v1,
+  # 0.8 (Fig 5.1) and 1.2 (Fig 5.2), sit symmetrically around v1 = 1; w1 = 0.5 gives
+  # zero-dynamics eigenvalue -0.5, well inside the unit circle.
+  w1: {value: 0.5, unknown: true}
+  v1: {value: 1.0, unknown: true}
+dynamics:
+  z11: z12
+  z12: w1*(z12*z11 + z21) + v1*u
+  z21: u
+output: z12
+internal: [z11, z21]                # y(k-1) and u(k-1): n - d = 3 - 1 = 2 internal states
+tracking:
+  poles: [-0.5]                     # v = y_m(k+1) + alpha (y_m(k) - y(k)), alpha = 0.5 (|alpha| < 1)
+lyapunov:
+  Q: 1
+reference:                          # y_m = sin(k/5): period 10 pi samples
+  type: sines
+  terms:
+    - {amplitude: 1.0, period: 31.41592653589793}
+estimator:
+  type: projection                  # eq 5.14
+  gain: 1.0                         # a, 0 < a < 2 (not printed: our choice)
+  offset: 1.0                       # c > 0 (not printed: our choice)
+  initial: {w1: 4.0, v1: 0.8}       # Figure 5.1: w1-hat(0) = 4, v1-hat(0) = 0.8
+scenarios:
+  fig5.1: {controller: direct-adaptive, plant: discrete, steps: 200}

@@ -1,0 +1,80 @@
+name: flexlink
+title: Single-link flexible manipulator, one assumed mode, Euler model Sigma1 (thesis section 4.6)
+kind: continuous
+# x1 = q (hub angle), x2 = dq/dt, x3 = delta1 (first mode), x4 = d delta1/dt
+states: [x1, x2, x3, x4]
+input: u
+parameters:
+  ML: {value: 0.5, unknown: true, bounds: [0.0, 2.0]}   # payload mass [kg]
+constants:                          # the thesis's printed values (section 4.6)
+  r1: 0.9497
+  r2: 1.44
+  r3: 4.00
+  p1: 0.9983
+  p2: 2.00
+  q1: 1.5035
+  q2: 4.00
+  phi1L: 2.00                       # phi_1(L)
+  rhoA: 1.1833333333333333          # link mass / length = 1.42/1.2 [kg/m]
+  k2: 17.45
+  D1: 0.59
+  D2: 0.4
+  Llink: 1.2                        # link length [m]
+  Fc: 4.77                          # Coulomb friction level [N m]
+design:
+  T: 0.01                           # sampling period [s]
+  beta1: 1.0                        # output re-definition y = x1 + beta1 x3
+definitions:
+  # Appendix C eq C.11 with the printed numbers: r1 = I0 + J0, r2 = L^2, r3 = phi_1(L)^2.
+  # (Section 4.6 prints m11 = r1 + r2 + r3 ML x3^2; r2 must multiply ML, and C.11 has rhoA x3^2 too.)
+  m11: r1 + r2*ML + (rhoA + r3*ML)*x3**2
+  m12: p1 + p2*ML
+  m22: q1 + q2*ML
+  h1: 2*(phi1L**2*ML + rhoA)*x2*x3*x4
+  h2: -(phi1L**2*ML + rhoA)*x2**2*x3
+  # Fri = 4.77 [2/(1 + exp(-100 x2)) - 1], written as the identical 4.77 tanh(50 x2)
+  # (no overflow of exp for large negative velocities).
+  fri: Fc*tanh(50*x2)
+  c1: -m12/m22
+mechanics:
+  positions: [x1, x3]
+  velocities: [x2, x4]
+  mass: [[m11, m12], [m12, m22]]
+  forces: [h1 + D1*x2 + fri, h2 + D2*x4 + k2*x3]
+  input_map: [1, 0]
+discretization:
+  method: euler                     # thesis eq 4.5 (Sigma1)
+  period: T
+output: x1 + beta1*x3
+outputs:
+  yt: x1 + phi1L/Llink*x3           # normalized tip position (eq 4.4, alpha = 1)
+internal: [x3, -c1*x2 + x4]         # thesis section 4.6 (eq 4.13 with m = 1)
+tracking:
+  poles: [0.45, 0.5]
+lyapunov:
+  Q: 1
+published:
+  table: "4.1"
+  bounds: {T_upper: 0.0229, beta1_upper: 1.51}
+  m1: {max_error: 4.98e-4, max_tip_error: 0.5645, max_input: 18.2609}
+reference:
+  # "three quintic functions whose fundamental frequency is around 2 pi/6 rad/s" (section 4.6);
+  # the amplitudes are not printed: rest-to-rest moves of 3 s (a 6 s up-and-down period).
+  type: quintic
+  segments:
+    - {to: 1.0, duration: 3.0}
+    - {to: 0.0, duration: 3.0}
+    - {to: 1.0, duration: 3.0}
+    - {hold: 1.0}
+estimator:
+  type: rls
+  P0: 10                            # not printed in the thesis: our choice
+  R: 1
+  initial: {ML: 0.1}                # M_L-hat(0) = 0.1 (Figures 4.4-4.15)
+scenarios:
+  fig4.4:  {controller: adaptive, plant: discrete, steps: 1000}                 # T = 0.01, beta1 = 1
+  fig4.5:  {controller: adaptive, plant: zoh, steps: 1000}
+  fig4.6:  {controller: adaptive, plant: zoh, steps: 2000, design: {T: 0.005, beta1: 1.35}}
+  fig4.8:  {controller: adaptive, plant: zoh, steps: 2000, design: {T: 0.005, beta1: 1.4}}
+  fig4.9:  {controller: adaptive, plant: zoh, steps: 500, design: {T: 0.02, beta1: 1.1}}
+  fig4.14: {controller: pd, plant: zoh, steps: 1000, kp: 150, kd: 50, truth: {ML: 0.55}}

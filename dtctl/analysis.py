@@ -1,0 +1,329 @@
+"""``analyze``: the structural analysis of a case, as one frozen result object.
+
+The pieces are computed once per case, on sympy, by the modules of
+:mod:`dtctl.symbolic`; the numerical verdicts (eigenvalues, Jury, Lyapunov)
+by :mod:`dtctl.numeric`.  ``AnalysisResult.to_dict()`` is what
+``dtctl analyze --json`` prints and what reports read.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import sympy
+
+from dtctl.case.expr import to_text
+from dtctl.case.loader import Case
+from dtctl.errors import CaseError, ExpressionError
+from dtctl.numeric.jury import characteristic_polynomial, jury_condition_labels, jury_conditions
+from dtctl.numeric.lyapunov import TrackingDesign, design_tracking
+from dtctl.numeric.region import Interval, box_points, stability_interval
+from dtctl.symbolic.internal import InternalCoordinates, internal_coordinates
+from dtctl.symbolic.model import SymbolicModel
+from dtctl.symbolic.normal_form import NormalForm, normal_form
+from dtctl.symbolic.regressor import Regressor, regressor
+from dtctl.symbolic.relative_degree import RelativeDegree, relative_degree
+from dtctl.symbolic.zero_dynamics import ZeroDynamics, constant_values, zero_dynamics
+from dtctl.tolerances import DEFAULT, Tolerances
+
+BOX_POINTS_PER_AXIS = 33
+"""Grid points per bounded parameter when a stability interval is made robust over the box."""
+
+
+@dataclass(frozen=True)
+class ZeroDynamicsVerdict:
+    """Numbers of the zero dynamics at the design defaults and parameter values.
+
+    Attributes
+    ----------
+    jacobian : ndarray, shape (n - g, n - g)
+    eigenvalues : ndarray of complex, shape (n - g,)
+    spectral_radius : float
+    minimum_phase : bool
+        Spectral radius strictly below 1 (exponentially stable zero dynamics).
+    """
+
+    jacobian: np.ndarray
+    eigenvalues: np.ndarray
+    spectral_radius: float
+    minimum_phase: bool
+
+
+@dataclass(frozen=True)
+class JuryAnalysis:
+    """Jury conditions of the zero-dynamics polynomial in free design symbols.
+
+    Attributes
+    ----------
+    free : tuple of sympy.Symbol
+    polynomial : tuple of sympy.Expr
+        Coefficients of det(zI - E), highest first, in the free symbols and parameters.
+    conditions : tuple of sympy.Expr
+        Each must be > 0.
+    labels : tuple of str
+    regions : dict
+        Free symbol name -> Interval (other free symbols at their defaults,
+        robust over the parameters' bounds box).
+    """
+
+    free: tuple
+    polynomial: tuple
+    conditions: tuple
+    labels: tuple
+    regions: dict
+
+
+@dataclass(frozen=True)
+class AnalysisResult:
+    """Everything ``dtctl analyze`` reports for one case.
+
+    Attributes
+    ----------
+    case : Case
+    degree : RelativeDegree
+    form : NormalForm or None
+        None when the relative degree is not defined at the equilibrium.
+    internal : InternalCoordinates or None
+    zero : ZeroDynamics or None
+        None when there is no internal dynamics (g = n) or no relative degree.
+    zero_verdict : ZeroDynamicsVerdict or None
+    tracking : TrackingDesign or None
+    regressor : Regressor or None
+    jury : JuryAnalysis or None
+        Present when free symbols were asked for.
+    """
+
+    case: Case
+    degree: RelativeDegree
+    form: NormalForm | None
+    internal: InternalCoordinates | None
+    zero: ZeroDynamics | None
+    zero_verdict: ZeroDynamicsVerdict | None
+    tracking: TrackingDesign | None
+    regressor: Regressor | None
+    jury: JuryAnalysis | None
+
+    @property
+    def model(self) -> SymbolicModel:
+        """The case's symbolic model."""
+        return self.case.model
+
+    def to_dict(self) -> dict:
+        """The ``dtctl analyze --json`` object (CASE_FORMAT.md, plus documented extensions)."""
+        model = self.model
+        g = self.degree.g
+        out = {
+            "case": self.case.name,
+            "n": model.n,
+            "relative_degree": g,
+            "relative_degree_reason": self.degree.reason or None,
+            "linearization": None if g is None else ("full" if g == model.n else "partial"),
+            "affine_in_input": None if self.form is None else self.form.affine,
+            "xi": [_text(e) for e in (self.form.xi if self.form else self.degree.xi)],
+            "A": _text_or_none(self.form.A if self.form else None),
+            "B": _text_or_none(self.form.B if self.form else None),
+            "S": _text_or_none(self.form.S if self.form and not self.form.affine else None),
+            "internal": [] if self.internal is None else [_text(e) for e in self.internal.eta],
+            "internal_constructed": None if self.internal is None else self.internal.constructed,
+            "internal_input_free": None if self.internal is None else self.internal.input_free,
+            "diffeomorphism_rank": None if self.internal is None else self.internal.rank,
+            "zero_dynamics": self._zero_dynamics_dict(),
+            "tracking": None,
+            "lyapunov": None,
+            "regressor": None,
+        }
+        if self.tracking is not None:
+            t = self.tracking.to_dict()
+            out["tracking"] = {"poles": t["poles"], "alpha": t["alpha"], "schur_stable": t["schur_stable"]}
+            out["lyapunov"] = {key: t[key] for key in ("Lambda", "residual", "K2", "c2", "alpha1", "alpha2", "bound_factor", "Q", "A")}
+        if self.regressor is not None:
+            out["regressor"] = {
+                "observation": [_text(e) for e in self.regressor.observation],
+                "matrix": [[_text(e) for e in row] for row in self.regressor.matrix.tolist()],
+                "theta": [s.name for s in model.unknown],
+                "source": self.regressor.source,
+            }
+        if self.jury is not None:
+            out["jury"] = {
+                "free": [s.name for s in self.jury.free],
+                "polynomial": [_text(c) for c in self.jury.polynomial],
+                "conditions": [_text(c) for c in self.jury.conditions],
+                "labels": list(self.jury.labels),
+            }
+            out["stability_region"] = {name: interval.to_dict() for name, interval in self.jury.regions.items()}
+        return out
+
+    def _zero_dynamics_dict(self):
+        verdict = self.zero_verdict
+        if verdict is None:
+            return {"jacobian": None, "eigenvalues": None, "spectral_radius": None, "minimum_phase": None}
+        out = {
+            "jacobian": verdict.jacobian.tolist(),
+            "eigenvalues": [[float(z.real), float(z.imag)] for z in verdict.eigenvalues],
+            "spectral_radius": verdict.spectral_radius,
+            "minimum_phase": verdict.minimum_phase,
+            "jacobian_symbolic": [[_text(e) for e in row] for row in self.zero.jacobian.tolist()],
+            "map": None,
+        }
+        if self.zero.q0 is not None:
+            out["map"] = {
+                "eta": [s.name for s in self.zero.eta_symbols],
+                "next": [_text(e) for e in self.zero.q0],
+            }
+        return out
+
+
+def _text(expr) -> str:
+    """Case-file syntax; sympy's own notation for what that syntax cannot write.
+
+    Derivatives of min, max, abs or sign produce Heaviside or DiracDelta terms,
+    which the case-file grammar has no words for.
+    """
+    try:
+        return to_text(expr)
+    except ExpressionError:
+        return sympy.sstr(expr)
+
+
+def _text_or_none(expr):
+    return None if expr is None else _text(expr)
+
+
+def analyze(case: Case, free=(), tolerances: Tolerances = DEFAULT) -> AnalysisResult:
+    """Analyze a case: relative degree, normal form, internal and zero dynamics, Jury, Lyapunov, regressor.
+
+    Parameters
+    ----------
+    case : Case
+        From :func:`dtctl.case.loader.load_case`.
+    free : sequence of str
+        Design symbols to leave free: adds the Jury conditions and the
+        stability interval of each.
+    tolerances : Tolerances
+
+    Returns
+    -------
+    AnalysisResult
+
+    Raises
+    ------
+    CaseError
+        For inconsistencies only the analysis reveals (number of poles, a
+        singular coordinate change, an unknown free symbol).
+    AnalysisError
+        When no relative degree exists within n steps.
+    """
+    model = case.model
+    free_symbols = _free_symbols(case, free)
+    degree = relative_degree(model, tolerances)
+    if degree.g is None:
+        return AnalysisResult(case, degree, None, None, None, None, None, regressor(model, tolerances), None)
+    form = normal_form(model, degree, tolerances)
+    internal = None
+    zero = None
+    verdict = None
+    jury = None
+    if degree.g < model.n:
+        internal = internal_coordinates(model, form.xi, tolerances)
+        _check_internal(case, internal, degree.g)
+        zero = zero_dynamics(model, form, internal.eta)
+        verdict = _verdict(model, zero.jacobian)
+        if free_symbols:
+            jury = _jury(model, zero.jacobian, free_symbols)
+    elif model.internal:
+        raise CaseError.single(case.file, "internal", f"the relative degree equals n = {model.n}: there are no internal coordinates; remove 'internal'")
+    tracking = _tracking(case, degree.g)
+    return AnalysisResult(case, degree, form, internal, zero, verdict, tracking, regressor(model, tolerances), jury)
+
+
+def _free_symbols(case: Case, free) -> tuple:
+    by_name = {s.name: s for s in case.model.design}
+    unknown = [name for name in free if name not in by_name]
+    if unknown:
+        raise CaseError.single(
+            case.file,
+            "design",
+            f"--free {unknown[0]}: not a design symbol of this case; design symbols are {sorted(by_name) or 'none'}",
+        )
+    return tuple(dict.fromkeys(by_name[name] for name in free))
+
+
+def _check_internal(case: Case, internal: InternalCoordinates, g: int) -> None:
+    n = case.model.n
+    if len(internal.eta) != n - g:
+        raise CaseError.single(
+            case.file, "internal", f"expected n - g = {n} - {g} = {n - g} coordinates, found {len(internal.eta)}"
+        )
+    if internal.rank < n:
+        path = "internal" if not internal.constructed else ""
+        raise CaseError.single(
+            case.file,
+            path,
+            f"the map x -> (xi, eta) is singular at the equilibrium (Jacobian rank {internal.rank} < n = {n}); "
+            "choose internal coordinates that complete xi to a coordinate change",
+        )
+
+
+def _numeric_matrix(matrix: sympy.Matrix, model: SymbolicModel) -> np.ndarray:
+    values = {s: sympy.Float(v, 30) for s, v in model.values.items()}
+    return np.array(matrix.xreplace(values).evalf(30).tolist(), dtype=float)
+
+
+def _verdict(model: SymbolicModel, jacobian: sympy.Matrix) -> ZeroDynamicsVerdict:
+    numeric = _numeric_matrix(jacobian, model)
+    eigenvalues = np.linalg.eigvals(numeric)
+    radius = float(np.max(np.abs(eigenvalues)))
+    return ZeroDynamicsVerdict(numeric, eigenvalues, radius, bool(radius < 1.0))
+
+
+def _tracking(case: Case, g: int) -> TrackingDesign:
+    poles = case.spec.tracking.poles
+    if len(poles) != g:
+        raise CaseError.single(
+            case.file, "tracking.poles", f"expected g = {g} poles (one per step of the relative degree), found {len(poles)}"
+        )
+    Q = np.asarray(case.spec.lyapunov.Q, dtype=float)
+    if Q.ndim == 2 and Q.shape != (g, g):
+        raise CaseError.single(case.file, "lyapunov.Q", f"expected a number or a {g}x{g} matrix, found shape {Q.shape}")
+    try:
+        return design_tracking(poles, Q if Q.ndim == 2 else float(Q))
+    except ValueError as exc:
+        raise CaseError.single(case.file, "lyapunov.Q", str(exc)) from None
+
+
+def _jury(model: SymbolicModel, jacobian: sympy.Matrix, free: tuple) -> JuryAnalysis:
+    fixed = {s: sympy.Rational(repr(model.values[s])) for s in model.design if s not in free}
+    fixed.update(constant_values(model))
+    matrix = jacobian.xreplace(fixed).applyfunc(sympy.cancel)
+    polynomial = tuple(sympy.factor(c) for c in characteristic_polynomial(matrix))
+    conditions = tuple(sympy.factor(sympy.cancel(c)) for c in jury_conditions(list(polynomial)))
+    labels = tuple(jury_condition_labels(len(polynomial) - 1))
+    regions = {s.name: _region(model, conditions, s, free) for s in free}
+    return JuryAnalysis(free, polynomial, conditions, labels, regions)
+
+
+def _region(model: SymbolicModel, conditions, symbol, free) -> Interval:
+    """Interval of ``symbol`` where every condition holds over the parameters' bounds box.
+
+    The other free symbols sit at their defaults; unbounded parameters at
+    their values; bounded ones range over a grid of the box (corners
+    included) - see README, "Stability intervals".
+    """
+    others = {s: model.values[s] for s in free if s != symbol}
+    boxed = [p for p in model.parameters if p in model.bounds]
+    fixed = {p: model.values[p] for p in model.parameters if p not in model.bounds}
+    fixed.update(others)
+    exprs = [sympy.sympify(c).xreplace({k: sympy.Float(v, 17) for k, v in fixed.items()}) for c in conditions]  # safe: sympy objects
+    functions = [sympy.lambdify((symbol, *boxed), e, modules="numpy", cse=True) for e in exprs]
+    box = box_points([model.bounds[p] for p in boxed], per_axis=BOX_POINTS_PER_AXIS)
+
+    def margin(values: np.ndarray) -> np.ndarray:
+        s = np.asarray(values, dtype=float)[:, None]
+        columns = [box[None, :, j] for j in range(box.shape[1])]
+        with np.errstate(all="ignore"):
+            stacked = [np.broadcast_to(np.asarray(fn(s, *columns), dtype=float), (s.shape[0], box.shape[0])) for fn in functions]
+        worst = np.min(np.stack(stacked), axis=(0, 2))
+        return np.where(np.isfinite(worst), worst, -np.inf)
+
+    return stability_interval(margin, model.values[symbol])

@@ -1,0 +1,321 @@
+"""Load a case file: read, validate the schema, parse expressions, build the model."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import sympy
+from pydantic import ValidationError
+
+from dtctl.case.expr import RESERVED_NAMES, parse_expression
+from dtctl.case.schema import CaseSpec
+from dtctl.case.validation_errors import issues_from_validation
+from dtctl.case.yaml_io import read_case_document
+from dtctl.errors import CaseError, CaseIssue, ExpressionError
+from dtctl.symbolic.model import MechanicsModel, SymbolicModel, discretized_map, mechanics_rhs
+
+TIME_NAMES = ("k", "t")
+"""Names every expression may use: the sample index and the time."""
+
+
+@dataclass(frozen=True)
+class Case:
+    """A validated case.
+
+    Attributes
+    ----------
+    file : str
+        The path the case was read from.
+    spec : CaseSpec
+        The validated case file (plain data, immutable).
+    model : SymbolicModel
+        The sympy model built from it.
+    sha256 : str
+        Hash of the file's bytes.
+    """
+
+    file: str
+    spec: CaseSpec
+    model: SymbolicModel
+    sha256: str
+
+    @property
+    def name(self) -> str:
+        """The case name."""
+        return self.spec.name
+
+
+def load_case(path: str | Path) -> Case:
+    """Read, validate and build a case.
+
+    Parameters
+    ----------
+    path : str or Path
+        A YAML case file (CASE_FORMAT.md).
+
+    Returns
+    -------
+    Case
+
+    Raises
+    ------
+    CaseError
+        Naming the file, the key path and what was expected, for every
+        problem found.
+    """
+    file = str(path)
+    document, raw = read_case_document(path)
+    try:
+        spec = CaseSpec.model_validate(document)
+    except ValidationError as exc:
+        raise CaseError(file, issues_from_validation(exc, CaseSpec)) from None
+    model = build_model(spec, file)
+    return Case(file=file, spec=spec, model=model, sha256=hashlib.sha256(raw).hexdigest())
+
+
+def case_from_spec(spec: CaseSpec, file: str = "<spec>") -> Case:
+    """Build a case from an already validated spec (e.g. a variant made with ``model_copy``)."""
+    return Case(file=file, spec=spec, model=build_model(spec, file), sha256="")
+
+
+class _Builder:
+    """Collects issues while turning a CaseSpec into a SymbolicModel."""
+
+    def __init__(self, spec: CaseSpec, file: str):
+        self.spec = spec
+        self.file = file
+        self.issues: list[CaseIssue] = []
+        self.names: dict[str, sympy.Expr] = {}
+
+    def fail(self, path: str, message: str) -> None:
+        self.issues.append(CaseIssue(path, message))
+
+    def raise_if_failed(self) -> None:
+        if self.issues:
+            raise CaseError(self.file, self.issues)
+
+    def declare(self, name: str, path: str) -> sympy.Symbol | None:
+        if name in RESERVED_NAMES or name in TIME_NAMES:
+            self.fail(path, f"'{name}' is a reserved name (a function, keyword, pi, k or t); choose another")
+            return None
+        if name in self.names:
+            self.fail(path, f"'{name}' is declared twice; every name must be unique")
+            return None
+        symbol = sympy.Symbol(name, real=True)
+        self.names[name] = symbol
+        return symbol
+
+    def parse(self, text, path: str):
+        try:
+            return parse_expression(text, self.names)
+        except ExpressionError as exc:
+            self.fail(path, str(exc))
+            return None
+
+
+def build_model(spec: CaseSpec, file: str) -> SymbolicModel:
+    """Turn a validated spec into a :class:`SymbolicModel`.
+
+    Definitions are substituted in order; a continuous case is discretized
+    with ``euler`` (thesis eq 4.5) or ``taylor2`` (eq 4.8); ``mechanics`` is
+    turned into dynamics with eq 4.2.
+
+    Parameters
+    ----------
+    spec : CaseSpec
+    file : str
+        The file name, for error messages.
+
+    Returns
+    -------
+    SymbolicModel
+
+    Raises
+    ------
+    CaseError
+    """
+    b = _Builder(spec, file)
+    states = tuple(b.declare(name, f"states[{i}]") for i, name in enumerate(spec.states))
+    input_symbol = b.declare(spec.input, "input")
+    parameters = tuple(b.declare(name, f"parameters.{name}") for name in spec.parameters)
+    constants = tuple(b.declare(name, f"constants.{name}") for name in spec.constants)
+    design = tuple(b.declare(name, f"design.{name}") for name in spec.design)
+    for name in TIME_NAMES:
+        b.names[name] = sympy.Symbol(name, real=True)
+    b.raise_if_failed()
+
+    for name, text in spec.definitions.items():
+        path = f"definitions.{name}"
+        if name in RESERVED_NAMES or name in TIME_NAMES or name in b.names:
+            b.fail(path, f"'{name}' is already declared or reserved; a definition needs a new name")
+            continue
+        value = b.parse(text, path)
+        if value is not None:
+            b.names[name] = value
+
+    values = {}
+    for sym, (name, parameter) in zip(parameters, spec.parameters.items()):
+        values[sym] = float(parameter.value)
+    for sym, value in zip(constants, spec.constants.values()):
+        values[sym] = float(value)
+    for sym, value in zip(design, spec.design.values()):
+        values[sym] = float(value)
+    bounds = {
+        sym: (float(p.bounds[0]), float(p.bounds[1]))
+        for sym, p in zip(parameters, spec.parameters.values())
+        if p.bounds is not None
+    }
+    unknown = tuple(sym for sym, p in zip(parameters, spec.parameters.values()) if p.unknown)
+
+    mechanics = _build_mechanics(b, states) if spec.mechanics is not None else None
+    rhs = _build_dynamics(b, states) if spec.dynamics is not None else None
+    output = b.parse(spec.output, "output")
+    outputs = {}
+    for name, text in spec.outputs.items():
+        outputs[name] = b.parse(text, f"outputs.{name}")
+    internal = None
+    if spec.internal is not None:
+        internal = tuple(b.parse(text, f"internal[{i}]") for i, text in enumerate(spec.internal))
+    period = _build_period(b, design)
+    equilibrium = _build_equilibrium(b, states)
+    _check_run_keys(b, states, unknown)
+    b.raise_if_failed()
+
+    if mechanics is not None:
+        rhs = mechanics_rhs(states, mechanics, input_symbol)
+    continuous_rhs = None
+    if spec.kind == "continuous":
+        continuous_rhs = rhs
+        f = discretized_map(spec.discretization.method, states, rhs, period)
+    else:
+        f = rhs
+    model = SymbolicModel(
+        name=spec.name,
+        states=states,
+        input=input_symbol,
+        parameters=parameters,
+        unknown=unknown,
+        constants=constants,
+        design=design,
+        values=values,
+        bounds=bounds,
+        f=f,
+        h=output,
+        outputs=outputs,
+        internal=internal,
+        equilibrium=equilibrium,
+        continuous_rhs=continuous_rhs,
+        period=period,
+        discretization=spec.discretization.method if spec.discretization else None,
+        mechanics=mechanics,
+    )
+    _check_equilibrium(b, model)
+    b.raise_if_failed()
+    return model
+
+
+def _build_dynamics(b: _Builder, states) -> sympy.Matrix | None:
+    dynamics = b.spec.dynamics
+    rows = []
+    for i, x in enumerate(states):
+        if x.name not in dynamics:
+            b.fail("dynamics", f"missing equation for state '{x.name}' (every state needs one)")
+            rows.append(None)
+            continue
+        rows.append(b.parse(dynamics[x.name], f"dynamics.{x.name}"))
+    for key in dynamics:
+        if key not in b.spec.states:
+            b.fail(f"dynamics.{key}", f"'{key}' is not a state; states are {', '.join(b.spec.states)}")
+    if any(row is None for row in rows):
+        return None
+    return sympy.Matrix(rows)
+
+
+def _build_mechanics(b: _Builder, states) -> MechanicsModel | None:
+    mech = b.spec.mechanics
+    declared = list(mech.positions) + list(mech.velocities)
+    for i, name in enumerate(declared):
+        if name not in b.spec.states:
+            b.fail("mechanics", f"'{name}' is not a state; positions and velocities must be states")
+    if sorted(declared) != sorted(b.spec.states):
+        b.fail("mechanics", "positions and velocities together must list every state exactly once")
+    if b.spec.kind == "continuous" and b.issues:
+        return None
+    mass = [[b.parse(v, f"mechanics.mass[{i}][{j}]") for j, v in enumerate(row)] for i, row in enumerate(mech.mass)]
+    forces = [b.parse(v, f"mechanics.forces[{i}]") for i, v in enumerate(mech.forces)]
+    input_map = [b.parse(v, f"mechanics.input_map[{i}]") for i, v in enumerate(mech.input_map)]
+    if any(v is None for row in mass for v in row) or None in forces or None in input_map:
+        return None
+    mass_matrix = sympy.Matrix(mass)
+    if mass_matrix != mass_matrix.T:
+        b.fail("mechanics.mass", "the mass matrix must be symmetric")
+    by_name = {x.name: x for x in states}
+    return MechanicsModel(
+        positions=tuple(by_name[name] for name in mech.positions),
+        velocities=tuple(by_name[name] for name in mech.velocities),
+        mass=mass_matrix,
+        forces=sympy.Matrix(forces),
+        input_map=sympy.Matrix(input_map),
+    )
+
+
+def _build_period(b: _Builder, design):
+    disc = b.spec.discretization
+    if disc is None:
+        return None
+    if isinstance(disc.period, str):
+        for sym in design:
+            if sym.name == disc.period:
+                return sym
+        b.fail("discretization.period", f"'{disc.period}' is not a design symbol; give a number or a name from 'design'")
+        return None
+    return sympy.Rational(repr(float(disc.period)))
+
+
+def _build_equilibrium(b: _Builder, states) -> tuple:
+    for key in b.spec.equilibrium:
+        if key not in b.spec.states:
+            b.fail(f"equilibrium.{key}", f"'{key}' is not a state; states are {', '.join(b.spec.states)}")
+    return tuple(float(b.spec.equilibrium.get(x.name, 0.0)) for x in states)
+
+
+def _check_run_keys(b: _Builder, states, unknown) -> None:
+    state_names = set(b.spec.states)
+    unknown_names = {sym.name for sym in unknown}
+    if b.spec.estimator is not None:
+        for key in b.spec.estimator.initial:
+            if key not in unknown_names:
+                b.fail(f"estimator.initial.{key}", f"'{key}' is not an unknown parameter; expected one of {sorted(unknown_names)}")
+    for name, scenario in b.spec.scenarios.items():
+        for key in scenario.x0:
+            if key not in state_names:
+                b.fail(f"scenarios.{name}.x0.{key}", f"'{key}' is not a state")
+        for key in scenario.design:
+            if key not in b.spec.design:
+                b.fail(f"scenarios.{name}.design.{key}", f"'{key}' is not a design symbol; design symbols are {sorted(b.spec.design)}")
+        for key in scenario.truth:
+            if key != "scale" and key not in b.spec.parameters:
+                b.fail(f"scenarios.{name}.truth.{key}", f"'{key}' is not a parameter (or 'scale')")
+        if scenario.controller == "pd" and (scenario.kp is None or scenario.kd is None):
+            b.fail(f"scenarios.{name}", "a 'pd' controller needs both kp and kd")
+
+
+def _check_equilibrium(b: _Builder, model: SymbolicModel) -> None:
+    """The equilibrium must be a fixed point of the map with input 0."""
+    point = model.equilibrium_point()
+    point.update({sym: value for sym, value in model.values.items()})
+    point.update({sym: 0.0 for sym in (b.names["k"], b.names["t"])})
+    residual = []
+    for x, row in zip(model.states, model.f):
+        try:
+            value = complex(row.evalf(subs=point))
+        except (TypeError, ValueError, ZeroDivisionError):
+            value = complex("nan")
+        residual.append(value - point[x])
+    worst = max(abs(r) for r in residual)
+    if not math.isfinite(worst) or worst > 1e-9 * (1 + max(abs(v) for v in model.equilibrium)):
+        detail = ", ".join(f"{x.name}: {r.real:.3g}" for x, r in zip(model.states, residual))
+        b.fail("equilibrium", f"not an equilibrium of the model with input 0: f(x_eq, 0) - x_eq = [{detail}]")

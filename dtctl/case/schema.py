@@ -1,0 +1,217 @@
+"""The case-file schema (pydantic), as described in CASE_FORMAT.md.
+
+The schema checks the shape of a case file: which keys exist, their types,
+and the constraints that need no symbolic work (name syntax, pole moduli,
+bounds order).  Expressions stay strings here; :mod:`dtctl.case.loader`
+parses them with the safe parser and checks the names they use.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field, StrictFloat, StrictInt, StrictStr, field_validator, model_validator
+
+Number = Union[StrictInt, StrictFloat]
+"""A YAML number (booleans are not numbers here)."""
+
+ExprText = Union[StrictStr, StrictInt, StrictFloat]
+"""An expression: a string in the case-file syntax, or a plain number."""
+
+Name = Annotated[StrictStr, Field(pattern=r"^[A-Za-z][A-Za-z0-9_]*$")]
+"""A declared name: a letter, then letters, digits or underscores."""
+
+ScenarioName = Annotated[StrictStr, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")]
+"""A scenario name: letters, digits, '_', '.', '-'."""
+
+Matrix = list[list[Number]]
+ScalarOrMatrix = Union[Number, Matrix]
+
+
+class _Strict(BaseModel):
+    """Base of every schema model: unknown keys are errors, models are frozen."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class ParameterSpec(_Strict):
+    """A physical parameter: its value, whether it is estimated, its robust box."""
+
+    value: Number
+    unknown: bool = False
+    bounds: tuple[Number, Number] | None = None
+
+    @model_validator(mode="after")
+    def _bounds_ordered(self) -> "ParameterSpec":
+        if self.bounds is not None:
+            lower, upper = self.bounds
+            if lower > upper:
+                raise ValueError(f"bounds must be [lower, upper] with lower <= upper, found [{lower}, {upper}]")
+            if not lower <= self.value <= upper:
+                raise ValueError(f"value {self.value} lies outside its bounds [{lower}, {upper}]")
+        return self
+
+
+class DiscretizationSpec(_Strict):
+    """How a continuous case is turned into a discrete-time model."""
+
+    method: Literal["euler", "taylor2"]
+    period: Union[Number, Name]
+
+    @field_validator("period")
+    @classmethod
+    def _positive_period(cls, value):
+        if not isinstance(value, str) and value <= 0:
+            raise ValueError(f"the sampling period must be positive, found {value}")
+        return value
+
+
+class MechanicsSpec(_Strict):
+    """A mechanical plant M(x) qdd + F(x) = G u (thesis eqs 4.1-4.3, 4.33)."""
+
+    positions: list[Name] = Field(min_length=1)
+    velocities: list[Name] = Field(min_length=1)
+    mass: list[list[ExprText]]
+    forces: list[ExprText]
+    input_map: list[ExprText]
+
+    @model_validator(mode="after")
+    def _consistent_sizes(self) -> "MechanicsSpec":
+        m = len(self.positions)
+        if len(self.velocities) != m:
+            raise ValueError(f"velocities must have one entry per position ({m}), found {len(self.velocities)}")
+        if len(self.mass) != m or any(len(row) != m for row in self.mass):
+            raise ValueError(f"mass must be a {m}x{m} matrix (one row and column per position)")
+        if len(self.forces) != m:
+            raise ValueError(f"forces must have {m} entries (one per position), found {len(self.forces)}")
+        if len(self.input_map) != m:
+            raise ValueError(f"input_map must have {m} entries (one per position), found {len(self.input_map)}")
+        return self
+
+
+class TrackingSpec(_Strict):
+    """Tracking-error design: the roots of z^g + a1 z^(g-1) + ... + ag."""
+
+    poles: list[Number] = Field(min_length=1)
+
+    @field_validator("poles")
+    @classmethod
+    def _inside_unit_circle(cls, poles):
+        outside = [p for p in poles if abs(p) >= 1.0]
+        if outside:
+            raise ValueError(
+                f"tracking poles must lie strictly inside the unit circle (|p| < 1), found {outside}"
+            )
+        return poles
+
+
+class LyapunovSpec(_Strict):
+    """Weight Q of A'LA - L + I = -Q (thesis eq 2.25)."""
+
+    Q: ScalarOrMatrix = 1
+
+
+class SineTerm(_Strict):
+    """One term amplitude*sin(2*pi*k/period + phase) of a `sines` reference."""
+
+    amplitude: Number
+    period: Number = Field(gt=0)
+    phase: Number = 0
+
+
+class SegmentSpec(_Strict):
+    """A quintic or step segment: move to `to` over `duration` seconds, or hold."""
+
+    to: Number | None = None
+    duration: Number | None = Field(default=None, gt=0)
+    hold: Number | None = Field(default=None, gt=0)
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> "SegmentSpec":
+        moving = self.to is not None or self.duration is not None
+        if moving and self.hold is not None:
+            raise ValueError("a segment is either {to, duration} or {hold}, not both")
+        if not moving and self.hold is None:
+            raise ValueError("a segment needs {to, duration} or {hold}")
+        if moving and (self.to is None or self.duration is None):
+            raise ValueError("a moving segment needs both 'to' and 'duration'")
+        return self
+
+
+class ReferenceSpec(_Strict):
+    """The reference trajectory y_m."""
+
+    type: Literal["sines", "quintic", "steps"]
+    terms: list[SineTerm] | None = None
+    segments: list[SegmentSpec] | None = None
+
+    @model_validator(mode="after")
+    def _fields_for_type(self) -> "ReferenceSpec":
+        if self.type == "sines" and not self.terms:
+            raise ValueError("a 'sines' reference needs a non-empty 'terms' list")
+        if self.type in ("quintic", "steps") and not self.segments:
+            raise ValueError(f"a '{self.type}' reference needs a non-empty 'segments' list")
+        return self
+
+
+class EstimatorSpec(_Strict):
+    """Parameter estimator: multi-output RLS (eqs 2.8-2.9) or projection (eq 5.14)."""
+
+    type: Literal["rls", "projection"]
+    P0: ScalarOrMatrix = 100
+    R: ScalarOrMatrix = 1
+    gain: Number = Field(default=1.0, gt=0, lt=2)
+    offset: Number = Field(default=1.0, gt=0)
+    initial: dict[Name, Number] = Field(default_factory=dict)
+
+
+class ScenarioSpec(_Strict):
+    """One closed-loop run."""
+
+    controller: Literal["adaptive", "nominal", "pd", "direct-adaptive"]
+    plant: Literal["discrete", "zoh", "testbed"] = "discrete"
+    steps: StrictInt = Field(gt=0, le=10_000_000)
+    truth: dict[Name, Number] = Field(default_factory=dict)
+    design: dict[Name, Number] = Field(default_factory=dict)
+    x0: dict[Name, Number] = Field(default_factory=dict)
+    kp: Number | None = None
+    kd: Number | None = None
+
+
+class CaseSpec(_Strict):
+    """A whole case file (CASE_FORMAT.md)."""
+
+    name: Annotated[StrictStr, Field(pattern=r"^[a-z0-9]+(-[a-z0-9]+)*$")]
+    title: StrictStr = ""
+    kind: Literal["discrete", "continuous"]
+    states: list[Name] = Field(min_length=1)
+    input: Name
+    parameters: dict[Name, ParameterSpec] = Field(default_factory=dict)
+    constants: dict[Name, Number] = Field(default_factory=dict)
+    design: dict[Name, Number] = Field(default_factory=dict)
+    definitions: dict[Name, ExprText] = Field(default_factory=dict)
+    dynamics: dict[Name, ExprText] | None = None
+    mechanics: MechanicsSpec | None = None
+    discretization: DiscretizationSpec | None = None
+    output: ExprText
+    outputs: dict[Name, ExprText] = Field(default_factory=dict)
+    internal: list[ExprText] | None = None
+    equilibrium: dict[Name, Number] = Field(default_factory=dict)
+    tracking: TrackingSpec
+    lyapunov: LyapunovSpec = Field(default_factory=LyapunovSpec)
+    published: dict[str, Any] | None = None
+    reference: ReferenceSpec | None = None
+    estimator: EstimatorSpec | None = None
+    scenarios: dict[ScenarioName, ScenarioSpec] = Field(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _model_form(self) -> "CaseSpec":
+        if (self.dynamics is None) == (self.mechanics is None):
+            raise ValueError("give exactly one of 'dynamics' or 'mechanics'")
+        if self.mechanics is not None and self.kind != "continuous":
+            raise ValueError("'mechanics' describes a continuous plant: it needs kind: continuous")
+        if self.kind == "continuous" and self.discretization is None:
+            raise ValueError("kind: continuous needs a 'discretization' block (method, period)")
+        if self.kind == "discrete" and self.discretization is not None:
+            raise ValueError("'discretization' applies only to kind: continuous")
+        return self

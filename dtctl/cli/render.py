@@ -1,0 +1,111 @@
+"""Rich rendering of result dictionaries (the only module besides main that imports rich)."""
+
+from __future__ import annotations
+
+from rich.console import Console
+from rich.panel import Panel
+from rich.table import Table
+
+MAX_EXPRESSION_CHARS = 600
+"""Longer expressions are shortened on screen (``--json`` always has them whole)."""
+
+
+def _short(text: str | None) -> str:
+    if text is None:
+        return "-"
+    return text if len(text) <= MAX_EXPRESSION_CHARS else text[: MAX_EXPRESSION_CHARS - 20] + f" ... ({len(text)} chars)"
+
+
+def _number(value: float) -> str:
+    return f"{value:.6g}"
+
+
+def render_analysis(data: dict, console: Console | None = None) -> None:
+    """Print the analysis of one case as tables.
+
+    Parameters
+    ----------
+    data : dict
+        ``AnalysisResult.to_dict()``.
+    console : rich.console.Console, optional
+        Defaults to a console on stdout.
+    """
+    console = console or Console()
+    g = data["relative_degree"]
+    zd = data["zero_dynamics"]
+    verdict = "no internal dynamics" if zd["minimum_phase"] is None else ("minimum phase" if zd["minimum_phase"] else "[bold red]NOT minimum phase[/]")
+    head = f"n = {data['n']}, relative degree g = {g if g is not None else 'undefined'}"
+    if data["linearization"]:
+        head += f" ({data['linearization']} linearization), {verdict}"
+    if data.get("relative_degree_reason"):
+        head += f"\n[yellow]{data['relative_degree_reason']}[/]"
+    console.print(Panel(head, title=f"[bold]{data['case']}[/]", expand=False))
+
+    coords = Table(title="Coordinates and control law", show_lines=True)
+    coords.add_column("quantity", style="bold")
+    coords.add_column("expression")
+    for i, text in enumerate(data["xi"]):
+        coords.add_row(f"xi{i + 1} = y(k+{i})", _short(text))
+    for i, text in enumerate(data["internal"]):
+        tag = " (constructed)" if data.get("internal_constructed") else ""
+        coords.add_row(f"eta{i + 1}{tag}", _short(text))
+    if data["A"] is not None:
+        coords.add_row(f"A(x) in y(k+{g}) = A + B u", _short(data["A"]))
+        coords.add_row("B(x)", _short(data["B"]))
+    elif data.get("S") is not None:
+        coords.add_row(f"S(x, u) (not affine)", _short(data["S"]))
+    if data["diffeomorphism_rank"] is not None:
+        coords.add_row("rank d(xi, eta)/dx", str(data["diffeomorphism_rank"]))
+    console.print(coords)
+
+    if zd["jacobian"] is not None:
+        table = Table(title="Zero dynamics at the equilibrium")
+        table.add_column("eigenvalue")
+        table.add_column("|z|", justify="right")
+        for re, im in zd["eigenvalues"]:
+            modulus = (re * re + im * im) ** 0.5
+            style = "red" if modulus >= 1 else ""
+            table.add_row(f"{re:.6g}{im:+.6g}j" if im else f"{re:.6g}", f"[{style}]{modulus:.6g}[/]" if style else f"{modulus:.6g}")
+        console.print(table)
+        if zd.get("map"):
+            for name, text in zip(zd["map"]["eta"], zd["map"]["next"]):
+                console.print(f"  {name}(k+1) = {_short(text)}")
+
+    if data.get("jury"):
+        jury = Table(title=f"Jury conditions (each > 0), free: {', '.join(data['jury']['free'])}", show_lines=True)
+        jury.add_column("condition", style="bold")
+        jury.add_column("expression")
+        for label, text in zip(data["jury"]["labels"], data["jury"]["conditions"]):
+            jury.add_row(label, _short(text))
+        console.print(jury)
+        region = Table(title="Stability intervals (robust over the parameter bounds)")
+        region.add_column("symbol")
+        region.add_column("lower", justify="right")
+        region.add_column("upper", justify="right")
+        for name, interval in data["stability_region"].items():
+            lower = "-inf" if interval["lower"] is None else _number(interval["lower"])
+            upper = "+inf" if interval["upper"] is None else _number(interval["upper"])
+            region.add_row(name, lower, upper)
+        console.print(region)
+
+    if data["tracking"] is not None:
+        lyap = data["lyapunov"]
+        table = Table(title="Tracking-error design (eqs 2.18, 2.25)")
+        table.add_column("quantity", style="bold")
+        table.add_column("value")
+        table.add_row("poles", ", ".join(_number(p) for p in data["tracking"]["poles"]))
+        table.add_row("alpha", ", ".join(_number(a) for a in data["tracking"]["alpha"]))
+        table.add_row("Lambda", "; ".join(", ".join(_number(v) for v in row) for row in lyap["Lambda"]))
+        table.add_row("residual", f"{lyap['residual']:.2e}")
+        table.add_row("K^2, c^2", f"{_number(lyap['K2'])}, {_number(lyap['c2'])}")
+        table.add_row("||A^k|| <= a1 a2^k", f"a1 = {_number(lyap['alpha1'])}, a2 = {_number(lyap['alpha2'])}")
+        console.print(table)
+
+    reg = data["regressor"]
+    if reg is not None:
+        table = Table(title=f"Regressor Y(k+1) = Psi(k)' theta, theta = ({', '.join(reg['theta'])})", show_lines=True)
+        table.add_column("Y(k+1)")
+        table.add_column("Psi(k)' row")
+        for obs, row in zip(reg["observation"], reg["matrix"]):
+            table.add_row(_short(obs), _short(", ".join(row)))
+        console.print(table)

@@ -1,0 +1,132 @@
+"""Zero dynamics (thesis Definition 3.1): its Jacobian by the implicit function theorem, and q0(eta).
+
+Jacobian route
+--------------
+Let Phi(x) = (xi(x), eta(x)) with Jacobian J at the equilibrium, and let the
+linearizing input with v = 0 solve y(k+g) = Y(x, u) = 0.  On the zero
+manifold xi = 0 a small change d(eta) moves the state by dx = N d(eta), with
+N the last n - g columns of J^-1; the input follows from dY = Y_x dx + Y_u du
+= 0, du = -(Y_x / Y_u) dx; and eta(k+1) = eta(F(x, u)) changes by
+(E_x + E_u du/dx) dx.  Hence
+
+    E = (E_x - E_u Y_x / Y_u) N,
+
+all derivatives at the equilibrium.  Nothing is inverted symbolically but the
+constant matrix J, so E keeps free design symbols and parameters as symbols.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import sympy
+
+from dtctl.symbolic.model import SymbolicModel
+from dtctl.symbolic.normal_form import NormalForm
+
+SOLVE_MAX_STATES = 6
+"""q0(eta) is attempted (sympy.solve) only for polynomial models of at most this many states."""
+
+
+@dataclass(frozen=True)
+class ZeroDynamics:
+    """The zero dynamics of a case.
+
+    Attributes
+    ----------
+    jacobian : sympy.Matrix, shape (n - g, n - g)
+        E, in the parameters and design symbols (constants substituted).
+    q0 : tuple of sympy.Expr or None
+        The nonlinear map eta(k+1) = q0(eta(k)) in the symbols ``eta_symbols``,
+        for small polynomial models; None otherwise.
+    eta_symbols : tuple of sympy.Symbol
+        eta1, eta2, ... used in ``q0``.
+    """
+
+    jacobian: sympy.Matrix
+    q0: tuple | None
+    eta_symbols: tuple
+
+
+def _at_equilibrium(model: SymbolicModel) -> dict:
+    point = {x: sympy.Rational(repr(v)) for x, v in zip(model.states, model.equilibrium)}
+    point[model.input] = sympy.Integer(0)
+    return point
+
+
+def constant_values(model: SymbolicModel) -> dict:
+    """Exact values of the constants (they are known numbers, never left free)."""
+    return {c: sympy.Rational(repr(model.values[c])) for c in model.constants}
+
+
+def zero_dynamics_jacobian(model: SymbolicModel, form: NormalForm, eta) -> sympy.Matrix:
+    """E of the zero dynamics, by the implicit-function-theorem route of the module docstring.
+
+    Parameters
+    ----------
+    model : SymbolicModel
+    form : NormalForm
+    eta : sequence of sympy.Expr, length n - g
+
+    Returns
+    -------
+    sympy.Matrix, shape (n - g, n - g)
+    """
+    g, n = form.g, model.n
+    x = sympy.Matrix(model.states)
+    u = model.input
+    point = _at_equilibrium(model)
+    point.update(constant_values(model))
+    phi = sympy.Matrix([*form.xi, *eta])
+    jac = phi.jacobian(x).xreplace(point)
+    selector = sympy.Matrix.vstack(sympy.zeros(g, n - g), sympy.eye(n - g))
+    tangent = jac.LUsolve(selector).applyfunc(sympy.cancel)
+    eta_next = sympy.Matrix(list(eta)).xreplace(dict(zip(model.states, model.f)))
+    e_x = eta_next.jacobian(x).xreplace(point)
+    e_u = sympy.diff(eta_next, u).xreplace(point)
+    y_x = sympy.Matrix([form.y_ahead]).jacobian(x).xreplace(point)
+    y_u = sympy.diff(form.y_ahead, u).xreplace(point)
+    return ((e_x - e_u * y_x / y_u) * tangent).applyfunc(sympy.cancel)
+
+
+def nonlinear_zero_dynamics(model: SymbolicModel, form: NormalForm, eta):
+    """q0(eta) (thesis eq 3.38) for small polynomial models, else None.
+
+    Solves Phi(x) = (0, eta) for x and y(k+g) = 0 for u, then substitutes into
+    eta(F(x, u)).  Returns None when the model is not polynomial, too large,
+    or the solution is not unique.
+
+    Returns
+    -------
+    q0 : tuple of sympy.Expr or None
+    eta_symbols : tuple of sympy.Symbol
+    """
+    eta_symbols = tuple(sympy.Symbol(f"eta{i + 1}", real=True) for i in range(len(eta)))
+    variables = (*model.states, model.input)
+    pieces = (*model.f, model.h, *eta)
+    if model.n > SOLVE_MAX_STATES or not all(sympy.sympify(p).is_polynomial(*variables) for p in pieces):  # safe: sympy objects
+        return None, eta_symbols
+    equations = [*form.xi, *(e - s for e, s in zip(eta, eta_symbols))]
+    try:
+        solutions = sympy.solve(equations, list(model.states), dict=True)
+    except (NotImplementedError, ValueError):
+        return None, eta_symbols
+    if len(solutions) != 1 or len(solutions[0]) != model.n:
+        return None, eta_symbols
+    state_of_eta = solutions[0]
+    y_ahead = form.y_ahead.xreplace(state_of_eta)
+    u_solutions = sympy.solve(y_ahead, model.input, dict=True) if model.input in y_ahead.free_symbols else []
+    if len(u_solutions) != 1:
+        return None, eta_symbols
+    full = dict(state_of_eta)
+    full[model.input] = u_solutions[0][model.input]
+    eta_next = [e.xreplace(dict(zip(model.states, model.f))) for e in eta]
+    q0 = tuple(sympy.simplify(sympy.expand(e.xreplace(full))) for e in eta_next)
+    return q0, eta_symbols
+
+
+def zero_dynamics(model: SymbolicModel, form: NormalForm, eta) -> ZeroDynamics:
+    """Jacobian and (where cheap) the nonlinear map of the zero dynamics."""
+    jacobian = zero_dynamics_jacobian(model, form, eta)
+    q0, eta_symbols = nonlinear_zero_dynamics(model, form, eta)
+    return ZeroDynamics(jacobian=jacobian, q0=q0, eta_symbols=eta_symbols)
