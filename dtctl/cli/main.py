@@ -73,6 +73,46 @@ def analyze(cases, free, as_json):
     run_guarded(action)
 
 
+@cli.command()
+@click.argument("case", type=click.Path(dir_okay=False))
+@click.option("--scenario", "scenarios", multiple=True, metavar="NAME", help="Run only this scenario (repeatable; default: all).")
+@click.option("--out", "out", type=click.Path(file_okay=False), default="reports", show_default=True, help="Folder for the CSV and metrics JSON of each scenario.")
+@click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON on stdout.")
+def simulate(case, scenarios, out, as_json):
+    """Run the closed-loop scenarios of CASE; write a CSV and a metrics JSON per scenario."""
+
+    def action():
+        from dtctl.analysis import analyze as analyze_case
+        from dtctl.case.loader import load_case
+        from dtctl.cli.render import progress_bar, render_simulation
+        from dtctl.numeric.compile import compile_model
+        from dtctl.sim.output import write_scenario
+        from dtctl.sim.scenario import simulate as simulate_scenario
+
+        loaded = load_case(case)
+        names = list(scenarios) or list(loaded.spec.scenarios)
+        if not names:
+            raise CaseError.single(loaded.file, "scenarios", "the case has no scenarios to simulate")
+        analysis = analyze_case(loaded)
+        compiled = compile_model(analysis)
+        results = {}
+        with progress_bar(enabled=not as_json) as bar:
+            for name in names:
+                steps = loaded.spec.scenarios[name].steps if name in loaded.spec.scenarios else 0
+                task = bar.add_task(name, total=steps)
+                result = simulate_scenario(loaded, analysis, name, compiled=compiled, progress=lambda k, task=task: bar.update(task, completed=k))
+                bar.update(task, completed=steps)
+                write_scenario(result, out, loaded.name)
+                results[name] = result.run_dict()
+        payload = {"case": loaded.name, "scenarios": results}
+        if as_json:
+            click.echo(json.dumps(payload, indent=2))
+        else:
+            render_simulation(payload, out)
+
+    run_guarded(action)
+
+
 def main():
     """Console-script entry point."""
     cli(prog_name="dtctl")

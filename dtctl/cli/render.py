@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
+
 from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.panel import Panel
 from rich.table import Table
 
@@ -109,3 +112,37 @@ def render_analysis(data: dict, console: Console | None = None) -> None:
         for obs, row in zip(reg["observation"], reg["matrix"]):
             table.add_row(_short(obs), _short(", ".join(row)))
         console.print(table)
+
+
+@contextlib.contextmanager
+def progress_bar(enabled: bool = True):
+    """A rich progress bar on stderr (a silent stand-in when disabled)."""
+    progress = Progress(
+        TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
+        TimeRemainingColumn(), console=Console(stderr=True), transient=True, disable=not enabled,
+    )
+    with progress:
+        yield progress
+
+
+def _fmt(value) -> str:
+    return "-" if value is None else f"{value:.4g}"
+
+
+def render_simulation(payload: dict, out: str, console: Console | None = None) -> None:
+    """Print the metrics table of ``dtctl simulate`` (the columns of thesis Tables 2.1, 3.1, 4.1)."""
+    console = console or Console()
+    table = Table(title=f"{payload['case']}: closed-loop runs")
+    for column in ("scenario", "controller", "plant", "stable", "zero dyn.", "max |e|", "steady |e|", "max |u|", "|theta_hat - theta|"):
+        table.add_column(column, justify="right" if column.startswith(("max", "steady", "|")) else "left")
+    extra = sorted({name for run in payload["scenarios"].values() for name in run["outputs"]})
+    for name in extra:
+        table.add_column(f"max |e_{name}|", justify="right")
+    for name, run in payload["scenarios"].items():
+        stable = "yes" if run["stable"] else f"[red]no (k = {run['unstable_at']})[/]"
+        zero = "stable" if run["zero_dynamics_stable"] else "[red]unstable[/]"
+        row = [name, run["controller"], run["plant"], stable, zero, _fmt(run["max_error"]), _fmt(run["steady_state_error"]), _fmt(run["max_input"]), _fmt(run["estimation_error"])]
+        row += [_fmt(run["outputs"].get(n, {}).get("max_error")) for n in extra]
+        table.add_row(*row)
+    console.print(table)
+    console.print(f"signals and metrics written to {out}/")

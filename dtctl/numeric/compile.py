@@ -1,0 +1,192 @@
+"""Compiled numeric functions of a case: the only place where ``sympy.lambdify`` is called.
+
+Every function is vectorized over a leading batch axis B: states ``x`` of
+shape (B, n), inputs ``u`` of shape (B,), and the vector ``values`` of shape
+(B, V) holding every valued symbol (parameters, constants, design symbols)
+in the order of :attr:`CompiledModel.value_symbols`.  A controller passes
+its estimates by replacing the unknown parameters' columns of ``values``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import sympy
+
+
+def _lambdify_rows(args, exprs) -> Callable:
+    """Compile a list of expressions into ``fn(*arrays) -> ndarray (B, m)``.
+
+    Constant rows (e.g. an exact 0) come back from lambdify as scalars; they
+    are broadcast to the batch shape.
+    """
+    exprs = [sympy.sympify(e) for e in exprs]  # safe: sympy objects built by dtctl
+    raw = sympy.lambdify(args, exprs, modules="numpy", cse=True)
+
+    def evaluate(*arrays):
+        shape = np.broadcast(*arrays).shape if arrays else ()
+        with np.errstate(all="ignore"):
+            rows = raw(*arrays)
+        return np.stack([np.broadcast_to(np.asarray(r, dtype=float), shape) for r in rows], axis=-1)
+
+    evaluate.expressions = exprs
+    return evaluate
+
+
+@dataclass(frozen=True)
+class CompiledModel:
+    """Batch-vectorized numeric functions of a case.
+
+    Attributes
+    ----------
+    n, g : int
+        States and relative degree.
+    value_symbols : tuple of sympy.Symbol, length V
+        The order of the columns of ``values``.
+    unknown_index : ndarray of int, shape (p,)
+        Columns of ``values`` holding the unknown parameters (theta).
+    nominal_values : ndarray, shape (V,)
+        The case's values.
+    functions : dict
+        Name -> compiled function; see the ``map``, ``rhs``, ... methods.
+    affine : bool
+        Whether y(k+g) = A + B u.
+    """
+
+    n: int
+    g: int
+    value_symbols: tuple
+    unknown_index: np.ndarray
+    nominal_values: np.ndarray
+    affine: bool
+    output_names: tuple
+    regressor_rows: int
+    functions: dict = field(repr=False)
+
+    def _call(self, name, *arrays):
+        return self.functions[name](*arrays)
+
+    @staticmethod
+    def _columns(matrix):
+        return [matrix[:, j] for j in range(matrix.shape[1])]
+
+    def map(self, x, u, values):
+        """x(k+1) = f(x, u): shape (B, n)."""
+        return self._call("map", *self._columns(x), u, *self._columns(values))
+
+    def rhs(self, x, u, values):
+        """dx/dt of a continuous case: shape (B, n)."""
+        return self._call("rhs", *self._columns(x), u, *self._columns(values))
+
+    def output(self, x, values):
+        """y = h(x): shape (B,)."""
+        return self._call("output", *self._columns(x), *self._columns(values))[:, 0]
+
+    def named_outputs(self, x, values):
+        """The case's ``outputs``: shape (B, len(output_names))."""
+        if not self.output_names:
+            return np.zeros((x.shape[0], 0))
+        return self._call("outputs", *self._columns(x), *self._columns(values))
+
+    def xi(self, x, values):
+        """y(k), ..., y(k+g-1) as functions of the state: shape (B, g)."""
+        return self._call("xi", *self._columns(x), *self._columns(values))
+
+    def eta(self, x, values):
+        """The internal coordinates: shape (B, n - g)."""
+        return self._call("eta", *self._columns(x), *self._columns(values))
+
+    def law_terms(self, x, values):
+        """(A, B) of y(k+g) = A(x) + B(x) u, each shape (B,) (affine models)."""
+        both = self._call("law", *self._columns(x), *self._columns(values))
+        return both[:, 0], both[:, 1]
+
+    def y_ahead(self, x, u, values):
+        """y(k+g) and its derivative in u, each shape (B,) (for non-affine inversion)."""
+        both = self._call("y_ahead", *self._columns(x), u, *self._columns(values))
+        return both[:, 0], both[:, 1]
+
+    def regressor(self, x, u, x_next, values):
+        """Observation Y (B, r) and regressor Psi' (B, r, p) of Y = Psi' theta."""
+        p = len(self.unknown_index)
+        obs = self._call("observation", *self._columns(x), u, *self._columns(x_next), *self._columns(values))
+        mat = self._call("regressor", *self._columns(x), u, *self._columns(x_next), *self._columns(values))
+        return obs, mat.reshape(x.shape[0], self.regressor_rows, p)
+
+    def zero_dynamics_radius(self, values):
+        """Spectral radius of the zero-dynamics Jacobian at each run's values: shape (B,) (0 without internal dynamics)."""
+        if "zero_jacobian" not in self.functions:
+            return np.zeros(values.shape[0])
+        m = self.n - self.g
+        flat = self._call("zero_jacobian", *self._columns(values))
+        with np.errstate(all="ignore"):
+            matrices = flat.reshape(values.shape[0], m, m)
+            finite = np.all(np.isfinite(matrices), axis=(1, 2))
+            safe = np.where(finite[:, None, None], matrices, 0.0)
+            radius = np.max(np.abs(np.linalg.eigvals(safe)), axis=1)
+        return np.where(finite, radius, np.inf)
+
+    def values_with(self, base, theta):
+        """``base`` values (B, V) with the unknown columns replaced by ``theta`` (B, p)."""
+        out = np.array(base, dtype=float, copy=True)
+        out[:, self.unknown_index] = theta
+        return out
+
+
+def compile_model(analysis) -> CompiledModel:
+    """Compile the numeric functions of an analyzed case (once per case).
+
+    Parameters
+    ----------
+    analysis : dtctl.analysis.AnalysisResult
+        With a relative degree (``analysis.form`` not None).
+
+    Returns
+    -------
+    CompiledModel
+    """
+    model = analysis.model
+    form = analysis.form
+    states = list(model.states)
+    u = model.input
+    value_symbols = tuple(model.values)
+    nominal = np.array([model.values[s] for s in value_symbols], dtype=float)
+    unknown_index = np.array([value_symbols.index(s) for s in model.unknown], dtype=int)
+    with_input = (*states, u, *value_symbols)
+    state_only = (*states, *value_symbols)
+    functions = {
+        "map": _lambdify_rows(with_input, list(model.f)),
+        "output": _lambdify_rows(state_only, [model.h]),
+        "xi": _lambdify_rows(state_only, list(form.xi)),
+    }
+    if model.continuous_rhs is not None:
+        functions["rhs"] = _lambdify_rows(with_input, list(model.continuous_rhs))
+    if model.outputs:
+        functions["outputs"] = _lambdify_rows(state_only, list(model.outputs.values()))
+    if analysis.internal is not None:
+        functions["eta"] = _lambdify_rows(state_only, list(analysis.internal.eta))
+    if form.affine:
+        functions["law"] = _lambdify_rows(state_only, [form.A, form.B])
+    functions["y_ahead"] = _lambdify_rows(with_input, [form.y_ahead, sympy.diff(form.y_ahead, u)])
+    if analysis.zero is not None:
+        functions["zero_jacobian"] = _lambdify_rows(value_symbols, list(analysis.zero.jacobian))
+    rows = 0
+    reg = analysis.regressor
+    if reg is not None:
+        reg_args = (*states, u, *reg.next_symbols, *value_symbols)
+        functions["observation"] = _lambdify_rows(reg_args, list(reg.observation))
+        functions["regressor"] = _lambdify_rows(reg_args, list(reg.matrix))
+        rows = reg.matrix.shape[0]
+    return CompiledModel(
+        n=model.n,
+        g=form.g,
+        value_symbols=value_symbols,
+        unknown_index=unknown_index,
+        nominal_values=nominal,
+        affine=form.affine,
+        output_names=tuple(model.outputs),
+        regressor_rows=rows,
+        functions=functions,
+    )

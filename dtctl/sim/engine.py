@@ -1,0 +1,273 @@
+"""The batch-first closed-loop engine: B runs at once, arrays of shape (B, n).
+
+The engine owns the loop, the batch axis and the guards; plants,
+estimators and controllers are small objects with pure steps.
+
+Guards
+------
+* Singular input gain: when |B_hat(x)| is numerically zero (typically in the
+  first RLS steps, or with a poor initial estimate) the previous input is
+  held; each such step is counted in ``held_steps`` of the run.
+* Divergence: a run whose state or input becomes non-finite or exceeds
+  ``divergence_bound`` in absolute value is stopped there, marked unstable
+  with the step, and frozen; the other runs of the batch go on.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dtctl.numeric.compile import CompiledModel
+from dtctl.sim.controllers import LinearizingLaw, PDLaw
+from dtctl.sim.estimators import projection_update, rls_init, rls_update
+from dtctl.sim.plants import DiscretePlant, ReferenceZohPlant, ZohPlant
+
+DIVERGENCE_BOUND = 1e6
+"""Default bound on |x| and |u| beyond which a run is declared unstable."""
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """A batch of closed-loop runs of one scenario (plain data).
+
+    Attributes
+    ----------
+    controller : str
+        ``adaptive``, ``nominal``, ``pd`` or ``direct-adaptive``.
+    plant : str
+        ``discrete``, ``zoh`` or ``zoh-reference`` (solve_ivp).
+    steps : int
+    x0 : ndarray, shape (B, n)
+    plant_values : ndarray, shape (B, V)
+        True values of every valued symbol (the plant's).
+    controller_values : ndarray, shape (B, V)
+        The controller's values (nominal parameters, same design symbols).
+    theta0 : ndarray, shape (B, p)
+        Initial estimates of the unknown parameters.
+    period : ndarray, shape (B,)
+        Sampling period of each run (1 for a discrete case).
+    alpha : ndarray, shape (g,)
+    estimator : str or None
+        ``rls`` or ``projection`` (None: no estimation).
+    P0, R : ndarray
+        RLS initial covariance (p, p) and weight (r, r).
+    gain, offset : float
+        Projection a and c.
+    kp, kd : float or None
+    substeps : int
+        RK4 steps per period of the ZOH plant.
+    divergence_bound : float
+    record : bool
+        Keep every signal of every step (for CSVs and plots).
+    """
+
+    controller: str
+    plant: str
+    steps: int
+    x0: np.ndarray
+    plant_values: np.ndarray
+    controller_values: np.ndarray
+    theta0: np.ndarray
+    period: np.ndarray
+    alpha: np.ndarray
+    estimator: str | None = None
+    P0: np.ndarray | None = None
+    R: np.ndarray | None = None
+    gain: float = 1.0
+    offset: float = 1.0
+    kp: float | None = None
+    kd: float | None = None
+    substeps: int = 10
+    divergence_bound: float = DIVERGENCE_BOUND
+    record: bool = True
+
+    @property
+    def batch(self) -> int:
+        """Number of runs B."""
+        return self.x0.shape[0]
+
+
+@dataclass(frozen=True)
+class Trajectories:
+    """Signals of every step, arrays with a leading time axis of length steps + 1.
+
+    Attributes
+    ----------
+    x : (K+1, B, n); y, y_m, u : (K+1, B); theta : (K+1, B, p); outputs : (K+1, B, q)
+        u[k] is the input applied at step k (the last row repeats the previous one).
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    y_m: np.ndarray
+    u: np.ndarray
+    theta: np.ndarray
+    outputs: np.ndarray
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """Outcome of a batch of runs.
+
+    Attributes
+    ----------
+    stable : ndarray of bool, shape (B,)
+    unstable_at : ndarray of int, shape (B,)
+        Step at which a diverging run was stopped, -1 for a stable run.
+    max_error, steady_state_error, max_input : ndarray, shape (B,)
+    estimation_error : ndarray, shape (B,) or None
+    held_steps : ndarray of int, shape (B,)
+    output_max_error, output_steady_state_error : ndarray, shape (B, q)
+    trajectories : Trajectories or None
+    """
+
+    stable: np.ndarray
+    unstable_at: np.ndarray
+    max_error: np.ndarray
+    steady_state_error: np.ndarray
+    max_input: np.ndarray
+    estimation_error: np.ndarray | None
+    held_steps: np.ndarray
+    output_max_error: np.ndarray
+    output_steady_state_error: np.ndarray
+    trajectories: Trajectories | None = field(default=None, repr=False)
+
+
+def _plant(spec: RunSpec, compiled: CompiledModel):
+    if spec.plant == "discrete":
+        return DiscretePlant(compiled)
+    if spec.plant == "zoh":
+        return ZohPlant(compiled, spec.period, spec.substeps)
+    if spec.plant == "zoh-reference":
+        return ReferenceZohPlant(compiled, spec.period)
+    raise ValueError(f"unknown plant {spec.plant!r}; expected discrete, zoh or zoh-reference")
+
+
+def run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progress=None) -> BatchResult:
+    """Run B closed loops for ``spec.steps`` samples.
+
+    Parameters
+    ----------
+    spec : RunSpec
+    compiled : CompiledModel
+    reference_values : callable
+        ``reference_values(k) -> ndarray (B, len(k))``: y_m at the sample indices ``k`` (1-D int array).
+    progress : callable, optional
+        Called as ``progress(done_steps)`` every few hundred steps.
+
+    Returns
+    -------
+    BatchResult
+    """
+    B, n, g = spec.batch, compiled.n, compiled.g
+    p = len(compiled.unknown_index)
+    plant = _plant(spec, compiled)
+    law = LinearizingLaw(compiled, np.asarray(spec.alpha, dtype=float))
+    pd = PDLaw(spec.kp, spec.kd, spec.period) if spec.controller == "pd" else None
+    estimating = spec.controller in ("adaptive", "direct-adaptive") and spec.estimator is not None and p > 0
+    theta_true = spec.plant_values[:, compiled.unknown_index]
+
+    x = np.array(spec.x0, dtype=float, copy=True)
+    theta = np.array(spec.theta0, dtype=float, copy=True)
+    rls = rls_init(theta, spec.P0, B) if estimating and spec.estimator == "rls" else None
+    u_prev = np.zeros(B)
+    error_prev = np.zeros(B)
+    alive = np.ones(B, dtype=bool)
+    unstable_at = np.full(B, -1, dtype=int)
+    held_steps = np.zeros(B, dtype=int)
+    q = len(compiled.output_names)
+    max_error = np.zeros(B)
+    steady_error = np.zeros(B)
+    max_input = np.zeros(B)
+    out_max = np.zeros((B, q))
+    out_steady = np.zeros((B, q))
+    steady_from = spec.steps - max(1, spec.steps // 10)
+    record = spec.record
+    if record:
+        K = spec.steps
+        tr_x = np.full((K + 1, B, n), np.nan)
+        tr_y = np.full((K + 1, B), np.nan)
+        tr_ym = np.full((K + 1, B), np.nan)
+        tr_u = np.full((K + 1, B), np.nan)
+        tr_theta = np.full((K + 1, B, p), np.nan)
+        tr_out = np.full((K + 1, B, q), np.nan)
+    lookahead = np.arange(g + 1)
+    bound = spec.divergence_bound
+
+    for k in range(spec.steps + 1):
+        y_m_ahead = reference_values(k + lookahead)
+        y = compiled.output(x, spec.plant_values)
+        error = y - y_m_ahead[:, 0]
+        named = compiled.named_outputs(x, spec.plant_values)
+        named_error = np.abs(named - y_m_ahead[:, :1]) if q else named
+        abs_error = np.where(alive, np.abs(error), 0.0)
+        max_error = np.maximum(max_error, abs_error)
+        if q:
+            out_max = np.maximum(out_max, np.where(alive[:, None], named_error, 0.0))
+        if k >= steady_from:
+            steady_error = np.maximum(steady_error, abs_error)
+            if q:
+                out_steady = np.maximum(out_steady, np.where(alive[:, None], named_error, 0.0))
+        if record:
+            tr_x[k] = np.where(alive[:, None], x, np.nan)
+            tr_y[k] = np.where(alive, y, np.nan)
+            tr_ym[k] = y_m_ahead[:, 0]
+            tr_theta[k] = np.where(alive[:, None], theta, np.nan)
+            if q:
+                tr_out[k] = np.where(alive[:, None], named, np.nan)
+        if k == spec.steps:
+            if record:
+                tr_u[k] = np.where(alive, u_prev, np.nan)
+            break
+
+        if pd is not None:
+            u = pd.input(-error, -error_prev if k else -error)
+            held = np.zeros(B, dtype=bool)
+        else:
+            values = compiled.values_with(spec.controller_values, theta) if spec.controller != "nominal" else spec.controller_values
+            u, held = law.input(x, y_m_ahead, values, u_prev)
+        u = np.where(alive, u, 0.0)
+        held_steps += held & alive
+        x_next = plant.step(x, u, spec.plant_values)
+        finite = np.all(np.isfinite(x_next), axis=1) & np.isfinite(u)
+        within = finite & (np.max(np.abs(np.where(finite[:, None], x_next, 0.0)), axis=1) <= bound) & (np.abs(np.where(finite, u, 0.0)) <= bound)
+        newly_dead = alive & ~within
+        unstable_at[newly_dead] = k
+        alive = alive & within
+        max_input = np.maximum(max_input, np.where(alive, np.abs(u), 0.0))
+        if record:
+            tr_u[k] = np.where(alive | newly_dead, u, np.nan)
+
+        if estimating:
+            obs, psi_t = compiled.regressor(x, u, np.where(alive[:, None], x_next, x), spec.controller_values)
+            usable = alive & np.all(np.isfinite(obs), axis=1) & np.all(np.isfinite(psi_t), axis=(1, 2))
+            if spec.estimator == "rls":
+                rls = rls_update(rls, psi_t, obs, spec.R, active=usable)
+                theta = rls.theta
+            else:
+                theta = projection_update(theta, psi_t[:, 0, :], obs[:, 0], spec.gain, spec.offset, active=usable)
+        x = np.where(alive[:, None], x_next, x)
+        u_prev = u
+        error_prev = error
+        if progress is not None and k % 250 == 0:
+            progress(k)
+
+    estimation_error = np.linalg.norm(theta - theta_true, axis=1) if estimating else None
+    if estimation_error is not None:
+        estimation_error = np.where(alive, estimation_error, np.nan)
+    nan_if_dead = lambda a: np.where(alive, a, np.nan)  # noqa: E731
+    trajectories = Trajectories(tr_x, tr_y, tr_ym, tr_u, tr_theta, tr_out) if record else None
+    return BatchResult(
+        stable=alive.copy(),
+        unstable_at=unstable_at,
+        max_error=nan_if_dead(max_error),
+        steady_state_error=nan_if_dead(steady_error),
+        max_input=nan_if_dead(max_input),
+        estimation_error=estimation_error,
+        held_steps=held_steps,
+        output_max_error=np.where(alive[:, None], out_max, np.nan),
+        output_steady_state_error=np.where(alive[:, None], out_steady, np.nan),
+        trajectories=trajectories,
+    )

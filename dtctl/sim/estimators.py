@@ -1,0 +1,303 @@
+"""Parameter estimators, vectorized over a leading batch axis ``B`` of independent runs.
+
+Multi-output recursive least squares (thesis eqs 2.8-2.9), for the regressor
+form ``Y = Psi' theta`` (eq 2.7) with ``Y`` in R^r and ``Psi'`` of shape (r, p)::
+
+    S         = Psi' P Psi + R
+    theta_new = theta + P Psi S^{-1} (Y - Psi' theta)            (2.8)
+    P_new     = P - P Psi S^{-1} Psi' P                          (2.9)
+
+It minimizes ``J_N`` of section 2.3.1, and ``V = theta_tilde' P^{-1} theta_tilde``
+is non-increasing on noise-free data (eq 2.12).
+
+Normalized projection algorithm (thesis eq 5.14, here with ``d = 1``, so the
+regressor of the current step is used)::
+
+    theta_new = theta - a psi (psi' theta - y) / (c + psi' psi),   0 < a < 2, c > 0
+
+for which ``||theta_tilde||`` is non-increasing on noise-free data (eq 5.24).
+
+Every function is pure: states are frozen and read-only; updates return new
+arrays.  Runs flagged inactive (``active[b] = False``) keep their rows bit for
+bit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["RLSState", "projection_update", "rls_init", "rls_lyapunov", "rls_update"]
+
+
+def _frozen(array) -> np.ndarray:
+    """Read-only float64 copy of ``array``."""
+    copy = np.array(array, dtype=float)
+    copy.setflags(write=False)
+    return copy
+
+
+@dataclass(frozen=True, eq=False)
+class RLSState:
+    """State of ``B`` independent RLS estimators.
+
+    After ``k`` updates, ``theta`` is ``theta_hat_k`` and ``P`` is ``P_{k-1}`` in
+    the thesis' indexing (``P_{-1} = P_0``).  Equality compares identity
+    (fields hold arrays).
+
+    Attributes
+    ----------
+    theta : ndarray, shape (B, p)
+        Parameter estimates (read-only).
+    P : ndarray, shape (B, p, p)
+        Symmetric positive definite covariance matrices (read-only).
+    """
+
+    theta: np.ndarray
+    P: np.ndarray
+
+    def __post_init__(self) -> None:
+        theta, P = _frozen(self.theta), _frozen(self.P)
+        if theta.ndim != 2 or P.shape != theta.shape + theta.shape[-1:]:
+            raise ValueError(f"RLSState needs theta (B, p) and P (B, p, p), got {theta.shape} and {P.shape}")
+        object.__setattr__(self, "theta", theta)
+        object.__setattr__(self, "P", P)
+
+    @property
+    def batch(self) -> int:
+        """Number of runs ``B``."""
+        return self.theta.shape[0]
+
+    @property
+    def n_params(self) -> int:
+        """Number of parameters ``p``."""
+        return self.theta.shape[1]
+
+
+def _check_spd(matrix: np.ndarray, name: str) -> None:
+    """Raise ValueError unless every (.., n, n) matrix is finite, symmetric and positive definite.
+
+    Parameters
+    ----------
+    matrix : ndarray, shape (..., n, n)
+    name : str
+        Used in the message.
+    """
+    if not np.all(np.isfinite(matrix)):
+        raise ValueError(f"{name} must be finite")
+    scale = max(1.0, float(np.max(np.abs(matrix), initial=0.0)))
+    if np.max(np.abs(matrix - np.swapaxes(matrix, -1, -2)), initial=0.0) > 1e-12 * scale:
+        raise ValueError(f"{name} must be symmetric")
+    try:
+        np.linalg.cholesky(matrix)
+    except np.linalg.LinAlgError:
+        raise ValueError(f"{name} must be positive definite") from None
+
+
+def _square(value, size: int, name: str) -> np.ndarray:
+    """A positive number ``x`` as ``x * I``, or a validated SPD (size, size) matrix.
+
+    Parameters
+    ----------
+    value : float or array_like, shape (size, size)
+    size : int
+    name : str
+        Used in messages.
+
+    Returns
+    -------
+    ndarray, shape (size, size)
+    """
+    array = np.asarray(value, dtype=float)
+    if array.ndim == 0:
+        if not math.isfinite(float(array)) or float(array) <= 0:
+            raise ValueError(f"{name} must be a positive number or an SPD matrix, got {float(array)}")
+        return float(array) * np.eye(size)
+    if array.shape != (size, size):
+        raise ValueError(f"{name} must be a number or a {size}x{size} matrix, got shape {array.shape}")
+    _check_spd(array, name)
+    return array
+
+
+def _active_mask(active, batch: int) -> np.ndarray:
+    """``active`` as a (B,) bool array (all ``True`` for ``None``)."""
+    if active is None:
+        return np.ones(batch, dtype=bool)
+    mask = np.asarray(active)
+    if mask.shape != (batch,) or mask.dtype != bool:
+        raise ValueError(f"active must be a bool array of shape ({batch},), got {mask.dtype} {mask.shape}")
+    return mask
+
+
+def rls_init(theta0, P0, batch: int) -> RLSState:
+    """Initial state of ``batch`` RLS estimators.
+
+    Parameters
+    ----------
+    theta0 : array_like, shape (p,) or (B, p)
+        Initial estimates; a (p,) vector is shared by every run.
+    P0 : float or array_like, shape (p, p)
+        Initial covariance ``P_{-1} = P_0 > 0``: a positive number means
+        ``P0 * I``.
+    batch : int
+        Number of runs ``B >= 1``.
+
+    Returns
+    -------
+    RLSState
+        ``theta`` of shape (B, p), ``P`` of shape (B, p, p).
+
+    Raises
+    ------
+    ValueError
+        If ``batch < 1``, ``theta0`` has the wrong shape or is not finite, or
+        ``P0`` is not a positive number or an SPD (p, p) matrix.
+    """
+    if int(batch) != batch or batch < 1:
+        raise ValueError(f"batch must be a positive integer, got {batch}")
+    batch = int(batch)
+    theta = np.asarray(theta0, dtype=float)
+    if theta.ndim == 1:
+        theta = np.broadcast_to(theta, (batch, theta.size))
+    if theta.ndim != 2 or theta.shape[0] != batch or theta.shape[1] < 1:
+        raise ValueError(f"theta0 must have shape (p,) or ({batch}, p), got {np.shape(theta0)}")
+    if not np.all(np.isfinite(theta)):
+        raise ValueError("theta0 must be finite")
+    P = _square(P0, theta.shape[1], "P0")
+    return RLSState(theta, np.broadcast_to(P, (batch,) + P.shape))
+
+
+def rls_update(state: RLSState, psi_t, Y, R, active=None) -> RLSState:
+    """One multi-output RLS step (thesis eqs 2.8-2.9) for every run.
+
+    Parameters
+    ----------
+    state : RLSState
+        ``theta`` (B, p) and ``P`` (B, p, p).
+    psi_t : array_like, shape (B, r, p)
+        ``Psi'``, the regressor matrix of the observation ``Y = Psi' theta``.
+    Y : array_like, shape (B, r)
+        Observations.
+    R : float or array_like, shape (r, r)
+        Output weight ``R = R' > 0``; a positive number means ``R * I``.
+    active : array_like of bool, shape (B,), optional
+        Runs to update; the rows of the others are returned unchanged, bit for
+        bit, and their data are not used (they may be NaN).  ``None``: all.
+
+    Returns
+    -------
+    RLSState
+        ``theta_new = theta + P Psi S^{-1} (Y - Psi' theta)`` and
+        ``P_new = sym(P - P Psi S^{-1} Psi' P)`` with ``S = Psi' P Psi + R``
+        (one batched solve, ``P`` never inverted; ``sym(X) = (X + X')/2``).
+
+    Raises
+    ------
+    ValueError
+        On inconsistent shapes, a bad ``R`` or a bad ``active``.
+    """
+    batch, p = state.theta.shape
+    psi_t = np.asarray(psi_t, dtype=float)
+    if psi_t.ndim != 3 or psi_t.shape[0] != batch or psi_t.shape[2] != p:
+        raise ValueError(f"psi_t must have shape ({batch}, r, {p}), got {psi_t.shape}")
+    r = psi_t.shape[1]
+    Y = np.asarray(Y, dtype=float)
+    if Y.shape != (batch, r):
+        raise ValueError(f"Y must have shape ({batch}, {r}), got {Y.shape}")
+    weight = _square(R, r, "R")
+    mask = _active_mask(active, batch)
+
+    # Inactive runs compute on zero data and a unit state (S = R, never singular,
+    # no NaN or overflow from whatever they hold); their rows are restored below.
+    psi_t = np.where(mask[:, None, None], psi_t, 0.0)
+    Y = np.where(mask[:, None], Y, 0.0)
+    theta = np.where(mask[:, None], state.theta, 0.0)
+    P = np.where(mask[:, None, None], state.P, np.eye(p))
+
+    P_psi = P @ np.swapaxes(psi_t, -1, -2)  # (B, p, r)
+    S = psi_t @ P_psi + weight  # (B, r, r)
+    innovation = Y - np.einsum("brp,bp->br", psi_t, theta)  # (B, r)
+    rhs = np.concatenate([innovation[:, :, None], np.swapaxes(P_psi, -1, -2)], axis=-1)  # (B, r, 1+p)
+    solved = np.linalg.solve(S, rhs)  # S^{-1} [innovation, Psi' P]
+    theta_new = theta + np.einsum("bpr,br->bp", P_psi, solved[:, :, 0])
+    P_new = P - P_psi @ solved[:, :, 1:]
+    P_new = 0.5 * (P_new + np.swapaxes(P_new, -1, -2))
+    return RLSState(
+        np.where(mask[:, None], theta_new, state.theta),
+        np.where(mask[:, None, None], P_new, state.P),
+    )
+
+
+def rls_lyapunov(state: RLSState, theta_true) -> np.ndarray:
+    """Lyapunov function ``V = theta_tilde' P^{-1} theta_tilde`` of eq 2.12.
+
+    Parameters
+    ----------
+    state : RLSState
+        ``theta`` (B, p), ``P`` (B, p, p).
+    theta_true : array_like, shape (p,) or (B, p)
+        The true parameters.
+
+    Returns
+    -------
+    ndarray, shape (B,)
+        ``V`` per run, with ``theta_tilde = theta - theta_true`` and
+        ``P^{-1} theta_tilde`` from a solve (no inverse).
+    """
+    error = state.theta - np.broadcast_to(np.asarray(theta_true, dtype=float), state.theta.shape)
+    weighted = np.linalg.solve(state.P, error[:, :, None])[:, :, 0]
+    return np.einsum("bp,bp->b", error, weighted)
+
+
+def projection_update(theta, psi, y, a: float, c: float, active=None) -> np.ndarray:
+    """One step of the normalized projection algorithm (thesis eq 5.14, ``d = 1``).
+
+    Parameters
+    ----------
+    theta : array_like, shape (B, p)
+        Current estimates.
+    psi : array_like, shape (B, p)
+        Regressors, with observation ``y = psi' theta``.
+    y : array_like, shape (B,)
+        Observations.
+    a : float
+        Gain, ``0 < a < 2``.
+    c : float
+        Offset, ``c > 0``.
+    active : array_like of bool, shape (B,), optional
+        Runs to update; the others keep their rows bit for bit (their data
+        are not used).  ``None``: all.
+
+    Returns
+    -------
+    ndarray, shape (B, p)
+        ``theta - a psi (psi' theta - y) / (c + psi' psi)``.
+
+    Raises
+    ------
+    ValueError
+        If ``a`` is not in (0, 2), ``c`` is not positive, or shapes disagree.
+    """
+    if not (math.isfinite(a) and 0.0 < a < 2.0):
+        raise ValueError(f"the projection gain a must satisfy 0 < a < 2 (eq 5.24), got {a}")
+    if not (math.isfinite(c) and c > 0.0):
+        raise ValueError(f"the projection offset c must be positive (eq 5.24), got {c}")
+    theta = np.asarray(theta, dtype=float)
+    if theta.ndim != 2:
+        raise ValueError(f"theta must have shape (B, p), got {theta.shape}")
+    psi = np.asarray(psi, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if psi.shape != theta.shape or y.shape != theta.shape[:1]:
+        raise ValueError(
+            f"psi must have shape {theta.shape} and y shape {theta.shape[:1]}, got {psi.shape} and {y.shape}"
+        )
+    mask = _active_mask(active, theta.shape[0])
+    # Inactive runs compute on zeros (no NaN or overflow); their rows are restored below.
+    psi = np.where(mask[:, None], psi, 0.0)
+    y = np.where(mask, y, 0.0)
+    current = np.where(mask[:, None], theta, 0.0)
+    error = np.einsum("bp,bp->b", psi, current) - y
+    step = (a * error / (c + np.einsum("bp,bp->b", psi, psi)))[:, None] * psi
+    return np.where(mask[:, None], current - step, theta)

@@ -1,0 +1,87 @@
+"""Plants: the discrete map, and the continuous model behind a zero-order hold.
+
+A plant is a small object with a pure ``step(x, u, values) -> x_next`` over
+a batch: x (B, n), u (B,), values (B, V).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.integrate
+
+from dtctl.numeric.compile import CompiledModel
+
+
+@dataclass(frozen=True)
+class DiscretePlant:
+    """x(k+1) = f(x(k), u(k)): the case's map (or its Euler / taylor2 model)."""
+
+    compiled: CompiledModel
+    name: str = "discrete"
+
+    def step(self, x: np.ndarray, u: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """One sample: shape (B, n)."""
+        return self.compiled.map(x, u, values)
+
+
+@dataclass(frozen=True)
+class ZohPlant:
+    """The continuous model dx/dt = F(x, u) with u held over each period.
+
+    Fixed-step classical Runge-Kutta (RK4) with ``substeps`` steps per
+    sampling period, vectorized over the batch.
+
+    Attributes
+    ----------
+    compiled : CompiledModel
+    period : ndarray, shape (B,)
+        The sampling period of each run.
+    substeps : int
+    """
+
+    compiled: CompiledModel
+    period: np.ndarray
+    substeps: int = 10
+    name: str = "zoh"
+
+    def step(self, x: np.ndarray, u: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """Integrate one period: shape (B, n)."""
+        h = (self.period / self.substeps)[:, None]
+        rhs = self.compiled.rhs
+        for _ in range(self.substeps):
+            k1 = rhs(x, u, values)
+            k2 = rhs(x + 0.5 * h * k1, u, values)
+            k3 = rhs(x + 0.5 * h * k2, u, values)
+            k4 = rhs(x + h * k3, u, values)
+            x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        return x
+
+
+@dataclass(frozen=True)
+class ReferenceZohPlant:
+    """The ZOH plant integrated by ``scipy.integrate.solve_ivp`` (DOP853, tight tolerances).
+
+    A reference for the RK4 plant, one run at a time (slow; for tests and checks).
+    """
+
+    compiled: CompiledModel
+    period: np.ndarray
+    rtol: float = 1e-11
+    atol: float = 1e-12
+    name: str = "zoh-reference"
+
+    def step(self, x: np.ndarray, u: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """Integrate one period for every run: shape (B, n)."""
+        out = np.empty_like(x)
+        for b in range(x.shape[0]):
+            def rhs(_t, state, b=b):
+                return self.compiled.rhs(state[None, :], u[b : b + 1], values[b : b + 1])[0]
+
+            if not np.all(np.isfinite(x[b])):
+                out[b] = np.nan
+                continue
+            sol = scipy.integrate.solve_ivp(rhs, (0.0, float(self.period[b])), x[b], method="DOP853", rtol=self.rtol, atol=self.atol)
+            out[b] = sol.y[:, -1] if sol.success else np.nan
+        return out

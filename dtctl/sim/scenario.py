@@ -1,0 +1,234 @@
+"""From a case's scenario to a batch of runs, and the per-scenario result.
+
+``simulate(case, analysis, name)`` is the library entry point of
+``dtctl simulate``; ``build_run(...)`` makes the plain-data RunSpec that a
+sweep varies.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from dtctl.case.loader import Case
+from dtctl.errors import CaseError
+from dtctl.numeric.compile import CompiledModel, compile_model
+from dtctl.sim.engine import BatchResult, RunSpec, run_batch
+from dtctl.sim.reference import make_reference
+
+
+def _matrix(value, size: int) -> np.ndarray:
+    array = np.asarray(value, dtype=float)
+    return array * np.eye(size) if array.ndim == 0 else array
+
+
+def run_period(case: Case, design=None) -> float:
+    """The sampling period of a case in seconds (1 for a discrete case), with a scenario's design values."""
+    model = case.model
+    if model.period is None:
+        return 1.0
+    period = model.period
+    if design and getattr(period, "name", None) in design:
+        return float(design[period.name])
+    return float(model.values[period]) if period in model.values else float(period)
+
+
+def build_run(case: Case, analysis, compiled: CompiledModel, name: str, *, batch: int = 1, record: bool = True) -> RunSpec:
+    """The RunSpec of scenario ``name`` (B identical runs; a sweep then edits the arrays).
+
+    Parameters
+    ----------
+    case : Case
+    analysis : AnalysisResult
+    compiled : CompiledModel
+    name : str
+        A key of ``case.spec.scenarios``.
+    batch : int
+    record : bool
+
+    Returns
+    -------
+    RunSpec
+
+    Raises
+    ------
+    CaseError
+        When the scenario asks for something the case cannot give.
+    """
+    spec = case.spec
+    scenario = spec.scenarios[name]
+    model = case.model
+    path = f"scenarios.{name}"
+    symbols = compiled.value_symbols
+    nominal = compiled.nominal_values.copy()
+    truth = nominal.copy()
+    for key, value in scenario.truth.items():
+        if key == "scale":
+            truth[compiled.unknown_index] = nominal[compiled.unknown_index] * float(value)
+    for key, value in scenario.truth.items():
+        if key != "scale":
+            truth[[s.name for s in symbols].index(key)] = float(value)
+    names = [s.name for s in symbols]
+    for key, value in scenario.design.items():  # the run's design values, for plant and controller alike
+        truth[names.index(key)] = nominal[names.index(key)] = float(value)
+    x0 = np.array(model.equilibrium, dtype=float)
+    for key, value in scenario.x0.items():
+        x0[[s.name for s in model.states].index(key)] = float(value)
+    theta0 = nominal[compiled.unknown_index].copy()
+    estimator = spec.estimator
+    controller = scenario.controller
+    if controller in ("adaptive", "direct-adaptive"):
+        if estimator is None:
+            raise CaseError.single(case.file, "estimator", f"scenario '{name}' is adaptive: the case needs an 'estimator' block")
+        if analysis.regressor is None:
+            raise CaseError.single(case.file, path, "an adaptive controller needs unknown parameters that enter linearly (no regressor form)")
+        for key, value in estimator.initial.items():
+            theta0[[s.name for s in model.unknown].index(key)] = float(value)
+        if controller == "direct-adaptive" and estimator.type != "projection":
+            raise CaseError.single(case.file, "estimator.type", "direct-adaptive control uses the projection estimator (type: projection)")
+        if estimator.type == "projection" and compiled.regressor_rows != 1:
+            raise CaseError.single(case.file, "estimator.type", f"the projection algorithm needs a single-output regressor; this one has {compiled.regressor_rows} rows")
+    p = len(compiled.unknown_index)
+    r = max(compiled.regressor_rows, 1)
+    tile = lambda a: np.tile(a, (batch, 1))  # noqa: E731
+    period = run_period(case, scenario.design)
+    return RunSpec(
+        controller=controller,
+        plant=scenario.plant,
+        steps=scenario.steps,
+        x0=tile(x0),
+        plant_values=tile(truth),
+        controller_values=tile(nominal),
+        theta0=tile(theta0),
+        period=np.full(batch, period),
+        alpha=np.asarray(analysis.tracking.alpha, dtype=float),
+        estimator=None if estimator is None or controller not in ("adaptive", "direct-adaptive") else estimator.type,
+        P0=_matrix(estimator.P0, p) if estimator is not None else None,
+        R=_matrix(estimator.R, r) if estimator is not None else None,
+        gain=float(estimator.gain) if estimator is not None else 1.0,
+        offset=float(estimator.offset) if estimator is not None else 1.0,
+        kp=scenario.kp,
+        kd=scenario.kd,
+        record=record,
+    )
+
+
+def reference_function(case: Case, spec: RunSpec):
+    """``f(k) -> (B, len(k))``: y_m for each run, grouping runs that share a period."""
+    reference_spec = case.spec.reference
+    if reference_spec is None:
+        raise CaseError.single(case.file, "reference", "simulation needs a 'reference' block (sines, quintic or steps)")
+    periods = spec.period
+    unique = np.unique(periods)
+    references = {float(T): make_reference(reference_spec, float(T)) for T in unique}
+    if len(unique) == 1:
+        only = references[float(unique[0])]
+        return lambda k: np.broadcast_to(only.values(np.asarray(k)), (spec.batch, len(k)))
+
+    def values(k):
+        out = np.empty((spec.batch, len(k)))
+        for T, ref in references.items():
+            out[periods == T] = ref.values(np.asarray(k))
+        return out
+
+    return values
+
+
+@dataclass(frozen=True)
+class ScenarioResult:
+    """One scenario's outcome (B = 1 for ``dtctl simulate``).
+
+    Attributes
+    ----------
+    name : str
+    spec : RunSpec
+    batch : BatchResult
+    zero_dynamics_radius : ndarray, shape (B,)
+        Spectral radius of the zero dynamics at each run's true values.
+    output_names, state_names, theta_names : tuple of str
+    """
+
+    name: str
+    spec: RunSpec
+    batch: BatchResult
+    zero_dynamics_radius: np.ndarray
+    output_names: tuple = ()
+    state_names: tuple = ()
+    theta_names: tuple = ()
+    eta_trajectory: np.ndarray | None = field(default=None, repr=False)
+
+    def run_dict(self, b: int = 0) -> dict:
+        """Metrics of run ``b`` in the ``dtctl simulate --json`` form (CASE_FORMAT.md)."""
+        res = self.batch
+        number = lambda a: None if a is None or not np.isfinite(a[b]) else float(a[b])  # noqa: E731
+        outputs = {
+            name: {
+                "max_error": None if not np.isfinite(res.output_max_error[b, i]) else float(res.output_max_error[b, i]),
+                "steady_state_error": None if not np.isfinite(res.output_steady_state_error[b, i]) else float(res.output_steady_state_error[b, i]),
+            }
+            for i, name in enumerate(self.output_names)
+        }
+        return {
+            "controller": self.spec.controller,
+            "plant": self.spec.plant,
+            "stable": bool(res.stable[b]),
+            "steps": int(self.spec.steps),
+            "unstable_at": None if res.unstable_at[b] < 0 else int(res.unstable_at[b]),
+            "zero_dynamics_stable": bool(self.zero_dynamics_radius[b] < 1.0),
+            "zero_dynamics_radius": float(self.zero_dynamics_radius[b]),
+            "max_error": number(res.max_error),
+            "steady_state_error": number(res.steady_state_error),
+            "max_input": number(res.max_input),
+            "estimation_error": number(res.estimation_error),
+            "held_steps": int(res.held_steps[b]),
+            "outputs": outputs,
+        }
+
+
+def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None = None, plant: str | None = None, progress=None) -> ScenarioResult:
+    """Run scenario ``name`` of ``case`` once (B = 1), recording every signal.
+
+    Parameters
+    ----------
+    case : Case
+    analysis : AnalysisResult
+    name : str
+    compiled : CompiledModel, optional
+        Reuse an already compiled model.
+    plant : str, optional
+        Override the scenario's plant (e.g. ``"zoh-reference"``).
+    progress : callable, optional
+        ``progress(step)``.
+
+    Returns
+    -------
+    ScenarioResult
+    """
+    if name not in case.spec.scenarios:
+        known = ", ".join(case.spec.scenarios) or "none"
+        raise CaseError.single(case.file, "scenarios", f"no scenario named '{name}'; the case has: {known}")
+    compiled = compiled or compile_model(analysis)
+    spec = build_run(case, analysis, compiled, name)
+    if plant is not None:
+        spec = replace(spec, plant=plant)
+    if spec.plant in ("zoh", "zoh-reference") and case.model.continuous_rhs is None:
+        raise CaseError.single(case.file, f"scenarios.{name}.plant", "plant: zoh needs a continuous case (kind: continuous)")
+    if spec.plant == "testbed":
+        raise CaseError.single(case.file, f"scenarios.{name}.plant", "plant: testbed is not available yet (see the test-bed issue)")
+    result = run_batch(spec, compiled, reference_function(case, spec), progress=progress)
+    radius = compiled.zero_dynamics_radius(spec.plant_values)
+    eta = None
+    if result.trajectories is not None and "eta" in compiled.functions:
+        tr = result.trajectories.x
+        eta = compiled.eta(tr.reshape(-1, compiled.n), np.tile(spec.plant_values, (tr.shape[0], 1))).reshape(tr.shape[0], tr.shape[1], -1)
+    return ScenarioResult(
+        name=name,
+        spec=spec,
+        batch=result,
+        zero_dynamics_radius=radius,
+        output_names=compiled.output_names,
+        state_names=tuple(s.name for s in case.model.states),
+        theta_names=tuple(s.name for s in case.model.unknown),
+        eta_trajectory=eta,
+    )
