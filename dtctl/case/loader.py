@@ -237,12 +237,12 @@ def _build_dynamics(b: _Builder, states) -> sympy.Matrix | None:
 def _build_mechanics(b: _Builder, states) -> MechanicsModel | None:
     mech = b.spec.mechanics
     declared = list(mech.positions) + list(mech.velocities)
-    for i, name in enumerate(declared):
-        if name not in b.spec.states:
-            b.fail("mechanics", f"'{name}' is not a state; positions and velocities must be states")
+    strangers = [name for name in declared if name not in b.spec.states]
+    if strangers:
+        b.fail("mechanics", f"{strangers} are not states; positions and velocities must be states")
+        return None
     if sorted(declared) != sorted(b.spec.states):
         b.fail("mechanics", "positions and velocities together must list every state exactly once")
-    if b.spec.kind == "continuous" and b.issues:
         return None
     mass = [[b.parse(v, f"mechanics.mass[{i}][{j}]") for j, v in enumerate(row)] for i, row in enumerate(mech.mass)]
     forces = [b.parse(v, f"mechanics.forces[{i}]") for i, v in enumerate(mech.forces)]

@@ -130,7 +130,16 @@ def _fmt(value) -> str:
 
 
 def render_simulation(payload: dict, out: str, console: Console | None = None) -> None:
-    """Print the metrics table of ``dtctl simulate`` (the columns of thesis Tables 2.1, 3.1, 4.1)."""
+    """Print the metrics table of ``dtctl simulate`` (the columns of thesis Tables 2.1, 3.1, 4.1).
+
+    Parameters
+    ----------
+    payload : dict
+        ``{"case": name, "scenarios": {name: ScenarioResult.run_dict()}}``.
+    out : str
+        The folder the files were written to (named in the last line).
+    console : rich.console.Console, optional
+    """
     console = console or Console()
     table = Table(title=f"{payload['case']}: closed-loop runs")
     for column in ("scenario", "controller", "plant", "stable", "zero dyn.", "max |e|", "steady |e|", "max |u|", "|theta_hat - theta|"):

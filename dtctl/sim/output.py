@@ -54,6 +54,14 @@ def signal_table(result, run: int = 0) -> np.ndarray:
 def write_scenario(result, directory: Path, case_name: str) -> tuple[Path, Path]:
     """Write ``<case>-<scenario>.csv`` and ``<case>-<scenario>.json`` into ``directory``.
 
+    Parameters
+    ----------
+    result : ScenarioResult
+        A recorded run (B = 1).
+    directory : Path
+        Created if absent.
+    case_name : str
+
     Returns
     -------
     csv_path, json_path : Path

@@ -60,7 +60,19 @@ class InternalCoordinates:
 
 
 def jacobian_rank(exprs, model: SymbolicModel, tolerances: Tolerances) -> int:
-    """Numerical rank of d(exprs)/dx at the equilibrium (parameters at their values)."""
+    """Numerical rank of d(exprs)/dx at the equilibrium (parameters at their values).
+
+    Parameters
+    ----------
+    exprs : sequence of sympy.Expr
+    model : SymbolicModel
+    tolerances : Tolerances
+        ``rank``: singular values below ``rank`` times the largest are zero.
+
+    Returns
+    -------
+    int
+    """
     if not exprs:
         return 0
     jac = sympy.Matrix(list(exprs)).jacobian(sympy.Matrix(model.states))
@@ -76,7 +88,18 @@ def jacobian_rank(exprs, model: SymbolicModel, tolerances: Tolerances) -> int:
 
 
 def eta_input_free(eta, model: SymbolicModel, tolerances: Tolerances) -> bool:
-    """Whether every eta(x(k+1)) is independent of u(k)."""
+    """Whether every eta(x(k+1)) is independent of u(k).
+
+    Parameters
+    ----------
+    eta : sequence of sympy.Expr
+    model : SymbolicModel
+    tolerances : Tolerances
+
+    Returns
+    -------
+    bool
+    """
     substitution = dict(zip(model.states, model.f))
     center = probe_center(model)
     return all(

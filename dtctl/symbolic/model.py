@@ -161,7 +161,19 @@ def taylor2_map(states, rhs, period) -> sympy.Matrix:
 
 
 def discretized_map(method: str, states, rhs, period) -> sympy.Matrix:
-    """The discrete map of ``method`` (``"euler"`` or ``"taylor2"``) for dx/dt = ``rhs``."""
+    """The discrete map of ``method`` for dx/dt = ``rhs``.
+
+    Parameters
+    ----------
+    method : {"euler", "taylor2"}
+    states : sequence of sympy.Symbol, length n
+    rhs : sympy.Matrix, shape (n, 1)
+    period : sympy.Expr
+
+    Returns
+    -------
+    sympy.Matrix, shape (n, 1)
+    """
     return {"euler": euler_map, "taylor2": taylor2_map}[method](states, rhs, period)
 
 

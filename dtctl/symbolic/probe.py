@@ -90,9 +90,3 @@ def is_identically_zero(expr: sympy.Expr, center: dict, tolerances: Tolerances) 
     if finite and all(abs(v) <= 1e-25 for v in finite):
         return True
     return sympy.simplify(expr) == 0
-
-
-def is_zero_at(expr: sympy.Expr, point: dict, tolerances: Tolerances) -> bool:
-    """Whether ``expr`` vanishes at ``point`` (every free symbol given a value)."""
-    value = evaluate(expr, point)
-    return bool(abs(value) <= tolerances.zero) or not np.isfinite(value.real)

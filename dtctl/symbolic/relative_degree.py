@@ -57,6 +57,18 @@ def compose(expr: sympy.Expr, model: SymbolicModel, unforced: bool) -> sympy.Exp
     before they are substituted back: terms such as T^2/2 L - (T/2) T L of the
     taylor2 model (eq 4.22) then cancel exactly instead of surviving as a
     large expression that is zero.
+
+    Parameters
+    ----------
+    expr : sympy.Expr
+        A function of the state.
+    model : SymbolicModel
+    unforced : bool
+        Compose with f_o(x) = F(x, 0) instead of F(x, u).
+
+    Returns
+    -------
+    sympy.Expr
     """
     rhs = model.continuous_rhs
     if rhs is not None and model.discretization is not None and expr.is_polynomial(*model.states):

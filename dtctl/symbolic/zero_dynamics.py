@@ -96,6 +96,12 @@ def nonlinear_zero_dynamics(model: SymbolicModel, form: NormalForm, eta):
     eta(F(x, u)).  Returns None when the model is not polynomial, too large,
     or the solution is not unique.
 
+    Parameters
+    ----------
+    model : SymbolicModel
+    form : NormalForm
+    eta : sequence of sympy.Expr, length n - g
+
     Returns
     -------
     q0 : tuple of sympy.Expr or None
@@ -126,7 +132,18 @@ def nonlinear_zero_dynamics(model: SymbolicModel, form: NormalForm, eta):
 
 
 def zero_dynamics(model: SymbolicModel, form: NormalForm, eta) -> ZeroDynamics:
-    """Jacobian and (where cheap) the nonlinear map of the zero dynamics."""
+    """Jacobian and (where cheap) the nonlinear map of the zero dynamics.
+
+    Parameters
+    ----------
+    model : SymbolicModel
+    form : NormalForm
+    eta : sequence of sympy.Expr, length n - g
+
+    Returns
+    -------
+    ZeroDynamics
+    """
     jacobian = zero_dynamics_jacobian(model, form, eta)
     q0, eta_symbols = nonlinear_zero_dynamics(model, form, eta)
     return ZeroDynamics(jacobian=jacobian, q0=q0, eta_symbols=eta_symbols)
