@@ -28,7 +28,10 @@ reference:                          # y_m = sin(k/5): period 10 pi samples
 estimator:
   type: projection                  # eq 5.14
   gain: 1.0                         # a, 0 < a < 2 (not printed: our choice)
-  offset: 1.0                       # c > 0 (not printed: our choice)
+  # c > 0 is not printed.  With c = 1 the first steps adapt too slowly for w1-hat(0) = 4 and
+  # the loop diverges within 10 samples (for a = 0.5, 1); c = 0.1 converges for a = 1 and 1.9.
+  offset: 0.1
   initial: {w1: 4.0, v1: 0.8}       # Figure 5.1: w1-hat(0) = 4, v1-hat(0) = 0.8
 scenarios:
   fig5.1: {controller: direct-adaptive, plant: discrete, steps: 200}
+  fig5.2: {controller: direct-adaptive, plant: discrete, steps: 200, initial: {w1: 6.05, v1: 1.2}}   # w1-tilde(0) = 5.55

@@ -293,6 +293,9 @@ def _check_run_keys(b: _Builder, states, unknown) -> None:
         for key in scenario.x0:
             if key not in state_names:
                 b.fail(f"scenarios.{name}.x0.{key}", f"'{key}' is not a state")
+        for key in scenario.initial:
+            if key not in unknown_names:
+                b.fail(f"scenarios.{name}.initial.{key}", f"'{key}' is not an unknown parameter; expected one of {sorted(unknown_names)}")
         for key in scenario.design:
             if key not in b.spec.design:
                 b.fail(f"scenarios.{name}.design.{key}", f"'{key}' is not a design symbol; design symbols are {sorted(b.spec.design)}")

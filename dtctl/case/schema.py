@@ -173,6 +173,7 @@ class ScenarioSpec(_Strict):
     steps: StrictInt = Field(gt=0, le=10_000_000)
     truth: dict[Name, Number] = Field(default_factory=dict)
     design: dict[Name, Number] = Field(default_factory=dict)
+    initial: dict[Name, Number] = Field(default_factory=dict)
     x0: dict[Name, Number] = Field(default_factory=dict)
     kp: Number | None = None
     kd: Number | None = None

@@ -83,7 +83,7 @@ def build_run(case: Case, analysis, compiled: CompiledModel, name: str, *, batch
             raise CaseError.single(case.file, "estimator", f"scenario '{name}' is adaptive: the case needs an 'estimator' block")
         if analysis.regressor is None:
             raise CaseError.single(case.file, path, "an adaptive controller needs unknown parameters that enter linearly (no regressor form)")
-        for key, value in estimator.initial.items():
+        for key, value in {**estimator.initial, **scenario.initial}.items():
             theta0[[s.name for s in model.unknown].index(key)] = float(value)
         if controller == "direct-adaptive" and estimator.type != "projection":
             raise CaseError.single(case.file, "estimator.type", "direct-adaptive control uses the projection estimator (type: projection)")
