@@ -356,7 +356,7 @@ def test_ch5_zero_dynamics_is_minus_w1_over_v1():
     assert result.degree.g == 1
     eig = sorted(re for re, _ in result.to_dict()["zero_dynamics"]["eigenvalues"])
     np.testing.assert_allclose(eig, [-0.5 / 1.0, 0.0], atol=1e-12)
-    w1, v1 = sym("w1"), sym("v1")
+
     # regressor of eq 5.15: y(k+1) = [y(k) y(k-1) + u(k-1), u(k)] [w1, v1]'
     reg = result.regressor
     assert len(reg.observation) == 1

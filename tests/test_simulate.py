@@ -24,7 +24,7 @@ def _compiled(name):
 
 def test_compiled_map_equals_sympy_map():
     # lambdify(cse) of the flexible link against a direct sympy evaluation at a random state
-    case, result = loaded("flexlink"), analysis("flexlink")
+    case = loaded("flexlink")
     compiled = _compiled("flexlink")
     model = case.model
     rng = np.random.default_rng(1)

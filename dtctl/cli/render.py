@@ -56,7 +56,7 @@ def render_analysis(data: dict, console: Console | None = None) -> None:
         coords.add_row(f"A(x) in y(k+{g}) = A + B u", _short(data["A"]))
         coords.add_row("B(x)", _short(data["B"]))
     elif data.get("S") is not None:
-        coords.add_row(f"S(x, u) (not affine)", _short(data["S"]))
+        coords.add_row("S(x, u) (not affine)", _short(data["S"]))
     if data["diffeomorphism_rank"] is not None:
         coords.add_row("rank d(xi, eta)/dx", str(data["diffeomorphism_rank"]))
     console.print(coords)

@@ -27,6 +27,8 @@ from collections.abc import Sequence
 import numpy as np
 import sympy
 
+from dtctl.numeric.polynomial import strip_leading_zeros
+
 _CANCEL_MAX_OPS = 2000  # largest expanded rational condition that is put over one denominator
 
 __all__ = [
@@ -38,36 +40,6 @@ __all__ = [
     "jury_table",
     "rationalize_floats",
 ]
-
-
-def _is_exact_zero(value) -> bool:
-    """Return True when ``value`` is known to be zero (``0``, ``0.0``, sympy zero)."""
-    return sympy.sympify(value).is_zero is True
-
-
-def _strip_leading_zeros(coeffs: Sequence) -> list:
-    """Drop exactly-zero leading coefficients; raise on an empty/zero polynomial.
-
-    Parameters
-    ----------
-    coeffs : sequence, length N+1
-        Coefficients, highest degree first.
-
-    Returns
-    -------
-    list, length M+1 (M <= N)
-        The coefficients from the first one that is not exactly zero.
-
-    Raises
-    ------
-    ValueError
-        If ``coeffs`` is empty or every coefficient is exactly zero.
-    """
-    items = list(coeffs)
-    for index, value in enumerate(items):
-        if not _is_exact_zero(value):
-            return items[index:]
-    raise ValueError("the polynomial is empty or identically zero: it has no Jury test")
 
 
 def _next_row(row: list) -> list:
@@ -129,7 +101,7 @@ def jury_table(coeffs: Sequence) -> list[list]:
     ValueError
         If the polynomial is empty or identically zero.
     """
-    descending = [sympy.sympify(value) for value in _strip_leading_zeros(coeffs)]
+    descending = [sympy.sympify(value) for value in strip_leading_zeros(coeffs, "Jury test")]
     return _table_rows(descending[::-1], sympy.expand)
 
 
@@ -233,7 +205,7 @@ def jury_conditions(coeffs: Sequence) -> list[sympy.Expr]:
     ValueError
         If the polynomial is empty or identically zero.
     """
-    descending = _sign_normalized([sympy.sympify(v) for v in _strip_leading_zeros(coeffs)])
+    descending = _sign_normalized([sympy.sympify(v) for v in strip_leading_zeros(coeffs, "Jury test")])
     degree = len(descending) - 1
     if degree == 0:
         return []
@@ -305,7 +277,7 @@ def jury_labeled_conditions(coeffs: Sequence) -> list[tuple[str, sympy.Expr]]:
     list of (str, sympy.Expr)
         Each condition with its label from :func:`jury_condition_labels`.
     """
-    descending = _sign_normalized([sympy.sympify(v) for v in _strip_leading_zeros(coeffs)])
+    descending = _sign_normalized([sympy.sympify(v) for v in strip_leading_zeros(coeffs, "Jury test")])
     degree = len(descending) - 1
     leading = degree > 0 and _needs_leading_condition(descending[0])
     labels = jury_condition_labels(degree, leading_condition=leading)

@@ -23,41 +23,11 @@ from collections.abc import Sequence
 import numpy as np
 import sympy
 
+from dtctl.numeric.polynomial import is_exact_zero, strip_leading_zeros
+
 from dtctl.numeric.jury import rationalize_floats
 
 __all__ = ["hurwitz_conditions", "hurwitz_stable", "routh_array"]
-
-
-def _is_zero(value) -> bool:
-    """Return True when ``value`` is known to be zero (``0``, ``0.0``, sympy zero)."""
-    if isinstance(value, float):
-        return value == 0.0
-    return sympy.sympify(value).is_zero is True
-
-
-def _strip_leading_zeros(coeffs: Sequence) -> list:
-    """Drop exactly-zero leading coefficients; raise on an empty/zero polynomial.
-
-    Parameters
-    ----------
-    coeffs : sequence, length N+1
-        Coefficients, highest degree first.
-
-    Returns
-    -------
-    list, length M+1 (M <= N)
-        The coefficients from the first one that is not exactly zero.
-
-    Raises
-    ------
-    ValueError
-        If ``coeffs`` is empty or every coefficient is exactly zero.
-    """
-    items = list(coeffs)
-    for index, value in enumerate(items):
-        if not _is_zero(value):
-            return items[index:]
-    raise ValueError("the polynomial is empty or identically zero: it has no Routh array")
 
 
 def _entry(row: list, index: int, zero):
@@ -96,7 +66,7 @@ def _build_rows(descending: list, divide, zero) -> list[list]:
     for index in range(2, degree + 1):
         above, pivot_row = rows[-2], rows[-1]
         pivot = pivot_row[0]
-        if _is_zero(pivot):
+        if is_exact_zero(pivot):
             return rows
         rows.append([
             divide(pivot * _entry(above, j + 1, zero) - above[0] * _entry(pivot_row, j + 1, zero), pivot)
@@ -140,7 +110,7 @@ def routh_array(coeffs: Sequence) -> list[list]:
     ValueError
         If the polynomial is empty or identically zero.
     """
-    descending = [sympy.sympify(value) for value in _strip_leading_zeros(coeffs)]
+    descending = [sympy.sympify(value) for value in strip_leading_zeros(coeffs, "Routh array")]
     if any(value.free_symbols for value in descending):
         descending = [rationalize_floats(value) for value in descending]
     return _build_rows(descending, _symbolic_divide, sympy.S.Zero)
@@ -173,7 +143,7 @@ def hurwitz_conditions(coeffs: Sequence) -> list[sympy.Expr]:
     ValueError
         If the polynomial is empty or identically zero.
     """
-    descending = [sympy.sympify(value) for value in _strip_leading_zeros(coeffs)]
+    descending = [sympy.sympify(value) for value in strip_leading_zeros(coeffs, "Routh array")]
     leading = descending[0]
     if leading.is_number and leading.is_negative:
         descending = [-value for value in descending]
