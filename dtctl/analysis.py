@@ -327,3 +327,37 @@ def _region(model: SymbolicModel, conditions, symbol, free) -> Interval:
         return np.where(np.isfinite(worst), worst, -np.inf)
 
     return stability_interval(margin, model.values[symbol])
+
+
+def jury_map(result: AnalysisResult, x_name: str, x_grid, y_name: str, y_grid, per_axis: int = 9) -> np.ndarray:
+    """Where the Jury conditions hold on a grid of two free design symbols, robust over the bounds box.
+
+    Parameters
+    ----------
+    result : AnalysisResult
+        Analyzed with both symbols free (``analyze(case, free=[x_name, y_name])``).
+    x_name, y_name : str
+        The two free design symbols.
+    x_grid : ndarray, shape (X,)
+    y_grid : ndarray, shape (Y,)
+    per_axis : int
+        Grid points per bounded parameter.
+
+    Returns
+    -------
+    ndarray of bool, shape (Y, X)
+    """
+    model = result.model
+    x_sym, y_sym = model.symbol(x_name), model.symbol(y_name)
+    boxed = [p for p in model.parameters if p in model.bounds]
+    fixed = {p: sympy.Float(model.values[p], 17) for p in model.parameters if p not in model.bounds}
+    box = box_points([model.bounds[p] for p in boxed], per_axis=per_axis)
+    X, Y = np.meshgrid(np.asarray(x_grid, dtype=float), np.asarray(y_grid, dtype=float))
+    stable = np.ones(X.shape, dtype=bool)
+    for condition in result.jury.conditions:
+        fn = sympy.lambdify((x_sym, y_sym, *boxed), sympy.sympify(condition).xreplace(fixed), modules="numpy", cse=True)  # safe: sympy objects
+        for point in box:
+            with np.errstate(all="ignore"):
+                value = np.broadcast_to(np.asarray(fn(X, Y, *point), dtype=float), X.shape)
+            stable &= np.isfinite(value) & (value > 0)
+    return stable

@@ -113,6 +113,30 @@ def simulate(case, scenarios, out, as_json):
     run_guarded(action)
 
 
+@cli.command()
+@click.argument("cases", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option("--out", "out", type=click.Path(file_okay=False), default="reports", show_default=True, help="Folder for the HTML reports and index.html.")
+@click.option("--scenario", "scenarios", multiple=True, metavar="NAME", help="Run only this scenario in each case (repeatable; default: all).")
+def report(cases, out, scenarios):
+    """Write a self-contained HTML report per case and an index."""
+
+    def action():
+        from dtctl.case.loader import load_case
+        from dtctl.report.collect import collect
+        from dtctl.report.html import write_reports
+
+        command = "dtctl " + " ".join(sys.argv[1:])
+        datas = []
+        for path in cases:
+            case = load_case(path)
+            wanted = [s for s in scenarios if s in case.spec.scenarios] if scenarios else None
+            datas.append(collect(case, wanted, command=command))
+        for written in write_reports(datas, out):
+            click.echo(str(written))
+
+    run_guarded(action)
+
+
 def main():
     """Console-script entry point."""
     cli(prog_name="dtctl")

@@ -1,0 +1,90 @@
+"""`dtctl report`: self-contained HTML, made from the shared results, and looked at by a real browser when one is installed."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+
+import pytest
+from click.testing import CliRunner
+
+from conftest import CASES
+
+from dtctl.cli.main import cli
+
+
+@pytest.fixture(scope="module")
+def reports(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reports")
+    result = CliRunner().invoke(
+        cli, ["report", str(CASES / "flexlink.yaml"), str(CASES / "ch3-partial.yaml"), "--scenario", "fig4.5", "--scenario", "adaptive", "--out", str(out)]
+    )
+    assert result.exit_code == 0, result.output
+    return out
+
+
+def test_index_and_case_files(reports):
+    index = (reports / "index.html").read_text()
+    assert 'href="flexlink.html"' in index and 'href="ch3-partial.html"' in index
+    assert "relative degree 2; minimum phase; 1/1 runs stable" in index
+
+
+def test_report_is_self_contained(reports):
+    for page in reports.glob("*.html"):
+        text = page.read_text()
+        # no external resource: no src/href to a network address, no @import, no script from elsewhere
+        assert not re.search(r'(src|href)\s*=\s*"(https?:)?//', text), page
+        assert "@import" not in text
+        assert "<script" not in text
+
+
+def test_flexlink_report_has_the_panels_the_region_and_the_published_figures(reports):
+    text = (reports / "flexlink.html").read_text()
+    assert text.count("<svg") >= 3  # eigenvalues, (beta1, T) region, Fig 4.4-style panels
+    assert "thesis T &lt; 0.0229" in text or "thesis T < 0.0229" in text
+    assert "Jury conditions" in text
+    assert "fig4.5" in text
+    assert "How this report was made" in text and "sha256" in text
+
+
+def _chromium():
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+@pytest.mark.skipif(_chromium() is None, reason="no Chromium on this machine (.ci/run installs Debian's chromium)")
+def test_headless_chromium_renders_the_report(reports, tmp_path):
+    """A real browser: no console error, figures with a non-zero size, no network request.
+
+    Chromium runs with every network feature off and a proxy that points nowhere, so any
+    request the page made would fail and show in the log as a net:: error.
+    """
+    shot = tmp_path / "flexlink.png"
+    page = reports / "flexlink.html"
+    args = [
+        _chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync",
+        f"--user-data-dir={tmp_path / 'profile'}", "--proxy-server=127.0.0.1:9", "--enable-logging=stderr", "--v=0",
+        "--window-size=1200,3000", f"--screenshot={shot}", page.as_uri(),
+    ]
+    done = subprocess.run(args, capture_output=True, text=True, timeout=120)
+    assert shot.exists() and shot.stat().st_size > 10_000, done.stderr[-2000:]
+    import matplotlib.image
+
+    pixels = matplotlib.image.imread(shot)[..., :3]
+    inked = (pixels.min(axis=2) < 0.9).mean()
+    assert inked > 0.02, f"the screenshot is nearly blank ({inked:.3%} inked)"
+    log = done.stderr
+    assert "net::ERR" not in log, log[-2000:]
+    assert "Uncaught" not in log and "CONSOLE(" not in log.replace("CONSOLE(0)", ""), log[-2000:]
+    # figure sizes: the width/height of every inline SVG in the DOM Chromium built
+    # (attributes, not a layout measurement: a check of what the browser was given)
+    dump = subprocess.run(
+        args[:-2] + ["--dump-dom", page.as_uri()], capture_output=True, text=True, timeout=120
+    ).stdout
+    svgs = re.findall(r'<svg[^>]*width="([0-9.]+)pt"[^>]*height="([0-9.]+)pt"', dump)
+    assert len(svgs) >= 3 and all(float(w) > 0 and float(h) > 0 for w, h in svgs)
