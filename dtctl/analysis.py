@@ -92,6 +92,8 @@ class AnalysisResult:
     regressor : Regressor or None
     jury : JuryAnalysis or None
         Present when free symbols were asked for.
+    attraction : AttractionResult or None
+        The certified region of attraction of the zero dynamics, when asked for.
     """
 
     case: Case
@@ -103,6 +105,7 @@ class AnalysisResult:
     tracking: TrackingDesign | None
     regressor: Regressor | None
     jury: JuryAnalysis | None
+    attraction: object | None = None
 
     @property
     def model(self) -> SymbolicModel:
@@ -152,6 +155,8 @@ class AnalysisResult:
                 "labels": list(self.jury.labels),
             }
             out["stability_region"] = {name: interval.to_dict() for name, interval in self.jury.regions.items()}
+        if self.attraction is not None:
+            out["attraction"] = self.attraction.to_dict()
         return out
 
     def _zero_dynamics_dict(self):
@@ -190,7 +195,7 @@ def _text_or_none(expr):
     return None if expr is None else _text(expr)
 
 
-def analyze(case: Case, free=(), tolerances: Tolerances = DEFAULT) -> AnalysisResult:
+def analyze(case: Case, free=(), tolerances: Tolerances = DEFAULT, attraction: bool = False) -> AnalysisResult:
     """Analyze a case: relative degree, normal form, internal and zero dynamics, Jury, Lyapunov, regressor.
 
     Parameters
@@ -201,6 +206,9 @@ def analyze(case: Case, free=(), tolerances: Tolerances = DEFAULT) -> AnalysisRe
         Design symbols to leave free: adds the Jury conditions and the
         stability interval of each.
     tolerances : Tolerances
+    attraction : bool
+        Also certify a region of attraction of the zero dynamics
+        (:mod:`dtctl.numeric.attraction`; an LMI/SOS solve, seconds).
 
     Returns
     -------
@@ -234,7 +242,12 @@ def analyze(case: Case, free=(), tolerances: Tolerances = DEFAULT) -> AnalysisRe
     elif model.internal:
         raise CaseError.single(case.file, "internal", f"the relative degree equals n = {model.n}: there are no internal coordinates; remove 'internal'")
     tracking = _tracking(case, degree.g)
-    return AnalysisResult(case, degree, form, internal, zero, verdict, tracking, regressor(model, tolerances), jury)
+    region = None
+    if attraction and zero is not None:
+        from dtctl.numeric.attraction import attraction_of_zero_dynamics
+
+        region = attraction_of_zero_dynamics(zero, model.values)
+    return AnalysisResult(case, degree, form, internal, zero, verdict, tracking, regressor(model, tolerances), jury, region)
 
 
 def _free_symbols(case: Case, free) -> tuple:

@@ -75,3 +75,15 @@ def test_every_shipped_case_at_once():
     assert result.exit_code == 0, result.output
     for name in SHIPPED:
         assert name in result.stdout
+
+
+def test_attraction_entry_in_json():
+    # issue 5: the `attraction` entry of `dtctl analyze --attraction --json` (ch3, eq 3.38)
+    result = CliRunner().invoke(cli, ["analyze", str(CASES / "ch3-partial.yaml"), "--attraction", "--json"])
+    assert result.exit_code == 0, result.output
+    att = json.loads(result.stdout)["attraction"]
+    assert set(att) >= {"certified", "unbounded", "P", "level", "semi_axes", "extent", "ball_radius", "method",
+                        "solver_status", "margin", "validation"}
+    assert att["certified"] and not att["unbounded"]
+    assert 2.5 <= att["extent"][0] < 5.0  # inside the exact basin (-5, 10), at least half the way to -5
+    assert att["validation"]["inside_diverged"] == 0

@@ -91,6 +91,25 @@ def render_analysis(data: dict, console: Console | None = None) -> None:
             region.add_row(name, lower, upper)
         console.print(region)
 
+    if data.get("attraction"):
+        att = data["attraction"]
+        table = Table(title="Certified region of attraction of the zero dynamics (W = eta' P eta <= c)")
+        table.add_column("quantity", style="bold")
+        table.add_column("value")
+        table.add_row("certified", "yes" if att["certified"] else "[red]no[/]")
+        table.add_row("method, solver", f"{att['method']}, {att['solver_status']}")
+        if att["unbounded"]:
+            table.add_row("region", "the whole space (linear stable map)")
+        elif att["certified"]:
+            table.add_row("level c", _number(att["level"]))
+            table.add_row("extent per eta", ", ".join(_number(v) for v in att["extent"]))
+            table.add_row("ball radius", _number(att["ball_radius"]))
+            table.add_row("margin", f"{att['margin']:.2e}")
+            validation = att.get("validation") or {}
+            if "inside" in validation:
+                table.add_row("validation", f"{validation['inside']} starts inside, {validation['inside_diverged']} diverged; basin ratio {validation['basin_ratio']:.3g}")
+        console.print(table)
+
     if data["tracking"] is not None:
         lyap = data["lyapunov"]
         table = Table(title="Tracking-error design (eqs 2.18, 2.25)")

@@ -16,7 +16,7 @@ import numpy as np
 import sympy
 
 
-def _lambdify_rows(args, exprs) -> Callable:
+def lambdify_rows(args, exprs) -> Callable:
     """Compile a list of expressions into ``fn(*arrays) -> ndarray (B, m)``.
 
     Constant rows (e.g. an exact 0) come back from lambdify as scalars; they
@@ -157,27 +157,27 @@ def compile_model(analysis) -> CompiledModel:
     with_input = (*states, u, *value_symbols)
     state_only = (*states, *value_symbols)
     functions = {
-        "map": _lambdify_rows(with_input, list(model.f)),
-        "output": _lambdify_rows(state_only, [model.h]),
-        "xi": _lambdify_rows(state_only, list(form.xi)),
+        "map": lambdify_rows(with_input, list(model.f)),
+        "output": lambdify_rows(state_only, [model.h]),
+        "xi": lambdify_rows(state_only, list(form.xi)),
     }
     if model.continuous_rhs is not None:
-        functions["rhs"] = _lambdify_rows(with_input, list(model.continuous_rhs))
+        functions["rhs"] = lambdify_rows(with_input, list(model.continuous_rhs))
     if model.outputs:
-        functions["outputs"] = _lambdify_rows(state_only, list(model.outputs.values()))
+        functions["outputs"] = lambdify_rows(state_only, list(model.outputs.values()))
     if analysis.internal is not None:
-        functions["eta"] = _lambdify_rows(state_only, list(analysis.internal.eta))
+        functions["eta"] = lambdify_rows(state_only, list(analysis.internal.eta))
     if form.affine:
-        functions["law"] = _lambdify_rows(state_only, [form.A, form.B])
-    functions["y_ahead"] = _lambdify_rows(with_input, [form.y_ahead, sympy.diff(form.y_ahead, u)])
+        functions["law"] = lambdify_rows(state_only, [form.A, form.B])
+    functions["y_ahead"] = lambdify_rows(with_input, [form.y_ahead, sympy.diff(form.y_ahead, u)])
     if analysis.zero is not None:
-        functions["zero_jacobian"] = _lambdify_rows(value_symbols, list(analysis.zero.jacobian))
+        functions["zero_jacobian"] = lambdify_rows(value_symbols, list(analysis.zero.jacobian))
     rows = 0
     reg = analysis.regressor
     if reg is not None:
         reg_args = (*states, u, *reg.next_symbols, *value_symbols)
-        functions["observation"] = _lambdify_rows(reg_args, list(reg.observation))
-        functions["regressor"] = _lambdify_rows(reg_args, list(reg.matrix))
+        functions["observation"] = lambdify_rows(reg_args, list(reg.observation))
+        functions["regressor"] = lambdify_rows(reg_args, list(reg.matrix))
         rows = reg.matrix.shape[0]
     return CompiledModel(
         n=model.n,
