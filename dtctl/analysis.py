@@ -27,6 +27,13 @@ from dtctl.symbolic.relative_degree import RelativeDegree, relative_degree
 from dtctl.symbolic.zero_dynamics import ZeroDynamics, constant_values, zero_dynamics
 from dtctl.tolerances import DEFAULT, Tolerances
 
+STEADY_STATE_ASSUMPTIONS = (
+    "beta and the bound ||e||^2 <= (beta^2 - 1)/(mu ||Lambda||) follow eqs 2.38-2.40 with alpha1, alpha2 "
+    "from the Lyapunov function (||A^k|| <= alpha1 alpha2^k); mu > 0 is the user's choice; they hold under "
+    "Assumptions 2.1-2.3 (bounded reference, cone-bounded Gamma, bounded theta) and inequality 2.37, whose "
+    "constants l_x, l_z and delta are the user's assumptions and are not computed here"
+)
+
 BOX_POINTS_PER_AXIS = 33
 """Grid points per bounded parameter when a stability interval is made robust over the box."""
 
@@ -106,6 +113,7 @@ class AnalysisResult:
     regressor: Regressor | None
     jury: JuryAnalysis | None
     attraction: object | None = None
+    steady_state: object | None = None
 
     @property
     def model(self) -> SymbolicModel:
@@ -140,6 +148,10 @@ class AnalysisResult:
             t = self.tracking.to_dict()
             out["tracking"] = {"poles": t["poles"], "alpha": t["alpha"], "schur_stable": t["schur_stable"]}
             out["lyapunov"] = {key: t[key] for key in ("Lambda", "residual", "K2", "c2", "alpha1", "alpha2", "bound_factor", "Q", "A")}
+            out["lyapunov"]["lambda_min_Q"] = float(np.min(np.linalg.eigvalsh(self.tracking.Q)))
+            out["lyapunov"]["Lambda_norm"] = float(np.linalg.norm(self.tracking.Lambda, 2))
+            if self.steady_state is not None:
+                out["lyapunov"]["steady_state"] = {**self.steady_state.to_dict(), "assumptions": STEADY_STATE_ASSUMPTIONS}
         if self.regressor is not None:
             out["regressor"] = {
                 "observation": [_text(e) for e in self.regressor.observation],
@@ -195,7 +207,7 @@ def _text_or_none(expr):
     return None if expr is None else _text(expr)
 
 
-def analyze(case: Case, free=(), tolerances: Tolerances = DEFAULT, attraction: bool = False) -> AnalysisResult:
+def analyze(case: Case, free=(), tolerances: Tolerances = DEFAULT, attraction: bool = False, mu: float | None = None) -> AnalysisResult:
     """Analyze a case: relative degree, normal form, internal and zero dynamics, Jury, Lyapunov, regressor.
 
     Parameters
@@ -209,6 +221,9 @@ def analyze(case: Case, free=(), tolerances: Tolerances = DEFAULT, attraction: b
     attraction : bool
         Also certify a region of attraction of the zero dynamics
         (:mod:`dtctl.numeric.attraction`; an LMI/SOS solve, seconds).
+    mu : float, optional
+        The mu of V2 = ln(1 + mu e' Lambda e): adds beta of eq 2.40 and the
+        steady-state error bound to ``lyapunov``.
 
     Returns
     -------
@@ -247,7 +262,15 @@ def analyze(case: Case, free=(), tolerances: Tolerances = DEFAULT, attraction: b
         from dtctl.numeric.attraction import attraction_of_zero_dynamics
 
         region = attraction_of_zero_dynamics(zero, model.values)
-    return AnalysisResult(case, degree, form, internal, zero, verdict, tracking, regressor(model, tolerances), jury, region)
+    steady = None
+    if mu is not None:
+        from dtctl.numeric.lyapunov import steady_state_bound
+
+        try:
+            steady = steady_state_bound(tracking, mu)
+        except ValueError as exc:
+            raise CaseError.single(case.file, "", f"--mu: {exc}") from None
+    return AnalysisResult(case, degree, form, internal, zero, verdict, tracking, regressor(model, tolerances), jury, region, steady)
 
 
 def _free_symbols(case: Case, free) -> tuple:

@@ -87,3 +87,25 @@ def test_attraction_entry_in_json():
     assert att["certified"] and not att["unbounded"]
     assert 2.5 <= att["extent"][0] < 5.0  # inside the exact basin (-5, 10), at least half the way to -5
     assert att["validation"]["inside_diverged"] == 0
+
+
+def test_mu_adds_the_eq_2_40_quantities():
+    import numpy as np
+
+    result = CliRunner().invoke(cli, ["analyze", str(CASES / "ch3-partial.yaml"), "--mu", "0.5", "--json"])
+    assert result.exit_code == 0, result.output
+    lyap = json.loads(result.stdout)["lyapunov"]
+    steady = lyap["steady_state"]
+    # independent evaluation of beta = alpha1/(c (1 - alpha2)) sqrt(mu lambda_min(Q)/||Lambda||), eq 2.40
+    beta = lyap["alpha1"] / (np.sqrt(lyap["c2"]) * (1 - lyap["alpha2"])) * np.sqrt(0.5 * lyap["lambda_min_Q"] / lyap["Lambda_norm"])
+    assert steady["beta"] == pytest.approx(beta, rel=1e-12)
+    expected = np.sqrt((beta**2 - 1) / (0.5 * lyap["Lambda_norm"])) if beta > 1 else 0.0
+    assert steady["bound"] == pytest.approx(expected, rel=1e-12)
+    assert "user's assumptions" in steady["assumptions"]
+    assert lyap["Lambda_norm"] == pytest.approx(np.linalg.norm(np.array(lyap["Lambda"]), 2), rel=1e-12)
+
+
+def test_bad_mu_is_a_usage_error():
+    result = CliRunner().invoke(cli, ["analyze", str(CASES / "ch3-partial.yaml"), "--mu", "-1"])
+    assert result.exit_code == 2
+    assert "mu" in result.stderr

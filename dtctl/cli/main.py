@@ -54,14 +54,15 @@ def cli():
 @click.option("--free", "free", multiple=True, metavar="SYMBOL", help="Leave a design symbol free (repeatable): Jury conditions and its stability interval.")
 @click.option("--json", "as_json", is_flag=True, help="Print the analysis as JSON (one object; a list for several cases).")
 @click.option("--attraction", is_flag=True, help="Also certify a region of attraction of the zero dynamics (SOS/LMI, slower).")
-def analyze(cases, free, as_json, attraction):
+@click.option("--mu", type=float, default=None, metavar="MU", help="mu of V2 = ln(1 + mu e'Le): adds beta of eq 2.40 and the steady-state error bound.")
+def analyze(cases, free, as_json, attraction, mu):
     """Relative degree, normal form, zero dynamics, Jury, Lyapunov and regressor of CASES."""
 
     def action():
         from dtctl.analysis import analyze as analyze_case
         from dtctl.case.loader import load_case
 
-        results = [analyze_case(load_case(path), free=free, attraction=attraction) for path in cases]
+        results = [analyze_case(load_case(path), free=free, attraction=attraction, mu=mu) for path in cases]
         if as_json:
             payload = [r.to_dict() for r in results]
             click.echo(json.dumps(payload[0] if len(payload) == 1 else payload, indent=2))

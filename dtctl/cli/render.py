@@ -121,6 +121,11 @@ def render_analysis(data: dict, console: Console | None = None) -> None:
         table.add_row("residual", f"{lyap['residual']:.2e}")
         table.add_row("K^2, c^2", f"{_number(lyap['K2'])}, {_number(lyap['c2'])}")
         table.add_row("||A^k|| <= a1 a2^k", f"a1 = {_number(lyap['alpha1'])}, a2 = {_number(lyap['alpha2'])}")
+        table.add_row("lambda_min(Q), ||Lambda||", f"{_number(lyap['lambda_min_Q'])}, {_number(lyap['Lambda_norm'])}")
+        if lyap.get("steady_state"):
+            steady = lyap["steady_state"]
+            table.add_row(f"eq 2.40, mu = {_number(steady['mu'])}", f"beta = {_number(steady['beta'])}, steady-state ||e|| <= {_number(steady['bound'])}")
+            table.add_row("assumptions", steady["assumptions"])
         console.print(table)
 
     reg = data["regressor"]
