@@ -33,6 +33,19 @@ scenarios:                          # Table 2.1
   nominal:     {controller: nominal,  plant: discrete, steps: 300}
   adaptive-20: {controller: adaptive, plant: discrete, steps: 300, truth: {scale: 1.2}}
   nominal-20:  {controller: nominal,  plant: discrete, steps: 300, truth: {scale: 1.2}}
+  # Reproduction of Table 2.1 (docs/reproduction.md).  With x0 = 0 and the printed reference the
+  # nominal law at +20 % is stable (closed-loop poles at the equilibrium 1.2 x (-0.1, -0.15, -0.33),
+  # radius 0.396): the instability is not local.  x0 is not printed; with x0 = 0 the nominal row would
+  # be max error 0.066 / max input 0.076, not 1.44 / 4.6.  From x0 = (0.8, -0.9, 0) the exact-parameter
+  # nominal run gives 1.51 / 4.27, close to the printed 1.44 / 4.6, and the +20 % nominal run diverges
+  # (k = 11), while the adaptive runs stay stable, as in the thesis.
+  nominal-x0:     {controller: nominal,  plant: discrete, steps: 300, x0: {x1: 0.8, x2: -0.9, x3: 0.0}}
+  adaptive-x0:    {controller: adaptive, plant: discrete, steps: 300, x0: {x1: 0.8, x2: -0.9, x3: 0.0}}
+  nominal-20-x0:  {controller: nominal,  plant: discrete, steps: 300, x0: {x1: 0.8, x2: -0.9, x3: 0.0}, truth: {scale: 1.2}}
+  adaptive-20-x0: {controller: adaptive, plant: discrete, steps: 300, x0: {x1: 0.8, x2: -0.9, x3: 0.0}, truth: {scale: 1.2}}
+  # From x0 = 0 with the printed reference the nominal law is stable up to +58 % and diverges from +59 %.
+  nominal-58:     {controller: nominal,  plant: discrete, steps: 300, truth: {scale: 1.58}}
+  nominal-59:     {controller: nominal,  plant: discrete, steps: 300, truth: {scale: 1.59}}
 published:
   table: "2.1"
   adaptive: {max_error: 3.9, steady_state_error: 0, max_input: 6.25, estimation_error: 0}

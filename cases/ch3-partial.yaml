@@ -47,3 +47,12 @@ scenarios:                          # Table 3.1; horizon 600 samples as in Figur
   nominal-30:   {controller: nominal,  plant: discrete, steps: 600, truth: {scale: 1.3}}
   adaptive-120: {controller: adaptive, plant: discrete, steps: 600, truth: {scale: 2.2}}
   nominal-120:  {controller: nominal,  plant: discrete, steps: 600, truth: {scale: 2.2}}
+  # Reproduction of Table 3.1 (docs/reproduction.md).  With the printed reference the nominal law is
+  # stable up to +28.5 % and diverges from +29 % (nominal-30 diverges at k = 152, from every x0 tried);
+  # the thesis's "stable, steady-state error 0.17" at +30 % needs a reference at most 0.955 x the printed
+  # one (tests/test_reproduction.py).  Divergence = the internal state x4 = eta1 crossing the saddle
+  # eta1 = -0.5/theta3 of eta1(k+1) = 0.5 eta1 - theta3 eta1^2 + y(k+1) - 0.5 y(k).
+  nominal-28:   {controller: nominal,  plant: discrete, steps: 600, truth: {scale: 1.28}}
+  nominal-29:   {controller: nominal,  plant: discrete, steps: 600, truth: {scale: 1.29}}
+  # "30 % variation" read as -30 %: stable, steady-state error 0.29.
+  nominal-m30:  {controller: nominal,  plant: discrete, steps: 600, truth: {scale: 0.7}}

@@ -78,3 +78,16 @@ scenarios:
   fig4.8:  {controller: adaptive, plant: zoh, steps: 2000, design: {T: 0.005, beta1: 1.4}}
   fig4.9:  {controller: adaptive, plant: zoh, steps: 500, design: {T: 0.02, beta1: 1.1}}
   fig4.14: {controller: pd, plant: zoh, steps: 1000, kp: 150, kd: 50, truth: {ML: 0.55}}
+  # Reproduction of Figures 4.8-4.12 (docs/reproduction.md).  With this reference and M_L = 0.5 the
+  # beta1 bound is 1.7528 (Euler, Jury at M_L = 0.5; the printed 1.51 is the bound at M_L = 0) and 1.7505
+  # (ZOH loop linearized at rest, T = 0.005): fig4.8 and fig4.9 are stable, on the Euler plant too.
+  fig4.8-discrete: {controller: adaptive, plant: discrete, steps: 2000, design: {T: 0.005, beta1: 1.4}}
+  fig4.9-discrete: {controller: adaptive, plant: discrete, steps: 500, design: {T: 0.02, beta1: 1.1}}
+  beta1-1.76:      {controller: adaptive, plant: zoh, steps: 2000, design: {T: 0.005, beta1: 1.76}}       # unstable: past the actual bound
+  # ZOH loop at rest (friction slope 238.5 N m s) at T = 0.02 is unstable for beta1 > 1.341: a bounded
+  # stick-slip oscillation in the final hold (|e| ~ 2.4e-4 after 40 s), not a divergence.
+  zoh-T0.02-beta1-1.5: {controller: adaptive, plant: zoh, steps: 3000, design: {T: 0.02, beta1: 1.5}}
+  # Settings of Figures 4.11 and 4.12 (M_L = 0.55) with this quintic-only reference: both stable.  The
+  # thesis prints no details of its quintic + step reference; one of our own is in tests/test_reproduction.py.
+  fig4.11-quintic: {controller: adaptive, plant: zoh, steps: 2000, design: {T: 0.005, beta1: 1.4}, truth: {ML: 0.55}}
+  fig4.12-quintic: {controller: adaptive, plant: zoh, steps: 500, design: {T: 0.02, beta1: 1.0}, truth: {ML: 0.55}}
