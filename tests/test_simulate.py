@@ -148,3 +148,28 @@ def test_simulate_unknown_scenario_is_a_usage_error(tmp_path):
     result = CliRunner().invoke(cli, ["simulate", str(CASES / "ch3-partial.yaml"), "--scenario", "nope", "--out", str(tmp_path)])
     assert result.exit_code == 2
     assert "no scenario named 'nope'" in result.stderr
+
+
+def test_rls_lyapunov_function_does_not_increase_along_a_run():
+    """Eq 2.12 along a closed-loop run: V = theta_tilde' P^-1 theta_tilde is non-increasing.
+
+    The recorded states and inputs of the ch3 adaptive run (+30 %) are fed again through the
+    regressor and the RLS update, and the recomputed estimates must equal the run's; V is
+    then checked step by step (relative slack 1e-9 for rounding).
+    """
+    from dtctl.sim.estimators import rls_init, rls_lyapunov, rls_update
+
+    case, result = loaded("ch3-partial"), analysis("ch3-partial")
+    compiled = _compiled("ch3-partial")
+    run = simulate(case, result, "adaptive-30", compiled=compiled)
+    tr, spec = run.batch.trajectories, run.spec
+    theta_true = spec.plant_values[:, compiled.unknown_index]
+    state = rls_init(spec.theta0, spec.P0, 1)
+    previous = float(rls_lyapunov(state, theta_true)[0])
+    for k in range(spec.steps):
+        obs, psi_t = compiled.regressor(tr.x[k], tr.u[k], tr.x[k + 1], spec.controller_values)
+        state = rls_update(state, psi_t, obs, spec.R)
+        np.testing.assert_allclose(state.theta, tr.theta[k + 1], rtol=1e-12, atol=1e-15)
+        value = float(rls_lyapunov(state, theta_true)[0])
+        assert value <= previous * (1 + 1e-9) + 1e-300, (k, value, previous)
+        previous = value
