@@ -23,13 +23,22 @@ def lambdify_rows(args, exprs) -> Callable:
     are broadcast to the batch shape.
     """
     exprs = [sympy.sympify(e) for e in exprs]  # safe: sympy objects built by dtctl
-    raw = sympy.lambdify(args, exprs, modules="numpy", cse=True)
+    arguments = set(args)
+    varying = [i for i, e in enumerate(exprs) if e.free_symbols & arguments]
+    constant = np.array([float(e) if i not in varying else 0.0 for i, e in enumerate(exprs)])
+    raw = sympy.lambdify(args, [exprs[i] for i in varying], modules="numpy", cse=True) if varying else None
 
     def evaluate(*arrays):
+        # constant rows (mostly exact zeros of regressors) are filled, not evaluated
         shape = np.broadcast(*arrays).shape if arrays else ()
-        with np.errstate(all="ignore"):
-            rows = raw(*arrays)
-        return np.stack([np.broadcast_to(np.asarray(r, dtype=float), shape) for r in rows], axis=-1)
+        out = np.empty(shape + (len(exprs),))
+        out[...] = constant
+        if raw is not None:
+            with np.errstate(all="ignore"):
+                rows = raw(*arrays)
+            for i, row in zip(varying, rows):
+                out[..., i] = row
+        return out
 
     evaluate.expressions = exprs
     return evaluate

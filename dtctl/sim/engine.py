@@ -21,7 +21,7 @@ import numpy as np
 
 from dtctl.numeric.compile import CompiledModel
 from dtctl.sim.controllers import LinearizingLaw, PDLaw
-from dtctl.sim.estimators import projection_update, rls_init, rls_update
+from dtctl.sim.estimators import projection_update, rls_init, rls_update, rls_weight
 from dtctl.sim.plants import DiscretePlant, ReferenceZohPlant, ZohPlant
 
 DIVERGENCE_BOUND = 1e6
@@ -172,6 +172,7 @@ def run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progress
     x = np.array(spec.x0, dtype=float, copy=True)
     theta = np.array(spec.theta0, dtype=float, copy=True)
     rls = rls_init(theta, spec.P0, B) if estimating and spec.estimator == "rls" else None
+    weight = rls_weight(spec.R, max(compiled.regressor_rows, 1)) if rls is not None else None
     u_prev = np.zeros(B)
     error_prev = np.zeros(B)
     alive = np.ones(B, dtype=bool)
@@ -244,7 +245,7 @@ def run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progress
             obs, psi_t = compiled.regressor(x, u, np.where(alive[:, None], x_next, x), spec.controller_values)
             usable = alive & np.all(np.isfinite(obs), axis=1) & np.all(np.isfinite(psi_t), axis=(1, 2))
             if spec.estimator == "rls":
-                rls = rls_update(rls, psi_t, obs, spec.R, active=usable)
+                rls = rls_update(rls, psi_t, obs, weight, active=usable)
                 theta = rls.theta
             else:
                 theta = projection_update(theta, psi_t[:, 0, :], obs[:, 0], spec.gain, spec.offset, active=usable)

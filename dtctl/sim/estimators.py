@@ -121,6 +121,34 @@ def _square(value, size: int, name: str) -> np.ndarray:
     return array
 
 
+@dataclass(frozen=True)
+class RLSWeight:
+    """An output weight R validated once (symmetric positive definite), for a loop of updates.
+
+    Attributes
+    ----------
+    matrix : ndarray, shape (r, r)
+    """
+
+    matrix: np.ndarray
+
+
+def rls_weight(R, r: int) -> RLSWeight:
+    """Validate ``R`` (a positive number meaning ``R * I``, or an SPD (r, r) matrix) once.
+
+    Parameters
+    ----------
+    R : float or array_like, shape (r, r)
+    r : int
+        Number of outputs.
+
+    Returns
+    -------
+    RLSWeight
+    """
+    return RLSWeight(_square(R, r, "R"))
+
+
 def _active_mask(active, batch: int) -> np.ndarray:
     """``active`` as a (B,) bool array (all ``True`` for ``None``)."""
     if active is None:
@@ -180,8 +208,9 @@ def rls_update(state: RLSState, psi_t, Y, R, active=None) -> RLSState:
         ``Psi'``, the regressor matrix of the observation ``Y = Psi' theta``.
     Y : array_like, shape (B, r)
         Observations.
-    R : float or array_like, shape (r, r)
-        Output weight ``R = R' > 0``; a positive number means ``R * I``.
+    R : float or array_like, shape (r, r), or RLSWeight
+        Output weight ``R = R' > 0``; a positive number means ``R * I``; an
+        :class:`RLSWeight` (from :func:`rls_weight`) skips the re-validation.
     active : array_like of bool, shape (B,), optional
         Runs to update; the rows of the others are returned unchanged, bit for
         bit, and their data are not used (they may be NaN).  ``None``: all.
@@ -206,7 +235,12 @@ def rls_update(state: RLSState, psi_t, Y, R, active=None) -> RLSState:
     Y = np.asarray(Y, dtype=float)
     if Y.shape != (batch, r):
         raise ValueError(f"Y must have shape ({batch}, {r}), got {Y.shape}")
-    weight = _square(R, r, "R")
+    if isinstance(R, RLSWeight):
+        if R.matrix.shape != (r, r):
+            raise ValueError(f"R must be {r}x{r}, got {R.matrix.shape}")
+        weight = R.matrix
+    else:
+        weight = _square(R, r, "R")
     mask = _active_mask(active, batch)
 
     # Inactive runs compute on zero data and a unit state (S = R, never singular,
