@@ -27,7 +27,7 @@ from collections.abc import Sequence
 import numpy as np
 import sympy
 
-from dtctl.numeric.polynomial import strip_leading_zeros
+from dtctl.numeric.polynomial import numeric_descending, strip_leading_zeros
 
 _CANCEL_MAX_OPS = 2000  # largest expanded rational condition that is put over one denominator
 
@@ -342,15 +342,7 @@ def jury_stable(coeffs: Sequence[float], margin: float = 0.0) -> bool:
         If the polynomial is empty or identically zero, or a coefficient is
         not finite.
     """
-    values = np.asarray(coeffs, dtype=float).ravel()
-    if not np.all(np.isfinite(values)):
-        raise ValueError("coefficients must be finite")
-    nonzero = np.flatnonzero(values)
-    if nonzero.size == 0:
-        raise ValueError("the polynomial is empty or identically zero: it has no Jury test")
-    descending = values[nonzero[0]:]
-    if descending[0] < 0:
-        descending = -descending
+    descending = numeric_descending(coeffs, "Jury test")
     if descending.size == 1:
         return True
     with np.errstate(over="ignore", invalid="ignore"):

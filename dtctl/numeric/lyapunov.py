@@ -21,6 +21,7 @@ import control
 import numpy as np
 
 from dtctl.errors import SolverError
+from dtctl.numeric.polynomial import readonly_copy as _frozen
 from dtctl.tolerances import DEFAULT, Tolerances
 
 __all__ = [
@@ -96,11 +97,6 @@ def companion_matrix(alpha: Sequence[float]) -> np.ndarray:
     return matrix
 
 
-def _frozen(array) -> np.ndarray:
-    """Return a read-only float copy of ``array``."""
-    copy = np.array(array, dtype=float)
-    copy.setflags(write=False)
-    return copy
 
 
 @dataclass(frozen=True, eq=False)

@@ -23,7 +23,7 @@ from collections.abc import Sequence
 import numpy as np
 import sympy
 
-from dtctl.numeric.polynomial import is_exact_zero, strip_leading_zeros
+from dtctl.numeric.polynomial import is_exact_zero, numeric_descending, strip_leading_zeros
 
 from dtctl.numeric.jury import rationalize_floats
 
@@ -182,15 +182,7 @@ def hurwitz_stable(coeffs: Sequence[float], margin: float = 0.0) -> bool:
         If the polynomial is empty or identically zero, or a coefficient is
         not finite.
     """
-    values = np.asarray(coeffs, dtype=float).ravel()
-    if not np.all(np.isfinite(values)):
-        raise ValueError("coefficients must be finite")
-    nonzero = np.flatnonzero(values)
-    if nonzero.size == 0:
-        raise ValueError("the polynomial is empty or identically zero: it has no Routh array")
-    descending = values[nonzero[0]:]
-    if descending[0] < 0:
-        descending = -descending
+    descending = numeric_descending(coeffs, "Routh array")
     degree = descending.size - 1
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         rows = _build_rows([float(v) for v in descending], lambda num, den: num / den, 0.0)

@@ -29,14 +29,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dtctl.numeric.polynomial import readonly_copy as _frozen
+
 __all__ = ["RLSState", "projection_update", "rls_init", "rls_lyapunov", "rls_update"]
 
 
-def _frozen(array) -> np.ndarray:
-    """Read-only float64 copy of ``array``."""
-    copy = np.array(array, dtype=float)
-    copy.setflags(write=False)
-    return copy
 
 
 @dataclass(frozen=True, eq=False)
