@@ -139,6 +139,29 @@ def report(cases, out, scenarios):
     run_guarded(action)
 
 
+@cli.group()
+def case():
+    """Write case files from physical data (to stdout)."""
+
+
+@case.command("flexlink")
+@click.option("--modes", type=click.IntRange(1, 6), default=1, show_default=True, help="Number of assumed modes m.")
+@click.option("--payload", type=click.FloatRange(0.0, 2.0), default=0.5, show_default=True, help="Payload mass M_L [kg] (the unknown parameter).")
+@click.option("--period", "period", type=click.FloatRange(min=0.0, min_open=True), default=0.01, show_default=True, help="Default sampling period T [s].")
+@click.option("--beta1", type=float, default=1.0, show_default=True, help="Output re-definition y = x1 + beta1 x3.")
+@click.option("--friction", type=click.Choice(["sigmoid", "asymmetric"]), default="sigmoid", show_default=True, help="Coulomb friction model (section 4.6 or 6.2).")
+@click.option("--name", default=None, help="Case name (default flexlink-m<modes>).")
+def case_flexlink(modes, payload, period, beta1, friction, name):
+    """A single-link flexible manipulator with m assumed modes (thesis Appendix C)."""
+
+    def action():
+        from dtctl.models.flexlink import flexlink_case_yaml
+
+        click.echo(flexlink_case_yaml(modes=modes, payload=payload, design_T=period, beta1=beta1, friction=friction, name=name), nl=False)
+
+    run_guarded(action)
+
+
 def main():
     """Console-script entry point."""
     cli(prog_name="dtctl")
