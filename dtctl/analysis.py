@@ -339,6 +339,40 @@ def _jury(model: SymbolicModel, jacobian: sympy.Matrix, free: tuple) -> JuryAnal
     return JuryAnalysis(free, polynomial, conditions, labels, regions)
 
 
+def _boxed_conditions(model: SymbolicModel, conditions, symbols, fixed_design: dict, per_axis: int):
+    """Compile the conditions as numpy functions of ``symbols`` and the bounded parameters.
+
+    Unbounded parameters and ``fixed_design`` are substituted by their values.
+
+    Parameters
+    ----------
+    model : SymbolicModel
+    conditions : sequence of sympy.Expr
+    symbols : tuple of sympy.Symbol
+        The free symbols, first arguments of every function.
+    fixed_design : dict
+        Symbol -> value for the free symbols held at their defaults.
+    per_axis : int
+        Grid points per bounded parameter.
+
+    Returns
+    -------
+    functions : list of callable
+        ``fn(*symbol_values, *box_point) -> value`` (each > 0 when the condition holds).
+    box : ndarray, shape (P, q)
+        Points of the bounded parameters' box, corners included.
+    """
+    boxed = [p for p in model.parameters if p in model.bounds]
+    fixed = {p: model.values[p] for p in model.parameters if p not in model.bounds}
+    fixed.update(fixed_design)
+    substitution = {k: sympy.Float(v, 17) for k, v in fixed.items()}
+    functions = [
+        sympy.lambdify((*symbols, *boxed), sympy.sympify(c).xreplace(substitution), modules="numpy", cse=True)  # safe: sympy objects
+        for c in conditions
+    ]
+    return functions, box_points([model.bounds[p] for p in boxed], per_axis=per_axis)
+
+
 def _region(model: SymbolicModel, conditions, symbol, free) -> Interval:
     """Interval of ``symbol`` where every condition holds over the parameters' bounds box.
 
@@ -347,12 +381,7 @@ def _region(model: SymbolicModel, conditions, symbol, free) -> Interval:
     included) - see README, "Stability intervals".
     """
     others = {s: model.values[s] for s in free if s != symbol}
-    boxed = [p for p in model.parameters if p in model.bounds]
-    fixed = {p: model.values[p] for p in model.parameters if p not in model.bounds}
-    fixed.update(others)
-    exprs = [sympy.sympify(c).xreplace({k: sympy.Float(v, 17) for k, v in fixed.items()}) for c in conditions]  # safe: sympy objects
-    functions = [sympy.lambdify((symbol, *boxed), e, modules="numpy", cse=True) for e in exprs]
-    box = box_points([model.bounds[p] for p in boxed], per_axis=BOX_POINTS_PER_AXIS)
+    functions, box = _boxed_conditions(model, conditions, (symbol,), others, BOX_POINTS_PER_AXIS)
 
     def margin(values: np.ndarray) -> np.ndarray:
         s = np.asarray(values, dtype=float)[:, None]
@@ -385,13 +414,11 @@ def jury_map(result: AnalysisResult, x_name: str, x_grid, y_name: str, y_grid, p
     """
     model = result.model
     x_sym, y_sym = model.symbol(x_name), model.symbol(y_name)
-    boxed = [p for p in model.parameters if p in model.bounds]
-    fixed = {p: sympy.Float(model.values[p], 17) for p in model.parameters if p not in model.bounds}
-    box = box_points([model.bounds[p] for p in boxed], per_axis=per_axis)
+    others = {s: model.values[s] for s in result.jury.free if s not in (x_sym, y_sym)}
+    functions, box = _boxed_conditions(model, result.jury.conditions, (x_sym, y_sym), others, per_axis)
     X, Y = np.meshgrid(np.asarray(x_grid, dtype=float), np.asarray(y_grid, dtype=float))
     stable = np.ones(X.shape, dtype=bool)
-    for condition in result.jury.conditions:
-        fn = sympy.lambdify((x_sym, y_sym, *boxed), sympy.sympify(condition).xreplace(fixed), modules="numpy", cse=True)  # safe: sympy objects
+    for fn in functions:
         for point in box:
             with np.errstate(all="ignore"):
                 value = np.broadcast_to(np.asarray(fn(X, Y, *point), dtype=float), X.shape)

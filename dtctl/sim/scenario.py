@@ -62,16 +62,16 @@ def build_run(case: Case, analysis, compiled: CompiledModel, name: str, *, batch
     path = f"scenarios.{name}"
     symbols = compiled.value_symbols
     nominal = compiled.nominal_values.copy()
+    column = {s.name: i for i, s in enumerate(symbols)}
     truth = nominal.copy()
     for key, value in scenario.truth.items():
         if key == "scale":
             truth[compiled.unknown_index] = nominal[compiled.unknown_index] * float(value)
     for key, value in scenario.truth.items():
         if key != "scale":
-            truth[[s.name for s in symbols].index(key)] = float(value)
-    names = [s.name for s in symbols]
+            truth[column[key]] = float(value)
     for key, value in scenario.design.items():  # the run's design values, for plant and controller alike
-        truth[names.index(key)] = nominal[names.index(key)] = float(value)
+        truth[column[key]] = nominal[column[key]] = float(value)
     x0 = np.array(model.equilibrium, dtype=float)
     for key, value in scenario.x0.items():
         x0[[s.name for s in model.states].index(key)] = float(value)
