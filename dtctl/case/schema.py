@@ -177,6 +177,17 @@ class ScenarioSpec(_Strict):
     x0: dict[Name, Number] = Field(default_factory=dict)
     kp: Number | None = None
     kd: Number | None = None
+    reference: ReferenceSpec | None = None
+    plant_case: StrictStr | None = None
+    plant_states: dict[Name, Name] = Field(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _plant_case_needs_a_model_plant(self) -> "ScenarioSpec":
+        if self.plant_case is None and self.plant_states:
+            raise ValueError("'plant_states' maps the states of a 'plant_case': give the plant_case too")
+        if self.plant_case is not None and self.plant not in ("discrete", "zoh"):
+            raise ValueError("a 'plant_case' is simulated as plant: zoh or plant: discrete")
+        return self
 
 
 class CaseSpec(_Strict):

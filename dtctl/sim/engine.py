@@ -22,6 +22,7 @@ import numpy as np
 from dtctl.numeric.compile import CompiledModel
 from dtctl.sim.controllers import LinearizingLaw, PDLaw
 from dtctl.sim.estimators import projection_update, rls_init, rls_update, rls_weight
+from dtctl.sim.plant_model import ModelPlant
 from dtctl.sim.plants import DiscretePlant, ReferenceZohPlant, ZohPlant
 
 DIVERGENCE_BOUND = 1e6
@@ -61,6 +62,13 @@ class RunSpec:
     divergence_bound : float
     record : bool
         Keep every signal of every step (for CSVs and plots).
+    plant_model : dtctl.sim.plant_model.PlantModel, optional
+        A plant from another case file (``plant_case``): its state, constants and
+        output; this spec's values give it the shared parameters and design symbols.
+    testbed : object, optional
+        The emulated DSP test-bed's configuration (``plant: testbed``).
+    reference : dtctl.case.schema.ReferenceSpec, optional
+        The scenario's own reference (None: the case's).
     """
 
     controller: str
@@ -82,6 +90,9 @@ class RunSpec:
     substeps: int = 10
     divergence_bound: float = DIVERGENCE_BOUND
     record: bool = True
+    plant_model: object | None = None
+    testbed: object | None = None
+    reference: object | None = None
 
     @property
     def batch(self) -> int:
@@ -136,6 +147,8 @@ class BatchResult:
 
 
 def _plant(spec: RunSpec, compiled: CompiledModel):
+    if spec.plant_model is not None and spec.plant in ("discrete", "zoh"):
+        return ModelPlant(compiled, spec.plant_model, spec.period, spec.substeps, hold=spec.plant == "zoh")
     if spec.plant == "discrete":
         return DiscretePlant(compiled)
     if spec.plant == "zoh":
@@ -169,7 +182,7 @@ def run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progress
     estimating = spec.controller in ("adaptive", "direct-adaptive") and spec.estimator is not None and p > 0
     theta_true = spec.plant_values[:, compiled.unknown_index]
 
-    x = np.array(spec.x0, dtype=float, copy=True)
+    xp = plant.initial(np.asarray(spec.x0, dtype=float))
     theta = np.array(spec.theta0, dtype=float, copy=True)
     rls = rls_init(theta, spec.P0, B) if estimating and spec.estimator == "rls" else None
     weight = rls_weight(spec.R, max(compiled.regressor_rows, 1)) if rls is not None else None
@@ -197,11 +210,21 @@ def run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progress
     lookahead = np.arange(g + 1)
     bound = spec.divergence_bound
 
+    x_seen_prev = None
     for k in range(spec.steps + 1):
+        x_seen = plant.measure(xp, k)
+        if estimating and k > 0:
+            # eqs 2.8-2.9 on the last transition, as the controller measured it
+            obs, psi_t = compiled.regressor(x_seen_prev, u_prev, np.where(alive[:, None], x_seen, x_seen_prev), spec.controller_values)
+            usable = alive & np.all(np.isfinite(obs), axis=1) & np.all(np.isfinite(psi_t), axis=(1, 2))
+            if spec.estimator == "rls":
+                rls = rls_update(rls, psi_t, obs, weight, active=usable)
+                theta = rls.theta
+            else:
+                theta = projection_update(theta, psi_t[:, 0, :], obs[:, 0], spec.gain, spec.offset, active=usable)
         y_m_ahead = reference_values(k + lookahead)
-        y = compiled.output(x, spec.plant_values)
+        y, named = plant.outputs(xp, spec.plant_values)
         error = y - y_m_ahead[:, 0]
-        named = compiled.named_outputs(x, spec.plant_values)
         named_error = np.abs(named - y_m_ahead[:, :1]) if q else named
         abs_error = np.where(alive, np.abs(error), 0.0)
         max_error = np.maximum(max_error, abs_error)
@@ -212,7 +235,7 @@ def run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progress
             if q:
                 out_steady = np.maximum(out_steady, np.where(alive[:, None], named_error, 0.0))
         if record:
-            tr_x[k] = np.where(alive[:, None], x, np.nan)
+            tr_x[k] = np.where(alive[:, None], plant.view(xp), np.nan)
             tr_y[k] = np.where(alive, y, np.nan)
             tr_ym[k] = y_m_ahead[:, 0]
             tr_theta[k] = np.where(alive[:, None], theta, np.nan)
@@ -224,14 +247,16 @@ def run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progress
             break
 
         if pd is not None:
-            u = pd.input(-error, -error_prev if k else -error)
+            seen_error = compiled.output(x_seen, spec.controller_values) - y_m_ahead[:, 0]  # the measured output's error
+            u = pd.input(-seen_error, -error_prev if k else -seen_error)
+            error_prev = seen_error
             held = np.zeros(B, dtype=bool)
         else:
             values = compiled.values_with(spec.controller_values, theta) if spec.controller != "nominal" else spec.controller_values
-            u, held = law.input(x, y_m_ahead, values, u_prev)
+            u, held = law.input(x_seen, y_m_ahead, values, u_prev)
         u = np.where(alive, u, 0.0)
         held_steps += held & alive
-        x_next = plant.step(x, u, spec.plant_values)
+        x_next = plant.step(xp, plant.actuate(u), spec.plant_values)
         finite = np.all(np.isfinite(x_next), axis=1) & np.isfinite(u)
         within = finite & (np.max(np.abs(np.where(finite[:, None], x_next, 0.0)), axis=1) <= bound) & (np.abs(np.where(finite, u, 0.0)) <= bound)
         newly_dead = alive & ~within
@@ -241,17 +266,9 @@ def run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progress
         if record:
             tr_u[k] = np.where(alive | newly_dead, u, np.nan)
 
-        if estimating:
-            obs, psi_t = compiled.regressor(x, u, np.where(alive[:, None], x_next, x), spec.controller_values)
-            usable = alive & np.all(np.isfinite(obs), axis=1) & np.all(np.isfinite(psi_t), axis=(1, 2))
-            if spec.estimator == "rls":
-                rls = rls_update(rls, psi_t, obs, weight, active=usable)
-                theta = rls.theta
-            else:
-                theta = projection_update(theta, psi_t[:, 0, :], obs[:, 0], spec.gain, spec.offset, active=usable)
-        x = np.where(alive[:, None], x_next, x)
+        xp = np.where(alive[:, None], x_next, xp)
+        x_seen_prev = x_seen
         u_prev = u
-        error_prev = error
         if progress is not None and k % 250 == 0:
             progress(k)
 

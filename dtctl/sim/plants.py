@@ -1,7 +1,11 @@
 """Plants: the discrete map, and the continuous model behind a zero-order hold.
 
 A plant is a small object with a pure ``step(x, u, values) -> x_next`` over
-a batch: x (B, n), u (B,), values (B, V).
+a batch: x (B, n_p), u (B,), values (B, V).  The engine talks to a plant
+only through the interface of :class:`PlantInterface`: the plant's state may
+differ from the controller's (a model with more modes, a test-bed with
+sensor and filter states); ``view`` gives the true state in the
+controller's coordinates, ``measure`` what the controller is shown.
 """
 
 from __future__ import annotations
@@ -14,8 +18,38 @@ import scipy.integrate
 from dtctl.numeric.compile import CompiledModel
 
 
+class PlantInterface:
+    """Defaults of the plant interface: the plant's state is the controller's.
+
+    Subclasses set ``compiled`` (the controller case's CompiledModel) and
+    implement ``step``; the defaults below make the state fully and exactly
+    measured and the input applied as computed.
+    """
+
+    def initial(self, x0: np.ndarray) -> np.ndarray:
+        """The plant state (B, n_p) from an initial state in the controller's coordinates (B, n)."""
+        return np.array(x0, dtype=float, copy=True)
+
+    def view(self, xp: np.ndarray) -> np.ndarray:
+        """The true state in the controller's coordinates: shape (B, n)."""
+        return xp
+
+    def measure(self, xp: np.ndarray, k: int) -> np.ndarray:
+        """What the controller and the estimator are shown at sample ``k``: shape (B, n)."""
+        return self.view(xp)
+
+    def actuate(self, u: np.ndarray) -> np.ndarray:
+        """The input the plant receives for a commanded ``u`` (B,)."""
+        return u
+
+    def outputs(self, xp: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """True output y (B,) and named outputs (B, q), for the metrics."""
+        x = self.view(xp)
+        return self.compiled.output(x, values), self.compiled.named_outputs(x, values)
+
+
 @dataclass(frozen=True)
-class DiscretePlant:
+class DiscretePlant(PlantInterface):
     """x(k+1) = f(x(k), u(k)): the case's map (or its Euler / taylor2 model)."""
 
     compiled: CompiledModel
@@ -27,7 +61,7 @@ class DiscretePlant:
 
 
 @dataclass(frozen=True)
-class ZohPlant:
+class ZohPlant(PlantInterface):
     """The continuous model dx/dt = F(x, u) with u held over each period.
 
     Fixed-step classical Runge-Kutta (RK4) with ``substeps`` steps per
@@ -60,7 +94,7 @@ class ZohPlant:
 
 
 @dataclass(frozen=True)
-class ReferenceZohPlant:
+class ReferenceZohPlant(PlantInterface):
     """The ZOH plant integrated by ``scipy.integrate.solve_ivp`` (DOP853, tight tolerances).
 
     A reference for the RK4 plant, one run at a time (slow; for tests and checks).

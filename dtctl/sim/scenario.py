@@ -8,13 +8,15 @@ sweep varies.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 
-from dtctl.case.loader import Case
+from dtctl.case.loader import Case, load_case
 from dtctl.errors import CaseError
 from dtctl.numeric.compile import CompiledModel, compile_model
 from dtctl.sim.engine import BatchResult, RunSpec, run_batch
+from dtctl.sim.plant_model import PlantModel, compile_plant_model
 from dtctl.sim.reference import make_reference
 
 
@@ -32,6 +34,51 @@ def run_period(case: Case, design=None) -> float:
     if design and getattr(period, "name", None) in design:
         return float(design[period.name])
     return float(model.values[period]) if period in model.values else float(period)
+
+
+_PLANT_CACHE: dict = {}
+"""(plant file, mtime, state map) -> (controller CompiledModel, PlantModel): one compilation per plant."""
+
+
+def plant_model_of(case: Case, compiled: CompiledModel, name: str) -> PlantModel | None:
+    """The compiled plant of scenario ``name``'s ``plant_case`` (None without one); cached.
+
+    Parameters
+    ----------
+    case : Case
+        The controller's case; ``plant_case`` is relative to its file.
+    compiled : CompiledModel
+    name : str
+
+    Returns
+    -------
+    PlantModel or None
+
+    Raises
+    ------
+    CaseError
+        When the plant case cannot be read or does not fit the controller.
+    """
+    scenario = case.spec.scenarios[name]
+    if scenario.plant_case is None:
+        return None
+    where = f"scenarios.{name}.plant_case"
+    path = (Path(case.file).parent / scenario.plant_case).resolve()
+    if not path.is_file():
+        raise CaseError.single(case.file, where, f"no plant case file {scenario.plant_case} (looked for {path})")
+    key = (str(path), path.stat().st_mtime, tuple(sorted(scenario.plant_states.items())))
+    cached = _PLANT_CACHE.get(key)
+    if cached is not None and cached[0] is compiled:
+        plant = cached[1]
+    else:
+        try:
+            plant = compile_plant_model(load_case(path), case, compiled, scenario.plant_states)
+        except ValueError as exc:
+            raise CaseError.single(case.file, where, str(exc)) from exc
+        _PLANT_CACHE[key] = (compiled, plant)
+    if scenario.plant == "zoh" and "rhs" not in plant.functions:
+        raise CaseError.single(case.file, where, f"plant: zoh needs a continuous plant case; {scenario.plant_case} is discrete")
+    return plant
 
 
 def build_run(case: Case, analysis, compiled: CompiledModel, name: str, *, batch: int = 1, record: bool = True) -> RunSpec:
@@ -111,14 +158,24 @@ def build_run(case: Case, analysis, compiled: CompiledModel, name: str, *, batch
         kp=scenario.kp,
         kd=scenario.kd,
         record=record,
+        plant_model=plant_model_of(case, compiled, name),
+        reference=scenario.reference,
     )
 
 
 def reference_function(case: Case, spec: RunSpec):
-    """``f(k) -> (B, len(k))``: y_m for each run, grouping runs that share a period."""
-    reference_spec = case.spec.reference
+    """``f(k) -> (B, len(k))``: y_m for each run, grouping runs that share a period.
+
+    The scenario's own ``reference`` (carried by ``spec.reference``) replaces the case's.
+
+    Parameters
+    ----------
+    case : Case
+    spec : RunSpec
+    """
+    reference_spec = spec.reference if spec.reference is not None else case.spec.reference
     if reference_spec is None:
-        raise CaseError.single(case.file, "reference", "simulation needs a 'reference' block (sines, quintic or steps)")
+        raise CaseError.single(case.file, "reference", "simulation needs a 'reference' block (sines, quintic or steps), in the case or in the scenario")
     periods = spec.period
     unique = np.unique(periods)
     references = {float(T): make_reference(reference_spec, float(T)) for T in unique}
@@ -212,7 +269,9 @@ def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None 
     spec = build_run(case, analysis, compiled, name)
     if plant is not None:
         spec = replace(spec, plant=plant)
-    if spec.plant in ("zoh", "zoh-reference") and case.model.continuous_rhs is None:
+    if spec.plant_model is not None and spec.plant not in ("discrete", "zoh"):
+        raise CaseError.single(case.file, f"scenarios.{name}.plant_case", f"a plant_case runs as plant: zoh or discrete, not {spec.plant}")
+    if spec.plant in ("zoh", "zoh-reference") and spec.plant_model is None and case.model.continuous_rhs is None:
         raise CaseError.single(case.file, f"scenarios.{name}.plant", "plant: zoh needs a continuous case (kind: continuous)")
     if spec.plant == "testbed":
         raise CaseError.single(case.file, f"scenarios.{name}.plant", "plant: testbed is not available yet (see the test-bed issue)")
