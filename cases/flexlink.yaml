@@ -77,7 +77,25 @@ scenarios:
   fig4.6:  {controller: adaptive, plant: zoh, steps: 2000, design: {T: 0.005, beta1: 1.35}}
   fig4.8:  {controller: adaptive, plant: zoh, steps: 2000, design: {T: 0.005, beta1: 1.4}}
   fig4.9:  {controller: adaptive, plant: zoh, steps: 500, design: {T: 0.02, beta1: 1.1}}
+  fig4.7:  {controller: adaptive, plant: zoh, steps: 2000, design: {T: 0.005, beta1: -1.667}}  # caption: T = 1/200 (the text says 0.01)
   fig4.14: {controller: pd, plant: zoh, steps: 1000, kp: 150, kd: 50, truth: {ML: 0.55}}
+  fig4.15: {controller: pd, plant: zoh, steps: 1000, kp: 200, kd: 100, truth: {ML: 0.55}}
+  # Figures 4.10-4.13: "quintic and step functions", M_L = 0.55.  The thesis prints neither the
+  # quintic nor the steps: ours is a quintic 0 -> 1 (3 s), hold 2 s, 1 -> 0 (3 s), hold 2 s, plus
+  # steps +S on [3.5, 4.5) s and -S on [8.5, 9.5) s, S = 0.03 (docs/reproduction.md: with S = 0.03
+  # Fig 4.10 is stable and Fig 4.11 diverges, as printed; Figs 4.12 and 4.13 are both stable).
+  fig4.10:
+    {controller: adaptive, plant: zoh, steps: 2000, design: {T: 0.005, beta1: 1.333}, truth: {ML: 0.55},
+     reference: {type: quintic, segments: [{to: 1.0, duration: 3.0}, {hold: 2.0}, {to: 0.0, duration: 3.0}, {hold: 2.0}], plus: [{type: steps, segments: [{hold: 3.5}, {to: 0.03, duration: 1.0}, {to: 0.0, duration: 4.0}, {to: -0.03, duration: 1.0}, {to: 0.0, duration: 1.0}]}]}}   # stable
+  fig4.11:
+    {controller: adaptive, plant: zoh, steps: 2000, design: {T: 0.005, beta1: 1.4}, truth: {ML: 0.55},
+     reference: {type: quintic, segments: [{to: 1.0, duration: 3.0}, {hold: 2.0}, {to: 0.0, duration: 3.0}, {hold: 2.0}], plus: [{type: steps, segments: [{hold: 3.5}, {to: 0.03, duration: 1.0}, {to: 0.0, duration: 4.0}, {to: -0.03, duration: 1.0}, {to: 0.0, duration: 1.0}]}]}}   # thesis: unstable
+  fig4.12:
+    {controller: adaptive, plant: zoh, steps: 500, design: {T: 0.02, beta1: 1.0}, truth: {ML: 0.55},
+     reference: {type: quintic, segments: [{to: 1.0, duration: 3.0}, {hold: 2.0}, {to: 0.0, duration: 3.0}, {hold: 2.0}], plus: [{type: steps, segments: [{hold: 3.5}, {to: 0.03, duration: 1.0}, {to: 0.0, duration: 4.0}, {to: -0.03, duration: 1.0}, {to: 0.0, duration: 1.0}]}]}}   # thesis: unstable
+  fig4.13:
+    {controller: adaptive, plant: zoh, steps: 1000, design: {T: 0.01, beta1: 1.0}, truth: {ML: 0.55},
+     reference: {type: quintic, segments: [{to: 1.0, duration: 3.0}, {hold: 2.0}, {to: 0.0, duration: 3.0}, {hold: 2.0}], plus: [{type: steps, segments: [{hold: 3.5}, {to: 0.03, duration: 1.0}, {to: 0.0, duration: 4.0}, {to: -0.03, duration: 1.0}, {to: 0.0, duration: 1.0}]}]}}   # stable
   # Reproduction of Figures 4.8-4.12 (docs/reproduction.md).  With this reference and M_L = 0.5 the
   # beta1 bound is 1.7528 (Euler, Jury at M_L = 0.5; the printed 1.51 is the bound at M_L = 0) and 1.7505
   # (ZOH loop linearized at rest, T = 0.005): fig4.8 and fig4.9 are stable, on the Euler plant too.

@@ -293,3 +293,18 @@ def test_direct_construction_validates():
         SineComponent(1.0, -3.0)
     ref = Reference("steps", 0.5, segments=(Segment(1.0, 2.0),))
     np.testing.assert_array_equal(ref.values(np.arange(4)), [2, 2, 2, 2])
+
+
+def test_scale_and_plus_combine_references_linearly():
+    from dtctl.case.schema import ReferenceSpec
+    from dtctl.sim.reference import make_reference
+
+    quintic = {"type": "quintic", "segments": [{"to": 1.0, "duration": 3.0}, {"hold": 1.0}]}
+    steps = {"type": "steps", "segments": [{"hold": 1.0}, {"to": 0.25, "duration": 1.0}]}
+    k = np.arange(0, 500)
+    a = make_reference(ReferenceSpec(**quintic), 0.01).values(k)
+    b = make_reference(ReferenceSpec(**steps), 0.01).values(k)
+    both = make_reference(ReferenceSpec(**quintic, scale=2.0, plus=[steps]), 0.01).values(k)
+    np.testing.assert_allclose(both, 2.0 * (a + b), rtol=0, atol=1e-15)
+    # the step is there (0.25 from t = 1 s, k = 100), scaled
+    assert both[150] - 2.0 * a[150] == pytest.approx(0.5)

@@ -144,6 +144,8 @@ class ReferenceSpec(_Strict):
     type: Literal["sines", "quintic", "steps"]
     terms: list[SineTerm] | None = None
     segments: list[SegmentSpec] | None = None
+    scale: Number = 1
+    plus: list["ReferenceSpec"] = Field(default_factory=list)
 
     @model_validator(mode="after")
     def _fields_for_type(self) -> "ReferenceSpec":

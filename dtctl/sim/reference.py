@@ -335,9 +335,38 @@ def make_reference(spec: ReferenceSpec, period: float) -> Reference:
     period = float(period)
     if spec.type == "sines":
         terms = tuple(SineComponent(float(t.amplitude), float(t.period), float(t.phase)) for t in spec.terms)
-        return Reference("sines", period, terms=terms)
-    segments = tuple(
-        Segment(float(s.hold)) if s.hold is not None else Segment(float(s.duration), float(s.to))
-        for s in spec.segments
-    )
-    return Reference(spec.type, period, segments=segments)
+        base = Reference("sines", period, terms=terms)
+    else:
+        segments = tuple(
+            Segment(float(s.hold)) if s.hold is not None else Segment(float(s.duration), float(s.to))
+            for s in spec.segments
+        )
+        base = Reference(spec.type, period, segments=segments)
+    scale = float(getattr(spec, "scale", 1.0))
+    plus = tuple(make_reference(part, period) for part in getattr(spec, "plus", ()) or ())
+    if scale == 1.0 and not plus:
+        return base
+    return CombinedReference(base, plus, scale)
+
+
+@dataclass(frozen=True)
+class CombinedReference:
+    """``scale * (base + sum(plus))``: e.g. the quintic + step references of Figures 4.10-4.13.
+
+    Attributes
+    ----------
+    base : Reference
+    plus : tuple of Reference or CombinedReference
+    scale : float
+    """
+
+    base: Reference
+    plus: tuple = ()
+    scale: float = 1.0
+
+    def values(self, k) -> np.ndarray:
+        """Evaluate ``y_m(k)`` (same shape as ``k``)."""
+        total = self.base.values(k)
+        for part in self.plus:
+            total = total + part.values(k)
+        return self.scale * total
