@@ -101,6 +101,14 @@ scenarios:
   # (ZOH loop linearized at rest, T = 0.005): fig4.8 and fig4.9 are stable, on the Euler plant too.
   fig4.8-discrete: {controller: adaptive, plant: discrete, steps: 2000, design: {T: 0.005, beta1: 1.4}}
   fig4.9-discrete: {controller: adaptive, plant: discrete, steps: 500, design: {T: 0.02, beta1: 1.1}}
+  # Fig 4.8 reproduced with a larger reference (A = 1.8, same 3 s moves): beta1 = 1.35 (Fig 4.6) stable,
+  # 1.4 unstable - a large-signal window, not a beta1 threshold (docs/reproduction.md).
+  fig4.6-A1.8:
+    {controller: adaptive, plant: zoh, steps: 2000, design: {T: 0.005, beta1: 1.35},
+     reference: {type: quintic, scale: 1.8, segments: [{to: 1.0, duration: 3.0}, {to: 0.0, duration: 3.0}, {to: 1.0, duration: 3.0}, {hold: 1.0}]}}
+  fig4.8-A1.8:
+    {controller: adaptive, plant: zoh, steps: 2000, design: {T: 0.005, beta1: 1.4},
+     reference: {type: quintic, scale: 1.8, segments: [{to: 1.0, duration: 3.0}, {to: 0.0, duration: 3.0}, {to: 1.0, duration: 3.0}, {hold: 1.0}]}}
   beta1-1.76:      {controller: adaptive, plant: zoh, steps: 2000, design: {T: 0.005, beta1: 1.76}}       # unstable: past the actual bound
   # ZOH loop at rest (friction slope 238.5 N m s) at T = 0.02 is unstable for beta1 > 1.341: a bounded
   # stick-slip oscillation in the final hold (|e| ~ 2.4e-4 after 40 s), not a divergence.

@@ -58,3 +58,15 @@ def test_pd_leaves_a_steady_state_error_that_larger_gains_reduce(flexlink):
     # a genuine offset, not a transient: more than 2 % of the final reference level (1.0) for kp = 150
     assert low["steady_state_error"] > 0.02
     assert np.isfinite(high["max_input"])
+
+
+def test_fig_4_8_is_unstable_with_the_larger_reference_and_fig_4_6_is_not(flexlink):
+    # Issue acceptance "unstable at T = 1/200, beta1 = 1.4 (Fig 4.8)": with the case reference
+    # (A = 1) both are stable (docs/reproduction.md); with A = 1.8 (reference.scale) the thesis's
+    # pair is reproduced: beta1 = 1.35 stable, 1.4 diverges.
+    stable, unstable = flexlink("fig4.6-A1.8"), flexlink("fig4.8-A1.8")
+    assert stable["stable"] and stable["zero_dynamics_stable"]
+    assert not unstable["stable"]
+    # ... while the zero dynamics are stable at these design values: a large-signal divergence,
+    # which the analytic verdict keeps visible
+    assert unstable["zero_dynamics_stable"]
