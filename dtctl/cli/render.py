@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import sys
 
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
@@ -164,7 +165,8 @@ def render_simulation(payload: dict, out: str, console: Console | None = None) -
         The folder the files were written to (named in the last line).
     console : rich.console.Console, optional
     """
-    console = console or Console()
+    # a pipe or a log file gets the whole table rather than rich's 80 columns of ellipses
+    console = console or Console(width=None if sys.stdout.isatty() else 220)
     table = Table(title=f"{payload['case']}: closed-loop runs")
     for column in ("scenario", "controller", "plant", "stable", "zero dyn.", "max |e|", "steady |e|", "max |u|", "|theta_hat - theta|"):
         table.add_column(column, justify="right" if column.startswith(("max", "steady", "|")) else "left")
