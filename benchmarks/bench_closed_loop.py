@@ -1,4 +1,4 @@
-"""Closed-loop benchmark of dtctl's batch engine against python-control and a numba loop.
+"""Closed-loop benchmark of dtctl's two backends against python-control and a hand-written numba loop.
 
 Run from the repository root (it is never part of the test suite)::
 
@@ -16,8 +16,13 @@ Two closed loops, ``--steps`` (10,000) samples each:
 
 Implementations, one run of this script, every ratio against baselines of the same run:
 
-* ``dtctl``: ``run_batch`` at B = 1 and B = ``--batch`` (the unknown parameters of the
-  plant perturbed by +-1 % per run, seeded); analysis and compilation timed separately;
+* ``dtctl``: ``run_batch`` (the numpy engine) at B = 1 and B = ``--batch`` (the unknown
+  parameters of the plant perturbed by +-1 % per run, seeded); analysis and compilation timed
+  separately;
+* ``dtctl-numba``: ``dtctl.sim.kernel.run_batch_compiled`` on the same specs: the case's
+  functions generated from the sympy model (``dtctl.sim.codegen``) and a generic njit loop,
+  serial; its JIT time (``compile_kernel``) reported separately.  The same call with
+  ``parallel=True`` (numba ``prange`` over the runs, every core) is timed for information;
 * ``python-control``: the whole closed loop (plant, law, RLS) as one discrete-time
   ``control.NonlinearIOSystem`` with state [x, theta_hat, vec(P), u_prev] and input
   [y_m(k), ..., y_m(k+g)], simulated by ``control.input_output_response``.  Main variant:
@@ -30,10 +35,11 @@ Implementations, one run of this script, every ratio against baselines of the sa
   RLS by a small LU solve; JIT time excluded (warm-up) and reported.
 
 Checks (printed; a benchmark of a different computation is worthless): the trajectories
-y, u and theta_hat of python-control and numba against a recorded dtctl B = 1 run over the
-first ``--check-steps`` (1000) steps (pass: max |y diff| < 1e-8), and the per-run metrics
-(max error, steady-state error, max input, estimation error) over all steps at B = 1 and,
-for numba, at B = ``--batch``.
+y, u and theta_hat of python-control, numba and dtctl-numba against a recorded dtctl B = 1
+run over the first ``--check-steps`` (1000) steps (pass: max |y diff| < 1e-8), and the
+per-run metrics (max error, steady-state error, max input, estimation error) over all steps
+at B = 1 and, for numba and dtctl-numba, at B = ``--batch`` (with the stable flags; the
+parallel dtctl-numba result must equal the serial one bit for bit).
 
 Timing: ``time.perf_counter``, best of 3 for anything under 10 s (one run otherwise).
 The table is printed and written to ``benchmarks/results.md`` (overwritten).
@@ -69,6 +75,7 @@ from dtctl.case.loader import load_case  # noqa: E402
 from dtctl.numeric.compile import compile_model  # noqa: E402
 from dtctl.sim.controllers import SINGULAR_GAIN  # noqa: E402
 from dtctl.sim.engine import run_batch  # noqa: E402
+from dtctl.sim.kernel import compile_kernel, run_batch_compiled  # noqa: E402
 from dtctl.sim.plants import DiscretePlant, ZohPlant  # noqa: E402
 from dtctl.sim.scenario import build_run, reference_function  # noqa: E402
 
@@ -593,6 +600,10 @@ def run_dtctl(setup, spec):
     return run_batch(spec, setup.compiled, reference_function(setup.case, spec))
 
 
+def run_dtctl_numba(setup, spec, parallel=False):
+    return run_batch_compiled(spec, setup.kernel, reference_function(setup.case, spec), parallel=parallel)
+
+
 def dtctl_metrics(setup, result):
     metrics = {
         "max_error": result.max_error,
@@ -743,6 +754,10 @@ def prepare(label, file, scenario, equations):
     ym_warm = reference_function(case, warm)(np.arange(2 + compiled.g + 1))[0].copy()
     run_numba(setup, warm, ym_warm, rec_rows=1)
     setup.jit_s = time.perf_counter() - t4
+    kernel = compile_kernel(analysis, compiled, parallel=True)  # codegen + JIT of the serial and parallel loops
+    setup.kernel = kernel
+    setup.kernel_jit_s = kernel.codegen_seconds + kernel.jit_seconds["serial"]
+    setup.kernel_jit_parallel_s = kernel.jit_seconds["parallel"]
     return setup
 
 
@@ -765,9 +780,13 @@ def bench_loop(setup, args, report):
         return result
 
     report(f"[{setup.label}] {setup.file} scenario {setup.scenario}: {steps} steps, B = 1 and {batch}")
-    report(f"  load {setup.load_s:.3f} s, analyze {setup.analyze_s:.3f} s, compile {setup.compile_s:.3f} s, numba JIT {setup.jit_s:.2f} s (not timed below)")
+    report(f"  load {setup.load_s:.3f} s, analyze {setup.analyze_s:.3f} s, compile {setup.compile_s:.3f} s, numba JIT {setup.jit_s:.2f} s, "
+           f"dtctl-numba codegen + JIT {setup.kernel_jit_s:.2f} s (+ {setup.kernel_jit_parallel_s:.2f} s parallel loop) (not timed below)")
     res1 = timed("dtctl B=1", lambda: run_dtctl(setup, spec1))
     resB = timed(f"dtctl B={batch}", lambda: run_dtctl(setup, specB))
+    rk1 = timed("dtctl-numba B=1", lambda: run_dtctl_numba(setup, spec1))
+    rkB = timed(f"dtctl-numba B={batch}", lambda: run_dtctl_numba(setup, specB))
+    rkP = timed(f"dtctl-numba B={batch} parallel", lambda: run_dtctl_numba(setup, specB, parallel=True))
 
     def pc_run(eq):
         return run_python_control(setup, spec1, eq, reference_array(setup, spec1))
@@ -783,12 +802,14 @@ def bench_loop(setup, args, report):
     tr = run_dtctl(setup, ref_spec).trajectories
     y_ref, u_ref, th_ref = tr.y[:, 0], tr.u[:check, 0], tr.theta[:, 0, :]
     nb_rec = run_numba(setup, spec1, reference_array(setup, spec1), rec_rows=check + 1).rec
+    kr = run_dtctl_numba(setup, ref_spec).trajectories
     candidates = [("python-control", pc.y[: check + 1], pc.u[:check], pc.theta[: check + 1])]
     if args.with_pc_kernels:
         candidates.append(("python-control (dtctl fns)", pck.y[: check + 1], pck.u[:check], pck.theta[: check + 1]))
     candidates.append(("numba B=1", nb_rec[:, 0], nb_rec[:check, 1], nb_rec[:, 2:]))
+    candidates.append(("dtctl-numba B=1", kr.y[:, 0], kr.u[:check, 0], kr.theta[:, 0, :]))
     m1 = dtctl_metrics(setup, res1)
-    metric_sets = {"python-control": pc.metrics, "numba B=1": nb1.metrics}
+    metric_sets = {"python-control": pc.metrics, "numba B=1": nb1.metrics, "dtctl-numba B=1": dtctl_metrics(setup, rk1)}
     if args.with_pc_kernels:
         metric_sets["python-control (dtctl fns)"] = pck.metrics
     for name, y, u, th in candidates:
@@ -802,14 +823,19 @@ def bench_loop(setup, args, report):
             f"  check {name:<27} first {check} steps: max|dy| {dy:.1e}, max|du| {du:.1e}, max|dtheta| {dth:.1e}; "
             f"{steps}-step metrics rel. diff {rel:.1e} -> {'PASS' if ok else 'FAIL'}"
         )
-    relB = max_relative(nbB.metrics, dtctl_metrics(setup, resB))
-    same_stable = bool(np.array_equal(nbB.stable, resB.stable))
-    okB = relB < METRIC_TOLERANCE and same_stable
-    out.checks.append((f"numba B={batch}", okB))
-    report(
-        f"  check numba B={batch:<21} per-run metrics over {steps} steps vs dtctl B={batch}: max rel. diff {relB:.1e}, "
-        f"stable flags {'equal' if same_stable else 'DIFFER'} -> {'PASS' if okB else 'FAIL'}"
-    )
+    for name, metrics, stable in (("numba", nbB.metrics, nbB.stable), ("dtctl-numba", dtctl_metrics(setup, rkB), rkB.stable)):
+        relB = max_relative(metrics, dtctl_metrics(setup, resB))
+        same_stable = bool(np.array_equal(stable, resB.stable))
+        okB = relB < METRIC_TOLERANCE and same_stable
+        out.checks.append((f"{name} B={batch}", okB))
+        report(
+            f"  check {name + ' B=' + str(batch):<27} per-run metrics over {steps} steps vs dtctl B={batch}: max rel. diff {relB:.1e}, "
+            f"stable flags {'equal' if same_stable else 'DIFFER'} -> {'PASS' if okB else 'FAIL'}"
+        )
+    same_bits = all(np.array_equal(getattr(rkP, f), getattr(rkB, f), equal_nan=True)
+                    for f in ("stable", "unstable_at", "held_steps", "max_error", "steady_state_error", "max_input", "estimation_error"))
+    out.checks.append((f"dtctl-numba B={batch} parallel", same_bits))
+    report(f"  check dtctl-numba B={batch} parallel   metrics equal to the serial loop's bit for bit: {'PASS' if same_bits else 'FAIL'}")
     report(
         f"  dtctl B=1: stable {bool(res1.stable[0])}, held steps {int(res1.held_steps[0])}, max |e| {res1.max_error[0]:.4g}, "
         f"max |u| {res1.max_input[0]:.4g}, |theta_hat - theta| {res1.estimation_error[0]:.3g}; "
@@ -817,6 +843,23 @@ def bench_loop(setup, args, report):
     )
     report()
     return out
+
+
+def _target_entries(backend, t, c, steps, batch):
+    """The issue's three targets for one backend ("dtctl" or "dtctl-numba"): (name, wall ratio, CPU ratio, target, met, miss)."""
+    pc, pc_cpu = t["python-control"], c["python-control"]
+    one, many = f"{backend} B=1", f"{backend} B={batch}"
+    r1, r1c = pc / t[one], pc_cpu / c[one]
+    rB, rBc = (batch * steps / t[many]) / (steps / pc), batch * pc_cpu / c[many]
+    rN, rNc = t[many] / t[f"numba B={batch}"], c[many] / c[f"numba B={batch}"]
+    at_least = lambda value, goal: "met" if value >= goal else f"MISSED (needs {goal / value:.1f}x faster)"  # noqa: E731
+    at_most = lambda value, goal: "met" if value <= goal else f"MISSED (needs {value / goal:.1f}x faster)"  # noqa: E731
+    b1, bB, bN = TARGETS["b1_vs_pc"], TARGETS["batch_vs_pc"], TARGETS["batch_vs_numba"]
+    return [
+        (f"{one} speed-up over python-control", r1, r1c, f">= {b1:g}x", r1 >= b1, at_least(r1, b1), at_least(r1c, b1)),
+        (f"{many} run-steps/s over python-control steps/s", rB, rBc, f">= {bB:g}x", rB >= bB, at_least(rB, bB), at_least(rBc, bB)),
+        (f"{many} time / numba B={batch} time", rN, rNc, f"<= {bN:g}x", rN <= bN, at_most(rN, bN), at_most(rNc, bN)),
+    ]
 
 
 def summarize(results, args, report):
@@ -828,46 +871,43 @@ def summarize(results, args, report):
     verdicts = []
     for res in results:
         label = res.setup.label
-        rows = [("dtctl", 1, "dtctl B=1"), ("dtctl", batch, f"dtctl B={batch}"), ("python-control", 1, "python-control")]
+        rows = [("dtctl (numpy)", 1, "dtctl B=1"), ("dtctl (numpy)", batch, f"dtctl B={batch}"),
+                ("dtctl-numba", 1, "dtctl-numba B=1"), ("dtctl-numba", batch, f"dtctl-numba B={batch}"),
+                ("dtctl-numba, parallel (all cores)", batch, f"dtctl-numba B={batch} parallel"),
+                ("python-control", 1, "python-control")]
         if "python-control (dtctl fns)" in res.times:
             rows.append(("python-control, dtctl fns in updfcn", 1, "python-control (dtctl fns)"))
-        rows += [("numba", 1, "numba B=1"), ("numba", batch, f"numba B={batch}")]
+        rows += [("numba (hand-written)", 1, "numba B=1"), ("numba (hand-written)", batch, f"numba B={batch}")]
         for method, B, key in rows:
             t = res.times[key]
             report(f"| {label} | {method} | {B} | {fmt_time(t)} | {fmt_time(res.cpu[key])} | {fmt_rate(steps / t)} | {fmt_rate(B * steps / t)} |")
     report()
-    report("Steps/s and run-steps/s are from the wall time; verdicts use wall-time ratios, the CPU-time ratio is")
-    report("given as a cross-check (it is less sensitive to other jobs on the machine).")
+    report("Steps/s and run-steps/s are from the wall time.  Each ratio is given from the wall times and from the")
+    report("process CPU times; on a machine shared with other jobs the CPU ratio is the better estimate (every")
+    report("timed loop is single-threaded except the parallel row, whose CPU adds its threads').  The summary")
+    report("count below uses the wall verdicts.  JIT times are in the log above, not in these figures.")
     report()
-    report("| loop | ratio | measured (wall) | (CPU) | target | verdict |")
-    report("| --- | --- | ---: | ---: | ---: | --- |")
+    report("| loop | ratio | measured (wall) | (CPU) | target | verdict (wall) | verdict (CPU) |")
+    report("| --- | --- | ---: | ---: | ---: | --- | --- |")
     for res in results:
         label, t, c = res.setup.label, res.times, res.cpu
-        pc = t["python-control"]
-        r1 = pc / t["dtctl B=1"]
-        rB = (batch * steps / t[f"dtctl B={batch}"]) / (steps / pc)
-        rN = t[f"dtctl B={batch}"] / t[f"numba B={batch}"]
-        cpu_ratios = [
-            c["python-control"] / c["dtctl B=1"],
-            batch * c["python-control"] / c[f"dtctl B={batch}"],
-            c[f"dtctl B={batch}"] / c[f"numba B={batch}"],
-        ]
-        entries = [
-            ("dtctl B=1 speed-up over python-control", r1, f">= {TARGETS['b1_vs_pc']:g}x", r1 >= TARGETS["b1_vs_pc"],
-             f"needs {TARGETS['b1_vs_pc'] / r1:.0f}x faster" if r1 < TARGETS["b1_vs_pc"] else ""),
-            (f"dtctl B={batch} run-steps/s over python-control steps/s", rB, f">= {TARGETS['batch_vs_pc']:g}x", rB >= TARGETS["batch_vs_pc"],
-             f"needs {TARGETS['batch_vs_pc'] / rB:.1f}x faster" if rB < TARGETS["batch_vs_pc"] else ""),
-            (f"dtctl B={batch} time / numba B={batch} time", rN, f"<= {TARGETS['batch_vs_numba']:g}x", rN <= TARGETS["batch_vs_numba"],
-             f"needs {rN / TARGETS['batch_vs_numba']:.1f}x faster" if rN > TARGETS["batch_vs_numba"] else ""),
-        ]
-        for (name, value, target, met, miss), cpu_value in zip(entries, cpu_ratios):
-            verdict = "met" if met else f"MISSED ({miss})"
-            report(f"| {label} | {name} | {value:.3g}x | {cpu_value:.3g}x | {target} | {verdict} |")
-            verdicts.append((label, name, met))
+        for backend in ("dtctl", "dtctl-numba"):
+            for name, value, cpu_value, target, met, verdict, verdict_cpu in _target_entries(backend, t, c, steps, batch):
+                report(f"| {label} | {name} | {value:.3g}x | {cpu_value:.3g}x | {target} | {verdict} | {verdict_cpu} |")
+                verdicts.append((label, backend, name, met))
+        pc, pc_cpu = t["python-control"], c["python-control"]
+        ceiling = (batch * steps / t[f"numba B={batch}"]) / (steps / pc)
+        ceiling_cpu = batch * pc_cpu / c[f"numba B={batch}"]
+        reach = lambda value: "reaches 200x" if value >= TARGETS["batch_vs_pc"] else "below 200x"  # noqa: E731
+        report(f"| {label} | (ceiling) hand numba B={batch} run-steps/s over python-control steps/s | {ceiling:.3g}x | {ceiling_cpu:.3g}x | - | "
+               f"{reach(ceiling)} | {reach(ceiling_cpu)} |")
+        par = f"dtctl-numba B={batch} parallel"
+        report(f"| {label} | (info) {par} run-steps/s over python-control steps/s | {(batch * steps / t[par]) / (steps / pc):.3g}x | - | - | - | - |")
+        report(f"| {label} | (info) {par} time / numba B={batch} time | {t[par] / t[f'numba B={batch}']:.3g}x | - | - | - | - |")
         if "python-control (dtctl fns)" in t:
             alt = t["python-control (dtctl fns)"] / t["dtctl B=1"]
             alt_cpu = c["python-control (dtctl fns)"] / c["dtctl B=1"]
-            report(f"| {label} | (info) dtctl B=1 over python-control with dtctl fns in updfcn | {alt:.3g}x | {alt_cpu:.3g}x | - | - |")
+            report(f"| {label} | (info) dtctl B=1 over python-control with dtctl fns in updfcn | {alt:.3g}x | {alt_cpu:.3g}x | - | - | - |")
     report()
     return verdicts
 
@@ -922,18 +962,19 @@ def main(argv=None):
             report(f"* {label}: {name}")
         report()
     else:
-        report("All consistency checks passed: the three implementations compute the same closed loops.")
+        report("All consistency checks passed: the four implementations compute the same closed loops.")
         report()
-    met = sum(1 for *_, ok in verdicts if ok)
-    report(f"Targets met: {met} of {len(verdicts)}.")
+    for backend in ("dtctl", "dtctl-numba"):
+        mine = [ok for _, b, _, ok in verdicts if b == backend]
+        report(f"Targets met by {backend if backend != 'dtctl' else 'dtctl (numpy)'}: {sum(mine)} of {len(mine)}.")
     report()
 
     if not args.no_profile:
-        report("## Where dtctl spends its time (cProfile)")
+        report("## Where the numpy engine (dtctl run_batch) spends its time (cProfile)")
         report()
         for res in results:
             setup = res.setup
-            missed = [name for label, name, ok in verdicts if label == setup.label and not ok]
+            missed = [name for label, backend, name, ok in verdicts if label == setup.label and backend == "dtctl" and not ok]
             if not missed:
                 continue
             wanted = [(1, min(args.profile_steps, args.steps))]

@@ -1,0 +1,756 @@
+"""The compiled closed-loop backend: a numba loop over runs and steps, generated once per case.
+
+:func:`run_batch_compiled` computes what :func:`dtctl.sim.engine.run_batch`
+computes - the same controllers, estimators, plants, guards, metrics and
+recorded trajectories - with the case's functions printed as scalar code
+(:mod:`dtctl.sim.codegen`, the expressions and the common-subexpression
+elimination of :mod:`dtctl.numeric.compile`) and compiled with ``numba.njit``
+together with one generic loop::
+
+    kernel = compile_kernel(analysis, compiled)      # once per case (cached)
+    result = run_batch_compiled(spec, kernel, reference_function(case, spec))
+
+Semantics, step k of run b, as in ``run_batch``:
+
+* y = h(x) with the plant's values; the errors against y_m(k) enter the metrics
+  (max, and the max over k >= K - max(1, K // 10)) while the run is alive;
+* the input: ``pd``: u = kp e + kd (e - e_prev)/T with e = y_m - h(x) at the
+  controller's values (kp, kd one number or one per run); the other
+  controllers: v_hat = y_m(k+g) + sum alpha_i (y_m(k+g-i) - xi_(g-i)) and
+  u = (v_hat - A)/B with the controller's values (estimates in the unknown
+  columns, the case's values for ``nominal``), held at the previous input when
+  ``not |B| > SINGULAR_GAIN (1 + |A| + |v_hat|)`` or A is not finite; a
+  non-affine law takes NEWTON_ITERATIONS Newton steps from the previous input
+  and holds it unless ``|S - v_hat| <= 1e-9 (1 + |v_hat|)`` and u is finite;
+* the plant: the discrete map, or RK4 with ``substeps`` steps per period as
+  :class:`~dtctl.sim.plants.ZohPlant` (same evaluation order);
+* divergence: a non-finite state or input, or one beyond ``divergence_bound``,
+  stops the run at k (``unstable_at``), its other runs continue;
+* the estimator: RLS (eqs 2.8-2.9, weight R, P symmetrized) or the projection
+  of eq 5.14 on the regressor of the transition k -> k+1 at the controller's
+  nominal values, skipped on non-finite data.
+
+Differences from the numpy engine are rounding only: the small LU solve of the
+RLS instead of LAPACK, the summation order of the 2-4 term dot products, and
+libm's ``tanh`` instead of numpy's SIMD one (about 1 ulp per evaluation).
+
+Not supported (``NotImplementedError``, the caller falls back to ``run_batch``):
+the ``zoh-reference`` plant (scipy's ``solve_ivp``), the ``testbed`` plant
+(sensors, float32 arithmetic, delay), a plant from another case file
+(``plant_case``), and models whose printed code needs a function numba cannot
+compile on scalars.
+
+Threads: ``parallel=True`` spreads the runs over numba's threads
+(``NUMBA_NUM_THREADS``); each run is computed by one thread with the same
+operations, so results do not depend on the number of threads.  Numba's
+default ``workqueue`` threading layer must not be entered from two Python
+threads at once; the serial loop has no such restriction.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+import weakref
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+
+from dtctl.sim.codegen import generate_functions
+from dtctl.sim.controllers import NEWTON_ITERATIONS, SINGULAR_GAIN
+from dtctl.sim.engine import BatchResult, RunSpec, Trajectories
+from dtctl.sim.estimators import rls_init, rls_weight
+
+__all__ = ["CONTROLLERS", "Kernel", "compile_kernel", "run_batch_compiled"]
+
+CONTROLLERS = {"adaptive": 0, "nominal": 1, "pd": 2, "direct-adaptive": 3}
+"""Controller names -> the integer code the compiled loop reads."""
+
+_PLANTS = {"discrete": 0, "zoh": 1}
+_NO_ESTIMATOR, _RLS, _PROJECTION = 0, 1, 2
+_PROGRESS_EVERY = 250  # steps between progress calls, as run_batch
+_JIT_OPTIONS = {"error_model": "numpy", "nogil": True}  # numpy semantics: x/0 is inf or nan, no exception
+
+
+# ---------------------------------------------------------------------------
+# estimators (scalar, in place), the arithmetic of dtctl.sim.estimators
+# ---------------------------------------------------------------------------
+
+
+@numba.njit(**_JIT_OPTIONS)
+def _solve_in_place(S, M):  # pragma: no cover - compiled
+    """S X = M by LU with partial pivoting (as LAPACK's gesv); M becomes X, S its factors."""
+    r = S.shape[0]
+    m = M.shape[1]
+    for c in range(r):
+        pivot = c
+        best = abs(S[c, c])
+        for i in range(c + 1, r):
+            if abs(S[i, c]) > best:
+                pivot = i
+                best = abs(S[i, c])
+        if pivot != c:
+            for j in range(r):
+                S[c, j], S[pivot, j] = S[pivot, j], S[c, j]
+            for j in range(m):
+                M[c, j], M[pivot, j] = M[pivot, j], M[c, j]
+        d = S[c, c]
+        for i in range(c + 1, r):
+            f = S[i, c] / d
+            if f == 0.0:  # nothing to eliminate (x - 0 y = x for finite y): diagonal S, e.g. ch3's
+                continue
+            for j in range(c + 1, r):
+                S[i, j] -= f * S[c, j]
+            for j in range(m):
+                M[i, j] -= f * M[c, j]
+    for i in range(r - 1, -1, -1):
+        for j in range(m):
+            s = M[i, j]
+            for k in range(i + 1, r):
+                s -= S[i, k] * M[k, j]
+            M[i, j] = s / S[i, i]
+
+
+@numba.njit(**_JIT_OPTIONS)
+def _rls_in_place(theta, P, psi, Y, R, P_psi, S, M):  # pragma: no cover - compiled
+    """One RLS step (eqs 2.8-2.9) of one run, in place, as ``rls_update``.
+
+    S = Psi' P Psi + R, theta += P Psi S^-1 (Y - Psi' theta), P -= P Psi S^-1 Psi' P, P = (P + P')/2.
+    """
+    p = theta.shape[0]
+    r = Y.shape[0]
+    for i in range(p):
+        for j in range(r):
+            s = 0.0
+            for k in range(p):
+                if psi[j, k] != 0.0:  # the regressor's structural zeros (adding 0 p = 0 changes nothing)
+                    s += P[i, k] * psi[j, k]
+            P_psi[i, j] = s
+    for i in range(r):
+        for j in range(r):
+            s = 0.0
+            for k in range(p):
+                s += psi[i, k] * P_psi[k, j]
+            S[i, j] = s + R[i, j]
+        s = 0.0
+        for k in range(p):
+            s += psi[i, k] * theta[k]
+        M[i, 0] = Y[i] - s
+        for j in range(p):
+            M[i, 1 + j] = P_psi[j, i]
+    _solve_in_place(S, M)
+    for i in range(p):
+        s = 0.0
+        for j in range(r):
+            s += P_psi[i, j] * M[j, 0]
+        theta[i] = theta[i] + s
+    for i in range(p):
+        for j in range(p):
+            s = 0.0
+            for k in range(r):
+                s += P_psi[i, k] * M[k, 1 + j]
+            P[i, j] = P[i, j] - s
+    for i in range(p):
+        for j in range(i, p):
+            a = 0.5 * (P[i, j] + P[j, i])
+            P[i, j] = a
+            P[j, i] = a
+
+
+@numba.njit(**_JIT_OPTIONS)
+def _projection_in_place(theta, psi, y, a, c):  # pragma: no cover - compiled
+    """theta -= a psi (psi' theta - y) / (c + psi' psi) (eq 5.14), as ``projection_update``."""
+    p = theta.shape[0]
+    prediction = 0.0
+    norm2 = 0.0
+    for j in range(p):
+        prediction += psi[j] * theta[j]
+        norm2 += psi[j] * psi[j]
+    scale = a * (prediction - y) / (c + norm2)
+    for j in range(p):
+        theta[j] = theta[j] - scale * psi[j]
+
+
+@numba.njit(**_JIT_OPTIONS)
+def _max_nan(current, value):  # pragma: no cover - compiled
+    """np.maximum(current, value) for scalars: NaN wins."""
+    if value > current or math.isnan(value):
+        return value
+    return current
+
+
+# ---------------------------------------------------------------------------
+# the generic loop
+# ---------------------------------------------------------------------------
+
+
+def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parallel: bool):
+    """The njit loop over runs and steps, closing over the case's compiled functions.
+
+    Parameters
+    ----------
+    fns : dict
+        Name -> numba dispatcher of the generated scalar functions.
+    n, g, p, r, q : int
+        States, relative degree, unknowns, regressor rows, named outputs.
+    affine : bool
+        Whether the law is u = (v - A)/B (else Newton on y(k+g)).
+    parallel : bool
+        Compile with ``parallel=True`` (runs spread over threads with ``prange``).
+
+    Returns
+    -------
+    numba dispatcher
+    """
+    f_map, f_rhs, f_output, f_named = fns["map"], fns["rhs"], fns["output"], fns["outputs"]
+    f_xi, f_law, f_y_ahead, f_obs, f_reg = fns["xi"], fns["law"], fns["y_ahead"], fns["observation"], fns["regressor"]
+    tol = SINGULAR_GAIN
+    newton_steps = NEWTON_ITERATIONS
+    r_rows = max(r, 1)
+    p_cols = max(p, 1)
+    q_cols = max(q, 1)
+
+    def loop(k_start, k_stop, steps, controller, plant, estimator, substeps, bound, gain, offset, kp, kd,
+             plant_values, controller_values, unknown, ym, ym_row, period, alpha, R, record,
+             x_state, theta_state, P_state, u_prev_state, error_prev_state, alive, unstable_at, held_steps,
+             max_error, steady_error, max_input, out_max, out_steady,
+             tr_x, tr_y, tr_u, tr_theta, tr_out):  # pragma: no cover - compiled
+        B = x_state.shape[0]
+        steady_from = steps - max(1, steps // 10)
+        for b in numba.prange(B):
+            if not alive[b]:
+                continue
+            x = x_state[b].copy()
+            xn = np.empty(n)
+            xs = np.empty(n)
+            k1 = np.empty(n)
+            k2 = np.empty(n)
+            k3 = np.empty(n)
+            k4 = np.empty(n)
+            ytmp = np.empty(1)
+            named = np.empty(q_cols)
+            xi = np.empty(g)
+            ab = np.empty(2)
+            obs = np.empty(r_rows)
+            psi_flat = np.empty(r_rows * p_cols)
+            psi = np.empty((r_rows, p_cols))
+            P_psi = np.empty((p_cols, r_rows))
+            S = np.empty((r_rows, r_rows))
+            M = np.empty((r_rows, 1 + p_cols))
+            theta = theta_state[b].copy()
+            P = P_state[b].copy()
+            pv = plant_values[b]
+            nominal = controller_values[b]
+            cv = controller_values[b].copy()
+            h = period[b] / substeps
+            u_prev = u_prev_state[b]
+            error_prev = error_prev_state[b]
+            run_alive = True
+            run_max_error = max_error[b]
+            run_steady = steady_error[b]
+            run_max_input = max_input[b]
+            run_held = held_steps[b]
+            row = ym_row[b]
+            for k in range(k_start, k_stop):
+                y_m = ym[row, k]
+                f_output(x, 0.0, x, pv, ytmp)
+                y = ytmp[0]
+                error = y - y_m
+                abs_error = abs(error)
+                run_max_error = _max_nan(run_max_error, abs_error)
+                if k >= steady_from:
+                    run_steady = _max_nan(run_steady, abs_error)
+                if q > 0:
+                    f_named(x, 0.0, x, pv, named)
+                    for i in range(q):
+                        d = abs(named[i] - y_m)
+                        out_max[b, i] = _max_nan(out_max[b, i], d)
+                        if k >= steady_from:
+                            out_steady[b, i] = _max_nan(out_steady[b, i], d)
+                if record:
+                    for i in range(n):
+                        tr_x[k, b, i] = x[i]
+                    tr_y[k, b] = y
+                    for j in range(p):
+                        tr_theta[k, b, j] = theta[j]
+                    for i in range(q):
+                        tr_out[k, b, i] = named[i]
+                if k == steps:
+                    if record:
+                        tr_u[k, b] = u_prev
+                    break
+
+                # --- the input -------------------------------------------------------------
+                held = False
+                if controller == 2:  # pd on e = y_m - y, y = h(x) with the controller's values (run_batch)
+                    f_output(x, 0.0, x, nominal, ytmp)
+                    seen_error = ytmp[0] - y_m
+                    e = -seen_error
+                    e_prev = -error_prev if k else e
+                    u = kp[b] * e + kd[b] * (e - e_prev) / period[b]
+                    error_prev = seen_error
+                else:
+                    if controller != 1:  # the estimates in the unknown columns
+                        for j in range(p):
+                            cv[unknown[j]] = theta[j]
+                    f_xi(x, 0.0, x, cv, xi)
+                    v = ym[row, k + g]
+                    for i in range(1, g + 1):
+                        v += alpha[i - 1] * (ym[row, k + g - i] - xi[g - i])
+                    if affine:
+                        f_law(x, 0.0, x, cv, ab)
+                        a = ab[0]
+                        gain_b = ab[1]
+                        held = not (abs(gain_b) > tol * (1.0 + abs(a) + abs(v))) or not np.isfinite(a)
+                        u = (v - a) / gain_b
+                    else:
+                        u = u_prev
+                        for _ in range(newton_steps):
+                            f_y_ahead(x, u, x, cv, ab)
+                            u = u - (ab[0] - v) / ab[1]
+                        f_y_ahead(x, u, x, cv, ab)
+                        held = not (abs(ab[0] - v) <= 1e-9 * (1.0 + abs(v))) or not np.isfinite(u)
+                    if held:
+                        u = u_prev
+                        run_held += 1
+
+                # --- the plant ---------------------------------------------------------------
+                if plant == 0:
+                    f_map(x, u, x, pv, xn)
+                else:  # RK4 as ZohPlant.step: x + 0.5 h k1, ..., x + h/6 (k1 + 2 k2 + 2 k3 + k4)
+                    for i in range(n):
+                        xn[i] = x[i]
+                    for _ in range(substeps):
+                        f_rhs(xn, u, xn, pv, k1)
+                        for i in range(n):
+                            xs[i] = xn[i] + 0.5 * h * k1[i]
+                        f_rhs(xs, u, xs, pv, k2)
+                        for i in range(n):
+                            xs[i] = xn[i] + 0.5 * h * k2[i]
+                        f_rhs(xs, u, xs, pv, k3)
+                        for i in range(n):
+                            xs[i] = xn[i] + h * k3[i]
+                        f_rhs(xs, u, xs, pv, k4)
+                        for i in range(n):
+                            xn[i] = xn[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+                within = np.isfinite(u) and abs(u) <= bound
+                for i in range(n):
+                    if not (np.isfinite(xn[i]) and abs(xn[i]) <= bound):
+                        within = False
+                if record:
+                    tr_u[k, b] = u
+                if not within:
+                    unstable_at[b] = k
+                    run_alive = False
+                    break
+                run_max_input = _max_nan(run_max_input, abs(u))
+
+                # --- the estimator -----------------------------------------------------------
+                if estimator != 0:
+                    f_obs(x, u, xn, nominal, obs)
+                    f_reg(x, u, xn, nominal, psi_flat)
+                    usable = True
+                    for i in range(r_rows):
+                        if not np.isfinite(obs[i]):
+                            usable = False
+                    for i in range(r_rows * p_cols):
+                        if not np.isfinite(psi_flat[i]):
+                            usable = False
+                    if usable:
+                        if estimator == 1:
+                            for i in range(r_rows):
+                                for j in range(p_cols):
+                                    psi[i, j] = psi_flat[i * p_cols + j]
+                            _rls_in_place(theta, P, psi, obs, R, P_psi, S, M)
+                        else:  # projection on the first row
+                            _projection_in_place(theta, psi_flat[:p_cols], obs[0], gain, offset)
+                for i in range(n):
+                    x[i] = xn[i]
+                u_prev = u
+
+            x_state[b] = x
+            theta_state[b] = theta
+            P_state[b] = P
+            u_prev_state[b] = u_prev
+            error_prev_state[b] = error_prev
+            alive[b] = run_alive
+            max_error[b] = run_max_error
+            steady_error[b] = run_steady
+            max_input[b] = run_max_input
+            held_steps[b] = run_held
+
+    return numba.njit(parallel=parallel, **_JIT_OPTIONS)(loop)
+
+
+# ---------------------------------------------------------------------------
+# the kernel of a case
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Kernel:
+    """The compiled closed loop of one case.
+
+    Attributes
+    ----------
+    n, g, p, r, q : int
+        States, relative degree, unknown parameters, regressor rows, named outputs.
+    unknown_index : ndarray of int, shape (p,)
+        Columns of the values holding theta.
+    affine : bool
+    has_rhs : bool
+        Whether the ZOH plant is available (a continuous case).
+    sources : dict
+        Name -> the generated Python source of each scalar function.
+    codegen_seconds : float
+        Time to print the functions (sympy cse and printing).
+    jit_seconds : dict
+        ``"serial"`` (and ``"parallel"`` once used) -> seconds of numba
+        compilation, measured by a warm-up run.
+    """
+
+    n: int
+    g: int
+    p: int
+    r: int
+    q: int
+    unknown_index: np.ndarray
+    affine: bool
+    has_rhs: bool
+    sources: dict = field(repr=False)
+    codegen_seconds: float = 0.0
+    jit_seconds: dict = field(default_factory=dict)
+    _loops: dict = field(default_factory=dict, repr=False, compare=False)
+    _dispatchers: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def loop(self, parallel: bool = False):
+        """The compiled loop (serial, or with ``prange`` over the runs), compiled on first use."""
+        key = "parallel" if parallel else "serial"
+        if key not in self._loops:
+            start = time.perf_counter()
+            compiled_loop = _make_loop(self._dispatchers, self.n, self.g, self.p, self.r, self.q, self.affine, parallel)
+            _warm_up(self, compiled_loop)
+            self.jit_seconds[key] = time.perf_counter() - start
+            self._loops[key] = compiled_loop
+        return self._loops[key]
+
+
+# Kernels by id of their CompiledModel; an entry is dropped when that model is collected.
+# (A kernel holds no reference to its model, so the cache does not keep models alive.)
+_KERNELS: dict = {}
+
+
+def compile_kernel(analysis, compiled, *, parallel: bool = False) -> Kernel:
+    """The compiled closed loop of an analyzed case, generated once per CompiledModel.
+
+    Parameters
+    ----------
+    analysis : dtctl.analysis.AnalysisResult
+    compiled : dtctl.numeric.compile.CompiledModel
+        ``compile_model(analysis)``: the value order and sizes.
+    parallel : bool, optional
+        Also compile the multi-threaded loop now (otherwise on first use).
+
+    Returns
+    -------
+    Kernel
+        With ``codegen_seconds`` (sympy cse and printing) and
+        ``jit_seconds["serial"]`` (numba compilation of the scalar functions
+        and the loop, forced by a warm-up call on a dummy run) measured.
+
+    Raises
+    ------
+    NotImplementedError
+        When the model's code cannot be compiled by numba (see
+        :func:`dtctl.sim.codegen.scalar_function`).
+    """
+    key = id(compiled)
+    kernel = _KERNELS.get(key)
+    if kernel is None:
+        start = time.perf_counter()
+        functions = generate_functions(analysis, compiled)
+        codegen = time.perf_counter() - start
+        kernel = Kernel(
+            n=compiled.n,
+            g=compiled.g,
+            p=len(compiled.unknown_index),
+            r=compiled.regressor_rows,
+            q=len(compiled.output_names),
+            unknown_index=np.array(compiled.unknown_index, dtype=np.int64),
+            affine=bool(compiled.affine),
+            has_rhs=analysis.model.continuous_rhs is not None,
+            sources={name: f.source for name, f in functions.items()},
+            codegen_seconds=codegen,
+        )
+        # the scalar functions are compiled with the loop that calls them (numba compiles lazily)
+        kernel._dispatchers.update({name: numba.njit(**_JIT_OPTIONS)(f.function) for name, f in functions.items()})
+        kernel.loop(parallel=False)
+        _KERNELS[key] = kernel
+        weakref.finalize(compiled, _KERNELS.pop, key, None)
+    if parallel:
+        kernel.loop(parallel=True)
+    return kernel
+
+
+def _warm_up(kernel: Kernel, loop) -> None:
+    """Compile ``loop`` by calling it on a dummy run with no step (argument types as run_batch_compiled passes them)."""
+    n, p, r, q, g = kernel.n, kernel.p, max(kernel.r, 1), kernel.q, kernel.g
+    V = int(kernel.unknown_index.max()) + 1 if kernel.p else 1
+    state = _State.initial(1, n, max(p, 1), q, np.zeros((1, n)), np.zeros((1, max(p, 1))), np.eye(max(p, 1))[None])
+    arrays = _Record.empty(False, 1, 1, n, p, q)
+    loop(0, 0, 1, 1, 0, 0, 1, 1e6, 1.0, 1.0, np.zeros(1), np.zeros(1),
+         np.zeros((1, V)), np.zeros((1, V)), kernel.unknown_index, np.zeros((1, g + 2)), np.zeros(1, dtype=np.int64),
+         np.ones(1), np.zeros(g),
+         np.eye(r), False, *state.arrays(), *arrays.arrays())
+
+
+# ---------------------------------------------------------------------------
+# running a spec
+# ---------------------------------------------------------------------------
+
+
+@dataclass
+class _State:
+    """The per-run state carried between chunks of steps (mutated in place by the loop)."""
+
+    x: np.ndarray
+    theta: np.ndarray
+    P: np.ndarray
+    u_prev: np.ndarray
+    error_prev: np.ndarray
+    alive: np.ndarray
+    unstable_at: np.ndarray
+    held_steps: np.ndarray
+    max_error: np.ndarray
+    steady_error: np.ndarray
+    max_input: np.ndarray
+    out_max: np.ndarray
+    out_steady: np.ndarray
+
+    @classmethod
+    def initial(cls, B, n, p, q, x0, theta0, P0):
+        """Zero metrics, alive runs, the given x0 (B, n), theta0 (B, p), P0 (B, p, p)."""
+        return cls(
+            x=np.array(x0, dtype=np.float64, order="C"),
+            theta=np.array(theta0, dtype=np.float64, order="C"),
+            P=np.array(P0, dtype=np.float64, order="C"),
+            u_prev=np.zeros(B),
+            error_prev=np.zeros(B),
+            alive=np.ones(B, dtype=np.bool_),
+            unstable_at=np.full(B, -1, dtype=np.int64),
+            held_steps=np.zeros(B, dtype=np.int64),
+            max_error=np.zeros(B),
+            steady_error=np.zeros(B),
+            max_input=np.zeros(B),
+            out_max=np.zeros((B, q)),
+            out_steady=np.zeros((B, q)),
+        )
+
+    def arrays(self):
+        """The arrays in the loop's argument order."""
+        return (self.x, self.theta, self.P, self.u_prev, self.error_prev, self.alive, self.unstable_at, self.held_steps,
+                self.max_error, self.steady_error, self.max_input, self.out_max, self.out_steady)
+
+
+@dataclass
+class _Record:
+    """Trajectory arrays, NaN-filled (the loop writes the rows of living runs)."""
+
+    x: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    theta: np.ndarray
+    outputs: np.ndarray
+
+    @classmethod
+    def empty(cls, record, rows, B, n, p, q):
+        """(rows, B, ...) arrays when ``record``, 1-row placeholders otherwise."""
+        rows, B = (rows, B) if record else (1, 1)
+        return cls(
+            x=np.full((rows, B, n), np.nan),
+            y=np.full((rows, B), np.nan),
+            u=np.full((rows, B), np.nan),
+            theta=np.full((rows, B, p), np.nan),
+            outputs=np.full((rows, B, q), np.nan),
+        )
+
+    def arrays(self):
+        """The arrays in the loop's argument order."""
+        return self.x, self.y, self.u, self.theta, self.outputs
+
+
+def _gains(value, B: int, name: str) -> np.ndarray:
+    """A PD gain as one value per run (B,): a number for every run, or an array of shape (B,)."""
+    gains = np.array(np.broadcast_to(np.asarray(value, dtype=np.float64), (B,)), dtype=np.float64, order="C")
+    if np.ndim(value) not in (0, 1):
+        raise ValueError(f"{name} must be a number or an array of shape ({B},), got shape {np.shape(value)}")
+    return gains
+
+
+def _check_projection(a: float, c: float) -> None:
+    """The checks of ``projection_update`` (eq 5.24), once per run."""
+    if not (math.isfinite(a) and 0.0 < a < 2.0):
+        raise ValueError(f"the projection gain a must satisfy 0 < a < 2 (eq 5.24), got {a}")
+    if not (math.isfinite(c) and c > 0.0):
+        raise ValueError(f"the projection offset c must be positive (eq 5.24), got {c}")
+
+
+def _estimator_setup(spec: RunSpec, kernel: Kernel):
+    """(estimator code, P0 (B, p, p), R (r, r)) with the validations of the numpy engine."""
+    B, p = spec.batch, kernel.p
+    estimating = spec.controller in ("adaptive", "direct-adaptive") and spec.estimator is not None and p > 0
+    r = max(kernel.r, 1)
+    P0 = np.broadcast_to(np.eye(max(p, 1)), (B, max(p, 1), max(p, 1)))
+    R = np.eye(r)
+    if not estimating:
+        return _NO_ESTIMATOR, P0, R
+    if spec.estimator == "rls":
+        state = rls_init(spec.theta0, spec.P0, B)
+        R = rls_weight(spec.R, r).matrix
+        if R.shape != (r, r):
+            raise ValueError(f"R must be {r}x{r}, got {R.shape}")
+        return _RLS, state.P, R
+    if spec.estimator == "projection":
+        _check_projection(float(spec.gain), float(spec.offset))
+        return _PROJECTION, P0, R
+    raise ValueError(f"unknown estimator {spec.estimator!r}; expected rls or projection")
+
+
+def run_batch_compiled(spec: RunSpec, kernel: Kernel, reference_values, progress=None, *, parallel: bool = False) -> BatchResult:
+    """Run B closed loops for ``spec.steps`` samples with the compiled kernel (same result as ``run_batch``).
+
+    Parameters
+    ----------
+    spec : RunSpec
+    kernel : Kernel
+        ``compile_kernel(analysis, compiled)`` of the case ``spec`` was built for.
+    reference_values : callable
+        ``reference_values(k) -> ndarray (B, len(k))``: y_m at the sample indices
+        ``k``; called once, with ``k = 0, ..., steps + g``.
+    progress : callable, optional
+        Called as ``progress(done_steps)`` every 250 steps (the loop then runs
+        in chunks of 250 steps).
+    parallel : bool, optional
+        Spread the runs over numba's threads (``prange``).  Each run is
+        computed by one thread with the same operations, so the result does
+        not depend on the number of threads.
+
+    Returns
+    -------
+    BatchResult
+
+    Raises
+    ------
+    NotImplementedError
+        For the ``zoh-reference`` plant (use ``run_batch``).
+    ValueError
+        For an unknown controller, plant or estimator, a ZOH plant on a
+        discrete case, inconsistent array shapes, or the estimator settings
+        the numpy engine rejects (P0, R, gain, offset).
+    """
+    if spec.plant == "zoh-reference":
+        raise NotImplementedError("the zoh-reference plant (scipy solve_ivp) is not compiled; use run_batch")
+    if spec.plant == "testbed" or getattr(spec, "testbed", None) is not None:
+        raise NotImplementedError("the test-bed plant (sensors, float32, delay) is not compiled; use run_batch")
+    if getattr(spec, "plant_model", None) is not None:
+        raise NotImplementedError("a plant from another case file (plant_case) is not compiled; use run_batch")
+    if spec.plant not in _PLANTS:
+        raise ValueError(f"unknown plant {spec.plant!r}; expected discrete, zoh, zoh-reference or testbed")
+    if spec.plant == "zoh" and not kernel.has_rhs:
+        raise ValueError("plant 'zoh' needs a continuous model (dx/dt); this case is discrete")
+    if spec.controller not in CONTROLLERS:
+        raise ValueError(f"unknown controller {spec.controller!r}; expected one of {', '.join(CONTROLLERS)}")
+    B, n, g, p, q = spec.batch, kernel.n, kernel.g, kernel.p, kernel.q
+    steps = int(spec.steps)
+    if steps < 0:
+        raise ValueError(f"steps must be >= 0, got {steps}")
+    pd = spec.controller == "pd"
+    if pd and (spec.kp is None or spec.kd is None):
+        raise ValueError("the pd controller needs kp and kd")
+    x0 = _as_array(spec.x0, (B, n), "x0")
+    theta0 = _as_array(spec.theta0, (B, p), "theta0")
+    plant_values = _as_array(spec.plant_values, (B, None), "plant_values")
+    controller_values = _as_array(spec.controller_values, plant_values.shape, "controller_values")
+    period = _as_array(spec.period, (B,), "period")
+    alpha = _as_array(spec.alpha, (g,), "alpha")
+    estimator, P0, R = _estimator_setup(spec, kernel)
+    ym, ym_row = _reference_table(reference_values, B, steps + g + 1)
+
+    state = _State.initial(B, n, max(p, 1), q, x0, theta0 if p else np.zeros((B, 1)), P0)
+    record = _Record.empty(spec.record, steps + 1, B, n, p, q)
+    loop = kernel.loop(parallel=parallel)
+    fixed = (steps, CONTROLLERS[spec.controller], _PLANTS[spec.plant], estimator, int(spec.substeps),
+             float(spec.divergence_bound), float(spec.gain), float(spec.offset),
+             _gains(spec.kp if pd else 0.0, B, "kp"), _gains(spec.kd if pd else 0.0, B, "kd"),
+             plant_values, controller_values, kernel.unknown_index, ym, ym_row, period, alpha,
+             np.ascontiguousarray(R, dtype=np.float64), bool(spec.record))
+    if progress is None:
+        loop(0, steps + 1, *fixed, *state.arrays(), *record.arrays())
+    else:
+        # the engine reports after steps 0, 250, 500, ...: chunks [0, 1), [1, 251), ...
+        bounds = [0, *range(1, steps + 1, _PROGRESS_EVERY), steps + 1]
+        for start, stop in itertools.pairwise(bounds):
+            loop(start, stop, *fixed, *state.arrays(), *record.arrays())
+            if stop - 1 < steps and (stop - 1) % _PROGRESS_EVERY == 0:
+                progress(stop - 1)
+    return _result(spec, kernel, state, record, ym, ym_row, estimator != _NO_ESTIMATOR)
+
+
+def _reference_table(reference_values, B: int, length: int):
+    """y_m(0), ..., y_m(length - 1) of every run as (table (R, length), row of each run (B,)).
+
+    A reference shared by every run (``reference_function`` broadcasts it when the runs share a
+    period) is kept once: R = 1 instead of B copies (80 MB for B = 1000 and 10,000 steps).
+    """
+    values = np.asarray(reference_values(np.arange(length)), dtype=np.float64)
+    if values.shape != (B, length):
+        raise ValueError(f"reference_values must return shape ({B}, {length}), got {values.shape}")
+    if B > 1 and values.strides[0] == 0:
+        return np.array(values[:1], order="C", copy=True), np.zeros(B, dtype=np.int64)
+    return np.array(values, order="C", copy=True), np.arange(B, dtype=np.int64)
+
+
+def _as_array(value, shape, name):
+    """A writable C-contiguous float64 copy of ``value`` with the expected shape (None: any length).
+
+    Always a fresh array: numba compiles one version per array type, and a
+    read-only or broadcast view would be a different type from the warm-up's.
+    """
+    array = np.array(value, dtype=np.float64, order="C", copy=True)
+    if array.ndim != len(shape) or any(want is not None and got != want for got, want in zip(array.shape, shape)):
+        expected = "(" + ", ".join("V" if s is None else str(s) for s in shape) + ")"
+        raise ValueError(f"{name} must have shape {expected}, got {array.shape}")
+    return array
+
+
+def _result(spec, kernel, state, record, ym, ym_row, estimating) -> BatchResult:
+    """The BatchResult of the final state, as run_batch assembles it."""
+    alive = state.alive.copy()
+    theta_true = np.asarray(spec.plant_values, dtype=float)[:, kernel.unknown_index]
+    theta = state.theta[:, : kernel.p]
+    estimation_error = np.linalg.norm(theta - theta_true, axis=1) if estimating else None
+    if estimation_error is not None:
+        estimation_error = np.where(alive, estimation_error, np.nan)
+
+    def nan_if_dead(a):
+        return np.where(alive, a, np.nan)
+
+    trajectories = None
+    if spec.record:
+        K = spec.steps
+        y_m = np.ascontiguousarray(ym[ym_row, : K + 1].T)
+        trajectories = Trajectories(record.x, record.y, y_m, record.u, record.theta, record.outputs)
+    return BatchResult(
+        stable=alive,
+        unstable_at=state.unstable_at,
+        max_error=nan_if_dead(state.max_error),
+        steady_state_error=nan_if_dead(state.steady_error),
+        max_input=nan_if_dead(state.max_input),
+        estimation_error=estimation_error,
+        held_steps=state.held_steps,
+        output_max_error=np.where(alive[:, None], state.out_max, np.nan),
+        output_steady_state_error=np.where(alive[:, None], state.out_steady, np.nan),
+        trajectories=trajectories,
+    )
