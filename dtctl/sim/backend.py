@@ -1,0 +1,108 @@
+"""Which engine runs a batch: the numpy engine or the compiled (numba) kernel.
+
+Both give the same results (``tests/test_kernel.py``: bit for bit on the
+polynomial cases, within 1e-9 relative on the flexible link, where numpy's
+SIMD ``tanh`` and the C library's differ in the last bit).  The kernel costs
+2-8 s of JIT once per case and then runs 40-500 times faster; the numpy engine
+has no start-up cost and covers every plant.
+
+``engine="auto"`` (the default of ``dtctl simulate`` and ``dtctl report``) uses
+the kernel when it is already compiled for the case, or when the numpy
+engine's estimated time for the batch exceeds :data:`AUTO_SECONDS`; otherwise,
+and always for the plants the kernel does not cover (``zoh-reference``,
+``testbed``, a ``plant_case``), the numpy engine.
+"""
+
+from __future__ import annotations
+
+from dtctl.sim.engine import BatchResult, RunSpec, run_batch
+
+ENGINES = ("auto", "numpy", "numba")
+"""The accepted values of ``engine``."""
+
+AUTO_SECONDS = 4.0
+"""With ``engine="auto"``, a batch the numpy engine would take longer than this (estimated) goes to the kernel."""
+
+NUMPY_SECONDS_PER_STEP = {"discrete": 2.5e-4, "zoh": 2.5e-3}
+"""Measured cost of one step of the numpy engine at B = 1 (ch3 discrete, flexlink ZOH with 10 substeps; 2-core Xeon)."""
+
+
+def kernel_supports(spec: RunSpec) -> bool:
+    """Whether the compiled kernel covers this spec's plant (discrete or zoh, the case's own model)."""
+    return spec.plant in ("discrete", "zoh") and getattr(spec, "plant_model", None) is None and getattr(spec, "testbed", None) is None
+
+
+def estimated_numpy_seconds(spec: RunSpec) -> float:
+    """A rough estimate of the numpy engine's time for ``spec`` (B = 1 cost, growing slowly with B)."""
+    per_step = NUMPY_SECONDS_PER_STEP.get(spec.plant, NUMPY_SECONDS_PER_STEP["zoh"])
+    if spec.plant == "zoh":
+        per_step *= spec.substeps / 10
+    return spec.steps * per_step * (1.0 + spec.batch / 100.0)
+
+
+def choose_engine(spec: RunSpec, compiled, engine: str = "auto") -> str:
+    """``"numpy"`` or ``"numba"`` for this spec.
+
+    Parameters
+    ----------
+    spec : RunSpec
+    compiled : dtctl.numeric.compile.CompiledModel
+    engine : {"auto", "numpy", "numba"}
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    ValueError
+        For an unknown engine, or ``"numba"`` asked for a plant the kernel does not cover.
+    """
+    if engine not in ENGINES:
+        raise ValueError(f"unknown engine {engine!r}; expected one of {', '.join(ENGINES)}")
+    if engine == "numpy":
+        return "numpy"
+    if not kernel_supports(spec):
+        if engine == "numba":
+            raise ValueError(f"the numba engine covers the discrete and zoh plants of the case's own model, not plant: {spec.plant}" + (" with a plant_case" if getattr(spec, "plant_model", None) is not None else "") + "; use --engine numpy")
+        return "numpy"
+    if engine == "numba":
+        return "numba"
+    from dtctl.sim import kernel as kernel_module
+
+    if id(compiled) in kernel_module._KERNELS:
+        return "numba"
+    return "numba" if estimated_numpy_seconds(spec) > AUTO_SECONDS else "numpy"
+
+
+def run(spec: RunSpec, analysis, compiled, reference_values, *, engine: str = "auto", progress=None) -> tuple[BatchResult, str]:
+    """Run a batch with the chosen engine.
+
+    Parameters
+    ----------
+    spec : RunSpec
+    analysis : dtctl.analysis.AnalysisResult
+        Needed by the kernel's code generation.
+    compiled : dtctl.numeric.compile.CompiledModel
+    reference_values : callable
+        As for :func:`dtctl.sim.engine.run_batch`.
+    engine : {"auto", "numpy", "numba"}
+    progress : callable, optional
+
+    Returns
+    -------
+    (BatchResult, str)
+        The result and the engine that ran it.
+    """
+    chosen = choose_engine(spec, compiled, engine)
+    if chosen == "numba":
+        from dtctl.sim.kernel import compile_kernel, run_batch_compiled
+
+        try:
+            kernel = compile_kernel(analysis, compiled)
+        except NotImplementedError:
+            if engine == "numba":
+                raise
+            return run_batch(spec, compiled, reference_values, progress=progress), "numpy"
+        return run_batch_compiled(spec, kernel, reference_values, progress=progress), "numba"
+    return run_batch(spec, compiled, reference_values, progress=progress), "numpy"

@@ -1,0 +1,57 @@
+"""Engine choice (dtctl.sim.backend): numpy or the compiled kernel, and that both agree."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from conftest import analysis, loaded
+
+from dtctl.numeric.compile import compile_model
+from dtctl.sim import backend
+from dtctl.sim.scenario import build_run, reference_function
+
+
+@pytest.fixture(scope="module")
+def ch3():
+    case, result = loaded("ch3-partial"), analysis("ch3-partial")
+    compiled = compile_model(result)
+    return case, result, compiled
+
+
+def test_choice_rules(ch3):
+    case, result, compiled = ch3
+    short = build_run(case, result, compiled, "adaptive", record=False)
+    assert backend.choose_engine(short, compiled, "numpy") == "numpy"
+    assert backend.choose_engine(short, compiled, "numba") == "numba"
+    # a short discrete run is cheaper on numpy than the JIT (nothing compiled yet for this model)
+    assert backend.estimated_numpy_seconds(short) < backend.AUTO_SECONDS
+    assert backend.choose_engine(short, compiled, "auto") == "numpy"
+    long = replace(short, steps=100_000)
+    assert backend.choose_engine(long, compiled, "auto") == "numba"
+    # plants the kernel does not cover fall back under auto and are refused under numba
+    reference = replace(short, plant="zoh-reference")
+    assert backend.choose_engine(reference, compiled, "auto") == "numpy"
+    with pytest.raises(ValueError, match="numba engine covers"):
+        backend.choose_engine(reference, compiled, "numba")
+    with pytest.raises(ValueError, match="unknown engine"):
+        backend.choose_engine(short, compiled, "fortran")
+
+
+def test_both_engines_give_the_same_batch(ch3):
+    case, result, compiled = ch3
+    spec = build_run(case, result, compiled, "adaptive-30", batch=3, record=True)
+    rng = np.random.default_rng(7)
+    spec = replace(spec, x0=spec.x0 + rng.normal(scale=0.05, size=spec.x0.shape))
+    ref = reference_function(case, spec)
+    slow, used_slow = backend.run(spec, result, compiled, ref, engine="numpy")
+    fast, used_fast = backend.run(spec, result, compiled, ref, engine="numba")
+    assert (used_slow, used_fast) == ("numpy", "numba")
+    # ch3 is polynomial: the same printed expressions give the same floating-point results
+    # (tests/test_kernel.py); 1e-9 relative leaves room for a different RLS summation order.
+    np.testing.assert_array_equal(slow.stable, fast.stable)
+    np.testing.assert_allclose(fast.trajectories.x, slow.trajectories.x, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(fast.estimation_error, slow.estimation_error, rtol=1e-9)
+    # once the kernel exists for this model, auto uses it even for short runs
+    assert backend.choose_engine(spec, compiled, "auto") == "numba"
