@@ -162,6 +162,9 @@ def case_flexlink(modes, payload, period, beta1, friction, name):
     run_guarded(action)
 
 
+cli.add_command(__import__("dtctl.cli.sweep_cmd", fromlist=["sweep"]).sweep)  # dtctl sweep (dtctl/cli/sweep_cmd.py)
+
+
 def main():
     """Console-script entry point."""
     cli(prog_name="dtctl")

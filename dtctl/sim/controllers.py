@@ -75,12 +75,19 @@ class LinearizingLaw:
 
 @dataclass(frozen=True)
 class PDLaw:
-    """u = kp e + kd (e(k) - e(k-1))/T with e = y_m - y (the output error)."""
+    """u = kp e + kd (e(k) - e(k-1))/T with e = y_m - y (the output error).
 
-    kp: float
-    kd: float
+    Attributes
+    ----------
+    kp, kd : float or ndarray, shape (B,)
+        One pair of gains for every run, or one per run (a sweep over kp and kd).
+    period : ndarray, shape (B,)
+    """
+
+    kp: float | np.ndarray
+    kd: float | np.ndarray
     period: np.ndarray
 
     def input(self, error, error_previous):
-        """Shape (B,)."""
+        """Shape (B,); array gains multiply run by run."""
         return self.kp * error + self.kd * (error - error_previous) / self.period

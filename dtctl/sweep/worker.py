@@ -1,0 +1,224 @@
+"""The worker side of a sweep: run a block of cells, return their metrics.
+
+Everything here is importable by a spawned process or a dask worker: the
+functions are module-level, their arguments plain data (a
+:class:`~dtctl.sweep.plan.SweepPlan` and a value array).  The symbolic
+analysis and the compilation of a case take seconds; :func:`prepared` keeps
+them for the life of the process (a per-process cache, keyed by the case
+text, is the point of this module: it is the only state kept between calls).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from dtctl.errors import DtctlError
+
+BASE_COLUMNS = (
+    ("steps", "int"),
+    ("stable", "bool"),
+    ("unstable_at", "int"),
+    ("zero_dynamics_stable", "bool"),
+    ("zero_dynamics_radius", "float"),
+    ("max_error", "float"),
+    ("steady_state_error", "float"),
+    ("max_input", "float"),
+    ("estimation_error", "float"),
+    ("held_steps", "int"),
+)
+"""The metric columns of every sweep, with their kinds (named outputs add two float columns each)."""
+
+
+class SweepWorkerError(DtctlError):
+    """A batch of cells failed in a worker (carries the message only, so that it pickles)."""
+
+
+@functools.lru_cache(maxsize=4)
+def prepared(case_text: str, case_file: str):
+    """Load, analyze and compile a case from its text, once per process.
+
+    Parameters
+    ----------
+    case_text : str
+        The case file's text (already checked by :func:`dtctl.case.loader.load_case`
+        in the process that made the plan).
+    case_file : str
+        The file name, for messages.
+
+    Returns
+    -------
+    case : dtctl.case.loader.Case
+    analysis : dtctl.analysis.AnalysisResult
+    compiled : dtctl.numeric.compile.CompiledModel
+    """
+    import yaml
+    from pydantic import ValidationError
+
+    from dtctl.analysis import analyze
+    from dtctl.case.loader import case_from_spec
+    from dtctl.case.schema import CaseSpec
+    from dtctl.numeric.compile import compile_model
+
+    try:
+        spec = CaseSpec.model_validate(yaml.safe_load(case_text))
+    except (yaml.YAMLError, ValidationError) as exc:  # only when the text was never checked
+        raise SweepWorkerError(f"{case_file}: the case text does not validate: {exc}") from None
+    case = case_from_spec(spec, case_file)
+    analysis = analyze(case)
+    return case, analysis, compile_model(analysis)
+
+
+def metric_columns(output_names) -> list[tuple[str, str]]:
+    """Names and kinds of the metric columns for a case with these named outputs.
+
+    Parameters
+    ----------
+    output_names : sequence of str
+
+    Returns
+    -------
+    list of (name, kind)
+        kind is ``int``, ``bool`` or ``float``.
+    """
+    columns = list(BASE_COLUMNS)
+    for name in output_names:
+        columns += [(f"output.{name}.max_error", "float"), (f"output.{name}.steady_state_error", "float")]
+    return columns
+
+
+def _cell_steps(plan, scenario_steps: int, period: np.ndarray) -> np.ndarray:
+    if plan.steps is not None:
+        return np.full(period.shape, plan.steps, dtype=np.int64)
+    if plan.duration is not None:
+        return np.maximum(1, np.rint(plan.duration / period)).astype(np.int64)
+    return np.full(period.shape, scenario_steps, dtype=np.int64)
+
+
+def run_points(plan, values, simulate: bool = True) -> dict:
+    """Run the cells whose axis values are the rows of ``values``.
+
+    Parameters
+    ----------
+    plan : SweepPlan
+    values : ndarray, shape (C, A)
+        Column a holds the values of axis a of ``plan.axes``.
+    simulate : bool
+        False: only the analytic verdict (``zero_dynamics_radius`` and
+        ``zero_dynamics_stable``), no closed-loop run.
+
+    Returns
+    -------
+    dict
+        Column name -> ndarray, shape (C,), for every column of
+        :func:`metric_columns` (only the analytic ones when ``simulate`` is False).
+
+    Raises
+    ------
+    SweepWorkerError
+        When the case cannot be run (the message of the library error).
+    """
+    try:
+        return _run_points(plan, np.asarray(values, dtype=float).reshape(-1, len(plan.axes)), simulate)
+    except DtctlError as exc:
+        raise SweepWorkerError(str(exc)) from None
+
+
+def _run_points(plan, values, simulate):
+    from dataclasses import replace
+
+    from dtctl.sim.engine import run_batch
+    from dtctl.sim.scenario import build_run, reference_function
+    from dtctl.sweep.axes import scaled_reference, substitute
+
+    case, analysis, compiled = prepared(plan.case_text, plan.case_file)
+    count = values.shape[0]
+    base = build_run(case, analysis, compiled, plan.scenario, batch=count, record=False)
+    if plan.plant is not None:
+        base = replace(base, plant=plan.plant)
+    spec, scale = substitute(base, compiled, plan.targets, values, state_names=plan.state_names, period_symbol=plan.period_symbol)
+    radius = compiled.zero_dynamics_radius(spec.plant_values)
+    out = {"zero_dynamics_radius": radius, "zero_dynamics_stable": radius < 1.0}
+    if not simulate:
+        return out
+    steps = _cell_steps(plan, case.spec.scenarios[plan.scenario].steps, spec.period)
+    columns = metric_columns(compiled.output_names)
+    for name, kind in columns:
+        if name not in out:
+            out[name] = np.zeros(count, dtype={"int": np.int64, "bool": bool, "float": float}[kind])
+    out["steps"][:] = steps
+    for horizon in np.unique(steps):  # cells of one batch run together when they share a horizon
+        rows = np.flatnonzero(steps == horizon)
+        part = _take(spec, rows, int(horizon))
+        part_scale = None if scale is None else scale[rows]
+        # diverging cells are the point of a sweep: the engine's guard marks them unstable, and
+        # the floating-point warnings of their last steps (inf - inf in the RK4 stages) are noise
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            result = run_batch(part, compiled, scaled_reference(reference_function(case, part), part_scale))
+        out["stable"][rows] = result.stable
+        out["unstable_at"][rows] = result.unstable_at
+        out["max_error"][rows] = result.max_error
+        out["steady_state_error"][rows] = result.steady_state_error
+        out["max_input"][rows] = result.max_input
+        out["estimation_error"][rows] = np.nan if result.estimation_error is None else result.estimation_error
+        out["held_steps"][rows] = result.held_steps
+        for i, name in enumerate(compiled.output_names):
+            out[f"output.{name}.max_error"][rows] = result.output_max_error[:, i]
+            out[f"output.{name}.steady_state_error"][rows] = result.output_steady_state_error[:, i]
+    return out
+
+
+def _take(spec, rows, steps):
+    """The runs ``rows`` of a RunSpec, with a horizon of ``steps`` samples."""
+    from dataclasses import replace
+
+    pick = lambda a: a if a is None or np.ndim(a) == 0 else np.asarray(a)[rows]
+    return replace(
+        spec,
+        steps=steps,
+        x0=spec.x0[rows],
+        plant_values=spec.plant_values[rows],
+        controller_values=spec.controller_values[rows],
+        theta0=spec.theta0[rows],
+        period=spec.period[rows],
+        kp=pick(spec.kp),
+        kd=pick(spec.kd),
+    )
+
+
+def run_chunk(plan, chunk: int) -> tuple:
+    """Run batch ``chunk`` of a plan: ``(chunk, columns)`` (what a runner sends to a worker).
+
+    Parameters
+    ----------
+    plan : SweepPlan
+    chunk : int
+
+    Returns
+    -------
+    chunk : int
+    columns : dict
+        As :func:`run_points`.
+    """
+    return chunk, run_points(plan, plan.chunk_values(chunk))
+
+
+def run_block(plan, block: int, values, simulate: bool = True) -> tuple:
+    """Run arbitrary points (the bisection of a frontier): ``(block, columns)``.
+
+    Parameters
+    ----------
+    plan : SweepPlan
+    block : int
+        An identifier returned with the result (results come back in any order).
+    values : ndarray, shape (C, A)
+    simulate : bool
+
+    Returns
+    -------
+    block : int
+    columns : dict
+        As :func:`run_points`.
+    """
+    return block, run_points(plan, values, simulate)
