@@ -17,7 +17,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import control
 import numpy as np
 
 from dtctl.errors import SolverError
@@ -275,6 +274,8 @@ def design_tracking(poles: Sequence[float], Q=1.0, *, tolerances: Tolerances = D
             f"{spectral_radius:.6g}): the Lyapunov equation has no positive definite solution"
         )
     weight_plus_identity = weight + np.eye(A.shape[0])
+    import control  # imported here: python-control costs ~2 s of start-up, which every sweep worker would pay
+
     Lambda = np.asarray(control.dlyap(A.T, weight_plus_identity), dtype=float)
     Lambda = 0.5 * (Lambda + Lambda.T)
     residual = float(np.max(np.abs(A.T @ Lambda @ A - Lambda + weight_plus_identity)))
