@@ -12,6 +12,8 @@ from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, StrictFloat, StrictInt, StrictStr, field_validator, model_validator
 
+from dtctl.case.testbed_spec import TestbedSpec
+
 Number = Union[StrictInt, StrictFloat]
 """A YAML number (booleans are not numbers here)."""
 
@@ -182,6 +184,7 @@ class ScenarioSpec(_Strict):
     reference: ReferenceSpec | None = None
     plant_case: StrictStr | None = None
     plant_states: dict[Name, Name] = Field(default_factory=dict)
+    testbed: TestbedSpec | None = None
 
     @model_validator(mode="after")
     def _plant_case_needs_a_model_plant(self) -> "ScenarioSpec":
@@ -216,6 +219,7 @@ class CaseSpec(_Strict):
     published: dict[str, Any] | None = None
     reference: ReferenceSpec | None = None
     estimator: EstimatorSpec | None = None
+    testbed: TestbedSpec | None = None
     scenarios: dict[ScenarioName, ScenarioSpec] = Field(default_factory=dict)
 
     @model_validator(mode="after")

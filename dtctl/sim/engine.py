@@ -10,7 +10,15 @@ Guards
   held; each such step is counted in ``held_steps`` of the run.
 * Divergence: a run whose state or input becomes non-finite or exceeds
   ``divergence_bound`` in absolute value is stopped there, marked unstable
-  with the step, and frozen; the other runs of the batch go on.
+  with the step, and frozen; the other runs of the batch go on (the state
+  checked is the plant's ``guarded`` part: the test-bed's counters are not).
+
+The test-bed (``plant: testbed``, :mod:`dtctl.sim.testbed`) adds, on its
+configuration's request: controller and estimator arithmetic in float32,
+and a one-sample computation delay (the input computed at k reaches the
+plant at k + 1; the D/A holds 0 before the first one).  The estimator is
+given the input the plant received over the last period (the commanded one
+for every other plant, which applies it as computed).
 """
 
 from __future__ import annotations
@@ -24,6 +32,7 @@ from dtctl.sim.controllers import LinearizingLaw, PDLaw
 from dtctl.sim.estimators import projection_update, rls_init, rls_update, rls_weight
 from dtctl.sim.plant_model import ModelPlant
 from dtctl.sim.plants import DiscretePlant, ReferenceZohPlant, ZohPlant
+from dtctl.sim.testbed import law_input_float32, make_testbed_plant, pd_input_float32, rls_update_float32
 
 DIVERGENCE_BOUND = 1e6
 """Default bound on |x| and |u| beyond which a run is declared unstable."""
@@ -38,7 +47,7 @@ class RunSpec:
     controller : str
         ``adaptive``, ``nominal``, ``pd`` or ``direct-adaptive``.
     plant : str
-        ``discrete``, ``zoh`` or ``zoh-reference`` (solve_ivp).
+        ``discrete``, ``zoh``, ``zoh-reference`` (solve_ivp) or ``testbed``.
     steps : int
     x0 : ndarray, shape (B, n)
     plant_values : ndarray, shape (B, V)
@@ -65,7 +74,7 @@ class RunSpec:
     plant_model : dtctl.sim.plant_model.PlantModel, optional
         A plant from another case file (``plant_case``): its state, constants and
         output; this spec's values give it the shared parameters and design symbols.
-    testbed : object, optional
+    testbed : dtctl.sim.testbed.TestbedConfig, optional
         The emulated DSP test-bed's configuration (``plant: testbed``).
     reference : dtctl.case.schema.ReferenceSpec, optional
         The scenario's own reference (None: the case's).
@@ -132,6 +141,8 @@ class BatchResult:
     held_steps : ndarray of int, shape (B,)
     output_max_error, output_steady_state_error : ndarray, shape (B, q)
     trajectories : Trajectories or None
+    diagnostics : dict or None
+        The plant's per-run counts (the test-bed's saturated samples), arrays of shape (B,).
     """
 
     stable: np.ndarray
@@ -144,6 +155,7 @@ class BatchResult:
     output_max_error: np.ndarray
     output_steady_state_error: np.ndarray
     trajectories: Trajectories | None = field(default=None, repr=False)
+    diagnostics: dict | None = field(default=None, repr=False)
 
 
 def _plant(spec: RunSpec, compiled: CompiledModel):
@@ -155,7 +167,11 @@ def _plant(spec: RunSpec, compiled: CompiledModel):
         return ZohPlant(compiled, spec.period, spec.substeps)
     if spec.plant == "zoh-reference":
         return ReferenceZohPlant(compiled, spec.period)
-    raise ValueError(f"unknown plant {spec.plant!r}; expected discrete, zoh or zoh-reference")
+    if spec.plant == "testbed":
+        if spec.testbed is None:
+            raise ValueError("plant: testbed needs the RunSpec's testbed configuration (build_run makes it)")
+        return make_testbed_plant(compiled, spec.testbed, spec.period, spec.steps)
+    raise ValueError(f"unknown plant {spec.plant!r}; expected discrete, zoh, zoh-reference or testbed")
 
 
 def run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progress=None) -> BatchResult:
@@ -181,12 +197,17 @@ def run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progress
     pd = PDLaw(spec.kp, spec.kd, spec.period) if spec.controller == "pd" else None
     estimating = spec.controller in ("adaptive", "direct-adaptive") and spec.estimator is not None and p > 0
     theta_true = spec.plant_values[:, compiled.unknown_index]
+    board = spec.testbed if spec.plant == "testbed" else None
+    single = board is not None and board.float32  # float32 arithmetic of the controller and the estimator
+    delay = board is not None and board.delay
 
     xp = plant.initial(np.asarray(spec.x0, dtype=float))
     theta = np.array(spec.theta0, dtype=float, copy=True)
     rls = rls_init(theta, spec.P0, B) if estimating and spec.estimator == "rls" else None
     weight = rls_weight(spec.R, max(compiled.regressor_rows, 1)) if rls is not None else None
     u_prev = np.zeros(B)
+    u_applied_prev = u_prev  # the input the plant received over the last period
+    pending = np.zeros(B)  # with a computation delay: what the D/A outputs next
     error_prev = np.zeros(B)
     alive = np.ones(B, dtype=bool)
     unstable_at = np.full(B, -1, dtype=int)
@@ -215,10 +236,13 @@ def run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progress
         x_seen = plant.measure(xp, k)
         if estimating and k > 0:
             # eqs 2.8-2.9 on the last transition, as the controller measured it
-            obs, psi_t = compiled.regressor(x_seen_prev, u_prev, np.where(alive[:, None], x_seen, x_seen_prev), spec.controller_values)
+            if single:
+                obs, psi_t = compiled.regressor(*(np.asarray(a).astype(np.float32) for a in (x_seen_prev, u_applied_prev, np.where(alive[:, None], x_seen, x_seen_prev), spec.controller_values)))
+            else:
+                obs, psi_t = compiled.regressor(x_seen_prev, u_applied_prev, np.where(alive[:, None], x_seen, x_seen_prev), spec.controller_values)
             usable = alive & np.all(np.isfinite(obs), axis=1) & np.all(np.isfinite(psi_t), axis=(1, 2))
             if spec.estimator == "rls":
-                rls = rls_update(rls, psi_t, obs, weight, active=usable)
+                rls = rls_update_float32(rls, psi_t, obs, weight, usable) if single else rls_update(rls, psi_t, obs, weight, active=usable)
                 theta = rls.theta
             else:
                 theta = projection_update(theta, psi_t[:, 0, :], obs[:, 0], spec.gain, spec.offset, active=usable)
@@ -246,19 +270,32 @@ def run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progress
                 tr_u[k] = np.where(alive, u_prev, np.nan)
             break
 
-        if pd is not None:
+        if pd is not None and single:
+            f32 = np.float32
+            seen_error = compiled.output(x_seen.astype(f32), spec.controller_values.astype(f32)).astype(f32) - y_m_ahead[:, 0].astype(f32)
+            u = pd_input_float32(pd, -seen_error, -error_prev if k else -seen_error)
+            error_prev = seen_error
+            held = np.zeros(B, dtype=bool)
+        elif pd is not None:
             seen_error = compiled.output(x_seen, spec.controller_values) - y_m_ahead[:, 0]  # the measured output's error
             u = pd.input(-seen_error, -error_prev if k else -seen_error)
             error_prev = seen_error
             held = np.zeros(B, dtype=bool)
         else:
             values = compiled.values_with(spec.controller_values, theta) if spec.controller != "nominal" else spec.controller_values
-            u, held = law.input(x_seen, y_m_ahead, values, u_prev)
+            if single:
+                u, held = law_input_float32(law, x_seen, y_m_ahead, values, u_prev)
+            else:
+                u, held = law.input(x_seen, y_m_ahead, values, u_prev)
         u = np.where(alive, u, 0.0)
         held_steps += held & alive
-        x_next = plant.step(xp, plant.actuate(u), spec.plant_values)
-        finite = np.all(np.isfinite(x_next), axis=1) & np.isfinite(u)
-        within = finite & (np.max(np.abs(np.where(finite[:, None], x_next, 0.0)), axis=1) <= bound) & (np.abs(np.where(finite, u, 0.0)) <= bound)
+        u_applied = plant.actuate(u)
+        if delay:
+            u_applied, pending = pending, u_applied
+        x_next = plant.step(xp, u_applied, spec.plant_values)
+        checked = plant.guarded(x_next)
+        finite = np.all(np.isfinite(checked), axis=1) & np.isfinite(u)
+        within = finite & (np.max(np.abs(np.where(finite[:, None], checked, 0.0)), axis=1) <= bound) & (np.abs(np.where(finite, u, 0.0)) <= bound)
         newly_dead = alive & ~within
         unstable_at[newly_dead] = k
         alive = alive & within
@@ -269,6 +306,7 @@ def run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progress
         xp = np.where(alive[:, None], x_next, xp)
         x_seen_prev = x_seen
         u_prev = u
+        u_applied_prev = u_applied
         if progress is not None and k % 250 == 0:
             progress(k)
 
@@ -288,4 +326,5 @@ def run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progress
         output_max_error=np.where(alive[:, None], out_max, np.nan),
         output_steady_state_error=np.where(alive[:, None], out_steady, np.nan),
         trajectories=trajectories,
+        diagnostics=plant.diagnostics(xp),
     )

@@ -47,6 +47,18 @@ class PlantInterface:
         x = self.view(xp)
         return self.compiled.output(x, values), self.compiled.named_outputs(x, values)
 
+    def guarded(self, xp: np.ndarray) -> np.ndarray:
+        """The part of the plant state the divergence guard checks (B, m): all of it by default.
+
+        A plant whose state holds counters or memories (the test-bed's sample
+        index, encoder count) returns only its physical state.
+        """
+        return xp
+
+    def diagnostics(self, xp: np.ndarray) -> dict | None:
+        """Per-run counts the plant kept in its state (e.g. saturated samples), or None."""
+        return None
+
 
 @dataclass(frozen=True)
 class DiscretePlant(PlantInterface):

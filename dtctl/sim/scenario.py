@@ -13,11 +13,13 @@ from pathlib import Path
 import numpy as np
 
 from dtctl.case.loader import Case, load_case
+from dtctl.case.testbed_spec import merge_testbed
 from dtctl.errors import CaseError
 from dtctl.numeric.compile import CompiledModel, compile_model
 from dtctl.sim.engine import BatchResult, RunSpec, run_batch
 from dtctl.sim.plant_model import PlantModel, compile_plant_model
 from dtctl.sim.reference import make_reference
+from dtctl.sim.testbed import TestbedConfig, operation_count, resolve_testbed
 
 
 def _matrix(value, size: int) -> np.ndarray:
@@ -81,6 +83,53 @@ def plant_model_of(case: Case, compiled: CompiledModel, name: str) -> PlantModel
     return plant
 
 
+def scenario_testbed(case: Case, name: str) -> tuple[TestbedConfig | None, dict]:
+    """The test-bed of scenario ``name`` (None unless ``plant: testbed``) and the design values it sets.
+
+    The scenario's ``testbed:`` block over the case's, over the thesis's
+    defaults; its ``period`` becomes the case's period symbol for the run.
+
+    Parameters
+    ----------
+    case : Case
+    name : str
+
+    Returns
+    -------
+    config : TestbedConfig or None
+    design : dict
+        The scenario's design values, with the test-bed's period.
+
+    Raises
+    ------
+    CaseError
+        A ``testbed`` block on another plant, a discrete case, or a design period
+        that contradicts the test-bed's.
+    """
+    scenario = case.spec.scenarios[name]
+    design = dict(scenario.design)
+    path = f"scenarios.{name}"
+    if scenario.plant != "testbed":
+        if scenario.testbed is not None:
+            raise CaseError.single(case.file, f"{path}.testbed", f"a testbed block applies to plant: testbed, not plant: {scenario.plant}")
+        return None, design
+    model = case.model
+    if model.period is None or model.continuous_rhs is None:
+        raise CaseError.single(case.file, f"{path}.plant", "plant: testbed needs a continuous case (kind: continuous): the link runs behind the board's zero-order hold")
+    block = merge_testbed(case.spec.testbed, scenario.testbed)
+    where = f"{path}.testbed" if scenario.testbed is not None else "testbed"
+    config = resolve_testbed(block, case, where)
+    symbol = getattr(model.period, "name", None)
+    if symbol is None:
+        if abs(float(model.period) - config.period) > 1e-12 * config.period:
+            raise CaseError.single(case.file, f"{where}.period", f"the case's sampling period is {float(model.period)}, the test-bed's {config.period}: make them agree")
+    elif symbol in scenario.design and float(scenario.design[symbol]) != config.period:
+        raise CaseError.single(case.file, f"{path}.design.{symbol}", f"the test-bed samples at its period {config.period} s (testbed.period); design {symbol} = {scenario.design[symbol]} contradicts it")
+    else:
+        design[symbol] = config.period
+    return config, design
+
+
 def build_run(case: Case, analysis, compiled: CompiledModel, name: str, *, batch: int = 1, record: bool = True) -> RunSpec:
     """The RunSpec of scenario ``name`` (B identical runs; a sweep then edits the arrays).
 
@@ -117,7 +166,8 @@ def build_run(case: Case, analysis, compiled: CompiledModel, name: str, *, batch
     for key, value in scenario.truth.items():
         if key != "scale":
             truth[column[key]] = float(value)
-    for key, value in scenario.design.items():  # the run's design values, for plant and controller alike
+    testbed, design = scenario_testbed(case, name)
+    for key, value in design.items():  # the run's design values, for plant and controller alike
         truth[column[key]] = nominal[column[key]] = float(value)
     x0 = np.array(model.equilibrium, dtype=float)
     for key, value in scenario.x0.items():
@@ -136,10 +186,14 @@ def build_run(case: Case, analysis, compiled: CompiledModel, name: str, *, batch
             raise CaseError.single(case.file, "estimator.type", "direct-adaptive control uses the projection estimator (type: projection)")
         if estimator.type == "projection" and compiled.regressor_rows != 1:
             raise CaseError.single(case.file, "estimator.type", f"the projection algorithm needs a single-output regressor; this one has {compiled.regressor_rows} rows")
+    elif controller == "nominal":
+        # the nominal law's fixed parameter values, e.g. (M_L)controller of thesis Figures 6.5-6.8
+        for key, value in scenario.initial.items():
+            nominal[column[key]] = float(value)
     p = len(compiled.unknown_index)
     r = max(compiled.regressor_rows, 1)
     tile = lambda a: np.tile(a, (batch, 1))  # noqa: E731
-    period = run_period(case, scenario.design)
+    period = run_period(case, design)
     return RunSpec(
         controller=controller,
         plant=scenario.plant,
@@ -157,8 +211,10 @@ def build_run(case: Case, analysis, compiled: CompiledModel, name: str, *, batch
         offset=float(estimator.offset) if estimator is not None else 1.0,
         kp=scenario.kp,
         kd=scenario.kd,
+        substeps=testbed.substeps if testbed is not None else 10,
         record=record,
         plant_model=plant_model_of(case, compiled, name),
+        testbed=testbed,
         reference=scenario.reference,
     )
 
@@ -204,6 +260,9 @@ class ScenarioResult:
     zero_dynamics_radius : ndarray, shape (B,)
         Spectral radius of the zero dynamics at each run's true values.
     output_names, state_names, theta_names : tuple of str
+    testbed : dict or None
+        For ``plant: testbed``: the board's settings, the controller's operation
+        count per sample against its capacity (run_dict adds each run's saturated samples).
     """
 
     name: str
@@ -214,6 +273,7 @@ class ScenarioResult:
     state_names: tuple = ()
     theta_names: tuple = ()
     eta_trajectory: np.ndarray | None = field(default=None, repr=False)
+    testbed: dict | None = None
 
     def run_dict(self, b: int = 0) -> dict:
         """Metrics of run ``b`` in the ``dtctl simulate --json`` form (CASE_FORMAT.md)."""
@@ -240,7 +300,12 @@ class ScenarioResult:
             "estimation_error": number(res.estimation_error),
             "held_steps": int(res.held_steps[b]),
             "outputs": outputs,
+            **({"testbed": self._testbed_dict(b)} if self.testbed is not None else {}),
         }
+
+    def _testbed_dict(self, b: int) -> dict:
+        counts = self.batch.diagnostics or {}
+        return {**self.testbed, **{key: int(value[b]) for key, value in counts.items()}}
 
 
 def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None = None, plant: str | None = None, progress=None) -> ScenarioResult:
@@ -273,8 +338,8 @@ def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None 
         raise CaseError.single(case.file, f"scenarios.{name}.plant_case", f"a plant_case runs as plant: zoh or discrete, not {spec.plant}")
     if spec.plant in ("zoh", "zoh-reference") and spec.plant_model is None and case.model.continuous_rhs is None:
         raise CaseError.single(case.file, f"scenarios.{name}.plant", "plant: zoh needs a continuous case (kind: continuous)")
-    if spec.plant == "testbed":
-        raise CaseError.single(case.file, f"scenarios.{name}.plant", "plant: testbed is not available yet (see the test-bed issue)")
+    if spec.plant == "testbed" and spec.testbed is None:
+        raise CaseError.single(case.file, f"scenarios.{name}.plant", "plant: testbed is set by the scenario's plant key (with its testbed block), not by an override")
     result = run_batch(spec, compiled, reference_function(case, spec), progress=progress)
     radius = compiled.zero_dynamics_radius(spec.plant_values)
     eta = None
@@ -290,4 +355,20 @@ def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None 
         state_names=tuple(s.name for s in case.model.states),
         theta_names=tuple(s.name for s in case.model.unknown),
         eta_trajectory=eta,
+        testbed=_testbed_summary(spec, compiled) if spec.plant == "testbed" else None,
     )
+
+
+def _testbed_summary(spec: RunSpec, compiled: CompiledModel) -> dict:
+    """The board's settings and the operation count of a test-bed run (run 0)."""
+    board = spec.testbed
+    return {
+        "seed": board.seed,
+        "noise": board.noise,
+        "float32": board.float32,
+        "delay": board.delay,
+        "filter": board.filter_type,
+        "period": float(spec.period[0]),
+        "torque_limit": board.actuator.torque_limit,
+        **operation_count(compiled, spec.controller, spec.estimator, board, float(spec.period[0])),
+    }
