@@ -80,7 +80,9 @@ def analyze(cases, free, as_json, attraction, mu):
 @click.option("--scenario", "scenarios", multiple=True, metavar="NAME", help="Run only this scenario (repeatable; default: all).")
 @click.option("--out", "out", type=click.Path(file_okay=False), default="reports", show_default=True, help="Folder for the CSV and metrics JSON of each scenario.")
 @click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON on stdout.")
-def simulate(case, scenarios, out, as_json):
+@click.option("--engine", type=click.Choice(["auto", "numpy", "numba"]), default="auto", show_default=True,
+              help="numpy engine, compiled numba kernel (2-8 s of JIT once, then 40-500x faster), or auto by estimated cost.")
+def simulate(case, scenarios, out, as_json, engine):
     """Run the closed-loop scenarios of CASE; write a CSV and a metrics JSON per scenario."""
 
     def action():
@@ -102,7 +104,7 @@ def simulate(case, scenarios, out, as_json):
             for name in names:
                 steps = loaded.spec.scenarios[name].steps if name in loaded.spec.scenarios else 0
                 task = bar.add_task(name, total=steps)
-                result = simulate_scenario(loaded, analysis, name, compiled=compiled, progress=lambda k, task=task: bar.update(task, completed=k))
+                result = simulate_scenario(loaded, analysis, name, compiled=compiled, engine=engine, progress=lambda k, task=task: bar.update(task, completed=k))
                 bar.update(task, completed=steps)
                 write_scenario(result, out, loaded.name)
                 results[name] = result.run_dict()

@@ -16,6 +16,8 @@ from dtctl.case.loader import Case, load_case
 from dtctl.case.testbed_spec import merge_testbed
 from dtctl.errors import CaseError
 from dtctl.numeric.compile import CompiledModel, compile_model
+from dtctl.sim.backend import choose_engine
+from dtctl.sim.backend import run as run_with_engine
 from dtctl.sim.engine import BatchResult, RunSpec, run_batch
 from dtctl.sim.plant_model import PlantModel, compile_plant_model
 from dtctl.sim.reference import make_reference
@@ -263,6 +265,8 @@ class ScenarioResult:
     testbed : dict or None
         For ``plant: testbed``: the board's settings, the controller's operation
         count per sample against its capacity (run_dict adds each run's saturated samples).
+    engine : str
+        ``numpy`` or ``numba``: the engine that ran it.
     """
 
     name: str
@@ -274,6 +278,7 @@ class ScenarioResult:
     theta_names: tuple = ()
     eta_trajectory: np.ndarray | None = field(default=None, repr=False)
     testbed: dict | None = None
+    engine: str = "numpy"
 
     def run_dict(self, b: int = 0) -> dict:
         """Metrics of run ``b`` in the ``dtctl simulate --json`` form (CASE_FORMAT.md)."""
@@ -289,6 +294,7 @@ class ScenarioResult:
         return {
             "controller": self.spec.controller,
             "plant": self.spec.plant,
+            "engine": self.engine,
             "stable": bool(res.stable[b]),
             "steps": int(self.spec.steps),
             "unstable_at": None if res.unstable_at[b] < 0 else int(res.unstable_at[b]),
@@ -308,7 +314,7 @@ class ScenarioResult:
         return {**self.testbed, **{key: int(value[b]) for key, value in counts.items()}}
 
 
-def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None = None, plant: str | None = None, progress=None) -> ScenarioResult:
+def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None = None, plant: str | None = None, progress=None, engine: str = "auto") -> ScenarioResult:
     """Run scenario ``name`` of ``case`` once (B = 1), recording every signal.
 
     Parameters
@@ -322,6 +328,8 @@ def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None 
         Override the scenario's plant (e.g. ``"zoh-reference"``).
     progress : callable, optional
         ``progress(step)``.
+    engine : {"auto", "numpy", "numba"}
+        Which engine runs it (:mod:`dtctl.sim.backend`; same results either way).
 
     Returns
     -------
@@ -340,7 +348,11 @@ def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None 
         raise CaseError.single(case.file, f"scenarios.{name}.plant", "plant: zoh needs a continuous case (kind: continuous)")
     if spec.plant == "testbed" and spec.testbed is None:
         raise CaseError.single(case.file, f"scenarios.{name}.plant", "plant: testbed is set by the scenario's plant key (with its testbed block), not by an override")
-    result = run_batch(spec, compiled, reference_function(case, spec), progress=progress)
+    try:
+        chosen = choose_engine(spec, compiled, engine)
+    except ValueError as exc:
+        raise CaseError.single(case.file, f"scenarios.{name}", str(exc)) from exc
+    result, used = run_with_engine(spec, analysis, compiled, reference_function(case, spec), engine=chosen, progress=progress)
     radius = compiled.zero_dynamics_radius(spec.plant_values)
     eta = None
     if result.trajectories is not None and "eta" in compiled.functions:
@@ -356,6 +368,7 @@ def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None 
         theta_names=tuple(s.name for s in case.model.unknown),
         eta_trajectory=eta,
         testbed=_testbed_summary(spec, compiled) if spec.plant == "testbed" else None,
+        engine=used,
     )
 
 
