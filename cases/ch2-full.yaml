@@ -52,3 +52,24 @@ published:
   nominal: {max_error: 1.44, steady_state_error: 0, max_input: 4.6}
   adaptive-20: {max_error: 12.3, steady_state_error: 0, max_input: 10, estimation_error: 0}
   nominal-20: {stable: false}
+  # Published-figure checks (README, "Published-figure checks"; docs/reproduction.md).  Table 2.1 prints
+  # steady-state errors as 0: abs 0.01 is the table's resolution.  x0 is not printed: the -x0 scenarios
+  # start from x0 = (0.8, -0.9, 0), chosen so that the nominal row matches (1.51 / 4.27 for 1.44 / 4.6).
+  checks:
+    - {quantity: relative_degree, published: 3, note: "section 2.5: gamma = 3 = n"}
+    - {scenario: adaptive, metric: stable, published: true}
+    - {scenario: adaptive, metric: steady_state_error, published: 0, abs: 0.01}
+    - {scenario: adaptive-20, metric: stable, published: true}
+    - {scenario: adaptive-20, metric: steady_state_error, published: 0, abs: 0.01}
+    - {scenario: nominal, metric: stable, published: true}
+    - {scenario: nominal, metric: max_error, published: 1.44, rel: 0.1, expect: differ,
+       note: "dtctl 0.066 from x0 = 0: the printed row cannot come from x0 = 0"}
+    - {scenario: adaptive, metric: max_error, published: 3.9, rel: 0.1, expect: differ,
+       note: "dtctl 0.24 from x0 = 0 (x0, initial estimates and P0 are not printed)"}
+    - {scenario: nominal-20, metric: stable, published: false, expect: differ,
+       note: "stable from x0 = 0 with the printed reference: the instability is large-signal (closed-loop radius 0.396)"}
+    - {scenario: nominal-x0, metric: max_error, published: 1.44, rel: 0.1, note: "dtctl 1.51 (x0 chosen to match)"}
+    - {scenario: nominal-x0, metric: max_input, published: 4.6, rel: 0.1, note: "dtctl 4.27 (x0 chosen to match)"}
+    - {scenario: nominal-20-x0, metric: stable, published: false, note: "reproduced from x0 = (0.8, -0.9, 0): diverges at k = 11"}
+    - {scenario: adaptive-20-x0, metric: stable, published: true}
+    - {scenario: adaptive-20-x0, metric: steady_state_error, published: 0, abs: 0.01}

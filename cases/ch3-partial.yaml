@@ -32,6 +32,32 @@ published:
   nominal-30: {max_error: 0.24, steady_state_error: 0.17, max_input: 19.1}
   adaptive-120: {max_error: 0.45, steady_state_error: 0, max_input: 6.5, estimation_error: 0}
   nominal-120: {stable: false}
+  # Published-figure checks (dtctl report fails when one marked hold does not hold; README, "Published-figure
+  # checks").  Table 3.1 prints steady-state errors as 0: abs 0.01 is the table's resolution (its smallest
+  # nonzero entry is 0.17).  Reproduction details: docs/reproduction.md.
+  checks:
+    - {quantity: relative_degree, published: 2, note: "section 3.5: gamma = 2"}
+    - {quantity: zero_dynamics_eigenvalues, published: [0.5, 0.2], abs: 1.0e-12, note: "eq 3.39: E = diag(0.5, 0.2), exact"}
+    - {quantity: minimum_phase, published: true, note: "eq 3.39"}
+    - {scenario: adaptive, metric: stable, published: true}
+    - {scenario: adaptive, metric: steady_state_error, published: 0, abs: 0.01}
+    - {scenario: adaptive, metric: max_input, published: 19.8, rel: 0.1, note: "dtctl 21.5 (+9 %)"}
+    - {scenario: adaptive, metric: max_error, published: 0.175, rel: 0.1, expect: differ,
+       note: "dtctl 0.38: the initial estimates and P0 are not printed (ours: 20 % low, P0 = 100)"}
+    - {scenario: nominal, metric: stable, published: true}
+    - {scenario: nominal, metric: max_error, published: 0.166, rel: 0.1, expect: differ,
+       note: "dtctl 0.40 at the printed reference; x0 is not printed"}
+    - {scenario: nominal, metric: max_input, published: 18.8, rel: 0.1, expect: differ,
+       note: "dtctl 21.5; with the reference scaled by 0.9 it is 19.0 (docs/reproduction.md)"}
+    - {scenario: adaptive-30, metric: stable, published: true}
+    - {scenario: adaptive-30, metric: steady_state_error, published: 0, abs: 0.01}
+    - {scenario: adaptive-30, metric: max_error, published: 0.2, rel: 0.1, expect: differ, note: "dtctl 0.32"}
+    - {scenario: nominal-30, metric: stable, published: true, expect: differ,
+       note: "dtctl diverges at k = 152: the internal state crosses the saddle eta1 = -0.5/theta3; stable only up to +28.5 % or a reference 0.955 x the printed one"}
+    - {scenario: adaptive-120, metric: stable, published: true}
+    - {scenario: adaptive-120, metric: steady_state_error, published: 0, abs: 0.01}
+    - {scenario: adaptive-120, metric: max_input, published: 6.5, rel: 0.1, expect: differ, note: "dtctl 13.3"}
+    - {scenario: nominal-120, metric: stable, published: false, note: "reproduced: diverges at k = 23 (Fig 3.5)"}
 estimator:
   type: rls                         # multi-output RLS, eqs 2.8-2.9
   P0: 100                           # not printed in the thesis: our choice

@@ -32,6 +32,16 @@ estimator:
   # the loop diverges within 10 samples (for a = 0.5, 1); c = 0.1 converges for a = 1 and 1.9.
   offset: 0.1
   initial: {w1: 4.0, v1: 0.8}       # Figure 5.1: w1-hat(0) = 4, v1-hat(0) = 0.8
+published:
+  section: "5.6"
+  # Published-figure checks (README, "Published-figure checks").  Figures 5.1 and 5.2 show converging runs
+  # ("the tracking error e(k) goes to zero", Theorem 5.1); the error's end value is read as 0 within 0.01.
+  checks:
+    - {quantity: relative_degree, published: 1, note: "d = 1: n - d = 2 internal states (section 5.6)"}
+    - {scenario: fig5.1, metric: stable, published: true}
+    - {scenario: fig5.1, metric: steady_state_error, published: 0, abs: 0.01}
+    - {scenario: fig5.2, metric: stable, published: true, expect: differ,
+       note: "dtctl diverges at k = 11 with w1-tilde(0) = 5.55, the thesis's limit: the projection gain a and offset c are not printed (ours: a = 1, c = 0.1)"}
 scenarios:
   fig5.1: {controller: direct-adaptive, plant: discrete, steps: 200}
   fig5.2: {controller: direct-adaptive, plant: discrete, steps: 200, initial: {w1: 6.05, v1: 1.2}}   # w1-tilde(0) = 5.55

@@ -57,3 +57,11 @@ lyapunov:
 published:
   equation: "4.50"
   bounds: {T_upper: 0.0458}
+  # Published-figure checks (README, "Published-figure checks").  T < 0.0458 = 2 D2/k2 (0.045845): abs 5e-5
+  # is the printed rounding.  a3/a1 < 1.51 (section 4.6, Fig 4.2): at M_L = 0, a1 = 1 and T = 0.01 the bound
+  # is (1.5035 - 0.2 T)/0.9983 = 1.5041; tolerance 0.005 (rounding) + 0.002 (the T term).
+  checks:
+    - {quantity: relative_degree, published: 2}
+    - {quantity: minimum_phase, published: true}
+    - {quantity: T_upper, published: 0.0458, abs: 5.0e-5, note: "eq 4.50: T < 2 D2/k2 for Sigma2"}
+    - {quantity: a3_upper, published: 1.51, abs: 0.007, note: "a3/a1 < 1.51 with a1 = 1"}

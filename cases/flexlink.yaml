@@ -57,6 +57,37 @@ published:
   table: "4.1"
   bounds: {T_upper: 0.0229, beta1_upper: 1.51}
   m1: {max_error: 4.98e-4, max_tip_error: 0.5645, max_input: 18.2609}
+  # Published-figure checks (README, "Published-figure checks"; docs/reproduction.md).  The bounds are
+  # robust over M_L in [0, 2] (the worst payload is M_L = 0).  T < 0.0229 = D2/k2 (0.022923): abs 5e-5 is the
+  # printed rounding.  beta1 < 1.51 is (1.5035 - 0.2 T + 4.363 T^2)/0.9983 at M_L = 0 (eq 4.48 as printed in
+  # section 4.6) rounded up from its T -> 0 value 1.5061; at the design T = 0.01 it is 1.5045, so the
+  # tolerance is the rounding 0.005 plus the T term 0.002: abs 0.007.
+  checks:
+    - {quantity: relative_degree, published: 2}
+    - {quantity: minimum_phase, published: true, note: "T = 0.01, beta1 = 1 satisfy T < 0.0229 and beta1 < 1.51"}
+    - {quantity: T_upper, published: 0.0229, abs: 5.0e-5, note: "eq 4.48: T < D2/k2"}
+    - {quantity: beta1_upper, published: 1.51, abs: 0.007, note: "eq 4.48, Fig 4.2: the bound for all payloads"}
+    - {scenario: fig4.4, metric: stable, published: true}
+    - {scenario: fig4.5, metric: stable, published: true}
+    - {scenario: fig4.6, metric: stable, published: true}
+    - {scenario: fig4.7, metric: stable, published: true}
+    - {scenario: fig4.8, metric: stable, published: false, expect: differ,
+       note: "stable with the case reference (the beta1 bound at M_L = 0.5 is 1.75); see fig4.8-A1.8"}
+    - {scenario: fig4.8-A1.8, metric: stable, published: false,
+       note: "reproduced with the reference scaled by 1.8 (a large-signal instability, not a beta1 threshold)"}
+    - {scenario: fig4.9, metric: stable, published: false, expect: differ,
+       note: "stable: the ZOH loop's T bound at beta1 = 1.1 is 0.0233, above 0.0229"}
+    - {scenario: fig4.10, metric: stable, published: true}
+    - {scenario: fig4.11, metric: stable, published: false, note: "reproduced with our quintic + step reference (steps of 0.03)"}
+    - {scenario: fig4.12, metric: stable, published: false, expect: differ,
+       note: "stable: the longer period tolerates larger steps (the ordering of Figs 4.12/4.13 is reversed)"}
+    - {scenario: fig4.13, metric: stable, published: true}
+    - {scenario: fig4.14, metric: stable, published: true, note: "PD, kp = 150, kd = 50: stable with a steady-state error"}
+    - {scenario: fig4.15, metric: stable, published: true, note: "PD, kp = 200, kd = 100"}
+    # Table 4.1, m = 1 (beta1 = 1, T = 0.005); the closest run is fig4.5 (beta1 = 1, T = 0.01, ZOH).  The
+    # reference amplitudes are not printed and no quintic of the family matches every entry.
+    - {scenario: fig4.5, metric: max_input, published: 18.2609, rel: 0.1, expect: differ, note: "Table 4.1: dtctl 7.2 with the case reference"}
+    - {scenario: fig4.5, metric: outputs.yt.max_error, published: 0.5645, rel: 0.1, expect: differ, note: "Table 4.1: max tip error e_t; dtctl 0.19"}
 reference:
   # "three quintic functions whose fundamental frequency is around 2 pi/6 rad/s" (section 4.6);
   # the amplitudes are not printed: rest-to-rest moves of 3 s (a 6 s up-and-down period).

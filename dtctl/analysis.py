@@ -34,6 +34,27 @@ STEADY_STATE_ASSUMPTIONS = (
     "constants l_x, l_z and delta are the user's assumptions and are not computed here"
 )
 
+STEADY_STATE_CONSTANTS = {
+    "computed": {
+        "lambda_min(Q)": "smallest eigenvalue of the case's lyapunov.Q",
+        "Lambda": "solution of A'LA - L + I = -Q (eq 2.25); ||Lambda|| its spectral norm",
+        "c": "c^2 = K^2 + 1 with K^2 = lambda_max(A' Lambda A)",
+        "alpha1, alpha2": "||A^k|| <= alpha1 alpha2^k, derived by dtctl from the Lyapunov function (one valid choice; the thesis leaves them open)",
+        "beta": "alpha1 / (c (1 - alpha2)) sqrt(mu lambda_min(Q) / ||Lambda||), eq 2.40",
+    },
+    "chosen": {
+        "mu": "the weight of V2 = ln(1 + mu e' Lambda e) (--mu)",
+        "Q, tracking poles": "the case's lyapunov.Q and tracking.poles",
+    },
+    "assumed": {
+        "b": "bound on y_m and its next n - 1 samples (Assumption 2.1)",
+        "l_x, l_z": "cone bounds of eqs 2.30-2.32 (Assumption 2.2: Gamma cone-bounded in x, uniform in u)",
+        "Theta, delta": "||theta|| <= Theta (Assumption 2.3) and delta = ||T(theta)|| (eq 2.35)",
+        "inequality 2.37": "the estimates stay where (delta + ||T(theta_hat)||)^2 obeys eq 2.37, so that dV <= 0",
+    },
+}
+"""Which constants of the steady-state bound dtctl computes, which the user chooses, which are assumed."""
+
 BOX_POINTS_PER_AXIS = 33
 """Grid points per bounded parameter when a stability interval is made robust over the box."""
 
@@ -100,7 +121,8 @@ class AnalysisResult:
     jury : JuryAnalysis or None
         Present when free symbols were asked for.
     attraction : AttractionResult or None
-        The certified region of attraction of the zero dynamics, when asked for.
+        The certified region of attraction of the map asked for (the zero
+        dynamics or the tracking loop), when asked for.
     """
 
     case: Case
@@ -151,7 +173,11 @@ class AnalysisResult:
             out["lyapunov"]["lambda_min_Q"] = float(np.min(np.linalg.eigvalsh(self.tracking.Q)))
             out["lyapunov"]["Lambda_norm"] = float(np.linalg.norm(self.tracking.Lambda, 2))
             if self.steady_state is not None:
-                out["lyapunov"]["steady_state"] = {**self.steady_state.to_dict(), "assumptions": STEADY_STATE_ASSUMPTIONS}
+                out["lyapunov"]["steady_state"] = {
+                    **self.steady_state.to_dict(),
+                    "assumptions": STEADY_STATE_ASSUMPTIONS,
+                    "constants": {group: dict(items) for group, items in STEADY_STATE_CONSTANTS.items()},
+                }
         if self.regressor is not None:
             out["regressor"] = {
                 "observation": [_text(e) for e in self.regressor.observation],
@@ -207,7 +233,15 @@ def _text_or_none(expr):
     return None if expr is None else _text(expr)
 
 
-def analyze(case: Case, free=(), tolerances: Tolerances = DEFAULT, attraction: bool = False, mu: float | None = None) -> AnalysisResult:
+def analyze(
+    case: Case,
+    free=(),
+    tolerances: Tolerances = DEFAULT,
+    attraction: bool = False,
+    mu: float | None = None,
+    attraction_map: str = "zero-dynamics",
+    frozen: dict | None = None,
+) -> AnalysisResult:
     """Analyze a case: relative degree, normal form, internal and zero dynamics, Jury, Lyapunov, regressor.
 
     Parameters
@@ -219,11 +253,20 @@ def analyze(case: Case, free=(), tolerances: Tolerances = DEFAULT, attraction: b
         stability interval of each.
     tolerances : Tolerances
     attraction : bool
-        Also certify a region of attraction of the zero dynamics
-        (:mod:`dtctl.numeric.attraction`; an LMI/SOS solve, seconds).
+        Also certify a region of attraction (:mod:`dtctl.numeric.attraction`;
+        an LMI/SOS solve: seconds for a 2-D zero dynamics, 10-40 s for the
+        4-coordinate ch3 tracking loop).
     mu : float, optional
         The mu of V2 = ln(1 + mu e' Lambda e): adds beta of eq 2.40 and the
         steady-state error bound to ``lyapunov``.
+    attraction_map : {"zero-dynamics", "tracking"}
+        Which autonomous map ``attraction`` certifies: the zero dynamics, or
+        the tracking-error loop with frozen estimates in the coordinates
+        (e(k), ..., e(k+g-1), eta) with y_m = 0
+        (:mod:`dtctl.numeric.attraction.closed_loop`).
+    frozen : dict, optional
+        Unknown parameter name -> frozen estimate of the ``tracking`` map
+        (default: the true values, i.e. the nominal loop).
 
     Returns
     -------
@@ -257,11 +300,7 @@ def analyze(case: Case, free=(), tolerances: Tolerances = DEFAULT, attraction: b
     elif model.internal:
         raise CaseError.single(case.file, "internal", f"the relative degree equals n = {model.n}: there are no internal coordinates; remove 'internal'")
     tracking = _tracking(case, degree.g)
-    region = None
-    if attraction and zero is not None:
-        from dtctl.numeric.attraction import attraction_of_zero_dynamics
-
-        region = attraction_of_zero_dynamics(zero, model.values)
+    region = _attraction(case, form, internal, zero, tracking, attraction_map, frozen) if attraction else None
     steady = None
     if mu is not None:
         from dtctl.numeric.lyapunov import steady_state_bound
@@ -271,6 +310,27 @@ def analyze(case: Case, free=(), tolerances: Tolerances = DEFAULT, attraction: b
         except ValueError as exc:
             raise CaseError.single(case.file, "", f"--mu: {exc}") from None
     return AnalysisResult(case, degree, form, internal, zero, verdict, tracking, regressor(model, tolerances), jury, region, steady)
+
+
+def _attraction(case: Case, form, internal, zero, tracking, kind: str, frozen):
+    """The certified region of the map ``kind`` asked for (``analyze(attraction=True)``)."""
+    from dtctl.numeric import attraction as att
+
+    if kind not in att.MAP_KINDS:
+        raise CaseError.single(case.file, "", f"--attraction-map {kind}: expected one of {', '.join(att.MAP_KINDS)}")
+    if frozen and kind != "tracking":
+        raise CaseError.single(case.file, "", "--frozen sets the estimates of the tracking loop: use it with --attraction-map tracking")
+    model = case.model
+    eta = internal.eta if internal is not None else ()
+    if kind == "zero-dynamics":
+        if zero is not None and zero.q0 is not None:
+            return att.attraction_of_zero_dynamics(zero, model.values)
+        return att.certify_loop(att.zero_dynamics_loop(model, form, eta))
+    try:
+        loop = att.tracking_loop(model, form, eta, tracking.alpha, frozen)
+    except ValueError as exc:
+        raise CaseError.single(case.file, "parameters", str(exc)) from None
+    return att.certify_loop(loop)
 
 
 def _free_symbols(case: Case, free) -> tuple:

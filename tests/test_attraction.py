@@ -11,6 +11,7 @@ dtctl's own analysis, which is compared against afterwards.
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from functools import cache
 
 import numpy as np
@@ -20,14 +21,18 @@ from conftest import analysis, loaded
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dtctl.numeric import attraction
 from dtctl.numeric.attraction import (
+    DEFAULT_TOLERANCES,
     AttractionResult,
     attraction_of_zero_dynamics,
     certify_map,
     numeric_map,
     validate_region,
 )
+from dtctl.numeric.attraction.interval import interval
+from dtctl.numeric.attraction.polynomials import sos_data
+from dtctl.numeric.attraction.solve import SolveOptions
+from dtctl.numeric.attraction.sos import largest_level, recheck_sos
 from dtctl.symbolic.zero_dynamics import ZeroDynamics
 
 pytest.importorskip("cvxpy")  # the module imports it lazily; every solve needs it
@@ -37,7 +42,7 @@ X = sp.Symbol("x")
 THETA2, THETA3, THETA4 = sp.symbols("theta2 theta3 theta4")
 CH3_VALUES = {THETA2: 0.05, THETA3: 0.1, THETA4: 0.15}
 KEYS = {"certified", "unbounded", "P", "level", "semi_axes", "extent", "ball_radius", "method",
-        "solver_status", "margin", "validation"}
+        "solver_status", "margin", "validation", "map", "coordinates", "frozen"}
 
 
 def ch3_map():
@@ -188,12 +193,12 @@ def test_sector_on_ch3_is_inside_the_basin():
 
 
 def test_tampered_sos_certificate_fails_the_recheck():
-    tol = attraction.DEFAULT_TOLERANCES
-    data = attraction._sos_data((sp.Rational(1, 2) * X + X**2,), (X,), 2)
-    cert, check = attraction._largest_level(data, np.eye(1), 0.25, tol, attraction._SolveOptions(None, {}))
+    tol = DEFAULT_TOLERANCES
+    data = sos_data((sp.Rational(1, 2) * X + X**2,), (X,), 2)
+    cert, check = largest_level(data, np.eye(1), 0.25, tol, SolveOptions(None, {}))
     assert check["passed"] and check["gram_margin"] > 0
-    for bad in (attraction.replace(cert, level=cert.level * 1.2), attraction.replace(cert, G=cert.G * 0.5)):
-        assert not attraction._recheck_sos(data, bad, tol)["passed"]
+    for bad in (replace(cert, level=cert.level * 1.2), replace(cert, G=cert.G * 0.5)):
+        assert not recheck_sos(data, bad, tol)["passed"]
 
 
 def test_to_dict_is_plain_json():
@@ -236,6 +241,6 @@ def test_interval_enclosures_contain_sampled_values(lo, width):
     points = np.linspace(lo, hi, 201)
     for expr in (sp.sin(3 * X) * sp.exp(-X**2), sp.tanh(5 * X) ** 2, 1 / (2 + sp.cos(X)),
                  sp.sqrt(1 + X**2), X**3 - X, sp.cosh(X) - sp.Rational(1, 3) * X**4):
-        e_lo, e_hi = attraction._interval(expr, env, 4)
+        e_lo, e_hi = interval(expr, env, 4)
         values = sp.lambdify(X, expr, "numpy")(points)
         assert e_lo[0] <= values.min() and values.max() <= e_hi[0], expr

@@ -6,9 +6,9 @@ import re
 import shutil
 import subprocess
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
-
 from conftest import CASES
 
 from dtctl.cli.main import cli
@@ -28,6 +28,62 @@ def test_index_and_case_files(reports):
     index = (reports / "index.html").read_text()
     assert 'href="flexlink.html"' in index and 'href="ch3-partial.html"' in index
     assert "relative degree 2; minimum phase; 1/1 runs stable" in index
+    # only the checks of the scenarios run (and the analysis quantities) are evaluated
+    assert "flexlink</a></td><td>relative degree 2; minimum phase; 1/1 runs stable; published checks: 5/5 hold, 2 expected to differ" in index
+    assert "ch3-partial</a></td><td>relative degree 2; minimum phase; 1/1 runs stable; published checks: 6/6 hold, 1 expected to differ" in index
+
+
+def test_published_checks_table_and_figures_beside_dtctls(reports):
+    text = (reports / "flexlink.html").read_text()
+    assert "Published figures: checks" in text
+    for label in ("T_upper", "beta1_upper", "fig4.5: stable", "fig4.5: max_input"):
+        assert f"<td>{label}</td>" in text, label
+    assert "not evaluated" in text  # the checks of scenarios not run (fig4.4 ...) are listed as such
+    assert "7.158 [18.2609]" in text  # Table 4.1's max |u| beside dtctl's, marked as differing
+    assert "differs (expected)" in text and "FAILS" not in text
+
+
+def test_attraction_drawn_over_the_simulated_basin(reports):
+    for name, extent in (("ch3-partial", "eta1: 4.9996"), ("flexlink", "eta1: 0.2588")):
+        text = (reports / f"{name}.html").read_text()
+        assert "Certified region of attraction of the zero dynamics" in text
+        assert extent in text and "0 did not converge" in text
+        assert "Certified region of attraction over the simulated basin" in text  # the figure's title
+
+
+def test_model_typeset_and_lyapunov_quantities(reports):
+    text = (reports / "flexlink.html").read_text()
+    model = text[text.index("<h2>Model</h2>"):text.index("<h2>Analysis</h2>")]
+    assert model.count("<svg") >= 15  # definitions, M, F, G, y and yt, each typeset by mathtext
+    assert "lambda_min(Q), ||Lambda||" in text and "a1 = 2.26875" in text
+    for key in ("dtctl", "sha256", "command", "seed", "date"):
+        assert f"<th>{key}</th>" in text
+
+
+def test_interval_figure_of_a_one_dimensional_certificate():
+    import sympy as sp
+
+    from dtctl.numeric.attraction import certify_map
+    from dtctl.report.figures import attraction_figure
+
+    x = sp.Symbol("x")
+    result = certify_map([sp.Rational(1, 2) * x + x**2], [x])  # |x| < 0.5 (basin (-1, 0.5))
+    svg = attraction_figure(result.to_dict(), result.basin)
+    assert svg.startswith("<svg") and "certified |x| &lt;= 0.5" in svg  # 0.49997 to 4 digits
+
+
+def test_runs_in_worker_processes_equal_the_runs_in_this_one():
+    from dtctl.case.loader import load_case
+    from dtctl.report.collect import collect, collect_many
+
+    case = load_case(CASES / "ch3-partial.yaml")
+    here = collect(case, ["adaptive", "nominal"], attraction=False)
+    (pooled,) = collect_many([case], ["adaptive", "nominal"], attraction=False, jobs=2)
+    assert pooled.runs == here.runs
+    assert set(pooled.run_figures) == {"adaptive", "nominal"}
+    for name in here.signals:
+        for column, values in here.signals[name].items():
+            np.testing.assert_array_equal(pooled.signals[name][column], values, err_msg=column)  # NaN == NaN here
 
 
 def test_report_is_self_contained(reports):
@@ -71,7 +127,7 @@ def test_headless_chromium_renders_the_report(reports, tmp_path):
         f"--user-data-dir={tmp_path / 'profile'}", "--proxy-server=127.0.0.1:9", "--enable-logging=stderr", "--v=0",
         "--window-size=1200,3000", f"--screenshot={shot}", page.as_uri(),
     ]
-    done = subprocess.run(args, capture_output=True, text=True, timeout=120)
+    done = subprocess.run(args, check=False, capture_output=True, text=True, timeout=120)
     assert shot.exists() and shot.stat().st_size > 10_000, done.stderr[-2000:]
     import matplotlib.image
 
@@ -84,7 +140,7 @@ def test_headless_chromium_renders_the_report(reports, tmp_path):
     # figure sizes: the width/height of every inline SVG in the DOM Chromium built
     # (attributes, not a layout measurement: a check of what the browser was given)
     dump = subprocess.run(
-        args[:-2] + ["--dump-dom", page.as_uri()], capture_output=True, text=True, timeout=120
+        args[:-2] + ["--dump-dom", page.as_uri()], check=False, capture_output=True, text=True, timeout=120
     ).stdout
     svgs = re.findall(r'<svg[^>]*width="([0-9.]+)pt"[^>]*height="([0-9.]+)pt"', dump)
     assert len(svgs) >= 3 and all(float(w) > 0 and float(h) > 0 for w, h in svgs)

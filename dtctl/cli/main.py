@@ -8,6 +8,7 @@ diagnostics to stderr.
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 
@@ -49,20 +50,45 @@ def cli():
     """Analysis and adaptive control of nonlinear discrete-time systems."""
 
 
+def _frozen_estimates(ctx, param, values) -> dict:
+    """Parse ``--frozen NAME=VALUE`` options into {name: value} (a usage error otherwise)."""
+    out = {}
+    for text in values:
+        name, sep, number = text.partition("=")
+        try:
+            value = float(number)
+        except ValueError:
+            value = None
+        if not sep or not name.strip() or value is None or not math.isfinite(value):
+            raise click.BadParameter(f"expected NAME=VALUE with a finite number, got {text!r}", ctx=ctx, param=param)
+        out[name.strip()] = value
+    return out
+
+
 @cli.command()
 @click.argument("cases", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @click.option("--free", "free", multiple=True, metavar="SYMBOL", help="Leave a design symbol free (repeatable): Jury conditions and its stability interval.")
 @click.option("--json", "as_json", is_flag=True, help="Print the analysis as JSON (one object; a list for several cases).")
-@click.option("--attraction", is_flag=True, help="Also certify a region of attraction of the zero dynamics (SOS/LMI, slower).")
+@click.option("--attraction", is_flag=True, help="Also certify a region of attraction (SOS/LMI, slower): of the zero dynamics, or of --attraction-map.")
+@click.option("--attraction-map", "attraction_map", type=click.Choice(["zero-dynamics", "tracking"]), default="zero-dynamics", show_default=True,
+              help="The map --attraction certifies: the zero dynamics, or the tracking-error loop (e, eta) with frozen estimates and y_m = 0.")
+@click.option("--frozen", "frozen", multiple=True, metavar="NAME=VALUE", callback=_frozen_estimates,
+              help="Frozen estimate of an unknown parameter for --attraction-map tracking (repeatable; default: the true values).")
 @click.option("--mu", type=float, default=None, metavar="MU", help="mu of V2 = ln(1 + mu e'Le): adds beta of eq 2.40 and the steady-state error bound.")
-def analyze(cases, free, as_json, attraction, mu):
+def analyze(cases, free, as_json, attraction, attraction_map, frozen, mu):
     """Relative degree, normal form, zero dynamics, Jury, Lyapunov and regressor of CASES."""
+
+    if (attraction_map != "zero-dynamics" or frozen) and not attraction:
+        raise click.UsageError("--attraction-map and --frozen choose what --attraction certifies: add --attraction")
 
     def action():
         from dtctl.analysis import analyze as analyze_case
         from dtctl.case.loader import load_case
 
-        results = [analyze_case(load_case(path), free=free, attraction=attraction, mu=mu) for path in cases]
+        results = [
+            analyze_case(load_case(path), free=free, attraction=attraction, mu=mu, attraction_map=attraction_map, frozen=frozen or None)
+            for path in cases
+        ]
         if as_json:
             payload = [r.to_dict() for r in results]
             click.echo(json.dumps(payload[0] if len(payload) == 1 else payload, indent=2))
@@ -121,22 +147,28 @@ def simulate(case, scenarios, out, as_json, engine):
 @click.argument("cases", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @click.option("--out", "out", type=click.Path(file_okay=False), default="reports", show_default=True, help="Folder for the HTML reports and index.html.")
 @click.option("--scenario", "scenarios", multiple=True, metavar="NAME", help="Run only this scenario in each case (repeatable; default: all).")
-def report(cases, out, scenarios):
-    """Write a self-contained HTML report per case and an index."""
+@click.option("--attraction/--no-attraction", default=True, show_default=True, help="Certify the zero dynamics' region of attraction and draw it over the simulated basin.")
+@click.option("--jobs", type=click.IntRange(min=1), default=None, metavar="N", help="Worker processes for the runs (default: the CPUs available).")
+def report(cases, out, scenarios, attraction, jobs):
+    """Write a self-contained HTML report per case and an index.
+
+    Exits with status 1, after writing every report, when a published-figure
+    check the case marks ``expect: hold`` does not hold.
+    """
 
     def action():
         from dtctl.case.loader import load_case
-        from dtctl.report.collect import collect
+        from dtctl.report.collect import collect_many
         from dtctl.report.html import write_reports
 
         command = "dtctl " + " ".join(sys.argv[1:])
-        datas = []
-        for path in cases:
-            case = load_case(path)
-            wanted = [s for s in scenarios if s in case.spec.scenarios] if scenarios else None
-            datas.append(collect(case, wanted, command=command))
+        loaded = [load_case(path) for path in cases]
+        datas = collect_many(loaded, list(scenarios) or None, command=command, attraction=attraction, jobs=jobs)
         for written in write_reports(datas, out):
             click.echo(str(written))
+        failures = [outcome.message(data.case.name, index) for data in datas for index, outcome in data.failed_checks]
+        if failures:
+            _fail("\n".join(failures), 1)
 
     run_guarded(action)
 

@@ -93,23 +93,7 @@ def render_analysis(data: dict, console: Console | None = None) -> None:
         console.print(region)
 
     if data.get("attraction"):
-        att = data["attraction"]
-        table = Table(title="Certified region of attraction of the zero dynamics (W = eta' P eta <= c)")
-        table.add_column("quantity", style="bold")
-        table.add_column("value")
-        table.add_row("certified", "yes" if att["certified"] else "[red]no[/]")
-        table.add_row("method, solver", f"{att['method']}, {att['solver_status']}")
-        if att["unbounded"]:
-            table.add_row("region", "the whole space (linear stable map)")
-        elif att["certified"]:
-            table.add_row("level c", _number(att["level"]))
-            table.add_row("extent per eta", ", ".join(_number(v) for v in att["extent"]))
-            table.add_row("ball radius", _number(att["ball_radius"]))
-            table.add_row("margin", f"{att['margin']:.2e}")
-            validation = att.get("validation") or {}
-            if "inside" in validation:
-                table.add_row("validation", f"{validation['inside']} starts inside, {validation['inside_diverged']} diverged; basin ratio {validation['basin_ratio']:.3g}")
-        console.print(table)
+        _render_attraction(data["attraction"], console)
 
     if data["tracking"] is not None:
         lyap = data["lyapunov"]
@@ -127,6 +111,10 @@ def render_analysis(data: dict, console: Console | None = None) -> None:
             steady = lyap["steady_state"]
             table.add_row(f"eq 2.40, mu = {_number(steady['mu'])}", f"beta = {_number(steady['beta'])}, steady-state ||e|| <= {_number(steady['bound'])}")
             table.add_row("assumptions", steady["assumptions"])
+            for group, title in (("computed", "computed by dtctl"), ("chosen", "chosen by the user"), ("assumed", "assumed, not computed")):
+                constants = steady.get("constants", {}).get(group, {})
+                if constants:
+                    table.add_row(title, "\n".join(f"{name}: {meaning}" for name, meaning in constants.items()))
         console.print(table)
 
     reg = data["regressor"]
@@ -137,6 +125,42 @@ def render_analysis(data: dict, console: Console | None = None) -> None:
         for obs, row in zip(reg["observation"], reg["matrix"]):
             table.add_row(_short(obs), _short(", ".join(row)))
         console.print(table)
+
+
+_MAP_TITLES = {
+    "zero-dynamics": "the zero dynamics",
+    "tracking": "the tracking-error loop with frozen estimates (y_m = 0)",
+    "map": "the map",
+}
+
+
+def _render_attraction(att: dict, console: Console) -> None:
+    """The ``attraction`` entry of an analysis as a table."""
+    what = _MAP_TITLES.get(att.get("map", "map"), att.get("map", "the map"))
+    coordinates = att.get("coordinates") or []
+    table = Table(title=f"Certified region of attraction of {what}: W = z' P z <= c, z = ({', '.join(coordinates)})")
+    table.add_column("quantity", style="bold")
+    table.add_column("value")
+    table.add_row("certified", "yes" if att["certified"] else "[red]no[/]")
+    table.add_row("method, solver", f"{att['method']}, {att['solver_status']}")
+    if att.get("frozen"):
+        table.add_row("frozen estimates", ", ".join(f"{k} = {_number(v)}" for k, v in att["frozen"].items()))
+    if att["unbounded"]:
+        table.add_row("region", "the whole space (linear stable map)")
+    elif att["certified"]:
+        table.add_row("level c", _number(att["level"]))
+        table.add_row("extent per coordinate", ", ".join(f"{name}: {_number(v)}" for name, v in zip(coordinates, att["extent"])) or ", ".join(_number(v) for v in att["extent"]))
+        table.add_row("ball radius", _number(att["ball_radius"]))
+        table.add_row("margin", f"{att['margin']:.2e}")
+    validation = att.get("validation") or {}
+    if "inside" in validation:
+        ratio = validation["basin_ratio"]
+        table.add_row(
+            "validation",
+            f"{validation['inside']} starts inside, {validation['inside_diverged']} did not converge; "
+            f"basin ratio {'-' if ratio is None else f'{ratio:.3g}'} ({validation['steps']} steps)",
+        )
+    console.print(table)
 
 
 @contextlib.contextmanager

@@ -1,30 +1,69 @@
 """Collect everything a case report shows, by calling the library (analysis, simulation).
 
-The renderer (:mod:`dtctl.report.html`) reads only what this returns.
+The renderer (:mod:`dtctl.report.html`) reads only what this returns.  The
+scenario runs of all the cases of one ``dtctl report`` are spread over a pool
+of worker processes (``jobs``); each worker loads, analyzes and compiles a
+case once and runs its share of the scenarios, exactly as
+``dtctl simulate`` would.
 """
 
 from __future__ import annotations
 
 import datetime
+import functools
+import multiprocessing
+import os
 import sys
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from dtctl import __version__
 from dtctl.analysis import analyze, jury_map
-from dtctl.case.loader import Case
+from dtctl.case.loader import Case, load_case
+from dtctl.case.published import published_checks
+from dtctl.errors import CaseError, CaseIssue
 from dtctl.numeric.compile import compile_model
+from dtctl.report.checks import CheckOutcome, evaluate_all
 from dtctl.sim.output import csv_columns, signal_table
 from dtctl.sim.scenario import simulate
 
 REGION_GRID = 121
 """Grid points per axis of the stability-region plot."""
 
+ZOH_COST = 8.0
+"""Relative cost of a step of a continuous (zoh, testbed) plant against a discrete one, for scheduling."""
+
 
 @dataclass(frozen=True)
 class ReportData:
-    """What a case report shows (plain data, no sympy)."""
+    """What a case report shows (plain data, no sympy).
+
+    Attributes
+    ----------
+    case : Case
+    analysis : dict
+        ``AnalysisResult.to_dict()`` (with the free design symbols and the
+        attraction entry when computed).
+    runs : dict
+        Scenario name -> ``run_dict()``.
+    signals : dict
+        Scenario name -> {CSV column: ndarray}.
+    region : dict or None
+        The stability region to draw (:func:`collect`).
+    provenance : dict
+        dtctl version, Python, case file, its SHA-256, command line, seed, date.
+    notes : list of str
+    checks : list of CheckOutcome
+        The case's published-figure checks, evaluated.
+    attraction : AttractionResult or None
+        The certified region (with the simulated basin) when computed.
+    run_figures : dict
+        Scenario name -> the SVG of its panels, when a worker process drew
+        them already (:func:`collect_many`); the renderer draws the others.
+    """
 
     case: Case
     analysis: dict
@@ -33,11 +72,19 @@ class ReportData:
     region: dict | None
     provenance: dict
     notes: list = field(default_factory=list)
+    checks: list = field(default_factory=list)
+    attraction: object | None = None
+    run_figures: dict = field(default_factory=dict)
+
+    @property
+    def failed_checks(self) -> list[tuple[int, CheckOutcome]]:
+        """(index in ``published.checks``, outcome) of the checks expected to hold that do not."""
+        return [(i, outcome) for i, outcome in enumerate(self.checks) if outcome.failed]
 
 
 def _region(case: Case, free_result) -> dict | None:
     design = [s.name for s in case.model.design]
-    if free_result is None or not design:
+    if free_result is None or not design or free_result.jury is None:
         return None
     if len(design) == 1:
         name = design[0]
@@ -61,6 +108,20 @@ def _region_axes(design):
     return design[0], design[1]
 
 
+def _free_names(case: Case, checks) -> list[str]:
+    """The design symbols left free: the plotted pair, and every one a check's S_upper/S_lower names."""
+    design = [s.name for s in case.model.design]
+    if not design:
+        return []
+    names = list(_region_axes(design)) if len(design) >= 2 else design[:1]
+    for check in checks:
+        if check.quantity is not None:
+            symbol = check.quantity.rpartition("_")[0]
+            if symbol in design and symbol not in names:
+                names.append(symbol)
+    return names
+
+
 def _axis_grid(interval, default):
     upper = interval["upper"] if interval["upper"] is not None else 2 * abs(default) + 1
     lower = interval["lower"] if interval["lower"] is not None else -upper
@@ -68,8 +129,50 @@ def _axis_grid(interval, default):
     return np.linspace(lower - 0.25 * span, upper + 0.25 * span, REGION_GRID)
 
 
-def collect(case: Case, scenarios=None, command: str = "") -> ReportData:
-    """Analyze and simulate ``case`` for its report.
+def _provenance(case: Case, command: str) -> dict:
+    return {
+        "dtctl": __version__,
+        "python": sys.version.split()[0],
+        "case_file": case.file,
+        "sha256": case.sha256,
+        "command": command,
+        "seed": "none (deterministic runs; the attraction checks use seed 0)",
+        "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+    }
+
+
+def time_unit(case: Case) -> str:
+    """The time axis of the run panels: ``"s"`` for a continuous case (t = k T), ``""`` (samples) otherwise."""
+    return "s" if case.spec.kind == "continuous" else ""
+
+
+def _table(run) -> dict:
+    table = signal_table(run)
+    return {column: table[:, i] for i, column in enumerate(csv_columns(run))}
+
+
+def _analyses(case: Case, checks, attraction: bool):
+    """(analysis for the runs, analysis for the report): the second with the free symbols and the attraction."""
+    result = analyze(case)
+    free = _free_names(case, checks) if result.zero is not None else []
+    full = analyze(case, free=free, attraction=attraction) if (free or attraction) and result.form is not None else result
+    return result, full
+
+
+def _finish(case: Case, result, full, runs, signals, command, checks, run_figures=None) -> ReportData:
+    analysis = full.to_dict()
+    outcomes = evaluate_all(checks, analysis, runs)
+    region = _region(case, full if full.jury is not None else None)
+    return ReportData(case, analysis, runs, signals, region, _provenance(case, command), [], outcomes, full.attraction,
+                      dict(run_figures or {}))
+
+
+def _wanted(case: Case, scenarios) -> list[str]:
+    return list(case.spec.scenarios) if scenarios is None else [s for s in scenarios if s in case.spec.scenarios]
+
+
+def collect(case: Case, scenarios=None, command: str = "", attraction: bool = True) -> ReportData:
+    """Analyze and simulate ``case`` for its report (in this process).
 
     Parameters
     ----------
@@ -78,33 +181,147 @@ def collect(case: Case, scenarios=None, command: str = "") -> ReportData:
         Scenario names to run; None (the default) runs all of the case's.
     command : str
         The command line, recorded in the report.
+    attraction : bool
+        Also certify the zero dynamics' region of attraction (drawn over the
+        simulated basin).
 
     Returns
     -------
     ReportData
+
+    Raises
+    ------
+    CaseError
+        When the case's ``published.checks`` are invalid (before any run).
     """
-    result = analyze(case)
-    free_result = None
-    notes = []
-    if result.zero is not None and case.model.design:
-        free_result = analyze(case, free=[s.name for s in case.model.design][:2])
+    checks = published_checks(case)
+    result, full = _analyses(case, checks, attraction)
     runs, signals = {}, {}
-    names = list(case.spec.scenarios) if scenarios is None else list(scenarios)
+    names = _wanted(case, scenarios)
     if names and result.form is not None:
         compiled = compile_model(result)
         for name in names:
             run = simulate(case, result, name, compiled=compiled)
             runs[name] = run.run_dict()
-            table = signal_table(run)
-            signals[name] = {column: table[:, i] for i, column in enumerate(csv_columns(run))}
-    analysis = (free_result or result).to_dict()
-    provenance = {
-        "dtctl": __version__,
-        "python": sys.version.split()[0],
-        "case_file": case.file,
-        "sha256": case.sha256,
-        "command": command,
-        "seed": "none (deterministic runs)",
-        "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-    }
-    return ReportData(case, analysis, runs, signals, _region(case, free_result), provenance, notes)
+            signals[name] = _table(run)
+    return _finish(case, result, full, runs, signals, command, checks)
+
+
+# ----------------------------------------------------------------------------------
+# several cases, the runs spread over worker processes
+# ----------------------------------------------------------------------------------
+
+@functools.lru_cache(maxsize=8)
+def _worker_case(path: str, sha256: str):
+    """(case, analysis, compiled) of a case file, once per worker process."""
+    case = load_case(path)
+    if case.sha256 != sha256:
+        raise RuntimeError(f"{path} changed while the reports were being made")
+    result = analyze(case)
+    return case, result, (compile_model(result) if result.form is not None else None)
+
+
+def _worker_run(path: str, sha256: str, name: str) -> dict:
+    """Run one scenario in a worker process.
+
+    Returns ``{"name", "run", "signals", "figure"}`` (``run`` None when the
+    case has no relative degree; ``figure`` the SVG of the run's panels, drawn
+    here so that drawing is spread over the workers too), or
+    ``{"name", "case_error": (file, [(path, message)])}``: a CaseError does not
+    survive pickling, its content does.
+    """
+    from dtctl.report.figures import scenario_figure
+
+    try:
+        case, result, compiled = _worker_case(path, sha256)
+        if compiled is None:
+            return {"name": name, "run": None, "signals": None, "figure": None}
+        run = simulate(case, result, name, compiled=compiled)
+    except CaseError as exc:
+        return {"name": name, "case_error": (exc.file, [(i.path, i.message) for i in exc.issues])}
+    table = _table(run)
+    figure = scenario_figure(table, f"{case.name}: {name}", time_unit(case))
+    return {"name": name, "run": run.run_dict(), "signals": table, "figure": figure}
+
+
+def _unpack(outcome: dict):
+    if "case_error" in outcome:
+        file, issues = outcome["case_error"]
+        raise CaseError(file, [CaseIssue(path, message) for path, message in issues])
+    return outcome["name"], outcome["run"], outcome["signals"], outcome["figure"]
+
+
+def _cost(case: Case, name: str) -> float:
+    scenario = case.spec.scenarios[name]
+    return scenario.steps * (ZOH_COST if scenario.plant != "discrete" else 1.0)
+
+
+def default_jobs() -> int:
+    """Worker processes for the runs: the CPUs this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on every platform
+        return max(1, os.cpu_count() or 1)
+
+
+def collect_many(cases, scenarios=None, command: str = "", attraction: bool = True, jobs: int | None = 1) -> list[ReportData]:
+    """:func:`collect` for several cases, the scenario runs spread over ``jobs`` processes.
+
+    The runs are submitted longest first; the analyses (symbolic work, the
+    attraction certificate) are made in this process meanwhile.  With
+    ``jobs`` 1, or cases that do not come from a file, everything runs here.
+    Workers are started with ``spawn``: like any multiprocessing program, a
+    script calling this with ``jobs`` > 1 needs the
+    ``if __name__ == "__main__":`` guard (the ``dtctl`` command has it).
+
+    Parameters
+    ----------
+    cases : sequence of Case
+    scenarios : sequence of str, optional
+        Scenario names to run in each case that has them; None runs all.
+    command : str
+    attraction : bool
+    jobs : int or None, optional
+        Worker processes (default 1: everything in this process); None for
+        :func:`default_jobs`.
+
+    Returns
+    -------
+    list of ReportData
+        In the order of ``cases``.
+
+    Raises
+    ------
+    CaseError
+        For invalid ``published.checks`` (before any run).
+    """
+    cases = list(cases)
+    checks = [published_checks(case) for case in cases]
+    jobs = default_jobs() if jobs is None else max(1, int(jobs))
+    from_files = all(Path(case.file).is_file() for case in cases)
+    tasks = [(case, name) for case in cases for name in _wanted(case, scenarios)]
+    if jobs == 1 or len(tasks) <= 1 or not from_files:
+        return [collect(case, scenarios, command, attraction) for case in cases]
+    tasks.sort(key=lambda task: -_cost(*task))
+    context = multiprocessing.get_context("spawn")  # no fork of a process holding threads
+    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=context) as pool:
+        futures = [(case.file, pool.submit(_worker_run, case.file, case.sha256, name)) for case, name in tasks]
+        try:
+            analyses = [_analyses(case, case_checks, attraction) for case, case_checks in zip(cases, checks)]
+            finished: dict = {}
+            for file, future in futures:
+                name, run, table, figure = _unpack(future.result())
+                if run is not None:
+                    finished.setdefault(file, {})[name] = (run, table, figure)
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+    out = []
+    for case, case_checks, (result, full) in zip(cases, checks, analyses):
+        done = finished.get(case.file, {})
+        order = [name for name in _wanted(case, scenarios) if name in done] if result.form is not None else []
+        runs = {name: done[name][0] for name in order}
+        signals = {name: done[name][1] for name in order}
+        drawn = {name: done[name][2] for name in order}
+        out.append(_finish(case, result, full, runs, signals, command, case_checks, drawn))
+    return out

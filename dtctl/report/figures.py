@@ -7,12 +7,13 @@ computes an analysis or runs a simulation.
 from __future__ import annotations
 
 import io
+import itertools
 
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
 plt.rcParams.update({"svg.fonttype": "none", "font.size": 9, "axes.grid": True, "grid.alpha": 0.3})
 
@@ -20,7 +21,7 @@ plt.rcParams.update({"svg.fonttype": "none", "font.size": 9, "axes.grid": True, 
 def to_svg(figure) -> str:
     """Serialize a figure to an inline ``<svg>`` string and close it."""
     buffer = io.StringIO()
-    figure.savefig(buffer, format="svg", bbox_inches="tight")
+    figure.savefig(buffer, format="svg", bbox_inches="tight", dpi=150)  # dpi: the rasterized scatters only
     plt.close(figure)
     text = buffer.getvalue()
     return text[text.index("<svg"):]
@@ -105,16 +106,68 @@ def _fmt(value):
     return "-inf/+inf" if value is None else f"{value:.5g}"
 
 
-def scenario_figure(table: dict, title: str) -> str:
-    """The panels of thesis Figures 2.2, 3.1 and 4.4 for one run.
+MAX_LINE_POINTS = 800
+"""Longer signals are thinned for drawing (min and max of each bucket kept: peaks stay)."""
+
+
+def thin(values: np.ndarray, max_points: int = MAX_LINE_POINTS) -> np.ndarray:
+    """Indices that keep the shape of a long signal: the first, last, min and max of each bucket.
+
+    Parameters
+    ----------
+    values : ndarray, shape (K,)
+    max_points : int
+
+    Returns
+    -------
+    ndarray of int
+        Sorted indices into ``values`` (all of them when K <= max_points).
+    """
+    count = len(values)
+    if count <= max_points:
+        return np.arange(count)
+    buckets = max(1, max_points // 2)
+    edges = np.linspace(0, count, buckets + 1).astype(int)
+    keep = [0, count - 1]
+    finite = np.where(np.isfinite(values), values, np.nan)
+    for lo, hi in itertools.pairwise(edges):
+        chunk = finite[lo:hi]
+        if hi <= lo or np.all(np.isnan(chunk)):
+            keep.append(lo)
+            continue
+        keep += [lo + int(np.nanargmin(chunk)), lo + int(np.nanargmax(chunk))]
+    return np.unique(keep)
+
+
+def _line(axis, t, values, *args, **kwargs):
+    index = thin(np.asarray(values, dtype=float))
+    axis.plot(np.asarray(t)[index], np.asarray(values)[index], *args, **kwargs)
+
+
+PANEL_LABELS = {
+    "output": "output y",
+    "tip": "named outputs",
+    "errors": "errors",
+    "eta": "internal eta",
+    "theta": "estimates",
+    "input": "input u",
+}
+"""The y-axis label of each panel of :func:`scenario_figure`."""
+
+
+def scenario_figure(table: dict, title: str, time_unit: str = "s") -> str:
+    """The panels of thesis Figures 2.2, 3.1 and 4.4 for one run, on a shared time axis.
 
     Parameters
     ----------
     table : dict
         Column name -> ndarray (the CSV columns of ``dtctl simulate``).
     title : str
+    time_unit : str
+        ``"s"`` for a continuous case (t = k T), ``""`` for a discrete one
+        (the axis is then the sample k).
     """
-    t = table["t"]
+    t = table["t"] if time_unit else table["k"]
     outputs = [name for name in table if name.startswith("e_")]
     etas = [name for name in table if name.startswith("eta")]
     thetas = [name for name in table if name.startswith("theta_hat_")]
@@ -123,25 +176,92 @@ def scenario_figure(table: dict, title: str) -> str:
     axes = np.atleast_1d(axes)
     for axis, panel in zip(axes, panels):
         if panel == "output":
-            axis.plot(t, table["y"], label="y")
-            axis.plot(t, table["y_m"], "--", label="y_m")
+            _line(axis, t, table["y"], label="y")
+            _line(axis, t, table["y_m"], "--", label="y_m")
         elif panel == "tip":
             for name in outputs:
-                axis.plot(t, table[name[2:]], label=name[2:])
-            axis.plot(t, table["y_m"], "--", label="y_m")
+                _line(axis, t, table[name[2:]], label=name[2:])
+            _line(axis, t, table["y_m"], "--", label="y_m")
         elif panel == "errors":
-            axis.plot(t, table["e"], label="e = y - y_m")
+            _line(axis, t, table["e"], label="e = y - y_m")
             for name in outputs:
-                axis.plot(t, table[name], "--", label=name)
+                _line(axis, t, table[name], "--", label=name)
         elif panel == "eta":
             for name in etas:
-                axis.plot(t, table[name], label=name)
+                _line(axis, t, table[name], label=name)
         elif panel == "theta":
             for name in thetas:
-                axis.plot(t, table[name], label=name.replace("theta_hat_", "") + " estimate")
+                _line(axis, t, table[name], label=name.replace("theta_hat_", "") + " estimate")
         else:
-            axis.plot(t, table["u"], label="u")
+            _line(axis, t, table["u"], label="u")
+        axis.set_ylabel(PANEL_LABELS[panel], fontsize=8)
         axis.legend(fontsize=7, loc="upper right")
-    axes[-1].set_xlabel("t [s]" if t[-1] != table["k"][-1] else "k")
+    axes[-1].set_xlabel(f"t [{time_unit}]" if time_unit else "k (samples)")
     axes[0].set_title(title)
+    return to_svg(figure)
+
+
+def _ellipse_points(Q: np.ndarray, level: float, count: int = 400) -> np.ndarray:
+    """Boundary of {y' Q y <= level} in 2-D, shape (count, 2)."""
+    eig, vec = np.linalg.eigh(Q)
+    angle = np.linspace(0.0, 2 * np.pi, count)
+    circle = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+    return np.sqrt(level) * circle @ np.diag(1.0 / np.sqrt(eig)) @ vec.T
+
+
+def attraction_figure(attraction: dict, basin=None, axes_pair: tuple | None = None) -> str:
+    """The certified set drawn over the simulated basin.
+
+    1-D: the certified interval over the simulated starts; 2-D: the ellipse
+    {z' P z <= c} over the grid of starts (converged / not converged);
+    more coordinates: the shadow of the ellipsoid on ``axes_pair`` with the
+    sampled starts projected.
+
+    Parameters
+    ----------
+    attraction : dict
+        ``AttractionResult.to_dict()`` of a certified, bounded result.
+    basin : BasinSample, optional
+        The validation's starts (``AttractionResult.basin``).
+    axes_pair : tuple of int, optional
+        The two coordinates drawn when there are more than two (default: the
+        last two, the eta ones of a tracking loop).
+    """
+    from dtctl.numeric.attraction.geometry import projected_ellipse
+
+    P = np.array(attraction["P"], dtype=float)
+    level = float(attraction["level"])
+    names = list(attraction.get("coordinates") or [f"z{i + 1}" for i in range(P.shape[0])])
+    m = P.shape[0]
+    if m == 1:
+        figure, axis = plt.subplots(figsize=(5.2, 1.8))
+        half = float(attraction["extent"][0])
+        if basin is not None:
+            x = basin.points[:, 0]
+            axis.scatter(x[basin.converged], np.zeros(np.count_nonzero(basin.converged)), s=6, color="tab:green", label="converged", rasterized=True)
+            axis.scatter(x[~basin.converged], np.zeros(np.count_nonzero(~basin.converged)), s=6, color="tab:red", label="not converged", rasterized=True)
+        axis.plot([-half, half], [0.0, 0.0], lw=6, color="tab:blue", alpha=0.5, solid_capstyle="butt", label="certified")
+        axis.set_yticks([])
+        axis.set_xlabel(names[0])
+        axis.set_title(f"certified |{names[0]}| <= {half:.4g}")
+        axis.legend(fontsize=7, loc="upper right", ncol=3)
+        return to_svg(figure)
+    i, j = axes_pair if axes_pair is not None else (m - 2, m - 1)
+    Q = P[np.ix_([i, j], [i, j])] if m == 2 else projected_ellipse(P, level, i, j)
+    figure, axis = plt.subplots(figsize=(5.2, 4.0))
+    if basin is not None:
+        points = basin.points[:, [i, j]]
+        ok = basin.converged
+        axis.scatter(points[ok, 0], points[ok, 1], s=4, color="tab:green", alpha=0.5, label="start converged", rasterized=True)
+        axis.scatter(points[~ok, 0], points[~ok, 1], s=4, color="tab:red", alpha=0.5, label="start did not converge", rasterized=True)
+    boundary = _ellipse_points(Q, level)
+    axis.plot(boundary[:, 0], boundary[:, 1], color="tab:blue", lw=1.5, label="certified W <= c" if m == 2 else "certified set (shadow)")
+    axis.plot([0], [0], "k+")
+    axis.set_xlabel(names[i])
+    axis.set_ylabel(names[j])
+    title = "Certified region of attraction over the simulated basin"
+    if m > 2:
+        title += f"\n(projection of {m}-D samples on {names[i]}, {names[j]})"
+    axis.set_title(title, fontsize=9)
+    axis.legend(fontsize=7, loc="upper right")
     return to_svg(figure)
