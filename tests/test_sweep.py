@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
-
 from conftest import CASES, analysis
 
+import dtctl.sim.output as output_module
 from dtctl.case.loader import load_case
 from dtctl.cli.main import cli
 from dtctl.errors import CaseError
@@ -29,7 +29,13 @@ from dtctl.sweep.axes import resolve_axes
 from dtctl.sweep.boundary import find_brackets, point_blocks, refine
 from dtctl.sweep.execute import run_sweep
 from dtctl.sweep.figures import sweep_figure
-from dtctl.sweep.grid import SweepInputError, axis_from_values, cell_values, check_axes, parse_grid
+from dtctl.sweep.grid import (
+    SweepInputError,
+    axis_from_values,
+    cell_values,
+    check_axes,
+    parse_grid,
+)
 from dtctl.sweep.plan import SweepDefinition, make_plan
 from dtctl.sweep.runners import SerialRunner
 from dtctl.sweep.spec import load_sweep_file
@@ -327,7 +333,7 @@ def test_atomic_write_leaves_the_old_file_when_the_rename_fails(tmp_path, monkey
     def fail(*args):
         raise OSError("disk full")
 
-    monkeypatch.setattr(store_module.os, "replace", fail)
+    monkeypatch.setattr(output_module.os, "replace", fail)
     with pytest.raises(OSError):
         atomic_write_bytes(target, b"new")
     assert target.read_bytes() == b"old" and [p.name for p in tmp_path.iterdir()] == ["sweep.parquet"]

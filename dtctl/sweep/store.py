@@ -18,13 +18,12 @@ import importlib.util
 import io
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from dtctl.errors import CaseIssue
+from dtctl.sim.output import atomic_write_bytes
 from dtctl.sweep.grid import SweepInputError, cell_values
 
 IGNORED_ON_RESUME = ("case_file",)
@@ -33,31 +32,6 @@ IGNORED_ON_RESUME = ("case_file",)
 MANIFEST = "manifest.json"
 CHUNKS = "chunks"
 FORMAT_VERSION = 1
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file and a rename: never a half file.
-
-    Parameters
-    ----------
-    path : Path
-    data : bytes
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            stream.write(data)
-            stream.flush()
-            os.fsync(stream.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(temporary, 0o666 & ~umask)  # mkstemp makes 0600; results are ordinary files
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
 
 
 def parquet_available() -> bool:
