@@ -16,7 +16,11 @@ import sympy
 from dtctl.case.expr import to_text
 from dtctl.case.loader import Case
 from dtctl.errors import CaseError, ExpressionError
-from dtctl.numeric.jury import characteristic_polynomial, jury_condition_labels, jury_conditions
+from dtctl.numeric.jury import (
+    characteristic_polynomial,
+    jury_condition_labels,
+    jury_conditions,
+)
 from dtctl.numeric.lyapunov import TrackingDesign, design_tracking
 from dtctl.numeric.region import Interval, box_points, stability_interval
 from dtctl.symbolic.internal import InternalCoordinates, internal_coordinates

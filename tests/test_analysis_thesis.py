@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 import scipy.linalg
 import sympy
-
 from conftest import analysis, loaded
 
 from dtctl.case.expr import parse_expression

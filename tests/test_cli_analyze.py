@@ -6,7 +6,6 @@ import json
 
 import pytest
 from click.testing import CliRunner
-
 from conftest import CASES
 
 from dtctl.cli.main import cli
@@ -36,9 +35,10 @@ def test_json_contract(name):
     if data["regressor"] is not None:
         assert set(data["regressor"]) >= {"observation", "matrix"}
     # expressions are strings in the case-file syntax: they parse back
-    from dtctl.case.expr import parse_expression
-    from conftest import loaded
     import sympy
+    from conftest import loaded
+
+    from dtctl.case.expr import parse_expression
 
     model = loaded(name).model
     names = {s.name: s for s in (*model.states, model.input, *model.parameters, *model.constants, *model.design)}

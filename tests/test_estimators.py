@@ -7,7 +7,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dtctl.sim.estimators import RLSState, projection_update, rls_init, rls_lyapunov, rls_update
+from dtctl.sim.estimators import (
+    RLSState,
+    projection_update,
+    rls_init,
+    rls_lyapunov,
+    rls_update,
+)
 
 
 def random_spd(rng: np.random.Generator, n: int, low: float, high: float) -> np.ndarray:

@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from dtctl.sim.filters import PRINTED_GAIN, PRINTED_POLE, backward_difference, printed_filter, tustin_filter
+from dtctl.sim.filters import (
+    PRINTED_GAIN,
+    PRINTED_POLE,
+    backward_difference,
+    printed_filter,
+    tustin_filter,
+)
 
 T = 1.0 / 200.0  # section 6.3
 

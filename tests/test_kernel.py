@@ -27,7 +27,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-
 from conftest import analysis, loaded
 
 from dtctl.numeric.compile import compile_model

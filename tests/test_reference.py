@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 
 from dtctl.case.schema import ReferenceSpec
-from dtctl.sim.reference import Reference, Segment, SineComponent, make_reference, quintic_blend
+from dtctl.sim.reference import (
+    Reference,
+    Segment,
+    SineComponent,
+    make_reference,
+    quintic_blend,
+)
 
 EPS = np.finfo(float).eps
 

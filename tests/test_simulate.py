@@ -9,7 +9,6 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from click.testing import CliRunner
-
 from conftest import CASES, analysis, loaded
 
 from dtctl.cli.main import cli

@@ -12,7 +12,6 @@ import json
 
 import numpy as np
 import pytest
-
 from conftest import CASES
 
 from dtctl.sweep.api import run_definition

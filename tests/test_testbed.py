@@ -14,7 +14,6 @@ from functools import cache
 import numpy as np
 import pytest
 from click.testing import CliRunner
-
 from conftest import CASES, analysis, loaded
 
 from dtctl.case.loader import load_case
@@ -26,7 +25,14 @@ from dtctl.sim.controllers import LinearizingLaw
 from dtctl.sim.engine import run_batch
 from dtctl.sim.plants import ZohPlant
 from dtctl.sim.scenario import build_run, reference_function, simulate
-from dtctl.sim.testbed import law_input_float32, make_testbed_plant, operation_count, resolve_testbed, rls_flops, sliding_loop_radius
+from dtctl.sim.testbed import (
+    law_input_float32,
+    make_testbed_plant,
+    operation_count,
+    resolve_testbed,
+    rls_flops,
+    sliding_loop_radius,
+)
 
 CASE = "flexlink-testbed"
 ML = 0.55  # the true payload of every Chapter 6 experiment

@@ -15,7 +15,12 @@ from dtctl.case.schema import CaseSpec
 from dtctl.case.validation_errors import issues_from_validation
 from dtctl.case.yaml_io import read_case_document
 from dtctl.errors import CaseError, CaseIssue, ExpressionError
-from dtctl.symbolic.model import MechanicsModel, SymbolicModel, discretized_map, mechanics_rhs
+from dtctl.symbolic.model import (
+    MechanicsModel,
+    SymbolicModel,
+    discretized_map,
+    mechanics_rhs,
+)
 
 TIME_NAMES = ("k", "t")
 """Names every expression may use: the sample index and the time."""

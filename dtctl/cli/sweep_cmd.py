@@ -33,7 +33,14 @@ class _Progress:
 
     def __init__(self, enabled: bool):
         from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
 
         self.progress = Progress(
             TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), _speed_column(),
@@ -122,7 +129,9 @@ def _refine_option(text: str) -> tuple:
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout (no progress bar).")
 def sweep(case, spec_file, scenario, grids, out, workers, scheduler, resume, steps, duration, plant, batch, refine, metric, as_csv, as_json):
     """Run a scenario over a grid of values: a stability map (table, boundary, heatmap, HTML)."""
-    from dtctl.cli.main import run_guarded  # here: main imports this module to register the command
+    from dtctl.cli.main import (
+        run_guarded,  # here: main imports this module to register the command
+    )
 
     if workers is not None and scheduler is not None:
         raise click.UsageError("give --workers or --scheduler, not both")

@@ -23,9 +23,12 @@ from collections.abc import Sequence
 import numpy as np
 import sympy
 
-from dtctl.numeric.polynomial import is_exact_zero, numeric_descending, strip_leading_zeros
-
 from dtctl.numeric.jury import rationalize_floats
+from dtctl.numeric.polynomial import (
+    is_exact_zero,
+    numeric_descending,
+    strip_leading_zeros,
+)
 
 __all__ = ["hurwitz_conditions", "hurwitz_stable", "routh_array"]
 

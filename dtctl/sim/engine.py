@@ -32,7 +32,12 @@ from dtctl.sim.controllers import LinearizingLaw, PDLaw
 from dtctl.sim.estimators import projection_update, rls_init, rls_update, rls_weight
 from dtctl.sim.plant_model import ModelPlant
 from dtctl.sim.plants import DiscretePlant, ReferenceZohPlant, ZohPlant
-from dtctl.sim.testbed import law_input_float32, make_testbed_plant, pd_input_float32, rls_update_float32
+from dtctl.sim.testbed import (
+    law_input_float32,
+    make_testbed_plant,
+    pd_input_float32,
+    rls_update_float32,
+)
 
 DIVERGENCE_BOUND = 1e6
 """Default bound on |x| and |u| beyond which a run is declared unstable."""

@@ -18,7 +18,7 @@ from dtctl.errors import CaseError
 from dtctl.numeric.compile import CompiledModel, compile_model
 from dtctl.sim.backend import choose_engine
 from dtctl.sim.backend import run as run_with_engine
-from dtctl.sim.engine import BatchResult, RunSpec, run_batch
+from dtctl.sim.engine import BatchResult, RunSpec
 from dtctl.sim.plant_model import PlantModel, compile_plant_model
 from dtctl.sim.reference import make_reference
 from dtctl.sim.testbed import TestbedConfig, operation_count, resolve_testbed

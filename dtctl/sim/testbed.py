@@ -35,9 +35,19 @@ import sympy
 
 from dtctl.errors import CaseError
 from dtctl.numeric.compile import CompiledModel
-from dtctl.sim.controllers import NEWTON_ITERATIONS, SINGULAR_GAIN, LinearizingLaw, PDLaw
+from dtctl.sim.controllers import (
+    NEWTON_ITERATIONS,
+    SINGULAR_GAIN,
+    LinearizingLaw,
+    PDLaw,
+)
 from dtctl.sim.estimators import RLSState
-from dtctl.sim.filters import DerivativeFilter, backward_difference, printed_filter, tustin_filter
+from dtctl.sim.filters import (
+    DerivativeFilter,
+    backward_difference,
+    printed_filter,
+    tustin_filter,
+)
 from dtctl.sim.plants import PlantInterface, ZohPlant
 from dtctl.sim.sensors import Actuator, Camera, Encoder, Quantizer
 
