@@ -244,3 +244,25 @@ def test_interval_enclosures_contain_sampled_values(lo, width):
         e_lo, e_hi = interval(expr, env, 4)
         values = sp.lambdify(X, expr, "numpy")(points)
         assert e_lo[0] <= values.min() and values.max() <= e_hi[0], expr
+
+
+def test_a_crashing_solver_is_a_failed_solve_not_a_crash(monkeypatch):
+    # Clarabel can raise a Rust panic (pyo3's PanicException derives from BaseException, not
+    # Exception); it must be reported like any other failed solve, never as a region or a crash.
+    import cvxpy as cp
+
+    from dtctl.numeric.attraction.solve import SolveOptions, solve
+
+    class Panic(BaseException):
+        pass
+
+    x = cp.Variable()
+    problem = cp.Problem(cp.Minimize(x), [x >= 1])
+
+    def panicking(*args, **kwargs):
+        raise Panic("index out of bounds")
+
+    monkeypatch.setattr(problem, "solve", panicking)
+    outcome = solve(problem, SolveOptions(solver=None, options={}))
+    assert outcome.kind == "failed"
+    assert "crashed" in outcome.status and "index out of bounds" in outcome.status

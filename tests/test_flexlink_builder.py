@@ -8,7 +8,6 @@ of the Euler linearization) are written out here, not taken from the builder.
 from __future__ import annotations
 
 import math
-import os
 from functools import cache
 
 import numpy as np
@@ -18,7 +17,7 @@ import sympy
 import yaml
 from conftest import CASES
 
-MULTIMODE = CASES / "multimode"  # kept out of cases/*.yaml: analyze is slow for m >= 2 (see README)
+MULTIMODE = CASES / "multimode"  # kept out of cases/*.yaml: analyze --free is slow for m >= 2 (see README)
 from scipy.integrate import quad
 
 from dtctl.analysis import analyze
@@ -423,11 +422,36 @@ def test_m3_case_loads_and_has_relative_degree_2():
     assert np.abs(zeros).max() > 1  # the third mode makes it worse (T < D2/k2_3 = 9e-5 s territory)
 
 
-@pytest.mark.skipif(not os.environ.get("DTCTL_SLOW"), reason="full analyze of m = 3 runs for more than 15 minutes (set DTCTL_SLOW=1)")
 def test_m3_case_full_analysis():
+    # seconds since dtctl.symbolic.exact (it ran for more than 15 minutes before)
     result = analysis_of(3)
+    data = result.to_dict()
     assert result.degree.g == 2
+    assert data["internal_constructed"] and data["internal_input_free"] and data["diffeomorphism_rank"] == 8
+    assert data["internal"][:3] == ["x7", "x5", "x3"]  # the modal positions, then d delta/dt - c dq/dt
+    assert data["regressor"]["source"] == "mechanics"
     assert np.allclose(sorted_eigenvalues(result), invariant_zeros(3), atol=1e-9)
+    # the other three coordinates are eq 4.13 for m modes: d delta_i/dt - c_i dq/dt with
+    # c = -M3^-1 m2 (m2 = U + L M_L Phi(L), M3 = rhoA I + M_L Phi(L) Phi(L)^T), numerically
+    model = result.model
+    built = assemble(m=3)
+    c = -np.linalg.solve(built.M3_0 + 0.5 * built.M3_ML, built.m2_0 + 0.5 * built.m2_ML)
+    x2 = model.symbol("x2")
+    values = {s: sympy.Float(v, 30) for s, v in model.values.items()}
+    for i, (eta, v) in enumerate(zip(result.internal.eta[3:], ("x4", "x6", "x8"))):
+        assert sympy.diff(eta, model.symbol(v)) == 1
+        assert float(sympy.diff(eta, x2).xreplace(values)) == pytest.approx(-c[i], rel=1e-9)  # 12-digit constants
+    # T = 0.01 is far from minimum phase with three modes (README: radius 1.123)
+    assert data["zero_dynamics"]["spectral_radius"] == pytest.approx(np.abs(invariant_zeros(3)).max(), abs=1e-9)
+    assert data["zero_dynamics"]["spectral_radius"] == pytest.approx(1.123, abs=5e-4)
+
+
+def test_m3_given_internal_coordinates_of_eq_4_13_agree():
+    result = analysis_of(3, True)
+    data = result.to_dict()
+    assert data["internal_constructed"] is False and data["internal_input_free"] is True
+    assert data["diffeomorphism_rank"] == 8
+    assert np.allclose(sorted_eigenvalues(result), sorted_eigenvalues(analysis_of(3)), atol=1e-10)
 
 
 def test_case_flexlink_cli_prints_the_builder_yaml():

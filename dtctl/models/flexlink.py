@@ -59,11 +59,14 @@ Choices
   file independent of the last bits of the quadrature).
 * ``internal`` is written for m = 1 only (the thesis's eta); for m > 1 dtctl
   constructs it.  ``internal=True`` writes eq 4.13 for any m.  Cost of
-  ``dtctl analyze`` on these cases: m = 1 about 1 s, m = 2 about 12 s
-  (3-5 s with ``internal=True``); m = 3 (n = 8) does not finish within 15
-  minutes, in ``dtctl.symbolic.internal._candidates`` (sympy ``nullspace`` of
-  the sampled input direction) and, with ``internal=True``, in the ``cancel``
-  of ``zero_dynamics_jacobian``; relative degree and normal form take 1-2 s.
+  ``dtctl analyze`` (without ``--free``) on these cases: about 1 s for m = 1
+  and 2, 3 s for m = 3 (it was 12 s and more than 15 minutes before the
+  exact arithmetic of :mod:`dtctl.symbolic.exact`: sympy ``nullspace`` of the
+  sampled input direction, the ``cancel`` of the zero-dynamics Jacobian and
+  the second derivative of the map in the payload).  ``--free T --free
+  beta1`` stays slow for m >= 2 (more than 25 minutes for m = 2): the
+  symbolic Jury conditions of the degree-2m characteristic polynomial
+  (:mod:`dtctl.numeric.jury`, ``dtctl.analysis``).
 """
 
 from __future__ import annotations
@@ -743,9 +746,10 @@ def flexlink_case_yaml(
         "# Mode shapes normalized int_0^L phi_i^2 dx = 1 (Appendix C), so phi1(L) = 2/sqrt(L), not the",
         "# printed 2.00 (which is int phi^2 dx = L); constants rounded to 12 significant digits.",
     ]
-    if modes >= 3:
+    if modes >= 2:
         lines.append(
-            f"# n = {2 * modes + 2}: `dtctl analyze` of this case runs for more than 15 minutes (symbolic zero dynamics)."
+            f"# n = {2 * modes + 2}: `dtctl analyze` takes seconds; `--free T --free beta1` more than 25 minutes"
+            " (symbolic Jury conditions)."
         )
     for key, value in doc.items():
         lines.extend(_render_top(key, value, comments))

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import sympy
 
+from dtctl.symbolic.exact import ExactPoint, NotRational
 from dtctl.symbolic.model import SymbolicModel
 from dtctl.symbolic.probe import is_identically_zero
 from dtctl.symbolic.relative_degree import probe_center
@@ -55,8 +56,66 @@ def next_state_symbols(model: SymbolicModel) -> tuple:
     return tuple(sympy.Symbol(f"{x.name}_next", real=True) for x in model.states)
 
 
-def _affine_split(rows, theta, center, tolerances: Tolerances):
+def _second_differences_vanish(rows, theta, center, model: SymbolicModel) -> bool:
+    """False when some row is certainly not affine in theta; True when it may be.
+
+    The second differences r(a + h) - 2 r(a) + r(a - h) and the mixed
+    r(a + h, b + k) - r(a + h, b) - r(a, b + k) + r(a, b) of an affine
+    function vanish.  They are evaluated exactly, in rational arithmetic
+    (:class:`dtctl.symbolic.exact.ExactPoint`), with the parameters at their
+    (rationalized) values and the states and input at small distinct
+    rationals - or, where a function there would not be rational (tanh of a
+    velocity), the states at the equilibrium and u = 1.  A nonzero value
+    proves that the row is not affine, without the symbolic second
+    derivative of a large map (for the three-mode flexible link,
+    d^2/dM_L^2 of M(x)^-1 took minutes).  Zero, or a row that is not
+    rational at either point, decides nothing (True): the symbolic test
+    follows.
+    """
+    base = {s: sympy.Rational(repr(float(v))) for s, v in center.items()}
+    variables = (*model.states, model.input)
+    spread = {v: sympy.Rational(i + 1, 7 + i) for i, v in enumerate(variables)}
+    resting = {x: sympy.Rational(repr(float(v))) for x, v in zip(model.states, model.equilibrium)}
+    resting[model.input] = sympy.Integer(1)
+    steps = [sympy.Rational(1, 3 + i) for i in range(len(theta))]
+    for row in rows:
+        symbols = sympy.sympify(row).free_symbols  # safe: a sympy object built by dtctl
+        if not symbols & set(theta):
+            continue
+        for placement in (spread, resting):
+            point = {s: placement.get(s, base.get(s, sympy.Integer(0))) for s in symbols}
+            try:
+                if _certainly_not_affine(row, theta, point, steps):
+                    return False
+                break
+            except NotRational:
+                continue
+    return True
+
+
+def _certainly_not_affine(row, theta, point: dict, steps) -> bool:
+    """Whether an exact second difference of ``row`` in theta is nonzero at ``point``."""
+
+    def value(shifts: dict):
+        at = dict(point)
+        for a, shift in shifts.items():
+            at[a] = point.get(a, sympy.Integer(0)) + shift
+        return ExactPoint(at, (), ()).value(row)
+
+    for i, a in enumerate(theta):
+        if value({a: steps[i]}) - 2 * value({}) + value({a: -steps[i]}):
+            return True
+        for j in range(i + 1, len(theta)):
+            b = theta[j]
+            if value({a: steps[i], b: steps[j]}) - value({a: steps[i]}) - value({b: steps[j]}) + value({}):
+                return True
+    return False
+
+
+def _affine_split(rows, theta, center, tolerances: Tolerances, model: SymbolicModel):
     """(f0, [f_i]) when every row is affine in theta, else None."""
+    if not _second_differences_vanish(rows, theta, center, model):
+        return None
     for row in rows:
         for i, a in enumerate(theta):
             for b in theta[i:]:
@@ -86,7 +145,7 @@ def regressor(model: SymbolicModel, tolerances: Tolerances) -> Regressor | None:
         return None
     center = probe_center(model)
     next_symbols = next_state_symbols(model)
-    split = _affine_split(list(model.f), theta, center, tolerances)
+    split = _affine_split(list(model.f), theta, center, tolerances, model)
     if split is not None:
         base, columns = split
         observation = [x_next - b for x_next, b in zip(next_symbols, base)]
@@ -97,7 +156,7 @@ def regressor(model: SymbolicModel, tolerances: Tolerances) -> Regressor | None:
     index = {x: i for i, x in enumerate(model.states)}
     dv = sympy.Matrix([(next_symbols[index[v]] - v) / model.period for v in mech.velocities])
     residual = mech.mass * dv + mech.forces - mech.input_map * model.input
-    split = _affine_split(list(residual), theta, center, tolerances)
+    split = _affine_split(list(residual), theta, center, tolerances, model)
     if split is None:
         return None
     base, columns = split

@@ -20,7 +20,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import sympy
+from sympy.polys.matrices import DomainMatrix
+from sympy.polys.matrices.exceptions import DMNonInvertibleMatrixError
 
+from dtctl.symbolic.exact import ExactPoint, NotRational
 from dtctl.symbolic.model import SymbolicModel
 from dtctl.symbolic.normal_form import NormalForm
 
@@ -62,6 +65,13 @@ def constant_values(model: SymbolicModel) -> dict:
 def zero_dynamics_jacobian(model: SymbolicModel, form: NormalForm, eta) -> sympy.Matrix:
     """E of the zero dynamics, by the implicit-function-theorem route of the module docstring.
 
+    The derivatives at the equilibrium are computed exactly in the fraction
+    field of the parameters and design symbols (:mod:`dtctl.symbolic.exact`),
+    never expanding the nested quotients of M(x)^-1; when the model is not a
+    rational function there (a transcendental function of a parameter), by
+    sympy differentiation and substitution.  Both give the same canonical
+    rational functions.
+
     Parameters
     ----------
     model : SymbolicModel
@@ -72,6 +82,42 @@ def zero_dynamics_jacobian(model: SymbolicModel, form: NormalForm, eta) -> sympy
     -------
     sympy.Matrix, shape (n - g, n - g)
     """
+    try:
+        return _jacobian_exact(model, form, eta)
+    except (NotRational, DMNonInvertibleMatrixError, ZeroDivisionError):
+        return _jacobian_symbolic(model, form, eta)
+
+
+def _jacobian_exact(model: SymbolicModel, form: NormalForm, eta) -> sympy.Matrix:
+    """E by forward differentiation at the equilibrium in QQ(parameters, design symbols)."""
+    g, n = form.g, model.n
+    point = _at_equilibrium(model)
+    point.update(constant_values(model))
+    variables = (*model.states, model.input)
+    eta_next = [sympy.sympify(e).xreplace(dict(zip(model.states, model.f))) for e in eta]  # safe: sympy objects
+    phi = [*form.xi, *eta]
+    exprs = [*phi, *eta_next, form.y_ahead]
+    free = set().union(*(sympy.sympify(e).free_symbols for e in exprs)) - set(point)  # safe: sympy objects
+    exact = ExactPoint(point, variables, free)
+    field = exact.field
+    rows = [exact.gradient(e) for e in exprs]
+    jac = DomainMatrix([row[:n] for row in rows[:n]], (n, n), field)
+    selector = DomainMatrix.eye(n, field).to_dense()[:, g:]
+    tangent = jac.lu_solve(selector)
+    e_x = DomainMatrix([row[:n] for row in rows[n : 2 * n - g]], (n - g, n), field)
+    e_u = DomainMatrix([[row[n]] for row in rows[n : 2 * n - g]], (n - g, 1), field)
+    y_row = rows[-1]
+    y_x = DomainMatrix([y_row[:n]], (1, n), field)
+    y_u = y_row[n]
+    if not y_u:
+        raise ZeroDivisionError("dy(k+g)/du vanishes at the equilibrium")
+    inverse = field.one / y_u
+    jacobian = (e_x - (e_u * y_x) * inverse) * tangent
+    return sympy.Matrix(n - g, n - g, lambda i, j: exact.to_sympy(jacobian[i, j].element))
+
+
+def _jacobian_symbolic(model: SymbolicModel, form: NormalForm, eta) -> sympy.Matrix:
+    """E by sympy differentiation, substitution of the equilibrium and ``cancel``."""
     g, n = form.g, model.n
     x = sympy.Matrix(model.states)
     u = model.input

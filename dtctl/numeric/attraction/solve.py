@@ -81,6 +81,11 @@ def solve(problem, how: SolveOptions) -> Outcome:
             except cp.error.SolverError as exc:
                 notes.append(f"{name}: solver error ({exc})")
                 continue
+            except BaseException as exc:  # noqa: BLE001 - Clarabel's Rust panics (pyo3 PanicException) derive from BaseException
+                if isinstance(exc, (KeyboardInterrupt, SystemExit)):
+                    raise
+                notes.append(f"{name}: solver crashed ({type(exc).__name__}: {exc})")
+                continue
         if problem.status == cp.OPTIMAL:
             return Outcome("optimal", f"optimal ({name})")
         if problem.status == cp.INFEASIBLE:
