@@ -68,9 +68,9 @@ def choose_engine(spec: RunSpec, compiled, engine: str = "auto") -> str:
         return "numpy"
     if engine == "numba":
         return "numba"
-    from dtctl.sim import kernel as kernel_module
+    from dtctl.sim.kernel import cached_kernel
 
-    if id(compiled) in kernel_module._KERNELS:
+    if cached_kernel(compiled) is not None:
         return "numba"
     return "numba" if estimated_numpy_seconds(spec) > AUTO_SECONDS else "numpy"
 

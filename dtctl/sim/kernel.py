@@ -442,6 +442,11 @@ class Kernel:
 _KERNELS: dict = {}
 
 
+def cached_kernel(compiled) -> Kernel | None:
+    """The kernel already compiled for ``compiled`` (a CompiledModel), or None: no JIT is started."""
+    return _KERNELS.get(id(compiled))
+
+
 def compile_kernel(analysis, compiled, *, parallel: bool = False) -> Kernel:
     """The compiled closed loop of an analyzed case, generated once per CompiledModel.
 
