@@ -20,7 +20,9 @@ def lambdify_rows(args, exprs) -> Callable:
     """Compile a list of expressions into ``fn(*arrays) -> ndarray (B, m)``.
 
     Constant rows (e.g. an exact 0) come back from lambdify as scalars; they
-    are broadcast to the batch shape.
+    are broadcast to the batch shape.  ``fn.into(out, *arrays)`` writes the rows
+    into ``out`` of shape (m, B) instead (the batch-last layout of
+    :mod:`dtctl.sim.step`), in the dtype of ``out``.
     """
     exprs = [sympy.sympify(e) for e in exprs]  # safe: sympy objects built by dtctl
     arguments = set(args)
@@ -40,7 +42,20 @@ def lambdify_rows(args, exprs) -> Callable:
                 out[..., i] = row
         return out
 
+    def into(out, *arrays):
+        # batch-last: row i of ``out`` (m, ...) receives expression i (the step functions' layout)
+        for i in range(len(exprs)):
+            if i not in varying_set:
+                out[i] = constant[i]
+        if raw is not None:
+            with np.errstate(all="ignore"):
+                rows = raw(*arrays)
+            for i, row in zip(varying, rows):
+                out[i] = row
+
+    varying_set = frozenset(varying)
     evaluate.expressions = exprs
+    evaluate.into = into
     return evaluate
 
 

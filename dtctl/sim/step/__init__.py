@@ -1,0 +1,117 @@
+"""The closed loop's components, each written once, and the backends made from them.
+
+See docs/architecture.md for the style the functions are written in and the
+backends.  :data:`STEP_FUNCTIONS` is every component; :func:`numpy_backend`
+and :func:`numba_backend` bind them (with a case's model functions) to numpy
+on batch-last arrays and to numba scalars.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dtctl.sim.step import estimators, law, metrics, plants
+from dtctl.sim.step.lang import MODEL_NAMES, bind, numba_namespace, numpy_namespace
+
+__all__ = ["STEP_FUNCTIONS", "numba_backend", "numpy_backend", "numpy_model_functions"]
+
+STEP_FUNCTIONS = (
+    law.external_input,
+    law.linearizing_input,
+    law.pd_input,
+    estimators.rls_update,
+    estimators.projection_update,
+    plants.discrete_step,
+    plants.rk4_step,
+    metrics.running_max,
+    metrics.within_bound,
+)
+"""Every closed-loop component (the functions the backends are made of)."""
+
+_ARGUMENTS = {
+    "model_map": "with_input",
+    "model_rhs": "with_input",
+    "model_y_ahead": "with_input",
+    "model_output": "state",
+    "model_outputs": "state",
+    "model_xi": "state",
+    "model_law": "state",
+    "model_observation": "transition",
+    "model_regressor": "transition",
+}
+
+
+def _missing(name):
+    def missing(x, u, x_next, values, out):
+        raise ValueError(f"this case has no {name[len('model_'):]} function")
+
+    return missing
+
+
+def _batch_function(evaluate, kind):
+    into = evaluate.into
+    if kind == "with_input":
+        return lambda x, u, x_next, values, out: into(out, *x, u, *values)
+    if kind == "state":
+        return lambda x, u, x_next, values, out: into(out, *x, *values)
+    return lambda x, u, x_next, values, out: into(out, *x, u, *x_next, *values)
+
+
+def numpy_model_functions(functions: dict) -> dict:
+    """The model functions ``model_*(x, u, x_next, values, out)`` on batch-last arrays.
+
+    Parameters
+    ----------
+    functions : dict
+        ``CompiledModel.functions`` (or a plant model's): name -> lambdified rows
+        (:func:`dtctl.numeric.compile.lambdify_rows`).
+
+    Returns
+    -------
+    dict
+        ``model_<name>`` -> function writing ``out`` (m, B) from x (n, B), u (B,),
+        x_next (n, B), values (V, B); a function the case lacks raises ValueError.
+    """
+    out = {}
+    for name in MODEL_NAMES:
+        key = name[len("model_"):]
+        out[name] = _batch_function(functions[key], _ARGUMENTS[name]) if key in functions else _missing(name)
+    return out
+
+
+def numpy_backend(functions: dict, dtype=np.float64):
+    """The step functions bound to numpy (batch-last arrays) and a case's batch functions.
+
+    Parameters
+    ----------
+    functions : dict
+        ``CompiledModel.functions``.
+    dtype : numpy float type
+
+    Returns
+    -------
+    types.SimpleNamespace
+        Name -> bound step function.
+    """
+    return bind(STEP_FUNCTIONS, {**numpy_namespace(dtype), **numpy_model_functions(functions)})
+
+
+def numba_backend(dispatchers: dict, jit_options: dict, dtype=np.float64):
+    """The step functions compiled by numba over a case's scalar model functions.
+
+    Parameters
+    ----------
+    dispatchers : dict
+        Name (``map``, ``rhs``, ...) -> numba dispatcher of the generated scalar function.
+    jit_options : dict
+        Options of ``numba.njit``.
+    dtype : numpy float type
+
+    Returns
+    -------
+    types.SimpleNamespace
+    """
+    import numba
+
+    models = {f"model_{name}": dispatcher for name, dispatcher in dispatchers.items() if f"model_{name}" in MODEL_NAMES}
+    return bind(STEP_FUNCTIONS, {**numba_namespace(dtype, jit_options), **models}, compile=numba.njit(**jit_options))

@@ -1,0 +1,136 @@
+"""The parameter estimators, written once (restricted scalar style, docs/architecture.md).
+
+Multi-output RLS (thesis eqs 2.8-2.9) on Y = Psi' theta, Psi' of shape (r, p)::
+
+    S = Psi' P Psi + R,  theta += P Psi S^-1 (Y - Psi' theta),  P -= P Psi S^-1 Psi' P,  P = (P + P')/2
+
+with S (symmetric positive definite) factored as L D L' (no pivoting, no
+square root: for r = 1 the solve is one division).  The normalized projection
+algorithm (eq 5.14 with d = 1): theta -= a psi (psi' theta - y) / (c + psi' psi).
+
+Runs with ``active`` false keep theta and P bit for bit (their data may be NaN).
+"""
+
+from __future__ import annotations
+
+# Names read from the backend namespace: F, select.
+# ruff: noqa: F821
+
+__all__ = ["projection_update", "rls_update"]
+
+
+def rls_update(theta, P, psi, Y, R, p, r, P_psi, S, M, active):
+    """One RLS step (eqs 2.8-2.9) in place.
+
+    Parameters
+    ----------
+    theta : array, shape (p,)
+        Estimates (updated).
+    P : array, shape (p, p)
+        Covariance (updated, symmetrized).
+    psi : array, shape (r * p,)
+        Psi' row-major (as ``model_regressor`` writes it).
+    Y : array, shape (r,)
+        Observations.
+    R : array, shape (r, r)
+        Output weight (symmetric positive definite; shared by the runs).
+    p, r : int
+    P_psi, S, M : arrays, shapes (p, r), (r, r), (r, 1 + p)
+        Workspaces.
+    active : bool
+        Update this run (else theta and P are kept).
+
+    Returns
+    -------
+    None
+    """
+    for i in range(p):
+        for j in range(r):
+            s = F(0.0)
+            for k in range(p):
+                s = s + P[i, k] * psi[j * p + k]
+            P_psi[i, j] = s
+    for i in range(r):
+        for j in range(r):
+            s = F(0.0)
+            for k in range(p):
+                s = s + psi[i * p + k] * P_psi[k, j]
+            S[i, j] = s + R[i, j]
+        s = F(0.0)
+        for k in range(p):
+            s = s + psi[i * p + k] * theta[k]
+        M[i, 0] = Y[i] - s
+        for j in range(p):
+            M[i, 1 + j] = P_psi[j, i]
+    # S = L D L' in place: D on the diagonal, L (unit lower) below it
+    for j in range(r):
+        d = S[j, j]
+        for k in range(j):
+            d = d - S[j, k] * S[j, k] * S[k, k]
+        S[j, j] = d
+        for i in range(j + 1, r):
+            s = S[i, j]
+            for k in range(j):
+                s = s - S[i, k] * S[j, k] * S[k, k]
+            S[i, j] = s / d
+    # M <- S^-1 M, column by column: L z = m, z / D, L' x = z
+    for c in range(1 + p):
+        for i in range(r):
+            s = M[i, c]
+            for k in range(i):
+                s = s - S[i, k] * M[k, c]
+            M[i, c] = s
+        for i in range(r):
+            M[i, c] = M[i, c] / S[i, i]
+        for i in range(r - 1, -1, -1):
+            s = M[i, c]
+            for k in range(i + 1, r):
+                s = s - S[k, i] * M[k, c]
+            M[i, c] = s
+    for i in range(p):
+        s = F(0.0)
+        for j in range(r):
+            s = s + P_psi[i, j] * M[j, 0]
+        theta[i] = select(active, theta[i] + s, theta[i])
+    for i in range(p):
+        for j in range(p):
+            s = F(0.0)
+            for k in range(r):
+                s = s + P_psi[i, k] * M[k, 1 + j]
+            P[i, j] = select(active, P[i, j] - s, P[i, j])
+    for i in range(p):
+        for j in range(i, p):
+            a = F(0.5) * (P[i, j] + P[j, i])
+            P[i, j] = select(active, a, P[i, j])
+            P[j, i] = select(active, a, P[j, i])
+    return None
+
+
+def projection_update(theta, psi, y, a, c, p, active):
+    """theta -= a psi (psi' theta - y) / (c + psi' psi) (eq 5.14), in place.
+
+    Parameters
+    ----------
+    theta : array, shape (p,)
+    psi : array, shape (p,) or longer
+        The regressor (the first row of Psi').
+    y : scalar
+        The observation.
+    a, c : scalar
+        Gain 0 < a < 2 and offset c > 0 (eq 5.24; checked by the caller).
+    p : int
+    active : bool
+
+    Returns
+    -------
+    None
+    """
+    prediction = F(0.0)
+    norm2 = F(0.0)
+    for j in range(p):
+        prediction = prediction + psi[j] * theta[j]
+        norm2 = norm2 + psi[j] * psi[j]
+    scale = a * (prediction - y) / (c + norm2)
+    for j in range(p):
+        theta[j] = select(active, theta[j] - scale * psi[j], theta[j])
+    return None
