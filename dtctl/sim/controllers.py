@@ -1,18 +1,22 @@
-"""Controllers: certainty-equivalence feedback linearization (eqs 2.14, 3.6, 4.40, 5.6) and PD."""
+"""Controllers over a batch (batch-first arrays): adapters of the one law of :mod:`dtctl.sim.step.law`.
+
+Certainty-equivalence feedback linearization (eqs 2.14, 3.6, 4.40, 5.6) and
+PD, for callers that hold (B, n) arrays (studies, tests, the test-bed's
+small-signal analysis); the engines call the step functions directly.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 from dtctl.numeric.compile import CompiledModel
+from dtctl.sim.step import numpy_backend
+from dtctl.sim.step.constants import NEWTON_ITERATIONS, SINGULAR_GAIN
 
-SINGULAR_GAIN = 1e-12
-"""|B(x)| below this (relative to 1 + |A| + |v|) counts as singular: the previous input is held."""
-
-NEWTON_ITERATIONS = 30
-"""Newton steps of the numerical inversion of y(k+g) = S(x, u) when it is not affine in u."""
+__all__ = ["NEWTON_ITERATIONS", "SINGULAR_GAIN", "LinearizingLaw", "PDLaw"]
 
 
 @dataclass(frozen=True)
@@ -24,19 +28,29 @@ class LinearizingLaw:
     compiled : CompiledModel
     alpha : ndarray, shape (g,)
         alpha_1, ..., alpha_g of the tracking polynomial.
+    dtype : numpy float type
+        The arithmetic (float32: the test-bed's board).
     """
 
     compiled: CompiledModel
     alpha: np.ndarray
+    dtype: type = np.float64
+
+    @cached_property
+    def _step(self):
+        return numpy_backend(self.compiled.functions, self.dtype)
+
+    def _cast(self, array):
+        return np.asarray(np.asarray(array, dtype=float).T, dtype=self.dtype)
 
     def external_input(self, x, y_m_ahead, values):
         """v_hat: shape (B,).  ``y_m_ahead`` (B, g+1) holds y_m(k), ..., y_m(k+g)."""
         g = self.compiled.g
-        xi = self.compiled.xi(x, values)
-        v = y_m_ahead[:, g].copy()
-        for i in range(1, g + 1):
-            v += self.alpha[i - 1] * (y_m_ahead[:, g - i] - xi[:, g - i])
-        return v
+        x, values = self._cast(x), self._cast(values)
+        xi = np.empty((g, x.shape[1]), dtype=self.dtype)
+        with np.errstate(all="ignore"):
+            self._step.model_xi(x, self.dtype(0.0), x, values, xi)
+            return self._step.external_input(xi, self._cast(y_m_ahead), self._cast(self.alpha).T, g)
 
     def input(self, x, y_m_ahead, values, u_previous):
         """The linearizing input and a mask of the runs whose input was held.
@@ -52,25 +66,19 @@ class LinearizingLaw:
         Returns
         -------
         u : ndarray, shape (B,)
+            float64 (holding float32 numbers with ``dtype=np.float32``).
         held : ndarray of bool, shape (B,)
             Where B(x) was (numerically) zero or the inversion failed: u_previous is used.
         """
-        v = self.external_input(x, y_m_ahead, values)
-        if self.compiled.affine:
-            a, b = self.compiled.law_terms(x, values)
-            held = ~(np.abs(b) > SINGULAR_GAIN * (1.0 + np.abs(a) + np.abs(v))) | ~np.isfinite(a)
-            with np.errstate(all="ignore"):
-                u = (v - a) / b
-        else:
-            u = np.array(u_previous, dtype=float, copy=True)
-            for _ in range(NEWTON_ITERATIONS):
-                s, ds = self.compiled.y_ahead(x, u, values)
-                with np.errstate(all="ignore"):
-                    u = u - (s - v) / ds
-            s, _ = self.compiled.y_ahead(x, u, values)
-            held = ~(np.abs(s - v) <= 1e-9 * (1.0 + np.abs(v))) | ~np.isfinite(u)
-        u = np.where(held, u_previous, u)
-        return u, held
+        g, B = self.compiled.g, np.shape(x)[0]
+        xi, ab = np.empty((g, B), dtype=self.dtype), np.empty((2, B), dtype=self.dtype)
+        held = np.zeros((1, B), dtype=bool)
+        with np.errstate(all="ignore"):
+            u = self._step.linearizing_input(
+                self._cast(x), self._cast(y_m_ahead), self._cast(values), self._cast(self.alpha).T,
+                self._cast(u_previous), g, bool(self.compiled.affine), xi, ab, held,
+            )
+        return np.asarray(u, dtype=float), held[0].copy()
 
 
 @dataclass(frozen=True)
@@ -82,12 +90,16 @@ class PDLaw:
     kp, kd : float or ndarray, shape (B,)
         One pair of gains for every run, or one per run (a sweep over kp and kd).
     period : ndarray, shape (B,)
+    dtype : numpy float type
     """
 
     kp: float | np.ndarray
     kd: float | np.ndarray
     period: np.ndarray
+    dtype: type = np.float64
 
     def input(self, error, error_previous):
-        """Shape (B,); array gains multiply run by run."""
-        return self.kp * error + self.kd * (error - error_previous) / self.period
+        """Shape (B,), float64; array gains multiply run by run (:func:`dtctl.sim.step.law.pd_input`)."""
+        cast = [np.asarray(np.asarray(a, dtype=float), dtype=self.dtype) for a in (error, error_previous, self.kp, self.kd, self.period)]
+        with np.errstate(all="ignore"):
+            return np.asarray(numpy_backend(None, self.dtype).pd_law(*cast), dtype=float)

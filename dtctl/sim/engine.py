@@ -28,19 +28,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dtctl.numeric.compile import CompiledModel
-from dtctl.sim.controllers import LinearizingLaw, PDLaw
-from dtctl.sim.estimators import projection_update, rls_init, rls_update, rls_weight
+from dtctl.sim.estimators import check_projection, rls_init, rls_weight
 from dtctl.sim.plant_model import ModelPlant
 from dtctl.sim.plants import DiscretePlant, ReferenceZohPlant, ZohPlant
-from dtctl.sim.testbed import (
-    law_input_float32,
-    make_testbed_plant,
-    pd_input_float32,
-    rls_update_float32,
-)
-
-DIVERGENCE_BOUND = 1e6
-"""Default bound on |x| and |u| beyond which a run is declared unstable."""
+from dtctl.sim.step import numpy_backend
+from dtctl.sim.step.constants import DIVERGENCE_BOUND, PROGRESS_EVERY, RK4_SUBSTEPS, steady_state_start
+from dtctl.sim.testbed import make_testbed_plant
 
 
 @dataclass(frozen=True)
@@ -101,7 +94,7 @@ class RunSpec:
     offset: float = 1.0
     kp: float | None = None
     kd: float | None = None
-    substeps: int = 10
+    substeps: int = RK4_SUBSTEPS
     divergence_bound: float = DIVERGENCE_BOUND
     record: bool = True
     plant_model: object | None = None
@@ -179,8 +172,19 @@ def _plant(spec: RunSpec, compiled: CompiledModel):
     raise ValueError(f"unknown plant {spec.plant!r}; expected discrete, zoh, zoh-reference or testbed")
 
 
+def _controller_dtype(spec: RunSpec):
+    """float32 for a test-bed whose board computes in single precision, else float64."""
+    board = spec.testbed if spec.plant == "testbed" else None
+    return np.float32 if board is not None and board.float32 else np.float64
+
+
 def run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progress=None) -> BatchResult:
     """Run B closed loops for ``spec.steps`` samples.
+
+    The arithmetic of every component is the step functions of
+    :mod:`dtctl.sim.step` bound to numpy on batch-last arrays (views of this
+    loop's batch-first arrays); the controller side in float32 when the
+    test-bed's board asks for it (the same functions in a float32 namespace).
 
     Parameters
     ----------
@@ -195,25 +199,49 @@ def run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progress
     -------
     BatchResult
     """
+    with np.errstate(all="ignore"):  # numba's error_model="numpy": x/0 is inf or nan, no exception
+        return _run_batch(spec, compiled, reference_values, progress)
+
+
+def _run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progress) -> BatchResult:
     B, n, g = spec.batch, compiled.n, compiled.g
     p = len(compiled.unknown_index)
     plant = _plant(spec, compiled)
-    law = LinearizingLaw(compiled, np.asarray(spec.alpha, dtype=float))
-    pd = PDLaw(spec.kp, spec.kd, spec.period) if spec.controller == "pd" else None
+    dtype = _controller_dtype(spec)
+    F = np.dtype(dtype).type
+    ctl = numpy_backend(compiled.functions, dtype)  # the controller's and the estimator's arithmetic
+    metrics = numpy_backend(compiled.functions)
+    alpha = np.asarray(spec.alpha, dtype=float).astype(dtype)
+    pd = spec.controller == "pd"
+    if pd:
+        kp, kd = (np.asarray(a, dtype=float).astype(dtype) for a in (spec.kp, spec.kd))
+        period_c = np.asarray(spec.period, dtype=float).astype(dtype)
     estimating = spec.controller in ("adaptive", "direct-adaptive") and spec.estimator is not None and p > 0
     theta_true = spec.plant_values[:, compiled.unknown_index]
     board = spec.testbed if spec.plant == "testbed" else None
-    single = board is not None and board.float32  # float32 arithmetic of the controller and the estimator
     delay = board is not None and board.delay
+    r = max(compiled.regressor_rows, 1)
 
     xp = plant.initial(np.asarray(spec.x0, dtype=float))
     theta = np.array(spec.theta0, dtype=float, copy=True)
-    rls = rls_init(theta, spec.P0, B) if estimating and spec.estimator == "rls" else None
-    weight = rls_weight(spec.R, max(compiled.regressor_rows, 1)) if rls is not None else None
+    if estimating and spec.estimator == "rls":
+        rls = rls_init(theta, spec.P0, B)
+        weight = rls_weight(spec.R, r).matrix.astype(dtype)
+        theta_c = np.array(rls.theta.T, dtype=dtype)  # (p, B)
+        P_c = np.array(np.transpose(rls.P, (1, 2, 0)), dtype=dtype)  # (p, p, B)
+        P_psi, S, M = np.empty((p, r, B), dtype), np.empty((r, r, B), dtype), np.empty((r, 1 + p, B), dtype)
+    elif estimating:
+        check_projection(float(spec.gain), float(spec.offset))
+        theta_c = np.array(theta.T, dtype=dtype)
+        gain, offset = F(spec.gain), F(spec.offset)
+    obs = np.empty((r, B), dtype)
+    psi = np.empty((r * max(p, 1), B), dtype)
+    xi_w, ab_w, y_w, err_w = np.empty((g, B), dtype), np.empty((2, B), dtype), np.empty((1, B), dtype), np.empty((1, B), dtype)
+    held_w = np.zeros((1, B), dtype=bool)
     u_prev = np.zeros(B)
     u_applied_prev = u_prev  # the input the plant received over the last period
     pending = np.zeros(B)  # with a computation delay: what the D/A outputs next
-    error_prev = np.zeros(B)
+    error_prev = np.zeros(B, dtype)
     alive = np.ones(B, dtype=bool)
     unstable_at = np.full(B, -1, dtype=int)
     held_steps = np.zeros(B, dtype=int)
@@ -223,7 +251,7 @@ def run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progress
     max_input = np.zeros(B)
     out_max = np.zeros((B, q))
     out_steady = np.zeros((B, q))
-    steady_from = spec.steps - max(1, spec.steps // 10)
+    steady_from = steady_state_start(spec.steps)
     record = spec.record
     if record:
         K = spec.steps
@@ -235,34 +263,36 @@ def run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progress
         tr_out = np.full((K + 1, B, q), np.nan)
     lookahead = np.arange(g + 1)
     bound = spec.divergence_bound
+    running_max = metrics.running_max
 
     x_seen_prev = None
     for k in range(spec.steps + 1):
         x_seen = plant.measure(xp, k)
         if estimating and k > 0:
-            # eqs 2.8-2.9 on the last transition, as the controller measured it
-            if single:
-                obs, psi_t = compiled.regressor(*(np.asarray(a).astype(np.float32) for a in (x_seen_prev, u_applied_prev, np.where(alive[:, None], x_seen, x_seen_prev), spec.controller_values)))
-            else:
-                obs, psi_t = compiled.regressor(x_seen_prev, u_applied_prev, np.where(alive[:, None], x_seen, x_seen_prev), spec.controller_values)
-            usable = alive & np.all(np.isfinite(obs), axis=1) & np.all(np.isfinite(psi_t), axis=(1, 2))
+            # eqs 2.8-2.9 / 5.14 on the last transition, as the controller measured it
+            args = (np.asarray(x_seen_prev.T, dtype=dtype), np.asarray(u_applied_prev, dtype=dtype),
+                    np.asarray(np.where(alive[:, None], x_seen, x_seen_prev).T, dtype=dtype),
+                    np.asarray(spec.controller_values.T, dtype=dtype))
+            ctl.model_observation(*args, obs)
+            ctl.model_regressor(*args, psi)
+            usable = alive & np.all(np.isfinite(obs), axis=0) & np.all(np.isfinite(psi), axis=0)
             if spec.estimator == "rls":
-                rls = rls_update_float32(rls, psi_t, obs, weight, usable) if single else rls_update(rls, psi_t, obs, weight, active=usable)
-                theta = rls.theta
+                ctl.rls_update(theta_c, P_c, psi, obs, weight, p, r, P_psi, S, M, usable)
             else:
-                theta = projection_update(theta, psi_t[:, 0, :], obs[:, 0], spec.gain, spec.offset, active=usable)
+                ctl.projection_update(theta_c, psi, obs[0], gain, offset, p, usable)
+            theta = theta_c.T.astype(float)
         y_m_ahead = reference_values(k + lookahead)
         y, named = plant.outputs(xp, spec.plant_values)
         error = y - y_m_ahead[:, 0]
         named_error = np.abs(named - y_m_ahead[:, :1]) if q else named
         abs_error = np.where(alive, np.abs(error), 0.0)
-        max_error = np.maximum(max_error, abs_error)
+        max_error = running_max(max_error, abs_error)
         if q:
-            out_max = np.maximum(out_max, np.where(alive[:, None], named_error, 0.0))
+            out_max = running_max(out_max, np.where(alive[:, None], named_error, 0.0))
         if k >= steady_from:
-            steady_error = np.maximum(steady_error, abs_error)
+            steady_error = running_max(steady_error, abs_error)
             if q:
-                out_steady = np.maximum(out_steady, np.where(alive[:, None], named_error, 0.0))
+                out_steady = running_max(out_steady, np.where(alive[:, None], named_error, 0.0))
         if record:
             tr_x[k] = np.where(alive[:, None], plant.view(xp), np.nan)
             tr_y[k] = np.where(alive, y, np.nan)
@@ -275,36 +305,30 @@ def run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progress
                 tr_u[k] = np.where(alive, u_prev, np.nan)
             break
 
-        if pd is not None and single:
-            f32 = np.float32
-            seen_error = compiled.output(x_seen.astype(f32), spec.controller_values.astype(f32)).astype(f32) - y_m_ahead[:, 0].astype(f32)
-            u = pd_input_float32(pd, -seen_error, -error_prev if k else -seen_error)
-            error_prev = seen_error
-            held = np.zeros(B, dtype=bool)
-        elif pd is not None:
-            seen_error = compiled.output(x_seen, spec.controller_values) - y_m_ahead[:, 0]  # the measured output's error
-            u = pd.input(-seen_error, -error_prev if k else -seen_error)
-            error_prev = seen_error
+        x_c = np.asarray(x_seen.T, dtype=dtype)
+        ym_c = np.asarray(y_m_ahead.T, dtype=dtype)
+        if pd:
+            cv = np.asarray(spec.controller_values.T, dtype=dtype)
+            u = ctl.pd_input(x_c, ym_c[0], cv, error_prev, k == 0, kp, kd, period_c, y_w, err_w)
+            error_prev = err_w[0].copy()
             held = np.zeros(B, dtype=bool)
         else:
             values = compiled.values_with(spec.controller_values, theta) if spec.controller != "nominal" else spec.controller_values
-            if single:
-                u, held = law_input_float32(law, x_seen, y_m_ahead, values, u_prev)
-            else:
-                u, held = law.input(x_seen, y_m_ahead, values, u_prev)
-        u = np.where(alive, u, 0.0)
+            cv = np.asarray(values.T, dtype=dtype)
+            u = ctl.linearizing_input(x_c, ym_c, cv, alpha, np.asarray(u_prev, dtype=dtype), g, bool(compiled.affine), xi_w, ab_w, held_w)
+            held = held_w[0].copy()
+        u = np.where(alive, np.asarray(u, dtype=float), 0.0)
         held_steps += held & alive
         u_applied = plant.actuate(u)
         if delay:
             u_applied, pending = pending, u_applied
         x_next = plant.step(xp, u_applied, spec.plant_values)
         checked = plant.guarded(x_next)
-        finite = np.all(np.isfinite(checked), axis=1) & np.isfinite(u)
-        within = finite & (np.max(np.abs(np.where(finite[:, None], checked, 0.0)), axis=1) <= bound) & (np.abs(np.where(finite, u, 0.0)) <= bound)
+        within = metrics.within_bound(checked.T, checked.shape[1], u, bound)
         newly_dead = alive & ~within
         unstable_at[newly_dead] = k
         alive = alive & within
-        max_input = np.maximum(max_input, np.where(alive, np.abs(u), 0.0))
+        max_input = running_max(max_input, np.where(alive, np.abs(u), 0.0))
         if record:
             tr_u[k] = np.where(alive | newly_dead, u, np.nan)
 
@@ -312,7 +336,7 @@ def run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progress
         x_seen_prev = x_seen
         u_prev = u
         u_applied_prev = u_applied
-        if progress is not None and k % 250 == 0:
+        if progress is not None and k % PROGRESS_EVERY == 0:
             progress(k)
 
     estimation_error = np.linalg.norm(theta - theta_true, axis=1) if estimating else None

@@ -30,8 +30,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from dtctl.numeric.polynomial import readonly_copy as _frozen
+from dtctl.sim.step import numpy_backend
 
-__all__ = ["RLSState", "projection_update", "rls_init", "rls_lyapunov", "rls_update"]
+__all__ = ["RLSState", "check_projection", "projection_update", "rls_init", "rls_lyapunov", "rls_step", "rls_update"]
 
 
 
@@ -217,7 +218,8 @@ def rls_update(state: RLSState, psi_t, Y, R, active=None) -> RLSState:
     RLSState
         ``theta_new = theta + P Psi S^{-1} (Y - Psi' theta)`` and
         ``P_new = sym(P - P Psi S^{-1} Psi' P)`` with ``S = Psi' P Psi + R``
-        (one batched solve, ``P`` never inverted; ``sym(X) = (X + X')/2``).
+        (an L D L' solve of the SPD S, ``P`` never inverted; ``sym(X) = (X + X')/2``):
+        the arithmetic of :func:`dtctl.sim.step.estimators.rls_update`.
 
     Raises
     ------
@@ -240,24 +242,39 @@ def rls_update(state: RLSState, psi_t, Y, R, active=None) -> RLSState:
         weight = _square(R, r, "R")
     mask = _active_mask(active, batch)
 
-    # Inactive runs compute on zero data and a unit state (S = R, never singular,
-    # no NaN or overflow from whatever they hold); their rows are restored below.
-    psi_t = np.where(mask[:, None, None], psi_t, 0.0)
-    Y = np.where(mask[:, None], Y, 0.0)
-    theta = np.where(mask[:, None], state.theta, 0.0)
-    P = np.where(mask[:, None, None], state.P, np.eye(p))
+    return rls_step(state, psi_t, Y, weight, mask, np.float64)
 
-    P_psi = P @ np.swapaxes(psi_t, -1, -2)  # (B, p, r)
-    S = psi_t @ P_psi + weight  # (B, r, r)
-    innovation = Y - np.einsum("brp,bp->br", psi_t, theta)  # (B, r)
-    rhs = np.concatenate([innovation[:, :, None], np.swapaxes(P_psi, -1, -2)], axis=-1)  # (B, r, 1+p)
-    solved = np.linalg.solve(S, rhs)  # S^{-1} [innovation, Psi' P]
-    theta_new = theta + np.einsum("bpr,br->bp", P_psi, solved[:, :, 0])
-    P_new = P - P_psi @ solved[:, :, 1:]
-    P_new = 0.5 * (P_new + np.swapaxes(P_new, -1, -2))
+
+def rls_step(state: RLSState, psi_t, Y, weight, mask, dtype) -> RLSState:
+    """:func:`dtctl.sim.step.estimators.rls_update` on batch-first arrays, in ``dtype`` arithmetic.
+
+    Parameters
+    ----------
+    state : RLSState
+    psi_t : ndarray, shape (B, r, p)
+    Y : ndarray, shape (B, r)
+    weight : ndarray, shape (r, r)
+        A validated R.
+    mask : ndarray of bool, shape (B,)
+        Runs to update.
+    dtype : numpy float type
+
+    Returns
+    -------
+    RLSState
+        float64 arrays (holding float32 numbers for ``dtype=np.float32``).
+    """
+    batch, p = state.theta.shape
+    r = psi_t.shape[1]
+    theta = np.array(state.theta.T, dtype=dtype)
+    P = np.array(np.transpose(state.P, (1, 2, 0)), dtype=dtype)
+    psi = np.asarray(np.reshape(psi_t, (batch, r * p)).T, dtype=dtype)
+    work = (np.empty((p, r, batch), dtype), np.empty((r, r, batch), dtype), np.empty((r, 1 + p, batch), dtype))
+    with np.errstate(all="ignore"):
+        numpy_backend(None, dtype).rls_update(theta, P, psi, np.asarray(Y.T, dtype=dtype), np.asarray(weight, dtype=dtype), p, r, *work, mask)
     return RLSState(
-        np.where(mask[:, None], theta_new, state.theta),
-        np.where(mask[:, None, None], P_new, state.P),
+        np.where(mask[:, None], theta.T.astype(float), state.theta),
+        np.where(mask[:, None, None], np.transpose(P, (2, 0, 1)).astype(float), state.P),
     )
 
 
@@ -280,6 +297,19 @@ def rls_lyapunov(state: RLSState, theta_true) -> np.ndarray:
     error = state.theta - np.broadcast_to(np.asarray(theta_true, dtype=float), state.theta.shape)
     weighted = np.linalg.solve(state.P, error[:, :, None])[:, :, 0]
     return np.einsum("bp,bp->b", error, weighted)
+
+
+def check_projection(a: float, c: float) -> None:
+    """Raise ValueError unless the projection's gain and offset satisfy eq 5.24 (0 < a < 2, c > 0).
+
+    Parameters
+    ----------
+    a, c : float
+    """
+    if not (math.isfinite(a) and 0.0 < a < 2.0):
+        raise ValueError(f"the projection gain a must satisfy 0 < a < 2 (eq 5.24), got {a}")
+    if not (math.isfinite(c) and c > 0.0):
+        raise ValueError(f"the projection offset c must be positive (eq 5.24), got {c}")
 
 
 def projection_update(theta, psi, y, a: float, c: float, active=None) -> np.ndarray:
@@ -311,10 +341,7 @@ def projection_update(theta, psi, y, a: float, c: float, active=None) -> np.ndar
     ValueError
         If ``a`` is not in (0, 2), ``c`` is not positive, or shapes disagree.
     """
-    if not (math.isfinite(a) and 0.0 < a < 2.0):
-        raise ValueError(f"the projection gain a must satisfy 0 < a < 2 (eq 5.24), got {a}")
-    if not (math.isfinite(c) and c > 0.0):
-        raise ValueError(f"the projection offset c must be positive (eq 5.24), got {c}")
+    check_projection(a, c)
     theta = np.asarray(theta, dtype=float)
     if theta.ndim != 2:
         raise ValueError(f"theta must have shape (B, p), got {theta.shape}")
@@ -325,10 +352,7 @@ def projection_update(theta, psi, y, a: float, c: float, active=None) -> np.ndar
             f"psi must have shape {theta.shape} and y shape {theta.shape[:1]}, got {psi.shape} and {y.shape}"
         )
     mask = _active_mask(active, theta.shape[0])
-    # Inactive runs compute on zeros (no NaN or overflow); their rows are restored below.
-    psi = np.where(mask[:, None], psi, 0.0)
-    y = np.where(mask, y, 0.0)
-    current = np.where(mask[:, None], theta, 0.0)
-    error = np.einsum("bp,bp->b", psi, current) - y
-    step = (a * error / (c + np.einsum("bp,bp->b", psi, psi)))[:, None] * psi
-    return np.where(mask[:, None], current - step, theta)
+    new = np.array(theta.T, dtype=float)
+    with np.errstate(all="ignore"):
+        numpy_backend(None).projection_update(new, psi.T, y, a, c, theta.shape[1], mask)
+    return np.where(mask[:, None], new.T, theta)

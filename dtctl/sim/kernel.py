@@ -50,7 +50,6 @@ threads at once; the serial loop has no such restriction.
 from __future__ import annotations
 
 import itertools
-import math
 import time
 import weakref
 from dataclasses import dataclass, field
@@ -59,9 +58,10 @@ import numba
 import numpy as np
 
 from dtctl.sim.codegen import generate_functions
-from dtctl.sim.controllers import NEWTON_ITERATIONS, SINGULAR_GAIN
 from dtctl.sim.engine import BatchResult, RunSpec, Trajectories
-from dtctl.sim.estimators import rls_init, rls_weight
+from dtctl.sim.estimators import check_projection, rls_init, rls_weight
+from dtctl.sim.step import numba_backend
+from dtctl.sim.step.constants import PROGRESS_EVERY, STEADY_STATE_FRACTION
 
 __all__ = ["CONTROLLERS", "Kernel", "compile_kernel", "run_batch_compiled"]
 
@@ -70,115 +70,7 @@ CONTROLLERS = {"adaptive": 0, "nominal": 1, "pd": 2, "direct-adaptive": 3}
 
 _PLANTS = {"discrete": 0, "zoh": 1}
 _NO_ESTIMATOR, _RLS, _PROJECTION = 0, 1, 2
-_PROGRESS_EVERY = 250  # steps between progress calls, as run_batch
 _JIT_OPTIONS = {"error_model": "numpy", "nogil": True}  # numpy semantics: x/0 is inf or nan, no exception
-
-
-# ---------------------------------------------------------------------------
-# estimators (scalar, in place), the arithmetic of dtctl.sim.estimators
-# ---------------------------------------------------------------------------
-
-
-@numba.njit(**_JIT_OPTIONS)
-def _solve_in_place(S, M):  # pragma: no cover - compiled
-    """S X = M by LU with partial pivoting (as LAPACK's gesv); M becomes X, S its factors."""
-    r = S.shape[0]
-    m = M.shape[1]
-    for c in range(r):
-        pivot = c
-        best = abs(S[c, c])
-        for i in range(c + 1, r):
-            if abs(S[i, c]) > best:
-                pivot = i
-                best = abs(S[i, c])
-        if pivot != c:
-            for j in range(r):
-                S[c, j], S[pivot, j] = S[pivot, j], S[c, j]
-            for j in range(m):
-                M[c, j], M[pivot, j] = M[pivot, j], M[c, j]
-        d = S[c, c]
-        for i in range(c + 1, r):
-            f = S[i, c] / d
-            if f == 0.0:  # nothing to eliminate (x - 0 y = x for finite y): diagonal S, e.g. ch3's
-                continue
-            for j in range(c + 1, r):
-                S[i, j] -= f * S[c, j]
-            for j in range(m):
-                M[i, j] -= f * M[c, j]
-    for i in range(r - 1, -1, -1):
-        for j in range(m):
-            s = M[i, j]
-            for k in range(i + 1, r):
-                s -= S[i, k] * M[k, j]
-            M[i, j] = s / S[i, i]
-
-
-@numba.njit(**_JIT_OPTIONS)
-def _rls_in_place(theta, P, psi, Y, R, P_psi, S, M):  # pragma: no cover - compiled
-    """One RLS step (eqs 2.8-2.9) of one run, in place, as ``rls_update``.
-
-    S = Psi' P Psi + R, theta += P Psi S^-1 (Y - Psi' theta), P -= P Psi S^-1 Psi' P, P = (P + P')/2.
-    """
-    p = theta.shape[0]
-    r = Y.shape[0]
-    for i in range(p):
-        for j in range(r):
-            s = 0.0
-            for k in range(p):
-                if psi[j, k] != 0.0:  # the regressor's structural zeros (adding 0 p = 0 changes nothing)
-                    s += P[i, k] * psi[j, k]
-            P_psi[i, j] = s
-    for i in range(r):
-        for j in range(r):
-            s = 0.0
-            for k in range(p):
-                s += psi[i, k] * P_psi[k, j]
-            S[i, j] = s + R[i, j]
-        s = 0.0
-        for k in range(p):
-            s += psi[i, k] * theta[k]
-        M[i, 0] = Y[i] - s
-        for j in range(p):
-            M[i, 1 + j] = P_psi[j, i]
-    _solve_in_place(S, M)
-    for i in range(p):
-        s = 0.0
-        for j in range(r):
-            s += P_psi[i, j] * M[j, 0]
-        theta[i] = theta[i] + s
-    for i in range(p):
-        for j in range(p):
-            s = 0.0
-            for k in range(r):
-                s += P_psi[i, k] * M[k, 1 + j]
-            P[i, j] = P[i, j] - s
-    for i in range(p):
-        for j in range(i, p):
-            a = 0.5 * (P[i, j] + P[j, i])
-            P[i, j] = a
-            P[j, i] = a
-
-
-@numba.njit(**_JIT_OPTIONS)
-def _projection_in_place(theta, psi, y, a, c):  # pragma: no cover - compiled
-    """theta -= a psi (psi' theta - y) / (c + psi' psi) (eq 5.14), as ``projection_update``."""
-    p = theta.shape[0]
-    prediction = 0.0
-    norm2 = 0.0
-    for j in range(p):
-        prediction += psi[j] * theta[j]
-        norm2 += psi[j] * psi[j]
-    scale = a * (prediction - y) / (c + norm2)
-    for j in range(p):
-        theta[j] = theta[j] - scale * psi[j]
-
-
-@numba.njit(**_JIT_OPTIONS)
-def _max_nan(current, value):  # pragma: no cover - compiled
-    """np.maximum(current, value) for scalars: NaN wins."""
-    if value > current or math.isnan(value):
-        return value
-    return current
 
 
 # ---------------------------------------------------------------------------
@@ -204,13 +96,16 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
     -------
     numba dispatcher
     """
-    f_map, f_rhs, f_output, f_named = fns["map"], fns["rhs"], fns["output"], fns["outputs"]
-    f_xi, f_law, f_y_ahead, f_obs, f_reg = fns["xi"], fns["law"], fns["y_ahead"], fns["observation"], fns["regressor"]
-    tol = SINGULAR_GAIN
-    newton_steps = NEWTON_ITERATIONS
+    f_output, f_named, f_obs, f_reg = fns["output"], fns["outputs"], fns["observation"], fns["regressor"]
+    step = numba_backend(fns, _JIT_OPTIONS)
+    linearizing_input, pd_input = step.linearizing_input, step.pd_input
+    rls_update, projection_update = step.rls_update, step.projection_update
+    discrete_step, rk4_step = step.discrete_step, step.rk4_step
+    running_max, within_bound = step.running_max, step.within_bound
     r_rows = max(r, 1)
     p_cols = max(p, 1)
     q_cols = max(q, 1)
+    fraction = STEADY_STATE_FRACTION
 
     def loop(k_start, k_stop, steps, controller, plant, estimator, substeps, bound, gain, offset, kp, kd,
              plant_values, controller_values, unknown, ym, ym_row, period, alpha, R, record,
@@ -218,7 +113,7 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
              max_error, steady_error, max_input, out_max, out_steady,
              tr_x, tr_y, tr_u, tr_theta, tr_out):  # pragma: no cover - compiled
         B = x_state.shape[0]
-        steady_from = steps - max(1, steps // 10)
+        steady_from = steps - max(1, steps // fraction)
         for b in numba.prange(B):
             if not alive[b]:
                 continue
@@ -230,12 +125,13 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
             k3 = np.empty(n)
             k4 = np.empty(n)
             ytmp = np.empty(1)
+            etmp = np.empty(1)
+            held_flag = np.zeros(1, dtype=np.bool_)
             named = np.empty(q_cols)
             xi = np.empty(g)
             ab = np.empty(2)
             obs = np.empty(r_rows)
             psi_flat = np.empty(r_rows * p_cols)
-            psi = np.empty((r_rows, p_cols))
             P_psi = np.empty((p_cols, r_rows))
             S = np.empty((r_rows, r_rows))
             M = np.empty((r_rows, 1 + p_cols))
@@ -259,16 +155,16 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
                 y = ytmp[0]
                 error = y - y_m
                 abs_error = abs(error)
-                run_max_error = _max_nan(run_max_error, abs_error)
+                run_max_error = running_max(run_max_error, abs_error)
                 if k >= steady_from:
-                    run_steady = _max_nan(run_steady, abs_error)
+                    run_steady = running_max(run_steady, abs_error)
                 if q > 0:
                     f_named(x, 0.0, x, pv, named)
                     for i in range(q):
                         d = abs(named[i] - y_m)
-                        out_max[b, i] = _max_nan(out_max[b, i], d)
+                        out_max[b, i] = running_max(out_max[b, i], d)
                         if k >= steady_from:
-                            out_steady[b, i] = _max_nan(out_steady[b, i], d)
+                            out_steady[b, i] = running_max(out_steady[b, i], d)
                 if record:
                     for i in range(n):
                         tr_x[k, b, i] = x[i]
@@ -282,72 +178,33 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
                         tr_u[k, b] = u_prev
                     break
 
-                # --- the input -------------------------------------------------------------
-                held = False
-                if controller == 2:  # pd on e = y_m - y, y = h(x) with the controller's values (run_batch)
-                    f_output(x, 0.0, x, nominal, ytmp)
-                    seen_error = ytmp[0] - y_m
-                    e = -seen_error
-                    e_prev = -error_prev if k else e
-                    u = kp[b] * e + kd[b] * (e - e_prev) / period[b]
-                    error_prev = seen_error
+                # --- the input (dtctl.sim.step.law) ------------------------------------------
+                if controller == 2:
+                    u = pd_input(x, y_m, nominal, error_prev, k == 0, kp[b], kd[b], period[b], ytmp, etmp)
+                    error_prev = etmp[0]
                 else:
                     if controller != 1:  # the estimates in the unknown columns
                         for j in range(p):
                             cv[unknown[j]] = theta[j]
-                    f_xi(x, 0.0, x, cv, xi)
-                    v = ym[row, k + g]
-                    for i in range(1, g + 1):
-                        v += alpha[i - 1] * (ym[row, k + g - i] - xi[g - i])
-                    if affine:
-                        f_law(x, 0.0, x, cv, ab)
-                        a = ab[0]
-                        gain_b = ab[1]
-                        held = not (abs(gain_b) > tol * (1.0 + abs(a) + abs(v))) or not np.isfinite(a)
-                        u = (v - a) / gain_b
-                    else:
-                        u = u_prev
-                        for _ in range(newton_steps):
-                            f_y_ahead(x, u, x, cv, ab)
-                            u = u - (ab[0] - v) / ab[1]
-                        f_y_ahead(x, u, x, cv, ab)
-                        held = not (abs(ab[0] - v) <= 1e-9 * (1.0 + abs(v))) or not np.isfinite(u)
-                    if held:
-                        u = u_prev
+                    u = linearizing_input(x, ym[row, k:k + g + 1], cv, alpha, u_prev, g, affine, xi, ab, held_flag)
+                    if held_flag[0]:
                         run_held += 1
 
-                # --- the plant ---------------------------------------------------------------
+                # --- the plant (dtctl.sim.step.plants) ---------------------------------------
                 if plant == 0:
-                    f_map(x, u, x, pv, xn)
-                else:  # RK4 as ZohPlant.step: x + 0.5 h k1, ..., x + h/6 (k1 + 2 k2 + 2 k3 + k4)
-                    for i in range(n):
-                        xn[i] = x[i]
-                    for _ in range(substeps):
-                        f_rhs(xn, u, xn, pv, k1)
-                        for i in range(n):
-                            xs[i] = xn[i] + 0.5 * h * k1[i]
-                        f_rhs(xs, u, xs, pv, k2)
-                        for i in range(n):
-                            xs[i] = xn[i] + 0.5 * h * k2[i]
-                        f_rhs(xs, u, xs, pv, k3)
-                        for i in range(n):
-                            xs[i] = xn[i] + h * k3[i]
-                        f_rhs(xs, u, xs, pv, k4)
-                        for i in range(n):
-                            xn[i] = xn[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-                within = np.isfinite(u) and abs(u) <= bound
-                for i in range(n):
-                    if not (np.isfinite(xn[i]) and abs(xn[i]) <= bound):
-                        within = False
+                    discrete_step(x, u, pv, xn)
+                else:
+                    rk4_step(x, u, pv, h, substeps, n, xn, xs, k1, k2, k3, k4)
+                within = within_bound(xn, n, u, bound)
                 if record:
                     tr_u[k, b] = u
                 if not within:
                     unstable_at[b] = k
                     run_alive = False
                     break
-                run_max_input = _max_nan(run_max_input, abs(u))
+                run_max_input = running_max(run_max_input, abs(u))
 
-                # --- the estimator -----------------------------------------------------------
+                # --- the estimator (dtctl.sim.step.estimators) -------------------------------
                 if estimator != 0:
                     f_obs(x, u, xn, nominal, obs)
                     f_reg(x, u, xn, nominal, psi_flat)
@@ -360,12 +217,9 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
                             usable = False
                     if usable:
                         if estimator == 1:
-                            for i in range(r_rows):
-                                for j in range(p_cols):
-                                    psi[i, j] = psi_flat[i * p_cols + j]
-                            _rls_in_place(theta, P, psi, obs, R, P_psi, S, M)
+                            rls_update(theta, P, psi_flat, obs, R, p_cols, r_rows, P_psi, S, M, True)
                         else:  # projection on the first row
-                            _projection_in_place(theta, psi_flat[:p_cols], obs[0], gain, offset)
+                            projection_update(theta, psi_flat, obs[0], gain, offset, p_cols, True)
                 for i in range(n):
                     x[i] = xn[i]
                 u_prev = u
@@ -594,14 +448,6 @@ def _gains(value, B: int, name: str) -> np.ndarray:
     return gains
 
 
-def _check_projection(a: float, c: float) -> None:
-    """The checks of ``projection_update`` (eq 5.24), once per run."""
-    if not (math.isfinite(a) and 0.0 < a < 2.0):
-        raise ValueError(f"the projection gain a must satisfy 0 < a < 2 (eq 5.24), got {a}")
-    if not (math.isfinite(c) and c > 0.0):
-        raise ValueError(f"the projection offset c must be positive (eq 5.24), got {c}")
-
-
 def _estimator_setup(spec: RunSpec, kernel: Kernel):
     """(estimator code, P0 (B, p, p), R (r, r)) with the validations of the numpy engine."""
     B, p = spec.batch, kernel.p
@@ -618,7 +464,7 @@ def _estimator_setup(spec: RunSpec, kernel: Kernel):
             raise ValueError(f"R must be {r}x{r}, got {R.shape}")
         return _RLS, state.P, R
     if spec.estimator == "projection":
-        _check_projection(float(spec.gain), float(spec.offset))
+        check_projection(float(spec.gain), float(spec.offset))
         return _PROJECTION, P0, R
     raise ValueError(f"unknown estimator {spec.estimator!r}; expected rls or projection")
 
@@ -695,10 +541,10 @@ def run_batch_compiled(spec: RunSpec, kernel: Kernel, reference_values, progress
         loop(0, steps + 1, *fixed, *state.arrays(), *record.arrays())
     else:
         # the engine reports after steps 0, 250, 500, ...: chunks [0, 1), [1, 251), ...
-        bounds = [0, *range(1, steps + 1, _PROGRESS_EVERY), steps + 1]
+        bounds = [0, *range(1, steps + 1, PROGRESS_EVERY), steps + 1]
         for start, stop in itertools.pairwise(bounds):
             loop(start, stop, *fixed, *state.arrays(), *record.arrays())
-            if stop - 1 < steps and (stop - 1) % _PROGRESS_EVERY == 0:
+            if stop - 1 < steps and (stop - 1) % PROGRESS_EVERY == 0:
                 progress(stop - 1)
     return _result(spec, kernel, state, record, ym, ym_row, estimator != _NO_ESTIMATOR)
 

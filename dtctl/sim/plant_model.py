@@ -16,11 +16,13 @@ named outputs.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
 from dtctl.numeric.compile import CompiledModel, lambdify_rows
-from dtctl.sim.plants import PlantInterface
+from dtctl.sim.plants import PlantInterface, map_step, zoh_step
+from dtctl.sim.step import numpy_backend
 
 
 @dataclass(frozen=True)
@@ -165,20 +167,17 @@ class ModelPlant(PlantInterface):
         """The plant states the controller knows: shape (B, n)."""
         return xp[:, self.model.view_index]
 
+    @cached_property
+    def backend(self):
+        """The step functions bound to the plant case's functions (numpy, batch-last)."""
+        return numpy_backend(self.model.functions)
+
     def step(self, x: np.ndarray, u: np.ndarray, values: np.ndarray) -> np.ndarray:
-        """One sample of the plant: shape (B, n_p)."""
-        pv = _columns(self._values(values))
+        """One sample of the plant (the discrete map, or RK4 of :mod:`dtctl.sim.step.plants`): shape (B, n_p)."""
+        pv = self._values(values)
         if not self.hold:
-            return self.model.functions["map"](*_columns(x), u, *pv)
-        rhs = self.model.functions["rhs"]
-        h = (self.period / self.substeps)[:, None]
-        for _ in range(self.substeps):
-            k1 = rhs(*_columns(x), u, *pv)
-            k2 = rhs(*_columns(x + 0.5 * h * k1), u, *pv)
-            k3 = rhs(*_columns(x + 0.5 * h * k2), u, *pv)
-            k4 = rhs(*_columns(x + h * k3), u, *pv)
-            x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        return x
+            return map_step(self.backend, x, u, pv)
+        return zoh_step(self.backend, x, u, pv, np.asarray(self.period, dtype=float), self.substeps)
 
     def outputs(self, xp: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The plant's own output and named outputs."""

@@ -11,11 +11,57 @@ controller's coordinates, ``measure`` what the controller is shown.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.integrate
 
 from dtctl.numeric.compile import CompiledModel
+from dtctl.sim.step import numpy_backend
+
+
+def map_step(backend, x: np.ndarray, u: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """x(k+1) = f(x, u) over a batch with a numpy backend's ``discrete_step``.
+
+    Parameters
+    ----------
+    backend : types.SimpleNamespace
+        :func:`dtctl.sim.step.numpy_backend` of the model.
+    x : ndarray, shape (B, n)
+    u : ndarray, shape (B,)
+    values : ndarray, shape (B, V)
+
+    Returns
+    -------
+    ndarray, shape (B, n)
+    """
+    out = np.empty((x.shape[1], x.shape[0]), dtype=x.dtype)
+    backend.discrete_step(x.T, u, values.T, out)
+    return out.T
+
+
+def zoh_step(backend, x: np.ndarray, u: np.ndarray, values: np.ndarray, period: np.ndarray, substeps: int) -> np.ndarray:
+    """One sampling period of the held input over a batch with a numpy backend's ``rk4_step``.
+
+    Parameters
+    ----------
+    backend : types.SimpleNamespace
+        :func:`dtctl.sim.step.numpy_backend` of the model (needs ``rhs``).
+    x : ndarray, shape (B, n)
+    u : ndarray, shape (B,)
+    values : ndarray, shape (B, V)
+    period : ndarray, shape (B,)
+    substeps : int
+
+    Returns
+    -------
+    ndarray, shape (B, n)
+    """
+    n, B = x.shape[1], x.shape[0]
+    work = np.empty((6, n, B), dtype=x.dtype)
+    with np.errstate(all="ignore"):
+        backend.rk4_step(x.T, u, values.T, period / substeps, int(substeps), n, *work)
+    return work[0].T
 
 
 class PlantInterface:
@@ -67,17 +113,22 @@ class DiscretePlant(PlantInterface):
     compiled: CompiledModel
     name: str = "discrete"
 
+    @cached_property
+    def backend(self):
+        """The step functions bound to this model (numpy, batch-last)."""
+        return numpy_backend(self.compiled.functions)
+
     def step(self, x: np.ndarray, u: np.ndarray, values: np.ndarray) -> np.ndarray:
         """One sample: shape (B, n)."""
-        return self.compiled.map(x, u, values)
+        return map_step(self.backend, x, u, values)
 
 
 @dataclass(frozen=True)
 class ZohPlant(PlantInterface):
     """The continuous model dx/dt = F(x, u) with u held over each period.
 
-    Fixed-step classical Runge-Kutta (RK4) with ``substeps`` steps per
-    sampling period, vectorized over the batch.
+    Fixed-step classical Runge-Kutta (RK4, :func:`dtctl.sim.step.plants.rk4_step`)
+    with ``substeps`` steps per sampling period, vectorized over the batch.
 
     Attributes
     ----------
@@ -92,17 +143,14 @@ class ZohPlant(PlantInterface):
     substeps: int = 10
     name: str = "zoh"
 
+    @cached_property
+    def backend(self):
+        """The step functions bound to this model (numpy, batch-last)."""
+        return numpy_backend(self.compiled.functions)
+
     def step(self, x: np.ndarray, u: np.ndarray, values: np.ndarray) -> np.ndarray:
-        """Integrate one period: shape (B, n)."""
-        h = (self.period / self.substeps)[:, None]
-        rhs = self.compiled.rhs
-        for _ in range(self.substeps):
-            k1 = rhs(x, u, values)
-            k2 = rhs(x + 0.5 * h * k1, u, values)
-            k3 = rhs(x + 0.5 * h * k2, u, values)
-            k4 = rhs(x + h * k3, u, values)
-            x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        return x
+        """Integrate one period (:func:`dtctl.sim.step.plants.rk4_step`): shape (B, n)."""
+        return zoh_step(self.backend, np.asarray(x, dtype=float), np.asarray(u, dtype=float), values, np.asarray(self.period, dtype=float), self.substeps)
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,7 @@ every run of a batch sees the same noise sequence (common random numbers).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import sympy
@@ -37,11 +37,10 @@ from dtctl.errors import CaseError
 from dtctl.numeric.compile import CompiledModel
 from dtctl.sim.controllers import (
     NEWTON_ITERATIONS,
-    SINGULAR_GAIN,
     LinearizingLaw,
     PDLaw,
 )
-from dtctl.sim.estimators import RLSState
+from dtctl.sim.estimators import RLSState, rls_step
 from dtctl.sim.filters import (
     DerivativeFilter,
     backward_difference,
@@ -389,9 +388,9 @@ def make_testbed_plant(compiled: CompiledModel, config: TestbedConfig, period: n
 def law_input_float32(law: LinearizingLaw, x, y_m_ahead, values, u_previous):
     """The linearizing input of :class:`LinearizingLaw` computed in float32, as on the TMS320C30.
 
-    The compiled functions run on float32 columns (their generated code then
-    computes in float32; numpy keeps Python-number constants in the arrays'
-    precision), and every operation of the law after them is float32.
+    The one law (:func:`dtctl.sim.step.law.linearizing_input`) in a float32
+    namespace: the compiled functions run on float32 rows and every operation
+    after them is float32.
 
     Parameters
     ----------
@@ -406,38 +405,11 @@ def law_input_float32(law: LinearizingLaw, x, y_m_ahead, values, u_previous):
     u : ndarray of float64 holding float32 values, shape (B,)
     held : ndarray of bool, shape (B,)
     """
-    f32 = np.float32
-    compiled = law.compiled
-    g = compiled.g
-    x = np.asarray(x).astype(f32)
-    values = np.asarray(values).astype(f32)
-    y_m = np.asarray(y_m_ahead).astype(f32)
-    u_previous = np.asarray(u_previous).astype(f32)
-    alpha = np.asarray(law.alpha).astype(f32)
-    xi = compiled.xi(x, values).astype(f32)
-    v = y_m[:, g].copy()
-    for i in range(1, g + 1):
-        v = v + alpha[i - 1] * (y_m[:, g - i] - xi[:, g - i])
-    if compiled.affine:
-        a, b = (part.astype(f32) for part in compiled.law_terms(x, values))
-        with np.errstate(all="ignore"):
-            held = ~(np.abs(b) > f32(SINGULAR_GAIN) * (f32(1.0) + np.abs(a) + np.abs(v))) | ~np.isfinite(a)
-            u = (v - a) / b
-    else:
-        u = u_previous.copy()
-        with np.errstate(all="ignore"):
-            for _ in range(NEWTON_ITERATIONS):
-                s, ds = (part.astype(f32) for part in compiled.y_ahead(x, u, values))
-                u = u - (s - v) / ds
-            s, _ = (part.astype(f32) for part in compiled.y_ahead(x, u, values))
-            tolerance = f32(64.0 * np.finfo(f32).eps)
-            held = ~(np.abs(s - v) <= tolerance * (f32(1.0) + np.abs(v))) | ~np.isfinite(u)
-    u = np.where(held, u_previous, u)
-    return u.astype(float), held
+    return replace(law, dtype=np.float32).input(x, y_m_ahead, values, u_previous)
 
 
 def pd_input_float32(pd: PDLaw, error, error_previous) -> np.ndarray:
-    """u = kp e + kd (e(k) - e(k-1))/T in float32 (see :class:`PDLaw`).
+    """u = kp e + kd (e(k) - e(k-1))/T in float32 (:class:`PDLaw` with ``dtype=np.float32``).
 
     Parameters
     ----------
@@ -449,21 +421,11 @@ def pd_input_float32(pd: PDLaw, error, error_previous) -> np.ndarray:
     -------
     ndarray of float64 holding float32 values, shape (B,)
     """
-    f32 = np.float32
-    e = np.asarray(error).astype(f32)
-    e_previous = np.asarray(error_previous).astype(f32)
-    kp, kd, period = (np.asarray(a).astype(f32) for a in (pd.kp, pd.kd, pd.period))
-    return (kp * e + kd * (e - e_previous) / period).astype(float)
+    return replace(pd, dtype=np.float32).input(error, error_previous)
 
 
 def rls_update_float32(state: RLSState, psi_t, Y, weight, active) -> RLSState:
-    """One multi-output RLS step (thesis eqs 2.8-2.9) in float32.
-
-    The same equations as :func:`dtctl.sim.estimators.rls_update`
-    (S = Psi' P Psi + R, theta += P Psi S^-1 (Y - Psi' theta),
-    P -= P Psi S^-1 Psi' P, symmetrized), every operation in float32
-    (``numpy.linalg.solve`` on float32 calls LAPACK's single-precision
-    solver).  The state keeps float64 arrays holding float32 values.
+    """One multi-output RLS step (thesis eqs 2.8-2.9) in float32 (the one RLS in a float32 namespace).
 
     Parameters
     ----------
@@ -479,26 +441,7 @@ def rls_update_float32(state: RLSState, psi_t, Y, weight, active) -> RLSState:
     -------
     RLSState
     """
-    f32 = np.float32
-    mask = np.asarray(active, dtype=bool)
-    p = state.theta.shape[1]
-    psi = np.where(mask[:, None, None], psi_t, 0.0).astype(f32)
-    obs = np.where(mask[:, None], Y, 0.0).astype(f32)
-    theta = np.where(mask[:, None], state.theta, 0.0).astype(f32)
-    P = np.where(mask[:, None, None], state.P, np.eye(p)).astype(f32)
-    R = np.asarray(weight.matrix).astype(f32)
-    P_psi = P @ np.swapaxes(psi, -1, -2)
-    S = psi @ P_psi + R
-    innovation = obs - np.einsum("brp,bp->br", psi, theta)
-    rhs = np.concatenate([innovation[:, :, None], np.swapaxes(P_psi, -1, -2)], axis=-1)
-    solved = np.linalg.solve(S, rhs)
-    theta_new = theta + np.einsum("bpr,br->bp", P_psi, solved[:, :, 0])
-    P_new = P - P_psi @ solved[:, :, 1:]
-    P_new = f32(0.5) * (P_new + np.swapaxes(P_new, -1, -2))
-    return RLSState(
-        np.where(mask[:, None], theta_new.astype(float), state.theta),
-        np.where(mask[:, None, None], P_new.astype(float), state.P),
-    )
+    return rls_step(state, np.asarray(psi_t, dtype=float), np.asarray(Y, dtype=float), weight.matrix, np.asarray(active, dtype=bool), np.float32)
 
 
 # --- the controller's operation count --------------------------------------------------------

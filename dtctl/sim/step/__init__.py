@@ -19,6 +19,7 @@ STEP_FUNCTIONS = (
     law.external_input,
     law.linearizing_input,
     law.pd_input,
+    law.pd_law,
     estimators.rls_update,
     estimators.projection_update,
     plants.discrete_step,
@@ -79,21 +80,25 @@ def numpy_model_functions(functions: dict) -> dict:
     return out
 
 
-def numpy_backend(functions: dict, dtype=np.float64):
+def numpy_backend(functions: dict | None, dtype=np.float64):
     """The step functions bound to numpy (batch-last arrays) and a case's batch functions.
 
     Parameters
     ----------
-    functions : dict
-        ``CompiledModel.functions``.
+    functions : dict or None
+        ``CompiledModel.functions`` (None: no model; the model functions raise).
     dtype : numpy float type
 
     Returns
     -------
     types.SimpleNamespace
-        Name -> bound step function.
+        Name -> bound step function, and the ``model_*`` functions.
     """
-    return bind(STEP_FUNCTIONS, {**numpy_namespace(dtype), **numpy_model_functions(functions)})
+    models = numpy_model_functions(functions or {})
+    bound = bind(STEP_FUNCTIONS, {**numpy_namespace(dtype), **models})
+    for name, function in models.items():
+        setattr(bound, name, function)
+    return bound
 
 
 def numba_backend(dispatchers: dict, jit_options: dict, dtype=np.float64):

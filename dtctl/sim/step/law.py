@@ -18,7 +18,7 @@ from __future__ import annotations
 # model_law, model_y_ahead, model_output.
 # ruff: noqa: F821
 
-__all__ = ["external_input", "linearizing_input", "pd_input"]
+__all__ = ["external_input", "linearizing_input", "pd_input", "pd_law"]
 
 
 def external_input(xi, ym, alpha, g):
@@ -120,4 +120,20 @@ def pd_input(x, y_m, cv, error_prev, first, kp, kd, period, y, error):
     if first:
         e_prev = e
     error[0] = seen
+    return pd_law(e, e_prev, kp, kd, period)
+
+
+def pd_law(e, e_prev, kp, kd, period):
+    """u = kp e + kd (e - e_prev)/T.
+
+    Parameters
+    ----------
+    e, e_prev : scalar
+        The output error y_m - y now and one sample before.
+    kp, kd, period : scalar
+
+    Returns
+    -------
+    scalar
+    """
     return kp * e + kd * (e - e_prev) / period
