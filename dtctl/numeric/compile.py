@@ -77,6 +77,10 @@ class CompiledModel:
         Name -> compiled function; see the ``map``, ``rhs``, ... methods.
     affine : bool
         Whether y(k+g) = A + B u.
+    built : dict
+        What the simulation layer builds from this model on first use (its
+        compiled kernel, the plant models of its scenarios), owned by whoever
+        owns the model: see :class:`dtctl.sim.prepared.PreparedCase`.
     """
 
     n: int
@@ -88,6 +92,7 @@ class CompiledModel:
     output_names: tuple
     regressor_rows: int
     functions: dict = field(repr=False)
+    built: dict = field(default_factory=dict, repr=False, compare=False)
 
     def _call(self, name, *arrays):
         return self.functions[name](*arrays)

@@ -7,7 +7,8 @@ SIMD ``tanh`` and the C library's differ in the last bit).  The kernel costs
 has no start-up cost and covers every plant.
 
 ``engine="auto"`` (the default of ``dtctl simulate`` and ``dtctl report``) uses
-the kernel when it is already compiled for the case, or when the numpy
+the kernel when it is already compiled for the case (it lives in the caller's
+compiled model, ``compiled.built``: see :class:`dtctl.sim.prepared.PreparedCase`), or when the numpy
 engine's estimated time for the batch exceeds :data:`AUTO_SECONDS`; otherwise,
 and always for the plants the kernel does not cover (``zoh-reference``,
 ``testbed``, a ``plant_case``), the numpy engine.
@@ -16,9 +17,7 @@ and always for the plants the kernel does not cover (``zoh-reference``,
 from __future__ import annotations
 
 from dtctl.sim.engine import BatchResult, RunSpec, run_batch
-
-ENGINES = ("auto", "numpy", "numba")
-"""The accepted values of ``engine``."""
+from dtctl.sim.registry import ENGINES, engines_for
 
 AUTO_SECONDS = 4.0
 """With ``engine="auto"``, a batch the numpy engine would take longer than this (estimated) goes to the kernel."""
@@ -28,8 +27,12 @@ NUMPY_SECONDS_PER_STEP = {"discrete": 2.5e-4, "zoh": 2.5e-3}
 
 
 def kernel_supports(spec: RunSpec) -> bool:
-    """Whether the compiled kernel covers this spec's plant (discrete or zoh, the case's own model)."""
-    return spec.plant in ("discrete", "zoh") and getattr(spec, "plant_model", None) is None and getattr(spec, "testbed", None) is None
+    """Whether the compiled kernel covers this spec (:func:`dtctl.sim.registry.engines_for`: discrete or zoh, the case's own model)."""
+    try:
+        engines = engines_for(spec.controller, spec.plant, spec.estimator, getattr(spec, "plant_model", None) is not None)
+    except ValueError:
+        return False
+    return "numba" in engines and getattr(spec, "testbed", None) is None
 
 
 def estimated_numpy_seconds(spec: RunSpec) -> float:

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dtctl.numeric.compile import CompiledModel
+from dtctl.sim import registry
 from dtctl.sim.estimators import check_projection, rls_init, rls_weight
 from dtctl.sim.plant_model import ModelPlant
 from dtctl.sim.plants import DiscretePlant, ReferenceZohPlant, ZohPlant
@@ -204,6 +205,8 @@ def run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progress
 
 
 def _run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progress) -> BatchResult:
+    if spec.controller not in registry.CONTROLLERS:
+        raise ValueError(f"unknown controller {spec.controller!r}; expected one of {', '.join(registry.CONTROLLERS)}")
     B, n, g = spec.batch, compiled.n, compiled.g
     p = len(compiled.unknown_index)
     plant = _plant(spec, compiled)
@@ -216,7 +219,7 @@ def _run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progres
     if pd:
         kp, kd = (np.asarray(a, dtype=float).astype(dtype) for a in (spec.kp, spec.kd))
         period_c = np.asarray(spec.period, dtype=float).astype(dtype)
-    estimating = spec.controller in ("adaptive", "direct-adaptive") and spec.estimator is not None and p > 0
+    estimating = registry.CONTROLLERS[spec.controller].estimates and spec.estimator is not None and p > 0
     theta_true = spec.plant_values[:, compiled.unknown_index]
     board = spec.testbed if spec.plant == "testbed" else None
     delay = board is not None and board.delay

@@ -51,7 +51,6 @@ from __future__ import annotations
 
 import itertools
 import time
-import weakref
 from dataclasses import dataclass, field
 
 import numba
@@ -60,16 +59,17 @@ import numpy as np
 from dtctl.sim.codegen import generate_functions
 from dtctl.sim.engine import BatchResult, RunSpec, Trajectories
 from dtctl.sim.estimators import check_projection, rls_init, rls_weight
+from dtctl.sim import registry
 from dtctl.sim.step import numba_backend
 from dtctl.sim.step.constants import PROGRESS_EVERY, STEADY_STATE_FRACTION
 
 __all__ = ["CONTROLLERS", "Kernel", "compile_kernel", "run_batch_compiled"]
 
-CONTROLLERS = {"adaptive": 0, "nominal": 1, "pd": 2, "direct-adaptive": 3}
-"""Controller names -> the integer code the compiled loop reads."""
+CONTROLLERS = {name: part.code for name, part in registry.CONTROLLERS.items()}
+"""Controller names -> the integer code the compiled loop reads (from :mod:`dtctl.sim.registry`)."""
 
-_PLANTS = {"discrete": 0, "zoh": 1}
-_NO_ESTIMATOR, _RLS, _PROJECTION = 0, 1, 2
+_PLANTS = {name: part.code for name, part in registry.PLANTS.items() if "numba" in part.engines}
+_NO_ESTIMATOR, _RLS, _PROJECTION = 0, registry.ESTIMATORS["rls"].code, registry.ESTIMATORS["projection"].code
 _JIT_OPTIONS = {"error_model": "numpy", "nogil": True}  # numpy semantics: x/0 is inf or nan, no exception
 
 
@@ -291,18 +291,17 @@ class Kernel:
         return self._loops[key]
 
 
-# Kernels by id of their CompiledModel; an entry is dropped when that model is collected.
-# (A kernel holds no reference to its model, so the cache does not keep models alive.)
-_KERNELS: dict = {}
-
-
 def cached_kernel(compiled) -> Kernel | None:
-    """The kernel already compiled for ``compiled`` (a CompiledModel), or None: no JIT is started."""
-    return _KERNELS.get(id(compiled))
+    """The kernel already compiled for ``compiled`` (a CompiledModel), or None: no JIT is started.
+
+    The kernel lives in ``compiled.built`` (owned by the model's owner, e.g. a
+    :class:`dtctl.sim.prepared.PreparedCase`): no module-level cache.
+    """
+    return compiled.built.get("kernel")
 
 
 def compile_kernel(analysis, compiled, *, parallel: bool = False) -> Kernel:
-    """The compiled closed loop of an analyzed case, generated once per CompiledModel.
+    """The compiled closed loop of an analyzed case, generated once per CompiledModel (kept in ``compiled.built``).
 
     Parameters
     ----------
@@ -325,8 +324,7 @@ def compile_kernel(analysis, compiled, *, parallel: bool = False) -> Kernel:
         When the model's code cannot be compiled by numba (see
         :func:`dtctl.sim.codegen.scalar_function`).
     """
-    key = id(compiled)
-    kernel = _KERNELS.get(key)
+    kernel = compiled.built.get("kernel")
     if kernel is None:
         start = time.perf_counter()
         functions = generate_functions(analysis, compiled)
@@ -346,8 +344,7 @@ def compile_kernel(analysis, compiled, *, parallel: bool = False) -> Kernel:
         # the scalar functions are compiled with the loop that calls them (numba compiles lazily)
         kernel._dispatchers.update({name: numba.njit(**_JIT_OPTIONS)(f.function) for name, f in functions.items()})
         kernel.loop(parallel=False)
-        _KERNELS[key] = kernel
-        weakref.finalize(compiled, _KERNELS.pop, key, None)
+        compiled.built["kernel"] = kernel
     if parallel:
         kernel.loop(parallel=True)
     return kernel
@@ -451,7 +448,7 @@ def _gains(value, B: int, name: str) -> np.ndarray:
 def _estimator_setup(spec: RunSpec, kernel: Kernel):
     """(estimator code, P0 (B, p, p), R (r, r)) with the validations of the numpy engine."""
     B, p = spec.batch, kernel.p
-    estimating = spec.controller in ("adaptive", "direct-adaptive") and spec.estimator is not None and p > 0
+    estimating = registry.CONTROLLERS[spec.controller].estimates and spec.estimator is not None and p > 0
     r = max(kernel.r, 1)
     P0 = np.broadcast_to(np.eye(max(p, 1)), (B, max(p, 1), max(p, 1)))
     R = np.eye(r)

@@ -40,12 +40,11 @@ def run_period(case: Case, design=None) -> float:
     return float(model.values[period]) if period in model.values else float(period)
 
 
-_PLANT_CACHE: dict = {}
-"""(plant file, mtime, state map) -> (controller CompiledModel, PlantModel): one compilation per plant."""
-
-
 def plant_model_of(case: Case, compiled: CompiledModel, name: str) -> PlantModel | None:
-    """The compiled plant of scenario ``name``'s ``plant_case`` (None without one); cached.
+    """The compiled plant of scenario ``name``'s ``plant_case`` (None without one); built once per ``compiled``.
+
+    Kept in ``compiled.built["plants"]`` keyed by (plant file, mtime, state map):
+    the cache belongs to the controller's compiled model (no module-level state).
 
     Parameters
     ----------
@@ -71,15 +70,14 @@ def plant_model_of(case: Case, compiled: CompiledModel, name: str) -> PlantModel
     if not path.is_file():
         raise CaseError.single(case.file, where, f"no plant case file {scenario.plant_case} (looked for {path})")
     key = (str(path), path.stat().st_mtime, tuple(sorted(scenario.plant_states.items())))
-    cached = _PLANT_CACHE.get(key)
-    if cached is not None and cached[0] is compiled:
-        plant = cached[1]
-    else:
+    plants = compiled.built.setdefault("plants", {})
+    plant = plants.get(key)
+    if plant is None:
         try:
             plant = compile_plant_model(load_case(path), case, compiled, scenario.plant_states)
         except ValueError as exc:
             raise CaseError.single(case.file, where, str(exc)) from exc
-        _PLANT_CACHE[key] = (compiled, plant)
+        plants[key] = plant
     if scenario.plant == "zoh" and "rhs" not in plant.functions:
         raise CaseError.single(case.file, where, f"plant: zoh needs a continuous plant case; {scenario.plant_case} is discrete")
     return plant

@@ -80,7 +80,7 @@ def numpy_model_functions(functions: dict) -> dict:
     return out
 
 
-def numpy_backend(functions: dict | None, dtype=np.float64):
+def numpy_backend(functions: dict | None, dtype=np.float64, overrides: dict | None = None):
     """The step functions bound to numpy (batch-last arrays) and a case's batch functions.
 
     Parameters
@@ -88,6 +88,8 @@ def numpy_backend(functions: dict | None, dtype=np.float64):
     functions : dict or None
         ``CompiledModel.functions`` (None: no model; the model functions raise).
     dtype : numpy float type
+    overrides : dict, optional
+        Namespace entries to replace (a test's perturbed backend).
 
     Returns
     -------
@@ -95,7 +97,7 @@ def numpy_backend(functions: dict | None, dtype=np.float64):
         Name -> bound step function, and the ``model_*`` functions.
     """
     models = numpy_model_functions(functions or {})
-    bound = bind(STEP_FUNCTIONS, {**numpy_namespace(dtype), **models})
+    bound = bind(STEP_FUNCTIONS, {**numpy_namespace(dtype), **models, **(overrides or {})})
     for name, function in models.items():
         setattr(bound, name, function)
     return bound
