@@ -257,3 +257,24 @@ def test_the_comparison_fails_when_a_backend_is_perturbed(prepared, monkeypatch)
     bad = run_batch(spec, compiled, reference)
     with pytest.raises(AssertionError):
         _compare(good, bad, 1e-12, "perturbed")
+
+
+@pytest.mark.parametrize("engine", ["numpy", "numba"])
+def test_decimated_recording_is_the_full_recording_sliced(engine, prepared):
+    # record=N keeps the rows k = 0, N, 2N, ... of the full recording, bit for bit, and leaves
+    # the (online) metrics unchanged; record=0 keeps none.
+    case, result, compiled, kernel = prepared("hand-discrete")
+    spec = _batch(case, result, compiled, "adaptive")
+    reference = reference_function(case, spec)
+
+    def run(s):
+        return run_batch(s, compiled, reference) if engine == "numpy" else run_batch_compiled(s, kernel, reference)
+
+    full, sliced, none = run(spec), run(replace(spec, record=7)), run(replace(spec, record=0))
+    assert none.trajectories is None
+    assert sliced.trajectories.x.shape[0] == STEPS // 7 + 1
+    for name in ("x", "y", "y_m", "u", "theta"):
+        np.testing.assert_array_equal(getattr(sliced.trajectories, name), getattr(full.trajectories, name)[::7], err_msg=name)
+    for name in ("max_error", "steady_state_error", "max_input", "estimation_error", "held_steps", "unstable_at"):
+        np.testing.assert_array_equal(getattr(sliced, name), getattr(full, name), err_msg=name)
+        np.testing.assert_array_equal(getattr(none, name), getattr(full, name), err_msg=name)

@@ -68,8 +68,10 @@ class RunSpec:
     substeps : int
         RK4 steps per period of the ZOH plant.
     divergence_bound : float
-    record : bool
-        Keep every signal of every step (for CSVs and plots).
+    record : bool or int
+        Keep the signals (for CSVs and plots): ``True`` (or 1) every step, an
+        int N every N-th step (k = 0, N, 2N, ...: bounded memory for long runs),
+        ``False`` (or 0) none.  The metrics are online either way.
     plant_model : dtctl.sim.plant_model.PlantModel, optional
         A plant from another case file (``plant_case``): its state, constants and
         output; this spec's values give it the shared parameters and design symbols.
@@ -97,7 +99,7 @@ class RunSpec:
     kd: float | None = None
     substeps: int = RK4_SUBSTEPS
     divergence_bound: float = DIVERGENCE_BOUND
-    record: bool = True
+    record: bool | int = True
     plant_model: object | None = None
     testbed: object | None = None
     reference: object | None = None
@@ -116,6 +118,8 @@ class Trajectories:
     ----------
     x : (K+1, B, n); y, y_m, u : (K+1, B); theta : (K+1, B, p); outputs : (K+1, B, q)
         u[k] is the input applied at step k (the last row repeats the previous one).
+        With a recording interval N (``RunSpec.record``) the rows are the steps
+        0, N, 2N, ..., K // N * N.
     """
 
     x: np.ndarray
@@ -171,6 +175,28 @@ def _plant(spec: RunSpec, compiled: CompiledModel):
             raise ValueError("plant: testbed needs the RunSpec's testbed configuration (build_run makes it)")
         return make_testbed_plant(compiled, spec.testbed, spec.period, spec.steps)
     raise ValueError(f"unknown plant {spec.plant!r}; expected discrete, zoh, zoh-reference or testbed")
+
+
+def recording_interval(record) -> int:
+    """The step interval of a RunSpec's ``record`` (0: no recording).
+
+    Parameters
+    ----------
+    record : bool or int
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    ValueError
+        For a negative interval.
+    """
+    every = int(record)
+    if every < 0:
+        raise ValueError(f"record must be a bool or an interval >= 0, got {record!r}")
+    return every
 
 
 def _controller_dtype(spec: RunSpec):
@@ -255,15 +281,15 @@ def _run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progres
     out_max = np.zeros((B, q))
     out_steady = np.zeros((B, q))
     steady_from = steady_state_start(spec.steps)
-    record = spec.record
-    if record:
-        K = spec.steps
-        tr_x = np.full((K + 1, B, n), np.nan)
-        tr_y = np.full((K + 1, B), np.nan)
-        tr_ym = np.full((K + 1, B), np.nan)
-        tr_u = np.full((K + 1, B), np.nan)
-        tr_theta = np.full((K + 1, B, p), np.nan)
-        tr_out = np.full((K + 1, B, q), np.nan)
+    every = recording_interval(spec.record)
+    if every:
+        rows = spec.steps // every + 1
+        tr_x = np.full((rows, B, n), np.nan)
+        tr_y = np.full((rows, B), np.nan)
+        tr_ym = np.full((rows, B), np.nan)
+        tr_u = np.full((rows, B), np.nan)
+        tr_theta = np.full((rows, B, p), np.nan)
+        tr_out = np.full((rows, B, q), np.nan)
     lookahead = np.arange(g + 1)
     bound = spec.divergence_bound
     running_max = metrics.running_max
@@ -296,16 +322,18 @@ def _run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progres
             steady_error = running_max(steady_error, abs_error)
             if q:
                 out_steady = running_max(out_steady, np.where(alive[:, None], named_error, 0.0))
+        record = every > 0 and k % every == 0
+        at = k // max(every, 1)
         if record:
-            tr_x[k] = np.where(alive[:, None], plant.view(xp), np.nan)
-            tr_y[k] = np.where(alive, y, np.nan)
-            tr_ym[k] = y_m_ahead[:, 0]
-            tr_theta[k] = np.where(alive[:, None], theta, np.nan)
+            tr_x[at] = np.where(alive[:, None], plant.view(xp), np.nan)
+            tr_y[at] = np.where(alive, y, np.nan)
+            tr_ym[at] = y_m_ahead[:, 0]
+            tr_theta[at] = np.where(alive[:, None], theta, np.nan)
             if q:
-                tr_out[k] = np.where(alive[:, None], named, np.nan)
+                tr_out[at] = np.where(alive[:, None], named, np.nan)
         if k == spec.steps:
             if record:
-                tr_u[k] = np.where(alive, u_prev, np.nan)
+                tr_u[at] = np.where(alive, u_prev, np.nan)
             break
 
         x_c = np.asarray(x_seen.T, dtype=dtype)
@@ -333,7 +361,7 @@ def _run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progres
         alive = alive & within
         max_input = running_max(max_input, np.where(alive, np.abs(u), 0.0))
         if record:
-            tr_u[k] = np.where(alive | newly_dead, u, np.nan)
+            tr_u[at] = np.where(alive | newly_dead, u, np.nan)
 
         xp = np.where(alive[:, None], x_next, xp)
         x_seen_prev = x_seen
@@ -346,7 +374,7 @@ def _run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progres
     if estimation_error is not None:
         estimation_error = np.where(alive, estimation_error, np.nan)
     nan_if_dead = lambda a: np.where(alive, a, np.nan)  # noqa: E731
-    trajectories = Trajectories(tr_x, tr_y, tr_ym, tr_u, tr_theta, tr_out) if record else None
+    trajectories = Trajectories(tr_x, tr_y, tr_ym, tr_u, tr_theta, tr_out) if every else None
     return BatchResult(
         stable=alive.copy(),
         unstable_at=unstable_at,

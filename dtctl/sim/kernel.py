@@ -57,7 +57,7 @@ import numba
 import numpy as np
 
 from dtctl.sim.codegen import generate_functions
-from dtctl.sim.engine import BatchResult, RunSpec, Trajectories
+from dtctl.sim.engine import BatchResult, RunSpec, Trajectories, recording_interval
 from dtctl.sim.estimators import check_projection, rls_init, rls_weight
 from dtctl.sim import registry
 from dtctl.sim.step import numba_backend
@@ -165,17 +165,19 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
                         out_max[b, i] = running_max(out_max[b, i], d)
                         if k >= steady_from:
                             out_steady[b, i] = running_max(out_steady[b, i], d)
-                if record:
+                recording = record > 0 and k % max(record, 1) == 0
+                at = k // max(record, 1)
+                if recording:
                     for i in range(n):
-                        tr_x[k, b, i] = x[i]
-                    tr_y[k, b] = y
+                        tr_x[at, b, i] = x[i]
+                    tr_y[at, b] = y
                     for j in range(p):
-                        tr_theta[k, b, j] = theta[j]
+                        tr_theta[at, b, j] = theta[j]
                     for i in range(q):
-                        tr_out[k, b, i] = named[i]
+                        tr_out[at, b, i] = named[i]
                 if k == steps:
-                    if record:
-                        tr_u[k, b] = u_prev
+                    if recording:
+                        tr_u[at, b] = u_prev
                     break
 
                 # --- the input (dtctl.sim.step.law) ------------------------------------------
@@ -196,8 +198,8 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
                 else:
                     rk4_step(x, u, pv, h, substeps, n, xn, xs, k1, k2, k3, k4)
                 within = within_bound(xn, n, u, bound)
-                if record:
-                    tr_u[k, b] = u
+                if recording:
+                    tr_u[at, b] = u
                 if not within:
                     unstable_at[b] = k
                     run_alive = False
@@ -355,11 +357,11 @@ def _warm_up(kernel: Kernel, loop) -> None:
     n, p, r, q, g = kernel.n, kernel.p, max(kernel.r, 1), kernel.q, kernel.g
     V = int(kernel.unknown_index.max()) + 1 if kernel.p else 1
     state = _State.initial(1, n, max(p, 1), q, np.zeros((1, n)), np.zeros((1, max(p, 1))), np.eye(max(p, 1))[None])
-    arrays = _Record.empty(False, 1, 1, n, p, q)
+    arrays = _Record.empty(0, 1, 1, n, p, q)
     loop(0, 0, 1, 1, 0, 0, 1, 1e6, 1.0, 1.0, np.zeros(1), np.zeros(1),
          np.zeros((1, V)), np.zeros((1, V)), kernel.unknown_index, np.zeros((1, g + 2)), np.zeros(1, dtype=np.int64),
          np.ones(1), np.zeros(g),
-         np.eye(r), False, *state.arrays(), *arrays.arrays())
+         np.eye(r), 0, *state.arrays(), *arrays.arrays())
 
 
 # ---------------------------------------------------------------------------
@@ -422,7 +424,7 @@ class _Record:
 
     @classmethod
     def empty(cls, record, rows, B, n, p, q):
-        """(rows, B, ...) arrays when ``record``, 1-row placeholders otherwise."""
+        """(rows, B, ...) arrays when ``record`` (> 0), 1-row placeholders otherwise."""
         rows, B = (rows, B) if record else (1, 1)
         return cls(
             x=np.full((rows, B, n), np.nan),
@@ -527,13 +529,14 @@ def run_batch_compiled(spec: RunSpec, kernel: Kernel, reference_values, progress
     ym, ym_row = _reference_table(reference_values, B, steps + g + 1)
 
     state = _State.initial(B, n, max(p, 1), q, x0, theta0 if p else np.zeros((B, 1)), P0)
-    record = _Record.empty(spec.record, steps + 1, B, n, p, q)
+    every = recording_interval(spec.record)
+    record = _Record.empty(every, steps // max(every, 1) + 1, B, n, p, q)
     loop = kernel.loop(parallel=parallel)
     fixed = (steps, CONTROLLERS[spec.controller], _PLANTS[spec.plant], estimator, int(spec.substeps),
              float(spec.divergence_bound), float(spec.gain), float(spec.offset),
              _gains(spec.kp if pd else 0.0, B, "kp"), _gains(spec.kd if pd else 0.0, B, "kd"),
              plant_values, controller_values, kernel.unknown_index, ym, ym_row, period, alpha,
-             np.ascontiguousarray(R, dtype=np.float64), bool(spec.record))
+             np.ascontiguousarray(R, dtype=np.float64), every)
     if progress is None:
         loop(0, steps + 1, *fixed, *state.arrays(), *record.arrays())
     else:
@@ -586,9 +589,10 @@ def _result(spec, kernel, state, record, ym, ym_row, estimating) -> BatchResult:
         return np.where(alive, a, np.nan)
 
     trajectories = None
-    if spec.record:
+    every = recording_interval(spec.record)
+    if every:
         K = spec.steps
-        y_m = np.ascontiguousarray(ym[ym_row, : K + 1].T)
+        y_m = np.ascontiguousarray(ym[ym_row, : K + 1 : every].T)
         trajectories = Trajectories(record.x, record.y, y_m, record.u, record.theta, record.outputs)
     return BatchResult(
         stable=alive,
