@@ -104,6 +104,30 @@ scenarios:
   adaptive-discrete: {controller: adaptive, plant: discrete, steps: 120}
   nominal-zoh: {controller: nominal, plant: zoh, steps: 120, truth: {scale: 1.5}}
   pd-zoh: {controller: pd, plant: zoh, steps: 120, kp: 20.0, kd: 2.0}
+  plant-case-zoh: {controller: adaptive, plant: zoh, steps: 120, plant_case: hand-plant.yaml}
+  plant-case-discrete: {controller: adaptive, plant: discrete, steps: 120, plant_case: hand-plant.yaml}
+"""
+
+PLANT_CASE = """\
+name: hand-plant
+title: the continuous hand case with one more (unmodelled) state w, listed first
+kind: continuous
+states: [w, q, v]
+input: u
+parameters:
+  c: {value: 0.8, unknown: true}
+dynamics:
+  w: -3*w + q
+  q: v
+  v: -2*q - c*tanh(v) + u + 0.5*w
+output: q
+discretization:
+  method: euler
+  period: 0.05
+tracking:
+  poles: [0.5, 0.5]
+lyapunov:
+  Q: 1
 """
 
 
@@ -119,6 +143,7 @@ def prepared(tmp_path_factory):
         if name not in cache:
             path = folder / f"{name}.yaml"
             path.write_text(DISCRETE_CASE if name == "hand-discrete" else CONTINUOUS_CASE)
+            (folder / "hand-plant.yaml").write_text(PLANT_CASE)
             case = load_case(path)
             result = analyze(case)
             compiled = compile_model(result)
@@ -171,6 +196,8 @@ def _matrix():
     for scenario in ("adaptive-zoh", "adaptive-discrete", "nominal-zoh", "pd-zoh"):
         rows.append(("hand-continuous", scenario, None))
     rows.append(("hand-continuous", "adaptive-zoh", "projection"))
+    rows.append(("hand-continuous", "plant-case-zoh", None))
+    rows.append(("hand-continuous", "plant-case-discrete", None))
     rows.append(("hand-discrete", "adaptive", "direct-adaptive"))
     rows.append(("hand-continuous", "adaptive-zoh", "direct-adaptive"))
     return rows
@@ -180,7 +207,7 @@ def _matrix():
 def test_numpy_and_numba_backends_agree(name, scenario, estimator, prepared):
     case, result, compiled, kernel = prepared(name)
     spec = _batch(case, result, compiled, scenario, estimator)
-    assert "numba" in registry.engines_for(spec.controller, spec.plant, spec.estimator, False)
+    assert "numba" in registry.engines_for(spec.controller, spec.plant, spec.estimator, spec.plant_model is not None)
     reference = reference_function(case, spec)
     mine, ref = run_batch_compiled(spec, kernel, reference), run_batch(spec, compiled, reference)
     rtol = 1e-9 if name == "hand-continuous" else 1e-12  # tanh: numpy SIMD against libm (docstring)
@@ -211,7 +238,7 @@ def test_registries_are_the_case_schema_choices():
     assert plants == set(registry.PLANTS) - {"zoh-reference"}  # zoh-reference: an override of simulate(), not a case key
     assert set(typing.get_args(EstimatorSpec.model_fields["type"].annotation)) == set(registry.ESTIMATORS)
     assert registry.engines_for("adaptive", "zoh-reference", "rls", False) == {"numpy"}
-    assert registry.engines_for("adaptive", "zoh", "rls", True) == {"numpy"}  # a plant_case
+    assert registry.engines_for("adaptive", "zoh", "rls", True) == {"numpy", "numba"}  # a plant_case
 
 
 def test_rls_step_equals_the_normal_equations_solved_by_lapack():

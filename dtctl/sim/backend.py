@@ -11,7 +11,8 @@ the kernel when it is already compiled for the case (it lives in the caller's
 compiled model, ``compiled.built``: see :class:`dtctl.sim.prepared.PreparedCase`), or when the numpy
 engine's estimated time for the batch exceeds :data:`AUTO_SECONDS`; otherwise,
 and always for the plants the kernel does not cover (``zoh-reference``,
-``testbed``, a ``plant_case``), the numpy engine.
+``testbed``: see :mod:`dtctl.sim.registry`), the numpy engine.  A
+``plant_case`` runs on the kernel (one more compiled loop per plant).
 """
 
 from __future__ import annotations
@@ -67,7 +68,7 @@ def choose_engine(spec: RunSpec, compiled, engine: str = "auto") -> str:
         return "numpy"
     if not kernel_supports(spec):
         if engine == "numba":
-            raise ValueError(f"the numba engine covers the discrete and zoh plants of the case's own model, not plant: {spec.plant}" + (" with a plant_case" if getattr(spec, "plant_model", None) is not None else "") + "; use --engine numpy")
+            raise ValueError(f"the numba engine covers the discrete and zoh plants (the case's own model or a plant_case), not plant: {spec.plant}; use --engine numpy")
         return "numpy"
     if engine == "numba":
         return "numba"

@@ -38,7 +38,7 @@ import sympy
 from sympy.printing.numpy import NumPyPrinter
 from sympy.printing.precedence import precedence
 
-__all__ = ["FUNCTION_NAMES", "ScalarFunction", "ScalarPrinter", "generate_functions", "scalar_function"]
+__all__ = ["FUNCTION_NAMES", "ScalarFunction", "ScalarPrinter", "generate_functions", "generate_plant_functions", "scalar_function"]
 
 FUNCTION_NAMES = ("map", "rhs", "output", "outputs", "xi", "law", "y_ahead", "observation", "regressor")
 """The functions of a case the kernel uses (the keys of ``CompiledModel.functions`` it needs)."""
@@ -254,3 +254,37 @@ def generate_functions(analysis, compiled) -> dict:
         functions["observation"] = _filler("observation", max(r, 1))
         functions["regressor"] = _filler("regressor", max(r, 1) * max(p, 1))
     return functions
+
+
+def generate_plant_functions(plant_model) -> dict:
+    """The scalar ``map``, ``rhs``, ``output`` and ``outputs`` of a plant from another case file.
+
+    Parameters
+    ----------
+    plant_model : dtctl.sim.plant_model.PlantModel
+        With its symbols (``states``, ``input``, ``value_symbols``).
+
+    Returns
+    -------
+    dict
+        Name -> :class:`ScalarFunction` over the plant's state (n_p,) and values (Vp,);
+        ``rhs`` of a discrete plant and ``outputs`` without named outputs are fillers.
+
+    Raises
+    ------
+    NotImplementedError
+        See :func:`scalar_function`.
+    """
+    states, u, value_symbols = plant_model.symbols
+    where = _locations(states, u, (), value_symbols)
+    with_input = (*states, u, *value_symbols)
+    state_only = (*states, *value_symbols)
+    functions = plant_model.functions
+    out = {
+        "map": scalar_function("map", with_input, list(functions["map"].expressions), where),
+        "output": scalar_function("output", state_only, list(functions["output"].expressions), where),
+    }
+    out["rhs"] = scalar_function("rhs", with_input, list(functions["rhs"].expressions), where) if "rhs" in functions else _filler("rhs", len(states))
+    q = len(plant_model.output_names)
+    out["outputs"] = scalar_function("outputs", state_only, list(functions["outputs"].expressions), where) if q else _filler("outputs", 0)
+    return out

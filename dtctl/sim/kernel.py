@@ -5,15 +5,17 @@ computes - the same controllers, estimators, plants, guards, metrics and
 recorded trajectories - with the case's functions printed as scalar code
 (:mod:`dtctl.sim.codegen`, the expressions and the common-subexpression
 elimination of :mod:`dtctl.numeric.compile`) and compiled with ``numba.njit``
-together with one generic loop::
+together with the step functions of :mod:`dtctl.sim.step` (the one definition
+of law, guards, RLS, projection, RK4 and metrics, shared with the numpy
+engine) and one generic loop over runs and steps that only sequences them::
 
-    kernel = compile_kernel(analysis, compiled)      # once per case (cached)
+    kernel = compile_kernel(analysis, compiled)      # once per case (kept in compiled.built)
     result = run_batch_compiled(spec, kernel, reference_function(case, spec))
 
 Semantics, step k of run b, as in ``run_batch``:
 
 * y = h(x) with the plant's values; the errors against y_m(k) enter the metrics
-  (max, and the max over k >= K - max(1, K // 10)) while the run is alive;
+  (max, and the max over k >= K - max(1, K // STEADY_STATE_FRACTION)) while the run is alive;
 * the input: ``pd``: u = kp e + kd (e - e_prev)/T with e = y_m - h(x) at the
   controller's values (kp, kd one number or one per run); the other
   controllers: v_hat = y_m(k+g) + sum alpha_i (y_m(k+g-i) - xi_(g-i)) and
@@ -21,7 +23,7 @@ Semantics, step k of run b, as in ``run_batch``:
   columns, the case's values for ``nominal``), held at the previous input when
   ``not |B| > SINGULAR_GAIN (1 + |A| + |v_hat|)`` or A is not finite; a
   non-affine law takes NEWTON_ITERATIONS Newton steps from the previous input
-  and holds it unless ``|S - v_hat| <= 1e-9 (1 + |v_hat|)`` and u is finite;
+  and holds it unless ``|S - v_hat| <= NEWTON_TOLERANCE (1 + |v_hat|)`` and u is finite;
 * the plant: the discrete map, or RK4 with ``substeps`` steps per period as
   :class:`~dtctl.sim.plants.ZohPlant` (same evaluation order);
 * divergence: a non-finite state or input, or one beyond ``divergence_bound``,
@@ -30,15 +32,18 @@ Semantics, step k of run b, as in ``run_batch``:
   of eq 5.14 on the regressor of the transition k -> k+1 at the controller's
   nominal values, skipped on non-finite data.
 
-Differences from the numpy engine are rounding only: the small LU solve of the
-RLS instead of LAPACK, the summation order of the 2-4 term dot products, and
-libm's ``tanh`` instead of numpy's SIMD one (about 1 ulp per evaluation).
+Both engines perform the same operations in the same order (the same step
+functions); they differ only where numpy and libm round an elementary
+function differently (``tanh``: about 1 ulp per evaluation, issue 13 item 8).
+
+A plant from another case file (``plant_case``) runs on the kernel with one
+more loop per plant (its functions printed the same way; the controller sees
+the plant's states through ``view_index``).
 
 Not supported (``NotImplementedError``, the caller falls back to ``run_batch``):
 the ``zoh-reference`` plant (scipy's ``solve_ivp``), the ``testbed`` plant
-(sensors, float32 arithmetic, delay), a plant from another case file
-(``plant_case``), and models whose printed code needs a function numba cannot
-compile on scalars.
+(sensors, float32 arithmetic, delay), and models whose printed code needs a
+function numba cannot compile on scalars.
 
 Threads: ``parallel=True`` spreads the runs over numba's threads
 (``NUMBA_NUM_THREADS``); each run is computed by one thread with the same
@@ -56,7 +61,7 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from dtctl.sim.codegen import generate_functions
+from dtctl.sim.codegen import generate_functions, generate_plant_functions
 from dtctl.sim.engine import BatchResult, RunSpec, Trajectories, recording_interval
 from dtctl.sim.estimators import check_projection, rls_init, rls_weight
 from dtctl.sim import registry
@@ -78,7 +83,7 @@ _JIT_OPTIONS = {"error_model": "numpy", "nogil": True}  # numpy semantics: x/0 i
 # ---------------------------------------------------------------------------
 
 
-def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parallel: bool):
+def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parallel: bool, plant_fns=None, n_plant: int | None = None):
     """The njit loop over runs and steps, closing over the case's compiled functions.
 
     Parameters
@@ -91,16 +96,25 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
         Whether the law is u = (v - A)/B (else Newton on y(k+g)).
     parallel : bool
         Compile with ``parallel=True`` (runs spread over threads with ``prange``).
+    plant_fns : dict, optional
+        The plant's functions (``map``, ``rhs``, ``output``, ``outputs``) when it is
+        another case's model (``plant_case``); default: the case's own.
+    n_plant : int, optional
+        The plant's states (default n); the loop reads the controller's states
+        through the ``view`` argument (plant column of each controller state).
 
     Returns
     -------
     numba dispatcher
     """
-    f_output, f_named, f_obs, f_reg = fns["output"], fns["outputs"], fns["observation"], fns["regressor"]
     step = numba_backend(fns, _JIT_OPTIONS)
+    plant_step = step if plant_fns is None else numba_backend({**fns, **plant_fns}, _JIT_OPTIONS)
+    plant_fns = fns if plant_fns is None else plant_fns
+    m = n if n_plant is None else n_plant
+    f_output, f_named, f_obs, f_reg = plant_fns["output"], plant_fns["outputs"], fns["observation"], fns["regressor"]
     linearizing_input, pd_input = step.linearizing_input, step.pd_input
     rls_update, projection_update = step.rls_update, step.projection_update
-    discrete_step, rk4_step = step.discrete_step, step.rk4_step
+    discrete_step, rk4_step = plant_step.discrete_step, plant_step.rk4_step
     running_max, within_bound = step.running_max, step.within_bound
     r_rows = max(r, 1)
     p_cols = max(p, 1)
@@ -108,7 +122,7 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
     fraction = STEADY_STATE_FRACTION
 
     def loop(k_start, k_stop, steps, controller, plant, estimator, substeps, bound, gain, offset, kp, kd,
-             plant_values, controller_values, unknown, ym, ym_row, period, alpha, R, record,
+             plant_values, controller_values, unknown, ym, ym_row, period, alpha, R, record, view,
              x_state, theta_state, P_state, u_prev_state, error_prev_state, alive, unstable_at, held_steps,
              max_error, steady_error, max_input, out_max, out_steady,
              tr_x, tr_y, tr_u, tr_theta, tr_out):  # pragma: no cover - compiled
@@ -117,13 +131,17 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
         for b in numba.prange(B):
             if not alive[b]:
                 continue
-            x = x_state[b].copy()
+            xp = x_state[b].copy()  # the plant's state (m,); x its view in the controller's states
+            x = np.empty(n)
+            for i in range(n):
+                x[i] = xp[view[i]]
             xn = np.empty(n)
-            xs = np.empty(n)
-            k1 = np.empty(n)
-            k2 = np.empty(n)
-            k3 = np.empty(n)
-            k4 = np.empty(n)
+            xpn = np.empty(m)
+            xs = np.empty(m)
+            k1 = np.empty(m)
+            k2 = np.empty(m)
+            k3 = np.empty(m)
+            k4 = np.empty(m)
             ytmp = np.empty(1)
             etmp = np.empty(1)
             held_flag = np.zeros(1, dtype=np.bool_)
@@ -151,7 +169,7 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
             row = ym_row[b]
             for k in range(k_start, k_stop):
                 y_m = ym[row, k]
-                f_output(x, 0.0, x, pv, ytmp)
+                f_output(xp, 0.0, xp, pv, ytmp)
                 y = ytmp[0]
                 error = y - y_m
                 abs_error = abs(error)
@@ -159,7 +177,7 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
                 if k >= steady_from:
                     run_steady = running_max(run_steady, abs_error)
                 if q > 0:
-                    f_named(x, 0.0, x, pv, named)
+                    f_named(xp, 0.0, xp, pv, named)
                     for i in range(q):
                         d = abs(named[i] - y_m)
                         out_max[b, i] = running_max(out_max[b, i], d)
@@ -194,10 +212,12 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
 
                 # --- the plant (dtctl.sim.step.plants) ---------------------------------------
                 if plant == 0:
-                    discrete_step(x, u, pv, xn)
+                    discrete_step(xp, u, pv, xpn)
                 else:
-                    rk4_step(x, u, pv, h, substeps, n, xn, xs, k1, k2, k3, k4)
-                within = within_bound(xn, n, u, bound)
+                    rk4_step(xp, u, pv, h, substeps, m, xpn, xs, k1, k2, k3, k4)
+                within = within_bound(xpn, m, u, bound)
+                for i in range(n):
+                    xn[i] = xpn[view[i]]
                 if recording:
                     tr_u[at, b] = u
                 if not within:
@@ -222,11 +242,13 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
                             rls_update(theta, P, psi_flat, obs, R, p_cols, r_rows, P_psi, S, M, True)
                         else:  # projection on the first row
                             projection_update(theta, psi_flat, obs[0], gain, offset, p_cols, True)
+                for i in range(m):
+                    xp[i] = xpn[i]
                 for i in range(n):
                     x[i] = xn[i]
                 u_prev = u
 
-            x_state[b] = x
+            x_state[b] = xp
             theta_state[b] = theta
             P_state[b] = P
             u_prev_state[b] = u_prev
@@ -281,14 +303,31 @@ class Kernel:
     _loops: dict = field(default_factory=dict, repr=False, compare=False)
     _dispatchers: dict = field(default_factory=dict, repr=False, compare=False)
 
-    def loop(self, parallel: bool = False):
-        """The compiled loop (serial, or with ``prange`` over the runs), compiled on first use."""
+    def loop(self, parallel: bool = False, plant_model=None):
+        """The compiled loop (serial, or with ``prange`` over the runs), compiled on first use.
+
+        Parameters
+        ----------
+        parallel : bool
+        plant_model : dtctl.sim.plant_model.PlantModel, optional
+            A plant from another case file: one more loop, over its printed functions.
+
+        Returns
+        -------
+        numba dispatcher
+        """
         key = "parallel" if parallel else "serial"
+        if plant_model is not None:
+            key = (key, plant_model.file, tuple(plant_model.view_index), plant_model.state_names)
         if key not in self._loops:
             start = time.perf_counter()
-            compiled_loop = _make_loop(self._dispatchers, self.n, self.g, self.p, self.r, self.q, self.affine, parallel)
-            _warm_up(self, compiled_loop)
-            self.jit_seconds[key] = time.perf_counter() - start
+            plant_fns, m = None, self.n
+            if plant_model is not None:
+                plant_fns = {name: numba.njit(**_JIT_OPTIONS)(f.function) for name, f in generate_plant_functions(plant_model).items()}
+                m = plant_model.n
+            compiled_loop = _make_loop(self._dispatchers, self.n, self.g, self.p, self.r, self.q, self.affine, parallel, plant_fns, m)
+            _warm_up(self, compiled_loop, m, len(plant_model.nominal_values) if plant_model is not None else None)
+            self.jit_seconds[key if isinstance(key, str) else f"{key[0]} {plant_model.file}"] = time.perf_counter() - start
             self._loops[key] = compiled_loop
         return self._loops[key]
 
@@ -352,16 +391,21 @@ def compile_kernel(analysis, compiled, *, parallel: bool = False) -> Kernel:
     return kernel
 
 
-def _warm_up(kernel: Kernel, loop) -> None:
-    """Compile ``loop`` by calling it on a dummy run with no step (argument types as run_batch_compiled passes them)."""
+def _warm_up(kernel: Kernel, loop, m: int | None = None, plant_values: int | None = None) -> None:
+    """Compile ``loop`` by calling it on a dummy run with no step (argument types as run_batch_compiled passes them).
+
+    ``m`` and ``plant_values``: the plant's states and values (a plant_case; default the case's).
+    """
     n, p, r, q, g = kernel.n, kernel.p, max(kernel.r, 1), kernel.q, kernel.g
+    m = n if m is None else m
     V = int(kernel.unknown_index.max()) + 1 if kernel.p else 1
-    state = _State.initial(1, n, max(p, 1), q, np.zeros((1, n)), np.zeros((1, max(p, 1))), np.eye(max(p, 1))[None])
+    Vp = V if plant_values is None else plant_values
+    state = _State.initial(1, m, max(p, 1), q, np.zeros((1, m)), np.zeros((1, max(p, 1))), np.eye(max(p, 1))[None])
     arrays = _Record.empty(0, 1, 1, n, p, q)
     loop(0, 0, 1, 1, 0, 0, 1, 1e6, 1.0, 1.0, np.zeros(1), np.zeros(1),
-         np.zeros((1, V)), np.zeros((1, V)), kernel.unknown_index, np.zeros((1, g + 2)), np.zeros(1, dtype=np.int64),
+         np.zeros((1, Vp)), np.zeros((1, V)), kernel.unknown_index, np.zeros((1, g + 2)), np.zeros(1, dtype=np.int64),
          np.ones(1), np.zeros(g),
-         np.eye(r), 0, *state.arrays(), *arrays.arrays())
+         np.eye(r), 0, np.zeros(n, dtype=np.int64), *state.arrays(), *arrays.arrays())
 
 
 # ---------------------------------------------------------------------------
@@ -504,11 +548,13 @@ def run_batch_compiled(spec: RunSpec, kernel: Kernel, reference_values, progress
         raise NotImplementedError("the zoh-reference plant (scipy solve_ivp) is not compiled; use run_batch")
     if spec.plant == "testbed" or getattr(spec, "testbed", None) is not None:
         raise NotImplementedError("the test-bed plant (sensors, float32, delay) is not compiled; use run_batch")
-    if getattr(spec, "plant_model", None) is not None:
-        raise NotImplementedError("a plant from another case file (plant_case) is not compiled; use run_batch")
+    plant_model = getattr(spec, "plant_model", None)
     if spec.plant not in _PLANTS:
         raise ValueError(f"unknown plant {spec.plant!r}; expected discrete, zoh, zoh-reference or testbed")
-    if spec.plant == "zoh" and not kernel.has_rhs:
+    if plant_model is not None:
+        if spec.plant == "zoh" and "rhs" not in plant_model.functions:
+            raise ValueError(f"plant 'zoh' needs a continuous plant case; {plant_model.file} is discrete")
+    elif spec.plant == "zoh" and not kernel.has_rhs:
         raise ValueError("plant 'zoh' needs a continuous model (dx/dt); this case is discrete")
     if spec.controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {spec.controller!r}; expected one of {', '.join(CONTROLLERS)}")
@@ -528,15 +574,25 @@ def run_batch_compiled(spec: RunSpec, kernel: Kernel, reference_values, progress
     estimator, P0, R = _estimator_setup(spec, kernel)
     ym, ym_row = _reference_table(reference_values, B, steps + g + 1)
 
-    state = _State.initial(B, n, max(p, 1), q, x0, theta0 if p else np.zeros((B, 1)), P0)
+    view = np.arange(n, dtype=np.int64)
+    xp0 = x0
+    if plant_model is not None:  # the plant's own state and values (as ModelPlant.initial and _values)
+        view = np.array(plant_model.view_index, dtype=np.int64)
+        xp0 = np.tile(plant_model.equilibrium, (B, 1))
+        xp0[:, view] = x0
+        source, target = plant_model.shared
+        plant_side = np.tile(plant_model.nominal_values, (B, 1))
+        plant_side[:, target] = plant_values[:, source]
+        plant_values = np.array(plant_side, dtype=np.float64, order="C")
+    state = _State.initial(B, xp0.shape[1], max(p, 1), q, xp0, theta0 if p else np.zeros((B, 1)), P0)
     every = recording_interval(spec.record)
     record = _Record.empty(every, steps // max(every, 1) + 1, B, n, p, q)
-    loop = kernel.loop(parallel=parallel)
+    loop = kernel.loop(parallel=parallel, plant_model=plant_model)
     fixed = (steps, CONTROLLERS[spec.controller], _PLANTS[spec.plant], estimator, int(spec.substeps),
              float(spec.divergence_bound), float(spec.gain), float(spec.offset),
              _gains(spec.kp if pd else 0.0, B, "kp"), _gains(spec.kd if pd else 0.0, B, "kd"),
              plant_values, controller_values, kernel.unknown_index, ym, ym_row, period, alpha,
-             np.ascontiguousarray(R, dtype=np.float64), every)
+             np.ascontiguousarray(R, dtype=np.float64), every, view)
     if progress is None:
         loop(0, steps + 1, *fixed, *state.arrays(), *record.arrays())
     else:

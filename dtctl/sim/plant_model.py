@@ -45,6 +45,9 @@ class PlantModel:
         The plant's named outputs, in the controller's order.
     functions : dict
         ``rhs`` and ``map`` (x, u, values), ``output`` and ``outputs`` (x, values).
+    symbols : tuple
+        (states, input, value symbols) of the plant case: the arguments of the
+        functions, for the kernel's scalar printing.
     """
 
     file: str
@@ -55,6 +58,7 @@ class PlantModel:
     equilibrium: np.ndarray
     output_names: tuple
     functions: dict = field(repr=False)
+    symbols: tuple = field(default=((), None, ()), repr=False, compare=False)
 
     @property
     def n(self) -> int:
@@ -122,6 +126,7 @@ def compile_plant_model(plant_case, controller_case, compiled: CompiledModel, st
         equilibrium=np.array(model.equilibrium, dtype=float),
         output_names=tuple(compiled.output_names),
         functions=functions,
+        symbols=(tuple(states), model.input, plant_symbols),
     )
 
 

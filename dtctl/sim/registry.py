@@ -62,7 +62,7 @@ PLANTS = {
         Part("testbed", -1, _NUMPY, description="the emulated DSP test-bed (sensors, float32, delay; numpy only this release)"),
     )
 }
-"""Plant name -> Part.  A ``plant_case`` (a plant from another case file) runs on numpy only."""
+"""Plant name -> Part.  A ``plant_case`` (a plant from another case file) runs as ``discrete`` or ``zoh`` on both engines."""
 
 ESTIMATORS = {
     part.name: part
@@ -104,4 +104,4 @@ def engines_for(controller: str, plant: str, estimator: str | None, plant_case: 
         if estimator not in ESTIMATORS:
             raise ValueError(f"unknown estimator {estimator!r}; expected one of {', '.join(ESTIMATORS)}")
         engines = engines & ESTIMATORS[estimator].engines
-    return engines & _NUMPY if plant_case else engines
+    return engines & _NUMPY if plant_case and plant not in ("discrete", "zoh") else engines
