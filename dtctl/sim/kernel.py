@@ -66,7 +66,7 @@ from dtctl.sim.engine import BatchResult, RunSpec, Trajectories, recording_inter
 from dtctl.sim.estimators import check_projection, rls_init, rls_weight
 from dtctl.sim import registry
 from dtctl.sim.step import numba_backend
-from dtctl.sim.step.constants import PROGRESS_EVERY, STEADY_STATE_FRACTION
+from dtctl.sim.step.constants import DIVERGENCE_BOUND, PROGRESS_EVERY, STEADY_STATE_FRACTION
 
 __all__ = ["CONTROLLERS", "Kernel", "compile_kernel", "run_batch_compiled"]
 
@@ -402,7 +402,7 @@ def _warm_up(kernel: Kernel, loop, m: int | None = None, plant_values: int | Non
     Vp = V if plant_values is None else plant_values
     state = _State.initial(1, m, max(p, 1), q, np.zeros((1, m)), np.zeros((1, max(p, 1))), np.eye(max(p, 1))[None])
     arrays = _Record.empty(0, 1, 1, n, p, q)
-    loop(0, 0, 1, 1, 0, 0, 1, 1e6, 1.0, 1.0, np.zeros(1), np.zeros(1),
+    loop(0, 0, 1, 1, 0, 0, 1, DIVERGENCE_BOUND, 1.0, 1.0, np.zeros(1), np.zeros(1),
          np.zeros((1, Vp)), np.zeros((1, V)), kernel.unknown_index, np.zeros((1, g + 2)), np.zeros(1, dtype=np.int64),
          np.ones(1), np.zeros(g),
          np.eye(r), 0, np.zeros(n, dtype=np.int64), *state.arrays(), *arrays.arrays())
