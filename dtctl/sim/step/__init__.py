@@ -21,6 +21,7 @@ STEP_FUNCTIONS = (
     law.pd_input,
     law.pd_law,
     estimators.rls_update,
+    estimators.spd_solve,
     estimators.projection_update,
     plants.discrete_step,
     plants.rk4_step,

@@ -13,10 +13,11 @@ Runs with ``active`` false keep theta and P bit for bit (their data may be NaN).
 
 from __future__ import annotations
 
-# Names read from the backend namespace: F, select.
+# Names read from the backend namespace: F, select (and spd_solve: this module's, or the
+# numpy float32 backend's LAPACK solve, see dtctl.sim.step.lang.numpy_namespace).
 # ruff: noqa: F821
 
-__all__ = ["projection_update", "rls_update"]
+__all__ = ["projection_update", "rls_update", "spd_solve"]
 
 
 def rls_update(theta, P, psi, Y, R, p, r, P_psi, S, M, active):
@@ -62,31 +63,7 @@ def rls_update(theta, P, psi, Y, R, p, r, P_psi, S, M, active):
         M[i, 0] = Y[i] - s
         for j in range(p):
             M[i, 1 + j] = P_psi[j, i]
-    # S = L D L' in place: D on the diagonal, L (unit lower) below it
-    for j in range(r):
-        d = S[j, j]
-        for k in range(j):
-            d = d - S[j, k] * S[j, k] * S[k, k]
-        S[j, j] = d
-        for i in range(j + 1, r):
-            s = S[i, j]
-            for k in range(j):
-                s = s - S[i, k] * S[j, k] * S[k, k]
-            S[i, j] = s / d
-    # M <- S^-1 M, column by column: L z = m, z / D, L' x = z
-    for c in range(1 + p):
-        for i in range(r):
-            s = M[i, c]
-            for k in range(i):
-                s = s - S[i, k] * M[k, c]
-            M[i, c] = s
-        for i in range(r):
-            M[i, c] = M[i, c] / S[i, i]
-        for i in range(r - 1, -1, -1):
-            s = M[i, c]
-            for k in range(i + 1, r):
-                s = s - S[k, i] * M[k, c]
-            M[i, c] = s
+    spd_solve(S, M, r, 1 + p)
     for i in range(p):
         s = F(0.0)
         for j in range(r):
@@ -133,4 +110,45 @@ def projection_update(theta, psi, y, a, c, p, active):
     scale = a * (prediction - y) / (c + norm2)
     for j in range(p):
         theta[j] = select(active, theta[j] - scale * psi[j], theta[j])
+    return None
+
+
+def spd_solve(S, M, r, c):
+    """M <- S^-1 M for a symmetric positive definite S (r, r), by S = L D L' in place (no pivoting, no sqrt).
+
+    Parameters
+    ----------
+    S : array, shape (r, r)
+        Overwritten by D (diagonal) and L (unit lower, below it).
+    M : array, shape (r, c)
+        Right-hand sides, overwritten by the solution.
+    r, c : int
+
+    Returns
+    -------
+    None
+    """
+    for j in range(r):
+        d = S[j, j]
+        for k in range(j):
+            d = d - S[j, k] * S[j, k] * S[k, k]
+        S[j, j] = d
+        for i in range(j + 1, r):
+            s = S[i, j]
+            for k in range(j):
+                s = s - S[i, k] * S[j, k] * S[k, k]
+            S[i, j] = s / d
+    for col in range(c):
+        for i in range(r):
+            s = M[i, col]
+            for k in range(i):
+                s = s - S[i, k] * M[k, col]
+            M[i, col] = s
+        for i in range(r):
+            M[i, col] = M[i, col] / S[i, i]
+        for i in range(r - 1, -1, -1):
+            s = M[i, col]
+            for k in range(i + 1, r):
+                s = s - S[k, i] * M[k, col]
+            M[i, col] = s
     return None

@@ -75,8 +75,30 @@ def numpy_namespace(dtype=np.float64) -> dict:
         "isfinite": np.isfinite,
         "isnan": np.isnan,
     }
+    if np.dtype(dtype) == np.float32:
+        # float32 is the test-bed board's arithmetic, whose reference runs solved S X = M with
+        # LAPACK's sgesv (LU with partial pivoting): the float32 batch backend keeps that solve,
+        # so those runs (some chaotic: a saturating loop) are reproduced bit for bit.
+        space["spd_solve"] = lapack_solve
     space.update(_constants(dtype))
     return space
+
+
+def lapack_solve(S, M, r, c):
+    """M <- S^-1 M on batch-last arrays by numpy.linalg.solve (LAPACK gesv): the float32 batch backend's solve.
+
+    Parameters
+    ----------
+    S : ndarray, shape (r, r, B)
+    M : ndarray, shape (r, c, B)
+    r, c : int
+
+    Returns
+    -------
+    None
+    """
+    M[...] = np.moveaxis(np.linalg.solve(np.moveaxis(S, -1, 0), np.moveaxis(M, -1, 0)), 0, -1)
+    return None
 
 
 def _select(cond, a, b):  # pragma: no cover - compiled by numba
@@ -139,7 +161,8 @@ def bind(functions, namespace: dict, compile=None) -> types.SimpleNamespace:
     functions : iterable of function
         Step functions (plain Python, in the style of docs/architecture.md).
     namespace : dict
-        Globals: the backend's :data:`MATH_NAMES`, constants and model functions.
+        Globals: the backend's :data:`MATH_NAMES`, constants and model functions;
+        a step function whose name is already there is taken from the namespace.
     compile : callable, optional
         Applied to every re-created function (``numba.njit(...)`` for the
         numba backend; None: plain Python for numpy).
@@ -153,6 +176,9 @@ def bind(functions, namespace: dict, compile=None) -> types.SimpleNamespace:
     space = dict(namespace)
     bound = {}
     for function in functions:
+        if function.__name__ in namespace:  # the backend supplies its own (e.g. numpy float32's spd_solve)
+            bound[function.__name__] = namespace[function.__name__]
+            continue
         copy = types.FunctionType(function.__code__, space, function.__name__, function.__defaults__, function.__closure__)
         copy.__doc__ = function.__doc__
         bound[function.__name__] = compile(copy) if compile is not None else copy
