@@ -552,6 +552,8 @@ def run_batch_compiled(spec: RunSpec, kernel: Kernel, reference_values, progress
     if spec.plant not in _PLANTS:
         raise ValueError(f"unknown plant {spec.plant!r}; expected discrete, zoh, zoh-reference or testbed")
     if plant_model is not None:
+        if not getattr(plant_model, "symbols", ((), None, ()))[0]:
+            raise NotImplementedError("this plant_case model carries no symbols to print (build it with compile_plant_model); use run_batch")
         if spec.plant == "zoh" and "rhs" not in plant_model.functions:
             raise ValueError(f"plant 'zoh' needs a continuous plant case; {plant_model.file} is discrete")
     elif spec.plant == "zoh" and not kernel.has_rhs:
