@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import sympy
 
+from dtctl.symbolic.coerce import ZERO, as_expr, substitute
 from dtctl.symbolic.model import SymbolicModel
 from dtctl.symbolic.probe import is_identically_zero
 from dtctl.symbolic.relative_degree import RelativeDegree, probe_center
@@ -51,6 +52,7 @@ def tidy(expr: sympy.Expr) -> sympy.Expr:
     ``sympy.simplify`` is avoided: on transcendental terms (the friction's
     tanh) it runs trigonometric simplification for minutes.
     """
+    expr = as_expr(expr)
     if expr.is_rational_function() and sympy.count_ops(expr) <= SIMPLIFY_OPS_LIMIT:
         return sympy.factor(expr)
     return expr
@@ -72,14 +74,14 @@ def normal_form(model: SymbolicModel, degree: RelativeDegree, tolerances: Tolera
     """
     u = model.input
     y_ahead = degree.y_ahead
-    unforced = y_ahead.xreplace({u: 0})
+    unforced = substitute(y_ahead, {u: ZERO})
     first = sympy.diff(y_ahead, u)
     second = sympy.diff(first, u)
     affine = is_identically_zero(second, probe_center(model), tolerances)
     A = B = None
     if affine:
         A = tidy(unforced)
-        B = tidy(first.xreplace({u: 0}))
+        B = tidy(substitute(first, {u: ZERO}))
     return NormalForm(
         g=degree.g,
         xi=tuple(degree.xi),

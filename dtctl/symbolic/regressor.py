@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import sympy
 
+from dtctl.symbolic.coerce import ZERO, substitute
 from dtctl.symbolic.exact import ExactPoint, NotRational
 from dtctl.symbolic.model import SymbolicModel
 from dtctl.symbolic.probe import is_identically_zero
@@ -121,8 +122,8 @@ def _affine_split(rows, theta, center, tolerances: Tolerances, model: SymbolicMo
             for b in theta[i:]:
                 if not is_identically_zero(sympy.diff(row, a, b), center, tolerances):
                     return None
-    zero = {a: 0 for a in theta}
-    base = [sympy.expand(row.xreplace(zero)) for row in rows]
+    zero = {a: ZERO for a in theta}
+    base = [sympy.expand(substitute(row, zero)) for row in rows]
     columns = [[sympy.expand(sympy.diff(row, a)) for row in rows] for a in theta]
     return base, columns
 

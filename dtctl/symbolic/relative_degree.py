@@ -8,6 +8,7 @@ import numpy as np
 import sympy
 
 from dtctl.errors import AnalysisError
+from dtctl.symbolic.coerce import ZERO, as_expr, substitute
 from dtctl.symbolic.model import SymbolicModel, discretized_map
 from dtctl.symbolic.probe import evaluate, is_identically_zero
 from dtctl.tolerances import Tolerances
@@ -76,10 +77,10 @@ def compose(expr: sympy.Expr, model: SymbolicModel, unforced: bool) -> sympy.Exp
         placeholders = [r if r in model.states else sympy.Dummy(f"rate_{x.name}") for x, r in zip(model.states, rhs)]
         template = discretized_map(model.discretization, model.states, sympy.Matrix(placeholders), model.period)
         composed = sympy.expand(expr.xreplace(dict(zip(model.states, template))))
-        rates = rhs.xreplace({model.input: 0}) if unforced else rhs
-        return composed.xreplace({p: r for p, r in zip(placeholders, rates) if p not in model.states})
-    f = model.f.xreplace({model.input: 0}) if unforced else model.f
-    return expr.xreplace(dict(zip(model.states, f)))
+        rates = rhs.xreplace({model.input: ZERO}) if unforced else rhs
+        return substitute(composed, {p: r for p, r in zip(placeholders, rates) if p not in model.states})
+    f = model.f.xreplace({model.input: ZERO}) if unforced else model.f
+    return substitute(expr, dict(zip(model.states, f)))
 
 
 def relative_degree(model: SymbolicModel, tolerances: Tolerances) -> RelativeDegree:
@@ -110,14 +111,14 @@ def relative_degree(model: SymbolicModel, tolerances: Tolerances) -> RelativeDeg
     u = model.input
     if u in model.h.free_symbols:
         raise AnalysisError("the output depends on the input directly (y = h(x, u)): relative degree 0 is not supported")
-    phi = model.h
+    phi = as_expr(model.h)
     xi = []
     for step in range(1, model.n + 1):
         xi.append(phi)
         y_next = compose(phi, model, unforced=False)
         derivative = sympy.diff(y_next, u) if u in y_next.free_symbols else sympy.Integer(0)
         if is_identically_zero(derivative, center, tolerances):
-            phi = y_next.xreplace({u: 0})
+            phi = substitute(y_next, {u: ZERO})
             continue
         value = evaluate(derivative, at_equilibrium)
         if not np.isfinite(value.real):

@@ -23,6 +23,7 @@ import sympy
 from sympy.polys.matrices import DomainMatrix
 from sympy.polys.matrices.exceptions import DMNonInvertibleMatrixError
 
+from dtctl.symbolic.coerce import as_expr, substitute
 from dtctl.symbolic.exact import ExactPoint, NotRational
 from dtctl.symbolic.model import SymbolicModel
 from dtctl.symbolic.normal_form import NormalForm
@@ -94,7 +95,7 @@ def _jacobian_exact(model: SymbolicModel, form: NormalForm, eta) -> sympy.Matrix
     point = _at_equilibrium(model)
     point.update(constant_values(model))
     variables = (*model.states, model.input)
-    eta_next = [sympy.sympify(e).xreplace(dict(zip(model.states, model.f))) for e in eta]  # safe: sympy objects
+    eta_next = [substitute(e, dict(zip(model.states, model.f))) for e in eta]
     phi = [*form.xi, *eta]
     exprs = [*phi, *eta_next, form.y_ahead]
     free = set().union(*(sympy.sympify(e).free_symbols for e in exprs)) - set(point)  # safe: sympy objects
@@ -166,14 +167,14 @@ def nonlinear_zero_dynamics(model: SymbolicModel, form: NormalForm, eta):
     if len(solutions) != 1 or len(solutions[0]) != model.n:
         return None, eta_symbols
     state_of_eta = solutions[0]
-    y_ahead = form.y_ahead.xreplace(state_of_eta)
+    y_ahead = substitute(form.y_ahead, state_of_eta)
     u_solutions = sympy.solve(y_ahead, model.input, dict=True) if model.input in y_ahead.free_symbols else []
     if len(u_solutions) != 1:
         return None, eta_symbols
     full = dict(state_of_eta)
     full[model.input] = u_solutions[0][model.input]
-    eta_next = [e.xreplace(dict(zip(model.states, model.f))) for e in eta]
-    q0 = tuple(sympy.simplify(sympy.expand(e.xreplace(full))) for e in eta_next)
+    eta_next = [substitute(e, dict(zip(model.states, model.f))) for e in eta]
+    q0 = tuple(as_expr(sympy.simplify(sympy.expand(substitute(e, full)))) for e in eta_next)
     return q0, eta_symbols
 
 

@@ -1,0 +1,307 @@
+"""The closed-loop verdict: the spectral radius of the whole loop linearized at rest.
+
+The analytic verdict of a run used to be the zero dynamics alone.  For
+x(k+1) = 2 x + b u under the nominal law of b = 1 with pole 0.5, a true
+b = s gives the closed-loop pole 2 - 1.5 s: unstable for s < 2/3 and s > 2,
+while there are no zero dynamics at all.  The verdict here is the whole
+loop: the plant at the run's true values, the law at the controller's
+values, the reference held at rest, every state of the loop together.
+
+What is linearized
+------------------
+The loop state is the plant state x (n), plus the previous output error for
+the ``pd`` law.  (The tracking errors e(k), ..., e(k+g-1) and the internal
+coordinates eta are a change of coordinates of x, so the eigenvalues are the
+same in either set of coordinates; x is used because the compiled functions
+take x.)  The rest point is the case's equilibrium x_e with the reference
+held at y_e = h(x_e): the law then computes the input at rest itself.
+
+* ``nominal``: the law at the controller's values (the case's, or the
+  scenario's ``initial``).
+* ``adaptive`` / ``direct-adaptive``: the estimates frozen at their initial
+  values theta_hat(0) (:attr:`LoopVerdict.radius`) and at the true values
+  (:attr:`LoopVerdict.radius_true`: the loop the estimator aims at).  The
+  estimator's own states are not linearized: at rest the regressor carries
+  no excitation and the estimates do not move, so they add eigenvalues at 1
+  (neutral), which say nothing about stability of the tracking loop.
+* ``pd``: u = kp e + kd (e(k) - e(k-1))/T with the previous error as a state.
+* plant ``discrete``: the case's discrete map.  ``zoh`` / ``zoh-reference``:
+  the continuous model behind a zero-order hold, linearized exactly,
+  A_d = expm(A_c T), B_d = int_0^T expm(A_c s) ds B_c (one ``expm`` of the
+  augmented matrix).  ``testbed`` and ``plant_case`` runs: not computed
+  (NaN) - the board's delay, filter and quantization, or another case's
+  states, are outside the model.
+
+How
+---
+Central finite differences of the compiled closed-loop step, with the step
+h_j = 1e-6 (1 + |x_e,j|), evaluated for every cell of a batch at once (2 m
+perturbed copies per cell).  Why finite differences rather than sympy
+Jacobians: the law may be non-affine (Newton inversion at run time) and its
+values are per cell (estimates, truth), so a symbolic Jacobian would need
+the inversion's implicit derivative and one more compilation per case; the
+compiled step is exactly what the simulation runs.  Accuracy: truncation
+O(h^2 |F'''|) ~ 1e-12 and rounding O(eps |F| / h) ~ 1e-10 per entry for
+O(1) maps, so a simple eigenvalue is right to ~1e-9; a defective one (two
+equal tracking poles, a Jordan block) to ~sqrt(1e-9) ~ 3e-5.  Both are far
+below what decides ``radius < 1`` except at the frontier itself, where the
+sweep's bisection tolerance (1e-3 and up) is the resolution anyway.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+FD_STEP = 1e-6
+"""Relative finite-difference step: h_j = FD_STEP (1 + |x_e,j|)."""
+
+LAW_CONTROLLERS = ("nominal", "adaptive", "direct-adaptive")
+"""Controllers that run the linearizing law (the others: ``pd``)."""
+
+
+@dataclass(frozen=True)
+class LoopVerdict:
+    """The closed-loop verdict of B runs.
+
+    Attributes
+    ----------
+    radius : ndarray, shape (B,)
+        Spectral radius of the loop linearized at rest, the law at the
+        controller's values (nominal: the case's; adaptive: the initial
+        estimates).  NaN where it is not computed (test-bed, plant_case),
+        inf where the law is singular at rest.
+    radius_true : ndarray, shape (B,)
+        The same with the law at the run's true values (adaptive: the loop
+        the estimates aim at; nominal: the loop of a law that knew the truth).
+    zero_dynamics_radius : ndarray, shape (B,)
+        Spectral radius of the zero dynamics at the true values (0 without).
+    reason : str
+        Why the radius is NaN (empty otherwise).
+    """
+
+    radius: np.ndarray
+    radius_true: np.ndarray
+    zero_dynamics_radius: np.ndarray
+    reason: str = ""
+
+    @property
+    def stable(self) -> np.ndarray:
+        """``radius < 1`` (False where NaN), shape (B,)."""
+        with np.errstate(invalid="ignore"):
+            return np.asarray(self.radius < 1.0)
+
+    @property
+    def stable_true(self) -> np.ndarray:
+        """``radius_true < 1``, shape (B,)."""
+        with np.errstate(invalid="ignore"):
+            return np.asarray(self.radius_true < 1.0)
+
+    def run_dict(self, b: int = 0) -> dict:
+        """The ``simulate --json`` fields of run ``b``.
+
+        Parameters
+        ----------
+        b : int
+
+        Returns
+        -------
+        dict
+            ``loop_radius``, ``loop_stable``, ``loop_radius_true``,
+            ``loop_stable_true`` (radii None where not finite, verdicts None
+            where not computed) and ``loop_reason`` when not computed.
+        """
+        number = lambda a: float(a[b]) if np.isfinite(a[b]) else None  # noqa: E731
+        known = not np.isnan(self.radius[b])
+        out = {
+            "loop_radius": number(self.radius),
+            "loop_stable": bool(self.stable[b]) if known else None,
+            "loop_radius_true": number(self.radius_true),
+            "loop_stable_true": bool(self.stable_true[b]) if not np.isnan(self.radius_true[b]) else None,
+        }
+        if self.reason:
+            out["loop_reason"] = self.reason
+        return out
+
+
+def spectral_radius(matrices: np.ndarray) -> np.ndarray:
+    """Largest eigenvalue modulus of each matrix; inf where a matrix is not finite.
+
+    Parameters
+    ----------
+    matrices : ndarray, shape (B, m, m)
+
+    Returns
+    -------
+    ndarray, shape (B,)
+    """
+    matrices = np.asarray(matrices, dtype=float)
+    if matrices.shape[-1] == 0:
+        return np.zeros(matrices.shape[0])
+    finite = np.all(np.isfinite(matrices), axis=(1, 2))
+    safe = np.where(finite[:, None, None], matrices, 0.0)
+    radius = np.max(np.abs(np.linalg.eigvals(safe)), axis=1)
+    return np.where(finite, radius, np.inf)
+
+
+def _law_input(compiled, alpha, x, y_rest, values, u_start):
+    """u of the linearizing law with the reference held at ``y_rest``: (u, held), each (B,)."""
+    from dtctl.sim.controllers import LinearizingLaw
+
+    g = compiled.g
+    y_m_ahead = np.repeat(np.asarray(y_rest, dtype=float)[:, None], g + 1, axis=1)
+    return LinearizingLaw(compiled, np.asarray(alpha, dtype=float)).input(x, y_m_ahead, values, u_start)
+
+
+def _zoh_matrices(compiled, x_rest, u_rest, values, period):
+    """A_d (B, n, n) and B_d (B, n) of the continuous model behind a ZOH at the rest point."""
+    from scipy.linalg import expm
+
+    B, n = x_rest.shape
+    h = FD_STEP * (1.0 + np.abs(x_rest))
+    a_c = np.empty((B, n, n))
+    for j in range(n):
+        dx = np.zeros_like(x_rest)
+        dx[:, j] = h[:, j]
+        a_c[:, :, j] = (compiled.rhs(x_rest + dx, u_rest, values) - compiled.rhs(x_rest - dx, u_rest, values)) / (2 * h[:, j : j + 1])
+    hu = FD_STEP * (1.0 + np.abs(u_rest))
+    b_c = (compiled.rhs(x_rest, u_rest + hu, values) - compiled.rhs(x_rest, u_rest - hu, values)) / (2 * hu[:, None])
+    a_d = np.empty_like(a_c)
+    b_d = np.empty((B, n))
+    for i in range(B):
+        block = np.zeros((n + 1, n + 1))
+        block[:n, :n] = a_c[i]
+        block[:n, n] = b_c[i]
+        with np.errstate(all="ignore"):
+            exp = expm(block * period[i]) if np.all(np.isfinite(block)) else np.full_like(block, np.nan)
+        a_d[i], b_d[i] = exp[:n, :n], exp[:n, n]
+    return a_d, b_d
+
+
+def closed_loop_jacobian(
+    compiled,
+    alpha,
+    plant_values,
+    law_values,
+    x_rest,
+    *,
+    controller: str = "nominal",
+    plant: str = "discrete",
+    period=None,
+    kp=None,
+    kd=None,
+) -> np.ndarray:
+    """The Jacobian of the closed-loop step at rest, for B runs at once.
+
+    Parameters
+    ----------
+    compiled : dtctl.numeric.compile.CompiledModel
+    alpha : ndarray, shape (g,)
+        alpha_1, ..., alpha_g of the tracking polynomial.
+    plant_values : ndarray, shape (B, V)
+        The plant's (true) values.
+    law_values : ndarray, shape (B, V)
+        The values the law computes with (estimates in the unknown columns).
+    x_rest : ndarray, shape (n,) or (B, n)
+        The rest point (the case's equilibrium).
+    controller : {"nominal", "adaptive", "direct-adaptive", "pd"}
+    plant : {"discrete", "zoh", "zoh-reference"}
+    period : ndarray, shape (B,), optional
+        The sampling period (``zoh`` plants and the ``pd`` law).
+    kp, kd : float or ndarray, shape (B,), optional
+        The PD gains.
+
+    Returns
+    -------
+    ndarray, shape (B, m, m)
+        m = n, or n + 1 for ``pd`` (the previous error is a state).  Rows of
+        a run whose law is singular at rest are inf.
+    """
+    plant_values = np.atleast_2d(np.asarray(plant_values, dtype=float))
+    law_values = np.atleast_2d(np.asarray(law_values, dtype=float))
+    B, n = plant_values.shape[0], compiled.n
+    x_rest = np.broadcast_to(np.asarray(x_rest, dtype=float), (B, n)).copy()
+    period = np.ones(B) if period is None else np.broadcast_to(np.asarray(period, dtype=float), (B,))
+    y_rest = compiled.output(x_rest, law_values)
+    is_pd = controller == "pd"
+    m = n + 1 if is_pd else n
+    rest = np.concatenate([x_rest, np.zeros((B, 1))], axis=1) if is_pd else x_rest
+    if is_pd:
+        u_rest = np.zeros(B)
+    else:
+        u_rest, held = _law_input(compiled, alpha, x_rest, y_rest, law_values, np.zeros(B))
+        u_rest = np.where(held, np.nan, u_rest)
+    if plant in ("zoh", "zoh-reference"):
+        a_d, b_d = _zoh_matrices(compiled, x_rest, np.nan_to_num(u_rest), plant_values, period)
+
+    h = FD_STEP * (1.0 + np.abs(rest))  # (B, m)
+    # 2m perturbed copies of each run: run-major, then (+h_j, -h_j) for j = 0..m-1
+    signs = np.concatenate([np.eye(m), -np.eye(m)])  # (2m, m)
+    z = rest[:, None, :] + signs[None, :, :] * h[:, None, :]  # (B, 2m, m)
+    z = z.reshape(B * 2 * m, m)
+    rep = lambda a: np.repeat(np.asarray(a), 2 * m, axis=0)  # noqa: E731
+    x = z[:, :n]
+    pv, lv = rep(plant_values), rep(law_values)
+    if is_pd:
+        kp_r = rep(np.broadcast_to(np.asarray(kp, dtype=float), (B,)))
+        kd_r = rep(np.broadcast_to(np.asarray(kd, dtype=float), (B,)))
+        error = compiled.output(x, lv) - rep(y_rest)  # the measured error y - y_m
+        u = -kp_r * error - kd_r * (error - z[:, n]) / rep(period)
+        held = np.zeros(u.shape, dtype=bool)
+    else:
+        u, held = _law_input(compiled, alpha, x, rep(y_rest), lv, np.nan_to_num(rep(u_rest)))
+    if plant in ("zoh", "zoh-reference"):
+        dx = x - rep(x_rest)
+        du = u - rep(np.nan_to_num(u_rest))
+        x_next = rep(x_rest) + np.einsum("bij,bj->bi", rep(a_d), dx) + rep(b_d) * du[:, None]
+    else:
+        x_next = compiled.map(x, u, pv)
+    z_next = np.concatenate([x_next, error[:, None]], axis=1) if is_pd else x_next
+    z_next = np.where(held[:, None], np.inf, z_next).reshape(B, 2 * m, m)
+    with np.errstate(invalid="ignore"):
+        jac = (z_next[:, :m, :] - z_next[:, m:, :]) / (2 * h[:, :, None])  # (B, j, i): column j
+    jac = np.swapaxes(jac, 1, 2)
+    bad = ~np.isfinite(u_rest)
+    jac[bad] = np.inf
+    return jac
+
+
+def loop_verdict(spec, compiled, x_rest) -> LoopVerdict:
+    """The closed-loop verdict of the B runs of a RunSpec.
+
+    Parameters
+    ----------
+    spec : dtctl.sim.engine.RunSpec
+    compiled : dtctl.numeric.compile.CompiledModel
+    x_rest : ndarray, shape (n,)
+        The case's equilibrium.
+
+    Returns
+    -------
+    LoopVerdict
+    """
+    B = spec.plant_values.shape[0]
+    zero = compiled.zero_dynamics_radius(spec.plant_values)
+    nan = np.full(B, np.nan)
+    if spec.plant == "testbed":
+        return LoopVerdict(nan, nan.copy(), zero, "not computed for plant: testbed (the board's delay, filter and quantization are not in the model)")
+    if spec.plant_model is not None:
+        return LoopVerdict(nan, nan.copy(), zero, "not computed for a plant_case run (the plant is another case's model)")
+    if spec.plant in ("zoh", "zoh-reference") and "rhs" not in compiled.functions:
+        return LoopVerdict(nan, nan.copy(), zero, "not computed: a zoh plant needs the continuous model")
+    common = dict(controller=spec.controller, plant=spec.plant, period=spec.period, kp=spec.kp, kd=spec.kd)
+    truth_law = compiled.values_with(spec.controller_values, spec.plant_values[:, compiled.unknown_index])
+    if spec.controller == "nominal":
+        start = spec.controller_values
+    elif spec.controller == "pd":
+        start = spec.controller_values
+    else:
+        start = compiled.values_with(spec.controller_values, spec.theta0)
+    with np.errstate(all="ignore"):
+        radius = spectral_radius(closed_loop_jacobian(compiled, spec.alpha, spec.plant_values, start, x_rest, **common))
+        if spec.controller == "pd":
+            radius_true = radius.copy()
+        else:
+            radius_true = spectral_radius(closed_loop_jacobian(compiled, spec.alpha, spec.plant_values, truth_law, x_rest, **common))
+    return LoopVerdict(radius, radius_true, zero)
