@@ -26,7 +26,7 @@ from dtctl.numeric.region import Interval, box_points, stability_interval
 from dtctl.symbolic.internal import InternalCoordinates, internal_coordinates
 from dtctl.symbolic.model import SymbolicModel
 from dtctl.symbolic.normal_form import NormalForm, normal_form
-from dtctl.symbolic.regressor import Regressor, regressor
+from dtctl.symbolic.regressor import Regressor, regressor, regressor_refusal
 from dtctl.symbolic.relative_degree import RelativeDegree, relative_degree
 from dtctl.symbolic.zero_dynamics import ZeroDynamics, constant_values, zero_dynamics
 from dtctl.tolerances import DEFAULT, Tolerances
@@ -140,6 +140,9 @@ class AnalysisResult:
     jury: JuryAnalysis | None
     attraction: object | None = None
     steady_state: object | None = None
+    notes: tuple = ()
+    """Messages for the user (issue 11): why something asked for or expected is absent, and what would give it."""
+    regressor_reason: str | None = None
 
     @property
     def model(self) -> SymbolicModel:
@@ -199,6 +202,10 @@ class AnalysisResult:
             out["stability_region"] = {name: interval.to_dict() for name, interval in self.jury.regions.items()}
         if self.attraction is not None:
             out["attraction"] = self.attraction.to_dict()
+        if self.regressor is None and self.regressor_reason:
+            out["regressor_reason"] = self.regressor_reason
+        if self.notes:
+            out["notes"] = list(self.notes)
         return out
 
     def _zero_dynamics_dict(self):
@@ -287,8 +294,13 @@ def analyze(
     model = case.model
     free_symbols = _free_symbols(case, free)
     degree = relative_degree(model, tolerances)
+    reg = regressor(model, tolerances)
+    reason = regressor_refusal(model, tolerances) if reg is None else None
+    notes = [f"regressor: {reason}"] if reason else []
     if degree.g is None:
-        return AnalysisResult(case, degree, None, None, None, None, None, regressor(model, tolerances), None)
+        if free_symbols or attraction:
+            notes.append(f"no relative degree at the equilibrium ({degree.reason}): no zero dynamics, Jury conditions or attraction region to compute")
+        return AnalysisResult(case, degree, None, None, None, None, None, reg, None, notes=tuple(notes), regressor_reason=reason)
     form = normal_form(model, degree, tolerances)
     internal = None
     zero = None
@@ -301,10 +313,23 @@ def analyze(
         verdict = _verdict(model, zero.jacobian)
         if free_symbols:
             jury = _jury(model, zero.jacobian, free_symbols)
-    elif model.internal:
+    elif free_symbols:
+        names = ", ".join(s.name for s in free_symbols)
+        notes.append(
+            f"--free {names}: the relative degree equals n = {model.n}, so there are no zero dynamics and no Jury "
+            f"conditions to compute (jury: null); the loop's linear part is the tracking poles, fixed by design. "
+            f"To see how {names} acts on the closed loop, sweep it (dtctl sweep CASE --scenario S --grid {free_symbols[0].name}=START:STOP:COUNT; "
+            "its analytic verdict is the whole loop at rest)"
+        )
+    if model.internal and degree.g == model.n:
         raise CaseError.single(case.file, "internal", f"the relative degree equals n = {model.n}: there are no internal coordinates; remove 'internal'")
     tracking = _tracking(case, degree.g)
     region = _attraction(case, form, internal, zero, tracking, attraction_map, frozen) if attraction else None
+    if attraction and attraction_map == "zero-dynamics" and internal is None:
+        notes.append(
+            "--attraction: there are no zero dynamics (g = n), so the zero-dynamics map has no region to certify; "
+            "--attraction --attraction-map tracking certifies the region of attraction of the tracking-error loop instead"
+        )
     steady = None
     if mu is not None:
         from dtctl.numeric.lyapunov import steady_state_bound
@@ -313,7 +338,7 @@ def analyze(
             steady = steady_state_bound(tracking, mu)
         except ValueError as exc:
             raise CaseError.single(case.file, "", f"--mu: {exc}") from None
-    return AnalysisResult(case, degree, form, internal, zero, verdict, tracking, regressor(model, tolerances), jury, region, steady)
+    return AnalysisResult(case, degree, form, internal, zero, verdict, tracking, reg, jury, region, steady, tuple(notes), reason)
 
 
 def _attraction(case: Case, form, internal, zero, tracking, kind: str, frozen):

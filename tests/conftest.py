@@ -2,10 +2,25 @@
 
 from __future__ import annotations
 
+import os
 from functools import lru_cache
 from pathlib import Path
 
 import pytest
+
+# ---------------------------------------------------------------- hypothesis profiles (issue 11)
+# ``ci`` (the default): derandomized, a fixed number of examples, no deadline - every run of the
+# suite draws the same cases on every machine.  ``deep``: many thousands of cases, selected with
+# DTCTL_HYPOTHESIS=deep (docs/any-system.md); still derandomized, so a failure it finds repeats.
+try:
+    from hypothesis import HealthCheck, settings
+
+    _SLOW_DATA = [HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much]
+    settings.register_profile("ci", derandomize=True, max_examples=40, deadline=None, print_blob=True, suppress_health_check=_SLOW_DATA)
+    settings.register_profile("deep", derandomize=True, max_examples=4000, deadline=None, print_blob=True, suppress_health_check=_SLOW_DATA)
+    settings.load_profile(os.environ.get("DTCTL_HYPOTHESIS", "ci"))
+except ImportError:  # hypothesis is a dev extra; modules that need it skip themselves
+    pass
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = ROOT / "cases"

@@ -32,6 +32,7 @@ from dtctl.models.flexlink import (
 )
 from dtctl.symbolic.normal_form import normal_form
 from dtctl.symbolic.relative_degree import relative_degree
+from dtctl.testing.spectra import as_complex, assert_same_spectrum
 from dtctl.tolerances import DEFAULT
 
 L = 1.2
@@ -102,12 +103,13 @@ def invariant_zeros(modes: int, T: float = 0.01, beta1: float = 1.0, ML: float =
     weight = np.block([[np.eye(n), np.zeros((n, 1))], [np.zeros((1, n + 1))]])
     alpha, beta = scipy.linalg.eig(pencil, weight, homogeneous_eigvals=True)[0]
     finite = np.abs(beta) > 1e-9 * np.abs(alpha)
-    return np.sort_complex(alpha[finite] / beta[finite])
+    return alpha[finite] / beta[finite]  # a set: compared by matching (dtctl.testing.spectra), never sorted
 
 
-def sorted_eigenvalues(result) -> np.ndarray:
-    pairs = result.to_dict()["zero_dynamics"]["eigenvalues"]
-    return np.sort_complex(np.array([complex(re, im) for re, im in pairs]))
+def zero_eigenvalues(result) -> np.ndarray:
+    # np.sort_complex made the comparisons machine-dependent (issue 11): a conjugate pair whose real
+    # parts agree to rounding sorts either way; the sets are matched instead
+    return as_complex(result.to_dict()["zero_dynamics"]["eigenvalues"])
 
 
 # ---------------------------------------------------------------- mode shapes (eq C.13)
@@ -379,8 +381,8 @@ def test_m1_case_analyzes_and_its_zero_dynamics_is_eq_4_47():
     a = 1 - m12 / m22 * beta1
     E = np.array([[1, T / a], [-T * t["k2"] / m22, 1 - T * D2 / (a * m22)]])  # eq 4.47
     assert np.allclose(np.asarray(result.zero_verdict.jacobian, dtype=float), E, atol=1e-10)
-    assert np.allclose(sorted_eigenvalues(result), np.sort_complex(np.linalg.eigvals(E)), atol=1e-10)
-    assert np.allclose(sorted_eigenvalues(result), invariant_zeros(1), atol=1e-9)
+    assert_same_spectrum(zero_eigenvalues(result), np.linalg.eigvals(E), atol=1e-10)
+    assert_same_spectrum(zero_eigenvalues(result), invariant_zeros(1), atol=1e-9)
     assert result.zero_verdict.minimum_phase
 
 
@@ -391,7 +393,7 @@ def test_m2_case_analyzes_with_constructed_internal_coordinates():
     assert data["internal_constructed"] is True and data["internal_input_free"] is True
     assert data["diffeomorphism_rank"] == 6
     zeros = invariant_zeros(2)
-    assert np.allclose(sorted_eigenvalues(result), zeros, atol=1e-9)
+    assert_same_spectrum(zero_eigenvalues(result), zeros, atol=1e-9)
     # With two modes the Euler model at T = 0.01 is not minimum phase: forward Euler maps each
     # continuous zero s to 1 + T s, outside the unit circle when T > -2 Re(s)/|s|^2; the
     # second-mode zero pair (s ~ -0.36 +- 20 j) needs T < 1.8 ms (cf. eq 4.48, T < D2/k2).
@@ -408,7 +410,7 @@ def test_m2_given_internal_coordinates_of_eq_4_13_agree():
     data = result.to_dict()
     assert data["internal_constructed"] is False and data["internal_input_free"] is True
     assert data["diffeomorphism_rank"] == 6
-    assert np.allclose(sorted_eigenvalues(result), sorted_eigenvalues(analysis_of(2)), atol=1e-10)
+    assert_same_spectrum(zero_eigenvalues(result), zero_eigenvalues(analysis_of(2)), atol=1e-10)
 
 
 def test_m3_case_loads_and_has_relative_degree_2():
@@ -430,7 +432,7 @@ def test_m3_case_full_analysis():
     assert data["internal_constructed"] and data["internal_input_free"] and data["diffeomorphism_rank"] == 8
     assert data["internal"][:3] == ["x7", "x5", "x3"]  # the modal positions, then d delta/dt - c dq/dt
     assert data["regressor"]["source"] == "mechanics"
-    assert np.allclose(sorted_eigenvalues(result), invariant_zeros(3), atol=1e-9)
+    assert_same_spectrum(zero_eigenvalues(result), invariant_zeros(3), atol=1e-9)
     # the other three coordinates are eq 4.13 for m modes: d delta_i/dt - c_i dq/dt with
     # c = -M3^-1 m2 (m2 = U + L M_L Phi(L), M3 = rhoA I + M_L Phi(L) Phi(L)^T), numerically
     model = result.model
@@ -451,7 +453,7 @@ def test_m3_given_internal_coordinates_of_eq_4_13_agree():
     data = result.to_dict()
     assert data["internal_constructed"] is False and data["internal_input_free"] is True
     assert data["diffeomorphism_rank"] == 8
-    assert np.allclose(sorted_eigenvalues(result), sorted_eigenvalues(analysis_of(3)), atol=1e-10)
+    assert_same_spectrum(zero_eigenvalues(result), zero_eigenvalues(analysis_of(3)), atol=1e-10)
 
 
 def test_case_flexlink_cli_prints_the_builder_yaml():

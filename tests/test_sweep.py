@@ -277,8 +277,8 @@ def test_analytic_column_follows_the_jury_bound_in_T_and_bisection_finds_it(tmp_
     assert T_JURY == pytest.approx(0.0229226, abs=1e-7)
     tolerance = 1e-7
     with SerialRunner() as runner:
-        boundary = refine(plan, table, {"T": tolerance}, runner, kinds=("analytic",))
-    (point,) = boundary["axes"]["T"]["analytic"]["points"]
+        boundary = refine(plan, table, {"T": tolerance}, runner, kinds=("zero-dynamics",))
+    (point,) = boundary["axes"]["T"]["zero-dynamics"]["points"]
     assert point["lower"] <= T_JURY <= point["upper"] and point["upper"] - point["lower"] <= tolerance
     assert abs(point["estimate"] - T_JURY) <= tolerance / 2
     assert point["stable_below"] and (point["grid_lower"], point["grid_upper"]) == pytest.approx((0.022, 0.023), abs=1e-15)
@@ -293,8 +293,9 @@ def test_beta1_frontier_per_payload_matches_eq_4_48(tmp_path):
     definition = _definition(SHIPPED, "fig4.4", "truth.ML=0,0.5,2", "beta1=1.2:2.2:6", steps=5)
     plan, outcome = _sweep(tmp_path, definition)
     with SerialRunner() as runner:
-        boundary = refine(plan, outcome.table, {"beta1": 1e-6}, runner, kinds=("analytic",))
-    points = boundary["axes"]["beta1"]["analytic"]["points"]
+        # the Jury bound of the zero dynamics alone (the "analytic" kind is the whole loop at rest, issue 11)
+        boundary = refine(plan, outcome.table, {"beta1": 1e-6}, runner, kinds=("zero-dynamics",))
+    points = boundary["axes"]["beta1"]["zero-dynamics"]["points"]
     assert [p["at"]["truth.ML"] for p in points] == [0.0, 0.5, 2.0]
     for point in points:
         ML = point["at"]["truth.ML"]

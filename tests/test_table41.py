@@ -38,6 +38,7 @@ from dtctl.models.table41 import (
 from dtctl.numeric.compile import compile_model
 from dtctl.sim.controllers import LinearizingLaw
 from dtctl.sim.scenario import simulate
+from dtctl.testing.spectra import assert_same_spectrum
 
 MULTIMODE = CASES / "multimode"
 ML = 0.5
@@ -110,8 +111,8 @@ def test_loop_on_its_own_euler_model_has_the_tracking_poles_and_the_zero_dynamic
     names = [s.name for s in compiled.value_symbols]
     values[names.index("T")], values[names.index("beta1")] = T, beta1
     E = compiled.functions["zero_jacobian"](*values).reshape(2, 2)
-    expected = np.sort_complex(np.concatenate([[0.45, 0.5], np.linalg.eigvals(E)]))
-    assert np.allclose(np.sort_complex(loop.eigenvalues), expected, atol=1e-9)
+    expected = np.concatenate([[0.45, 0.5], np.linalg.eigvals(E)])
+    assert_same_spectrum(loop.eigenvalues, expected, atol=1e-9)  # matched, not sorted (issue 11)
 
 
 def test_zoh_matrices_are_scipys_cont2discrete(plants):

@@ -89,6 +89,9 @@ def analyze(cases, free, as_json, attraction, attraction_map, frozen, mu):
             analyze_case(load_case(path), free=free, attraction=attraction, mu=mu, attraction_map=attraction_map, frozen=frozen or None)
             for path in cases
         ]
+        for result in results:  # what is absent and what would give it (issue 11), on stderr
+            for note in result.notes:
+                click.echo(f"note: {result.case.file}: {note}", err=True)
         if as_json:
             payload = [r.to_dict() for r in results]
             click.echo(json.dumps(payload[0] if len(payload) == 1 else payload, indent=2))

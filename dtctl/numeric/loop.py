@@ -77,6 +77,9 @@ class LoopVerdict:
         the estimates aim at; nominal: the loop of a law that knew the truth).
     zero_dynamics_radius : ndarray, shape (B,)
         Spectral radius of the zero dynamics at the true values (0 without).
+    estimating : bool
+        Whether the controller estimates (adaptive): then the verdict needs
+        both loops stable.
     reason : str
         Why the radius is NaN (empty otherwise).
     """
@@ -84,19 +87,36 @@ class LoopVerdict:
     radius: np.ndarray
     radius_true: np.ndarray
     zero_dynamics_radius: np.ndarray
+    estimating: bool = False
     reason: str = ""
 
     @property
-    def stable(self) -> np.ndarray:
-        """``radius < 1`` (False where NaN), shape (B,)."""
-        with np.errstate(invalid="ignore"):
-            return np.asarray(self.radius < 1.0)
+    def computed(self) -> np.ndarray:
+        """Where the radius was computed (not NaN), shape (B,)."""
+        return ~np.isnan(self.radius)
 
     @property
-    def stable_true(self) -> np.ndarray:
-        """``radius_true < 1``, shape (B,)."""
+    def stable(self) -> np.ndarray:
+        """The loop verdict, shape (B,): ``radius < 1``, and ``radius_true < 1`` when estimating.
+
+        An adaptive loop is called stable at rest only when it is stable
+        both as it starts (initial estimates) and where it aims (true values):
+        a divergence is "large signal" only then.  False where not computed.
+        """
         with np.errstate(invalid="ignore"):
-            return np.asarray(self.radius_true < 1.0)
+            ok = np.asarray(self.radius < 1.0)
+            if self.estimating:
+                ok = ok & np.asarray(self.radius_true < 1.0)
+        return ok
+
+    def column(self) -> np.ndarray:
+        """``stable`` where computed, the zero-dynamics verdict elsewhere (the sweep's ``loop_stable``).
+
+        Returns
+        -------
+        ndarray of bool, shape (B,)
+        """
+        return np.where(self.computed, self.stable, self.zero_dynamics_radius < 1.0)
 
     def run_dict(self, b: int = 0) -> dict:
         """The ``simulate --json`` fields of run ``b``.
@@ -108,17 +128,15 @@ class LoopVerdict:
         Returns
         -------
         dict
-            ``loop_radius``, ``loop_stable``, ``loop_radius_true``,
-            ``loop_stable_true`` (radii None where not finite, verdicts None
-            where not computed) and ``loop_reason`` when not computed.
+            ``loop_radius``, ``loop_radius_true`` (None where not finite) and
+            ``loop_stable`` (None where not computed), plus ``loop_reason``
+            when not computed.
         """
         number = lambda a: float(a[b]) if np.isfinite(a[b]) else None  # noqa: E731
-        known = not np.isnan(self.radius[b])
         out = {
             "loop_radius": number(self.radius),
-            "loop_stable": bool(self.stable[b]) if known else None,
             "loop_radius_true": number(self.radius_true),
-            "loop_stable_true": bool(self.stable_true[b]) if not np.isnan(self.radius_true[b]) else None,
+            "loop_stable": bool(self.stable[b]) if self.computed[b] else None,
         }
         if self.reason:
             out["loop_reason"] = self.reason
@@ -284,12 +302,13 @@ def loop_verdict(spec, compiled, x_rest) -> LoopVerdict:
     B = spec.plant_values.shape[0]
     zero = compiled.zero_dynamics_radius(spec.plant_values)
     nan = np.full(B, np.nan)
+    estimating = spec.controller in ("adaptive", "direct-adaptive")
     if spec.plant == "testbed":
-        return LoopVerdict(nan, nan.copy(), zero, "not computed for plant: testbed (the board's delay, filter and quantization are not in the model)")
+        return LoopVerdict(nan, nan.copy(), zero, estimating, "not computed for plant: testbed (the board's delay, filter and quantization are not in the model)")
     if spec.plant_model is not None:
-        return LoopVerdict(nan, nan.copy(), zero, "not computed for a plant_case run (the plant is another case's model)")
+        return LoopVerdict(nan, nan.copy(), zero, estimating, "not computed for a plant_case run (the plant is another case's model)")
     if spec.plant in ("zoh", "zoh-reference") and "rhs" not in compiled.functions:
-        return LoopVerdict(nan, nan.copy(), zero, "not computed: a zoh plant needs the continuous model")
+        return LoopVerdict(nan, nan.copy(), zero, estimating, "not computed: a zoh plant needs the continuous model")
     common = dict(controller=spec.controller, plant=spec.plant, period=spec.period, kp=spec.kp, kd=spec.kd)
     truth_law = compiled.values_with(spec.controller_values, spec.plant_values[:, compiled.unknown_index])
     if spec.controller == "nominal":
@@ -304,4 +323,4 @@ def loop_verdict(spec, compiled, x_rest) -> LoopVerdict:
             radius_true = radius.copy()
         else:
             radius_true = spectral_radius(closed_loop_jacobian(compiled, spec.alpha, spec.plant_values, truth_law, x_rest, **common))
-    return LoopVerdict(radius, radius_true, zero)
+    return LoopVerdict(radius, radius_true, zero, estimating)

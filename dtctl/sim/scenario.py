@@ -16,6 +16,7 @@ from dtctl.case.loader import Case, load_case
 from dtctl.case.testbed_spec import merge_testbed
 from dtctl.errors import CaseError
 from dtctl.numeric.compile import CompiledModel, compile_model
+from dtctl.numeric.loop import loop_verdict
 from dtctl.sim.backend import choose_engine
 from dtctl.sim.backend import run as run_with_engine
 from dtctl.sim.engine import BatchResult, RunSpec
@@ -181,7 +182,8 @@ def build_run(case: Case, analysis, compiled: CompiledModel, name: str, *, batch
         if estimator is None:
             raise CaseError.single(case.file, "estimator", f"scenario '{name}' is adaptive: the case needs an 'estimator' block")
         if analysis.regressor is None:
-            raise CaseError.single(case.file, path, "an adaptive controller needs unknown parameters that enter linearly (no regressor form)")
+            raise CaseError.single(case.file, path, "an adaptive controller needs unknown parameters that enter linearly (no regressor form)"
+                                   + (f": {analysis.regressor_reason}" if getattr(analysis, "regressor_reason", None) else ""))
         for key, value in {**estimator.initial, **scenario.initial}.items():
             theta0[[s.name for s in model.unknown].index(key)] = float(value)
         if controller == "direct-adaptive" and estimator.type != "projection":
@@ -279,6 +281,7 @@ class ScenarioResult:
     eta_trajectory: np.ndarray | None = field(default=None, repr=False)
     testbed: dict | None = None
     engine: str = "numpy"
+    loop: object | None = None  # dtctl.numeric.loop.LoopVerdict (anysys, issue 11)
 
     def run_dict(self, b: int = 0) -> dict:
         """Metrics of run ``b`` in the ``dtctl simulate --json`` form (CASE_FORMAT.md)."""
@@ -305,6 +308,8 @@ class ScenarioResult:
             "max_input": number(res.max_input),
             "estimation_error": number(res.estimation_error),
             "held_steps": int(res.held_steps[b]),
+            **(self.loop.run_dict(b) if self.loop is not None else {}),
+            **_until_divergence(res, b),
             "outputs": outputs,
             **({"testbed": self._testbed_dict(b)} if self.testbed is not None else {}),
         }
@@ -369,7 +374,24 @@ def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None 
         eta_trajectory=eta,
         testbed=_testbed_summary(spec, compiled) if spec.plant == "testbed" else None,
         engine=used,
+        loop=loop_verdict(spec, compiled, np.asarray(case.model.equilibrium, dtype=float)),
     )
+
+
+def _until_divergence(res, b: int) -> dict:
+    """max |e| and max |u| of a diverged run up to its divergence (issue 11; from the recorded trajectories).
+
+    The samples before ``unstable_at`` (its input included: the step that
+    crossed the guard) are those the run took while finite.
+    """
+    if res.stable[b] or res.trajectories is None:
+        return {}
+    tr = res.trajectories
+    k = int(res.unstable_at[b])
+    error = np.abs(tr.y[: k + 1, b] - tr.y_m[: k + 1, b])
+    inputs = np.abs(tr.u[: k + 1, b])
+    finite = lambda a: float(np.max(a[np.isfinite(a)])) if np.isfinite(a).any() else None  # noqa: E731
+    return {"max_error_before_divergence": finite(error), "max_input_before_divergence": finite(inputs)}
 
 
 def _testbed_summary(spec: RunSpec, compiled: CompiledModel) -> dict:

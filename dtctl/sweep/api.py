@@ -19,7 +19,7 @@ import numpy as np
 from dtctl.errors import CaseError, CaseIssue
 from dtctl.sweep.boundary import refine
 from dtctl.sweep.execute import SweepInterrupted, SweepOutcome, run_sweep
-from dtctl.sweep.figures import CATEGORY_LABELS, categories, sweep_figure
+from dtctl.sweep.figures import CATEGORY_LABELS, analytic_column, categories, sweep_figure
 from dtctl.sweep.page import render_page
 from dtctl.sweep.plan import make_plan
 from dtctl.sweep.runners import make_runner
@@ -47,7 +47,7 @@ class SweepReport:
     def to_dict(self) -> dict:
         """A JSON-ready summary (``dtctl sweep --json``)."""
         table = self.outcome.table
-        found = categories(table["stable"], table["zero_dynamics_stable"])
+        found = categories(table["stable"], table[analytic_column(table)])
         seconds = self.outcome.seconds
         frontiers = {}
         for axis, kinds in ((self.boundary or {}).get("axes") or {}).items():
@@ -65,6 +65,7 @@ class SweepReport:
             "cells_per_second": self.outcome.cells_computed / seconds if seconds > 0 and self.outcome.cells_computed else None,
             "stable": int(np.sum(table["stable"])),
             "zero_dynamics_stable": int(np.sum(table["zero_dynamics_stable"])),
+            "loop_stable": int(np.sum(table[analytic_column(table)])),
             "categories": {label: int(np.sum(found == i)) for i, label in enumerate(CATEGORY_LABELS)},
             "frontiers": frontiers,
             "tolerance": None if self.boundary is None else self.boundary["tolerance"],

@@ -2,7 +2,9 @@
 
 Along a chosen axis, every line of the grid (the other axes fixed) is scanned
 for neighbouring cells whose verdict differs (``stable`` for the simulated
-runs, ``zero_dynamics_stable`` for the analytic one).  Each such bracket is
+runs, ``loop_stable`` for the analytic one - the whole closed loop
+linearized at rest, :mod:`dtctl.numeric.loop` - and ``zero_dynamics_stable``
+for the zero dynamics alone).  Each such bracket is
 bisected - the midpoint is run as a new cell, the half whose ends still
 differ is kept - until it is no wider than the tolerance.  All brackets of
 one bisection step run together as one batch, on the sweep's runner.
@@ -20,7 +22,7 @@ import numpy as np
 
 from dtctl.sweep.worker import run_block
 
-VERDICTS = {"simulated": ("stable", True), "analytic": ("zero_dynamics_stable", False)}
+VERDICTS = {"simulated": ("stable", True), "analytic": ("loop_stable", False), "zero-dynamics": ("zero_dynamics_stable", False)}
 """Frontier kind -> (table column, whether its cells need a closed-loop run)."""
 
 
@@ -130,8 +132,9 @@ def refine_axis(plan, table, axis: str, tolerance: float, runner, kind: str = "s
         Width of the final intervals (in the axis's units), > 0.
     runner : a runner of :mod:`dtctl.sweep.runners`, already entered
     kind : str
-        ``simulated`` (column ``stable``, closed-loop runs) or ``analytic``
-        (``zero_dynamics_stable``, spectral radius only).
+        ``simulated`` (column ``stable``, closed-loop runs), ``analytic``
+        (``loop_stable``, the loop at rest) or ``zero-dynamics``
+        (``zero_dynamics_stable``), spectral radii only for the last two.
     progress : callable, optional
         ``progress(step, steps)`` after each bisection step.
 
@@ -185,7 +188,7 @@ def refine_axis(plan, table, axis: str, tolerance: float, runner, kind: str = "s
     return {"column": column, "tolerance": float(tolerance), "points": found, "bisection_steps": steps, "evaluations": evaluations}
 
 
-def refine(plan, table, tolerances: dict, runner, kinds=("simulated", "analytic"), progress=None) -> dict:
+def refine(plan, table, tolerances: dict, runner, kinds=("simulated", "analytic", "zero-dynamics"), progress=None) -> dict:
     """Frontiers along each axis of ``tolerances``, for each verdict kind (``boundary.json``).
 
     Parameters

@@ -3,16 +3,20 @@
 The functions take plain data - the table columns, the axes, the content of
 ``boundary.json`` - so that the HTML report can draw them from stored
 results.  Each cell is shown with both verdicts, so that "did not diverge
-within the horizon" and "is stable" are told apart:
+within the horizon" and "is stable" are told apart.  The analytic verdict is
+the whole closed loop linearized at rest (``loop_stable``,
+:mod:`dtctl.numeric.loop`), not the zero dynamics alone:
 
-* stable run, zero dynamics stable (Jury): stable;
-* stable run, zero dynamics unstable: the horizon was too short to see it;
-* diverged, zero dynamics stable: a large-signal instability;
-* diverged, zero dynamics unstable.
+* stable run, loop at rest stable: stable;
+* stable run, loop at rest unstable: the horizon was too short to see it;
+* diverged, loop at rest stable: a large-signal instability;
+* diverged, loop at rest unstable.
 
-Over the map: the analytic frontier (the contour where the zero-dynamics
-spectral radius crosses 1), the bisection-refined frontier points, and any
-published bounds (``marks``).
+Over the map: the analytic frontier (the contour where the loop's spectral
+radius crosses 1), the zero-dynamics contour (Jury) when it is drawn apart,
+the bisection-refined frontier points, and any published bounds (``marks``).
+Tables written before the loop verdict existed (no ``loop_stable`` column)
+are drawn with the zero-dynamics verdict, as then.
 """
 
 from __future__ import annotations
@@ -29,10 +33,10 @@ from matplotlib.patches import Patch
 from matplotlib.ticker import MaxNLocator
 
 CATEGORY_LABELS = (
-    "stable; zero dynamics stable",
-    "stable within horizon; zero dynamics UNSTABLE",
-    "diverged; zero dynamics stable (large signal)",
-    "diverged; zero dynamics unstable",
+    "stable; loop at rest stable",
+    "stable within horizon; loop at rest UNSTABLE",
+    "diverged; loop at rest stable (large signal)",
+    "diverged; loop at rest unstable",
 )
 CATEGORY_COLORS = ("#4daf4a", "#ffd92f", "#984ea3", "#e41a1c")
 MISSING_COLOR = "#ffffff"
@@ -51,15 +55,47 @@ def to_svg(figure: Figure) -> str:
     return text[text.index("<svg"):]
 
 
-def categories(stable, zero_dynamics_stable) -> np.ndarray:
+def analytic_column(table) -> str:
+    """The table's analytic verdict column: ``loop_stable``, or ``zero_dynamics_stable`` in older tables.
+
+    Parameters
+    ----------
+    table : dict
+        Sweep table columns.
+
+    Returns
+    -------
+    str
+    """
+    return "loop_stable" if "loop_stable" in table else "zero_dynamics_stable"
+
+
+def analytic_radius_column(table) -> str:
+    """The radius behind :func:`analytic_column`: ``loop_radius`` or ``zero_dynamics_radius``.
+
+    Parameters
+    ----------
+    table : dict
+
+    Returns
+    -------
+    str
+    """
+    return "loop_radius" if "loop_radius" in table else "zero_dynamics_radius"
+
+
+def categories(stable, loop_stable) -> np.ndarray:
     """Cell category 0..3 (index into :data:`CATEGORY_LABELS`).
 
     Parameters
     ----------
-    stable, zero_dynamics_stable : ndarray of bool, shape (N,)
+    stable : ndarray of bool, shape (N,)
+        The simulated verdict.
+    loop_stable : ndarray of bool, shape (N,)
+        The analytic verdict (the loop at rest; :func:`analytic_column`).
     """
     stable = np.asarray(stable, dtype=bool)
-    analytic = np.asarray(zero_dynamics_stable, dtype=bool)
+    analytic = np.asarray(loop_stable, dtype=bool)
     return np.where(stable, np.where(analytic, 0, 1), np.where(analytic, 2, 3)).astype(int)
 
 
@@ -82,14 +118,19 @@ def _gridded(table, axes, column, fixed, fill=np.nan):
     return grid.T  # rows: axis 1 (y), columns: axis 0 (x)
 
 
-def _overlay(axis, xs, ys, radius, boundary, names, slice_at, marks):
+def _overlay(axis, xs, ys, radius, boundary, names, slice_at, marks, zero_radius=None):
     handles = []
-    if radius is not None and len(xs) > 1 and len(ys) > 1:
+    contours = [(radius, "black", "--", "loop at rest: spectral radius = 1")]
+    if zero_radius is not None:
+        contours.append((zero_radius, "0.35", "-.", "Jury: zero-dynamics radius = 1"))
+    for grid, color, dash, label in contours:
+        if grid is None or len(xs) < 2 or len(ys) < 2:
+            continue
         # an infinite radius (non-finite Jacobian) is unstable: any value above 1 draws the same contour
-        levels = np.ma.masked_invalid(np.where(np.isposinf(radius), 10.0, radius))
+        levels = np.ma.masked_invalid(np.where(np.isposinf(grid), 10.0, grid))
         if levels.count() > 3 and levels.min() < 1.0 < levels.max():
-            axis.contour(xs, ys, levels, levels=[1.0], colors="black", linewidths=1.3, linestyles="--")
-            handles.append(Line2D([], [], color="black", ls="--", lw=1.3, label="Jury: zero-dynamics radius = 1"))
+            axis.contour(xs, ys, levels, levels=[1.0], colors=color, linewidths=1.3, linestyles=dash)
+            handles.append(Line2D([], [], color=color, ls=dash, lw=1.3, label=label))
     x_name, y_name = names
     for along, per_kind in ((boundary or {}).get("axes") or {}).items():
         for kind, result in per_kind.items():
@@ -134,6 +175,8 @@ def _frontier_style(kind: str, along_y: bool) -> dict:
     """Marker of a refined frontier point: circles/squares (simulated), plus/cross (analytic)."""
     if kind == "simulated":
         return {"marker": "s" if along_y else "o", "mfc": "white", "mec": "black", "ms": 4, "ls": "none"}
+    if kind == "zero-dynamics":
+        return {"marker": "1" if along_y else "2", "color": "0.35", "ms": 6, "ls": "none"}
     return {"marker": "x" if along_y else "+", "color": "black", "ms": 6, "ls": "none"}
 
 
@@ -144,8 +187,11 @@ def _map_panels(figure, row, rows, table, axes, metric, boundary, marks, fixed, 
     pick = lambda grid: grid[np.ix_(y_order, x_order)]
     xs, ys = xs[x_order], ys[y_order]
     stable = pick(_gridded(table, axes, "stable", fixed))
-    analytic = pick(_gridded(table, axes, "zero_dynamics_stable", fixed))
-    radius = pick(_gridded(table, axes, "zero_dynamics_radius", fixed))
+    analytic = pick(_gridded(table, axes, analytic_column(table), fixed))
+    radius = pick(_gridded(table, axes, analytic_radius_column(table), fixed))
+    zero_radius = pick(_gridded(table, axes, "zero_dynamics_radius", fixed)) if "loop_radius" in table else None
+    if zero_radius is not None and np.array_equal(np.nan_to_num(zero_radius < 1.0), np.nan_to_num(analytic > 0.5)):
+        zero_radius = None  # the same frontier: drawn once
     values = pick(_gridded(table, axes, metric, fixed))
     known = np.isfinite(stable) & np.isfinite(analytic)
     category = np.where(known, np.where(stable > 0.5, np.where(analytic > 0.5, 0, 1), np.where(analytic > 0.5, 2, 3)), -1)
@@ -155,7 +201,7 @@ def _map_panels(figure, row, rows, table, axes, metric, boundary, marks, fixed, 
     left = figure.add_subplot(rows, 2, 2 * row + 1)
     cmap = ListedColormap([MISSING_COLOR, *CATEGORY_COLORS])
     left.pcolormesh(x_edges, y_edges, category, cmap=cmap, norm=BoundaryNorm([-1.5, -0.5, 0.5, 1.5, 2.5, 3.5], cmap.N), shading="flat")
-    handles = _overlay(left, xs, ys, radius, boundary, (x_name, y_name), slice_at, marks)
+    handles = _overlay(left, xs, ys, radius, boundary, (x_name, y_name), slice_at, marks, zero_radius)
     for panel in (left,):
         panel.xaxis.set_major_locator(MaxNLocator(6))
     left.set_xlabel(x_name)
@@ -171,7 +217,7 @@ def _map_panels(figure, row, rows, table, axes, metric, boundary, marks, fixed, 
     if np.isfinite(positive).any():
         mesh = right.pcolormesh(x_edges, y_edges, np.log10(positive), cmap="viridis", shading="flat")
         figure.colorbar(mesh, ax=right, label=f"log10 {metric}")
-    more = _overlay(right, xs, ys, radius, boundary, (x_name, y_name), slice_at, marks)
+    more = _overlay(right, xs, ys, radius, boundary, (x_name, y_name), slice_at, marks, zero_radius)
     right.xaxis.set_major_locator(MaxNLocator(6))
     right.set_xlabel(x_name)
     right.set_ylabel(y_name)
@@ -184,9 +230,11 @@ def _profile(figure, table, axes, metric, boundary, marks):
     xs = np.asarray(values, dtype=float)
     cells = np.asarray(table["cell"], dtype=np.int64)
     column = lambda key: _scatter(cells, table[key], len(xs))
-    stable, radius, metric_values = column("stable"), column("zero_dynamics_radius"), column(metric)
+    stable, radius, metric_values = column("stable"), column(analytic_radius_column(table)), column(metric)
+    zero_radius = column("zero_dynamics_radius") if "loop_radius" in table else None
     order = np.argsort(xs)
     xs, stable, radius, metric_values = xs[order], stable[order], radius[order], metric_values[order]
+    zero_radius = None if zero_radius is None else zero_radius[order]
     top = figure.add_subplot(2, 1, 1)
     ok = stable > 0.5
     positive = np.where(np.isfinite(metric_values) & (metric_values > 0), metric_values, np.nan)
@@ -197,7 +245,9 @@ def _profile(figure, table, axes, metric, boundary, marks):
         top.plot(xs[diverged], np.full(diverged.sum(), floor), "x", color="tab:red", label="diverged")
     top.set_ylabel(metric)
     bottom = figure.add_subplot(2, 1, 2, sharex=top)
-    bottom.plot(xs, radius, "-", color="black", lw=1, label="zero-dynamics spectral radius")
+    bottom.plot(xs, radius, "-", color="black", lw=1, label="loop at rest: spectral radius" if zero_radius is not None else "zero-dynamics spectral radius")
+    if zero_radius is not None:
+        bottom.plot(xs, zero_radius, "-.", color="0.35", lw=1, label="zero-dynamics spectral radius")
     bottom.axhline(1.0, color="black", ls="--", lw=0.8)
     bottom.set_ylabel("radius")
     bottom.set_xlabel(name)
@@ -205,8 +255,11 @@ def _profile(figure, table, axes, metric, boundary, marks):
     for kind, result in per_kind.items():
         for point in result.get("points", []):
             for panel in (top, bottom):
-                panel.axvline(point["estimate"], color="tab:red" if kind == "simulated" else "black", ls="-" if kind == "simulated" else ":", lw=1)
-    handles = [Line2D([], [], color="tab:red", lw=1, label="simulated frontier (bisection)"), Line2D([], [], color="black", ls=":", lw=1, label="analytic frontier (bisection)")]
+                color, dash = {"simulated": ("tab:red", "-"), "zero-dynamics": ("0.35", "-.")}.get(kind, ("black", ":"))
+                panel.axvline(point["estimate"], color=color, ls=dash, lw=1)
+    handles = [Line2D([], [], color="tab:red", lw=1, label="simulated frontier (bisection)"), Line2D([], [], color="black", ls=":", lw=1, label="analytic frontier: loop at rest (bisection)")]
+    if any(result.get("points") for kind, result in per_kind.items() if kind == "zero-dynamics"):
+        handles.append(Line2D([], [], color="0.35", ls="-.", lw=1, label="zero-dynamics frontier (bisection)"))
     for i, mark in enumerate(marks or ()):
         if mark["axis"] == name:
             color, dash = _mark_style(i)
@@ -229,8 +282,9 @@ def sweep_figure(table, axes, metric: str = "max_error", boundary=None, marks=()
     Parameters
     ----------
     table : dict
-        Columns of the sweep table (``cell``, ``stable``, ``zero_dynamics_stable``,
-        ``zero_dynamics_radius`` and ``metric``).
+        Columns of the sweep table (``cell``, ``stable``, ``loop_stable``,
+        ``loop_radius``, ``zero_dynamics_stable``, ``zero_dynamics_radius`` and
+        ``metric``; tables without the loop columns use the zero dynamics).
     axes : sequence of (str, sequence of float)
         The grid axes in order (the first on x, the second on y).
     metric : str

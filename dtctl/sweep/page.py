@@ -6,7 +6,7 @@ import jinja2
 import numpy as np
 
 from dtctl import __version__
-from dtctl.sweep.figures import CATEGORY_LABELS, categories
+from dtctl.sweep.figures import CATEGORY_LABELS, analytic_column, categories
 
 _TEMPLATE = """<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8">
@@ -67,7 +67,7 @@ def render_page(definition: dict, table: dict, figure_svg: str, *, boundary=None
     str
     """
     environment = jinja2.Environment(autoescape=True, undefined=jinja2.StrictUndefined)
-    found = categories(table["stable"], table["zero_dynamics_stable"]) if len(table["cell"]) else np.zeros(0, dtype=int)
+    found = categories(table["stable"], table[analytic_column(table)]) if len(table["cell"]) else np.zeros(0, dtype=int)
     counts = [(label, int(np.sum(found == i))) for i, label in enumerate(CATEGORY_LABELS)]
     total = 1
     for axis in definition["axes"]:

@@ -22,6 +22,9 @@ BASE_COLUMNS = (
     ("unstable_at", "int"),
     ("zero_dynamics_stable", "bool"),
     ("zero_dynamics_radius", "float"),
+    ("loop_stable", "bool"),
+    ("loop_radius", "float"),
+    ("loop_radius_true", "float"),
     ("max_error", "float"),
     ("steady_state_error", "float"),
     ("max_input", "float"),
@@ -88,6 +91,28 @@ def metric_columns(output_names) -> list[tuple[str, str]]:
     return columns
 
 
+def loop_columns(spec, compiled, equilibrium) -> dict:
+    """The closed-loop verdict columns of the runs of ``spec`` (:mod:`dtctl.numeric.loop`).
+
+    Parameters
+    ----------
+    spec : dtctl.sim.engine.RunSpec
+    compiled : dtctl.numeric.compile.CompiledModel
+    equilibrium : sequence of float, length n
+
+    Returns
+    -------
+    dict
+        ``loop_radius``, ``loop_radius_true`` (float, NaN where not computed)
+        and ``loop_stable`` (bool; the zero-dynamics verdict where the loop is
+        not computed, e.g. ``plant: testbed``).
+    """
+    from dtctl.numeric.loop import loop_verdict
+
+    verdict = loop_verdict(spec, compiled, np.asarray(equilibrium, dtype=float))
+    return {"loop_radius": verdict.radius, "loop_radius_true": verdict.radius_true, "loop_stable": verdict.column()}
+
+
 def _cell_steps(plan, scenario_steps: int, period: np.ndarray) -> np.ndarray:
     if plan.steps is not None:
         return np.full(period.shape, plan.steps, dtype=np.int64)
@@ -105,8 +130,9 @@ def run_points(plan, values, simulate: bool = True) -> dict:
     values : ndarray, shape (C, A)
         Column a holds the values of axis a of ``plan.axes``.
     simulate : bool
-        False: only the analytic verdict (``zero_dynamics_radius`` and
-        ``zero_dynamics_stable``), no closed-loop run.
+        False: only the analytic verdicts (``zero_dynamics_radius``,
+        ``zero_dynamics_stable``, ``loop_radius``, ``loop_radius_true``,
+        ``loop_stable``), no closed-loop run.
 
     Returns
     -------
@@ -140,6 +166,7 @@ def _run_points(plan, values, simulate):
     spec, scale = substitute(base, compiled, plan.targets, values, state_names=plan.state_names, period_symbol=plan.period_symbol)
     radius = compiled.zero_dynamics_radius(spec.plant_values)
     out = {"zero_dynamics_radius": radius, "zero_dynamics_stable": radius < 1.0}
+    out.update(loop_columns(spec, compiled, case.model.equilibrium))
     if not simulate:
         return out
     steps = _cell_steps(plan, case.spec.scenarios[plan.scenario].steps, spec.period)

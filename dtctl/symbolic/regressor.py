@@ -164,6 +164,70 @@ def regressor(model: SymbolicModel, tolerances: Tolerances) -> Regressor | None:
     return _assemble(base, [[-c for c in column] for column in columns], next_symbols, "mechanics")
 
 
+def nonlinear_unknown(model: SymbolicModel, tolerances: Tolerances) -> tuple | None:
+    """The first (parameter, state) whose equation is not affine in that unknown parameter, or None.
+
+    The equations are the case's own (dx/dt for a continuous case, x(k+1)
+    for a discrete one), so that the message names what the user wrote.
+
+    Parameters
+    ----------
+    model : SymbolicModel
+    tolerances : Tolerances
+
+    Returns
+    -------
+    (sympy.Symbol, sympy.Symbol) or None
+    """
+    center = probe_center(model)
+    rows = model.continuous_rhs if model.continuous_rhs is not None else model.f
+    for state, row in zip(model.states, rows):
+        for a in model.unknown:
+            if a not in sympy.sympify(row).free_symbols:  # safe: a sympy object built by dtctl
+                continue
+            if not is_identically_zero(sympy.diff(row, a, a), center, tolerances):
+                return a, state
+    for state, row in zip(model.states, model.f):  # the discretization can multiply parameters (T^2/2 m)
+        for a in model.unknown:
+            if a in sympy.sympify(row).free_symbols and not is_identically_zero(sympy.diff(row, a, a), center, tolerances):  # safe: sympy object
+                return a, state
+    return None
+
+
+def regressor_refusal(model: SymbolicModel, tolerances: Tolerances) -> str | None:
+    """Why the unknown parameters have no regressor form, with what to do instead (None when they have one).
+
+    Parameters
+    ----------
+    model : SymbolicModel
+    tolerances : Tolerances
+
+    Returns
+    -------
+    str or None
+    """
+    if not model.unknown:
+        return None
+    found = nonlinear_unknown(model, tolerances)
+    continuous = model.continuous_rhs is not None
+    if found is None:
+        names = ", ".join(a.name for a in model.unknown)
+        return (f"the unknown parameters ({names}) do not enter the model linearly (no regressor Y = Psi' theta): "
+                "adaptive control is not available; write them so that each enters linearly")
+    a, state = found
+    where = f"d{state.name}/dt" if continuous else f"{state.name}(k+1)"
+    advice = (
+        f"write the plant with 'mechanics' (M(x) qdd + F(x) = G u is linear in a mass or payload such as {a.name}), "
+        if model.mechanics is None else ""
+    )
+    return (
+        f"the unknown parameter {a.name} enters the equation of {where} ('dynamics.{state.name}') non-linearly, "
+        f"so there is no regressor Y = Psi' theta and adaptive control is not available: {advice}"
+        f"or reparametrize so that the unknown enters linearly (e.g. p = 1/{a.name} as the parameter, "
+        f"writing u*p instead of u/{a.name}), or set unknown: false"
+    )
+
+
 def _assemble(observation, columns, next_symbols, source) -> Regressor:
     informative = [r for r in range(len(observation)) if any(column[r] != 0 for column in columns)]
     obs = sympy.Matrix([sympy.factor_terms(observation[r]) for r in informative])
