@@ -200,6 +200,9 @@ class AnalysisResult:
                 "labels": list(self.jury.labels),
             }
             out["stability_region"] = {name: interval.to_dict() for name, interval in self.jury.regions.items()}
+        elif any(note.startswith("--free") for note in self.notes):  # asked for, nothing to compute (notes say why)
+            out["jury"] = None
+            out["stability_region"] = None
         if self.attraction is not None:
             out["attraction"] = self.attraction.to_dict()
         if self.regressor is None and self.regressor_reason:

@@ -185,7 +185,7 @@ def build_model(spec: CaseSpec, file: str) -> SymbolicModel:
     if spec.internal is not None:
         internal = tuple(b.parse(text, f"internal[{i}]") for i, text in enumerate(spec.internal))
     period = _build_period(b, design)
-    equilibrium = _build_equilibrium(b, states)
+    equilibrium, equilibrium_input = _build_equilibrium(b, states, values)
     _check_run_keys(b, states, unknown)
     b.raise_if_failed()
 
@@ -216,6 +216,7 @@ def build_model(spec: CaseSpec, file: str) -> SymbolicModel:
         period=period,
         discretization=spec.discretization.method if spec.discretization else None,
         mechanics=mechanics,
+        equilibrium_input=equilibrium_input,
     )
     _check_equilibrium(b, model)
     b.raise_if_failed()
@@ -280,11 +281,31 @@ def _build_period(b: _Builder, design):
     return sympy.Rational(repr(float(disc.period)))
 
 
-def _build_equilibrium(b: _Builder, states) -> tuple:
-    for key in b.spec.equilibrium:
-        if key not in b.spec.states:
-            b.fail(f"equilibrium.{key}", f"'{key}' is not a state; states are {', '.join(b.spec.states)}")
-    return tuple(float(b.spec.equilibrium.get(x.name, 0.0)) for x in states)
+def _build_equilibrium(b: _Builder, states, values: dict) -> tuple:
+    """(state values, input value) of ``equilibrium:``: numbers or expressions in parameters, constants, design symbols (issue 11)."""
+    known = {sym: sympy.Rational(repr(float(v))) for sym, v in values.items()}
+    out = {}
+    for key, raw in b.spec.equilibrium.items():
+        path = f"equilibrium.{key}"
+        if key not in b.spec.states and key != b.spec.input:
+            b.fail(path, f"'{key}' is not a state or the input; states are {', '.join(b.spec.states)}, the input is '{b.spec.input}'")
+            continue
+        if not isinstance(raw, str):
+            out[key] = float(raw)
+            continue
+        expr = b.parse(raw, path)
+        if expr is None:
+            continue
+        strangers = sorted(s.name for s in expr.free_symbols if s not in known)
+        if strangers:
+            b.fail(path, f"an equilibrium value may use parameters, constants and design symbols only; found {', '.join(strangers)}")
+            continue
+        value = complex(expr.xreplace(known).evalf(30))
+        if abs(value.imag) > 1e-12 * (1 + abs(value.real)) or not math.isfinite(value.real):
+            b.fail(path, f"'{raw}' does not evaluate to a finite real number at the parameters' values (got {value})")
+            continue
+        out[key] = value.real
+    return tuple(float(out.get(x.name, 0.0)) for x in states), float(out.get(b.spec.input, 0.0))
 
 
 def _check_run_keys(b: _Builder, states, unknown) -> None:
@@ -312,7 +333,7 @@ def _check_run_keys(b: _Builder, states, unknown) -> None:
 
 
 def _check_equilibrium(b: _Builder, model: SymbolicModel) -> None:
-    """The equilibrium must be a fixed point of the map with input 0."""
+    """The equilibrium must be a fixed point of the map with the equilibrium input (default 0)."""
     point = model.equilibrium_point()
     point.update({sym: value for sym, value in model.values.items()})
     point.update({sym: 0.0 for sym in (b.names["k"], b.names["t"])})
@@ -326,4 +347,6 @@ def _check_equilibrium(b: _Builder, model: SymbolicModel) -> None:
     worst = max(abs(r) for r in residual)
     if not math.isfinite(worst) or worst > 1e-9 * (1 + max(abs(v) for v in model.equilibrium)):
         detail = ", ".join(f"{x.name}: {r.real:.3g}" for x, r in zip(model.states, residual))
-        b.fail("equilibrium", f"not an equilibrium of the model with input 0: f(x_eq, 0) - x_eq = [{detail}]")
+        u_eq = model.equilibrium_input
+        hint = "" if u_eq else f"; a plant that needs an input at rest gives it as equilibrium: {{{model.input.name}: ...}}"
+        b.fail("equilibrium", f"not an equilibrium of the model with input {u_eq:g}: f(x_eq, u_eq) - x_eq = [{detail}]{hint}")

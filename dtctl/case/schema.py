@@ -157,11 +157,16 @@ class ReferenceSpec(_Strict):
     segments: list[SegmentSpec] | None = None
     scale: Number = 1
     plus: list["ReferenceSpec"] = Field(default_factory=list)
+    # issue 11 (anysys): the unit of the sines' periods; "samples" keeps every older file's meaning,
+    # "seconds" divides by the run's sampling period T (a discrete case's T is 1)
+    period_unit: Literal["samples", "seconds"] = "samples"
 
     @model_validator(mode="after")
     def _fields_for_type(self) -> "ReferenceSpec":
         if self.type == "sines" and not self.terms:
             raise ValueError("a 'sines' reference needs a non-empty 'terms' list")
+        if self.type != "sines" and "period_unit" in self.model_fields_set:
+            raise ValueError(f"'period_unit' applies to a 'sines' reference; {self.type} durations are always in seconds")
         if self.type in ("quintic", "steps") and not self.segments:
             raise ValueError(f"a '{self.type}' reference needs a non-empty 'segments' list")
         return self
@@ -222,7 +227,9 @@ class CaseSpec(_Strict):
     output: ExprText
     outputs: dict[Name, ExprText] = Field(default_factory=dict)
     internal: list[ExprText] | None = None
-    equilibrium: dict[Name, Number] = Field(default_factory=dict)
+    # issue 11 (anysys): values may be expressions in parameters, constants and design symbols, and
+    # the input's name gives the equilibrium input u_eq (default 0)
+    equilibrium: dict[Name, ExprText] = Field(default_factory=dict)
     tracking: TrackingSpec
     lyapunov: LyapunovSpec = Field(default_factory=LyapunovSpec)
     published: dict[str, Any] | None = None

@@ -34,18 +34,25 @@ held at y_e = h(x_e): the law then computes the input at rest itself.
 
 How
 ---
-Central finite differences of the compiled closed-loop step, with the step
-h_j = 1e-6 (1 + |x_e,j|), evaluated for every cell of a batch at once (2 m
-perturbed copies per cell).  Why finite differences rather than sympy
-Jacobians: the law may be non-affine (Newton inversion at run time) and its
-values are per cell (estimates, truth), so a symbolic Jacobian would need
-the inversion's implicit derivative and one more compilation per case; the
-compiled step is exactly what the simulation runs.  Accuracy: truncation
-O(h^2 |F'''|) ~ 1e-12 and rounding O(eps |F| / h) ~ 1e-10 per entry for
-O(1) maps, so a simple eigenvalue is right to ~1e-9; a defective one (two
-equal tracking poles, a Jordan block) to ~sqrt(1e-9) ~ 3e-5.  Both are far
-below what decides ``radius < 1`` except at the frontier itself, where the
-sweep's bisection tolerance (1e-3 and up) is the resolution anyway.
+The Jacobian f_x + f_u kappa_x of the step x+ = f(x, kappa(x)), with the
+law's derivative by the implicit function theorem, kappa_x = (v_x - S_x)/S_u
+(S(x, u) = y(k+g) at the law's values, v the external input).  Given the
+case's model, f_x, f_u, S_x and the xi_x are exact: sympy derivatives of the
+very expressions the simulation compiled, compiled once per model
+(:func:`loop_pieces`, then microseconds per cell), and S_u is the compiled
+dy(k+g)/du.  Exact derivatives rather than finite differences because the
+law's gain 1/S_u can be large (an Euler model's y(k+g) carries T^g): central
+differences, right to ~1e-10 per entry, then err by 1e-10 |S_x / S_u| - a
+3e-3 error in the radius of a generated g = 6 Euler case.  Without the model
+(or for a ``zoh`` plant, whose A_d = expm(A_c T) comes from central
+differences of the continuous right-hand side at h_j = 1e-6 (1 + |x_e,j|))
+finite differences are used.  Accuracy with exact pieces: a simple
+eigenvalue to rounding (~1e-15 cond), a double one (two equal tracking
+poles, a Jordan block) to ~sqrt(eps) = 1e-8; for the finite-difference
+(zoh) pieces, truncation O(h^2 x third derivative) ~ 1e-12 and rounding O(eps |F| / h)
+~ 1e-10 per entry.  All of it is far below what decides ``radius < 1``
+except at the frontier itself, where a sweep's bisection tolerance is the
+resolution anyway.
 """
 
 from __future__ import annotations
@@ -197,6 +204,59 @@ def _zoh_matrices(compiled, x_rest, u_rest, values, period):
     return a_d, b_d
 
 
+def loop_pieces(compiled, model) -> dict:
+    """Compiled exact derivatives of the closed loop's pieces, made once per compiled model.
+
+    ``f_x`` (n x n) and ``f_u`` (n) of the discrete map, ``s_x`` (n) of
+    y(k+g) and ``xi_x`` (g x n) of the output coordinates, by sympy
+    differentiation of the very expressions :func:`dtctl.numeric.compile.compile_model`
+    compiled, compiled by its :func:`~dtctl.numeric.compile.lambdify_rows`.
+    Stored in ``compiled.functions["loop_pieces"]``.
+
+    Parameters
+    ----------
+    compiled : dtctl.numeric.compile.CompiledModel
+    model : dtctl.symbolic.model.SymbolicModel
+        The case's model (its state and input symbols order the arguments).
+
+    Returns
+    -------
+    dict
+        Name -> compiled function of (states, input, values).
+    """
+    import sympy
+
+    from dtctl.numeric.compile import lambdify_rows
+
+    cached = compiled.functions.get("loop_pieces")
+    if cached is not None:
+        return cached
+    states, u = list(model.states), model.input
+    args = (*states, u, *compiled.value_symbols)
+    f = list(compiled.functions["map"].expressions)
+    y_ahead = compiled.functions["y_ahead"].expressions[0]
+    xi = list(compiled.functions["xi"].expressions)
+    pieces = {
+        "f_x": lambdify_rows(args, [sympy.diff(fi, x) for fi in f for x in states]),
+        "f_u": lambdify_rows(args, [sympy.diff(fi, u) for fi in f]),
+        "s_x": lambdify_rows(args, [sympy.diff(y_ahead, x) for x in states]),
+        "xi_x": lambdify_rows(args, [sympy.diff(e, x) for e in xi for x in states]),
+    }
+    compiled.functions["loop_pieces"] = pieces
+    return pieces
+
+
+def _state_jacobian(fn, x, h):
+    """Central differences of ``fn(x) -> (B, m)`` in each state: shape (B, m, n)."""
+    B, n = x.shape
+    columns = []
+    for j in range(n):
+        dx = np.zeros_like(x)
+        dx[:, j] = h[:, j]
+        columns.append((fn(x + dx) - fn(x - dx)) / (2 * h[:, j : j + 1]))
+    return np.stack(columns, axis=2)
+
+
 def closed_loop_jacobian(
     compiled,
     alpha,
@@ -209,8 +269,18 @@ def closed_loop_jacobian(
     period=None,
     kp=None,
     kd=None,
+    model=None,
 ) -> np.ndarray:
     """The Jacobian of the closed-loop step at rest, for B runs at once.
+
+    The step is x+ = f(x, kappa(x)).  Its Jacobian is assembled as
+    f_x + f_u kappa_x, with the law's derivative from the implicit function
+    theorem, kappa_x = (v_x - S_x) / S_u, where S(x, u) = y(k+g) at the
+    law's values and v the external input.  Finite differences are taken of
+    the smooth compiled pieces only (f, S, xi), never through the law's
+    division or Newton inversion: a law with a small gain S_u (y(k+g) of an
+    Euler model carries T^g) moves u by h / S_u per state step, which would
+    leave the linear range of a non-affine input.
 
     Parameters
     ----------
@@ -229,63 +299,78 @@ def closed_loop_jacobian(
         The sampling period (``zoh`` plants and the ``pd`` law).
     kp, kd : float or ndarray, shape (B,), optional
         The PD gains.
+    model : dtctl.symbolic.model.SymbolicModel, optional
+        With it, the derivatives are exact (:func:`loop_pieces`); without
+        it, central differences of the compiled functions (right to ~1e-10
+        per entry, which a law of small gain S_u amplifies by |S_x / S_u|).
 
     Returns
     -------
     ndarray, shape (B, m, m)
-        m = n, or n + 1 for ``pd`` (the previous error is a state).  Rows of
-        a run whose law is singular at rest are inf.
+        m = n, or n + 1 for ``pd`` (the previous error is a state).  A run
+        whose law is singular at rest (S_u = 0, or no input solves the law)
+        gets a matrix of inf.
     """
     plant_values = np.atleast_2d(np.asarray(plant_values, dtype=float))
     law_values = np.atleast_2d(np.asarray(law_values, dtype=float))
     B, n = plant_values.shape[0], compiled.n
     x_rest = np.broadcast_to(np.asarray(x_rest, dtype=float), (B, n)).copy()
     period = np.ones(B) if period is None else np.broadcast_to(np.asarray(period, dtype=float), (B,))
-    y_rest = compiled.output(x_rest, law_values)
+    h = FD_STEP * (1.0 + np.abs(x_rest))
     is_pd = controller == "pd"
-    m = n + 1 if is_pd else n
-    rest = np.concatenate([x_rest, np.zeros((B, 1))], axis=1) if is_pd else x_rest
     if is_pd:
         u_rest = np.zeros(B)
     else:
+        y_rest = compiled.output(x_rest, law_values)
         u_rest, held = _law_input(compiled, alpha, x_rest, y_rest, law_values, np.zeros(B))
         u_rest = np.where(held, np.nan, u_rest)
+    u_safe = np.nan_to_num(u_rest)
+    pieces = loop_pieces(compiled, model) if model is not None else None
+    cols = lambda a: [a[:, j] for j in range(a.shape[1])]  # noqa: E731
+    exact = lambda name, values: pieces[name](*cols(x_rest), u_safe, *cols(values))  # noqa: E731
+    # the plant's linearization at (x_rest, u_rest)
     if plant in ("zoh", "zoh-reference"):
-        a_d, b_d = _zoh_matrices(compiled, x_rest, np.nan_to_num(u_rest), plant_values, period)
-
-    h = FD_STEP * (1.0 + np.abs(rest))  # (B, m)
-    # 2m perturbed copies of each run: run-major, then (+h_j, -h_j) for j = 0..m-1
-    signs = np.concatenate([np.eye(m), -np.eye(m)])  # (2m, m)
-    z = rest[:, None, :] + signs[None, :, :] * h[:, None, :]  # (B, 2m, m)
-    z = z.reshape(B * 2 * m, m)
-    rep = lambda a: np.repeat(np.asarray(a), 2 * m, axis=0)  # noqa: E731
-    x = z[:, :n]
-    pv, lv = rep(plant_values), rep(law_values)
-    if is_pd:
-        kp_r = rep(np.broadcast_to(np.asarray(kp, dtype=float), (B,)))
-        kd_r = rep(np.broadcast_to(np.asarray(kd, dtype=float), (B,)))
-        error = compiled.output(x, lv) - rep(y_rest)  # the measured error y - y_m
-        u = -kp_r * error - kd_r * (error - z[:, n]) / rep(period)
-        held = np.zeros(u.shape, dtype=bool)
+        f_x, f_u = _zoh_matrices(compiled, x_rest, u_safe, plant_values, period)
+    elif pieces is not None:
+        f_x = exact("f_x", plant_values).reshape(B, n, n)
+        f_u = exact("f_u", plant_values)
     else:
-        u, held = _law_input(compiled, alpha, x, rep(y_rest), lv, np.nan_to_num(rep(u_rest)))
-    if plant in ("zoh", "zoh-reference"):
-        dx = x - rep(x_rest)
-        du = u - rep(np.nan_to_num(u_rest))
-        x_next = rep(x_rest) + np.einsum("bij,bj->bi", rep(a_d), dx) + rep(b_d) * du[:, None]
-    else:
-        x_next = compiled.map(x, u, pv)
-    z_next = np.concatenate([x_next, error[:, None]], axis=1) if is_pd else x_next
-    z_next = np.where(held[:, None], np.inf, z_next).reshape(B, 2 * m, m)
-    with np.errstate(invalid="ignore"):
-        jac = (z_next[:, :m, :] - z_next[:, m:, :]) / (2 * h[:, :, None])  # (B, j, i): column j
-    jac = np.swapaxes(jac, 1, 2)
-    bad = ~np.isfinite(u_rest)
+        f_x = _state_jacobian(lambda x: compiled.map(x, u_safe, plant_values), x_rest, h)
+        hu = FD_STEP * (1.0 + np.abs(u_safe))
+        f_u = (compiled.map(x_rest, u_safe + hu, plant_values) - compiled.map(x_rest, u_safe - hu, plant_values)) / (2 * hu[:, None])
+    with np.errstate(all="ignore"):
+        if is_pd:
+            kp_b = np.broadcast_to(np.asarray(kp, dtype=float), (B,))
+            kd_b = np.broadcast_to(np.asarray(kd, dtype=float), (B,))
+            h_x = (exact("xi_x", law_values).reshape(B, -1, n)[:, 0, :] if pieces is not None
+               else _state_jacobian(lambda x: compiled.output(x, law_values)[:, None], x_rest, h)[:, 0, :])  # (B, n): xi_0 = h
+            # u = -kp e - kd (e - e_prev)/T with e = h(x) - y_m: state (x, e_prev)
+            u_x = -(kp_b + kd_b / period)[:, None] * h_x
+            u_e = kd_b / period
+            jac = np.zeros((B, n + 1, n + 1))
+            jac[:, :n, :n] = f_x + f_u[:, :, None] * u_x[:, None, :]
+            jac[:, :n, n] = f_u * u_e[:, None]
+            jac[:, n, :n] = h_x
+            return jac
+        g = compiled.g
+        _, s_u = compiled.y_ahead(x_rest, u_safe, law_values)
+        if pieces is not None:
+            s_x = exact("s_x", law_values)
+            xi_x = exact("xi_x", law_values).reshape(B, g, n)
+        else:
+            s_x = _state_jacobian(lambda x: compiled.y_ahead(x, u_safe, law_values)[0][:, None], x_rest, h)[:, 0, :]
+            xi_x = _state_jacobian(lambda x: compiled.xi(x, law_values), x_rest, h)  # (B, g, n)
+        alpha = np.asarray(alpha, dtype=float)
+        # v = y_m(k+g) + sum_i alpha_i (y_m(k+g-i) - xi_{g-i}(x)): v_x = -sum_i alpha_i d xi_{g-i}/dx
+        v_x = -sum(alpha[i - 1] * xi_x[:, g - i, :] for i in range(1, g + 1))
+        kappa_x = (v_x - s_x) / s_u[:, None]
+        jac = f_x + f_u[:, :, None] * kappa_x[:, None, :]
+    bad = ~np.isfinite(u_rest) | ~(np.abs(s_u) > 0) | ~np.all(np.isfinite(jac), axis=(1, 2))
     jac[bad] = np.inf
     return jac
 
 
-def loop_verdict(spec, compiled, x_rest) -> LoopVerdict:
+def loop_verdict(spec, compiled, x_rest, model=None) -> LoopVerdict:
     """The closed-loop verdict of the B runs of a RunSpec.
 
     Parameters
@@ -294,6 +379,9 @@ def loop_verdict(spec, compiled, x_rest) -> LoopVerdict:
     compiled : dtctl.numeric.compile.CompiledModel
     x_rest : ndarray, shape (n,)
         The case's equilibrium.
+    model : dtctl.symbolic.model.SymbolicModel, optional
+        The case's model: exact derivatives (:func:`loop_pieces`, compiled
+        once per model); without it, finite differences.
 
     Returns
     -------
@@ -309,7 +397,7 @@ def loop_verdict(spec, compiled, x_rest) -> LoopVerdict:
         return LoopVerdict(nan, nan.copy(), zero, estimating, "not computed for a plant_case run (the plant is another case's model)")
     if spec.plant in ("zoh", "zoh-reference") and "rhs" not in compiled.functions:
         return LoopVerdict(nan, nan.copy(), zero, estimating, "not computed: a zoh plant needs the continuous model")
-    common = dict(controller=spec.controller, plant=spec.plant, period=spec.period, kp=spec.kp, kd=spec.kd)
+    common = dict(controller=spec.controller, plant=spec.plant, period=spec.period, kp=spec.kp, kd=spec.kd, model=model)
     truth_law = compiled.values_with(spec.controller_values, spec.plant_values[:, compiled.unknown_index])
     if spec.controller == "nominal":
         start = spec.controller_values

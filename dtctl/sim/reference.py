@@ -334,7 +334,9 @@ def make_reference(spec: ReferenceSpec, period: float) -> Reference:
     """
     period = float(period)
     if spec.type == "sines":
-        terms = tuple(SineComponent(float(t.amplitude), float(t.period), float(t.phase)) for t in spec.terms)
+        # period_unit: seconds -> samples at this run's T (issue 11); samples (the default) as written
+        per = period if getattr(spec, "period_unit", "samples") == "seconds" else 1.0
+        terms = tuple(SineComponent(float(t.amplitude), float(t.period) / per, float(t.phase)) for t in spec.terms)
         base = Reference("sines", period, terms=terms)
     else:
         segments = tuple(

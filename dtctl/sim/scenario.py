@@ -374,7 +374,7 @@ def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None 
         eta_trajectory=eta,
         testbed=_testbed_summary(spec, compiled) if spec.plant == "testbed" else None,
         engine=used,
-        loop=loop_verdict(spec, compiled, np.asarray(case.model.equilibrium, dtype=float)),
+        loop=loop_verdict(spec, compiled, np.asarray(case.model.equilibrium, dtype=float), case.model),
     )
 
 

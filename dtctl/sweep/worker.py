@@ -91,14 +91,15 @@ def metric_columns(output_names) -> list[tuple[str, str]]:
     return columns
 
 
-def loop_columns(spec, compiled, equilibrium) -> dict:
+def loop_columns(spec, compiled, model) -> dict:
     """The closed-loop verdict columns of the runs of ``spec`` (:mod:`dtctl.numeric.loop`).
 
     Parameters
     ----------
     spec : dtctl.sim.engine.RunSpec
     compiled : dtctl.numeric.compile.CompiledModel
-    equilibrium : sequence of float, length n
+    model : dtctl.symbolic.model.SymbolicModel
+        The case's model (its equilibrium; exact derivatives, compiled once per process).
 
     Returns
     -------
@@ -109,7 +110,7 @@ def loop_columns(spec, compiled, equilibrium) -> dict:
     """
     from dtctl.numeric.loop import loop_verdict
 
-    verdict = loop_verdict(spec, compiled, np.asarray(equilibrium, dtype=float))
+    verdict = loop_verdict(spec, compiled, np.asarray(model.equilibrium, dtype=float), model)
     return {"loop_radius": verdict.radius, "loop_radius_true": verdict.radius_true, "loop_stable": verdict.column()}
 
 
@@ -166,7 +167,7 @@ def _run_points(plan, values, simulate):
     spec, scale = substitute(base, compiled, plan.targets, values, state_names=plan.state_names, period_symbol=plan.period_symbol)
     radius = compiled.zero_dynamics_radius(spec.plant_values)
     out = {"zero_dynamics_radius": radius, "zero_dynamics_stable": radius < 1.0}
-    out.update(loop_columns(spec, compiled, case.model.equilibrium))
+    out.update(loop_columns(spec, compiled, case.model))
     if not simulate:
         return out
     steps = _cell_steps(plan, case.spec.scenarios[plan.scenario].steps, spec.period)

@@ -60,7 +60,7 @@ class SymbolicModel:
     internal : tuple of sympy.Expr or None
         The case's eta coordinates, or None to construct them.
     equilibrium : tuple of float, length n
-        The equilibrium state (input 0).
+        The equilibrium state.
     continuous_rhs : sympy.Matrix or None, shape (n, 1)
         dx/dt = F(x, u) for a continuous case (for the ZOH plant), else None.
     period : sympy.Expr or None
@@ -69,6 +69,8 @@ class SymbolicModel:
         ``"euler"`` or ``"taylor2"`` for a continuous case.
     mechanics : MechanicsModel or None
         The mechanical form, when the case gives one.
+    equilibrium_input : float
+        The input at rest u_eq (``equilibrium: {u: ...}``; default 0).
     """
 
     name: str
@@ -89,6 +91,7 @@ class SymbolicModel:
     period: sympy.Expr | None = None
     discretization: str | None = None
     mechanics: MechanicsModel | None = None
+    equilibrium_input: float = 0.0
 
     @property
     def n(self) -> int:
@@ -108,9 +111,9 @@ class SymbolicModel:
         return {sym: value for sym, value in self.values.items() if sym not in keep}
 
     def equilibrium_point(self) -> dict:
-        """Symbol -> equilibrium value for the states and the input (0)."""
+        """Symbol -> equilibrium value for the states and the input (u_eq, default 0)."""
         point = dict(zip(self.states, self.equilibrium))
-        point[self.input] = 0.0
+        point[self.input] = float(self.equilibrium_input)
         return point
 
 

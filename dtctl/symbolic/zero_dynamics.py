@@ -54,7 +54,7 @@ class ZeroDynamics:
 
 def _at_equilibrium(model: SymbolicModel) -> dict:
     point = {x: sympy.Rational(repr(v)) for x, v in zip(model.states, model.equilibrium)}
-    point[model.input] = sympy.Integer(0)
+    point[model.input] = sympy.Rational(repr(float(getattr(model, "equilibrium_input", 0.0))))
     return point
 
 

@@ -1,0 +1,202 @@
+"""Any system a user writes (issue 11): generated families through the library and the CLI, against oracles.
+
+The families (:mod:`dtctl.testing.families`) write real case files; every one
+must end in a result or a clear refusal (exit 1 or 2 with a message naming
+the file), never an internal error.  The oracles
+(:mod:`dtctl.testing.oracles`) compute the relative degree, y(k+g), the
+zero-dynamics eigenvalues, a nominal tracking run and an RLS identification
+from the generated case's own numeric map, without dtctl's symbolic path.
+
+Profiles (tests/conftest.py): ``ci`` draws a fixed, derandomized set;
+``DTCTL_HYPOTHESIS=deep`` draws thousands (docs/any-system.md).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+hypothesis = pytest.importorskip("hypothesis")
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from dtctl.analysis import analyze  # noqa: E402
+from dtctl.case.loader import load_case  # noqa: E402
+from dtctl.errors import AnalysisError, CaseError  # noqa: E402
+from dtctl.numeric.compile import compile_model  # noqa: E402
+from dtctl.numeric.loop import loop_verdict  # noqa: E402
+from dtctl.sim.scenario import build_run  # noqa: E402
+from dtctl.testing import oracles  # noqa: E402
+from dtctl.testing.families import case_strategy, chain_case, mechanics_case, sample_cases  # noqa: E402
+from dtctl.testing.spectra import as_complex, assert_same_spectrum  # noqa: E402
+
+PROFILE = settings()  # the loaded profile (ci or deep)
+
+Y_AHEAD_TOLERANCE = 1e-9
+"""|y(k+g)| of dtctl's compiled normal form against the oracle's composition, relative to 1 + |y|.
+
+Both evaluate the same function in double precision in different forms
+(sympy's expanded or factored expression, lambdified with cse, against the
+nested composition of the map): their rounding differs by ~1e-15 times the
+sum of the magnitudes of the terms, which for the families' coefficients
+(|c| <= 1, |x| <= 1.5, up to 8 compositions) stays below ~1e-12.
+"""
+
+LOOP_TOLERANCE = 1e-6
+"""dtctl's loop radius (exact derivatives, :mod:`dtctl.numeric.loop`) against max(|poles|, zero-dynamics radius).
+
+With exact Jacobian pieces a simple eigenvalue is right to rounding times its
+condition; one where a zero-dynamics eigenvalue meets a tracking pole (a
+possible Jordan block) to ~sqrt(eps) = 1e-8; the zero-dynamics radius itself
+is dtctl's (30-digit) value.  1e-6 leaves a margin for conditioning.
+"""
+
+
+# ---------------------------------------------------------------- the check of one generated case
+
+
+def _analyze_or_refuse(case, folder, free=()):
+    """Analyze a generated case in process as the CLI does: (data or None, refusal message or None)."""
+    path = case.write(folder)
+    try:
+        result = analyze(load_case(path), free=free)
+    except CaseError as exc:
+        message = exc.render()
+        assert path in message or case.name in message, message
+        return None, message, path
+    except AnalysisError as exc:
+        return None, str(exc), path
+    data = json.loads(json.dumps(result.to_dict()))  # what --json prints (plain JSON numbers)
+    return (data, result), None, path
+
+
+def check_generated_case(case, folder):
+    """The whole check of one generated case; returns a short outcome word for statistics.
+
+    Any exception that is not a CaseError or AnalysisError is an internal error and fails the test.
+    """
+    g_oracle = case.expected["g_oracle"]
+    outcome, refusal, path = _analyze_or_refuse(case, folder, free=case.free)
+    if refusal is not None:
+        # a refusal is acceptable only where the oracle finds no relative degree within n steps
+        assert g_oracle is None, (path, refusal, case.yaml_text())
+        assert "relative degree" in refusal or "input" in refusal, refusal
+        return "refused"
+    data, result = outcome
+    assert data["relative_degree"] == g_oracle, (path, data["relative_degree"], g_oracle, case.yaml_text())
+    if g_oracle is None:
+        assert data["relative_degree_reason"], data
+        return "no-degree"
+    g, n = g_oracle, case.n
+    assert data["linearization"] == ("full" if g == n else "partial")
+    # y(k+g) at probe points, dtctl's compiled normal form against the oracle's composition
+    compiled = compile_model(result)
+    rng = np.random.default_rng(3)
+    x_e = case.equilibrium_vector()
+    xs = x_e + rng.uniform(-0.2, 0.2, (4, n))
+    us = rng.uniform(-0.2, 0.2, 4)
+    values = np.tile(compiled.nominal_values, (4, 1))
+    mine, slope = compiled.y_ahead(xs, us, values)
+    for k in range(4):
+        expected = oracles.y_ahead(case, xs[k], us[k], g).real
+        assert abs(mine[k] - expected) <= Y_AHEAD_TOLERANCE * (1 + abs(expected)), (path, mine[k], expected)
+        assert abs(slope[k] - oracles.du(case, xs[k], us[k], g)) <= Y_AHEAD_TOLERANCE * (1 + abs(slope[k])), path
+    if data["affine_in_input"]:
+        A, B = compiled.law_terms(xs, values)
+        for k in range(4):
+            assert abs(A[k] - oracles.y_ahead(case, xs[k], 0.0, g).real) <= Y_AHEAD_TOLERANCE * (1 + abs(A[k])), path
+            assert abs(B[k] - oracles.du(case, xs[k], 0.0, g)) <= Y_AHEAD_TOLERANCE * (1 + abs(B[k])), path
+    else:
+        assert case.expected["affine"] is False or case.mechanics is not None, path  # u^3 and tanh(u) are not affine
+    if case.expected["affine"] is False:
+        assert data["affine_in_input"] is False, path
+    # zero dynamics: the invariant zeros of the linearization (scipy, complex-step Jacobians)
+    A_l, B_l, C_l = oracles.linearization(case)
+    zeros = oracles.invariant_zeros(A_l, B_l, C_l)
+    zd = data["zero_dynamics"]
+    if g == n:
+        assert zd["eigenvalues"] is None and zeros.size == 0, path
+        zd_radius = 0.0
+    else:
+        assert_same_spectrum(as_complex(zd["eigenvalues"]), zeros, atol=oracles.ZERO_TOLERANCE)
+        zd_radius = zd["spectral_radius"]
+    # the loop at rest with the law at the true values: tracking poles and zero dynamics (thesis ch. 2-3)
+    spec = build_run(result.case, result, compiled, "nominal")
+    verdict = loop_verdict(spec, compiled, x_e, result.model)
+    expected_radius = max(max(abs(p) for p in case.poles), zd_radius)
+    assert verdict.radius[0] == pytest.approx(expected_radius, abs=LOOP_TOLERANCE), (path, verdict.radius, expected_radius)
+    # the unknown parameters: a regressor when they enter linearly, a reason naming them when not
+    unknown = [k for k, v in case.parameters.items() if v.get("unknown")]
+    if unknown and data["regressor"] is None:
+        assert any(name in data["regressor_reason"] for name in unknown), data.get("regressor_reason")
+        assert "mechanics" in data["regressor_reason"] or "reparametrize" in data["regressor_reason"]
+    if case.expected["linear_unknowns"] and unknown:
+        assert data["regressor"] is not None, path
+    if case.free:
+        if g < n and "d" in case.free:
+            assert data["jury"] is not None and "d" in data["stability_region"], path
+            region = data["stability_region"]["d"]
+            d = case.design["d"]
+            inside = (region["lower"] is None or region["lower"] < d) and (region["upper"] is None or d < region["upper"])
+            if not any("bounds" in p for p in case.parameters.values()):
+                assert inside == zd["minimum_phase"], (path, region, d, zd)
+        elif g == n:
+            assert any("--free" in note for note in data.get("notes", [])), data.get("notes")
+    return "analyzed"
+
+
+# ---------------------------------------------------------------- generated families (hypothesis)
+
+
+@settings(PROFILE, max_examples=max(PROFILE.max_examples, 1) * 5)
+@given(case=case_strategy())
+def test_generated_cases_end_in_a_result_or_a_clear_refusal_and_agree_with_the_oracles(case, tmp_path_factory):
+    # ~200 cases in the ci profile (40 x 5), ~0.3 s each; 20000 in the deep profile
+    check_generated_case(case, tmp_path_factory.mktemp("gen"))
+
+
+def test_sample_cases_cover_every_branch_of_item_1(tmp_path):
+    tags = set()
+    outcomes = {}
+    for case in sample_cases():
+        outcomes[case.name] = check_generated_case(case, tmp_path)
+        tags.update(case.tags)
+    for branch in ("discrete", "continuous-euler", "continuous-taylor2", "continuous-mechanics", "n=1", "n=8", "A=none",
+                   "B=const", "B=state", "input=cubic", "input=tanh", "zero-dynamics", "linear", "unknown=linear",
+                   "unknown=inverse", "unknown=gain", "equilibrium-shifted", "free-design", "phi=rational+trig"):
+        assert branch in tags, branch
+    # the ill-posed gains: absent (then the input reaches y only through the internal states, one step
+    # later: g = 2 here) and vanishing at the equilibrium (no relative degree there)
+    assert outcomes["gen-k"] == "analyzed" and outcomes["gen-l"] == "no-degree"
+
+
+def test_an_input_that_never_reaches_the_output_is_refused_with_exit_1(tmp_path):
+    # x1(k+1) = 0: y = x1 never sees u (which drives x2 only)
+    case = chain_case(2, 1, gain="none", a_kind="none", name="gen-unreached")
+    assert case.expected["g_oracle"] is None and case.rows["x1"].text == "0"
+    done = _cli("analyze", case.write(tmp_path), "--json")
+    assert done.returncode == 1 and done.stdout == ""
+    assert "analysis failed" in done.stderr and "not reached by the input" in done.stderr, done.stderr
+
+
+# ---------------------------------------------------------------- through the CLI (a few subprocesses)
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-c", "from dtctl.cli.main import cli; cli()", *args], capture_output=True, text=True, check=False)
+
+
+@pytest.mark.parametrize("case", [sample_cases()[i] for i in (2, 6, 11)], ids=lambda c: c.name)
+def test_generated_cases_through_the_cli(case, tmp_path):
+    path = case.write(tmp_path)
+    done = _cli("analyze", path, "--json")
+    assert "internal error" not in done.stderr and "Traceback" not in done.stderr, done.stderr
+    assert done.returncode == 0, done.stderr
+    data = json.loads(done.stdout)
+    assert data["relative_degree"] == case.expected["g_oracle"]
+    if case.name == "gen-g":  # u/m with m unknown: the refusal that teaches, on stderr and in the JSON
+        assert "m" in data["regressor_reason"] and "note:" in done.stderr and "mechanics" in done.stderr
