@@ -10,14 +10,16 @@ import pytest
 
 # ---------------------------------------------------------------- hypothesis profiles (issue 11)
 # ``ci`` (the default): derandomized, a fixed number of examples, no deadline - every run of the
-# suite draws the same cases on every machine.  ``deep``: many thousands of cases, selected with
-# DTCTL_HYPOTHESIS=deep (docs/any-system.md); still derandomized, so a failure it finds repeats.
+# suite draws the same cases on every machine.  ``deep``: thousands of examples (test_any_system.py
+# multiplies by 5: 10 000 generated cases, about an hour of CPU), selected with DTCTL_HYPOTHESIS=deep
+# (docs/any-system.md); random, so each deep run explores new cases - a failure prints its
+# reproduction blob (@reproduce_failure) and the case file's text.
 try:
     from hypothesis import HealthCheck, settings
 
     _SLOW_DATA = [HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much]
-    settings.register_profile("ci", derandomize=True, max_examples=40, deadline=None, print_blob=True, suppress_health_check=_SLOW_DATA)
-    settings.register_profile("deep", derandomize=True, max_examples=4000, deadline=None, print_blob=True, suppress_health_check=_SLOW_DATA)
+    settings.register_profile("ci", derandomize=True, database=None, max_examples=40, deadline=None, print_blob=True, suppress_health_check=_SLOW_DATA)
+    settings.register_profile("deep", derandomize=False, database=None, max_examples=2000, deadline=None, print_blob=True, suppress_health_check=_SLOW_DATA)
     settings.load_profile(os.environ.get("DTCTL_HYPOTHESIS", "ci"))
 except ImportError:  # hypothesis is a dev extra; modules that need it skip themselves
     pass

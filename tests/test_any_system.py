@@ -200,3 +200,49 @@ def test_generated_cases_through_the_cli(case, tmp_path):
     assert data["relative_degree"] == case.expected["g_oracle"]
     if case.name == "gen-g":  # u/m with m unknown: the refusal that teaches, on stderr and in the JSON
         assert "m" in data["regressor_reason"] and "note:" in done.stderr and "mechanics" in done.stderr
+
+
+# ---------------------------------------------------------------- oracles that run the loop
+
+
+@pytest.mark.parametrize("name", ["gen-b", "gen-d", "gen-e", "gen-h"])
+def test_nominal_law_with_exact_parameters_tracks_to_rounding(name, tmp_path):
+    # both the oracle's own loop (Newton on the numeric composition) and dtctl's simulation
+    case = {c.name: c for c in sample_cases()}[name]
+    result = analyze(load_case(case.write(tmp_path)))
+    assert result.zero_verdict is None or result.zero_verdict.minimum_phase
+    from dtctl.sim.reference import make_reference
+    from dtctl.sim.scenario import simulate
+
+    reference = make_reference(result.case.spec.reference, 1.0)
+    alpha = list(result.tracking.alpha)
+    mine = oracles.nominal_tracking(case, alpha, lambda k: float(reference.values(np.array([k]))[0]), 300)
+    assert mine.stable
+    assert np.max(np.abs(mine.error[-30:])) <= oracles.TRACKING_TOLERANCE
+    run = simulate(result.case, result, "nominal").run_dict()
+    assert run["stable"] and run["steady_state_error"] <= oracles.TRACKING_TOLERANCE
+    assert run["loop_stable"] is True
+
+
+@pytest.mark.parametrize("name", ["gen-d", "gen-f", "gen-m"])
+def test_rls_identifies_a_linearly_parametrized_model_from_exciting_data(name, tmp_path):
+    from dtctl.sim.estimators import rls_init, rls_update, rls_weight
+
+    case = {c.name: c for c in sample_cases()}[name]
+    result = analyze(load_case(case.write(tmp_path)))
+    assert result.regressor is not None
+    compiled = compile_model(result)
+    unknown = [k for k, v in case.parameters.items() if v.get("unknown")]
+    theta = np.array([case.parameters[k]["value"] for k in unknown])
+    state = [rls_init(0.5 * theta, 1e6, 1)]
+    weight = rls_weight(1.0, compiled.regressor_rows)
+    values = compiled.nominal_values[None, :].copy()
+    values[0, compiled.unknown_index] = np.nan  # the regressor must not use the unknowns' values
+
+    def feed(x, u, x_next):
+        obs, psi = compiled.regressor(x[None, :], np.array([u]), x_next[None, :], np.nan_to_num(values))
+        state[0] = rls_update(state[0], psi, obs, weight)
+
+    oracles.rls_identification(case, feed)
+    error = np.abs(state[0].theta[0] - theta) / (1 + np.abs(theta))
+    assert np.max(error) <= oracles.RLS_TOLERANCE, (state[0].theta, theta)

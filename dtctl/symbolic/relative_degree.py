@@ -10,7 +10,7 @@ import sympy
 from dtctl.errors import AnalysisError
 from dtctl.symbolic.coerce import ZERO, as_expr, substitute
 from dtctl.symbolic.model import SymbolicModel, discretized_map
-from dtctl.symbolic.probe import evaluate, is_identically_zero
+from dtctl.symbolic.probe import evaluate, is_identically_zero, probe_points
 from dtctl.tolerances import Tolerances
 
 
@@ -83,6 +83,20 @@ def compose(expr: sympy.Expr, model: SymbolicModel, unforced: bool) -> sympy.Exp
     return substitute(expr, dict(zip(model.states, f)))
 
 
+def _probe_scale(derivative, center: dict, tolerances: Tolerances) -> float:
+    """The size of dy(k+i)/du near the equilibrium (at most 1): "vanishes at rest" is relative to it.
+
+    An Euler model's y(k+g) carries T^g: with T = 0.1 and g = 8, dy/du is
+    ~1e-9 everywhere, and an absolute threshold called it zero at rest
+    (found by the generated families).  A derivative that truly vanishes at
+    the equilibrium (b(x) = x1) is zero there to 30 digits whatever the scale.
+    """
+    points = probe_points(derivative.free_symbols, center, tolerances.probe_points)
+    sizes = [abs(evaluate(derivative, point)) for point in points]
+    finite = [v for v in sizes if np.isfinite(v)]
+    return min(1.0, max(finite)) if finite and max(finite) > 0 else 1.0
+
+
 def relative_degree(model: SymbolicModel, tolerances: Tolerances) -> RelativeDegree:
     """Relative degree of ``model`` by Definition 2.1 of the thesis.
 
@@ -123,7 +137,7 @@ def relative_degree(model: SymbolicModel, tolerances: Tolerances) -> RelativeDeg
         value = evaluate(derivative, at_equilibrium)
         if not np.isfinite(value.real):
             return RelativeDegree(None, tuple(xi), y_next, f"dy(k+{step})/du is not defined at the equilibrium")
-        if abs(value) <= tolerances.zero:
+        if abs(value) <= tolerances.zero * _probe_scale(derivative, center, tolerances):
             return RelativeDegree(
                 None,
                 tuple(xi),

@@ -459,7 +459,7 @@ def chain_case(
         "g": g if (not continuous or method == "euler") and refusal is None else None,
         "refusal": refusal,
         "linear_unknowns": unknown in ("linear", "gain"),
-        "affine": input_kind == "affine",
+        "affine": input_kind == "affine" or gain == "none",  # without b(z), u enters only the internal rows, linearly
     }
     return with_oracle_poles(GeneratedCase(
         name=name or f"gen-{kind[0]}{'-' + method if method else ''}-n{n}-g{g}",
