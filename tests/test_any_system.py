@@ -152,10 +152,14 @@ def check_generated_case(case, folder):
 # ---------------------------------------------------------------- generated families (hypothesis)
 
 
-@settings(PROFILE, max_examples=max(PROFILE.max_examples, 1) * 5)
-@given(case=case_strategy())
+DEEP = PROFILE.max_examples > 100
+"""The deep profile (DTCTL_HYPOTHESIS=deep): 5 x its examples, n up to 8; ci: 3 x 40 = 120 cases, n up to 6."""
+
+
+@settings(PROFILE, max_examples=max(PROFILE.max_examples, 1) * (5 if DEEP else 3))
+@given(case=case_strategy(max_n=8 if DEEP else 6))
 def test_generated_cases_end_in_a_result_or_a_clear_refusal_and_agree_with_the_oracles(case, tmp_path_factory):
-    # ~200 cases in the ci profile (40 x 5), ~0.3 s each; 20000 in the deep profile
+    # ci: 120 derandomized cases, ~0.5 s of CPU each (n = 7, 8 are in the sample cases below and the deep run)
     check_generated_case(case, tmp_path_factory.mktemp("gen"))
 
 
