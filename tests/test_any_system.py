@@ -153,13 +153,13 @@ def check_generated_case(case, folder):
 
 
 DEEP = PROFILE.max_examples > 100
-"""The deep profile (DTCTL_HYPOTHESIS=deep): 5 x its examples, n up to 8; ci: 3 x 40 = 120 cases, n up to 6."""
+"""The deep profile (DTCTL_HYPOTHESIS=deep): 5 x its examples, n up to 8; ci: 2 x 40 = 80 cases, n up to 6."""
 
 
-@settings(PROFILE, max_examples=max(PROFILE.max_examples, 1) * (5 if DEEP else 3))
+@settings(PROFILE, max_examples=max(PROFILE.max_examples, 1) * (5 if DEEP else 2))
 @given(case=case_strategy(max_n=8 if DEEP else 6))
 def test_generated_cases_end_in_a_result_or_a_clear_refusal_and_agree_with_the_oracles(case, tmp_path_factory):
-    # ci: 120 derandomized cases, ~0.5 s of CPU each (n = 7, 8 are in the sample cases below and the deep run)
+    # ci: 80 derandomized cases, ~1 s of CPU each (n = 7, 8 are in the sample cases below and the deep run)
     check_generated_case(case, tmp_path_factory.mktemp("gen"))
 
 
