@@ -8,8 +8,9 @@ import numpy as np
 import sympy
 
 from dtctl.errors import AnalysisError
+from dtctl.symbolic.coerce import ZERO, as_expr, substitute
 from dtctl.symbolic.model import SymbolicModel, discretized_map
-from dtctl.symbolic.probe import evaluate, is_identically_zero
+from dtctl.symbolic.probe import evaluate, is_identically_zero, probe_points
 from dtctl.tolerances import Tolerances
 
 
@@ -76,10 +77,24 @@ def compose(expr: sympy.Expr, model: SymbolicModel, unforced: bool) -> sympy.Exp
         placeholders = [r if r in model.states else sympy.Dummy(f"rate_{x.name}") for x, r in zip(model.states, rhs)]
         template = discretized_map(model.discretization, model.states, sympy.Matrix(placeholders), model.period)
         composed = sympy.expand(expr.xreplace(dict(zip(model.states, template))))
-        rates = rhs.xreplace({model.input: 0}) if unforced else rhs
-        return composed.xreplace({p: r for p, r in zip(placeholders, rates) if p not in model.states})
-    f = model.f.xreplace({model.input: 0}) if unforced else model.f
-    return expr.xreplace(dict(zip(model.states, f)))
+        rates = rhs.xreplace({model.input: ZERO}) if unforced else rhs
+        return substitute(composed, {p: r for p, r in zip(placeholders, rates) if p not in model.states})
+    f = model.f.xreplace({model.input: ZERO}) if unforced else model.f
+    return substitute(expr, dict(zip(model.states, f)))
+
+
+def _probe_scale(derivative, center: dict, tolerances: Tolerances) -> float:
+    """The size of dy(k+i)/du near the equilibrium (at most 1): "vanishes at rest" is relative to it.
+
+    An Euler model's y(k+g) carries T^g: with T = 0.1 and g = 8, dy/du is
+    ~1e-9 everywhere, and an absolute threshold called it zero at rest
+    (found by the generated families).  A derivative that truly vanishes at
+    the equilibrium (b(x) = x1) is zero there to 30 digits whatever the scale.
+    """
+    points = probe_points(derivative.free_symbols, center, tolerances.probe_points)
+    sizes = [abs(evaluate(derivative, point)) for point in points]
+    finite = [v for v in sizes if np.isfinite(v)]
+    return min(1.0, max(finite)) if finite and max(finite) > 0 else 1.0
 
 
 def relative_degree(model: SymbolicModel, tolerances: Tolerances) -> RelativeDegree:
@@ -110,19 +125,19 @@ def relative_degree(model: SymbolicModel, tolerances: Tolerances) -> RelativeDeg
     u = model.input
     if u in model.h.free_symbols:
         raise AnalysisError("the output depends on the input directly (y = h(x, u)): relative degree 0 is not supported")
-    phi = model.h
+    phi = as_expr(model.h)
     xi = []
     for step in range(1, model.n + 1):
         xi.append(phi)
         y_next = compose(phi, model, unforced=False)
         derivative = sympy.diff(y_next, u) if u in y_next.free_symbols else sympy.Integer(0)
         if is_identically_zero(derivative, center, tolerances):
-            phi = y_next.xreplace({u: 0})
+            phi = substitute(y_next, {u: ZERO})
             continue
         value = evaluate(derivative, at_equilibrium)
         if not np.isfinite(value.real):
             return RelativeDegree(None, tuple(xi), y_next, f"dy(k+{step})/du is not defined at the equilibrium")
-        if abs(value) <= tolerances.zero:
+        if abs(value) <= tolerances.zero * _probe_scale(derivative, center, tolerances):
             return RelativeDegree(
                 None,
                 tuple(xi),
