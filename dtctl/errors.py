@@ -76,3 +76,66 @@ class AnalysisError(DtctlError):
 
 class SolverError(DtctlError):
     """A numerical solver failed or returned an uncertified answer."""
+
+
+# --- Refusal kinds added for issue 18 (docs/errors.md): one type per kind, exit status chosen by the CLI.
+
+
+class UsageError(DtctlError, ValueError):
+    """A command-line value or option that cannot be accepted (exit status 2).
+
+    Parameters
+    ----------
+    option : str
+        The option or argument, e.g. ``"--out"`` or ``"--scheduler"``.
+    message : str
+        What is wrong and what was expected.
+    """
+
+    def __init__(self, option: str, message: str):
+        self.option = str(option)
+        self.message = str(message)
+        super().__init__(f"{self.option}: {self.message}")
+
+
+class OutputError(UsageError):
+    """An output folder or file that cannot be written (read-only, under a file, too long; exit 2)."""
+
+
+class ModelError(DtctlError):
+    """A valid case whose model fails a check that needs the model (exit status 1).
+
+    Raised before a simulation starts: B = 0 at the equilibrium, no relative
+    degree at the equilibrium, a singular mass matrix.
+
+    Parameters
+    ----------
+    file : str
+        The case file.
+    path : str
+        The key path the problem is attributed to.
+    message : str
+        What is wrong.
+    """
+
+    def __init__(self, file: str, path: str, message: str):
+        self.file = str(file)
+        self.path = str(path)
+        self.message = str(message)
+        super().__init__(f"{self.file}: {self.path}: {self.message}" if self.path else f"{self.file}: {self.message}")
+
+
+class BudgetError(DtctlError):
+    """Symbolic or numeric work that would exceed its time or size budget (exit status 1).
+
+    The message names the expression (shortened) and the budget, and the
+    option or environment variable that raises it.
+    """
+
+
+class FolderLockedError(DtctlError):
+    """An output folder another dtctl process is writing into (exit status 1)."""
+
+
+class SchedulerError(DtctlError):
+    """A dask scheduler that does not answer (exit status 1); the message names the address and the wait."""

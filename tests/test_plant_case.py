@@ -88,10 +88,8 @@ def test_a_two_mode_plant_differs_and_keeps_its_own_constants(tmp_path):
 
 def test_plant_case_errors_are_case_errors_with_the_path(tmp_path):
     path = _variant(tmp_path, {"bad": {"controller": "adaptive", "plant": "zoh", "steps": 10, "plant_case": "nowhere.yaml"}})
-    case = load_case(path)
-    analysis = analyze(case)
-    with pytest.raises(CaseError) as info:
-        simulate(case, analysis, "bad")
+    with pytest.raises(CaseError) as info:  # a missing plant case is refused when the case is loaded (issue 18)
+        load_case(path)
     assert "scenarios.bad.plant_case" in info.value.render() and "nowhere.yaml" in info.value.render()
     mapped = _variant(
         tmp_path,

@@ -7,14 +7,16 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import sympy
 from pydantic import ValidationError
 
+from dtctl.case.checks import number_issues, resolve_inside, spec_issues
 from dtctl.case.expr import RESERVED_NAMES, parse_expression
 from dtctl.case.schema import CaseSpec
 from dtctl.case.validation_errors import issues_from_validation
 from dtctl.case.yaml_io import read_case_document
-from dtctl.errors import CaseError, CaseIssue, ExpressionError
+from dtctl.errors import CaseError, CaseIssue, ExpressionError, ModelError
 from dtctl.symbolic.model import (
     MechanicsModel,
     SymbolicModel,
@@ -73,12 +75,82 @@ def load_case(path: str | Path) -> Case:
     """
     file = str(path)
     document, raw = read_case_document(path)
+    spec = validate_document(document, file)
+    model = build_model(spec, file)
+    return Case(file=file, spec=spec, model=model, sha256=hashlib.sha256(raw).hexdigest())
+
+
+def validate_document(document: dict, file: str) -> CaseSpec:
+    """Validate a parsed case document: numbers finite, schema, weights and periods.
+
+    Every issue found at this stage is reported at once.
+
+    Parameters
+    ----------
+    document : dict
+        The parsed YAML.
+    file : str
+        The file name, for messages.
+
+    Returns
+    -------
+    CaseSpec
+
+    Raises
+    ------
+    CaseError
+    """
+    issues = number_issues(document)
     try:
         spec = CaseSpec.model_validate(document)
     except ValidationError as exc:
-        raise CaseError(file, issues_from_validation(exc, CaseSpec)) from None
-    model = build_model(spec, file)
-    return Case(file=file, spec=spec, model=model, sha256=hashlib.sha256(raw).hexdigest())
+        reported = {issue.path for issue in issues}
+        issues += [issue for issue in issues_from_validation(exc, CaseSpec) if issue.path not in reported]
+        raise CaseError(file, issues) from None
+    except RecursionError:
+        raise CaseError(file, issues + [CaseIssue("", "nested too deeply")]) from None
+    issues += spec_issues(spec)
+    if issues:
+        raise CaseError(file, issues)
+    return spec
+
+
+def load_linked_case(case_file: str, relative: str, where: str) -> Case:
+    """Load a case named by another case file (``plant_case``), inside that file's folder tree.
+
+    The other file's problems are not echoed (it may be any file): the
+    message names its path and how to check it.
+
+    Parameters
+    ----------
+    case_file : str
+        The naming case file.
+    relative : str
+        The path as written there (relative to its folder).
+    where : str
+        The key path, e.g. ``"scenarios.run.plant_case"``.
+
+    Returns
+    -------
+    Case
+
+    Raises
+    ------
+    CaseError
+        On ``case_file`` at ``where``.
+    """
+    path, problem = resolve_inside(case_file, relative)
+    if problem is not None:
+        raise CaseError.single(case_file, where, problem)
+    try:
+        return load_case(path)
+    except CaseError as exc:
+        raise CaseError.single(
+            case_file, where,
+            f"{relative} is not a valid case file ({len(exc.issues)} problem(s)); run 'dtctl validate {path}' to see them",
+        ) from None
+    except ModelError as exc:
+        raise CaseError.single(case_file, where, f"{relative}: the plant case's model is refused: {exc.message}") from None
 
 
 def case_from_spec(spec: CaseSpec, file: str = "<spec>") -> Case:
@@ -190,6 +262,7 @@ def build_model(spec: CaseSpec, file: str) -> SymbolicModel:
     b.raise_if_failed()
 
     if mechanics is not None:
+        _check_mass(b, mechanics, equilibrium, values, states)
         rhs = mechanics_rhs(states, mechanics, input_symbol)
     continuous_rhs = None
     if spec.kind == "continuous":
@@ -307,8 +380,34 @@ def _check_run_keys(b: _Builder, states, unknown) -> None:
         for key in scenario.truth:
             if key != "scale" and key not in b.spec.parameters:
                 b.fail(f"scenarios.{name}.truth.{key}", f"'{key}' is not a parameter (or 'scale')")
+        if scenario.plant_case is not None:
+            _, problem = resolve_inside(b.file, scenario.plant_case)
+            if problem is not None:
+                b.fail(f"scenarios.{name}.plant_case", problem)
         if scenario.controller == "pd" and (scenario.kp is None or scenario.kd is None):
             b.fail(f"scenarios.{name}", "a 'pd' controller needs both kp and kd")
+
+
+def _check_mass(b: _Builder, mechanics: MechanicsModel, equilibrium, values, states) -> None:
+    """The mass matrix must be invertible: identically (exit 2) and at the equilibrium (exit 1)."""
+    mass = mechanics.mass
+    if mass.shape[0] <= 4 and sympy.count_ops(mass) <= 400:
+        determinant = sympy.expand(mass.det(method="berkowitz"))
+        if determinant == 0:
+            raise CaseError.single(b.file, "mechanics.mass", "the mass matrix is singular (its determinant is identically 0); expected an invertible matrix")
+    point = dict(values)
+    point.update({x: value for x, value in zip(states, equilibrium)})
+    point.update({sym: 0.0 for sym in (b.names["k"], b.names["t"])})
+    try:
+        numeric = np.array([[complex(entry.evalf(subs=point)) for entry in row] for row in mass.tolist()])
+        finite = bool(np.all(np.isfinite(numeric)))
+    except (TypeError, ValueError, ZeroDivisionError, OverflowError, ArithmeticError):
+        finite = False
+    if not finite:
+        raise ModelError(b.file, "mechanics.mass", "the mass matrix is not finite at the equilibrium with the parameter values")
+    singular = np.linalg.svd(numeric, compute_uv=False)
+    if singular[-1] <= 1e-12 * max(singular[0], 1e-300):
+        raise ModelError(b.file, "mechanics.mass", f"the mass matrix is singular at the equilibrium with the parameter values (smallest singular value {singular[-1]:.3g})")
 
 
 def _check_equilibrium(b: _Builder, model: SymbolicModel) -> None:
@@ -320,7 +419,7 @@ def _check_equilibrium(b: _Builder, model: SymbolicModel) -> None:
     for x, row in zip(model.states, model.f):
         try:
             value = complex(row.evalf(subs=point))
-        except (TypeError, ValueError, ZeroDivisionError):
+        except (TypeError, ValueError, ZeroDivisionError, OverflowError, ArithmeticError):
             value = complex("nan")
         residual.append(value - point[x])
     worst = max(abs(r) for r in residual)

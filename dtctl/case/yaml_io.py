@@ -65,14 +65,20 @@ def read_case_document(path: str | Path) -> tuple[dict, bytes]:
     """
     file = str(path)
     path = Path(path)
-    if not path.is_file():
-        raise CaseError.single(file, "", "no such file (expected a YAML case file)")
-    size = path.stat().st_size
+    try:
+        if not path.is_file():
+            raise CaseError.single(file, "", "no such file (expected a YAML case file)")
+        size = path.stat().st_size
+    except OSError as exc:  # an unreadable folder, a name too long
+        raise CaseError.single(file, "", f"cannot read the file: {exc.strerror or type(exc).__name__}") from None
     if size > MAX_FILE_BYTES:
         raise CaseError.single(
             file, "", f"file is {size / 1e6:.1f} MB; case files are limited to {MAX_FILE_BYTES / 1e6:.0f} MB"
         )
-    raw = path.read_bytes()
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise CaseError.single(file, "", f"cannot read the file: {exc.strerror or type(exc).__name__}") from None
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:

@@ -15,7 +15,7 @@ import sys
 import click
 
 from dtctl import __version__
-from dtctl.errors import AnalysisError, CaseError, DtctlError
+from dtctl.errors import AnalysisError, CaseError, DtctlError, UsageError
 
 
 def _fail(message: str, status: int) -> None:
@@ -32,6 +32,8 @@ def run_guarded(action):
         return action()
     except CaseError as exc:
         _fail(exc.render(), 2)
+    except UsageError as exc:  # bad option value or output folder (dtctl/errors.py, docs/errors.md)
+        _fail(f"error: {exc}", 2)
     except AnalysisError as exc:
         _fail(f"analysis failed: {exc}", 1)
     except DtctlError as exc:
@@ -119,11 +121,17 @@ def simulate(case, scenarios, out, as_json, engine):
         from dtctl.sim.output import write_scenario
         from dtctl.sim.scenario import simulate as simulate_scenario
 
+        from dtctl.case.checks import check_scenario_names, check_simulable
+        from dtctl.io import prepare_output_folder
+
         loaded = load_case(case)
         names = list(scenarios) or list(loaded.spec.scenarios)
         if not names:
             raise CaseError.single(loaded.file, "scenarios", "the case has no scenarios to simulate")
+        check_scenario_names([loaded], names, "--scenario")
+        prepare_output_folder(out)
         analysis = analyze_case(loaded)
+        check_simulable(loaded, analysis, names)
         compiled = compile_model(analysis)
         results = {}
         with progress_bar(enabled=not as_json) as bar:
@@ -161,8 +169,13 @@ def report(cases, out, scenarios, attraction, jobs):
         from dtctl.report.collect import collect_many
         from dtctl.report.html import write_reports
 
+        from dtctl.case.checks import check_scenario_names
+        from dtctl.io import prepare_output_folder
+
         command = "dtctl " + " ".join(sys.argv[1:])
         loaded = [load_case(path) for path in cases]
+        check_scenario_names(loaded, list(scenarios), "--scenario")
+        prepare_output_folder(out)
         datas = collect_many(loaded, list(scenarios) or None, command=command, attraction=attraction, jobs=jobs)
         for written in write_reports(datas, out):
             click.echo(str(written))

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dtctl.case.loader import Case, load_case
+from dtctl.case.loader import Case, load_case, load_linked_case
 from dtctl.case.testbed_spec import merge_testbed
 from dtctl.errors import CaseError
 from dtctl.numeric.compile import CompiledModel, compile_model
@@ -76,7 +76,9 @@ def plant_model_of(case: Case, compiled: CompiledModel, name: str) -> PlantModel
         plant = cached[1]
     else:
         try:
-            plant = compile_plant_model(load_case(path), case, compiled, scenario.plant_states)
+            plant = compile_plant_model(load_linked_case(case.file, scenario.plant_case, where), case, compiled, scenario.plant_states)
+        except CaseError:  # already names this file and key path, without the other file's contents
+            raise
         except ValueError as exc:
             raise CaseError.single(case.file, where, str(exc)) from exc
         _PLANT_CACHE[key] = (compiled, plant)

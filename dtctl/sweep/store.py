@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from dtctl.errors import CaseIssue
-from dtctl.sim.output import atomic_write_bytes
+from dtctl.io import atomic_write_bytes
 from dtctl.sweep.grid import SweepInputError, cell_values
 
 IGNORED_ON_RESUME = ("case_file",)
