@@ -498,6 +498,8 @@ class _Converter:
         arguments = [self.convert(arg, depth + 1) for arg in node.args]
         if name == "sqrt":
             return _power(arguments[0], sympy.S.Half)
+        if name in _GROWING_FUNCTIONS and not arguments[0].free_symbols:
+            _check_growth(name, arguments[0])
         try:
             value = function(*arguments)
         except (ArithmeticError, TypeError, ValueError) as exc:
@@ -506,6 +508,23 @@ class _Converter:
         # Checked here, not only at the end: exp(-abs(log(0))) would become 0.
         _check_finite(value, f"the value of {name}(...)")
         return value
+
+
+_GROWING_FUNCTIONS = frozenset({"exp", "sinh", "cosh"})
+_MAX_GROWTH_ARGUMENT = 690.0  # e**690 ~ 1e299: the largest exponent whose value is a float
+
+
+def _check_growth(name: str, argument: sympy.Expr) -> None:
+    """Refuse exp/sinh/cosh of a constant whose value is not a float (exp(exp(exp(10))) ...)."""
+    try:
+        value = complex(argument.evalf(30))
+    except (ArithmeticError, TypeError, ValueError) as exc:
+        raise ExpressionError(f"the argument of {name}(...) cannot be evaluated: {exc}") from None
+    if not abs(value.real) <= _MAX_GROWTH_ARGUMENT:
+        raise ExpressionError(
+            f"{name}(...) of a constant {value.real:.3g} overflows; expected an argument of magnitude at most "
+            f"{_MAX_GROWTH_ARGUMENT:g} (a value below 1e300)"
+        )
 
 
 def _flatten_chain(
