@@ -415,7 +415,8 @@ def test_cli_bad_grid_and_bad_axis_exit_with_status_2():
     assert bad_refine.exit_code == 2 and "tolerance > 0" in bad_refine.output
 
 
-def test_cli_runs_a_spec_file_and_prints_json(tmp_path):
+def test_cli_runs_a_spec_file_and_prints_json(tmp_path, monkeypatch):
+    monkeypatch.setenv("DTCTL_ALLOW_OUTSIDE_PATHS", "1")  # the sweep file in tmp names the shipped case (issue 18)
     spec = tmp_path / "mini.yaml"
     spec.write_text(
         f"case: {SHIPPED}\nscenario: fig4.4\ngrids: {{T: '0.015:0.03:4', beta1: [1.0, 1.9]}}\nsteps: 60\n"

@@ -173,7 +173,7 @@ def outside_paths_allowed() -> bool:
     return os.environ.get(ALLOW_OUTSIDE_ENV, "") not in ("", "0")
 
 
-def resolve_inside(base_file: str | Path, relative: str) -> tuple[Path, str | None]:
+def resolve_inside(base_file: str | Path, relative: str, levels_up: int = 0) -> tuple[Path, str | None]:
     """Resolve ``relative`` against the folder of ``base_file``, refusing a path that leaves its tree.
 
     Parameters
@@ -182,6 +182,10 @@ def resolve_inside(base_file: str | Path, relative: str) -> tuple[Path, str | No
         The file that names the other file (a case or sweep file).
     relative : str
         The path as written in that file.
+    levels_up : int
+        The tree starts this many folders above ``base_file``'s folder (0 for
+        a case's ``plant_case``; 1 for a sweep file's ``case``, so that
+        ``sweeps/x.yaml`` may name ``../cases/y.yaml``).
 
     Returns
     -------
@@ -193,12 +197,13 @@ def resolve_inside(base_file: str | Path, relative: str) -> tuple[Path, str | No
     """
     folder = Path(base_file).resolve().parent
     path = (folder / relative).resolve()
+    tree = folder.parents[levels_up - 1] if levels_up > 0 and len(folder.parents) >= levels_up else folder
     if not outside_paths_allowed():
         try:
-            path.relative_to(folder)
+            path.relative_to(tree)
         except ValueError:
             return path, (
-                f"{relative!s} resolves outside the case's folder tree {folder}; "
+                f"{relative!s} resolves outside the folder tree {tree}; "
                 f"keep the file in that folder (or below), or set {ALLOW_OUTSIDE_ENV}=1"
             )
     if not path.is_file():

@@ -63,7 +63,7 @@ def _message(entries, root) -> str:
     if first["type"] == "missing":
         return "required key is missing"
     if entries[0][1] == ["key"]:
-        return f"invalid name '{parts[-1]}': {first['msg'].lower()}"
+        return f"invalid name '{parts[-1]}': {_lower_first(first['msg'])}"
     if len(entries) > 1 or entries[0][1]:
         tags = []
         for _, member_tags, _ in entries:
@@ -75,6 +75,11 @@ def _message(entries, root) -> str:
     if message.startswith("Value error, "):
         message = message[len("Value error, ") :]
     return f"{message} (found {_describe_input(first.get('input'))})" if first["type"] != "value_error" else message
+
+
+def _lower_first(text: str) -> str:
+    """Lower-case the first letter only: a regex in the message keeps its case (``[A-Za-z]``)."""
+    return text[:1].lower() + text[1:]
 
 
 def _member_word(tag: str) -> str:

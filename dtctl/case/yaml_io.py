@@ -105,3 +105,10 @@ def _describe_yaml_error(exc: yaml.YAMLError) -> str:
     if mark is not None:
         return f"{problem} at line {mark.line + 1}, column {mark.column + 1}"
     return problem
+
+
+StrictLoader = _StrictLoader
+"""The strict YAML loader (no duplicate keys, no aliases), shared with sweep files."""
+
+describe_yaml_error = _describe_yaml_error
+"""One-line description of a YAML error (shared with sweep files)."""

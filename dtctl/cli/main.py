@@ -67,6 +67,13 @@ def _frozen_estimates(ctx, param, values) -> dict:
     return out
 
 
+def _finite_option(ctx, param, value):
+    """Refuse nan and inf for a float option (click's FloatRange lets nan through)."""
+    if value is not None and not math.isfinite(value):
+        raise click.BadParameter(f"expected a finite number, got {value}", ctx=ctx, param=param)
+    return value
+
+
 @cli.command()
 @click.argument("cases", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @click.option("--free", "free", multiple=True, metavar="SYMBOL", help="Leave a design symbol free (repeatable): Jury conditions and its stability interval.")
@@ -76,7 +83,7 @@ def _frozen_estimates(ctx, param, values) -> dict:
               help="The map --attraction certifies: the zero dynamics, or the tracking-error loop (e, eta) with frozen estimates and y_m = 0.")
 @click.option("--frozen", "frozen", multiple=True, metavar="NAME=VALUE", callback=_frozen_estimates,
               help="Frozen estimate of an unknown parameter for --attraction-map tracking (repeatable; default: the true values).")
-@click.option("--mu", type=float, default=None, metavar="MU", help="mu of V2 = ln(1 + mu e'Le): adds beta of eq 2.40 and the steady-state error bound.")
+@click.option("--mu", type=click.FloatRange(min=0.0, min_open=True), default=None, callback=_finite_option, metavar="MU", help="mu of V2 = ln(1 + mu e'Le): adds beta of eq 2.40 and the steady-state error bound.")
 def analyze(cases, free, as_json, attraction, attraction_map, frozen, mu):
     """Relative degree, normal form, zero dynamics, Jury, Lyapunov and regressor of CASES."""
 
@@ -193,9 +200,9 @@ def case():
 
 @case.command("flexlink")
 @click.option("--modes", type=click.IntRange(1, 6), default=1, show_default=True, help="Number of assumed modes m.")
-@click.option("--payload", type=click.FloatRange(0.0, 2.0), default=0.5, show_default=True, help="Payload mass M_L [kg] (the unknown parameter).")
-@click.option("--period", "period", type=click.FloatRange(min=0.0, min_open=True), default=0.01, show_default=True, help="Default sampling period T [s].")
-@click.option("--beta1", type=float, default=1.0, show_default=True, help="Output re-definition y = x1 + beta1 x3.")
+@click.option("--payload", type=click.FloatRange(0.0, 2.0), default=0.5, show_default=True, callback=_finite_option, help="Payload mass M_L [kg] (the unknown parameter).")
+@click.option("--period", "period", type=click.FloatRange(min=0.0, min_open=True, max=1e3), default=0.01, show_default=True, callback=_finite_option, help="Default sampling period T [s].")
+@click.option("--beta1", type=float, default=1.0, show_default=True, callback=_finite_option, help="Output re-definition y = x1 + beta1 x3.")
 @click.option("--friction", type=click.Choice(["sigmoid", "asymmetric"]), default="sigmoid", show_default=True, help="Coulomb friction model (section 4.6 or 6.2).")
 @click.option("--name", default=None, help="Case name (default flexlink-m<modes>).")
 def case_flexlink(modes, payload, period, beta1, friction, name):
@@ -210,6 +217,7 @@ def case_flexlink(modes, payload, period, beta1, friction, name):
 
 
 cli.add_command(__import__("dtctl.cli.sweep_cmd", fromlist=["sweep"]).sweep)  # dtctl sweep (dtctl/cli/sweep_cmd.py)
+cli.add_command(__import__("dtctl.cli.validate_cmd", fromlist=["validate"]).validate)  # dtctl validate (dtctl/cli/validate_cmd.py)
 
 
 def main():

@@ -110,6 +110,14 @@ def _refine_option(text: str) -> tuple:
     return (name.strip() or "*", tolerance)
 
 
+def _finite_duration(ctx, param, value):
+    import math
+
+    if value is not None and not math.isfinite(value):
+        raise click.BadParameter(f"expected a finite number of seconds, got {value}", ctx=ctx, param=param)
+    return value
+
+
 @click.command("sweep")
 @click.argument("case", required=False, type=click.Path(dir_okay=False))
 @click.option("--spec", "spec_file", type=click.Path(dir_okay=False), default=None, help="A sweep file (sweeps/*.yaml); flags given as well override it.")
@@ -120,7 +128,7 @@ def _refine_option(text: str) -> tuple:
 @click.option("--scheduler", default=None, metavar="ADDRESS", help="Run batches on a dask.distributed cluster (tcp://host:8786).")
 @click.option("--resume", is_flag=True, help="Keep the batches already stored in the output folder; run the rest.")
 @click.option("--steps", "--horizon", "steps", type=click.IntRange(1, 10_000_000), default=None, help="Horizon in samples (default: the scenario's).")
-@click.option("--duration", type=click.FloatRange(min=0, min_open=True), default=None, help="Horizon in seconds instead: round(duration / T) samples per cell.")
+@click.option("--duration", type=click.FloatRange(min=0, min_open=True), default=None, callback=lambda ctx, param, v: _finite_duration(ctx, param, v), help="Horizon in seconds instead: round(duration / T) samples per cell.")
 @click.option("--plant", type=click.Choice(PLANT_CHOICES), default=None, help="Override the scenario's plant.")
 @click.option("--batch", type=click.IntRange(1, 100_000), default=None, help="Cells per batch (default: 1/16 of the grid, 50..1000).")
 @click.option("--refine", multiple=True, metavar="[AXIS=]TOL", help="Bisect the stable/unstable frontiers along every axis (TOL) or one axis (AXIS=TOL, repeatable) to that tolerance: boundary.json.")
@@ -139,6 +147,12 @@ def sweep(case, spec_file, scenario, grids, out, workers, scheduler, resume, ste
         raise click.UsageError("give --steps or --duration, not both")
     if spec_file is None and (case is None or scenario is None):
         raise click.UsageError("give CASE and --scenario, or a sweep file with --spec")
+    if scheduler is not None:
+        from dtctl.sweep.runners import scheduler_address_problem
+
+        problem = scheduler_address_problem(scheduler)
+        if problem:
+            raise click.BadParameter(f"{scheduler!r}: {problem}", param_hint="--scheduler")
 
     def action():
         from dtctl.sweep.api import run_definition

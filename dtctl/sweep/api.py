@@ -23,7 +23,7 @@ from dtctl.sweep.figures import CATEGORY_LABELS, categories, sweep_figure
 from dtctl.sweep.page import render_page
 from dtctl.sweep.plan import make_plan
 from dtctl.sweep.runners import make_runner
-from dtctl.sweep.store import IGNORED_ON_RESUME, atomic_write_bytes
+from dtctl.sweep.store import IGNORED_ON_RESUME, FolderLock, atomic_write_bytes
 from dtctl.sweep.worker import metric_columns
 
 
@@ -177,13 +177,42 @@ def run_definition(definition, out, *, workers=None, scheduler=None, resume: boo
     SweepInterrupted
         After an interrupt; the stored batches, the partial table and figure are written.
     """
+    from dtctl.io import prepare_output_folder
+
     plan = make_plan(definition)
     tolerances = _check_options(definition, plan)
+    _check_horizon(plan)
     try:
         runner = make_runner(workers, scheduler)
     except ValueError as exc:
         raise CaseError(plan.case_file, [CaseIssue("--workers/--scheduler", str(exc))]) from None
-    out = Path(out)
+    out = prepare_output_folder(out)
+    with FolderLock(out):  # one writer per sweep folder (docs/errors.md)
+        return _run_locked(plan, definition, tolerances, runner, out, resume, progress, on_chunk, table_format, command)
+
+
+MAX_HORIZON_STEPS = 10_000_000
+"""Largest horizon of a cell, in samples (the limit of ``--steps``)."""
+
+
+def _check_horizon(plan) -> None:
+    """``--duration`` must give at most :data:`MAX_HORIZON_STEPS` samples in every cell."""
+    if plan.duration is None:
+        return
+    periods = [min(axis.values) for target, axis in zip(plan.targets, plan.axes) if target.name == plan.period_symbol and target.kind == "design"]
+    if not periods:
+        from dtctl.case.loader import load_case
+        from dtctl.sim.scenario import run_period
+
+        case = load_case(plan.case_file)
+        periods = [run_period(case, case.spec.scenarios[plan.scenario].design)]
+    shortest = min(periods)
+    steps = plan.duration / shortest if shortest > 0 else float("inf")
+    if not steps <= MAX_HORIZON_STEPS:
+        raise CaseError(plan.case_file, [CaseIssue("--duration", f"{plan.duration:g} s at T = {shortest:g} s is {steps:.3g} samples per cell; the limit is {MAX_HORIZON_STEPS:,} (as for --steps)")])
+
+
+def _run_locked(plan, definition, tolerances, runner, out, resume, progress, on_chunk, table_format, command) -> SweepReport:
     if not resume:
         (out / "boundary.json").unlink(missing_ok=True)  # a fresh sweep: no frontier of an older one
     cells_progress = None if progress is None else (lambda done, total: progress("cells", done, total))

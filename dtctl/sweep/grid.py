@@ -151,6 +151,8 @@ def parse_values(name: str, text: str, source: str) -> Axis:
         count_text = parts[2].strip()
         if not re.fullmatch(r"[0-9]+", count_text):
             raise SweepInputError(source, [CaseIssue(name, f"COUNT '{count_text}' must be a whole number >= 2")])
+        if len(count_text) > 12:  # int() of thousands of digits raises ValueError
+            raise SweepInputError(source, [CaseIssue(name, f"COUNT of {len(count_text)} digits; an axis is limited to {MAX_AXIS_VALUES}")])
         count = int(count_text)
         if count < 2:
             raise SweepInputError(source, [CaseIssue(name, f"COUNT {count} must be >= 2 (give a single value as NAME=VALUE)")])

@@ -116,8 +116,9 @@ class DaskRunner:
         Every worker needs dtctl importable; the case travels as text.
     """
 
-    def __init__(self, scheduler):
+    def __init__(self, scheduler, timeout: float | None = None):
         self.scheduler = scheduler
+        self.timeout = connect_timeout() if timeout is None else float(timeout)
         self._client = None
         self._own_client = False
         self._scattered = {}  # id(shared) -> (shared, future): sent once, kept until the runner closes
@@ -127,7 +128,7 @@ class DaskRunner:
         from distributed import Client
 
         if isinstance(self.scheduler, str):
-            self._client = Client(self.scheduler, set_as_default=False)
+            self._client = _connect(Client, self.scheduler, self.timeout)
             self._own_client = True
         else:
             self._client = self.scheduler
@@ -167,6 +168,92 @@ class DaskRunner:
             pending = [f for f in futures if not f.done()]
             if pending:
                 client.cancel(pending)
+
+
+SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "inproc", "ucx")
+"""Address schemes of dask.distributed."""
+
+CONNECT_TIMEOUT_ENV = "DTCTL_SCHEDULER_TIMEOUT"
+"""Seconds to wait for a dask scheduler to answer (default :data:`CONNECT_TIMEOUT`)."""
+
+CONNECT_TIMEOUT = 10.0
+"""Default seconds to wait for a dask scheduler to answer."""
+
+
+def connect_timeout() -> float:
+    """The scheduler connect timeout: ``DTCTL_SCHEDULER_TIMEOUT`` seconds, or :data:`CONNECT_TIMEOUT`."""
+    import math
+    import os
+
+    try:
+        value = float(os.environ.get(CONNECT_TIMEOUT_ENV, CONNECT_TIMEOUT))
+    except ValueError:
+        return CONNECT_TIMEOUT
+    return value if math.isfinite(value) and value > 0 else CONNECT_TIMEOUT
+
+
+def scheduler_address_problem(address: str) -> str | None:
+    """Why ``address`` is not a dask scheduler address (None when it parses).
+
+    Parameters
+    ----------
+    address : str
+        ``tcp://host:port`` (tls, ws, wss, ucx too) or ``host:port``.
+
+    Returns
+    -------
+    str or None
+    """
+    from urllib.parse import urlsplit
+
+    text = address.strip()
+    if not text or any(c.isspace() for c in text) or len(text) > 1000:
+        return "expected an address such as tcp://127.0.0.1:8786"
+    if "://" not in text:
+        text = "tcp://" + text
+    try:
+        parts = urlsplit(text)
+        port = parts.port
+    except ValueError as exc:
+        return f"expected SCHEME://HOST:PORT with a port in 1..65535 ({exc})"
+    if parts.scheme not in SCHEDULER_SCHEMES:
+        return f"unknown scheme '{parts.scheme}'; expected one of {', '.join(SCHEDULER_SCHEMES)}"
+    if parts.scheme == "inproc":
+        return None
+    if not parts.hostname:
+        return "no host; expected SCHEME://HOST:PORT, e.g. tcp://127.0.0.1:8786"
+    if port is None or not 0 < port < 65536:
+        return "no port; expected SCHEME://HOST:PORT with a port in 1..65535"
+    if parts.path not in ("", "/") or parts.query or parts.fragment:
+        return "unexpected path or query after the port; expected SCHEME://HOST:PORT"
+    return None
+
+
+def _connect(client_class, address: str, timeout: float):
+    """A dask client of ``address``, or SchedulerError naming the address and the time waited."""
+    import logging
+    import time
+
+    from dtctl.errors import SchedulerError
+
+    started = time.monotonic()
+    quiet = [logging.getLogger(name) for name in ("distributed", "distributed.client", "distributed.comm", "tornado", "asyncio")]
+    levels = [logger.level for logger in quiet]
+    for logger in quiet:
+        logger.setLevel(logging.CRITICAL)  # dtctl's message is the one the user sees
+    client = None
+    try:
+        client = client_class(address, set_as_default=False, timeout=timeout)
+        return client
+    except (OSError, TimeoutError, ValueError) as exc:
+        waited = time.monotonic() - started
+        raise SchedulerError(
+            f"no dask scheduler answered at {address} within {waited:.1f} s (timeout {timeout:g} s, {CONNECT_TIMEOUT_ENV}): "
+            f"{type(exc).__name__}"
+        ) from None
+    finally:
+        for logger, level in zip(quiet, levels):
+            logger.setLevel(level)
 
 
 def make_runner(workers: int | None = None, scheduler=None):

@@ -35,7 +35,9 @@ from pydantic import (
     ValidationError,
 )
 
+from dtctl.case.checks import number_issues, resolve_inside
 from dtctl.case.validation_errors import issues_from_validation
+from dtctl.case.yaml_io import StrictLoader, describe_yaml_error
 from dtctl.errors import CaseIssue
 from dtctl.sweep.grid import SweepInputError, axis_from_values, parse_values
 from dtctl.sweep.plan import SweepDefinition
@@ -97,16 +99,29 @@ def load_sweep_file(path) -> tuple[SweepDefinition, SweepFileSpec]:
     """
     file = str(path)
     path = Path(path)
-    if not path.is_file():
-        raise SweepInputError(file, [CaseIssue("", "no such file (expected a YAML sweep file)")])
-    if path.stat().st_size > MAX_SPEC_BYTES:
+    try:
+        if not path.is_file():
+            raise SweepInputError(file, [CaseIssue("", "no such file (expected a YAML sweep file)")])
+        size = path.stat().st_size
+    except OSError as exc:
+        raise SweepInputError(file, [CaseIssue("", f"cannot read the file: {exc.strerror or type(exc).__name__}")]) from None
+    if size > MAX_SPEC_BYTES:
         raise SweepInputError(file, [CaseIssue("", f"larger than {MAX_SPEC_BYTES} bytes")])
     try:
-        document = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise SweepInputError(file, [CaseIssue("", f"malformed YAML: {exc}")]) from None
+        document = yaml.load(path.read_text(encoding="utf-8"), Loader=StrictLoader)  # noqa: S506 - a SafeLoader subclass
+    except yaml.YAMLError as exc:
+        raise SweepInputError(file, [CaseIssue("", f"malformed YAML: {describe_yaml_error(exc)}")]) from None
+    except UnicodeDecodeError as exc:
+        raise SweepInputError(file, [CaseIssue("", f"not UTF-8 text (byte {exc.start}); expected a YAML sweep file")]) from None
+    except RecursionError:
+        raise SweepInputError(file, [CaseIssue("", "malformed YAML: nested too deeply")]) from None
+    except OSError as exc:
+        raise SweepInputError(file, [CaseIssue("", f"cannot read the file: {exc.strerror or type(exc).__name__}")]) from None
     if not isinstance(document, dict):
         raise SweepInputError(file, [CaseIssue("", "expected a mapping with keys case, scenario, grids, ...")])
+    issues = number_issues(document)
+    if issues:
+        raise SweepInputError(file, issues)
     try:
         spec = SweepFileSpec.model_validate(document)
     except ValidationError as exc:
@@ -131,7 +146,9 @@ def load_sweep_file(path) -> tuple[SweepDefinition, SweepFileSpec]:
     for name, _ in refine:
         if name != "*" and name not in names:
             raise SweepInputError(file, [CaseIssue(f"refine.{name}", f"'{name}' is not a grid axis ({', '.join(names)})")])
-    case = (path.parent / spec.case).resolve()
+    case, problem = resolve_inside(path, spec.case, levels_up=1)
+    if problem is not None:
+        raise SweepInputError(file, [CaseIssue("case", problem)])
     try:
         case = case.relative_to(Path.cwd())  # shorter in messages and manifests
     except ValueError:

@@ -271,3 +271,64 @@ def read_table(path) -> dict:
         rows = list(csv.reader(stream))
     names, body = rows[0], rows[1:]
     return {name: _csv_column([row[i] for row in body]) for i, name in enumerate(names)}
+
+
+LOCK_NAME = ".dtctl-sweep.lock"
+"""The advisory lock file of a sweep folder (one writer at a time)."""
+
+
+class FolderLock:
+    """An exclusive advisory lock (``fcntl.flock``) on ``<folder>/.dtctl-sweep.lock``.
+
+    The kernel releases it when the holder dies (``kill -9`` included), so a
+    ``--resume`` after a crash takes it over; a second sweep while the first
+    runs is refused with :class:`~dtctl.errors.FolderLockedError`.  Without
+    ``fcntl`` (Windows) the lock is a no-op.
+
+    Parameters
+    ----------
+    folder : str or Path
+    """
+
+    def __init__(self, folder):
+        self.folder = Path(folder)
+        self.path = self.folder / LOCK_NAME
+        self._fd = None
+
+    def __enter__(self):
+        import os
+
+        from dtctl.errors import FolderLockedError, OutputError
+
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - not POSIX
+            return self
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise OutputError("--out", f"cannot create the lock file {self.path}: {exc.strerror}") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            try:
+                holder = os.pread(fd, 64, 0).decode("ascii", "replace").strip() or "unknown"
+            except OSError:
+                holder = "unknown"
+            os.close(fd)
+            raise FolderLockedError(
+                f"{self.folder} is being written by another dtctl sweep (pid {holder}; lock {self.path}); "
+                "wait for it to finish, or give another --out"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        self._fd = fd
+        return self
+
+    def __exit__(self, *exc) -> None:
+        import os
+
+        fd, self._fd = self._fd, None
+        if fd is not None:
+            os.close(fd)  # releases the flock; the file stays (removing it would race a waiting writer)
+
