@@ -98,8 +98,11 @@ class UsageError(DtctlError, ValueError):
         super().__init__(f"{self.option}: {self.message}")
 
 
-class OutputError(UsageError):
-    """An output folder or file that cannot be written (read-only, under a file, too long; exit 2)."""
+class OutputError(UsageError, OSError):
+    """An output folder or file that cannot be written (read-only, under a file, too long; exit 2).
+
+    Also an ``OSError``, so that library callers catching file-system errors keep working.
+    """
 
 
 class ModelError(DtctlError):

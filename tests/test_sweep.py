@@ -17,7 +17,7 @@ import pytest
 from click.testing import CliRunner
 from conftest import CASES, analysis
 
-import dtctl.sim.output as output_module
+import dtctl.io as io_module
 from dtctl.case.loader import load_case
 from dtctl.cli.main import cli
 from dtctl.errors import CaseError
@@ -333,7 +333,7 @@ def test_atomic_write_leaves_the_old_file_when_the_rename_fails(tmp_path, monkey
     def fail(*args):
         raise OSError("disk full")
 
-    monkeypatch.setattr(output_module.os, "replace", fail)
+    monkeypatch.setattr(io_module.os, "replace", fail)  # the writer lives in dtctl.io (issue 18)
     with pytest.raises(OSError):
         atomic_write_bytes(target, b"new")
     assert target.read_bytes() == b"old" and [p.name for p in tmp_path.iterdir()] == ["sweep.parquet"]

@@ -91,7 +91,7 @@ def number_issues(document, max_depth: int = MAX_DEPTH) -> list[CaseIssue]:
                 issues.append(CaseIssue(_path_text(parts), f"expected a number of magnitude at most {MAX_MAGNITUDE:g}"))
         elif isinstance(value, int):
             if value.bit_length() > 1000 or abs(value) > MAX_MAGNITUDE:
-                digits = "many" if value.bit_length() > 1000 else str(len(str(abs(value))))
+                digits = str(len(str(abs(value)))) if value.bit_length() < 13_000 else "more than 3900"
                 issues.append(CaseIssue(_path_text(parts), f"integer of {digits} digits; expected a number of magnitude at most {MAX_MAGNITUDE:g}"))
     return issues
 
