@@ -115,3 +115,36 @@ def test_missing_file(tmp_path):
     result = CliRunner().invoke(cli, ["analyze", str(tmp_path / "nope.yaml")])
     assert result.exit_code == 2
     assert "no such file" in result.stderr
+
+
+@pytest.mark.parametrize("row", [r for r in BAD_INPUTS if r[1] is not None], ids=[r[0] for r in BAD_INPUTS if r[1] is not None])
+def test_validate_reports_the_bad_input_table(row, ch3_text, tmp_path):
+    # issue 14 item 3: `dtctl validate` (parse and check only) reports each file's errors with their key paths
+    name, make, fragments = row
+    path = tmp_path / "case.yaml"
+    path.write_text(make(ch3_text))
+    needs_analysis = name in ("wrong-number-of-poles", "singular-coordinate-change", "wrong-number-of-internal")
+    if needs_analysis:  # these need the relative degree: plain validate accepts them, validate --deep refuses them
+        assert CliRunner().invoke(cli, ["validate", str(path)]).exit_code == 0
+    result = CliRunner().invoke(cli, ["validate", *(["--deep"] if needs_analysis else []), str(path)])
+    assert result.exit_code == 2, result.output
+    assert str(path) in result.stderr and "Traceback" not in result.output
+    for fragment in fragments:
+        assert fragment.lower() in result.stderr.lower(), (fragment, result.stderr)
+
+
+def test_validate_lists_every_error_of_a_file_at_once(ch3_text, tmp_path):
+    text = _mutate(ch3_text, _set(["parameters", "theta1", "value"], float("nan")))
+    text = _mutate(text, _set(["tracking", "poles"], [0.5, float("inf")]))
+    text = _mutate(text, _set(["parameters", "theta2", "value"], "big"))
+    text = _mutate(text, _set(["colour"], "blue"))
+    path = tmp_path / "case.yaml"
+    path.write_text(text)
+    result = CliRunner().invoke(cli, ["validate", "--json", str(path), str(tmp_path / "missing.yaml")])
+    assert result.exit_code == 2
+    import json
+
+    first, second = json.loads(result.stdout)
+    paths = {issue["path"] for issue in first["issues"]}
+    assert {"parameters.theta1.value", "tracking.poles[1]", "parameters.theta2.value", "colour"} <= paths, first
+    assert not second["valid"] and "no such file" in second["issues"][0]["message"]

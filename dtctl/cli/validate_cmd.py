@@ -7,13 +7,17 @@ import json
 import click
 
 
-def validate_files(paths) -> list[dict]:
+def validate_files(paths, deep: bool = False) -> list[dict]:
     """Load every file and collect its problems.
 
     Parameters
     ----------
     paths : list of str
         Case files.
+    deep : bool
+        Also run the structural analysis and the checks made before a
+        simulation (relative degree, poles count, internal coordinates,
+        B(x_eq) != 0): slower (seconds per case).
 
     Returns
     -------
@@ -22,7 +26,7 @@ def validate_files(paths) -> list[dict]:
         ``issues`` (``path``, ``message``).
     """
     from dtctl.case.loader import load_case
-    from dtctl.errors import CaseError, DtctlError, ModelError
+    from dtctl.errors import AnalysisError, CaseError, DtctlError, ModelError
 
     results = []
     for path in paths:
@@ -30,10 +34,17 @@ def validate_files(paths) -> list[dict]:
         try:
             case = load_case(path)
             entry["name"] = case.name
+            if deep:
+                from dtctl.analysis import analyze
+                from dtctl.case.checks import check_simulable
+
+                check_simulable(case, analyze(case), list(case.spec.scenarios))
         except CaseError as exc:
             entry.update(valid=False, status=2, issues=[{"path": i.path, "message": i.message} for i in exc.issues])
         except ModelError as exc:
             entry.update(valid=False, status=1, issues=[{"path": exc.path, "message": exc.message}])
+        except AnalysisError as exc:
+            entry.update(valid=False, status=1, issues=[{"path": "", "message": f"analysis failed: {exc}"}])
         except DtctlError as exc:
             entry.update(valid=False, status=1, issues=[{"path": "", "message": str(exc)}])
         results.append(entry)
@@ -43,7 +54,8 @@ def validate_files(paths) -> list[dict]:
 @click.command("validate")
 @click.argument("cases", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object per file (a list) on stdout.")
-def validate(cases, as_json):
+@click.option("--deep", is_flag=True, help="Also run the analysis and the pre-simulation checks (relative degree, B(x_eq) != 0; seconds per case).")
+def validate(cases, as_json, deep):
     """Parse and check CASES (schema, names, expressions, numbers, weights, equilibrium) without analysing them.
 
     Every problem of a file is listed with its key path.  Exit status 0 when
@@ -53,7 +65,7 @@ def validate(cases, as_json):
     from dtctl.cli.main import run_guarded
 
     def action():
-        results = validate_files(cases)
+        results = validate_files(cases, deep=deep)
         if as_json:
             click.echo(json.dumps(results, indent=2))
         else:
