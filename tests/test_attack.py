@@ -89,6 +89,7 @@ ROWS = [
     ("B-zero-at-values", _edit(TINY, (["parameters", "theta2", "value"], 0.0)), "simulate", 1, ["relative degree", "not defined at the equilibrium"]),  # B = theta2 = 0: no relative degree
     ("B-zero-initial-estimate", _edit(TINY, (["estimator", "initial", "theta2"], 0.0)), "simulate", 1, ["B(x_eq) = 0", "scenarios.adaptive"]),
     ("no-relative-degree-at-equilibrium", _edit(TINY, (["dynamics", "x2"], "c1*x1 + theta1*x1*x2 + theta2*x1*u")), "simulate", 1, ["relative degree"]),
+    ("sweep-no-relative-degree", _edit(TINY, (["dynamics", "x2"], "c1*x1 + theta1*x1*x2 + theta2*x1*u")), "sweep --scenario nominal --grid theta1=0.4:0.6:2 --steps 5", 1, ["relative degree"]),
     # 3. unbounded symbolic work
     ("exp-tower", _edit(TINY, (["dynamics", "x2"], "c1*x1 + exp(exp(exp(exp(10))))*x2 + theta2*u")), "validate", 2, ["dynamics.x2", "overflows"]),
     ("exp-tower-output", _edit(TINY, (["output"], "x1 + 0*exp(exp(exp(exp(10))))")), "analyze", 2, ["output", "overflows"]),
@@ -137,7 +138,7 @@ def test_attack_row_is_refused(row, tmp_path, monkeypatch):
     path = _setup(tmp_path, text)
     words = command.split()
     args = words + ([str(path)] if text is not None else [])
-    if words[0] in ("simulate", "report"):
+    if words[0] in ("simulate", "report", "sweep"):
         args += ["--out", str(tmp_path / "out")]
     started = time.monotonic()
     result = CliRunner().invoke(cli, args)

@@ -67,6 +67,9 @@ def prepared(case_text: str, case_file: str):
         raise SweepWorkerError(f"{case_file}: the case text does not validate: {exc}") from None
     case = case_from_spec(spec, case_file)
     analysis = analyze(case)
+    from dtctl.case.checks import check_simulable  # issue 18: no control law, no sweep (exit 1)
+
+    check_simulable(case, analysis)
     return case, analysis, compile_model(analysis)
 
 
