@@ -201,6 +201,24 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
         When the folder or the file cannot be written (permission, read-only,
         a file in the way, a name over 255 bytes, a full disk).
     """
+    atomic_write_chunks(path, (data,))
+
+
+def atomic_write_chunks(path: str | Path, chunks) -> None:
+    """Write the byte strings of ``chunks`` to ``path`` atomically, one after the other (bounded memory).
+
+    The streaming form of :func:`atomic_write_bytes`, with the same
+    temporary-file rules.
+
+    Parameters
+    ----------
+    path : str or Path
+    chunks : iterable of bytes
+
+    Raises
+    ------
+    OutputError
+    """
     path = Path(path)
     _check_name_lengths(path, str(path.parent))
     try:
@@ -215,7 +233,8 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
         raise OutputError(str(path.parent), f"cannot write {_short(path)}: {_describe_os_error(exc)}") from None
     try:
         with os.fdopen(fd, "wb") as stream:
-            stream.write(data)
+            for chunk in chunks:
+                stream.write(chunk)
             stream.flush()
             os.fsync(stream.fileno())
         umask = os.umask(0)

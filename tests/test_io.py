@@ -75,3 +75,19 @@ def test_output_folder_problems_are_output_errors(tmp_path):
         atomic_write_text(tmp_path / ("z" * 256), "x")
     assert prepare_output_folder(tmp_path / "new" / "deep").is_dir()
     assert isinstance(OutputError("--out", "x"), OSError)  # library callers catching OSError keep working
+
+
+def test_chunked_write_is_atomic_and_an_interrupted_one_leaves_the_old_file(tmp_path):
+    from dtctl.io import atomic_write_chunks
+
+    target = tmp_path / "signals.csv"
+    atomic_write_chunks(target, (b"k\n", b"0\n", b"1\n"))
+    assert target.read_bytes() == b"k\n0\n1\n"
+
+    def interrupted():
+        yield b"k\n"
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        atomic_write_chunks(target, interrupted())
+    assert target.read_bytes() == b"k\n0\n1\n" and [p.name for p in tmp_path.iterdir()] == ["signals.csv"]
