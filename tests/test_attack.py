@@ -86,6 +86,8 @@ ROWS = [
     ("T-negative-in-scenario", _edit(MECH, (["scenarios", "nominal", "design"], {"T": -1})), "validate", 2, ["scenarios.nominal.design.T", "positive"]),
     ("mass-identically-singular", _edit(MECH, (["mechanics", "mass"], [[0]])), "validate", 2, ["mechanics.mass", "singular"]),
     ("mass-singular-at-values", _edit(MECH, (["parameters", "m1", "value"], 0.0)), "simulate", 1, ["mechanics.mass", "singular"]),
+    ("mass-singular-at-truth", _edit(MECH, (["scenarios", "nominal", "truth"], {"m1": 0.0})), "simulate", 1, ["scenarios.nominal.truth", "singular"]),
+    ("mass-singular-at-truth-scale", _edit(MECH, (["scenarios", "nominal", "truth"], {"scale": 0})), "simulate", 1, ["scenarios.nominal.truth", "singular"]),
     ("B-zero-at-values", _edit(TINY, (["parameters", "theta2", "value"], 0.0)), "simulate", 1, ["relative degree", "not defined at the equilibrium"]),  # B = theta2 = 0: no relative degree
     ("B-zero-initial-estimate", _edit(TINY, (["estimator", "initial", "theta2"], 0.0)), "simulate", 1, ["B(x_eq) = 0", "scenarios.adaptive"]),
     ("no-relative-degree-at-equilibrium", _edit(TINY, (["dynamics", "x2"], "c1*x1 + theta1*x1*x2 + theta2*x1*u")), "simulate", 1, ["relative degree"]),

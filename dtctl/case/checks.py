@@ -260,6 +260,7 @@ def check_simulable(case, analysis, names=None) -> None:
         values the controller uses (the key path of the parameter block or
         of the scenario).
     """
+    _check_plant_mass(case, names or ())
     degree = analysis.degree
     if degree.g is None or analysis.form is None:
         reason = f": {degree.reason}" if getattr(degree, "reason", "") else ""
@@ -302,3 +303,41 @@ def check_simulable(case, analysis, names=None) -> None:
                 case.file, path,
                 f"B(x_eq) = {shown} at the equilibrium with {what} (y(k+g) = A(x) + B(x) u): the linearizing law u = (v - A)/B is undefined",
             )
+
+
+def _check_plant_mass(case, names) -> None:
+    """The mass matrix of a mechanics plant must be invertible at the equilibrium with each scenario's true values."""
+    model = case.model
+    mechanics = getattr(model, "mechanics", None)
+    if mechanics is None:
+        return
+    unknown = {sym.name for sym in model.unknown}
+    by_name = {sym.name: sym for sym in model.values}
+    for name in names:
+        scenario = case.spec.scenarios.get(name)
+        if scenario is None or not scenario.truth:
+            continue
+        point = dict(model.values)
+        scale = scenario.truth.get("scale")
+        if scale is not None:
+            for key in unknown:
+                point[by_name[key]] = point[by_name[key]] * float(scale)
+        for key, value in scenario.truth.items():
+            if key != "scale" and key in by_name:
+                point[by_name[key]] = float(value)
+        for key, value in scenario.design.items():
+            if key in by_name:
+                point[by_name[key]] = float(value)
+        point.update(model.equilibrium_point())
+        point.update({sym: 0.0 for sym in mechanics.mass.free_symbols if sym.name in ("k", "t")})
+        try:
+            numeric = np.array([[complex(entry.evalf(subs=point)) for entry in row] for row in mechanics.mass.tolist()])
+            singular = np.linalg.svd(numeric, compute_uv=False) if np.all(np.isfinite(numeric)) else None
+        except (TypeError, ValueError, ZeroDivisionError, OverflowError, ArithmeticError):
+            singular = None
+        if singular is None or singular[-1] <= 1e-12 * max(singular[0], 1e-300):
+            raise ModelError(
+                case.file, f"scenarios.{name}.truth",
+                "the plant's mass matrix is singular (or not finite) at the equilibrium with the scenario's true values",
+            )
+
