@@ -100,8 +100,8 @@ ROWS = [
     ("plant-case-climbing", _edit(TINY, (["scenarios", "nominal", "plant_case"], "../secret.yaml")), "validate", 2, ["scenarios.nominal.plant_case", "outside"]),
     ("plant-case-invalid-inside", _edit(TINY, (["scenarios", "nominal", "plant_case"], "inner/secret.yaml")), "simulate", 2, ["scenarios.nominal.plant_case", "not a valid case file", "dtctl validate"]),
     # 7. smaller
-    ("report-unknown-scenario", TINY, "report --no-attraction --scenario nope", 2, ["--scenario nope", "no such scenario", "adaptive"]),
-    ("simulate-unknown-scenario", TINY, "simulate --scenario nope", 2, ["--scenario nope", "no such scenario"]),
+    ("report-unknown-scenario", TINY, "report --no-attraction --scenario nope", 2, ["--scenario nope", "no scenario named", "adaptive"]),
+    ("simulate-unknown-scenario", TINY, "simulate --scenario nope", 2, ["--scenario nope", "no scenario named"]),
     ("flexlink-period-nan", None, "case flexlink --period nan", 2, ["--period", "finite"]),
     ("flexlink-beta1-inf", None, "case flexlink --beta1 inf", 2, ["--beta1", "finite"]),
     ("flexlink-period-huge", None, "case flexlink --period 1e300", 2, ["--period"]),

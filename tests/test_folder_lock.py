@@ -70,6 +70,15 @@ def _dtctl(*args):
     return subprocess.run([sys.executable, "-m", "dtctl.cli.main", *args], env=_env(), capture_output=True, text=True, timeout=WAIT_SECONDS)
 
 
+def _in_process(case_file: Path, out: Path, resume: bool = False):
+    from dtctl.sweep.api import run_definition
+    from dtctl.sweep.grid import parse_grid
+    from dtctl.sweep.plan import SweepDefinition
+
+    definition = SweepDefinition(str(case_file), "nominal", (parse_grid(GRID),), steps=20, batch=2)
+    return run_definition(definition, out, resume=resume)
+
+
 @pytest.fixture
 def case_file(tmp_path):
     path = tmp_path / "tiny.yaml"
@@ -96,9 +105,7 @@ def test_second_sweep_into_a_busy_folder_is_refused_and_the_first_is_complete(tm
     # the first sweep's table holds its own grid, complete, and the metrics of an independent run of it
     table = read_table(next(p for p in out.iterdir() if p.name.startswith("sweep.") and p.suffix in (".parquet", ".csv")))
     np.testing.assert_allclose(np.sort(table["theta1"]), np.linspace(0.4, 0.6, 6), rtol=0, atol=1e-15)
-    again = _dtctl("sweep", str(case_file), "--scenario", "nominal", "--grid", GRID, "--steps", "20", "--batch", "2", "--out", str(tmp_path / "again"), "--json")
-    assert again.returncode == 0, again.stderr
-    reference = read_table(next(p for p in (tmp_path / "again").iterdir() if p.name.startswith("sweep.") and p.suffix in (".parquet", ".csv")))
+    reference = _in_process(case_file, tmp_path / "again").outcome.table  # an independent run of the same grid
     order, reference_order = np.argsort(table["theta1"]), np.argsort(reference["theta1"])
     for column in ("max_error", "max_input", "stable"):
         # the same runs in the same order of operations: equal to the last bit (NaN for a diverged cell)
@@ -113,7 +120,7 @@ def test_resume_after_kill_9_takes_the_lock_over(tmp_path, case_file):
     _wait_for(marker, first)
     first.send_signal(signal.SIGKILL)  # the kernel releases the flock with the process
     first.communicate(timeout=WAIT_SECONDS)
-    resumed = _dtctl("sweep", str(case_file), "--scenario", "nominal", "--grid", GRID, "--steps", "20", "--batch", "2", "--out", str(out), "--resume", "--json")
-    assert resumed.returncode == 0, resumed.stderr
+    resumed = _in_process(case_file, out, resume=True)  # this process takes the dead one's lock over
+    assert resumed.outcome.complete and 0 < resumed.outcome.cells_computed < 6  # the stored batch was kept
     table = read_table(next(p for p in out.iterdir() if p.name.startswith("sweep.") and p.suffix in (".parquet", ".csv")))
     assert len(table["theta1"]) == 6

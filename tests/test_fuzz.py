@@ -29,6 +29,10 @@ from dtctl.cli.main import cli
 
 DEEP = os.environ.get("DTCTL_HYPOTHESIS", "") == "deep"
 
+_COUNT = os.environ.get("DTCTL_FUZZ_EXAMPLES", "")
+"""Override of the number of examples of each fuzz test (e.g. a mid-size deep run)."""
+EXAMPLES = int(_COUNT) if _COUNT.isdigit() else None
+
 for _name, _kwargs in (("ci", {"derandomize": True, "deadline": None, "print_blob": True}), ("deep", {"deadline": None, "print_blob": True})):
     try:  # tests/conftest.py may register these first (the anysys helper); same names, same meaning
         settings.register_profile(_name, **_kwargs)
@@ -170,13 +174,13 @@ def _fuzz_one(data, tmp_path_factory, run_models: bool) -> None:
     assert elapsed < RUN_BUDGET_SECONDS and math.isfinite(elapsed), (elapsed, path.read_text())
 
 
-@settings(max_examples=2000 if DEEP else 60, **COMMON)
+@settings(max_examples=EXAMPLES or (2000 if DEEP else 60), **COMMON)
 @given(data=st.data())
 def test_fuzz_validate_refuses_or_accepts_cleanly(data, tmp_path_factory):
     _fuzz_one(data, tmp_path_factory, run_models=False)
 
 
-@settings(max_examples=300 if DEEP else 10, **COMMON)
+@settings(max_examples=EXAMPLES or (300 if DEEP else 10), **COMMON)
 @given(data=st.data())
 def test_fuzz_analyze_and_simulate_refuse_or_run_cleanly(data, tmp_path_factory):
     _fuzz_one(data, tmp_path_factory, run_models=True)

@@ -229,7 +229,7 @@ def check_scenario_names(cases, names, option: str) -> None:
         if not any(name in case.spec.scenarios for case in cases):
             known = sorted({s for case in cases for s in case.spec.scenarios})
             shown = ", ".join(known[:30]) + (" ..." if len(known) > 30 else "")
-            raise UsageError(f"{option} {name}", f"no such scenario in {', '.join(c.file for c in cases)}; scenarios are: {shown or '(none)'}")
+            raise UsageError(f"{option} {name}", f"no scenario named '{name}' in {', '.join(c.file for c in cases)}; scenarios are: {shown or '(none)'}")
 
 
 def _finite_value(expr, point) -> float | None:
