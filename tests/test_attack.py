@@ -68,6 +68,7 @@ ROWS = [
     ("nan-pole", _edit(TINY, (["tracking", "poles"], [NAN, 0.2])), "validate", 2, ["tracking.poles[0]", "finite"]),
     ("nan-parameter", _edit(TINY, (["parameters", "theta1", "value"], NAN)), "validate", 2, ["parameters.theta1.value", "finite"]),
     ("inf-equilibrium", _edit(TINY, (["equilibrium"], {"x1": -INF})), "validate", 2, ["equilibrium.x1", "finite"]),
+    ("huge-P0", _raw(TINY, "P0: 10", "P0: " + "9" * 400), "validate", 2, ["estimator.P0", "400 digits"]),
     ("huge-float", _edit(TINY, (["constants", "c1"], 1.7e308)), "validate", 2, ["constants.c1", "magnitude"]),
     # 2. checks made late, in the library
     ("P0-negative", _edit(TINY, (["estimator", "P0"], -1)), "validate", 2, ["estimator.P0", "positive"]),

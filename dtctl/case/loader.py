@@ -109,7 +109,9 @@ def validate_document(document: dict, file: str) -> CaseSpec:
         raise CaseError(file, issues) from None
     except RecursionError:
         raise CaseError(file, issues + [CaseIssue("", "nested too deeply")]) from None
-    issues += spec_issues(spec)
+    if issues:  # non-finite or oversized numbers: the value checks below would overflow on them
+        raise CaseError(file, issues)
+    issues = spec_issues(spec)
     if issues:
         raise CaseError(file, issues)
     return spec
