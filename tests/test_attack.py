@@ -267,3 +267,17 @@ def test_no_traceback_in_a_real_process(row, tmp_path):
     path = _setup(tmp_path, text)
     done, elapsed = _run_process([*command.split(), str(path)], tmp_path)
     _check(done.returncode, done.stdout + done.stderr, expected, fragments, elapsed)
+
+
+def test_unreadable_case_is_refused_by_path_even_as_root(tmp_path, monkeypatch):
+    # root ignores permission bits, so the refusal of the file system is simulated: read_bytes raises EACCES
+    import pathlib
+
+    path = _setup(tmp_path, TINY)
+
+    def denied(self):
+        raise PermissionError(13, "Permission denied", str(self))
+
+    monkeypatch.setattr(pathlib.Path, "read_bytes", denied)
+    result = CliRunner().invoke(cli, ["validate", str(path)])
+    _check(result.exit_code, result.output + result.stderr, 2, [str(path), "cannot read the file", "permission denied"], 0)
