@@ -142,7 +142,7 @@ def _short(path: Path, limit: int = 120) -> str:
     return text if len(text) <= limit else text[: limit // 2] + "..." + text[-limit // 2 :]
 
 
-def prepare_output_folder(folder: str | Path, option: str = "--out") -> Path:
+def prepare_output_folder(folder: str | Path, option: str = "--out", create: bool = True) -> Path:
     """Create ``folder`` if needed and check that dtctl can write files into it.
 
     Parameters
@@ -151,6 +151,10 @@ def prepare_output_folder(folder: str | Path, option: str = "--out") -> Path:
         The output folder given by the user.
     option : str
         The option it came from, for messages.
+    create : bool
+        False: create nothing (a command that may still refuse its input
+        leaves no folder behind); an absent folder is checked through its
+        nearest existing parent, which must be a writable folder.
 
     Returns
     -------
@@ -168,6 +172,15 @@ def prepare_output_folder(folder: str | Path, option: str = "--out") -> Path:
     _check_name_lengths(folder, option)
     if folder.exists() and not folder.is_dir():
         raise OutputError(option, f"{_short(folder)} exists and is not a folder (expected a folder for the output files)")
+    if not create and not folder.exists():
+        parent = folder.absolute().parent
+        while not parent.exists() and parent != parent.parent:
+            parent = parent.parent
+        if not parent.is_dir():
+            raise OutputError(option, f"cannot create the folder {_short(folder)}: a path component is a file, not a folder")
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise OutputError(option, f"cannot create the folder {_short(folder)}: {_short(parent)} is not writable (permission denied or read-only)")
+        return folder
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except FileExistsError:

@@ -136,7 +136,7 @@ def simulate(case, scenarios, out, as_json, engine):
         if not names:
             raise CaseError.single(loaded.file, "scenarios", "the case has no scenarios to simulate")
         check_scenario_names([loaded], names, "--scenario")
-        prepare_output_folder(out)
+        prepare_output_folder(out, create=False)
         analysis = analyze_case(loaded)
         check_simulable(loaded, analysis, names)
         compiled = compile_model(analysis)
@@ -182,7 +182,7 @@ def report(cases, out, scenarios, attraction, jobs):
         command = "dtctl " + " ".join(sys.argv[1:])
         loaded = [load_case(path) for path in cases]
         check_scenario_names(loaded, list(scenarios), "--scenario")
-        prepare_output_folder(out)
+        prepare_output_folder(out, create=False)
         datas = collect_many(loaded, list(scenarios) or None, command=command, attraction=attraction, jobs=jobs)
         for written in write_reports(datas, out):
             click.echo(str(written))
