@@ -17,7 +17,7 @@ import pytest
 from click.testing import CliRunner
 from conftest import CASES, analysis
 
-import dtctl.sim.output as output_module
+import dtctl.io as io_module
 from dtctl.case.loader import load_case
 from dtctl.cli.main import cli
 from dtctl.errors import CaseError
@@ -334,7 +334,7 @@ def test_atomic_write_leaves_the_old_file_when_the_rename_fails(tmp_path, monkey
     def fail(*args):
         raise OSError("disk full")
 
-    monkeypatch.setattr(output_module.os, "replace", fail)
+    monkeypatch.setattr(io_module.os, "replace", fail)  # the writer lives in dtctl.io (issue 18)
     with pytest.raises(OSError):
         atomic_write_bytes(target, b"new")
     assert target.read_bytes() == b"old" and [p.name for p in tmp_path.iterdir()] == ["sweep.parquet"]
@@ -416,7 +416,8 @@ def test_cli_bad_grid_and_bad_axis_exit_with_status_2():
     assert bad_refine.exit_code == 2 and "tolerance > 0" in bad_refine.output
 
 
-def test_cli_runs_a_spec_file_and_prints_json(tmp_path):
+def test_cli_runs_a_spec_file_and_prints_json(tmp_path, monkeypatch):
+    monkeypatch.setenv("DTCTL_ALLOW_OUTSIDE_PATHS", "1")  # the sweep file in tmp names the shipped case (issue 18)
     spec = tmp_path / "mini.yaml"
     spec.write_text(
         f"case: {SHIPPED}\nscenario: fig4.4\ngrids: {{T: '0.015:0.03:4', beta1: [1.0, 1.9]}}\nsteps: 60\n"
