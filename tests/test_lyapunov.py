@@ -6,7 +6,6 @@ import json
 
 import numpy as np
 import pytest
-import scipy.linalg
 
 from dtctl.numeric.lyapunov import (
     SteadyStateBound,
@@ -38,13 +37,34 @@ def test_residual(design):
     assert design.residual == pytest.approx(recomputed, abs=1e-15)
 
 
-def test_lambda_agrees_with_scipy(design):
-    # python-control falls back to scipy when slycot is absent, so this check is
-    # about the transposition convention; the Kronecker test below is independent.
+def test_lambda_agrees_with_python_control(design):
+    # The hot path solves with scipy; python-control's dlyap (same convention
+    # A X A' - X + Q = 0, slycot when installed) is the independent cross-check.
+    control = pytest.importorskip("control")
     W = design.Q + np.eye(design.A.shape[0])
-    reference = scipy.linalg.solve_discrete_lyapunov(design.A.T, W)
+    reference = np.asarray(control.dlyap(design.A.T, W), dtype=float)
     # relative 1e-9: both solve a well-conditioned g <= 3 system in double precision
     assert np.allclose(design.Lambda, reference, rtol=1e-9, atol=1e-9 * np.max(np.abs(reference)))
+
+
+@pytest.mark.parametrize("order", [1, 3, 9, 10, 14])
+def test_solver_agrees_with_scipy_on_both_sides_of_the_direct_limit(order):
+    # Below order 10 the solver is scipy's direct method in numpy, from 10 on scipy itself;
+    # check both against scipy.linalg.solve_discrete_lyapunov on a random stable non-normal a.
+    import scipy.linalg
+
+    from dtctl.numeric.lyapunov import solve_discrete_lyapunov
+
+    rng = np.random.default_rng(order)
+    a = rng.standard_normal((order, order))
+    a *= 0.9 / np.max(np.abs(np.linalg.eigvals(a)))
+    m = rng.standard_normal((order, order))
+    q = m @ m.T + np.eye(order)
+    x = solve_discrete_lyapunov(a, q)
+    reference = scipy.linalg.solve_discrete_lyapunov(a, q)
+    # radius 0.9: cond(I - a kron a) is at most ~1e3 here, so 1e-9 relative is far above rounding
+    assert np.allclose(x, reference, rtol=1e-9, atol=1e-9 * np.max(np.abs(reference)))
+    assert np.max(np.abs(a @ x @ a.T - x + q)) < 1e-9 * np.max(np.abs(x))
 
 
 def test_lambda_agrees_with_kronecker_closed_form(design):

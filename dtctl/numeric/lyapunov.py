@@ -28,6 +28,7 @@ __all__ = [
     "TrackingDesign",
     "companion_matrix",
     "design_tracking",
+    "solve_discrete_lyapunov",
     "steady_state_bound",
     "tracking_alpha",
 ]
@@ -230,13 +231,51 @@ def _decay_constants(Lambda: np.ndarray, weight_plus_identity: np.ndarray) -> tu
     return float(np.sqrt(lambda_eigs[-1] / lambda_eigs[0])), float(np.sqrt(rho))
 
 
+_DIRECT_MAX_ORDER = 10
+
+
+def solve_discrete_lyapunov(a: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Solve ``a X a' - X + q = 0`` for real ``X``.
+
+    Below order 10 this is scipy's own ``method="direct"`` (the one
+    ``scipy.linalg.solve_discrete_lyapunov`` picks there): the Kronecker
+    system ``(I - a kron a) vec(X) = vec(q)``, solved here with numpy so that
+    ``dtctl analyze`` of a small case does not import ``scipy.linalg`` (about
+    0.5 s of start-up).  From order 10 on, scipy's bilinear method is used.
+
+    Parameters
+    ----------
+    a : ndarray, shape (g, g)
+        Real square matrix with spectral radius below 1.
+    q : ndarray, shape (g, g)
+        Real symmetric right-hand side.
+
+    Returns
+    -------
+    ndarray, shape (g, g)
+        The solution ``X`` (float).
+    """
+    a = np.asarray(a, dtype=float)
+    q = np.asarray(q, dtype=float)
+    order = a.shape[0]
+    if order >= _DIRECT_MAX_ORDER:
+        import scipy.linalg  # large orders only: scipy.linalg costs ~0.5 s of start-up
+
+        return np.asarray(scipy.linalg.solve_discrete_lyapunov(a, q), dtype=float)
+    lhs = np.eye(order * order) - np.kron(a, a)
+    return np.linalg.solve(lhs, q.flatten()).reshape(order, order)
+
+
 def design_tracking(poles: Sequence[float], Q=1.0, *, tolerances: Tolerances = DEFAULT) -> TrackingDesign:
     """Design the tracking error dynamics and solve its Lyapunov equation.
 
-    Solves ``A' Lambda A - Lambda + I = -Q`` with ``control.dlyap(A.T, Q + I)``
-    (python-control solves ``A X A' - X + Q = 0``, so passing ``A.T`` gives
-    ``A' X A - X + (Q + I) = 0``), symmetrizes ``Lambda`` and checks the
-    residual.
+    Solves ``A' Lambda A - Lambda + I = -Q`` with
+    ``solve_discrete_lyapunov(A.T, Q + I)`` (scipy's convention and, below
+    order 10, scipy's direct method; it solves
+    ``A X A' - X + Q = 0``, so passing ``A.T`` gives
+    ``A' X A - X + (Q + I) = 0``; python-control's ``dlyap`` uses the same
+    convention and is the cross-check in the tests), symmetrizes ``Lambda``
+    and checks the residual.
 
     Parameters
     ----------
@@ -274,9 +313,7 @@ def design_tracking(poles: Sequence[float], Q=1.0, *, tolerances: Tolerances = D
             f"{spectral_radius:.6g}): the Lyapunov equation has no positive definite solution"
         )
     weight_plus_identity = weight + np.eye(A.shape[0])
-    import control  # imported here: python-control costs ~2 s of start-up, which every sweep worker would pay
-
-    Lambda = np.asarray(control.dlyap(A.T, weight_plus_identity), dtype=float)
+    Lambda = solve_discrete_lyapunov(A.T, weight_plus_identity)
     Lambda = 0.5 * (Lambda + Lambda.T)
     residual = float(np.max(np.abs(A.T @ Lambda @ A - Lambda + weight_plus_identity)))
     if not residual <= tolerances.lyapunov_residual * max(1.0, float(np.max(np.abs(Lambda)))):

@@ -14,7 +14,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
 
 __all__ = ["Interval", "box_points", "stability_interval"]
 
@@ -188,6 +187,8 @@ def _refine(margin, stable_end: float, unstable_end: float, tol: float) -> tuple
         if not np.isfinite(result):
             raise _NonFinite
         return result
+
+    from scipy.optimize import brentq  # here: scipy.optimize costs ~1.7 s of start-up
 
     try:
         if scalar(stable_end) * scalar(unstable_end) <= 0.0:
