@@ -97,6 +97,12 @@ class JuryAnalysis:
     regions : dict
         Free symbol name -> Interval (other free symbols at their defaults,
         robust over the parameters' bounds box).
+    method : str
+        ``"symbolic"`` (Jury conditions) or ``"eigenvalues"`` (large zero
+        dynamics, :mod:`dtctl.numeric.eigen_region`: polynomial, conditions
+        and labels are empty).
+    note : str
+        Why that method was chosen.
     """
 
     free: tuple
@@ -104,6 +110,8 @@ class JuryAnalysis:
     conditions: tuple
     labels: tuple
     regions: dict
+    method: str = "symbolic"
+    note: str = ""
 
 
 @dataclass(frozen=True)
@@ -195,6 +203,8 @@ class AnalysisResult:
                 "polynomial": [_text(c) for c in self.jury.polynomial],
                 "conditions": [_text(c) for c in self.jury.conditions],
                 "labels": list(self.jury.labels),
+                "method": self.jury.method,
+                "note": self.jury.note,
             }
             out["stability_region"] = {name: interval.to_dict() for name, interval in self.jury.regions.items()}
         if self.attraction is not None:
@@ -393,6 +403,11 @@ def _tracking(case: Case, g: int) -> TrackingDesign:
 
 
 def _jury(model: SymbolicModel, jacobian: sympy.Matrix, free: tuple) -> JuryAnalysis:
+    from dtctl.numeric.eigen_region import eigenvalue_regions, needs_numeric_path
+
+    numeric, note = needs_numeric_path(jacobian)
+    if numeric:
+        return JuryAnalysis(free, (), (), (), eigenvalue_regions(model, jacobian, free, BOX_POINTS_PER_AXIS), "eigenvalues", note)
     fixed = {s: sympy.Rational(repr(model.values[s])) for s in model.design if s not in free}
     fixed.update(constant_values(model))
     matrix = jacobian.xreplace(fixed).applyfunc(sympy.cancel)
@@ -400,7 +415,7 @@ def _jury(model: SymbolicModel, jacobian: sympy.Matrix, free: tuple) -> JuryAnal
     conditions = tuple(sympy.factor(sympy.cancel(c)) for c in jury_conditions(list(polynomial)))
     labels = tuple(jury_condition_labels(len(polynomial) - 1))
     regions = {s.name: _region(model, conditions, s, free) for s in free}
-    return JuryAnalysis(free, polynomial, conditions, labels, regions)
+    return JuryAnalysis(free, polynomial, conditions, labels, regions, "symbolic", note)
 
 
 def _boxed_conditions(model: SymbolicModel, conditions, symbols, fixed_design: dict, per_axis: int):
@@ -478,6 +493,10 @@ def jury_map(result: AnalysisResult, x_name: str, x_grid, y_name: str, y_grid, p
     """
     model = result.model
     x_sym, y_sym = model.symbol(x_name), model.symbol(y_name)
+    if result.jury.method == "eigenvalues":
+        from dtctl.numeric.eigen_region import eigenvalue_stable_map
+
+        return eigenvalue_stable_map(model, result.zero.jacobian, result.jury.free, x_sym, x_grid, y_sym, y_grid, per_axis)
     others = {s: model.values[s] for s in result.jury.free if s not in (x_sym, y_sym)}
     functions, box = _boxed_conditions(model, result.jury.conditions, (x_sym, y_sym), others, per_axis)
     X, Y = np.meshgrid(np.asarray(x_grid, dtype=float), np.asarray(y_grid, dtype=float))
