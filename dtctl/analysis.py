@@ -339,9 +339,10 @@ def _attraction(case: Case, form, internal, zero, tracking, kind: str, frozen):
     if kind == "zero-dynamics":
         if zero is not None and zero.q0 is not None:
             return att.attraction_of_zero_dynamics(zero, model.values)
-        return att.certify_loop(att.zero_dynamics_loop(model, form, eta))
+        return att.certify_loop(att.zero_dynamics_loop(model, form, eta, jacobian=zero.jacobian if zero is not None else None))
     try:
-        loop = att.tracking_loop(model, form, eta, tracking.alpha, frozen)
+        loop = att.tracking_loop(model, form, eta, tracking.alpha, frozen, jacobian=zero.jacobian if zero is not None else None,
+                                 poles=tracking.poles)
     except ValueError as exc:
         raise CaseError.single(case.file, "parameters", str(exc)) from None
     return att.certify_loop(loop)

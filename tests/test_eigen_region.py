@@ -126,3 +126,21 @@ def test_two_mode_case_uses_the_numeric_path_and_its_frontier_is_a_unit_circle_c
     assert max(radii) == pytest.approx(1.0, abs=1e-9)
     inside = [_mp_radius(result.zero.jacobian, {T: interval.upper * (1 - 1e-4), beta1: 1.0, ML: float(p[0])}) for p in compiled.box[::8]]
     assert max(inside) < 1.0
+
+
+def test_attraction_on_large_models_refuses_quickly_and_says_why(tmp_path):
+    from dtctl.numeric.attraction.closed_loop import MAX_MAP_STATES
+
+    # At the shipped design the two-mode zero dynamics is unstable: refused from the analysis'
+    # linearization, before any symbolic construction of the map.
+    result = analyze(load_case(_case_path("flexlink-m2")), attraction=True)
+    assert not result.attraction.certified
+    assert "not stable" in result.attraction.solver_status and "1.016" in result.attraction.solver_status
+    # At T = 0.0005 it is minimum phase (radius < 1): refused by the size limit, named.
+    text = _case_path("flexlink-m2").read_text().replace("  T: 0.01 ", "  T: 0.0005 ")
+    path = tmp_path / "flexlink-m2-small-T.yaml"
+    path.write_text(text)
+    small_T = analyze(load_case(path), attraction=True)
+    assert small_T.zero_verdict.minimum_phase
+    assert not small_T.attraction.certified
+    assert f"n = 6 states > MAX_MAP_STATES = {MAX_MAP_STATES}" in small_T.attraction.solver_status

@@ -51,6 +51,16 @@ MAX_INVERTED_STATES = 6
 SIMPLIFY_OPS_LIMIT = 4000
 """Rows with more operations than this are not passed to ``sympy.cancel``."""
 
+MAX_MAP_STATES = 4
+"""The exact map is built (and certified) only for cases with at most this many states.
+
+Above, the refusal names this limit.  Measured (issue 13): on the two-mode
+flexible link (n = 6) at a minimum-phase design (T = 0.0005) the exact
+zero-dynamics map and its certificate did not finish in 300 s; on the
+three-mode one (n = 8) building the map alone spent more than 130 s in
+``sympy.cancel``.  Every shipped case with n <= 4 finishes.
+"""
+
 MAP_KINDS = ("zero-dynamics", "tracking")
 """The maps ``dtctl analyze --attraction-map`` accepts."""
 
@@ -175,7 +185,49 @@ def _depends_on(expr, symbol) -> bool:
     return _tidy(sympy.diff(expr, symbol)) != 0
 
 
-def _build(model, form, eta, alpha, frozen: dict, kind: str) -> LoopMap:
+def linear_radius(model, jacobian, poles=()) -> float:
+    """Spectral radius of the loop's linearization from the analysis (cheap; no map is built).
+
+    With exact estimates the loop's linear part is block triangular (module
+    docstring): its eigenvalues are the tracking poles and those of the
+    zero-dynamics Jacobian ``E``.
+
+    Parameters
+    ----------
+    model : SymbolicModel
+    jacobian : sympy.Matrix, shape (m, m)
+        ``E`` in the parameters and design symbols (analysis ``zero.jacobian``).
+    poles : sequence of float
+        The tracking poles (empty for the zero dynamics).
+
+    Returns
+    -------
+    float
+    """
+    import numpy as np
+
+    values = {s: sympy.Float(v, 30) for s, v in model.values.items()}
+    radius = 0.0
+    if jacobian is not None and jacobian.shape[0] > 0:
+        numeric = np.array(sympy.Matrix(jacobian).xreplace(values).evalf(30).tolist(), dtype=float)
+        radius = float(np.max(np.abs(np.linalg.eigvals(numeric))))
+    return max([radius, *(abs(float(p)) for p in poles)])
+
+
+def _precheck(model, kind: str, frozen: dict, jacobian, poles) -> None:
+    """Refuse before any symbolic construction: the cheap linear verdict, then the size limit."""
+    exact_estimates = all(frozen[s.name] == float(model.values[s]) for s in model.unknown)
+    if jacobian is not None and (kind == "zero-dynamics" or exact_estimates):
+        radius = linear_radius(model, jacobian, poles if kind == "tracking" else ())
+        if not radius < 1.0:
+            raise _Refused(f"linearization at 0 not stable (spectral radius {radius:.6g} >= 1, from the analysis): "
+                           "no quadratic Lyapunov certificate exists")
+    if model.n > MAX_MAP_STATES:
+        raise _Refused(f"n = {model.n} states > MAX_MAP_STATES = {MAX_MAP_STATES}: the exact {kind} map is not built "
+                       "(size limit of dtctl.numeric.attraction.closed_loop)")
+
+
+def _build(model, form, eta, alpha, frozen: dict, kind: str, jacobian=None, poles=()) -> LoopMap:
     """The loop map of the module docstring (``kind`` selects the rows kept)."""
     g = form.g
     m = len(eta)
@@ -183,6 +235,7 @@ def _build(model, form, eta, alpha, frozen: dict, kind: str) -> LoopMap:
     keep = slice(g, g + m) if kind == "zero-dynamics" else slice(0, g + m)
     shown = {"labels": labels[keep], "symbols": z[keep], "frozen": frozen if kind == "tracking" else None}
     try:
+        _precheck(model, kind, frozen, jacobian, poles)
         if not form.affine:
             raise _Refused("y(k+g) is not affine in u: the law is a numerical inversion, not a symbolic map")
         if kind == "zero-dynamics" and m == 0:
@@ -212,7 +265,7 @@ def _build(model, form, eta, alpha, frozen: dict, kind: str) -> LoopMap:
     return LoopMap(kind, shown["labels"], shown["symbols"], loop, shown["frozen"])
 
 
-def tracking_loop(model, form, eta, alpha, frozen: Mapping | None = None) -> LoopMap:
+def tracking_loop(model, form, eta, alpha, frozen: Mapping | None = None, *, jacobian=None, poles=()) -> LoopMap:
     """The tracking-error loop with frozen estimates, y_m = 0 (module docstring).
 
     Parameters
@@ -225,21 +278,28 @@ def tracking_loop(model, form, eta, alpha, frozen: Mapping | None = None) -> Loo
         The tracking polynomial z^g + alpha_1 z^(g-1) + ... + alpha_g.
     frozen : mapping of str to float, optional
         Estimates of unknown parameters (the others: their true values).
+    jacobian : sympy.Matrix, optional
+        The analysis' zero-dynamics Jacobian ``E``: with exact estimates, an
+        unstable linearization (``E`` or a pole) is refused before the map is
+        built.
+    poles : sequence of float, optional
+        The tracking poles (with ``jacobian``).
 
     Returns
     -------
     LoopMap
-        ``next`` None, with the reason, when it cannot be built.
+        ``next`` None, with the reason, when it cannot be built (also above
+        ``MAX_MAP_STATES`` states).
 
     Raises
     ------
     ValueError
         For a frozen name that is not an unknown parameter.
     """
-    return _build(model, form, tuple(eta), tuple(alpha), check_frozen(model, frozen), "tracking")
+    return _build(model, form, tuple(eta), tuple(alpha), check_frozen(model, frozen), "tracking", jacobian, tuple(poles))
 
 
-def zero_dynamics_loop(model, form, eta) -> LoopMap:
+def zero_dynamics_loop(model, form, eta, *, jacobian=None) -> LoopMap:
     """The zero dynamics eta(k+1) = q0(eta(k)), as the exact loop restricted to e = 0.
 
     Parameters
@@ -247,12 +307,17 @@ def zero_dynamics_loop(model, form, eta) -> LoopMap:
     model : SymbolicModel
     form : NormalForm
     eta : sequence of sympy.Expr, length n - g
+    jacobian : sympy.Matrix, optional
+        The analysis' zero-dynamics Jacobian ``E``: when its spectral radius
+        is not below 1 the map is refused before it is built.
 
     Returns
     -------
     LoopMap
+        ``next`` None, with the reason, when it cannot be built (also above
+        ``MAX_MAP_STATES`` states).
     """
-    return _build(model, form, tuple(eta), (0.0,) * form.g, check_frozen(model, None), "zero-dynamics")
+    return _build(model, form, tuple(eta), (0.0,) * form.g, check_frozen(model, None), "zero-dynamics", jacobian)
 
 
 def certify_loop(loop: LoopMap, **options) -> AttractionResult:
