@@ -108,8 +108,16 @@ def analyze(cases, free, as_json, attraction, attraction_map, frozen, mu):
 @click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON on stdout.")
 @click.option("--engine", type=click.Choice(["auto", "numpy", "numba"]), default="auto", show_default=True,
               help="numpy engine, compiled numba kernel (2-8 s of JIT once, then 40-500x faster), or auto by estimated cost.")
-def simulate(case, scenarios, out, as_json, engine):
+@click.option("--format", "signal_format", type=click.Choice(["csv", "parquet"]), default="csv", show_default=True,
+              help="File format of the signals (parquet needs pyarrow: same columns, nulls where the CSV is empty).")
+def simulate(case, scenarios, out, as_json, engine, signal_format):
     """Run the closed-loop scenarios of CASE; write a CSV and a metrics JSON per scenario."""
+
+    if signal_format == "parquet":
+        try:
+            import pyarrow.parquet  # noqa: F401 - checked before any run
+        except ImportError:
+            raise click.UsageError("--format parquet needs pyarrow (pip install pyarrow)") from None
 
     def action():
         from dtctl.analysis import analyze as analyze_case
@@ -132,7 +140,7 @@ def simulate(case, scenarios, out, as_json, engine):
                 task = bar.add_task(name, total=steps)
                 result = simulate_scenario(loaded, analysis, name, compiled=compiled, engine=engine, progress=lambda k, task=task: bar.update(task, completed=k))
                 bar.update(task, completed=steps)
-                write_scenario(result, out, loaded.name)
+                write_scenario(result, out, loaded.name, signal_format)
                 results[name] = result.run_dict()
         payload = {"case": loaded.name, "scenarios": results}
         if as_json:

@@ -67,8 +67,111 @@ def signal_table(result, run: int = 0) -> np.ndarray:
     return np.column_stack(parts)
 
 
-def write_scenario(result, directory: Path, case_name: str) -> tuple[Path, Path]:
-    """Write ``<case>-<scenario>.csv`` and ``<case>-<scenario>.json`` into ``directory``.
+CHUNK_ROWS = 16384
+"""Rows formatted and written at a time (bounded memory for the text, whatever the horizon)."""
+
+SIGNAL_FORMATS = ("csv", "parquet")
+"""The formats :func:`write_scenario` writes the signals in."""
+
+
+def _column_text(column: np.ndarray) -> list[str]:
+    """The CSV cells of one column: ``repr`` of a float, an integer without ``.0``, empty if not finite.
+
+    Identical to the former per-value formatting (``repr(float(v))``,
+    ``int(v)`` for integer values, ``""`` for NaN and infinities), at the cost
+    of one ``repr`` per value instead of several numpy scalar operations.
+    """
+    values = column.tolist()
+    cells = list(map(repr, values))
+    finite = np.isfinite(column)
+    for index in np.flatnonzero(~finite):
+        cells[index] = ""
+    with np.errstate(invalid="ignore"):
+        integral = finite & (column == np.floor(column))
+    for index in np.flatnonzero(integral):
+        cells[index] = str(int(values[index]))
+    return cells
+
+
+def format_csv_rows(table: np.ndarray) -> str:
+    """The CSV lines (each ending in a newline) of the rows of ``table``.
+
+    Parameters
+    ----------
+    table : ndarray, shape (rows, columns)
+
+    Returns
+    -------
+    str
+    """
+    if table.shape[0] == 0:
+        return ""
+    columns = [_column_text(np.ascontiguousarray(table[:, j], dtype=float)) for j in range(table.shape[1])]
+    return "\n".join(map(",".join, zip(*columns))) + "\n"
+
+
+def csv_chunks(header: list[str], table: np.ndarray, rows: int = CHUNK_ROWS):
+    """The CSV text of ``header`` and ``table`` as UTF-8 chunks of at most ``rows`` rows.
+
+    Parameters
+    ----------
+    header : list of str
+        Column names (quoted by the csv module where needed).
+    table : ndarray, shape (K, len(header))
+    rows : int
+        Rows per chunk.
+
+    Yields
+    ------
+    bytes
+    """
+    import io
+
+    line = io.StringIO()
+    csv.writer(line, lineterminator="\n").writerow(header)
+    yield line.getvalue().encode("utf-8")
+    for start in range(0, table.shape[0], rows):
+        yield format_csv_rows(table[start:start + rows]).encode("utf-8")
+
+
+def parquet_bytes(header: list[str], table: np.ndarray) -> bytes:
+    """The signals as a Parquet file (pyarrow): ``k`` int64, the others float64, null where not finite.
+
+    Parameters
+    ----------
+    header : list of str
+    table : ndarray, shape (K, len(header))
+
+    Returns
+    -------
+    bytes
+
+    Raises
+    ------
+    ImportError
+        When pyarrow is not installed.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    arrays = []
+    for j, name in enumerate(header):
+        column = np.ascontiguousarray(table[:, j], dtype=float)
+        if name == "k":
+            arrays.append(pa.array(column.astype(np.int64)))
+        else:
+            arrays.append(pa.array(column, mask=~np.isfinite(column)))
+    sink = pa.BufferOutputStream()
+    # no dictionary pages: float signals rarely repeat, and trying costs more than the write
+    pq.write_table(pa.Table.from_arrays(arrays, names=list(header)), sink, use_dictionary=False)
+    return sink.getvalue().to_pybytes()
+
+
+def write_scenario(result, directory: Path, case_name: str, signal_format: str = "csv") -> tuple[Path, Path]:
+    """Write ``<case>-<scenario>.csv`` (or ``.parquet``) and ``<case>-<scenario>.json`` into ``directory``.
+
+    The CSV is formatted column by column and streamed in chunks of
+    :data:`CHUNK_ROWS` rows to a temporary file renamed at the end.
 
     Parameters
     ----------
@@ -77,26 +180,56 @@ def write_scenario(result, directory: Path, case_name: str) -> tuple[Path, Path]
     directory : Path
         Created if absent.
     case_name : str
+    signal_format : {"csv", "parquet"}
+        ``parquet`` needs pyarrow; same columns, non-finite values as nulls.
 
     Returns
     -------
-    csv_path, json_path : Path
+    signals_path, json_path : Path
     """
+    if signal_format not in SIGNAL_FORMATS:
+        raise ValueError(f"signal_format must be one of {SIGNAL_FORMATS}, got {signal_format!r}")
     directory = Path(directory)
     stem = f"{case_name}-{result.name}"
-    rows = signal_table(result)
-    lines = []
-
-    class _Sink:
-        def write(self, text):
-            lines.append(text)
-
-    writer = csv.writer(_Sink(), lineterminator="\n")
-    writer.writerow(csv_columns(result))
-    for row in rows:
-        writer.writerow(["" if not np.isfinite(v) else repr(float(v)) if not float(v).is_integer() else int(v) for v in row])
-    csv_path = directory / f"{stem}.csv"
+    table = signal_table(result)
+    header = csv_columns(result)
+    signals_path = directory / f"{stem}.{signal_format}"
     json_path = directory / f"{stem}.json"
-    atomic_write_text(csv_path, "".join(lines))
+    if signal_format == "parquet":
+        atomic_write_bytes(signals_path, parquet_bytes(header, table))
+    else:
+        atomic_write_chunks(signals_path, csv_chunks(header, table))
     atomic_write_text(json_path, json.dumps({"case": case_name, "scenario": result.name, **result.run_dict()}, indent=2) + "\n")
-    return csv_path, json_path
+    return signals_path, json_path
+
+
+def atomic_write_chunks(path: Path, chunks) -> None:
+    """Stream ``chunks`` (bytes) to ``path`` through a temporary file, fsync and a rename.
+
+    The streaming form of ``atomic_write_bytes`` (same temporary-file rules):
+    the text of a long run is never held in memory as a whole.
+
+    Parameters
+    ----------
+    path : Path
+    chunks : iterable of bytes
+    """
+    import os
+    import tempfile
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(handle, "wb") as stream:
+            for chunk in chunks:
+                stream.write(chunk)
+            stream.flush()
+            os.fsync(stream.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(temporary, 0o666 & ~umask)  # mkstemp makes 0600; results are ordinary files
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
