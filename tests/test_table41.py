@@ -25,7 +25,7 @@ from dtctl.analysis import analyze
 from dtctl.case.loader import load_case
 from dtctl.case.published import published_checks
 from dtctl.models.flexlink import flexlink_case
-from dtctl.models.table41 import (
+from dtctl.studies.table41 import (
     closed_loop_at_rest,
     controller_case_yaml,
     first_crossing,
