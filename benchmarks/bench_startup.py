@@ -1,0 +1,209 @@
+"""Start-up, large-model analysis and output benchmark (issue 13 items 1, 5, 6), old code against new.
+
+Run from the repository root, on demand (never part of the test suite)::
+
+    python benchmarks/bench_startup.py                       # ~2-4 min CPU on 2 cores
+    python benchmarks/bench_startup.py --old /work/main      # the tree to compare with
+    python benchmarks/bench_startup.py --quick               # start-up rows only
+
+Every figure is the CPU time (user + system) of a child process, from
+``resource.getrusage(RUSAGE_CHILDREN)``, so other jobs on the machine change
+the wall time but much less the CPU time; the best of ``--repeat`` runs is kept.
+The old and the new code run in the same session: ``PYTHONPATH=<old>`` against
+``PYTHONPATH=<this tree>`` with the same interpreter and packages.  A row whose
+old command fails or exceeds ``--timeout`` shows ``>`` the timeout.
+
+Rows:
+
+* ``import dtctl.cli.main``, ``dtctl --help``: the issue asks for ``--help`` under 0.3 s;
+* ``dtctl analyze`` of a one-state linear case (written to a temporary folder) and of
+  ``cases/ch2-full.yaml``: the issue asks for 4x less CPU;
+* ``analyze --free T --free beta1`` on ``flexlink-m2`` / ``flexlink-m3``: under 30 s each;
+* ``analyze --attraction`` on ``flexlink-m3``: finishes or refuses in under a minute;
+* writing the signals of a 200,000-step table (16 columns) as CSV and Parquet, against
+  the former per-value CSV formatter, in this process.
+
+The import-time budget (``-X importtime``, cumulative microseconds of the heaviest
+top-level imports of ``dtctl analyze``) is printed with the packages that must not be
+imported there (python-control, cvxpy, numba, matplotlib, dask, scipy.signal,
+scipy.optimize); a listed package that is imported is a FAIL line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+HELP_BUDGET_S = 0.3
+FORBIDDEN_AT_ANALYZE = ("control", "cvxpy", "numba", "matplotlib", "dask", "scipy.signal", "scipy.optimize")
+
+ONE_STATE = """name: one-state
+kind: discrete
+states: [x]
+input: u
+parameters:
+  a: {value: 0.5}
+  b: {value: 2.0, unknown: true}
+dynamics:
+  x: a*x + b*u
+output: x
+tracking:
+  poles: [0.2]
+lyapunov:
+  Q: 1
+"""
+
+
+def _cpu_of(command: list[str], tree: Path, timeout: float) -> float | None:
+    """CPU seconds (user + sys) of ``command`` with ``PYTHONPATH=tree``; None on failure or timeout."""
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    check = subprocess.run([sys.executable, "-c", "import dtctl; print(dtctl.__file__)"], env=env, cwd=tempfile.gettempdir(),
+                           capture_output=True, text=True)
+    if not check.stdout.startswith(str(tree)):
+        raise SystemExit(f"PYTHONPATH={tree} imports dtctl from {check.stdout.strip()}: cannot compare trees")
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    try:
+        # cwd outside both trees: with ``-c`` the current folder comes first on sys.path
+        done = subprocess.run(command, env=env, cwd=tempfile.gettempdir(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                              timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return None
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if done.returncode != 0:
+        print(f"  (failed with {tree}: {done.stderr.decode(errors='replace').strip().splitlines()[-1:]})")
+        return None
+    return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def _best(command, tree, repeat, timeout):
+    times = [_cpu_of(command, tree, timeout) for _ in range(repeat)]
+    ok = [t for t in times if t is not None]
+    return min(ok) if ok else None
+
+
+def _dtctl(*args: str) -> list[str]:
+    return [sys.executable, "-c", "from dtctl.cli.main import main; main()", *args]
+
+
+def _fmt(value, timeout):
+    return f"> {timeout:.0f}" if value is None else f"{value:.2f}"
+
+
+def _row(label, old, new, timeout):
+    ratio = "" if old is None or new is None or new == 0 else f"{old / new:.1f}x"
+    if old is None and new is not None:
+        ratio = f"> {timeout / new:.0f}x" if new else ""
+    print(f"| {label} | {_fmt(old, timeout)} | {_fmt(new, timeout)} | {ratio} |", flush=True)
+
+
+def import_budget(tree: Path, one_state: Path) -> None:
+    """Print the heaviest imports of ``dtctl analyze`` (one-state case) and the forbidden ones."""
+    code = ("from dtctl.cli.main import cli\nfrom dtctl.analysis import analyze\nfrom dtctl.case.loader import load_case\n"
+            f"analyze(load_case({str(one_state)!r})).to_dict()\nfrom dtctl.cli.render import render_analysis\n"
+            "import sys\nprint('\\n'.join(sorted(sys.modules)))")
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    done = subprocess.run([sys.executable, "-X", "importtime", "-c", code], env=env, cwd=tempfile.gettempdir(), capture_output=True,
+                          text=True)
+    modules = set(done.stdout.split())
+    rows = []
+    for line in done.stderr.splitlines():
+        parts = line.split("|")
+        if len(parts) == 3 and parts[1].strip().isdigit() and not parts[2].startswith("   "):
+            rows.append((int(parts[1]), parts[2].strip()))
+    print("\nimport-time budget of `dtctl analyze <one-state case>` (cumulative, top-level imports):")
+    for micros, name in sorted(rows, reverse=True)[:8]:
+        print(f"  {micros / 1e6:6.3f} s  {name}")
+    for name in FORBIDDEN_AT_ANALYZE:
+        print(f"  {'FAIL' if name in modules else 'ok  '} {name} {'imported' if name in modules else 'not imported'}")
+
+
+def output_rows() -> None:
+    """CSV (former per-value formatter, new column-wise one), Parquet, of a 200,000 x 16 table."""
+    import csv
+    import io
+
+    import numpy as np
+
+    sys.path.insert(0, str(ROOT))
+    from dtctl.sim.output import csv_chunks, parquet_bytes
+
+    rng = np.random.default_rng(0)
+    table = rng.standard_normal((200_001, 16))
+    table[:, 0] = np.arange(table.shape[0])
+    header = ["k"] + [f"c{i}" for i in range(15)]
+
+    def former():
+        lines = io.StringIO()
+        writer = csv.writer(lines, lineterminator="\n")
+        writer.writerow(header)
+        for row in table:
+            writer.writerow(["" if not np.isfinite(v) else repr(float(v)) if not float(v).is_integer() else int(v) for v in row])
+        return lines.getvalue().encode()
+
+    def timed(fn):
+        start = time.process_time()
+        out = fn()
+        return time.process_time() - start, out
+
+    old, old_bytes = timed(former)
+    new, new_bytes = timed(lambda: b"".join(csv_chunks(header, table)))
+    print(f"| write 200,000 x 16 signals, CSV | {old:.2f} | {new:.2f} | {old / new:.1f}x |")
+    print(f"  (same bytes: {old_bytes == new_bytes})")
+    try:
+        import pyarrow.parquet  # noqa: F401
+    except ImportError:
+        print("  (pyarrow not installed: no Parquet row)")
+        return
+    parquet_bytes(header, table[:10])  # warm the import
+    pq, _ = timed(lambda: parquet_bytes(header, table))
+    print(f"| write 200,000 x 16 signals, Parquet (new) vs former CSV | {old:.2f} | {pq:.2f} | {old / pq:.1f}x |")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--old", type=Path, default=Path("/work/main"), help="tree of the old code (PYTHONPATH)")
+    parser.add_argument("--repeat", type=int, default=3, help="runs per short row (best kept)")
+    parser.add_argument("--timeout", type=float, default=300.0, help="seconds before an old command counts as '>'")
+    parser.add_argument("--quick", action="store_true", help="start-up rows only")
+    args = parser.parse_args(argv)
+    new_tree = ROOT
+    multimode = ROOT / "cases" if (ROOT / "cases" / "flexlink-m2.yaml").exists() else ROOT / "cases" / "multimode"
+    print(f"old: {args.old}   new: {new_tree}   python {sys.version.split()[0]}   load {os.getloadavg()[0]:.1f}")
+    with tempfile.TemporaryDirectory() as folder:
+        one = Path(folder) / "one-state.yaml"
+        one.write_text(ONE_STATE)
+        print("\n| CPU seconds | old | new | old / new |\n| --- | --- | --- | --- |")
+        short = [
+            ("import dtctl.cli.main", [sys.executable, "-c", "import dtctl.cli.main"]),
+            ("dtctl --help", _dtctl("--help")),
+            ("dtctl analyze one-state", _dtctl("analyze", str(one))),
+            ("dtctl analyze cases/ch2-full.yaml", _dtctl("analyze", str(ROOT / "cases" / "ch2-full.yaml"))),
+        ]
+        for label, command in short:
+            _row(label, _best(command, args.old, args.repeat, args.timeout), _best(command, new_tree, args.repeat, args.timeout), args.timeout)
+        if not args.quick:
+            long = [
+                (f"analyze --free T --free beta1 {m}", _dtctl("analyze", str(multimode / f"{m}.yaml"), "--free", "T", "--free", "beta1"))
+                for m in ("flexlink-m2", "flexlink-m3")
+            ]
+            long.append(("analyze --attraction flexlink-m3", _dtctl("analyze", str(multimode / "flexlink-m3.yaml"), "--attraction")))
+            for label, command in long:
+                new = _cpu_of(command, new_tree, args.timeout)
+                old = _cpu_of(command, args.old, args.timeout)
+                _row(label, old, new, args.timeout)
+            output_rows()
+        help_cpu = _best(_dtctl("--help"), new_tree, args.repeat, args.timeout)
+        print(f"\n`dtctl --help` budget {HELP_BUDGET_S} s: {'ok' if help_cpu is not None and help_cpu < HELP_BUDGET_S else 'FAIL'} ({_fmt(help_cpu, 0)} s CPU)")
+        import_budget(new_tree, one)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
