@@ -81,7 +81,10 @@ def render_analysis(data: dict, console: Console | None = None) -> None:
         jury.add_column("expression")
         for label, text in zip(data["jury"]["labels"], data["jury"]["conditions"]):
             jury.add_row(label, _short(text))
-        console.print(jury)
+        if data["jury"].get("method") == "eigenvalues":
+            console.print(f"Stability intervals of {', '.join(data['jury']['free'])}: {data['jury']['note']}")
+        else:
+            console.print(jury)
         region = Table(title="Stability intervals (robust over the parameter bounds)")
         region.add_column("symbol")
         region.add_column("lower", justify="right")
