@@ -9,9 +9,11 @@ Run from the repository root, on demand (never part of the test suite)::
 Every figure is the CPU time (user + system) of a child process, from
 ``resource.getrusage(RUSAGE_CHILDREN)``, so other jobs on the machine change
 the wall time but much less the CPU time; the best of ``--repeat`` runs is kept.
+A command still running after ``--timeout`` seconds of wall time is killed and
+shown as "not done" (no ratio: its CPU time is not known).
 The old and the new code run in the same session: ``PYTHONPATH=<old>`` against
-``PYTHONPATH=<this tree>`` with the same interpreter and packages.  A row whose
-old command fails or exceeds ``--timeout`` shows ``>`` the timeout.
+``PYTHONPATH=<this tree>`` with the same interpreter and packages (each command
+runs in a temporary folder, so that neither tree is on ``sys.path`` by accident).
 
 Rows:
 
@@ -93,13 +95,11 @@ def _dtctl(*args: str) -> list[str]:
 
 
 def _fmt(value, timeout):
-    return f"> {timeout:.0f}" if value is None else f"{value:.2f}"
+    return f"not done in {timeout:.0f} s wall" if value is None else f"{value:.2f}"
 
 
 def _row(label, old, new, timeout):
     ratio = "" if old is None or new is None or new == 0 else f"{old / new:.1f}x"
-    if old is None and new is not None:
-        ratio = f"> {timeout / new:.0f}x" if new else ""
     print(f"| {label} | {_fmt(old, timeout)} | {_fmt(new, timeout)} | {ratio} |", flush=True)
 
 
