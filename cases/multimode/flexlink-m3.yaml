@@ -3,7 +3,7 @@
 # Thesis Appendix C (eqs C.1-C.13) with m assumed modes; physical data of section 4.6.
 # Mode shapes normalized int_0^L phi_i^2 dx = 1 (Appendix C), so phi1(L) = 2/sqrt(L), not the
 # printed 2.00 (which is int phi^2 dx = L); constants rounded to 12 significant digits.
-# n = 8: `dtctl analyze` takes seconds; `--free T --free beta1` more than 25 minutes (symbolic Jury conditions).
+# n = 8: `dtctl analyze` and `--free T --free beta1` take seconds (stability intervals from eigenvalues: zero dynamics of order > 3).
 name: flexlink-m3
 title: "Single-link flexible manipulator, 3 clamped-free assumed modes (Appendix C), Euler model Sigma1 (thesis section 4.2)"
 kind: continuous

@@ -64,9 +64,10 @@ Choices
   exact arithmetic of :mod:`dtctl.symbolic.exact`: sympy ``nullspace`` of the
   sampled input direction, the ``cancel`` of the zero-dynamics Jacobian and
   the second derivative of the map in the payload).  ``--free T --free
-  beta1`` stays slow for m >= 2 (more than 25 minutes for m = 2): the
-  symbolic Jury conditions of the degree-2m characteristic polynomial
-  (:mod:`dtctl.numeric.jury`, ``dtctl.analysis``).
+  beta1`` takes seconds for m >= 2 too: above order 3 the stability
+  intervals come from the eigenvalues of the numeric zero-dynamics Jacobian
+  (:mod:`dtctl.numeric.eigen_region`; the symbolic Jury conditions took more
+  than 25 minutes for m = 2).
 """
 
 from __future__ import annotations
@@ -748,8 +749,8 @@ def flexlink_case_yaml(
     ]
     if modes >= 2:
         lines.append(
-            f"# n = {2 * modes + 2}: `dtctl analyze` takes seconds; `--free T --free beta1` more than 25 minutes"
-            " (symbolic Jury conditions)."
+            f"# n = {2 * modes + 2}: `dtctl analyze` and `--free T --free beta1` take seconds"
+            " (stability intervals from eigenvalues: zero dynamics of order > 3)."
         )
     for key, value in doc.items():
         lines.extend(_render_top(key, value, comments))

@@ -6,8 +6,8 @@ conditions in the free design symbols, then scans and refines the interval
 where they all hold over the parameters' bounds box.  For an ``E`` of order
 ``d`` the Jury conditions are determinants of Schur-Cohn matrices whose
 coefficients are rational functions of the free symbols: their size grows
-combinatorially with ``d`` (the 4-state zero dynamics of the two-mode
-flexible link take minutes; the 6-state one did not finish in 25 minutes).
+combinatorially with ``d`` (for the order-4 zero dynamics of the two-mode
+flexible link: 81 s with one free symbol, more than 25 minutes with two).
 
 This module answers the same question numerically: the margin of a value
 ``s`` of a free symbol is ``1 - max rho(E(s, p))`` over the same box points
