@@ -40,6 +40,7 @@ __all__ = [
     "EigenvalueMargin",
     "eigenvalue_margin",
     "eigenvalue_regions",
+    "eigenvalue_stable_map",
     "needs_numeric_path",
 ]
 
