@@ -45,3 +45,51 @@ def test_multi_argument_public_functions_document_their_parameters():
             if len(params) >= 3 and "Parameters" not in doc:
                 undocumented.append(f"{module_name}.{name}")
     assert not undocumented, undocumented
+
+
+# --- the public API, checked the way python-control checks its own docstrings:
+# parse them with numpydoc and compare the documented parameters with the signature.
+
+PUBLIC_API_MODULES = ("dtctl.api", "dtctl.control", "dtctl.results")
+
+
+def _public_api():
+    """(qualified name, function) of the top-level names and of the interop modules."""
+    seen = {}
+    for name in dtctl.__all__:
+        member = getattr(dtctl, name)
+        if inspect.isfunction(member):
+            seen[f"dtctl.{name}"] = member
+    for module_name in PUBLIC_API_MODULES:
+        module = importlib.import_module(module_name)
+        for name in getattr(module, "__all__", ()):
+            member = getattr(module, name)
+            if inspect.isfunction(member):
+                seen[f"{module_name}.{name}"] = member
+    return seen
+
+
+def test_public_api_parameters_match_their_numpydoc_sections():
+    from numpydoc.docscrape import FunctionDoc
+
+    problems = []
+    api = _public_api()
+    assert {"dtctl.load_case", "dtctl.analyze", "dtctl.simulate", "dtctl.linearize"} <= set(api)
+    for qualified, function in sorted(api.items()):
+        doc = FunctionDoc(function)
+        documented = []
+        for parameter in doc["Parameters"]:
+            documented += [part.strip().lstrip("*") for part in parameter.name.split(",")]
+        signature = [
+            p.name for p in inspect.signature(function).parameters.values()
+            if p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)
+        ]
+        missing = [p for p in signature if p not in documented]
+        extra = [p for p in documented if p not in signature]
+        if missing or extra:
+            problems.append(f"{qualified}: undocumented {missing}, documented but absent {extra}")
+        if not doc["Summary"]:
+            problems.append(f"{qualified}: no one-line summary")
+        if not doc["Returns"] and not doc["Yields"]:
+            problems.append(f"{qualified}: no Returns section")
+    assert not problems, "\n".join(problems)

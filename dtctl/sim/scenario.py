@@ -313,6 +313,31 @@ class ScenarioResult:
         counts = self.batch.diagnostics or {}
         return {**self.testbed, **{key: int(value[b]) for key, value in counts.items()}}
 
+    # interop: thin delegations to dtctl.results (owned there)
+    def to_dataframe(self, run: int = 0):
+        """The signals of run ``run`` as a pandas DataFrame (:func:`dtctl.results.to_dataframe`).
+
+        Parameters
+        ----------
+        run : int
+        """
+        from dtctl.results import to_dataframe
+
+        return to_dataframe(self, run)
+
+    def to_response(self, run: int = 0, case=None):
+        """The signals of run ``run`` as a python-control TimeResponseData (:func:`dtctl.results.to_response`).
+
+        Parameters
+        ----------
+        run : int
+        case : Case, optional
+            Adds the true parameter values to the response's ``params``.
+        """
+        from dtctl.results import to_response
+
+        return to_response(self, run, case)
+
 
 def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None = None, plant: str | None = None, progress=None, engine: str = "auto") -> ScenarioResult:
     """Run scenario ``name`` of ``case`` once (B = 1), recording every signal.

@@ -16,3 +16,21 @@ Layers, each a small module:
 * :mod:`dtctl.sweep.figures`, :mod:`dtctl.sweep.page` - heatmap SVG and HTML page;
 * :mod:`dtctl.sweep.api` - the library entry point used by the CLI.
 """
+
+# --- interop: `from dtctl import sweep` names both this package and the function
+# dtctl.api.sweep; importing any dtctl.sweep.* module binds dtctl.sweep to this
+# package, so the package itself is made callable and forwards to the function.
+import sys as _sys
+import types as _types
+
+
+class _CallableSweepPackage(_types.ModuleType):
+    """This package, callable as :func:`dtctl.api.sweep`."""
+
+    def __call__(self, *args, **kwargs):
+        from dtctl.api import sweep
+
+        return sweep(*args, **kwargs)
+
+
+_sys.modules[__name__].__class__ = _CallableSweepPackage
