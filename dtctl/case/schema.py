@@ -204,6 +204,23 @@ class ScenarioSpec(_Strict):
         return self
 
 
+# --- interop: units of the signals (issue 14) ---
+UnitText = Annotated[StrictStr, Field(max_length=40)]
+"""A unit written as text, e.g. ``rad``, ``N m``, ``m/s``."""
+
+
+class UnitsSpec(_Strict):
+    """Units of the signals, used on the axes of reports and in tables.
+
+    Only labels: dtctl never converts between units.
+    """
+
+    time: UnitText | None = None
+    states: dict[Name, UnitText] = Field(default_factory=dict)
+    input: UnitText | None = None
+    outputs: dict[Name, UnitText] = Field(default_factory=dict)
+
+
 class CaseSpec(_Strict):
     """A whole case file (CASE_FORMAT.md)."""
 
@@ -230,6 +247,21 @@ class CaseSpec(_Strict):
     estimator: EstimatorSpec | None = None
     testbed: TestbedSpec | None = None
     scenarios: dict[ScenarioName, ScenarioSpec] = Field(default_factory=dict)
+    units: UnitsSpec | None = None  # interop (issue 14)
+
+    @model_validator(mode="after")
+    def _units_name_signals(self) -> "CaseSpec":
+        if self.units is None:
+            return self
+        unknown = [f"units.states.{n}" for n in self.units.states if n not in self.states]
+        signals = {"y", *self.outputs}
+        unknown += [f"units.outputs.{n}" for n in self.units.outputs if n not in signals]
+        if unknown:
+            raise ValueError(
+                f"{', '.join(unknown)}: units name the case's states ({', '.join(self.states)}) "
+                f"and outputs (y{''.join(', ' + n for n in self.outputs)})"
+            )
+        return self
 
     @model_validator(mode="after")
     def _model_form(self) -> "CaseSpec":

@@ -175,7 +175,7 @@ def report(cases, out, scenarios, attraction, jobs):
 
 @cli.group()
 def case():
-    """Write case files from physical data (to stdout)."""
+    """Write case files: templates (new) or from physical data (flexlink), to stdout."""
 
 
 @case.command("flexlink")
@@ -197,6 +197,7 @@ def case_flexlink(modes, payload, period, beta1, friction, name):
 
 
 cli.add_command(__import__("dtctl.cli.sweep_cmd", fromlist=["sweep"]).sweep)  # dtctl sweep (dtctl/cli/sweep_cmd.py)
+case.add_command(__import__("dtctl.cli.case_new_cmd", fromlist=["case_new"]).case_new)  # dtctl case new (interop)
 
 
 def main():
