@@ -196,7 +196,10 @@ def collect(case: Case, scenarios=None, command: str = "", attraction: bool = Tr
     """
     checks = published_checks(case)
     result, full = _analyses(case, checks, attraction)
-    runs, signals = {}, {}
+    from dtctl.report.figures import run_figure
+    from dtctl.results import true_values
+
+    runs, signals, drawn = {}, {}, {}
     names = _wanted(case, scenarios)
     if names and result.form is not None:
         compiled = compile_model(result)
@@ -204,7 +207,8 @@ def collect(case: Case, scenarios=None, command: str = "", attraction: bool = Tr
             run = simulate(case, result, name, compiled=compiled)
             runs[name] = run.run_dict()
             signals[name] = _table(run)
-    return _finish(case, result, full, runs, signals, command, checks)
+            drawn[name] = run_figure(case, name, signals[name], runs[name], true_values(run, case))  # interop
+    return _finish(case, result, full, runs, signals, command, checks, drawn)
 
 
 # ----------------------------------------------------------------------------------
@@ -230,7 +234,8 @@ def _worker_run(path: str, sha256: str, name: str) -> dict:
     ``{"name", "case_error": (file, [(path, message)])}``: a CaseError does not
     survive pickling, its content does.
     """
-    from dtctl.report.figures import scenario_figure
+    from dtctl.report.figures import run_figure
+    from dtctl.results import true_values
 
     try:
         case, result, compiled = _worker_case(path, sha256)
@@ -240,8 +245,9 @@ def _worker_run(path: str, sha256: str, name: str) -> dict:
     except CaseError as exc:
         return {"name": name, "case_error": (exc.file, [(i.path, i.message) for i in exc.issues])}
     table = _table(run)
-    figure = scenario_figure(table, f"{case.name}: {name}", time_unit(case))
-    return {"name": name, "run": run.run_dict(), "signals": table, "figure": figure}
+    metrics = run.run_dict()
+    figure = run_figure(case, name, table, metrics, true_values(run, case))  # interop: units, truth, divergence
+    return {"name": name, "run": metrics, "signals": table, "figure": figure}
 
 
 def _unpack(outcome: dict):

@@ -15,6 +15,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from dtctl.report.numbers import format_number
+
 plt.rcParams.update({"svg.fonttype": "none", "font.size": 9, "axes.grid": True, "grid.alpha": 0.3})
 
 
@@ -106,8 +108,12 @@ def _fmt(value):
     return "-inf/+inf" if value is None else f"{value:.5g}"
 
 
-MAX_LINE_POINTS = 800
-"""Longer signals are thinned for drawing (min and max of each bucket kept: peaks stay)."""
+MAX_LINE_POINTS = 400
+"""Longer signals are thinned for drawing (min and max of each bucket kept: peaks stay);
+400 points per path keep the SVG small and fast to write (issue 13, item 7)."""
+
+PNG_ABOVE_POINTS = 6000
+"""A run figure drawing more points than this in total is embedded as a PNG, not an SVG."""
 
 
 def thin(values: np.ndarray, max_points: int = MAX_LINE_POINTS) -> np.ndarray:
@@ -139,9 +145,10 @@ def thin(values: np.ndarray, max_points: int = MAX_LINE_POINTS) -> np.ndarray:
     return np.unique(keep)
 
 
-def _line(axis, t, values, *args, **kwargs):
+def _line(axis, t, values, *args, **kwargs) -> int:
     index = thin(np.asarray(values, dtype=float))
     axis.plot(np.asarray(t)[index], np.asarray(values)[index], *args, **kwargs)
+    return len(index)
 
 
 PANEL_LABELS = {
@@ -155,8 +162,37 @@ PANEL_LABELS = {
 """The y-axis label of each panel of :func:`scenario_figure`."""
 
 
-def scenario_figure(table: dict, title: str, time_unit: str = "s") -> str:
+def _with_unit(label: str, unit: str | None) -> str:
+    return f"{label} [{unit}]" if unit else label
+
+
+def _sensible_limits(axis, arrays) -> None:
+    """y limits from the values before a blow-up: a diverging run's last samples would set the scale.
+
+    The scale is 20 times the 90th percentile of |value| over the first
+    half of the drawn samples (at least the largest value of that half), so
+    the growth that ends a diverging run is cut at the top of the panel.
+    """
+    finite = [np.asarray(a, dtype=float)[np.isfinite(a)] for a in arrays]
+    finite = [a for a in finite if a.size]
+    if not finite:
+        return
+    head = np.concatenate([a[: max(1, a.size // 2)] for a in finite])
+    scale = max(20.0 * float(np.percentile(np.abs(head), 90)), float(np.max(np.abs(head))), 1e-12)
+    every = np.concatenate(finite)
+    lo, hi = float(np.min(every)), float(np.max(every))
+    if max(abs(lo), abs(hi)) > scale:
+        pad = 0.05 * (min(hi, scale) - max(lo, -scale) or 1.0)
+        axis.set_ylim(max(lo, -scale) - pad, min(hi, scale) + pad)
+
+
+def scenario_figure(table: dict, title: str, time_unit: str = "s", *, units: dict | None = None, truth: dict | None = None, unstable_at: int | None = None) -> str:
     """The panels of thesis Figures 2.2, 3.1 and 4.4 for one run, on a shared time axis.
+
+    Legends sit outside the data (right of each panel); the estimate panel
+    draws each parameter's true value as a dotted line; a diverged run is
+    drawn up to the step it diverged at, marked by a red line, with its y axes
+    scaled to what happened before the blow-up.
 
     Parameters
     ----------
@@ -164,41 +200,158 @@ def scenario_figure(table: dict, title: str, time_unit: str = "s") -> str:
         Column name -> ndarray (the CSV columns of ``dtctl simulate``).
     title : str
     time_unit : str
-        ``"s"`` for a continuous case (t = k T), ``""`` for a discrete one
-        (the axis is then the sample k).
+        The unit of the time axis t = k T (``"s"``), or ``""`` to draw
+        against the sample k.
+    units : dict, optional
+        Signal name (``y``, ``u``, a named output) -> unit, for the axes.
+    truth : dict, optional
+        Unknown parameter name -> true value, drawn on the estimate panel.
+    unstable_at : int, optional
+        The step at which a diverging run was stopped.
+
+    Returns
+    -------
+    str
+        An inline ``<svg>``, or an ``<img>`` with a PNG for a dense figure.
     """
-    t = table["t"] if time_unit else table["k"]
-    outputs = [name for name in table if name.startswith("e_")]
-    etas = [name for name in table if name.startswith("eta")]
-    thetas = [name for name in table if name.startswith("theta_hat_")]
+    units = units or {}
+    truth = truth or {}
+    k = np.asarray(table["k"])
+    cut = len(k) if unstable_at is None else min(len(k), int(unstable_at) + 1)
+    view = {name: np.asarray(values)[:cut] for name, values in table.items()}
+    t = view["t"] if time_unit else view["k"]
+    outputs = [name for name in view if name.startswith("e_")]
+    etas = [name for name in view if name.startswith("eta")]
+    thetas = [name for name in view if name.startswith("theta_hat_")]
     panels = ["output", *(["tip"] if outputs else []), "errors", *(["eta"] if etas else []), *(["theta"] if thetas else []), "input"]
-    figure, axes = plt.subplots(len(panels), 1, figsize=(6.4, 1.6 * len(panels)), sharex=True)
+    figure, axes = plt.subplots(len(panels), 1, figsize=(10.5, 1.55 * len(panels)), sharex=True)
     axes = np.atleast_1d(axes)
+    drawn = 0
+    y_unit = units.get("y")
     for axis, panel in zip(axes, panels):
+        arrays = []
         if panel == "output":
-            _line(axis, t, table["y"], label="y")
-            _line(axis, t, table["y_m"], "--", label="y_m")
+            arrays = [view["y"], view["y_m"]]
+            drawn += _line(axis, t, view["y"], label="y") + _line(axis, t, view["y_m"], "--", label="y_m")
+            axis.set_ylabel(_with_unit(PANEL_LABELS[panel], y_unit), fontsize=8)
         elif panel == "tip":
             for name in outputs:
-                _line(axis, t, table[name[2:]], label=name[2:])
-            _line(axis, t, table["y_m"], "--", label="y_m")
+                arrays.append(view[name[2:]])
+                drawn += _line(axis, t, view[name[2:]], label=name[2:])
+            drawn += _line(axis, t, view["y_m"], "--", label="y_m")
+            same = {units.get(name[2:]) for name in outputs}
+            axis.set_ylabel(_with_unit(PANEL_LABELS[panel], same.pop() if len(same) == 1 else None), fontsize=8)
         elif panel == "errors":
-            _line(axis, t, table["e"], label="e = y - y_m")
+            arrays = [view["e"], *(view[name] for name in outputs)]
+            drawn += _line(axis, t, view["e"], label="e = y - y_m")
             for name in outputs:
-                _line(axis, t, table[name], "--", label=name)
+                drawn += _line(axis, t, view[name], "--", label=name)
+            axis.set_ylabel(_with_unit(PANEL_LABELS[panel], y_unit if not outputs else None), fontsize=8)
         elif panel == "eta":
+            arrays = [view[name] for name in etas]
             for name in etas:
-                _line(axis, t, table[name], label=name)
+                drawn += _line(axis, t, view[name], label=name)
+            axis.set_ylabel(PANEL_LABELS[panel], fontsize=8)
         elif panel == "theta":
-            for name in thetas:
-                _line(axis, t, table[name], label=name.replace("theta_hat_", "") + " estimate")
+            arrays = [view[name] for name in thetas]
+            for index, name in enumerate(thetas):
+                parameter = name.replace("theta_hat_", "")
+                color = f"C{index % 10}"
+                drawn += _line(axis, t, view[name], color=color, label=f"{parameter} estimate")
+                if parameter in truth:
+                    axis.axhline(truth[parameter], color=color, ls=":", lw=1.2, label=f"{parameter} true = {format_number(truth[parameter])}")
+                    arrays.append(np.array([truth[parameter]]))
+            axis.set_ylabel(PANEL_LABELS[panel], fontsize=8)
         else:
-            _line(axis, t, table["u"], label="u")
-        axis.set_ylabel(PANEL_LABELS[panel], fontsize=8)
-        axis.legend(fontsize=7, loc="upper right")
+            arrays = [view["u"]]
+            drawn += _line(axis, t, view["u"], label="u")
+            axis.set_ylabel(_with_unit(PANEL_LABELS[panel], units.get("u")), fontsize=8)
+        if unstable_at is not None:
+            _sensible_limits(axis, arrays)
+            axis.axvline(t[-1], color="tab:red", lw=1.2, label=f"diverged at k = {unstable_at}")
+        axis.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, frameon=False)
     axes[-1].set_xlabel(f"t [{time_unit}]" if time_unit else "k (samples)")
     axes[0].set_title(title)
+    if drawn > PNG_ABOVE_POINTS:
+        return to_png_img(figure, title)
     return to_svg(figure)
+
+
+def to_png_img(figure, alt: str) -> str:
+    """A figure as an inline ``<img>`` holding a PNG (dense figures: smaller and faster than SVG).
+
+    Parameters
+    ----------
+    figure : matplotlib.figure.Figure
+    alt : str
+        The image's alternative text.
+
+    Returns
+    -------
+    str
+    """
+    import base64
+    import html
+
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", bbox_inches="tight", dpi=110)
+    plt.close(figure)
+    data = base64.b64encode(buffer.getvalue()).decode("ascii")
+    return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{data}">'
+
+
+def signal_units(case) -> dict:
+    """Signal name -> unit from the case's ``units`` block (``y``, ``u``, named outputs, ``time``).
+
+    Parameters
+    ----------
+    case : Case
+
+    Returns
+    -------
+    dict
+        ``time`` is ``s`` for a continuous case unless the block says otherwise,
+        and absent (the sample k) for a discrete one.
+    """
+    spec = case.spec
+    block = spec.units
+    out = {"time": "s"} if spec.kind == "continuous" else {}
+    if block is None:
+        return out
+    if block.time:
+        out["time"] = block.time
+    if block.input:
+        out["u"] = block.input
+    out.update(block.outputs)
+    for state, unit in block.states.items():
+        out.setdefault(state, unit)
+    return out
+
+
+def run_figure(case, name: str, table: dict, metrics: dict | None = None, truth: dict | None = None) -> str:
+    """The panels of one run of ``case``, with its units, true values and divergence step.
+
+    Parameters
+    ----------
+    case : Case
+    name : str
+        The scenario.
+    table : dict
+        Column name -> ndarray.
+    metrics : dict, optional
+        The run's ``simulate --json`` entry (for ``unstable_at``).
+    truth : dict, optional
+        Unknown parameter name -> true value.
+
+    Returns
+    -------
+    str
+    """
+    units = signal_units(case)
+    time = units.get("time", "")
+    discrete_time = case.spec.kind == "discrete" and time in ("", "samples", "sample")
+    unstable_at = None if not metrics else metrics.get("unstable_at")
+    return scenario_figure(table, f"{case.name}: {name}", "" if discrete_time else time, units=units, truth=truth, unstable_at=unstable_at)
 
 
 def _ellipse_points(Q: np.ndarray, level: float, count: int = 400) -> np.ndarray:

@@ -3,115 +3,20 @@
 from __future__ import annotations
 
 import io
+import json
 from pathlib import Path
 
-import jinja2
 import sympy
 
 from dtctl.report import figures
 from dtctl.report.checks import format_value
-from dtctl.report.collect import time_unit
+from dtctl.report.glossary import gloss
+from dtctl.report.numbers import format_number
 from dtctl.sim.output import atomic_write_text
+from dtctl.templates import environment
 
-STYLE = """
-body{font-family:system-ui,Segoe UI,Helvetica,Arial,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
-h1{font-size:1.6em}h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:1.6em}
-table{border-collapse:collapse;margin:.6em 0;font-size:.9em}td,th{border:1px solid #ddd;padding:.25em .6em;text-align:left;vertical-align:top}
-th{background:#f4f4f4}code,.expr{font-family:ui-monospace,Menlo,Consolas,monospace;font-size:.85em;word-break:break-all}
-.bad{color:#b00;font-weight:bold}.good{color:#070}.diff{background:#fff3cd}.figure{margin:.8em 0}.figure svg{max-width:100%;height:auto}
-.verdict{font-size:1.05em;background:#f7f7f7;padding:.5em .8em;border-left:4px solid #888}.note{color:#555;font-size:.85em}
-"""
-
-_ENVIRONMENT = jinja2.Environment(autoescape=True)
-
-CASE_TEMPLATE = _ENVIRONMENT.from_string(
-    """<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8"><title>{{ name }} - dtctl report</title><style>{{ style|safe }}</style></head>
-<body>
-<p><a href="index.html">all cases</a></p>
-<h1>{{ name }}</h1><p>{{ title }}</p>
-<p class="verdict">{{ verdict }}</p>
-
-<h2>Model</h2>
-<p>kind: <b>{{ kind }}</b>{% if discretization %}, discretized with <b>{{ discretization }}</b>{% endif %};
-states {{ states|join(', ') }}; input {{ input }}; output <code>{{ output }}</code></p>
-<table><tr><th>equation</th><th>case file</th><th>typeset</th></tr>
-{% for row in equations %}<tr><td>{{ row.name }}</td><td class="expr">{{ row.text }}</td><td class="figure">{{ row.svg|safe }}</td></tr>{% endfor %}
-</table>
-<table><tr><th>parameter</th><th>value</th><th>unknown</th><th>bounds</th></tr>
-{% for p in parameters %}<tr><td>{{ p.name }}</td><td>{{ p.value }}</td><td>{{ 'yes' if p.unknown else '' }}</td><td>{{ p.bounds or '' }}</td></tr>{% endfor %}
-</table>
-{% if constants %}<table><tr><th>constant / design</th><th>value</th></tr>{% for k, v in constants %}<tr><td>{{ k }}</td><td>{{ v }}</td></tr>{% endfor %}</table>{% endif %}
-
-<h2>Analysis</h2>
-<table>
-<tr><th>relative degree</th><td>{{ a.relative_degree if a.relative_degree is not none else 'undefined: ' ~ a.relative_degree_reason }} ({{ a.linearization }})</td></tr>
-{% for x in a.xi %}<tr><th>xi{{ loop.index }} = y(k+{{ loop.index0 }})</th><td class="expr">{{ x|truncate(800) }}</td></tr>{% endfor %}
-{% for e in a.internal %}<tr><th>eta{{ loop.index }}</th><td class="expr">{{ e }}</td></tr>{% endfor %}
-{% if a.A %}<tr><th>A(x)</th><td class="expr">{{ a.A|truncate(800) }}</td></tr><tr><th>B(x)</th><td class="expr">{{ a.B|truncate(800) }}</td></tr>{% endif %}
-{% if a.diffeomorphism_rank is not none %}<tr><th>rank d(xi, eta)/dx</th><td>{{ a.diffeomorphism_rank }}</td></tr>{% endif %}
-</table>
-{% if eigen_svg %}<h3>Zero dynamics</h3><p>eigenvalues {{ eigen_text }}; spectral radius {{ '%.6g'|format(a.zero_dynamics.spectral_radius) }}:
-{% if a.zero_dynamics.minimum_phase %}<span class="good">minimum phase</span>{% else %}<span class="bad">not minimum phase</span>{% endif %}</p>
-{% if zero_map %}<table>{% for lhs, rhs in zero_map %}<tr><th>{{ lhs }}(k+1)</th><td class="expr">{{ rhs|truncate(600) }}</td></tr>{% endfor %}</table>{% endif %}
-<div class="figure">{{ eigen_svg|safe }}</div>{% endif %}
-{% if a.jury %}<h3>Jury conditions (each &gt; 0; free: {{ a.jury.free|join(', ') }})</h3>
-<table>{% for label, c in jury_rows %}<tr><th>{{ label }}</th><td class="expr">{{ c|truncate(600) }}</td></tr>{% endfor %}</table>
-<table><tr><th>symbol</th><th>lower</th><th>upper</th></tr>{% for n, i in a.stability_region.items() %}<tr><td>{{ n }}</td><td>{{ i.lower }}</td><td>{{ i.upper }}</td></tr>{% endfor %}</table>
-{% endif %}
-{% if region_svg %}<div class="figure">{{ region_svg|safe }}</div>{% endif %}
-{% if attraction %}<h3>Certified region of attraction of the {{ attraction_title }} (W = z' P z &le; c)</h3>
-<table>
-<tr><th>certified</th><td class="{{ 'good' if attraction.certified else 'bad' }}">{{ 'yes' if attraction.certified else 'no' }}</td></tr>
-<tr><th>method, solver</th><td>{{ attraction.method }}, {{ attraction.solver_status }}</td></tr>
-{% if attraction.unbounded %}<tr><th>region</th><td>the whole space (a stable linear map)</td></tr>{% endif %}
-{% if attraction.certified and not attraction.unbounded %}
-<tr><th>coordinates</th><td>{{ attraction.coordinates|join(', ') }}</td></tr>
-<tr><th>level c, ball radius</th><td>{{ '%.6g'|format(attraction.level) }}, {{ '%.6g'|format(attraction.ball_radius) }}</td></tr>
-<tr><th>extent per coordinate</th><td>{% for name, v in attraction_extent %}{{ name }}: {{ '%.5g'|format(v) }}{{ ', ' if not loop.last }}{% endfor %}</td></tr>
-<tr><th>re-check margin</th><td>{{ '%.2e'|format(attraction.margin) }}</td></tr>
-{% endif %}
-{% if attraction_validation %}<tr><th>validation</th><td>{{ attraction_validation }}</td></tr>{% endif %}
-</table>
-{% if attraction_svg %}<div class="figure">{{ attraction_svg|safe }}</div>{% endif %}{% endif %}
-{% if a.lyapunov %}<h3>Tracking-error design and Lyapunov quantities (eqs 2.18, 2.25, 2.38-2.40)</h3>
-<table><tr><th>poles</th><td>{{ a.tracking.poles }}</td></tr><tr><th>alpha</th><td>{{ a.tracking.alpha }}</td></tr>
-<tr><th>Lambda</th><td>{{ a.lyapunov.Lambda }}</td></tr><tr><th>residual</th><td>{{ '%.2e'|format(a.lyapunov.residual) }}</td></tr>
-<tr><th>K^2, c^2</th><td>{{ '%.6g'|format(a.lyapunov.K2) }}, {{ '%.6g'|format(a.lyapunov.c2) }}</td></tr>
-<tr><th>lambda_min(Q), ||Lambda||</th><td>{{ '%.6g'|format(a.lyapunov.lambda_min_Q) }}, {{ '%.6g'|format(a.lyapunov.Lambda_norm) }}</td></tr>
-<tr><th>||A^k|| &le; a1 a2^k</th><td>a1 = {{ '%.6g'|format(a.lyapunov.alpha1) }}, a2 = {{ '%.6g'|format(a.lyapunov.alpha2) }}</td></tr>
-{% if a.lyapunov.steady_state %}<tr><th>eq 2.40, mu = {{ a.lyapunov.steady_state.mu }}</th><td>beta = {{ '%.6g'|format(a.lyapunov.steady_state.beta) }}, steady-state ||e|| &le; {{ '%.6g'|format(a.lyapunov.steady_state.bound) }}<br><span class="note">{{ a.lyapunov.steady_state.assumptions }}</span></td></tr>{% endif %}
-</table>{% endif %}
-{% if a.regressor %}<h3>Regressor Y(k+1) = Psi(k)' theta, theta = ({{ a.regressor.theta|join(', ') }})</h3>
-<table><tr><th>Y(k+1)</th><th>Psi(k)'</th></tr>{% for obs, row in regressor_rows %}<tr><td class="expr">{{ obs|truncate(500) }}</td><td class="expr">{{ row|join(' ; ')|truncate(500) }}</td></tr>{% endfor %}</table>{% endif %}
-
-{% if checks %}<h2>Published figures: checks</h2>
-<table><tr><th>#</th><th>check</th><th>dtctl</th><th>published</th><th>tolerance</th><th>difference</th><th>expect</th><th>status</th><th>note</th></tr>
-{% for c in checks %}<tr class="{{ c.row_class }}"><td>{{ c.index }}</td><td>{{ c.label }}</td><td>{{ c.value }}</td><td>{{ c.published }}</td><td>{{ c.tolerance }}</td><td>{{ c.difference }}</td><td>{{ c.expect }}</td><td class="{{ c.status_class }}">{{ c.status }}</td><td class="note">{{ c.note }}</td></tr>{% endfor %}
-</table><p class="note">From the case's <code>published.checks</code>: a check marked <code>hold</code> that does not hold makes <code>dtctl report</code> exit with status 1; <code>differ</code> marks a figure dtctl does not reproduce (see docs/reproduction.md).</p>{% endif %}
-
-{% if runs %}<h2>Closed-loop runs</h2>
-<table><tr><th>scenario</th><th>controller</th><th>plant</th><th>stable</th><th>zero dynamics</th><th>max |e|</th><th>steady |e|</th><th>max |u|</th><th>|theta_hat - theta|</th>{% for o in output_names %}<th>max |e_{{ o }}|</th>{% endfor %}</tr>
-{% for r in run_rows %}<tr><td>{{ r.name }}</td><td>{{ r.controller }}</td><td>{{ r.plant }}</td><td class="{{ 'good' if r.stable else 'bad' }} {{ 'diff' if r.stable_differs else '' }}">{{ r.stable_text }}</td>
-<td class="{{ 'good' if r.zero_ok else 'bad' }}">{{ 'stable' if r.zero_ok else 'unstable' }}</td>
-{% for cell in r.cells %}<td class="{{ 'diff' if cell.differs else '' }}">{{ cell.text }}</td>{% endfor %}</tr>{% endfor %}
-</table><p class="note">Cells show dtctl's figure, then the thesis's in brackets where the case records one (<code>published</code>); highlighted where they differ by more than 10 % (or outside a check's tolerance).</p>
-{% for name, svg in run_figures %}<h3>{{ name }}</h3><div class="figure">{{ svg|safe }}</div>{% endfor %}{% endif %}
-
-<h2>How this report was made</h2>
-<table>{% for k, v in provenance.items() %}<tr><th>{{ k }}</th><td><code>{{ v }}</code></td></tr>{% endfor %}</table>
-</body></html>
-"""
-)
-
-INDEX_TEMPLATE = _ENVIRONMENT.from_string(
-    """<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8"><title>dtctl reports</title><style>{{ style|safe }}</style></head>
-<body><h1>dtctl reports</h1><table><tr><th>case</th><th>verdict</th></tr>
-{% for name, verdict in rows %}<tr><td><a href="{{ name }}.html">{{ name }}</a></td><td>{{ verdict }}</td></tr>{% endfor %}
-</table></body></html>
-"""
-)
+# The page templates are files of dtctl/templates/html (package data), rendered by the one
+# jinja environment of dtctl.templates (also used by dtctl.sweep.page).
 
 MAX_TYPESET_CHARS = 400
 """LaTeX longer than this is not typeset (the case-file text column still shows it)."""
@@ -211,7 +116,7 @@ def _equations(data) -> list[dict]:
 
 
 def _cell(value, published, differs=None):
-    text = "-" if value is None else (f"{value:.4g}" if isinstance(value, float) else str(value))
+    text = format_number(value, 4)
     if published is not None:
         text += f" [{format_value(published) if not isinstance(published, str) else published}]"
         if differs is None and isinstance(published, (int, float)) and not isinstance(published, bool) and isinstance(value, float):
@@ -328,17 +233,19 @@ def render_case(data) -> str:
     eigen_text = ""
     if a["zero_dynamics"]["eigenvalues"]:
         eigen_svg = figures.eigenvalue_figure(a["zero_dynamics"]["eigenvalues"])
-        eigen_text = ", ".join(f"{re:.5g}{im:+.5g}j" if im else f"{re:.5g}" for re, im in a["zero_dynamics"]["eigenvalues"])
+        eigen_text = ", ".join(format_number(complex(re, im), 5) for re, im in a["zero_dynamics"]["eigenvalues"])
     zero_map = list(zip(a["zero_dynamics"]["map"]["eta"], a["zero_dynamics"]["map"]["next"])) if a["zero_dynamics"].get("map") else []
     drawn = getattr(data, "run_figures", {}) or {}
-    run_figures = [(name, drawn.get(name) or figures.scenario_figure(table, f"{data.case.name}: {name}", time_unit(data.case)))
+    run_figures = [(name, drawn.get(name) or figures.run_figure(data.case, name, table, data.runs.get(name)))
                    for name, table in data.signals.items()]
+    units = figures.signal_units(data.case)
     parameters = [{"name": n, "value": p.value, "unknown": p.unknown, "bounds": list(p.bounds) if p.bounds else None} for n, p in spec.parameters.items()]
     constants = list(spec.constants.items()) + [(f"{k} (design)", v) for k, v in spec.design.items()]
     jury_rows = list(zip(a["jury"]["labels"], a["jury"]["conditions"])) if a.get("jury") else []
     regressor_rows = list(zip(a["regressor"]["observation"], a["regressor"]["matrix"])) if a.get("regressor") else []
-    return CASE_TEMPLATE.render(
-        style=STYLE, name=data.case.name, title=spec.title, verdict=verdict(data), kind=spec.kind,
+    return environment().get_template("case.html.j2").render(
+        gloss=gloss, unit_y=f" [{units['y']}]" if units.get("y") else "", unit_u=f" [{units['u']}]" if units.get("u") else "",
+        name=data.case.name, title=spec.title, verdict=verdict(data), kind=spec.kind,
         discretization=spec.discretization.method if spec.discretization else None, states=spec.states, input=spec.input,
         output=spec.output, equations=_equations(data), parameters=parameters, constants=constants, a=a,
         eigen_svg=eigen_svg, eigen_text=eigen_text, zero_map=zero_map, region_svg=_region_svg(data, published),
@@ -348,8 +255,79 @@ def render_case(data) -> str:
     )
 
 
+def results_document(data) -> dict:
+    """The machine-readable content of a report (``<case>.results.json``).
+
+    Parameters
+    ----------
+    data : ReportData
+
+    Returns
+    -------
+    dict
+        ``case``, ``title``, ``verdict``, ``report`` (the HTML file's name),
+        ``analysis`` (``dtctl analyze --json``), ``runs`` (``dtctl simulate
+        --json`` entries), ``checks`` and ``provenance``: plain JSON values.
+    """
+    checks = [
+        {"check": o.check.label, "value": o.value if o.holds is not None else None, "published": o.check.published,
+         "expect": o.check.expect, "status": o.status, "holds": o.holds, "note": o.check.note}
+        for o in data.checks
+    ]
+    return {
+        "case": data.case.name,
+        "title": data.case.spec.title,
+        "verdict": verdict(data),
+        "report": f"{data.case.name}.html",
+        "analysis": data.analysis,
+        "runs": data.runs,
+        "checks": checks,
+        "provenance": data.provenance,
+    }
+
+
+def _json_default(value):
+    import numpy as np
+
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, complex):
+        return [value.real, value.imag]
+    return str(value)
+
+
+def index_rows(out: Path) -> list[dict]:
+    """One row per report in ``out`` (every ``*.results.json`` with its HTML file), by case name.
+
+    Parameters
+    ----------
+    out : Path
+
+    Returns
+    -------
+    list of dict
+        ``name``, ``verdict``, ``date``.
+    """
+    rows = []
+    for path in sorted(Path(out).glob("*.results.json")):
+        try:
+            document = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        name = document.get("case")
+        if not name or not (Path(out) / f"{name}.html").exists():
+            continue
+        rows.append({"name": name, "verdict": document.get("verdict", ""), "date": (document.get("provenance") or {}).get("date", "")})
+    return rows
+
+
 def write_reports(datas, out: Path) -> list[Path]:
-    """Write one HTML file per case and ``index.html`` into ``out``; return the paths written.
+    """Write one HTML file and one ``results.json`` per case, and ``index.html``, into ``out``.
+
+    The index lists every report in the folder, those of earlier runs
+    included (it is rebuilt from the ``*.results.json`` files).
 
     Parameters
     ----------
@@ -360,13 +338,17 @@ def write_reports(datas, out: Path) -> list[Path]:
     Returns
     -------
     list of Path
+        The HTML files, the JSON files, then the index.
     """
     out = Path(out)
-    paths = []
+    paths, documents = [], []
     for data in datas:
         path = out / f"{data.case.name}.html"
         atomic_write_text(path, render_case(data))
         paths.append(path)
+        document = out / f"{data.case.name}.results.json"
+        atomic_write_text(document, json.dumps(results_document(data), indent=1, allow_nan=False, default=_json_default) + "\n")
+        documents.append(document)
     index = out / "index.html"
-    atomic_write_text(index, INDEX_TEMPLATE.render(style=STYLE, rows=[(d.case.name, verdict(d)) for d in datas]))
-    return [*paths, index]
+    atomic_write_text(index, environment().get_template("index.html.j2").render(rows=index_rows(out)))
+    return [*paths, *documents, index]

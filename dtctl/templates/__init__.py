@@ -57,9 +57,6 @@ def environment():
     env = jinja2.Environment(
         loader=jinja2.PackageLoader("dtctl.templates", "html"),
         autoescape=jinja2.select_autoescape(["html", "j2"], default=True),
-        undefined=jinja2.StrictUndefined,
-        trim_blocks=True,
-        lstrip_blocks=True,
     )
     env.filters["num"] = format_number
     return env
