@@ -11,10 +11,8 @@ from __future__ import annotations
 
 import datetime
 import functools
-import multiprocessing
 import os
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -250,6 +248,11 @@ def _worker_run(path: str, sha256: str, name: str) -> dict:
     return {"name": name, "run": metrics, "signals": table, "figure": figure}
 
 
+def _runner_task(shared, path: str, sha256: str, name: str):
+    """``(path, _worker_run(...))``: one run as a task of a :mod:`dtctl.sweep.runners` runner."""
+    return path, _worker_run(path, sha256, name)
+
+
 def _unpack(outcome: dict):
     if "case_error" in outcome:
         file, issues = outcome["case_error"]
@@ -309,19 +312,32 @@ def collect_many(cases, scenarios=None, command: str = "", attraction: bool = Tr
     if jobs == 1 or len(tasks) <= 1 or not from_files:
         return [collect(case, scenarios, command, attraction) for case in cases]
     tasks.sort(key=lambda task: -_cost(*task))
-    context = multiprocessing.get_context("spawn")  # no fork of a process holding threads
-    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=context) as pool:
-        futures = [(case.file, pool.submit(_worker_run, case.file, case.sha256, name)) for case, name in tasks]
-        try:
-            analyses = [_analyses(case, case_checks, attraction) for case, case_checks in zip(cases, checks)]
-            finished: dict = {}
-            for file, future in futures:
-                name, run, table, figure = _unpack(future.result())
-                if run is not None:
-                    finished.setdefault(file, {})[name] = (run, table, figure)
-        except BaseException:
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
+    # interop: the runs go through the sweep's process runner (dtctl.sweep.runners), consumed on a
+    # thread so that the analyses (symbolic work, the attraction certificate) proceed here meanwhile.
+    import threading
+
+    from dtctl.sweep.runners import ProcessRunner
+
+    outcomes: list = []
+    failure: list = []
+    with ProcessRunner(min(jobs, len(tasks))) as runner:
+        def consume():
+            try:
+                outcomes.extend(runner.map(_runner_task, None, [(case.file, case.sha256, name) for case, name in tasks]))
+            except BaseException as exc:  # noqa: BLE001 - re-raised in the calling thread
+                failure.append(exc)
+
+        thread = threading.Thread(target=consume, name="dtctl-report-runs", daemon=True)
+        thread.start()
+        analyses = [_analyses(case, case_checks, attraction) for case, case_checks in zip(cases, checks)]
+        thread.join()
+        if failure:
+            raise failure[0]
+    finished: dict = {}
+    for file, outcome in outcomes:
+        name, run, table, figure = _unpack(outcome)
+        if run is not None:
+            finished.setdefault(file, {})[name] = (run, table, figure)
     out = []
     for case, case_checks, (result, full) in zip(cases, checks, analyses):
         done = finished.get(case.file, {})
