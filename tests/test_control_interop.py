@@ -204,3 +204,22 @@ def test_from_control_traces_numpy_functions():
     mapped = [float(e.xreplace(subs)) for e in case.model.f]
     direct = update(0, np.array([0.3, -0.7]), np.array([0.1]), {"a": 0.3})
     assert np.allclose(mapped, direct, rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_loop_agrees_with_the_closed_loop_verdicts_jacobian(name):
+    """Two independent implementations of the same loop: this module's symbolic Jacobian and
+    dtctl.numeric.loop's finite differences of the compiled step (anysys branch; skipped
+    until it is merged). Their plant-state blocks must have the same spectrum."""
+    loop = pytest.importorskip("dtctl.numeric.loop", reason="dtctl.numeric.loop (closed-loop verdict) not merged yet")
+    from dtctl.numeric.compile import compile_model
+
+    case, result = loaded(name), analysis(name)
+    compiled = compile_model(result)
+    values = np.array([case.model.values[s] for s in compiled.value_symbols], dtype=float)[None, :]
+    jacobian = loop.closed_loop_jacobian(compiled, np.asarray(result.tracking.alpha, dtype=float), values, values,
+                                         np.asarray(case.model.equilibrium, dtype=float), controller="nominal", plant="discrete")
+    n = case.model.n
+    mine = np.linalg.eigvals(_loop(name).A[:n, :n])
+    # finite differences: ~1e-9 for simple eigenvalues, ~3e-5 for ch3's double 0.9 (its docstring)
+    _match(np.linalg.eigvals(jacobian[0]), mine, 1e-4)

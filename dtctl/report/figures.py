@@ -45,7 +45,7 @@ def eigenvalue_figure(eigenvalues, title: str = "Zero-dynamics eigenvalues") -> 
     axis.set_xlabel("Re z")
     axis.set_ylabel("Im z")
     axis.set_title(title)
-    axis.legend(loc="lower left", fontsize=7)
+    axis.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7, frameon=False)  # outside the data
     return to_svg(figure)
 
 
@@ -77,7 +77,7 @@ def region_figure(x_name, x_grid, y_name, y_grid, stable, bounds=(), design=None
     axis.set_xlabel(x_name)
     axis.set_ylabel(y_name)
     axis.set_title("Zero dynamics exponentially stable (Jury, robust over the bounds)")
-    axis.legend(fontsize=7, loc="best")
+    axis.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)  # outside the data
     return to_svg(figure)
 
 

@@ -132,8 +132,8 @@ def _check_rows(data) -> list[dict]:
         rows.append({
             "index": index,
             "label": check.label,
-            "value": format_value(outcome.value) if outcome.holds is not None else "-",
-            "published": format_value(check.published),
+            "value": format_number(outcome.value, 4) if outcome.holds is not None else "-",
+            "published": format_number(check.published),
             "tolerance": check.tolerance_text,
             "difference": "-" if outcome.difference is None else f"{outcome.difference:+.3g}",
             "expect": check.expect,
