@@ -397,7 +397,7 @@ def attraction_figure(attraction: dict, basin=None, axes_pair: tuple | None = No
         axis.set_yticks([])
         axis.set_xlabel(names[0])
         axis.set_title(f"certified |{names[0]}| <= {half:.4g}")
-        axis.legend(fontsize=7, loc="upper right", ncol=3)
+        axis.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)  # outside the data
         return to_svg(figure)
     i, j = axes_pair if axes_pair is not None else (m - 2, m - 1)
     Q = P[np.ix_([i, j], [i, j])] if m == 2 else projected_ellipse(P, level, i, j)
@@ -416,5 +416,5 @@ def attraction_figure(attraction: dict, basin=None, axes_pair: tuple | None = No
     if m > 2:
         title += f"\n(projection of {m}-D samples on {names[i]}, {names[j]})"
     axis.set_title(title, fontsize=9)
-    axis.legend(fontsize=7, loc="upper right")
+    axis.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)  # outside the data
     return to_svg(figure)
