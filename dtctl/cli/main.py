@@ -206,7 +206,7 @@ def report(cases, out, scenarios, attraction, jobs):
 
 @cli.group()
 def case():
-    """Write case files from physical data (to stdout)."""
+    """Write case files: templates (new) or from physical data (flexlink), to stdout."""
 
 
 @case.command("flexlink")
@@ -229,6 +229,7 @@ def case_flexlink(modes, payload, period, beta1, friction, name):
 
 cli.add_command(__import__("dtctl.cli.sweep_cmd", fromlist=["sweep"]).sweep)  # dtctl sweep (dtctl/cli/sweep_cmd.py)
 cli.add_command(__import__("dtctl.cli.validate_cmd", fromlist=["validate"]).validate)  # dtctl validate (dtctl/cli/validate_cmd.py)
+case.add_command(__import__("dtctl.cli.case_new_cmd", fromlist=["case_new"]).case_new)  # dtctl case new (interop)
 
 
 def main():
