@@ -1,0 +1,140 @@
+"""Compiling generated C with the system compiler and loading it with ctypes.
+
+``cc -std=c99 -O2 -Wall -Wextra -Werror -pedantic`` (the flags of
+:data:`CFLAGS`), ``-fPIC -shared`` for the library ctypes loads.  No new
+dependency: ctypes is the standard library's.
+
+SIL hooks
+---------
+numpy does not compute ``tanh``, ``exp``, ... with the C library's
+algorithms (its SIMD loops differ from glibc in the last bit for about a
+third of float32 arguments on this machine), so a controller calling
+<math.h> cannot reproduce the numpy engine bit for bit through those calls.
+Compiled with ``-DDT_SIL_HOOKS``, every transcendental ``DT_TANH``,
+``DT_EXP``, ... of the generated code calls through a function pointer;
+:func:`install_numpy_hooks` points them at numpy's own ufuncs (on one scalar
+of the generated dtype), so that the software-in-the-loop run isolates
+what the generated code computes from which library evaluates ``tanh``.
+Without the define (the code a board runs) the calls are plain <math.h>.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["CFLAGS", "HOOKED", "CompileError", "compile_shared", "compiler", "install_numpy_hooks"]
+
+CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic")
+"""The warnings-as-errors flags every generated file is compiled with (issue 16)."""
+
+HOOKED = ("tanh", "sin", "cos", "tan", "exp", "log", "sinh", "cosh", "pow")
+"""The <math.h> functions routed through hooks under ``-DDT_SIL_HOOKS`` (the correctly rounded sqrt, fabs are not)."""
+
+
+class CompileError(RuntimeError):
+    """The C compiler is missing or rejected the generated code (its diagnostics in the message)."""
+
+
+def compiler() -> str:
+    """The C compiler: ``$CC`` or ``cc``.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    CompileError
+        When none is on the PATH.
+    """
+    name = os.environ.get("CC", "cc")
+    path = shutil.which(name)
+    if path is None:
+        raise CompileError(f"no C compiler {name!r} on the PATH (set CC)")
+    return path
+
+
+def compile_shared(source: str, header: str, name: str, *, defines=(), directory=None, stack_usage: bool = False) -> Path:
+    """Compile one generated translation unit into a shared library (cached by content).
+
+    Parameters
+    ----------
+    source : str
+        The ``.c`` text (it includes ``<name>.h``).
+    header : str
+        The ``.h`` text.
+    name : str
+        File stem (the ``--prefix``).
+    defines : sequence of str
+        ``-D`` macros (``DT_SIL_HOOKS``).
+    directory : path, optional
+        Where to build (default: a per-user cache under the temporary folder).
+    stack_usage : bool
+        Also write GCC's ``.su`` file (``-fstack-usage``).
+
+    Returns
+    -------
+    pathlib.Path
+        The ``.so``.
+
+    Raises
+    ------
+    CompileError
+    """
+    cc = compiler()
+    digest = hashlib.sha256("\0".join([source, header, *defines, str(stack_usage)]).encode()).hexdigest()[:16]
+    root = Path(directory) if directory is not None else Path(tempfile.gettempdir()) / f"dtctl-codegen-{os.getuid()}"
+    build = root / digest
+    library = build / f"lib{name}.so"
+    if library.is_file():
+        return library
+    build.mkdir(parents=True, exist_ok=True)
+    (build / f"{name}.c").write_text(source)
+    (build / f"{name}.h").write_text(header)
+    flags = [*CFLAGS, "-fPIC", "-shared", *(f"-D{d}" for d in defines)]
+    if stack_usage:
+        flags.append("-fstack-usage")
+    partial = build / f"lib{name}.so.partial"
+    command = [cc, *flags, "-o", str(partial), f"{name}.c", "-lm"]
+    done = subprocess.run(command, cwd=build, capture_output=True, text=True, check=False)  # noqa: S603 - our compiler, our files
+    if done.returncode != 0:
+        raise CompileError(f"{' '.join(command)} failed:\n{done.stderr.strip()}")
+    partial.replace(library)
+    return library
+
+
+_KEEP = []  # ctypes callbacks must outlive the library that calls them
+
+
+def install_numpy_hooks(lib: ctypes.CDLL, dtype) -> None:
+    """Point the library's ``dt_hook_<fn>`` pointers at numpy's ufuncs on one scalar of ``dtype``.
+
+    Parameters
+    ----------
+    lib : ctypes.CDLL
+        Compiled with ``-DDT_SIL_HOOKS``.
+    dtype : numpy dtype
+        float32 or float64 (``dt_real``).
+    """
+    dtype = np.dtype(dtype)
+    ctype = ctypes.c_float if dtype == np.float32 else ctypes.c_double
+    one = ctypes.CFUNCTYPE(ctype, ctype)
+    two = ctypes.CFUNCTYPE(ctype, ctype, ctype)
+    cast = dtype.type
+    for name in HOOKED:
+        ufunc = {"pow": np.power}.get(name, getattr(np, name))
+        if name == "pow":
+            callback = two(lambda a, b, f=ufunc: float(f(np.array([cast(a)]), cast(b))[0]))
+        else:
+            callback = one(lambda a, f=ufunc: float(f(np.array([cast(a)]))[0]))
+        _KEEP.append(callback)
+        pointer = ctypes.c_void_p.in_dll(lib, f"dt_hook_{name}")
+        pointer.value = ctypes.cast(callback, ctypes.c_void_p).value

@@ -1,0 +1,495 @@
+"""The C99 library of a scenario's controller side: header, source, harness, Makefile.
+
+:func:`generate_controller` resolves a scenario (its RunSpec, the case's
+analysis and compiled model) into compile-time constants, prints the model
+functions (:mod:`dtctl.codegen.cprint`), transpiles the step functions
+(:mod:`dtctl.codegen.steps` through :mod:`dtctl.codegen.transpile`) and
+assembles::
+
+    <prefix>.h      types, the documented state/inputs/outputs structs, init/step
+    <prefix>.c      constants, model functions, step functions
+    example_main.c  runs the controller on a recorded input file
+    Makefile
+
+What it refuses (:class:`Unsupported`, with the reason): a plant_case scenario
+is fine (the controller is the case's), but the ``zoh-reference`` plant is
+only a plant; a test-bed with ``filter: none`` (the emulation reads the true
+velocities, which a board cannot) or with a state no sensor or filter gives;
+models with Piecewise, Min/Max or functions beyond <math.h>'s.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dtctl.codegen import steps
+from dtctl.codegen.cprint import UnsupportedModel, model_functions
+from dtctl.codegen.transpile import MATH_FUNCTIONS, Scope, TranspileError, c_literal, transpile_function
+from dtctl.sim.controllers import NEWTON_ITERATIONS, SINGULAR_GAIN
+
+__all__ = ["CONTROLLERS", "GeneratedController", "Unsupported", "generate_controller"]
+
+CONTROLLERS = {"adaptive": 0, "nominal": 1, "pd": 2, "direct-adaptive": 3}
+"""Controller kinds the generated code implements (all of dtctl's)."""
+
+_ESTIMATORS = {None: 0, "rls": 1, "projection": 2}
+_STEP_ORDER = ("init", "measure_testbed", "solve_double", "rls_update", "projection_update", "estimate", "step")
+
+
+class Unsupported(ValueError):
+    """What the C generator cannot generate for this scenario (the message says what and why)."""
+
+
+@dataclass(frozen=True)
+class GeneratedController:
+    """The generated files of one scenario and what they cost.
+
+    Attributes
+    ----------
+    prefix : str
+    dtype : numpy dtype
+        What ``dt_real`` is.
+    header, source, example, makefile : str
+        ``<prefix>.h``, ``<prefix>.c``, ``example_main.c``, ``Makefile``.
+    sizes : dict
+        N, G, P, R, V, M (velocities) of the generated arrays.
+    operations : dict
+        Operations per sample by type (``add``, ``mul``, ``div``, ``tanh``...), worst path.
+    static_bytes : int
+        Bytes of the constant tables (``static const``).
+    state_bytes, inputs_bytes, outputs_bytes : int
+    testbed : bool
+    """
+
+    prefix: str
+    dtype: object
+    header: str
+    source: str
+    example: str
+    makefile: str
+    sizes: dict
+    operations: dict = field(default_factory=dict)
+    static_bytes: int = 0
+    state_bytes: int = 0
+    inputs_bytes: int = 0
+    outputs_bytes: int = 0
+    testbed: bool = False
+    layout: tuple = field(default=(), repr=False)
+
+    def files(self) -> dict:
+        """File name -> text."""
+        return {f"{self.prefix}.h": self.header, f"{self.prefix}.c": self.source, "example_main.c": self.example, "Makefile": self.makefile}
+
+
+def _fields(n, g, p, m, testbed, angle="rad"):
+    """The struct fields: name -> (kind, length or None, unit, description)."""
+    state = {
+        "k": ("long", None, "samples", "sample index of the next step"),
+        "x_prev": ("real", n, "state units", "state the controller saw at the previous sample"),
+        "u_prev": ("real", None, "input units", "previous input (held when the law is singular)"),
+        "u_applied_prev": ("double", None, "input units (N m on the test-bed)", "input the plant received over the last period"),
+        "error_prev": ("real", None, "output units", "previous PD error h(x) - y_m"),
+        "theta": ("double", max(p, 1), "parameter units", "parameter estimates theta-hat"),
+        "Pm": ("double", max(p, 1) ** 2, "parameter units squared", "RLS covariance P, row-major"),
+        "reg_prev": ("long", None, "counts", "previous encoder counter reading"),
+        "total": ("long", None, "counts", "running encoder count (wrap-around accumulated)"),
+        "filt_prev": ("real", max(m, 1), "rad or m", "velocity filters: previous positions"),
+        "filt_out": ("real", max(m, 1), "rad/s or m/s", "velocity filters: previous outputs"),
+        "pending": ("double", None, "N m", "computation delay: torque written at the next sample"),
+        "pending_code": ("double", None, "D/A codes", "computation delay: code written at the next sample"),
+        "held_steps": ("long", None, "samples", "samples whose input was held (singular gain)"),
+    }
+    inputs = {"y_m": ("double", g + 1, "output units", "reference y_m(k), ..., y_m(k+g)")}
+    unused = "" if testbed else " (unused: not a test-bed scenario)"
+    inputs["encoder_register"] = ("long", None, "counts", "encoder counter chip reading, 0 .. 2^bits - 1" + unused)
+    inputs["camera_code"] = ("long", None, "A/D codes", "camera channel A/D code (tip deflection)" + unused)
+    inputs["x"] = ("double", n, "state units", "measured state x(k)" + (" (unused on the test-bed: the sensors give it)" if testbed else ""))
+    outputs = {
+        "u": ("double", None, "input units (N m at the hub on the test-bed)", "commanded input u(k)"),
+        "held": ("long", None, "flag", "1 when the previous input was held (singular gain or failed inversion)"),
+        "theta": ("double", max(p, 1), "parameter units", "estimates after this sample's update"),
+        "dac_code": ("double", None, "D/A codes", "code written to the D/A this sample (test-bed; 0 otherwise)"),
+        "torque": ("double", None, "N m (test-bed) or input units", "input the plant receives this sample"),
+        "x_seen": ("double", n, "state units", "the state the controller computed with"),
+    }
+    return state, inputs, outputs
+
+
+_C = {"real": "dt_real", "double": "double", "long": "long"}
+_BYTES = {"double": 8, "long": 8}
+
+
+def _struct(name, fields, dtype):
+    lines = [f"/** {name} */", "typedef struct {"]
+    size = 0
+    for key, (kind, length, unit, text) in fields.items():
+        suffix = f"[{length}]" if length is not None else ""
+        lines.append(f"    {_C[kind]} {key}{suffix};  /**< {text} [{unit}] */")
+        size += (np.dtype(dtype).itemsize if kind == "real" else _BYTES[kind]) * (length or 1)
+    lines.append(f"}} dt_{name};")
+    return "\n".join(lines), size
+
+
+def _constants(spec, compiled, analysis, testbed, dtype, b: int = 0):
+    """cfg constants of run ``b`` of ``spec``: name -> (kind, value)."""
+    n, g = compiled.n, compiled.g
+    p = len(compiled.unknown_index)
+    r = max(compiled.regressor_rows, 1)
+    single = np.dtype(dtype) == np.float32
+    estimator = spec.estimator if spec.controller in ("adaptive", "direct-adaptive") and p > 0 else None
+    c = {
+        "N": ("long", n), "G": ("long", g), "P": ("long", max(p, 1)), "R": ("long", r), "C1": ("long", 1 + max(p, 1)),
+        "V": ("long", len(compiled.value_symbols)),
+        "CONTROLLER": ("long", CONTROLLERS[spec.controller]), "AFFINE": ("long", int(bool(compiled.affine))),
+        "ESTIMATOR": ("long", _ESTIMATORS[estimator]), "TESTBED": ("long", int(testbed is not None)),
+        "DELAY": ("long", int(testbed is not None and testbed.delay)),
+        "NOMINAL": ("real", np.asarray(spec.controller_values[b], dtype=float)),
+        "UNKNOWN": ("long", np.asarray(compiled.unknown_index, dtype=int) if p else np.zeros(1, dtype=int)),
+        "ALPHA": ("real", np.asarray(spec.alpha, dtype=float) if g else np.zeros(1)),
+        "SINGULAR": ("real", SINGULAR_GAIN),
+        "NEWTON_TOL": ("real", 64.0 * float(np.finfo(np.float32).eps) if single else 1e-9),
+        "NEWTON_ITERATIONS": ("long", NEWTON_ITERATIONS),
+        "KP": ("real", float(spec.kp) if spec.controller == "pd" else 0.0),
+        "KD": ("real", float(spec.kd) if spec.controller == "pd" else 0.0),
+        "PERIOD": ("real", float(spec.period[b])),
+        "GAIN_A": ("double", float(spec.gain)), "OFFSET_C": ("double", float(spec.offset)),
+    }
+    from dtctl.sim.estimators import rls_init, rls_weight
+
+    if estimator == "rls":
+        state = rls_init(spec.theta0[b:b + 1], spec.P0, 1)
+        c["P0"] = ("double", np.asarray(state.P[0], dtype=float).reshape(-1))
+        c["RW"] = ("real", rls_weight(spec.R, r).matrix.reshape(-1))
+    else:
+        c["P0"] = ("double", np.eye(max(p, 1)).reshape(-1))
+        c["RW"] = ("real", np.eye(r).reshape(-1))
+    c["THETA0"] = ("double", np.asarray(spec.theta0[b], dtype=float) if p else np.zeros(1))
+    m = 0
+    if testbed is not None:
+        if testbed.filter_type == "none":
+            raise Unsupported("testbed filter: none reads the true velocities, which the board cannot; choose printed, tustin or backward")
+        covered = {testbed.hub, testbed.mode, *(v for v, _ in testbed.velocities)}
+        if covered != set(range(n)):
+            missing = sorted(set(range(n)) - covered)
+            raise Unsupported(f"states {missing} have no sensor or velocity filter on the test-bed: the board could not compute the law")
+        filt = testbed.derivative_filter(spec.period[b:b + 1])
+        gain = np.broadcast_to(np.asarray(filt.gain, dtype=float), (1,))[0]
+        pole = np.broadcast_to(np.asarray(filt.pole, dtype=float), (1,))[0]
+        m = len(testbed.velocities)
+        encoder, camera, act = testbed.encoder, testbed.camera, testbed.actuator
+        x0 = np.asarray(spec.x0[b], dtype=float)
+        count0 = float(encoder.count(x0[testbed.hub]))
+        low, high = act.dac.code_range
+        c.update({
+            "M": ("long", m), "HUB": ("long", testbed.hub), "MODE": ("long", testbed.mode),
+            "HALF": ("long", encoder.modulus // 2), "MODULUS": ("long", encoder.modulus),
+            "COUNT0": ("long", int(count0)), "REG0": ("long", int(encoder.register(count0))),
+            "ENC_RES": ("real", encoder.resolution), "CAM_RES": ("real", camera.resolution / testbed.tip_factor),
+            "POS_IS_HUB": ("long", np.array([int(pos == testbed.hub) for _, pos in testbed.velocities])),
+            "VEL_COL": ("long", np.array([v for v, _ in testbed.velocities])),
+            "FGAIN": ("real", np.full(m, gain)), "FPOLE": ("real", np.full(m, pole)),
+            "NMPV": ("double", act.newton_metres_per_volt), "LSB": ("double", act.dac.lsb),
+            "DAC_LOW": ("double", float(low)), "DAC_HIGH": ("double", float(high)),
+            "AMP_GAIN": ("double", act.amplifier_gain), "AMP_LIMIT": ("double", act.amplifier_limit),
+            "GEAR_KT": ("double", act.gear * act.motor_constant),
+        })
+    else:
+        c.update({k: ("long", 0) for k in ("M", "HUB", "MODE", "COUNT0", "REG0")})
+        c.update({"HALF": ("long", 1), "MODULUS": ("long", 2)})
+        c.update({k: ("real", 0.0) for k in ("ENC_RES", "CAM_RES")})
+        c.update({"POS_IS_HUB": ("long", np.zeros(1, dtype=int)), "VEL_COL": ("long", np.zeros(1, dtype=int)),
+                  "FGAIN": ("real", np.zeros(1)), "FPOLE": ("real", np.zeros(1))})
+        c.update({k: ("double", 0.0) for k in ("NMPV", "LSB", "DAC_LOW", "DAC_HIGH", "AMP_GAIN", "AMP_LIMIT", "GEAR_KT")})
+    return c, estimator, m
+
+
+_PRELUDE = """\
+#include <math.h>
+
+#ifdef DT_FLOAT32
+typedef float dt_real;
+#define DT_MATH(name) name##f
+#else
+typedef double dt_real;
+#define DT_MATH(name) name
+#endif
+"""
+
+_MACROS = """\
+/* <math.h> in dt_real precision; under DT_SIL_HOOKS the transcendental ones call through
+   pointers a software-in-the-loop harness sets (dtctl points them at numpy's ufuncs). */
+#define DT_SQRT DT_MATH(sqrt)
+#define DT_FABS DT_MATH(fabs)
+#define DT_FLOOR DT_MATH(floor)
+#define DT_RINT DT_MATH(rint)
+#define DT_FMIN DT_MATH(fmin)
+#define DT_FMAX DT_MATH(fmax)
+#ifdef DT_SIL_HOOKS
+{hooks}
+#else
+{plain}
+#endif
+"""
+
+
+def _math_block(dtype_name):
+    from dtctl.codegen.build import HOOKED
+
+    hooks = []
+    for name in HOOKED:
+        args = "dt_real, dt_real" if name == "pow" else "dt_real"
+        hooks.append(f"dt_real (*dt_hook_{name})({args}) = 0;")
+        hooks.append(f"#define DT_{name.upper()} dt_hook_{name}")
+    plain = [f"#define DT_{name.upper()} DT_MATH({name})" for name in HOOKED]
+    return _MACROS.format(hooks="\n".join(hooks), plain="\n".join(plain))
+
+
+def _define(name, kind, value, dtype):
+    if np.ndim(value) == 0:
+        return f"#define DT_{name} {c_literal(value, kind, dtype)}", 0
+    items = ", ".join(c_literal(v, kind, dtype) for v in np.asarray(value).reshape(-1))
+    ctype = _C[kind]
+    count = int(np.asarray(value).size)
+    nbytes = count * (np.dtype(dtype).itemsize if kind == "real" else 8)
+    return f"static const {ctype} DT_{name}[{count}] = {{{items}}};", nbytes
+
+
+def _reachable(functions, root_names):
+    seen, stack = set(), list(root_names)
+    while stack:
+        name = stack.pop()
+        if name in seen or name not in functions:
+            continue
+        seen.add(name)
+        stack.extend(functions[name].calls)
+    return seen
+
+
+def generate_controller(case, analysis, compiled, spec, *, dtype=None, prefix: str = "dtctl_controller", run: int = 0) -> GeneratedController:
+    """Generate the C library of a scenario's controller side.
+
+    Parameters
+    ----------
+    case : dtctl.case.loader.Case
+    analysis : dtctl.analysis.AnalysisResult
+    compiled : dtctl.numeric.compile.CompiledModel
+    spec : dtctl.sim.engine.RunSpec
+        ``build_run(case, analysis, compiled, scenario)``.
+    dtype : numpy dtype, optional
+        float32 or float64; default: the scenario's arithmetic (the test-bed's
+        ``float32`` key, float64 otherwise).
+    prefix : str
+        C identifier prefix and file stem.
+    run : int
+        Which run of the spec the constants are taken from.
+
+    Returns
+    -------
+    GeneratedController
+
+    Raises
+    ------
+    Unsupported
+        For what the generator does not cover (the message says what).
+    """
+    if not prefix.isidentifier():
+        raise Unsupported(f"prefix {prefix!r} is not a C identifier")
+    if spec.plant == "zoh-reference":
+        raise Unsupported("the zoh-reference plant is a plant, not a controller: generate the scenario's own plant (discrete, zoh, testbed)")
+    testbed = spec.testbed if spec.plant == "testbed" else None
+    if dtype is None:
+        dtype = np.float32 if testbed is not None and testbed.float32 else np.float64
+    dtype = np.dtype(dtype)
+    if spec.controller not in CONTROLLERS:
+        raise Unsupported(f"controller {spec.controller!r}; supported: {', '.join(CONTROLLERS)}")
+    if spec.controller in ("adaptive", "direct-adaptive", "nominal") and analysis.form is None:
+        raise Unsupported("no relative degree: no linearizing law to generate")
+    constants, estimator, m = _constants(spec, compiled, analysis, testbed, dtype, run)
+    n, g, p, r, V = compiled.n, compiled.g, max(len(compiled.unknown_index), 1), max(compiled.regressor_rows, 1), len(compiled.value_symbols)
+    try:
+        models = model_functions(analysis, compiled, dtype)
+    except UnsupportedModel as exc:
+        raise Unsupported(str(exc)) from None
+    state_f, input_f, output_f = _fields(n, g, p, m, testbed is not None)
+    structs = {
+        "s": {k: (kind, length) for k, (kind, length, _u, _t) in state_f.items()},
+        "inp": {k: (kind, length) for k, (kind, length, _u, _t) in input_f.items()},
+        "out": {k: (kind, length) for k, (kind, length, _u, _t) in output_f.items()},
+    }
+    scope = Scope(constants=constants, structs=structs, dtype=dtype)
+    rows = {"map": n, "rhs": n, "output": 1, "outputs": max(len(compiled.output_names), 1), "xi": max(g, 1), "law": 2, "y_ahead": 2, "observation": r, "regressor": r * p}
+    for name, count in rows.items():
+        scope.functions[f"model_{name}"] = {
+            "params": [("x", "real", (n,), True), ("u", "real", None, True), ("xn", "real", (n,), True), ("v", "real", (V,), True), ("out", "real", (count,), False)],
+            "returns": None, "c_name": f"dt_model_{name}",
+        }
+    transpiled = {}
+    try:
+        for name in _STEP_ORDER:
+            transpiled[name] = transpile_function(getattr(steps, name), scope, c_name=f"dt_{name}")
+    except TranspileError as exc:
+        raise Unsupported(f"step function outside the step language: {exc}") from None
+    needed_models = {name[len("model_"):] for fn in transpiled.values() for name in fn.calls if name.startswith("model_")}
+    # the structural branches the compiler removes still name their model functions: provide them all
+    missing = sorted(name for name in needed_models if name not in models)
+    for name in missing:
+        rows_out = rows[name]
+        lines = ["    (void)x; (void)u; (void)xn; (void)v;"] + [f"    out[{i}] = {c_literal(math.nan, 'real', dtype)};" for i in range(rows_out)]
+        from dtctl.codegen.cprint import ModelFunction
+
+        models[name] = ModelFunction(name, rows_out, f"static void dt_model_{name}(const dt_real *x, dt_real u, const dt_real *xn, const dt_real *v, dt_real *out)\n{{\n" + "\n".join(lines) + "\n}\n", Counter())
+    used = _reachable(transpiled, ["init", "step"])
+    defines, static_bytes = [], 0
+    for name, (kind, value) in constants.items():
+        text, nbytes = _define(name, kind, value, dtype)
+        defines.append(text)
+        static_bytes += nbytes
+    structs_text = []
+    sizes_bytes = {}
+    for label, fields in (("state", state_f), ("inputs", input_f), ("outputs", output_f)):
+        text, nbytes = _struct(label, fields, dtype)
+        structs_text.append(text)
+        sizes_bytes[label] = nbytes
+    api = (f"void {prefix}_init(dt_state *s);\n"
+           f"void {prefix}_step(dt_state *s, const dt_inputs *inp, dt_outputs *out);\n")
+    guard = f"{prefix.upper()}_H"
+    precision = "float32" if dtype == np.float32 else "float64"
+    header = "\n".join([
+        f"/* {prefix}.h: the controller side of scenario '{getattr(spec, 'name', '')}' of case '{case.name}', generated by dtctl codegen.",
+        f"   Arithmetic: dt_real = {precision} (compile with -DDT_FLOAT32 for float32; the generated literals are {precision}).",
+        "   One init() then one step() per sample; no allocation, no recursion, nothing beyond <math.h>. */",
+        f"#ifndef {guard}", f"#define {guard}",
+        *([f"#define DT_FLOAT32 1"] if dtype == np.float32 else []),
+        _PRELUDE, *structs_text,
+        f"/** Reset the controller: estimates theta0 and P0, encoder count, filters at rest. */",
+        f"void {prefix}_init(dt_state *s);",
+        f"/** One sample: reads inp (the sensors of sample k, y_m(k..k+g)), writes out (u(k)), updates s. */",
+        f"void {prefix}_step(dt_state *s, const dt_inputs *inp, dt_outputs *out);",
+        f"#endif", "",
+    ])
+    del api
+    body = [f"/* {prefix}.c: generated by dtctl codegen from case '{case.name}'. */", f'#include "{prefix}.h"', "", _math_block(precision), *defines, ""]
+    body += [models[name].source for name in sorted(needed_models)]  # the plant's own (map, rhs, outputs) stay out
+    body += [transpiled[name].source for name in _STEP_ORDER if name in used]
+    body += [f"void {prefix}_init(dt_state *s)\n{{\n    dt_init(s);\n}}\n",
+             f"void {prefix}_step(dt_state *s, const dt_inputs *inp, dt_outputs *out)\n{{\n    dt_step(s, inp, out);\n}}\n"]
+    source = "\n".join(body)
+    operations = _operation_count(models, constants, estimator, testbed, spec.controller)
+    sizes = {"N": n, "G": g, "P": p, "R": r, "V": V, "M": m}
+    return GeneratedController(
+        prefix=prefix, dtype=dtype, header=header, source=source, example=_example(prefix, testbed is not None, g, n),
+        makefile=_makefile(prefix), sizes=sizes, operations=operations, static_bytes=static_bytes,
+        state_bytes=sizes_bytes["state"], inputs_bytes=sizes_bytes["inputs"], outputs_bytes=sizes_bytes["outputs"],
+        testbed=testbed is not None, layout=(state_f, input_f, output_f),
+    )
+
+
+def _operation_count(models, constants, estimator, testbed, controller) -> dict:
+    """Operations per sample by type: the printed model calls on the step's path plus the step's own arithmetic."""
+    total = Counter()
+    g = constants["G"][1]
+    p, r = constants["P"][1], constants["R"][1]
+    if controller == "pd":
+        total += models["output"].operations
+        total.update({"add": 3, "mul": 2, "div": 1})
+    else:
+        total += models["xi"].operations
+        total.update({"add": 2 * g, "mul": g})
+        if constants["AFFINE"][1]:
+            total += models["law"].operations
+            total.update({"add": 4, "mul": 1, "div": 1, "fabs": 3, "compare": 1})
+        else:
+            for _ in range(NEWTON_ITERATIONS + 1):
+                total += models["y_ahead"].operations
+            total.update({"add": 2 * NEWTON_ITERATIONS + 3, "div": NEWTON_ITERATIONS, "mul": 1, "compare": 1})
+    if estimator is not None:
+        total += models["observation"].operations
+        total += models["regressor"].operations
+        if estimator == "rls":
+            total.update({
+                "mul": p * r * p + r * r * p + r * p + p * r + p * p * r + p * p + (r * (r - 1) // 2) * (r + 1 + p) + r * (r - 1) // 2 * (1 + p),
+                "add": p * r * (p - 1) + r * r * p + r * p + p * r + p * p * r + p * p + (r * (r - 1) // 2) * (r + p) + r * (r - 1) // 2 * (1 + p),
+                "div": 2 * r, "compare": r * (r - 1) // 2,
+            })
+        else:
+            total.update({"mul": 3 * p + 1, "add": 3 * p, "div": 1})
+    if testbed is not None:
+        m = constants["M"][1]
+        total.update({"add": 3 + 2 * m, "mul": 3 + 2 * m, "div": 2, "rint": 1, "compare": 4})
+    return dict(sorted(total.items()))
+
+
+def _example(prefix: str, testbed: bool, g: int, n: int) -> str:
+    reads = ["scanf_long(&inp.encoder_register)", "scanf_long(&inp.camera_code)"] if testbed else [f"scanf_double(&inp.x[{i}])" for i in range(n)]
+    reads += [f"scanf_double(&inp.y_m[{i}])" for i in range(g + 1)]
+    columns = ("encoder_register camera_code" if testbed else " ".join(f"x{i}" for i in range(n))) + " " + " ".join(f"y_m{i}" for i in range(g + 1))
+    return f"""/* example_main.c: runs the generated controller on a recorded input file.
+   Input: one sample per line, whitespace-separated: {columns}
+   Output: one line per sample: k u held dac_code torque theta0 */
+#include <stdio.h>
+#include "{prefix}.h"
+
+static FILE *source;
+
+static int scanf_double(double *value)
+{{
+    return fscanf(source, "%lf", value) == 1;
+}}
+
+static int scanf_long(long *value)
+{{
+    return fscanf(source, "%ld", value) == 1;
+}}
+
+int main(int argc, char **argv)
+{{
+    static dt_state state;
+    dt_inputs inp;
+    dt_outputs out;
+    long k = 0;
+    source = argc > 1 ? fopen(argv[1], "r") : stdin;
+    if (source == NULL) {{
+        fprintf(stderr, "cannot open %s\\n", argv[1]);
+        return 2;
+    }}
+    {prefix}_init(&state);
+    while ({' && '.join(reads)}) {{
+        {prefix}_step(&state, &inp, &out);
+        printf("%ld %.17g %ld %.17g %.17g %.17g\\n", k, out.u, out.held, out.dac_code, out.torque, out.theta[0]);
+        k++;
+    }}
+    return 0;
+}}
+"""
+
+
+def _makefile(prefix: str) -> str:
+    return f"""# Build the generated controller and its harness.  Cross-compiling: make CC=arm-none-eabi-gcc
+# (or your DSP's compiler; the code is C99 with <math.h> only).
+CC ?= cc
+CFLAGS ?= -std=c99 -O2 -Wall -Wextra -Werror -pedantic
+LDLIBS ?= -lm
+
+all: example_main lib{prefix}.a
+
+{prefix}.o: {prefix}.c {prefix}.h
+\t$(CC) $(CFLAGS) -c {prefix}.c -o $@
+
+lib{prefix}.a: {prefix}.o
+\t$(AR) rcs $@ $^
+
+example_main: example_main.c {prefix}.o
+\t$(CC) $(CFLAGS) example_main.c {prefix}.o -o $@ $(LDLIBS)
+
+clean:
+\trm -f {prefix}.o lib{prefix}.a example_main
+
+.PHONY: all clean
+"""
+
+
+del MATH_FUNCTIONS  # imported for the reader: the functions the step language calls
