@@ -106,8 +106,8 @@ def analyze(cases, free, as_json, attraction, attraction_map, frozen, mu):
 @click.option("--scenario", "scenarios", multiple=True, metavar="NAME", help="Run only this scenario (repeatable; default: all).")
 @click.option("--out", "out", type=click.Path(file_okay=False), default="reports", show_default=True, help="Folder for the CSV and metrics JSON of each scenario.")
 @click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON on stdout.")
-@click.option("--engine", type=click.Choice(["auto", "numpy", "numba"]), default="auto", show_default=True,
-              help="numpy engine, compiled numba kernel (2-8 s of JIT once, then 40-500x faster), or auto by estimated cost.")
+@click.option("--engine", type=click.Choice(["auto", "numpy", "numba", "c"]), default="auto", show_default=True,
+              help="numpy engine, compiled numba kernel (2-8 s of JIT once, then 40-500x faster), auto by estimated cost, or c (the generated C controller in the loop).")
 def simulate(case, scenarios, out, as_json, engine):
     """Run the closed-loop scenarios of CASE; write a CSV and a metrics JSON per scenario."""
 
@@ -206,3 +206,4 @@ def main():
 
 if __name__ == "__main__":
     main()
+cli.add_command(__import__("dtctl.cli.codegen_cmd", fromlist=["codegen"]).codegen)  # dtctl codegen (dtctl/cli/codegen_cmd.py, issue 16)

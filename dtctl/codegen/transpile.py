@@ -493,11 +493,11 @@ class _Emitter(ast.NodeVisitor):
         if isinstance(target, ast.Tuple):
             if not (isinstance(value, ast.Tuple) and len(value.elts) == 2 == len(target.elts) and ast.unparse(target.elts[0]) == ast.unparse(value.elts[1]) and ast.unparse(target.elts[1]) == ast.unparse(value.elts[0])):
                 self.fail(node, "tuple assignment only as the swap a, b = b, a")
-            first, kind = self.expr(value.elts[1])
+            first, kind = self.expr(value.elts[0])  # a, b = b, a: t = b; b = a; a = t
             self.temp += 1
             temp = f"dt_swap{self.temp}"
             self.emit(f"{{ {_C_TYPES[kind]} {temp} = {first};")
-            self._store(target.elts[1], self.expr(value.elts[0])[0], kind, node)
+            self._store(target.elts[1], self.expr(value.elts[1])[0], kind, node)
             self._store(target.elts[0], temp, kind, node)
             self.emit("}")
             return

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from dtctl.sim.engine import BatchResult, RunSpec, run_batch
 
-ENGINES = ("auto", "numpy", "numba")
+ENGINES = ("auto", "numpy", "numba", "c")
 """The accepted values of ``engine``."""
 
 AUTO_SECONDS = 4.0
@@ -60,8 +60,8 @@ def choose_engine(spec: RunSpec, compiled, engine: str = "auto") -> str:
     """
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; expected one of {', '.join(ENGINES)}")
-    if engine == "numpy":
-        return "numpy"
+    if engine in ("numpy", "c"):  # c: the generated C controller in the loop (dtctl/codegen, issue 16)
+        return engine
     if not kernel_supports(spec):
         if engine == "numba":
             raise ValueError(f"the numba engine covers the discrete and zoh plants of the case's own model, not plant: {spec.plant}" + (" with a plant_case" if getattr(spec, "plant_model", None) is not None else "") + "; use --engine numpy")
@@ -95,6 +95,10 @@ def run(spec: RunSpec, analysis, compiled, reference_values, *, engine: str = "a
         The result and the engine that ran it.
     """
     chosen = choose_engine(spec, compiled, engine)
+    if chosen == "c":  # issue 16: software in the loop (dtctl/codegen/engine.py)
+        from dtctl.codegen.engine import run_c
+
+        return run_c(spec, analysis, compiled, reference_values, progress=progress), "c"
     if chosen == "numba":
         from dtctl.sim.kernel import compile_kernel, run_batch_compiled
 

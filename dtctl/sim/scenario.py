@@ -358,6 +358,11 @@ def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None 
     if result.trajectories is not None and "eta" in compiled.functions:
         tr = result.trajectories.x
         eta = compiled.eta(tr.reshape(-1, compiled.n), np.tile(spec.plant_values, (tr.shape[0], 1))).reshape(tr.shape[0], tr.shape[1], -1)
+    summary = _testbed_summary(spec, compiled) if spec.plant == "testbed" else None
+    if summary is not None and used == "c":  # issue 16: the generated C controller's cost (dtctl/codegen/engine.py)
+        from dtctl.codegen.engine import controller_cost
+
+        summary["c_code"] = controller_cost(spec, analysis, compiled, case=case, mflops=spec.testbed.mflops)
     return ScenarioResult(
         name=name,
         spec=spec,
@@ -367,7 +372,7 @@ def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None 
         state_names=tuple(s.name for s in case.model.states),
         theta_names=tuple(s.name for s in case.model.unknown),
         eta_trajectory=eta,
-        testbed=_testbed_summary(spec, compiled) if spec.plant == "testbed" else None,
+        testbed=summary,
         engine=used,
     )
 

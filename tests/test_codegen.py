@@ -1,0 +1,201 @@
+"""C code generation: the transpiler, the model functions printed as C, compilation with warnings as errors.
+
+Each compiled library is built once per session (cached by content); the
+comparisons are against independent Python evaluations of the same
+functions (numpy's lambdified model, the Python bodies of the numba kernel's
+estimators), bit for bit where the operations and their order are the same.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dtctl.codegen.build import CompileError, compile_shared, compiler, install_numpy_hooks
+from dtctl.codegen.cprint import model_functions
+from dtctl.codegen.generate import _PRELUDE, _math_block
+from dtctl.codegen.transpile import Scope, TranspileError, c_literal, transpile_function
+
+CASES = Path(__file__).resolve().parents[1] / "cases"
+
+pytestmark = pytest.mark.skipif(not __import__("shutil").which("cc"), reason="no C compiler")
+
+
+def _unit(sources, dtype, wrappers=""):
+    precision = "float32" if np.dtype(dtype) == np.float32 else "float64"
+    header = ("#define DT_FLOAT32 1\n" if precision == "float32" else "") + _PRELUDE
+    return "#include \"unit.h\"\n" + _math_block(precision) + "\n".join(sources) + "\n" + wrappers, header
+
+
+def _pointer(array):
+    return array.ctypes.data_as(ctypes.c_void_p)
+
+
+# --- literals --------------------------------------------------------------------------------
+
+
+def test_literals_are_the_values_numpy_rounds_to():
+    # float32(0.1) is 0x1.99999ap-4; printed in hexadecimal the compiler cannot round it again
+    assert c_literal(0.1, "real", np.float32) == "(0x1.99999a0000000p-4f)"
+    assert float.fromhex(c_literal(0.1, "real", np.float32)[1:-2]) == float(np.float32(0.1))
+    assert float.fromhex(c_literal(1 / 3, "double")) == 1 / 3
+    assert c_literal(-2.5, "double") == "(-0x1.4000000000000p+1)"
+    assert c_literal(3, "long") == "3L"
+
+
+# --- the transpiler --------------------------------------------------------------------------
+
+
+def _axpy_sum(a: "real[N]", b: "real[N]", c: "real") -> "real":
+    """A small function in the step style (select, a loop, a local array)."""
+    tmp = empty(cfg.N)  # noqa: F821 - the step language's allocator
+    total = F(0.0)  # noqa: F821
+    for i in range(cfg.N):
+        tmp[i] = select(a[i] > F(0.0), a[i] * c + b[i], b[i] - tanh(a[i]))  # noqa: F821
+        total = total + tmp[i]
+    return total
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_transpiled_function_matches_python_arithmetic(dtype):
+    scope = Scope(constants={"N": ("long", 5)}, dtype=dtype)
+    fn = transpile_function(_axpy_sum, scope)
+    wrapper = f"{'float' if dtype == np.float32 else 'double'} entry(const dt_real *a, const dt_real *b, dt_real c) {{ return {fn.c_name}(a, b, c); }}\n"
+    source, header = _unit(["#define DT_N 5L", fn.source], dtype, wrapper)
+    lib = ctypes.CDLL(str(compile_shared(source, header, "unit", defines=("DT_SIL_HOOKS",))))
+    install_numpy_hooks(lib, dtype)
+    real = ctypes.c_float if dtype == np.float32 else ctypes.c_double
+    lib.entry.restype = real
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        a = rng.standard_normal(5).astype(dtype)
+        b = rng.standard_normal(5).astype(dtype)
+        c = dtype(rng.standard_normal())
+        # the same operations in numpy scalars of the dtype, in the same order
+        expected = dtype(0.0)
+        for i in range(5):
+            expected = expected + (a[i] * c + b[i] if a[i] > 0 else b[i] - np.tanh(np.array([a[i]]))[0])
+        got = lib.entry(_pointer(a), _pointer(b), real(c))
+        assert np.asarray(got, dtype=dtype) == expected
+
+
+def test_kernel_estimators_transpile_and_agree():
+    """The numba kernel's _projection_in_place and _rls_in_place (stand-ins of the step functions) in C."""
+    from dtctl.sim import kernel
+
+    p, r = 3, 2
+    scope = Scope(constants={}, dtype=np.float64)
+    proj = transpile_function(kernel._projection_in_place, scope, signature={"theta": f"real[{p}]", "psi": f"real[{p}]", "y": "real", "a": "real", "c": "real"})
+    solve = transpile_function(kernel._solve_in_place, scope, signature={"S": f"real[{r},{r}]", "M": f"real[{r},{1 + p}]"})
+    rls = transpile_function(kernel._rls_in_place, scope, signature={
+        "theta": f"real[{p}]", "P": f"real[{p},{p}]", "psi": f"real[{r},{p}]", "Y": f"real[{r}]", "R": f"real[{r},{r}]",
+        "P_psi": f"real[{p},{r}]", "S": f"real[{r},{r}]", "M": f"real[{r},{1 + p}]"})
+    assert "_solve_in_place" in rls.calls
+    wrappers = (f"void proj(dt_real *t, const dt_real *s, dt_real y, dt_real a, dt_real c) {{ {proj.c_name}(t, s, y, a, c); }}\n"
+                f"void rls(dt_real *t, dt_real *P, const dt_real *s, const dt_real *Y, const dt_real *R, dt_real *Pp, dt_real *S, dt_real *M) {{ {rls.c_name}(t, P, s, Y, R, Pp, S, M); }}\n")
+    source, header = _unit([proj.source, solve.source, rls.source], np.float64, wrappers)
+    lib = ctypes.CDLL(str(compile_shared(source, header, "unit")))
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        theta = rng.standard_normal(p)
+        psi = rng.standard_normal(p)
+        expected = theta.copy()
+        kernel._projection_in_place.py_func(expected, psi, 0.3, 1.2, 0.5)
+        got = theta.copy()
+        lib.proj(_pointer(got), _pointer(psi), ctypes.c_double(0.3), ctypes.c_double(1.2), ctypes.c_double(0.5))
+        np.testing.assert_array_equal(got, expected)  # same operations, same order: bit for bit
+        A = rng.standard_normal((p, p))
+        P = A @ A.T + np.eye(p)
+        psi2 = rng.standard_normal((r, p))
+        Y = rng.standard_normal(r)
+        R = np.eye(r)
+        work = [np.zeros((p, r)), np.zeros((r, r)), np.zeros((r, 1 + p))]
+        t1, P1 = theta.copy(), P.copy()
+        kernel._rls_in_place.py_func(t1, P1, psi2, Y, R, *work)
+        t2, P2 = theta.copy(), P.copy()
+        work2 = [np.zeros((p, r)), np.zeros((r, r)), np.zeros((r, 1 + p))]
+        lib.rls(_pointer(t2), _pointer(P2), _pointer(psi2), _pointer(Y), _pointer(R), *(_pointer(w) for w in work2))
+        np.testing.assert_array_equal(t2, t1)
+        np.testing.assert_array_equal(P2, P1)
+
+
+def _bad_tuple(x: "real[2]"):
+    a, b = x[0], x[1]  # not a swap
+    return a + b
+
+
+def test_constructs_outside_the_step_language_are_refused():
+    with pytest.raises(TranspileError, match="line"):
+        transpile_function(_bad_tuple, Scope())
+
+
+# --- model functions ---------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="session")
+def analyzed():
+    from dtctl.analysis import analyze
+    from dtctl.case.loader import load_case
+    from dtctl.numeric.compile import compile_model
+
+    out = {}
+    for name in ("ch2-full", "ch3-partial", "ch5-io", "flexlink-testbed"):
+        case = load_case(CASES / f"{name}.yaml")
+        analysis = analyze(case)
+        out[name] = (case, analysis, compile_model(analysis))
+    return out
+
+
+@pytest.mark.parametrize("name", ["ch2-full", "ch3-partial", "ch5-io", "flexlink-testbed"])
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_model_functions_equal_the_lambdified_ones_bit_for_bit(analyzed, name, dtype):
+    """With numpy's elementary functions hooked in, the printed C computes what lambdify computes."""
+    case, analysis, compiled = analyzed[name]
+    functions = model_functions(analysis, compiled, dtype)
+    wrappers = "".join(
+        f"void call_{key}(const dt_real *x, dt_real u, const dt_real *xn, const dt_real *v, dt_real *out) {{ dt_model_{key}(x, u, xn, v, out); }}\n"
+        for key in functions)
+    source, header = _unit([f.source for f in functions.values()], dtype, wrappers)
+    lib = ctypes.CDLL(str(compile_shared(source, header, "unit", defines=("DT_SIL_HOOKS",))))
+    install_numpy_hooks(lib, dtype)
+    real = ctypes.c_float if np.dtype(dtype) == np.float32 else ctypes.c_double
+    rng = np.random.default_rng(5)
+    n = compiled.n
+    for _ in range(5):
+        x = (0.5 * rng.standard_normal((1, n))).astype(dtype)
+        xn = (0.5 * rng.standard_normal((1, n))).astype(dtype)
+        u = (rng.standard_normal(1)).astype(dtype)
+        values = (compiled.nominal_values[None, :] * (1 + 0.1 * rng.standard_normal(compiled.nominal_values.size))).astype(dtype)
+        expected = {
+            "output": compiled.functions["output"](*x.T, *values.T),
+            "xi": compiled.functions["xi"](*x.T, *values.T),
+            "y_ahead": compiled.functions["y_ahead"](*x.T, u, *values.T),
+        }
+        if "law" in functions:
+            expected["law"] = compiled.functions["law"](*x.T, *values.T)
+        if "map" in functions:
+            expected["map"] = compiled.functions["map"](*x.T, u, *values.T)
+        if "observation" in functions:
+            expected["observation"] = compiled.functions["observation"](*x.T, u, *xn.T, *values.T)
+            expected["regressor"] = compiled.functions["regressor"](*x.T, u, *xn.T, *values.T)
+        for key, want in expected.items():
+            got = np.zeros(functions[key].rows, dtype=dtype)
+            getattr(lib, f"call_{key}")(_pointer(x[0].copy()), real(u[0]), _pointer(xn[0].copy()), _pointer(values[0].copy()), _pointer(got))
+            np.testing.assert_array_equal(got, np.asarray(want[0], dtype=dtype), err_msg=f"{name} {key}")
+
+
+def test_compile_errors_are_reported():
+    compiler()
+    with pytest.raises(CompileError, match="error"):
+        compile_shared("int f(void) { return x; }\n", "", "broken")
+
+
+def test_operation_counts_follow_the_printed_expressions(analyzed):
+    _case, analysis, compiled = analyzed["flexlink-testbed"]
+    law = model_functions(analysis, compiled, np.float64)["law"]
+    # the law of the flexible link calls tanh once (the friction's tanh(50 x2) is one CSE temporary)
+    assert law.operations["tanh"] == 1
+    assert law.operations["div"] >= 1 and law.operations["mul"] > law.operations["div"]
