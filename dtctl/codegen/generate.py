@@ -37,7 +37,39 @@ CONTROLLERS = {"adaptive": 0, "nominal": 1, "pd": 2, "direct-adaptive": 3}
 """Controller kinds the generated code implements (all of dtctl's)."""
 
 _ESTIMATORS = {None: 0, "rls": 1, "projection": 2}
-_STEP_ORDER = ("init", "measure_testbed", "solve_double", "rls_update", "projection_update", "estimate", "step")
+
+COMPONENTS = {
+    "external_input": {"xi": "real[G]", "ym": "real[G+1]", "alpha": "real[G]", "g": "long"},
+    "pd_law": {"e": "real", "e_prev": "real", "kp": "real", "kd": "real", "period": "real"},
+    "linearizing_input": {"x": "real[N]", "ym": "real[G+1]", "cv": "real[V]", "alpha": "real[G]", "u_prev": "real", "g": "long",
+                          "affine": "long", "xi": "real[G]", "ab": "real[2]", "held": "long[1]"},
+    "pd_input": {"x": "real[N]", "y_m": "real", "cv": "real[V]", "error_prev": "real", "first": "long", "kp": "real", "kd": "real",
+                 "period": "real", "y": "real[1]", "error": "real[1]"},
+    "rls_update": {"theta": "real[P]", "P": "real[P,P]", "psi": "real[R*P]", "Y": "real[R]", "R": "real[R,R]", "p": "long", "r": "long",
+                   "P_psi": "real[P,R]", "S": "real[R,R]", "M": "real[R,C1]", "active": "long"},
+    "projection_update": {"theta": "real[P]", "psi": "real[R*P]", "y": "real", "a": "real", "c": "real", "p": "long", "active": "long"},
+}
+"""The closed-loop components the generated step calls, with the C types of their parameters (callees first)."""
+
+_DRIVER = ("init", "measure_testbed", "estimate", "step")
+
+
+def component_source():
+    """Where the components come from: ``dtctl.sim.step``'s law and estimators (the one definition), else the fallback.
+
+    Returns
+    -------
+    (str, dict)
+        A label (``"dtctl.sim.step"`` or ``"dtctl.codegen.fallback"``) and name -> function.
+    """
+    try:
+        from dtctl.sim.step import estimators, law
+    except ImportError:
+        from dtctl.codegen import fallback
+
+        return "dtctl.codegen.fallback", {name: getattr(fallback, name) for name in COMPONENTS}
+    modules = {"rls_update": estimators, "projection_update": estimators}
+    return "dtctl.sim.step", {name: getattr(modules.get(name, law), name) for name in COMPONENTS}
 
 
 class Unsupported(ValueError):
@@ -93,8 +125,8 @@ def _fields(n, g, p, m, testbed, angle="rad"):
         "u_prev": ("real", None, "input units", "previous input (held when the law is singular)"),
         "u_applied_prev": ("double", None, "input units (N m on the test-bed)", "input the plant received over the last period"),
         "error_prev": ("real", None, "output units", "previous PD error h(x) - y_m"),
-        "theta": ("double", max(p, 1), "parameter units", "parameter estimates theta-hat"),
-        "Pm": ("double", max(p, 1) ** 2, "parameter units squared", "RLS covariance P, row-major"),
+        "theta": ("real", max(p, 1), "parameter units", "parameter estimates theta-hat"),
+        "Pm": ("real", max(p, 1) ** 2, "parameter units squared", "RLS covariance P, row-major"),
         "reg_prev": ("long", None, "counts", "previous encoder counter reading"),
         "total": ("long", None, "counts", "running encoder count (wrap-around accumulated)"),
         "filt_prev": ("real", max(m, 1), "rad or m", "velocity filters: previous positions"),
@@ -150,24 +182,24 @@ def _constants(spec, compiled, analysis, testbed, dtype, b: int = 0):
         "NOMINAL": ("real", np.asarray(spec.controller_values[b], dtype=float)),
         "UNKNOWN": ("long", np.asarray(compiled.unknown_index, dtype=int) if p else np.zeros(1, dtype=int)),
         "ALPHA": ("real", np.asarray(spec.alpha, dtype=float) if g else np.zeros(1)),
-        "SINGULAR": ("real", SINGULAR_GAIN),
-        "NEWTON_TOL": ("real", 64.0 * float(np.finfo(np.float32).eps) if single else 1e-9),
+        "SINGULAR_GAIN": ("double", SINGULAR_GAIN),
+        "NEWTON_TOLERANCE": ("double", 64.0 * float(np.finfo(np.float32).eps) if single else 1e-9),
         "NEWTON_ITERATIONS": ("long", NEWTON_ITERATIONS),
         "KP": ("real", float(spec.kp) if spec.controller == "pd" else 0.0),
         "KD": ("real", float(spec.kd) if spec.controller == "pd" else 0.0),
         "PERIOD": ("real", float(spec.period[b])),
-        "GAIN_A": ("double", float(spec.gain)), "OFFSET_C": ("double", float(spec.offset)),
+        "GAIN_A": ("real", float(spec.gain)), "OFFSET_C": ("real", float(spec.offset)),
     }
     from dtctl.sim.estimators import rls_init, rls_weight
 
     if estimator == "rls":
         state = rls_init(spec.theta0[b:b + 1], spec.P0, 1)
-        c["P0"] = ("double", np.asarray(state.P[0], dtype=float).reshape(-1))
+        c["P0"] = ("real", np.asarray(state.P[0], dtype=float).reshape(-1))
         c["RW"] = ("real", rls_weight(spec.R, r).matrix.reshape(-1))
     else:
-        c["P0"] = ("double", np.eye(max(p, 1)).reshape(-1))
+        c["P0"] = ("real", np.eye(max(p, 1)).reshape(-1))
         c["RW"] = ("real", np.eye(r).reshape(-1))
-    c["THETA0"] = ("double", np.asarray(spec.theta0[b], dtype=float) if p else np.zeros(1))
+    c["THETA0"] = ("real", np.asarray(spec.theta0[b], dtype=float) if p else np.zeros(1))
     m = 0
     if testbed is not None:
         if testbed.filter_type == "none":
@@ -328,11 +360,15 @@ def generate_controller(case, analysis, compiled, spec, *, dtype=None, prefix: s
             "returns": None, "c_name": f"dt_model_{name}",
         }
     transpiled = {}
+    origin, components = component_source()
     try:
-        for name in _STEP_ORDER:
+        for name, signature in COMPONENTS.items():
+            transpiled[name] = transpile_function(components[name], scope, signature=signature, c_name=f"dt_{name}")
+        for name in _DRIVER:
             transpiled[name] = transpile_function(getattr(steps, name), scope, c_name=f"dt_{name}")
     except TranspileError as exc:
         raise Unsupported(f"step function outside the step language: {exc}") from None
+    order = [*COMPONENTS, *_DRIVER]
     needed_models = {name[len("model_"):] for fn in transpiled.values() for name in fn.calls if name.startswith("model_")}
     # the structural branches the compiler removes still name their model functions: provide them all
     missing = sorted(name for name in needed_models if name not in models)
@@ -374,7 +410,8 @@ def generate_controller(case, analysis, compiled, spec, *, dtype=None, prefix: s
     del api
     body = [f"/* {prefix}.c: generated by dtctl codegen from case '{getattr(case, 'name', 'case')}'. */", f'#include "{prefix}.h"', "", _math_block(precision), *defines, ""]
     body += [models[name].source for name in sorted(needed_models)]  # the plant's own (map, rhs, outputs) stay out
-    body += [transpiled[name].source for name in _STEP_ORDER if name in used]
+    body.append(f"/* components: {origin} */")
+    body += [transpiled[name].source for name in order if name in used]
     body += [f"void {prefix}_init(dt_state *s)\n{{\n    dt_init(s);\n}}\n",
              f"void {prefix}_step(dt_state *s, const dt_inputs *inp, dt_outputs *out)\n{{\n    dt_step(s, inp, out);\n}}\n"]
     source = "\n".join(body)

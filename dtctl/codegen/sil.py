@@ -187,7 +187,7 @@ def run_batch_c(spec: RunSpec, compiled, reference_values, controller: CControll
             for i in range(n):
                 inputs.x[i] = float(seen[0, i])
         step(*refs)
-        if estimating:
+        if estimating and k > 0:  # the engine shows theta0 as given until the first update
             theta = np.array([[outputs.theta[j] for j in range(p)]])
         y, named = plant.outputs(xp, values)
         error = abs(float(y[0] - y_m_ahead[0, 0]))

@@ -1,22 +1,22 @@
 """The controller side of a scenario, written in the restricted step style and transpiled to C.
 
-REMAINING DUPLICATION: these functions are a faithful port of today's
-controller arithmetic (``dtctl/sim/controllers.py``, ``estimators.py``,
-``testbed.py``'s float32 copies and sensor processing, as the numpy engine
-``dtctl/sim/engine.py`` sequences them), written because the one definition
-of the closed loop (``dtctl/sim/step/``, issue 12) had not landed when this
-generator was written.  When it lands, :mod:`dtctl.codegen.generate`
-transpiles those functions instead and this module goes.
+The driver of one sample (``init``, ``step``, ``estimate``) sequences the
+components as the numpy engine does (``dtctl/sim/engine.py``); the
+components themselves - ``linearizing_input``, ``pd_input``, ``rls_update``,
+``projection_update`` - are the one definition of ``dtctl/sim/step/``
+(issue 12) when it is importable, else :mod:`dtctl.codegen.fallback`.
+REMAINING DUPLICATION: ``measure_testbed`` and the D/A arithmetic in ``step``
+restate the test-bed's controller-side sensor processing
+(``dtctl/sim/testbed.py``, ``sensors.py``, ``filters.py``), which the one
+definition keeps numpy-only this session.
 
 Names the transpiler resolves (:mod:`dtctl.codegen.transpile`): ``cfg.NAME``
 compile-time constants of the scenario; ``s``, ``inp``, ``out`` the state,
 inputs and outputs structs; ``model_<name>(x, u, xn, v, out)`` the case's
 model functions; ``F(0.5)`` a ``dt_real`` literal, ``R(x)``/``D(x)`` casts.
 Every operation is the one the numpy engine performs, in its order and
-precision: the float32 board computes the law, the regressor and RLS in
-``dt_real`` = float32 and solves RLS's small system in double (numpy's
-``linalg.solve`` of float32 arrays does), the D/A chain and the projection
-estimator in double.
+precision: the float32 board computes the law, the regressor and the
+estimator in ``dt_real`` = float32, the D/A chain in double.
 """
 
 from __future__ import annotations
@@ -47,7 +47,17 @@ def init(s):
 
 
 def measure_testbed(s, inp, xs: "real[N]"):
-    """The board's state at this sample: unwrapped encoder, camera scaling, velocity filters (section 6.1)."""
+    """The board's state at this sample: unwrapped encoder, camera scaling, velocity filters (section 6.1).
+
+    Parameters
+    ----------
+    s : dt_state
+        Encoder register and running count, filter memories (updated).
+    inp : dt_inputs
+        ``encoder_register`` (counts) and ``camera_code`` (A/D codes).
+    xs : dt_real[N]
+        Written: the state the controller computes with.
+    """
     change = (inp.encoder_register - s.reg_prev + cfg.HALF) % cfg.MODULUS - cfg.HALF
     total = s.total + change
     hub = R(total) * cfg.ENC_RES
@@ -66,95 +76,6 @@ def measure_testbed(s, inp, xs: "real[N]"):
     s.total = total
 
 
-def solve_double(S: "double[R*R]", M: "double[R*C1]"):
-    """S X = M in double by LU with partial pivoting, as LAPACK's dgesv: M becomes X (reciprocal pivots)."""
-    for c in range(cfg.R):
-        pivot = c
-        best = fabs(S[c * cfg.R + c])
-        for i in range(c + 1, cfg.R):
-            if fabs(S[i * cfg.R + c]) > best:
-                pivot = i
-                best = fabs(S[i * cfg.R + c])
-        if pivot != c:
-            for j in range(cfg.R):
-                S[c * cfg.R + j], S[pivot * cfg.R + j] = S[pivot * cfg.R + j], S[c * cfg.R + j]
-            for j in range(cfg.C1):
-                M[c * cfg.C1 + j], M[pivot * cfg.C1 + j] = M[pivot * cfg.C1 + j], M[c * cfg.C1 + j]
-        inverse = 1.0 / S[c * cfg.R + c]
-        for i in range(c + 1, cfg.R):
-            factor = S[i * cfg.R + c] * inverse
-            for j in range(c + 1, cfg.R):
-                S[i * cfg.R + j] = S[i * cfg.R + j] - factor * S[c * cfg.R + j]
-            for j in range(cfg.C1):
-                M[i * cfg.C1 + j] = M[i * cfg.C1 + j] - factor * M[c * cfg.C1 + j]
-    for i in range(cfg.R - 1, -1, -1):
-        inverse = 1.0 / S[i * cfg.R + i]
-        for j in range(cfg.C1):
-            acc = M[i * cfg.C1 + j]
-            for k in range(i + 1, cfg.R):
-                acc = acc - S[i * cfg.R + k] * M[k * cfg.C1 + j]
-            M[i * cfg.C1 + j] = acc * inverse
-
-
-def rls_update(theta: "double[P]", Pm: "double[P*P]", psi: "real[R*P]", obs: "real[R]"):
-    """One RLS step (eqs 2.8-2.9) in dt_real: S = Psi' P Psi + R, theta += P Psi S^-1 e, P -= P Psi S^-1 Psi' P, symmetrized."""
-    th = empty(cfg.P)
-    Pr = empty(cfg.P, cfg.P)
-    for i in range(cfg.P):
-        th[i] = R(theta[i])
-        for j in range(cfg.P):
-            Pr[i * cfg.P + j] = R(Pm[i * cfg.P + j])
-    P_psi = empty(cfg.P, cfg.R)
-    for i in range(cfg.P):
-        for j in range(cfg.R):
-            acc = Pr[i * cfg.P] * psi[j * cfg.P]
-            for k in range(1, cfg.P):
-                acc = acc + Pr[i * cfg.P + k] * psi[j * cfg.P + k]
-            P_psi[i * cfg.R + j] = acc
-    S = empty_double(cfg.R, cfg.R)
-    M = empty_double(cfg.R, cfg.C1)
-    for i in range(cfg.R):
-        for j in range(cfg.R):
-            acc = psi[i * cfg.P] * P_psi[j]
-            for k in range(1, cfg.P):
-                acc = acc + psi[i * cfg.P + k] * P_psi[k * cfg.R + j]
-            S[i * cfg.R + j] = D(acc + cfg.RW[i * cfg.R + j])
-        prediction = psi[i * cfg.P] * th[0]
-        for k in range(1, cfg.P):
-            prediction = prediction + psi[i * cfg.P + k] * th[k]
-        M[i * cfg.C1] = D(obs[i] - prediction)
-        for j in range(cfg.P):
-            M[i * cfg.C1 + 1 + j] = D(P_psi[j * cfg.R + i])
-    solve_double(S, M)
-    for i in range(cfg.P):
-        acc = P_psi[i * cfg.R] * R(M[0])
-        for j in range(1, cfg.R):
-            acc = acc + P_psi[i * cfg.R + j] * R(M[j * cfg.C1])
-        theta[i] = D(th[i] + acc)
-    Pn = empty(cfg.P, cfg.P)
-    for i in range(cfg.P):
-        for j in range(cfg.P):
-            acc = P_psi[i * cfg.R] * R(M[1 + j])
-            for k in range(1, cfg.R):
-                acc = acc + P_psi[i * cfg.R + k] * R(M[k * cfg.C1 + 1 + j])
-            Pn[i * cfg.P + j] = Pr[i * cfg.P + j] - acc
-    for i in range(cfg.P):
-        for j in range(cfg.P):
-            Pm[i * cfg.P + j] = D(F(0.5) * (Pn[i * cfg.P + j] + Pn[j * cfg.P + i]))
-
-
-def projection_update(theta: "double[P]", psi: "real[R*P]", y: "real"):
-    """theta -= a psi (psi' theta - y) / (c + psi' psi) (eq 5.14), in double as the numpy engine."""
-    prediction = D(psi[0]) * theta[0]
-    norm = D(psi[0]) * D(psi[0])
-    for j in range(1, cfg.P):
-        prediction = prediction + D(psi[j]) * theta[j]
-        norm = norm + D(psi[j]) * D(psi[j])
-    scale = cfg.GAIN_A * (prediction - D(y)) / (cfg.OFFSET_C + norm)
-    for j in range(cfg.P):
-        theta[j] = theta[j] - scale * D(psi[j])
-
-
 def estimate(s, xs: "real[N]"):
     """The estimator on the transition k-1 -> k as the controller measured it, skipped on non-finite data."""
     obs = empty(cfg.R)
@@ -169,15 +90,27 @@ def estimate(s, xs: "real[N]"):
     for i in range(cfg.R * cfg.P):
         if not isfinite(psi[i]):
             usable = 0
-    if usable == 1:
-        if cfg.ESTIMATOR == 1:
-            rls_update(s.theta, s.Pm, psi, obs)
-        else:
-            projection_update(s.theta, psi, obs[0])
+    if cfg.ESTIMATOR == 1:
+        P_psi = empty(cfg.P, cfg.R)
+        S = empty(cfg.R, cfg.R)
+        M = empty(cfg.R, cfg.C1)
+        rls_update(s.theta, s.Pm, psi, obs, cfg.RW, cfg.P, cfg.R, P_psi, S, M, usable)
+    else:
+        projection_update(s.theta, psi, obs[0], cfg.GAIN_A, cfg.OFFSET_C, cfg.P, usable)
 
 
 def step(s, inp, out):
-    """One sample: measure, estimate, the input (law with its guards, or PD), the D/A."""
+    """One sample: measure, estimate, the input (law with its guards, or PD), the D/A.
+
+    Parameters
+    ----------
+    s : dt_state
+        The controller's state (updated).
+    inp : dt_inputs
+        Sensors of sample k and y_m(k), ..., y_m(k+g).
+    out : dt_outputs
+        Written: u(k), the held flag, the estimates, the D/A code and torque.
+    """
     xs = empty(cfg.N)
     if cfg.TESTBED == 1:
         measure_testbed(s, inp, xs)
@@ -190,45 +123,26 @@ def step(s, inp, out):
     ym = empty(cfg.G + 1)
     for i in range(cfg.G + 1):
         ym[i] = R(inp.y_m[i])
-    held = 0
+    held = empty_long(1)
+    held[0] = 0
     if cfg.CONTROLLER == 2:
-        seen = empty(1)
-        model_output(xs, F(0.0), xs, cfg.NOMINAL, seen)
-        error = seen[0] - ym[0]
-        e = -error
-        e_previous = select(s.k > 0, -s.error_prev, e)
-        u = cfg.KP * e + cfg.KD * (e - e_previous) / cfg.PERIOD
-        s.error_prev = error
+        y = empty(1)
+        error = empty(1)
+        u = pd_input(xs, ym[0], cfg.NOMINAL, s.error_prev, s.k == 0, cfg.KP, cfg.KD, cfg.PERIOD, y, error)
+        s.error_prev = error[0]
     else:
         cv = empty(cfg.V)
         for i in range(cfg.V):
             cv[i] = cfg.NOMINAL[i]
         if cfg.CONTROLLER != 1:
             for j in range(cfg.P):
-                cv[cfg.UNKNOWN[j]] = R(s.theta[j])
+                cv[cfg.UNKNOWN[j]] = s.theta[j]
         xi = empty(cfg.G)
-        model_xi(xs, F(0.0), xs, cv, xi)
-        v = ym[cfg.G]
-        for i in range(1, cfg.G + 1):
-            v = v + cfg.ALPHA[i - 1] * (ym[cfg.G - i] - xi[cfg.G - i])
         ab = empty(2)
-        if cfg.AFFINE == 1:
-            model_law(xs, F(0.0), xs, cv, ab)
-            bad = not (fabs(ab[1]) > cfg.SINGULAR * (F(1.0) + fabs(ab[0]) + fabs(v))) or not isfinite(ab[0])
-            u = (v - ab[0]) / ab[1]
-        else:
-            u = s.u_prev
-            for _ in range(cfg.NEWTON_ITERATIONS):
-                model_y_ahead(xs, u, xs, cv, ab)
-                u = u - (ab[0] - v) / ab[1]
-            model_y_ahead(xs, u, xs, cv, ab)
-            bad = not (fabs(ab[0] - v) <= cfg.NEWTON_TOL * (F(1.0) + fabs(v))) or not isfinite(u)
-        if bad:
-            u = s.u_prev
-            held = 1
+        u = linearizing_input(xs, ym, cv, cfg.ALPHA, s.u_prev, cfg.G, cfg.AFFINE, xi, ab, held)
     out.u = D(u)
-    out.held = held
-    s.held_steps = s.held_steps + held
+    out.held = held[0]
+    s.held_steps = s.held_steps + held[0]
     if cfg.TESTBED == 1:
         code = rint(D(u) / cfg.NMPV / cfg.LSB)
         code = select(code < cfg.DAC_LOW, cfg.DAC_LOW, select(code > cfg.DAC_HIGH, cfg.DAC_HIGH, code))
@@ -252,5 +166,5 @@ def step(s, inp, out):
         s.x_prev[i] = xs[i]
         out.x_seen[i] = D(xs[i])
     for j in range(cfg.P):
-        out.theta[j] = s.theta[j]
+        out.theta[j] = D(s.theta[j])
     s.k = s.k + 1

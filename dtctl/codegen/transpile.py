@@ -202,6 +202,8 @@ class _Emitter(ast.NodeVisitor):
             return self.locals[name]
         if name in self.params:
             return self.params[name]
+        if name in self.scope.constants and np.ndim(self.scope.constants[name][1]) == 0:
+            return self.scope.constants[name][0], None  # a namespace constant (SINGULAR_GAIN, ...)
         self.fail(node, f"unknown name {name!r} (locals must be assigned before use)")
 
     def literal(self, value, kind):
@@ -228,6 +230,8 @@ class _Emitter(ast.NodeVisitor):
         kind, shape = self.lookup(node.id, node)
         if shape is not None:
             self.fail(node, f"array {node.id!r} used as a scalar")
+        if node.id not in self.locals and node.id not in self.params:
+            return f"DT_{node.id}", kind
         return node.id, kind
 
     def x_Attribute(self, node):
@@ -370,7 +374,7 @@ class _Emitter(ast.NodeVisitor):
             if len(args) != 1:
                 self.fail(node, f"{name}() takes one argument")
             target = {"F": "real", "D": "double", "R": "real"}[name]
-            if name == "F" or isinstance(args[0], ast.Constant) or (isinstance(args[0], ast.UnaryOp) and isinstance(args[0].operand, ast.Constant)):
+            if isinstance(args[0], ast.Constant) or (isinstance(args[0], ast.UnaryOp) and isinstance(args[0].operand, ast.Constant)):
                 try:
                     value = float(ast.literal_eval(args[0]))
                 except ValueError:
@@ -378,6 +382,11 @@ class _Emitter(ast.NodeVisitor):
                 return self.literal(value, target), target
             text, _ = self.expr(args[0])
             return f"(({_C_TYPES[target]})({text}))", target
+        if name in ("both", "either", "negate"):  # boolean algebra on data (numpy &, |, ~)
+            texts = [self.expr(a)[0] for a in args]
+            if name == "negate":
+                return f"(!{texts[0]})", "int"
+            return "(" + (" && " if name == "both" else " || ").join(texts) + ")", "int"
         if name == "select":
             if len(args) != 3:
                 self.fail(node, "select(cond, a, b) takes three arguments")
