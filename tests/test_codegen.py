@@ -82,9 +82,50 @@ def test_transpiled_function_matches_python_arithmetic(dtype):
         assert np.asarray(got, dtype=dtype) == expected
 
 
+def test_step_estimators_transpile_and_agree():
+    """The one definition's rls_update and projection_update (dtctl.sim.step), in C and in plain Python scalars."""
+    step = pytest.importorskip("dtctl.sim.step")
+    from dtctl.codegen.generate import COMPONENTS
+    from dtctl.sim.step import estimators
+    from dtctl.sim.step.lang import bind, numba_namespace
+
+    p, r = 3, 2
+    scope = Scope(constants={"P": ("long", p), "R": ("long", r), "C1": ("long", 1 + p)}, dtype=np.float64)
+    rls = transpile_function(estimators.rls_update, scope, signature=COMPONENTS["rls_update"])
+    proj = transpile_function(estimators.projection_update, scope, signature=COMPONENTS["projection_update"])
+    wrappers = (f"void rls(dt_real *t, dt_real *P, const dt_real *s, const dt_real *Y, const dt_real *R, dt_real *Pp, dt_real *S, dt_real *M) {{ {rls.c_name}(t, P, s, Y, R, {p}L, {r}L, Pp, S, M, 1L); }}\n"
+                f"void proj(dt_real *t, const dt_real *s, dt_real y) {{ {proj.c_name}(t, s, y, 1.2, 0.5, {p}L, 1L); }}\n")
+    source, header = _unit([rls.source, proj.source], np.float64, wrappers)
+    lib = ctypes.CDLL(str(compile_shared(source, header, "unit")))
+    space = {k: v for k, v in numba_namespace().items() if k not in ("select", "both", "either", "negate")}
+    space.update(select=lambda c, a, b: a if c else b, both=lambda a, b: a and b, either=lambda a, b: a or b, negate=lambda a: not a)
+    python = bind(step.STEP_FUNCTIONS, space)
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        theta = rng.standard_normal(p)
+        A = rng.standard_normal((p, p))
+        P = A @ A.T + np.eye(p)
+        psi = rng.standard_normal(r * p)
+        Y = rng.standard_normal(r)
+        R = np.array([[1.0, 0.2], [0.2, 2.0]])
+        t1, P1 = theta.copy(), P.copy()
+        python.rls_update(t1, P1, psi, Y, R, p, r, np.zeros((p, r)), np.zeros((r, r)), np.zeros((r, 1 + p)), True)
+        t2, P2 = theta.copy(), P.copy()
+        lib.rls(_pointer(t2), _pointer(P2), _pointer(psi), _pointer(Y), _pointer(R), *(_pointer(np.zeros(k)) for k in (p * r, r * r, r * (1 + p))))
+        np.testing.assert_array_equal(t2, t1)  # the same operations in the same order: bit for bit
+        np.testing.assert_array_equal(P2, P1)
+        t1, t2 = theta.copy(), theta.copy()
+        python.projection_update(t1, psi, 0.3, 1.2, 0.5, p, True)
+        lib.proj(_pointer(t2), _pointer(psi), ctypes.c_double(0.3))
+        np.testing.assert_array_equal(t2, t1)
+
+
 def test_kernel_estimators_transpile_and_agree():
     """The numba kernel's _projection_in_place and _rls_in_place (stand-ins of the step functions) in C."""
     from dtctl.sim import kernel
+
+    if not hasattr(kernel, "_rls_in_place"):
+        pytest.skip("the kernel calls the one definition (test_step_estimators_transpile_and_agree)")
 
     p, r = 3, 2
     scope = Scope(constants={}, dtype=np.float64)
