@@ -240,3 +240,61 @@ def test_operation_counts_follow_the_printed_expressions(analyzed):
     # the law of the flexible link calls tanh once (the friction's tanh(50 x2) is one CSE temporary)
     assert law.operations["tanh"] == 1
     assert law.operations["div"] >= 1 and law.operations["mul"] > law.operations["div"]
+
+
+def _shipped_configurations():
+    """(case file, scenario) for each distinct controller/plant/estimator/board configuration of the shipped cases."""
+    import yaml
+
+    out = []
+    for path in sorted([*CASES.glob("*.yaml"), *CASES.glob("multimode/*.yaml")]):
+        data = yaml.safe_load(path.read_text())
+        seen = set()
+        for name, scenario in (data.get("scenarios") or {}).items():
+            key = (scenario.get("controller"), scenario.get("plant"), json_key(scenario.get("testbed")), scenario.get("plant_case"))
+            if key not in seen:
+                seen.add(key)
+                out.append((path, name))
+    return out
+
+
+def json_key(value):
+    """A hashable form of a YAML value."""
+    return __import__("json").dumps(value, sort_keys=True)
+
+
+@pytest.fixture(scope="session")
+def shipped():
+    """path -> (case, analysis, compiled), analyzed once per session."""
+    from dtctl.analysis import analyze
+    from dtctl.case.loader import load_case
+    from dtctl.numeric.compile import compile_model
+
+    cache = {}
+
+    def get(path):
+        if path not in cache:
+            case = load_case(path)
+            analysis = analyze(case)
+            cache[path] = (case, analysis, compile_model(analysis))
+        return cache[path]
+
+    return get
+
+
+@pytest.mark.parametrize(("path", "name"), _shipped_configurations(), ids=lambda v: getattr(v, "stem", v))
+def test_every_shipped_configuration_compiles_with_warnings_as_errors(shipped, path, name):
+    from dtctl.codegen.generate import generate_controller
+    from dtctl.sim.scenario import build_run
+
+    case, analysis, compiled = shipped(path)
+    generated = generate_controller(case, analysis, compiled, build_run(case, analysis, compiled, name, record=False))
+    library = compile_shared(generated.source, generated.header, generated.prefix)  # CFLAGS: -Werror -pedantic
+    assert library.is_file()
+    # no allocation, no library beyond <math.h>: the only include of the source is its header, the header's <math.h>
+    includes = [line for line in (generated.source + generated.header).splitlines() if line.startswith("#include")]
+    assert includes == [f'#include "{generated.prefix}.h"', "#include <math.h>"]
+    assert "malloc" not in generated.source
+    # every field of the structs documents its unit: /**< text [unit] */
+    fields = [line for line in generated.header.splitlines() if line.startswith("    ") and line.rstrip().endswith(";  /**<") is False and "/**<" in line]
+    assert fields and all(line.rstrip().endswith("] */") for line in fields)
