@@ -145,3 +145,15 @@ def test_simulate_engine_c_reports_the_code_cost(tmp_path):
     assert cost["precision"] == "float32" and cost["stack_bytes"] > 0 and cost["static_bytes"] > 0
     # fraction of the C30's 33.3 MFLOPS at T = 1/200: operations / 166,500
     assert cost["utilization"] == pytest.approx(cost["operations_per_sample"] / 166500.0)
+
+
+def test_plant_case_run_bit_for_bit():
+    """Table 4.1's m = 1 controller against the two-mode plant case (plant_case, ZOH): 60 samples."""
+    from dtctl.analysis import analyze
+    from dtctl.case.loader import load_case
+    from dtctl.numeric.compile import compile_model
+
+    case = load_case(CASES / "multimode" / "flexlink-m1.yaml")
+    analysis = analyze(case)
+    numpy_run, (hooked,) = _both(case, analysis, compile_model(analysis), "table4.1-m2", steps=60)
+    _same(numpy_run, hooked)
