@@ -157,3 +157,54 @@ def test_plant_case_run_bit_for_bit():
     analysis = analyze(case)
     numpy_run, (hooked,) = _both(case, analysis, compile_model(analysis), "table4.1-m2", steps=60)
     _same(numpy_run, hooked)
+
+
+FAMILIES = ("gen-c", "gen-f", "gen-g", "gen-h")
+"""Generated cases run in CI (trig/rational terms with a state-dependent gain, a cubic and a tanh input
+(Newton inversion) with unknown parameters, a continuous Euler case); DTCTL_CODEGEN_FAMILIES=all runs every one."""
+
+
+def _family_cases():
+    import os
+
+    try:
+        from dtctl.testing.families import sample_cases
+    except ImportError:
+        return []
+    cases = sample_cases()
+    if os.environ.get("DTCTL_CODEGEN_FAMILIES") != "all":
+        cases = [c for c in cases if c.name in FAMILIES]
+    return cases
+
+
+@pytest.mark.parametrize("generated_case", _family_cases() or [None], ids=lambda c: getattr(c, "name", "none"))
+def test_generated_families_bit_for_bit_or_refused(generated_case, tmp_path):
+    """Each generated case: nominal (and adaptive, with unknowns) through the C engine equals the numpy engine, or codegen refuses."""
+    if generated_case is None:
+        pytest.skip("dtctl.testing (issue 11's case families) is not in this tree")
+    import yaml
+
+    from dtctl.analysis import analyze
+    from dtctl.case.loader import load_case
+    from dtctl.errors import DtctlError
+    from dtctl.numeric.compile import compile_model
+
+    spec = generated_case.spec()
+    if "estimator" in spec:
+        spec["scenarios"]["adaptive"] = {"controller": "adaptive", "plant": "discrete", "steps": 150}
+    spec["scenarios"]["nominal"]["steps"] = 150
+    path = tmp_path / f"{generated_case.name}.yaml"
+    path.write_text(yaml.safe_dump(spec, sort_keys=False))
+    try:
+        case = load_case(path)
+        analysis = analyze(case)
+    except (DtctlError, ValueError):
+        pytest.skip("dtctl refuses this case (an ill-posed family): nothing to generate")
+    if analysis.form is None:
+        pytest.skip("no relative degree (an ill-posed family): nothing to generate")
+    compiled = compile_model(analysis)
+    for name in spec["scenarios"]:
+        if name == "adaptive" and analysis.regressor is None:
+            continue
+        numpy_run, (hooked,) = _both(case, analysis, compiled, name)
+        _same(numpy_run, hooked)

@@ -283,9 +283,12 @@ def _math_block(dtype_name):
 def _define(name, kind, value, dtype):
     if np.ndim(value) == 0:
         return f"#define DT_{name} {c_literal(value, kind, dtype)}", 0
-    items = ", ".join(c_literal(v, kind, dtype) for v in np.asarray(value).reshape(-1))
+    flat = np.asarray(value).reshape(-1)
+    if flat.size == 0:  # ISO C has no empty arrays: one unused element (a case without values)
+        flat = np.zeros(1)
+    items = ", ".join(c_literal(v, kind, dtype) for v in flat)
     ctype = _C[kind]
-    count = int(np.asarray(value).size)
+    count = int(flat.size)
     nbytes = count * (np.dtype(dtype).itemsize if kind == "real" else 8)
     return f"static const {ctype} DT_{name}[{count}] = {{{items}}};", nbytes
 
