@@ -16,10 +16,12 @@ built with ``-DDT_SIL_HOOKS`` and its transcendental calls use numpy's
 ufuncs (:func:`dtctl.codegen.build.install_numpy_hooks`): the trajectories
 then equal the numpy engine's bit for bit.  With ``hooks=False`` the code
 calls <math.h> as it would on a board; the differences are those of glibc's
-``tanhf``/``tanh`` against numpy's (at most 1 ulp per evaluation, measured
-in ``tests/test_codegen_sil.py``).
+``tanhf``/``tanh`` against numpy's (their last bit, for about a third of the
+float32 arguments here); on fig6.9 they move u(k) by at most 8 float32 ulps
+and the D/A absorbs them (``tests/test_codegen_sil.py``).
 
-Speed: a Python loop, about 20-40 us per sample (``benchmarks/bench_c.py``).
+Speed: a Python loop; one ctypes call of ``step`` costs 3-4 us, the plant's
+numpy step dominates the loop (``benchmarks/bench_c.py``).
 """
 
 from __future__ import annotations
