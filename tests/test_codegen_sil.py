@@ -208,3 +208,19 @@ def test_generated_families_bit_for_bit_or_refused(generated_case, tmp_path):
             continue
         numpy_run, (hooked,) = _both(case, analysis, compiled, name)
         _same(numpy_run, hooked)
+
+
+def test_testbed_with_computation_delay_bit_for_bit(testbed_case):
+    """The one-sample delay (the torque computed at k reaches the D/A at k + 1), 120 samples of fig6.9."""
+    from dtctl.codegen.generate import generate_controller
+    from dtctl.codegen.sil import load_controller, run_batch_c
+    from dtctl.sim.engine import run_batch
+    from dtctl.sim.scenario import build_run, reference_function
+
+    case, analysis, compiled = testbed_case
+    spec = build_run(case, analysis, compiled, "fig6.9")
+    spec = replace(spec, steps=120, testbed=replace(spec.testbed, delay=True))
+    ref = reference_function(case, spec)
+    generated = generate_controller(case, analysis, compiled, spec)
+    assert "#define DT_DELAY 1L" in generated.source
+    _same(run_batch(spec, compiled, ref), run_batch_c(spec, compiled, ref, load_controller(generated)))
