@@ -64,8 +64,8 @@ def choose_engine(spec: RunSpec, compiled, engine: str = "auto") -> str:
     """
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; expected one of {', '.join(ENGINES)}")
-    if engine == "numpy":
-        return "numpy"
+    if engine in ("numpy", "c"):  # c: the generated C controller in the loop (dtctl/codegen, issue 16)
+        return engine
     if not kernel_supports(spec):
         if engine == "numba":
             raise ValueError(f"the numba engine covers the discrete and zoh plants (the case's own model or a plant_case), not plant: {spec.plant}; use --engine numpy")
@@ -99,6 +99,10 @@ def run(spec: RunSpec, analysis, compiled, reference_values, *, engine: str = "a
         The result and the engine that ran it.
     """
     chosen = choose_engine(spec, compiled, engine)
+    if chosen == "c":  # issue 16: software in the loop (dtctl/codegen/engine.py)
+        from dtctl.codegen.engine import run_c
+
+        return run_c(spec, analysis, compiled, reference_values, progress=progress), "c"
     if chosen == "numba":
         from dtctl.sim.kernel import compile_kernel, run_batch_compiled
 

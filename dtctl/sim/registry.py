@@ -73,8 +73,8 @@ ESTIMATORS = {
 }
 """Estimator name -> Part (kernel code 0 is no estimation)."""
 
-ENGINES = ("auto", "numpy", "numba")
-"""The accepted values of ``engine`` (``auto`` chooses)."""
+ENGINES = ("auto", "numpy", "numba", "c")
+"""The accepted values of ``engine`` (``auto`` chooses; ``c`` is the generated C controller in the loop, dtctl.codegen, never chosen by ``auto``)."""
 
 
 def engines_for(controller: str, plant: str, estimator: str | None, plant_case: bool) -> frozenset:
