@@ -284,6 +284,10 @@ def analyze(
     AnalysisError
         When no relative degree exists within n steps.
     """
+    if getattr(case.model, "inputs", ()):  # several inputs and outputs (issue 17): dtctl/mimo_analysis.py
+        from dtctl.mimo_analysis import analyze_mimo
+
+        return analyze_mimo(case, free=free, tolerances=tolerances, attraction=attraction, mu=mu)
     model = case.model
     free_symbols = _free_symbols(case, free)
     degree = relative_degree(model, tolerances)

@@ -142,6 +142,10 @@ def build_model(spec: CaseSpec, file: str) -> SymbolicModel:
     ------
     CaseError
     """
+    if spec.inputs is not None:  # several inputs and outputs (issue 17): dtctl/case/mimo_loader.py
+        from dtctl.case.mimo_loader import build_mimo_model
+
+        return build_mimo_model(spec, file)
     b = _Builder(spec, file)
     states = tuple(b.declare(name, f"states[{i}]") for i, name in enumerate(spec.states))
     input_symbol = b.declare(spec.input, "input")

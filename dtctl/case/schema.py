@@ -84,7 +84,7 @@ class MechanicsSpec(_Strict):
     velocities: list[Name] = Field(min_length=1)
     mass: list[list[ExprText]]
     forces: list[ExprText]
-    input_map: list[ExprText]
+    input_map: Union[list[ExprText], list[list[ExprText]]]  # MIMO (issue 17): one row per position, one column per input
 
     @model_validator(mode="after")
     def _consistent_sizes(self) -> "MechanicsSpec":
@@ -103,12 +103,13 @@ class MechanicsSpec(_Strict):
 class TrackingSpec(_Strict):
     """Tracking-error design: the roots of z^g + a1 z^(g-1) + ... + ag."""
 
-    poles: list[Number] = Field(min_length=1)
+    poles: Union[list[Number], list[list[Number]]] = Field(min_length=1)  # MIMO (issue 17): one list per output
 
     @field_validator("poles")
     @classmethod
     def _inside_unit_circle(cls, poles):
-        outside = [p for p in poles if abs(p) >= 1.0]
+        flat = [p for entry in poles for p in (entry if isinstance(entry, list) else [entry])]  # MIMO: lists per output
+        outside = [p for p in flat if abs(p) >= 1.0]
         if outside:
             raise ValueError(
                 f"tracking poles must lie strictly inside the unit circle (|p| < 1), found {outside}"
@@ -190,7 +191,7 @@ class ScenarioSpec(_Strict):
     x0: dict[Name, Number] = Field(default_factory=dict)
     kp: Number | None = None
     kd: Number | None = None
-    reference: ReferenceSpec | None = None
+    reference: ReferenceSpec | list[ReferenceSpec] | None = None  # MIMO (issue 17): a list, one per output
     plant_case: StrictStr | None = None
     plant_states: dict[Name, Name] = Field(default_factory=dict)
     testbed: TestbedSpec | None = None
@@ -211,7 +212,8 @@ class CaseSpec(_Strict):
     title: StrictStr = ""
     kind: Literal["discrete", "continuous"]
     states: list[Name] = Field(min_length=1)
-    input: Name
+    input: Name | None = None
+    inputs: list[Name] | None = Field(default=None, min_length=1)  # MIMO (issue 17); SISO cases give `input`
     parameters: dict[Name, ParameterSpec] = Field(default_factory=dict)
     constants: dict[Name, Number] = Field(default_factory=dict)
     design: dict[Name, Number] = Field(default_factory=dict)
@@ -219,14 +221,14 @@ class CaseSpec(_Strict):
     dynamics: dict[Name, ExprText] | None = None
     mechanics: MechanicsSpec | None = None
     discretization: DiscretizationSpec | None = None
-    output: ExprText
+    output: Union[ExprText, list[ExprText]]  # MIMO (issue 17): a list, one expression per input
     outputs: dict[Name, ExprText] = Field(default_factory=dict)
     internal: list[ExprText] | None = None
     equilibrium: dict[Name, Number] = Field(default_factory=dict)
     tracking: TrackingSpec
     lyapunov: LyapunovSpec = Field(default_factory=LyapunovSpec)
     published: dict[str, Any] | None = None
-    reference: ReferenceSpec | None = None
+    reference: ReferenceSpec | list[ReferenceSpec] | None = None  # MIMO (issue 17): a list, one per output
     estimator: EstimatorSpec | None = None
     testbed: TestbedSpec | None = None
     scenarios: dict[ScenarioName, ScenarioSpec] = Field(default_factory=dict)
@@ -241,4 +243,12 @@ class CaseSpec(_Strict):
             raise ValueError("kind: continuous needs a 'discretization' block (method, period)")
         if self.kind == "discrete" and self.discretization is not None:
             raise ValueError("'discretization' applies only to kind: continuous")
+        return self
+
+    @model_validator(mode="after")
+    def _inputs_and_outputs(self) -> "CaseSpec":
+        """SISO (`input`, one `output`) or MIMO (issue 17: `inputs`, lists per output); docs/mimo.md."""
+        from dtctl.case.mimo_schema import check_mimo_shape
+
+        check_mimo_shape(self)
         return self

@@ -1,0 +1,142 @@
+"""Build the symbolic model of a case with ``inputs:`` (several inputs and outputs; issue 17).
+
+Called by :func:`dtctl.case.loader.build_model` when the case gives
+``inputs``; it reuses the loader's builder (names, parsing, issues), so the
+messages have the same form as for one input.
+"""
+
+from __future__ import annotations
+
+import sympy
+
+from dtctl.case.loader import (
+    TIME_NAMES,
+    _build_dynamics,
+    _build_equilibrium,
+    _build_period,
+    _Builder,
+    _check_equilibrium,
+    _check_run_keys,
+)
+from dtctl.case.expr import RESERVED_NAMES
+from dtctl.symbolic.mimo_model import MimoModel, mimo_mechanics_rhs
+from dtctl.symbolic.model import MechanicsModel, discretized_map
+
+
+def build_mimo_model(spec, file: str) -> MimoModel:
+    """Turn a validated MIMO spec into a :class:`MimoModel`.
+
+    Parameters
+    ----------
+    spec : CaseSpec
+        With ``inputs`` (checked by :mod:`dtctl.case.mimo_schema`).
+    file : str
+        The file name, for error messages.
+
+    Returns
+    -------
+    MimoModel
+
+    Raises
+    ------
+    CaseError
+    """
+    b = _Builder(spec, file)
+    states = tuple(b.declare(name, f"states[{i}]") for i, name in enumerate(spec.states))
+    inputs = tuple(b.declare(name, f"inputs[{i}]") for i, name in enumerate(spec.inputs))
+    parameters = tuple(b.declare(name, f"parameters.{name}") for name in spec.parameters)
+    constants = tuple(b.declare(name, f"constants.{name}") for name in spec.constants)
+    design = tuple(b.declare(name, f"design.{name}") for name in spec.design)
+    for name in TIME_NAMES:
+        b.names[name] = sympy.Symbol(name, real=True)
+    b.raise_if_failed()
+    for name, text in spec.definitions.items():
+        path = f"definitions.{name}"
+        if name in RESERVED_NAMES or name in TIME_NAMES or name in b.names:
+            b.fail(path, f"'{name}' is already declared or reserved; a definition needs a new name")
+            continue
+        value = b.parse(text, path)
+        if value is not None:
+            b.names[name] = value
+
+    values = {}
+    for sym, parameter in zip(parameters, spec.parameters.values()):
+        values[sym] = float(parameter.value)
+    for sym, value in zip(constants, spec.constants.values()):
+        values[sym] = float(value)
+    for sym, value in zip(design, spec.design.values()):
+        values[sym] = float(value)
+    bounds = {
+        sym: (float(p.bounds[0]), float(p.bounds[1])) for sym, p in zip(parameters, spec.parameters.values()) if p.bounds is not None
+    }
+    unknown = tuple(sym for sym, p in zip(parameters, spec.parameters.values()) if p.unknown)
+
+    mechanics = _build_mimo_mechanics(b, states) if spec.mechanics is not None else None
+    rhs = _build_dynamics(b, states) if spec.dynamics is not None else None
+    controlled = tuple(b.parse(text, f"output[{i}]") for i, text in enumerate(spec.output))
+    outputs = {name: b.parse(text, f"outputs.{name}") for name, text in spec.outputs.items()}
+    internal = None
+    if spec.internal is not None:
+        internal = tuple(b.parse(text, f"internal[{i}]") for i, text in enumerate(spec.internal))
+    period = _build_period(b, design)
+    equilibrium = _build_equilibrium(b, states)
+    _check_run_keys(b, states, unknown)
+    b.raise_if_failed()
+
+    if mechanics is not None:
+        rhs = mimo_mechanics_rhs(states, mechanics, inputs)
+    continuous_rhs = None
+    if spec.kind == "continuous":
+        continuous_rhs = rhs
+        f = discretized_map(spec.discretization.method, states, rhs, period)
+    else:
+        f = rhs
+    model = MimoModel(
+        name=spec.name,
+        states=states,
+        input=inputs[0],
+        parameters=parameters,
+        unknown=unknown,
+        constants=constants,
+        design=design,
+        values=values,
+        bounds=bounds,
+        f=f,
+        h=controlled[0],
+        outputs=outputs,
+        internal=internal,
+        equilibrium=equilibrium,
+        continuous_rhs=continuous_rhs,
+        period=period,
+        discretization=spec.discretization.method if spec.discretization else None,
+        mechanics=mechanics,
+        inputs=inputs,
+        controlled=controlled,
+    )
+    _check_equilibrium(b, model)
+    b.raise_if_failed()
+    return model
+
+
+def _build_mimo_mechanics(b: _Builder, states) -> MechanicsModel | None:
+    mech = b.spec.mechanics
+    declared = list(mech.positions) + list(mech.velocities)
+    if sorted(declared) != sorted(b.spec.states):
+        b.fail("mechanics", "positions and velocities together must list every state exactly once")
+        return None
+    mass = [[b.parse(v, f"mechanics.mass[{i}][{j}]") for j, v in enumerate(row)] for i, row in enumerate(mech.mass)]
+    forces = [b.parse(v, f"mechanics.forces[{i}]") for i, v in enumerate(mech.forces)]
+    input_map = [[b.parse(v, f"mechanics.input_map[{i}][{j}]") for j, v in enumerate(row)] for i, row in enumerate(mech.input_map)]
+    if any(v is None for row in mass for v in row) or None in forces or any(v is None for row in input_map for v in row):
+        return None
+    mass_matrix = sympy.Matrix(mass)
+    if mass_matrix != mass_matrix.T:
+        b.fail("mechanics.mass", "the mass matrix must be symmetric")
+    by_name = {x.name: x for x in states}
+    return MechanicsModel(
+        positions=tuple(by_name[name] for name in mech.positions),
+        velocities=tuple(by_name[name] for name in mech.velocities),
+        mass=mass_matrix,
+        forces=sympy.Matrix(forces),
+        input_map=sympy.Matrix(input_map),
+    )

@@ -1,0 +1,308 @@
+"""``analyze`` for a case with several inputs and outputs (issue 17; docs/mimo.md).
+
+The vector relative degree and the decoupling matrix
+(:mod:`dtctl.symbolic.mimo`), a dynamic extension when the decoupling matrix
+is singular at the equilibrium (:mod:`dtctl.symbolic.mimo_extension`),
+internal coordinates and the zero dynamics' Jacobian
+(:mod:`dtctl.symbolic.mimo_internal`), Jury conditions and stability
+intervals in ``--free`` symbols (the SISO machinery of :mod:`dtctl.analysis`
+on that Jacobian), the tracking design per channel and for the stacked
+error, and the multi-output regressor.  ``to_dict`` is what
+``dtctl analyze --json`` prints for such a case.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from dtctl.errors import CaseError
+from dtctl.numeric.lyapunov import TrackingDesign, _decay_constants, design_tracking
+from dtctl.symbolic.internal import InternalCoordinates
+from dtctl.symbolic.mimo import Decoupling, VectorRelativeDegree, decoupling, vector_relative_degree
+from dtctl.symbolic.mimo_extension import Extension, dynamic_extension
+from dtctl.symbolic.mimo_internal import mimo_internal_coordinates, mimo_zero_dynamics_jacobian
+from dtctl.symbolic.mimo_model import MimoModel
+from dtctl.symbolic.mimo_regressor import mimo_regressor
+from dtctl.tolerances import DEFAULT, Tolerances
+
+
+@dataclass(frozen=True)
+class StackedTracking:
+    """The tracking design of every channel and of the stacked error e = (e_1, ..., e_m).
+
+    Attributes
+    ----------
+    channels : tuple of TrackingDesign
+        One per output (thesis eqs 2.18, 2.25 with g = g_i).
+    A, Lambda, Q : ndarray, shape (sum g, sum g)
+        Block-diagonal companion matrix, Lyapunov solution and weight of the stacked error.
+    residual : float
+        max |A' Lambda A - Lambda + I + Q| of the stacked equation.
+    K2, c2, alpha1, alpha2 : float
+        As in :class:`dtctl.numeric.lyapunov.TrackingDesign`, for the stacked error.
+    """
+
+    channels: tuple
+    A: np.ndarray
+    Lambda: np.ndarray
+    Q: np.ndarray
+    residual: float
+    K2: float
+    c2: float
+    alpha1: float
+    alpha2: float
+
+
+def stacked_tracking(poles, Q) -> StackedTracking:
+    """Per-channel designs and the stacked one (its Lyapunov equation solved by scipy, independently).
+
+    Parameters
+    ----------
+    poles : sequence of sequence of float
+        The tracking poles of each output.
+    Q : float
+        Weight (times the identity) of every channel.
+
+    Returns
+    -------
+    StackedTracking
+    """
+    channels = tuple(design_tracking(p, Q) for p in poles)
+    A = scipy.linalg.block_diag(*(c.A for c in channels))
+    weight = scipy.linalg.block_diag(*(c.Q for c in channels))
+    W = weight + np.eye(A.shape[0])
+    Lambda = scipy.linalg.solve_discrete_lyapunov(A.T, W)
+    Lambda = 0.5 * (Lambda + Lambda.T)
+    residual = float(np.max(np.abs(A.T @ Lambda @ A - Lambda + W)))
+    K2 = float(np.max(np.linalg.eigvalsh(A.T @ Lambda @ A)))
+    alpha1, alpha2 = _decay_constants(Lambda, W)
+    return StackedTracking(channels, A, Lambda, weight, residual, K2, K2 + 1.0, alpha1, alpha2)
+
+
+@dataclass(frozen=True)
+class MimoAnalysisResult:
+    """Everything ``dtctl analyze`` reports for a MIMO case.
+
+    Attributes
+    ----------
+    case : Case
+    model : MimoModel
+        The model analyzed: the case's, or its dynamic extension.
+    degree : VectorRelativeDegree
+    decoupling : Decoupling or None
+        None when some g_i is undefined.
+    extension : Extension or None
+        The dynamic extension applied, if any.
+    original_decoupling : Decoupling or None
+        The singular decoupling of the case's own model when extended.
+    internal : InternalCoordinates or None
+    zero_jacobian : sympy.Matrix or None
+        Symbolic in parameters and design symbols.
+    zero_verdict : ZeroDynamicsVerdict or None
+    tracking : StackedTracking or None
+    regressor : Regressor or None
+    jury : JuryAnalysis or None
+    """
+
+    case: object
+    model: MimoModel
+    degree: VectorRelativeDegree
+    decoupling: Decoupling | None
+    extension: Extension | None
+    original_decoupling: Decoupling | None
+    internal: InternalCoordinates | None
+    zero_jacobian: object | None
+    zero_verdict: object | None
+    tracking: StackedTracking | None
+    regressor: object | None
+    jury: object | None
+
+    def to_dict(self) -> dict:
+        """The ``dtctl analyze --json`` object of a MIMO case (docs/mimo.md)."""
+        from dtctl.analysis import _text
+
+        model = self.model
+        degrees = list(self.degree.degrees)
+        dec = self.decoupling
+        defined = self.degree.defined
+        out = {
+            "case": self.case.name,
+            "n": model.n,
+            "m": model.m,
+            "inputs": [u.name for u in model.inputs],
+            "relative_degree": degrees,
+            "relative_degree_reason": self.degree.reason or None,
+            "linearization": None if not defined else ("full" if self.degree.total == model.n else "partial"),
+            "affine_in_input": None if dec is None else dec.affine,
+            "xi": [_text(e) for e in self.degree.flat_xi],
+            "xi_per_output": [[_text(e) for e in row] for row in self.degree.xi],
+            "A": None,
+            "B": None,
+            "A_vector": None if dec is None or dec.A is None else [_text(e) for e in dec.A],
+            "decoupling_matrix": None if dec is None else [[_text(e) for e in row] for row in dec.matrix.tolist()],
+            "decoupling_rank": None if dec is None else dec.rank,
+            "decoupling_at_equilibrium": None if dec is None else dec.at_equilibrium.tolist(),
+            "decoupling_condition": None if dec is None or not np.isfinite(dec.condition) else dec.condition,
+            "dynamic_extension": None,
+            "internal": [] if self.internal is None else [_text(e) for e in self.internal.eta],
+            "internal_constructed": None if self.internal is None else self.internal.constructed,
+            "internal_input_free": None if self.internal is None else self.internal.input_free,
+            "diffeomorphism_rank": None if self.internal is None else self.internal.rank,
+            "zero_dynamics": self._zero_dict(),
+            "tracking": None,
+            "lyapunov": None,
+            "regressor": None,
+        }
+        if self.extension is not None:
+            out["dynamic_extension"] = {
+                "delayed": list(self.extension.delayed),
+                "states": [s.name for s in model.states[len(self.case.model.states):]],
+                "message": self.extension.message,
+                "original_rank": self.original_decoupling.rank,
+            }
+        if self.tracking is not None:
+            t = self.tracking
+            out["tracking"] = {
+                "poles": [[float(p) for p in c.poles] for c in t.channels],
+                "alpha": [[float(a) for a in c.alpha] for c in t.channels],
+                "schur_stable": all(c.schur_stable for c in t.channels),
+            }
+            out["lyapunov"] = {
+                "Lambda": t.Lambda.tolist(),
+                "residual": t.residual,
+                "K2": t.K2,
+                "c2": t.c2,
+                "alpha1": t.alpha1,
+                "alpha2": t.alpha2,
+                "A": t.A.tolist(),
+                "Q": t.Q.tolist(),
+                "lambda_min_Q": float(np.min(np.linalg.eigvalsh(t.Q))),
+                "Lambda_norm": float(np.linalg.norm(t.Lambda, 2)),
+                "channels": [c.to_dict() for c in t.channels],
+            }
+        if self.regressor is not None:
+            out["regressor"] = {
+                "observation": [_text(e) for e in self.regressor.observation],
+                "matrix": [[_text(e) for e in row] for row in self.regressor.matrix.tolist()],
+                "theta": [s.name for s in model.unknown],
+                "source": self.regressor.source,
+            }
+        if self.jury is not None:
+            out["jury"] = {
+                "free": [s.name for s in self.jury.free],
+                "polynomial": [_text(c) for c in self.jury.polynomial],
+                "conditions": [_text(c) for c in self.jury.conditions],
+                "labels": list(self.jury.labels),
+            }
+            out["stability_region"] = {name: interval.to_dict() for name, interval in self.jury.regions.items()}
+        return out
+
+    def _zero_dict(self) -> dict:
+        from dtctl.analysis import _text
+
+        verdict = self.zero_verdict
+        if verdict is None:
+            return {"jacobian": None, "eigenvalues": None, "spectral_radius": None, "minimum_phase": None}
+        return {
+            "jacobian": verdict.jacobian.tolist(),
+            "eigenvalues": [[float(z.real), float(z.imag)] for z in verdict.eigenvalues],
+            "spectral_radius": verdict.spectral_radius,
+            "minimum_phase": verdict.minimum_phase,
+            "jacobian_symbolic": [[_text(e) for e in row] for row in self.zero_jacobian.tolist()],
+            "map": None,
+        }
+
+
+def analyze_mimo(case, free=(), tolerances: Tolerances = DEFAULT, attraction: bool = False, mu=None, **_ignored) -> MimoAnalysisResult:
+    """Analyze a MIMO case (module docstring).
+
+    Parameters
+    ----------
+    case : Case
+        With a :class:`MimoModel`.
+    free : sequence of str
+        Design symbols to leave free (Jury conditions of the zero dynamics, stability intervals).
+    tolerances : Tolerances
+    attraction, mu
+        Not available for several inputs yet: asking for them is a usage error.
+
+    Returns
+    -------
+    MimoAnalysisResult
+
+    Raises
+    ------
+    CaseError
+        For inconsistencies only the analysis reveals (number of poles, singular coordinates).
+    AnalysisError
+        When a relative degree does not exist, or the decoupling matrix is
+        singular and no dynamic extension helps.
+    """
+    from dtctl.analysis import _free_symbols, _jury, _verdict
+
+    if attraction or mu is not None:
+        raise CaseError.single(case.file, "inputs", "--attraction and --mu are not available for cases with several inputs yet (docs/mimo.md)")
+    model = case.model
+    free_symbols = _free_symbols(case, free)
+    degree = vector_relative_degree(model, tolerances)
+    reg = mimo_regressor(model, tolerances)
+    if not degree.defined:
+        return MimoAnalysisResult(case, model, degree, None, None, None, None, None, None, None, reg, None)
+    dec = decoupling(model, degree, tolerances)
+    extension = original = None
+    if not dec.nonsingular:
+        extension = dynamic_extension(model, tolerances, dec.rank)
+        original = dec
+        model = extension.model
+        degree = vector_relative_degree(model, tolerances)
+        dec = decoupling(model, degree, tolerances)
+    if degree.total > model.n:
+        raise CaseError.single(case.file, "output", f"the relative degrees {list(degree.degrees)} add up to more than n = {model.n}")
+    internal = jacobian = verdict = jury = None
+    if degree.total < model.n:
+        internal = mimo_internal_coordinates(model, degree.flat_xi, tolerances)
+        _check_internal(case, model, internal, degree.total)
+        if dec.affine:
+            jacobian = mimo_zero_dynamics_jacobian(model, degree.flat_xi, internal.eta, dec.matrix, dec.A)
+            verdict = _verdict(model, jacobian)
+            if free_symbols:
+                jury = _jury(model, jacobian, free_symbols)
+    elif model.internal:
+        raise CaseError.single(case.file, "internal", f"the relative degrees add up to n = {model.n}: there are no internal coordinates; remove 'internal'")
+    tracking = _tracking(case, degree)
+    return MimoAnalysisResult(case, model, degree, dec, extension, original, internal, jacobian, verdict, tracking, reg, jury)
+
+
+def _check_internal(case, model, internal, total: int) -> None:
+    n = model.n
+    if len(internal.eta) != n - total:
+        raise CaseError.single(case.file, "internal", f"expected n - sum g = {n} - {total} = {n - total} coordinates, found {len(internal.eta)}")
+    if internal.rank < n:
+        raise CaseError.single(
+            case.file,
+            "internal" if not internal.constructed else "",
+            f"the map x -> (xi, eta) is singular at the equilibrium (Jacobian rank {internal.rank} < n = {n}); "
+            "choose internal coordinates that complete xi to a coordinate change",
+        )
+
+
+def _tracking(case, degree: VectorRelativeDegree) -> StackedTracking:
+    poles = case.spec.tracking.poles
+    for i, (row, g) in enumerate(zip(poles, degree.degrees)):
+        if len(row) != g:
+            raise CaseError.single(
+                case.file, f"tracking.poles[{i}]", f"expected g_{i + 1} = {g} poles (the relative degree of output {i + 1}), found {len(row)}"
+            )
+    Q = np.asarray(case.spec.lyapunov.Q, dtype=float)
+    if Q.ndim != 0:
+        raise CaseError.single(case.file, "lyapunov.Q", "for several outputs give a number (times the identity of every channel)")
+    try:
+        return stacked_tracking(poles, float(Q))
+    except ValueError as exc:
+        raise CaseError.single(case.file, "lyapunov.Q", str(exc)) from None
+
+
+__all__ = ["MimoAnalysisResult", "StackedTracking", "TrackingDesign", "analyze_mimo", "stacked_tracking"]

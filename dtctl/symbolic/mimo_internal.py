@@ -1,0 +1,157 @@
+"""Internal coordinates and zero dynamics of a case with several inputs (issue 17).
+
+Internal coordinates
+--------------------
+n - sum g_i functions eta(x) completing the output coordinates xi to a
+coordinate change, given by the case or constructed as
+:mod:`dtctl.symbolic.internal` does for one input: linear functions c' x
+with c annihilating every input direction dF/du_j (sampled exactly at
+rational points, the null space in sympy's polynomial domains - the same
+:func:`~dtctl.symbolic.internal.sampled_directions` and
+:func:`~dtctl.symbolic.internal.annihilators`, on the columns of every input
+stacked side by side), unit vectors first, taken greedily while they raise
+the rank of d(xi, eta)/dx at the equilibrium; plain states last.
+
+Zero dynamics and their Jacobian
+--------------------------------
+On xi = 0 the decoupling law makes y(k+g) = 0, i.e. u = -D(x)^-1 A(x).
+Linearized at the equilibrium (x_e, u = 0) the closed loop is
+x+ = (F_x - F_u D_e^-1 A_x) x, and in the coordinates z = (xi, eta) with
+Jacobian P = d(xi, eta)/dx it is block lower-triangular (the xi block
+shifts and ends in zeros), so the Jacobian of the zero dynamics is the
+eta-eta block of P (F_x - F_u D_e^-1 A_x) P^-1.  Everything is kept
+symbolic in the parameters and design symbols (for ``--free``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import sympy
+
+from dtctl.symbolic.internal import (
+    _SAMPLE_POINTS,
+    InternalCoordinates,
+    annihilators,
+    input_independent,
+    jacobian_rank,
+    sampled_directions,
+)
+from dtctl.symbolic.mimo_model import MimoModel
+from dtctl.symbolic.relative_degree import probe_center
+from dtctl.tolerances import Tolerances
+
+
+def input_view(model: MimoModel, j: int) -> MimoModel:
+    """The model seen from input j alone: ``input`` = u_j, the mechanics' input map its column j."""
+    mechanics = model.mechanics
+    if mechanics is not None and mechanics.input_map.cols == model.m:
+        mechanics = dataclasses.replace(mechanics, input_map=mechanics.input_map[:, j])
+    return dataclasses.replace(model, input=model.inputs[j], mechanics=mechanics)
+
+
+def _free_of_inputs(expr, model: MimoModel, center: dict, tolerances: Tolerances) -> bool:
+    return all(input_independent(expr, input_view(model, j), center, tolerances) for j in range(model.m))
+
+
+def mimo_eta_input_free(eta, model: MimoModel, tolerances: Tolerances) -> bool:
+    """Whether every eta(x(k+1)) is independent of every input."""
+    substitution = dict(zip(model.states, model.f))
+    center = probe_center(model)
+    return all(_free_of_inputs(sympy.sympify(e).xreplace(substitution), model, center, tolerances) for e in eta)  # safe: sympy objects
+
+
+def _candidates(model: MimoModel, tolerances: Tolerances) -> list:
+    points = []
+    variables = (*model.states, *model.inputs)
+    for offset in range(len(_SAMPLE_POINTS)):
+        point = {}
+        for i, var in enumerate(variables):
+            num, den = _SAMPLE_POINTS[(i + offset) % len(_SAMPLE_POINTS)]
+            point[var] = sympy.Rational(num * (i + 1), den)
+        points.append(point)
+    columns = sympy.Matrix.hstack(*(sampled_directions(input_view(model, j), points) for j in range(model.m)))
+    basis = annihilators(columns)
+    center = probe_center(model)
+    states = sympy.Matrix(model.states)
+    units, others = [], []
+    for vector in basis:
+        vector = vector.applyfunc(sympy.cancel)
+        nonzero = [i for i, c in enumerate(vector) if c != 0]
+        vector = (vector / vector[nonzero[-1]]).applyfunc(sympy.cancel)
+        if not _free_of_inputs((vector.T * model.f)[0], model, center, tolerances):
+            continue
+        expr = sympy.expand((vector.T * states)[0])
+        (units if len(nonzero) == 1 else others).append(expr)
+    for i, x in enumerate(model.states):
+        if x not in units and _free_of_inputs(model.f[i], model, center, tolerances):
+            units.append(x)
+    return [x for x in reversed(model.states) if x in units] + others
+
+
+def mimo_internal_coordinates(model: MimoModel, xi, tolerances: Tolerances) -> InternalCoordinates:
+    """The eta coordinates: the case's, or constructed (module docstring).
+
+    Parameters
+    ----------
+    model : MimoModel
+    xi : sequence of sympy.Expr, length sum g_i
+    tolerances : Tolerances
+
+    Returns
+    -------
+    InternalCoordinates
+    """
+    if model.internal is not None:
+        eta = tuple(model.internal)
+        return InternalCoordinates(eta, False, mimo_eta_input_free(eta, model, tolerances), jacobian_rank((*xi, *eta), model, tolerances))
+    needed = model.n - len(xi)
+    chosen: list = []
+    rank = jacobian_rank(xi, model, tolerances)
+    for candidate in [*_candidates(model, tolerances), *model.states]:
+        if len(chosen) == needed:
+            break
+        trial = jacobian_rank((*xi, *chosen, candidate), model, tolerances)
+        if trial > rank:
+            chosen.append(candidate)
+            rank = trial
+    eta = tuple(chosen)
+    return InternalCoordinates(eta, True, mimo_eta_input_free(eta, model, tolerances), rank)
+
+
+def _at_equilibrium(model: MimoModel) -> dict:
+    point = {x: sympy.Rational(repr(float(v))) for x, v in zip(model.states, model.equilibrium)}
+    point.update(model.unforced())
+    return point
+
+
+def mimo_zero_dynamics_jacobian(model: MimoModel, xi, eta, decoupling_matrix: sympy.Matrix, A: sympy.Matrix) -> sympy.Matrix:
+    """The Jacobian of the zero dynamics at the equilibrium (module docstring), symbolic in parameters and design.
+
+    Parameters
+    ----------
+    model : MimoModel
+    xi : sequence of sympy.Expr, length sum g_i
+    eta : sequence of sympy.Expr, length n - sum g_i
+    decoupling_matrix : sympy.Matrix, shape (m, m)
+    A : sympy.Matrix, shape (m, 1)
+
+    Returns
+    -------
+    sympy.Matrix, shape (n - sum g_i, n - sum g_i)
+    """
+    point = _at_equilibrium(model)
+    states = sympy.Matrix(model.states)
+    inputs = sympy.Matrix(model.inputs)
+    Fx = model.f.jacobian(states).xreplace(point)
+    Fu = model.f.jacobian(inputs).xreplace(point)
+    Ax = A.jacobian(states).xreplace(point)
+    De = decoupling_matrix.xreplace(point)
+    closed = Fx - Fu * De.LUsolve(Ax)
+    P = sympy.Matrix([*xi, *eta]).jacobian(states).xreplace(point)
+    size = len(eta)
+    n = model.n
+    # eta-eta block of P closed P^-1: rows of P for eta times closed times the last columns of P^-1
+    right = P.LUsolve(sympy.Matrix.vstack(sympy.zeros(n - size, size), sympy.eye(size)))
+    block = P[n - size :, :] * closed * right
+    return block.applyfunc(sympy.cancel)
