@@ -197,6 +197,7 @@ def case_flexlink(modes, payload, period, beta1, friction, name):
 
 
 cli.add_command(__import__("dtctl.cli.sweep_cmd", fromlist=["sweep"]).sweep)  # dtctl sweep (dtctl/cli/sweep_cmd.py)
+case.add_command(__import__("dtctl.cli.arm_cmd", fromlist=["case_arm"]).case_arm)  # dtctl case arm (dtctl/cli/arm_cmd.py)
 
 
 def main():

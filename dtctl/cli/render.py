@@ -34,6 +34,10 @@ def render_analysis(data: dict, console: Console | None = None) -> None:
     console : rich.console.Console, optional
         Defaults to a console on stdout.
     """
+    if isinstance(data["relative_degree"], list):  # several inputs and outputs (issue 17)
+        from dtctl.cli.mimo_render import render_mimo_analysis
+
+        return render_mimo_analysis(data, console)
     console = console or Console()
     g = data["relative_degree"]
     zd = data["zero_dynamics"]
