@@ -1,0 +1,388 @@
+"""Closed-loop runs of a case with several inputs, on the numpy batch backend (issue 17; docs/mimo.md).
+
+The components are the one definition of :mod:`dtctl.sim.step`: the plant
+steps (``discrete_step``, ``rk4_step``), multi-output RLS (``rls_update``,
+eqs 2.8-2.9 with a vector Y), the divergence guard and running maxima
+(``within_bound``, ``running_max``) of the ``loop`` helper's package, and the
+m-input laws of :mod:`dtctl.sim.step.mimo_law`.  They are bound here to
+numpy (batch-last arrays) over the case's MIMO model functions, whose input
+argument ``u`` is the vector (m,) of inputs instead of a scalar (the step
+functions pass ``u`` through untouched, so the plant steps serve unchanged).
+This module only sequences the calls and keeps the bookkeeping; the numba
+kernel and C backends need the wiring listed in docs/mimo.md.
+
+Controllers: ``nominal`` (decoupling law with the parameters' values),
+``adaptive`` (certainty equivalence with RLS estimates), ``pd`` (per joint).
+Plants: ``discrete`` (the case's discrete map) and ``zoh`` (the continuous
+model, RK4 behind a zero-order hold).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import sympy
+
+from dtctl.numeric.compile import lambdify_rows
+
+DECOUPLING_RCOND = 1e-12
+"""The decoupling law holds u when min pivot(D'D) <= this x max diag(D'D) (dtctl.sim.step.mimo_law).
+To move into dtctl/sim/step/constants.py when the branches are merged."""
+
+DIVERGENCE_BOUND = 1e6
+"""|x|, |u| beyond which a run is declared unstable (the value of dtctl.sim.step.constants)."""
+
+RK4_SUBSTEPS = 10
+"""RK4 steps per sampling period of the zoh plant (the value of dtctl.sim.step.constants)."""
+
+
+@dataclass(frozen=True)
+class MimoCompiled:
+    """Numeric functions of a MIMO case (batch-vectorized, from :func:`dtctl.numeric.compile.lambdify_rows`).
+
+    Attributes
+    ----------
+    n, m : int
+    degrees : ndarray of int, shape (m,)
+    value_symbols : tuple of sympy.Symbol
+        Order of the values vector.
+    unknown_index : ndarray of int, shape (p,)
+    nominal_values : ndarray, shape (V,)
+    functions : dict
+        ``map``, ``rhs`` (continuous cases), ``xi``, ``law``, ``output``,
+        ``observation``, ``regressor`` (when the case has one).
+    regressor_rows : int
+        r, the rows of Y.
+    period : float
+        The sampling period (design default) or 1 for a discrete case.
+    """
+
+    n: int
+    m: int
+    degrees: np.ndarray
+    value_symbols: tuple
+    unknown_index: np.ndarray
+    nominal_values: np.ndarray
+    functions: dict
+    regressor_rows: int
+    period: float
+
+
+def compile_mimo(analysis) -> MimoCompiled:
+    """Compile the model functions of a MIMO analysis (``dtctl.mimo_analysis.analyze_mimo``).
+
+    Parameters
+    ----------
+    analysis : MimoAnalysisResult
+        Of a case whose decoupling matrix is nonsingular without extension and affine in u.
+
+    Returns
+    -------
+    MimoCompiled
+
+    Raises
+    ------
+    ValueError
+        When the case was dynamically extended or is not affine in the inputs.
+    """
+    model = analysis.model
+    if analysis.extension is not None:
+        raise ValueError("the closed loop of a dynamically extended case is not available yet (docs/mimo.md)")
+    if analysis.decoupling is None or not analysis.decoupling.affine:
+        raise ValueError("the decoupling law needs y(k+g) affine in the inputs")
+    values = (*model.parameters, *model.constants, *model.design)
+    x, u = tuple(model.states), tuple(model.inputs)
+    dec = analysis.decoupling
+    functions = {
+        "map": lambdify_rows((*x, *u, *values), list(model.f)),
+        "xi": lambdify_rows((*x, *values), list(analysis.degree.flat_xi)),
+        "law": lambdify_rows((*x, *values), [*dec.A, *dec.matrix]),
+        "output": lambdify_rows((*x, *values), list(model.controlled)),
+    }
+    if model.continuous_rhs is not None:
+        functions["rhs"] = lambdify_rows((*x, *u, *values), list(model.continuous_rhs))
+    rows = 0
+    if analysis.regressor is not None:
+        reg = analysis.regressor
+        nxt = tuple(reg.next_symbols)
+        functions["observation"] = lambdify_rows((*x, *u, *nxt, *values), list(reg.observation))
+        functions["regressor"] = lambdify_rows((*x, *u, *nxt, *values), list(reg.matrix))  # row-major r x p
+        rows = reg.observation.rows
+    index = {s: i for i, s in enumerate(values)}
+    period = 1.0 if model.period is None else float(sympy.sympify(model.period).xreplace(model.values))  # safe: sympy object
+    return MimoCompiled(
+        n=model.n,
+        m=model.m,
+        degrees=np.array(analysis.degree.degrees, dtype=np.int64),
+        value_symbols=values,
+        unknown_index=np.array([index[s] for s in model.unknown], dtype=np.int64),
+        nominal_values=np.array([float(model.values[s]) for s in values]),
+        functions=functions,
+        regressor_rows=rows,
+        period=period,
+    )
+
+
+def _model_functions(functions: dict) -> dict:
+    """``model_*(x, u, x_next, values, out)`` on batch-last arrays, ``u`` of shape (m, B)."""
+
+    def writer(fn, kind):
+        if kind == "input":
+            return lambda x, u, x_next, values, out: _write(out, fn(*x, *u, *values))
+        if kind == "state":
+            return lambda x, u, x_next, values, out: _write(out, fn(*x, *values))
+        return lambda x, u, x_next, values, out: _write(out, fn(*x, *u, *x_next, *values))
+
+    kinds = {"map": "input", "rhs": "input", "xi": "state", "law": "state", "output": "state", "observation": "transition", "regressor": "transition"}
+    return {f"model_{name}": writer(fn, kinds[name]) for name, fn in functions.items()}
+
+
+def _write(out, rows):
+    out[...] = np.moveaxis(rows, -1, 0).reshape(out.shape)
+
+
+def mimo_backend(compiled: MimoCompiled, dtype=np.float64):
+    """The step functions (loop's package and :mod:`dtctl.sim.step.mimo_law`) bound to numpy over the case.
+
+    Parameters
+    ----------
+    compiled : MimoCompiled
+    dtype : numpy float type
+
+    Returns
+    -------
+    types.SimpleNamespace
+    """
+    from dtctl.sim.step import estimators, metrics, mimo_law, plants
+    from dtctl.sim.step.lang import bind, numpy_namespace
+
+    functions = (
+        mimo_law.mimo_external_input,
+        mimo_law.decoupling_input,
+        mimo_law.joint_pd_input,
+        estimators.rls_update,
+        plants.discrete_step,
+        plants.rk4_step,
+        metrics.running_max,
+        metrics.within_bound,
+    )
+    space = {**numpy_namespace(dtype), "DECOUPLING_RCOND": DECOUPLING_RCOND, **_model_functions(compiled.functions)}
+    return bind(functions, space)
+
+
+@dataclass(frozen=True)
+class MimoRun:
+    """The result of :func:`simulate_mimo` (batch-last: B runs).
+
+    Attributes
+    ----------
+    y, ym : ndarray, shape (K + 1, m, B)
+        Outputs and references.
+    u : ndarray, shape (K, m, B)
+    theta : ndarray, shape (K + 1, p, B)
+        Estimates (constant for nominal and PD).
+    held : ndarray of bool, shape (K, B)
+    stable : ndarray of bool, shape (B,)
+    unstable_at : ndarray of int, shape (B,)
+        The step a run was stopped at, -1 when stable.
+    max_error, steady_state_error : ndarray, shape (m, B)
+        Per output.
+    max_input : ndarray, shape (m, B)
+        Per input.
+    estimation_error : ndarray, shape (B,)
+        Final ||theta_hat - theta|| (NaN without an estimator).
+    """
+
+    y: np.ndarray
+    ym: np.ndarray
+    u: np.ndarray
+    theta: np.ndarray
+    held: np.ndarray
+    stable: np.ndarray
+    unstable_at: np.ndarray
+    max_error: np.ndarray
+    steady_state_error: np.ndarray
+    max_input: np.ndarray
+    estimation_error: np.ndarray
+
+
+def reference_table(references, steps: int, degrees, period: float) -> np.ndarray:
+    """y_m,i(k) for k = 0 .. steps + max g, one row per output: shape (m, steps + max g + 1).
+
+    Parameters
+    ----------
+    references : sequence
+        One per output: a ``ReferenceSpec`` (:func:`dtctl.sim.reference.make_reference`) or a
+        callable of the integer sample array.
+    steps : int
+    degrees : sequence of int
+    period : float
+
+    Returns
+    -------
+    ndarray
+    """
+    from dtctl.sim.reference import make_reference
+
+    k = np.arange(steps + int(max(degrees)) + 1)
+    rows = []
+    for ref in references:
+        rows.append(np.asarray(ref(k), dtype=float) if callable(ref) else np.asarray(make_reference(ref, period).values(k), dtype=float))
+    return np.stack(rows)
+
+
+def simulate_mimo(
+    compiled: MimoCompiled,
+    alpha,
+    references,
+    steps: int,
+    controller: str = "nominal",
+    plant: str = "discrete",
+    truth=None,
+    initial=None,
+    x0=None,
+    P0: float = 100.0,
+    R: float = 1.0,
+    kp=None,
+    kd=None,
+    substeps: int = RK4_SUBSTEPS,
+    bound: float = DIVERGENCE_BOUND,
+) -> MimoRun:
+    """Run the MIMO closed loop for a batch of B runs (numpy backend).
+
+    Parameters
+    ----------
+    compiled : MimoCompiled
+    alpha : sequence of sequence of float
+        Tracking polynomial coefficients per output (``TrackingDesign.alpha``).
+    references : sequence
+        One reference per output (see :func:`reference_table`).
+    steps : int
+    controller : {"nominal", "adaptive", "pd"}
+    plant : {"discrete", "zoh"}
+    truth : ndarray, shape (V,) or (V, B), optional
+        The plant's values (default: the nominal values).
+    initial : ndarray, shape (p,) or (p, B), optional
+        Initial estimates (adaptive; default: the nominal values).
+    x0 : ndarray, shape (n,) or (n, B), optional
+        Initial state (default 0).
+    P0, R : float
+        RLS covariance and output weight (times the identity).
+    kp, kd : sequence of float, length m
+        PD gains per joint.
+    substeps : int
+        RK4 steps per period for ``plant="zoh"``.
+    bound : float
+        Divergence bound on |x| and |u|.
+
+    Returns
+    -------
+    MimoRun
+    """
+    if controller not in ("nominal", "adaptive", "pd"):
+        raise ValueError(f"controller must be nominal, adaptive or pd, found {controller!r}")
+    if plant not in ("discrete", "zoh"):
+        raise ValueError(f"plant must be discrete or zoh, found {plant!r}")
+    if plant == "zoh" and "rhs" not in compiled.functions:
+        raise ValueError("plant zoh needs a continuous case")
+    if controller == "adaptive" and "regressor" not in compiled.functions:
+        raise ValueError("the adaptive controller needs a regressor (unknown parameters the model is linear in)")
+    if controller == "pd" and (kp is None or kd is None):
+        raise ValueError("the pd controller needs kp and kd")
+    be = mimo_backend(compiled)
+    n, m, degrees = compiled.n, compiled.m, compiled.degrees
+    V = compiled.nominal_values.size
+    unknown = compiled.unknown_index
+    p = unknown.size
+    truth = np.asarray(compiled.nominal_values if truth is None else truth, dtype=float)
+    B = truth.shape[1] if truth.ndim == 2 else 1
+    if x0 is not None and np.ndim(x0) == 2:
+        B = max(B, np.shape(x0)[1])
+    if initial is not None and np.ndim(initial) == 2:
+        B = max(B, np.shape(initial)[1])
+    plant_values = np.broadcast_to(truth.reshape(V, -1), (V, B)).copy()
+    x = np.zeros((n, B)) if x0 is None else np.broadcast_to(np.asarray(x0, dtype=float).reshape(n, -1), (n, B)).copy()
+    theta = np.broadcast_to(compiled.nominal_values[unknown].reshape(p, 1), (p, B)).copy()
+    if initial is not None and controller == "adaptive":
+        theta = np.broadcast_to(np.asarray(initial, dtype=float).reshape(p, -1), (p, B)).copy()
+    cv = np.broadcast_to(compiled.nominal_values.reshape(V, 1), (V, B)).copy()
+    total_g = int(degrees.sum())
+    flat_alpha = np.concatenate([np.asarray(a, dtype=float) for a in alpha]).reshape(total_g, 1)
+    table = reference_table(references, steps, degrees, compiled.period)
+    r = compiled.regressor_rows
+    P = np.broadcast_to((float(P0) * np.eye(p)).reshape(p, p, 1), (p, p, B)).copy()
+    Rm = float(R) * np.eye(r) if r else np.zeros((0, 0))
+    kp_a = np.asarray(kp if kp is not None else np.zeros(m), dtype=float)
+    kd_a = np.asarray(kd if kd is not None else np.zeros(m), dtype=float)
+    work = {
+        "xi": np.zeros((total_g, B)), "ad": np.zeros((m + m * m, B)), "v": np.zeros((m, B)), "N": np.zeros((m, m, B)),
+        "w": np.zeros((m, B)), "held": np.zeros((1, B), dtype=bool), "y": np.zeros((m, B)), "err": np.zeros((m, B)),
+        "xn": np.zeros((n, B)), "xs": np.zeros((n, B)), "k1": np.zeros((n, B)), "k2": np.zeros((n, B)),
+        "k3": np.zeros((n, B)), "k4": np.zeros((n, B)), "psi": np.zeros((r * p, B)), "Y": np.zeros((r, B)),
+        "P_psi": np.zeros((p, r, B)), "S": np.zeros((r, r, B)), "M": np.zeros((r, 1 + p, B)),
+    }
+    u = np.zeros((m, B))
+    u_prev = np.zeros((m, B))
+    ym_flat = np.zeros((total_g + m, B))
+    ys = np.full((steps + 1, m, B), np.nan)
+    us = np.full((steps, m, B), np.nan)
+    thetas = np.full((steps + 1, p, B), np.nan)
+    helds = np.zeros((steps, B), dtype=bool)
+    alive = np.ones(B, dtype=bool)
+    unstable_at = np.full(B, -1)
+    h = compiled.period / substeps
+    with np.errstate(all="ignore"):
+        for k in range(steps):
+            cv[unknown] = theta
+            _output(compiled, x, plant_values, work["y"])
+            ys[k] = work["y"]
+            thetas[k] = theta
+            offset = 0
+            for i in range(m):
+                g = int(degrees[i])
+                ym_flat[offset : offset + g + 1] = table[i, k : k + g + 1, None]
+                offset += g + 1
+            if controller == "pd":
+                be.joint_pd_input(x, table[:, k, None], cv, work["err"], k == 0, kp_a, kd_a, compiled.period, m, work["y"], work["err"], u)
+                work["held"][0] = False
+            else:
+                be.decoupling_input(x, ym_flat, cv, flat_alpha, u_prev, degrees, m, work["xi"], work["ad"], work["v"], work["N"], work["w"], u, work["held"])
+            if plant == "discrete":
+                be.discrete_step(x, u, plant_values, work["xn"])
+            else:
+                be.rk4_step(x, u, plant_values, h, substeps, n, work["xn"], work["xs"], work["k1"], work["k2"], work["k3"], work["k4"])
+            ok = np.ones(B, dtype=bool)
+            for j in range(m):
+                ok = ok & be.within_bound(work["xn"], n, u[j], bound)
+            newly = alive & ~ok
+            unstable_at[newly] = k
+            alive = alive & ok
+            if controller == "adaptive":
+                fn = compiled.functions
+                work["psi"][...] = np.moveaxis(fn["regressor"](*x, *u, *work["xn"], *cv), -1, 0).reshape(r * p, B)
+                work["Y"][...] = np.moveaxis(fn["observation"](*x, *u, *work["xn"], *cv), -1, 0).reshape(r, B)
+                be.rls_update(theta, P, work["psi"], work["Y"], Rm, p, r, work["P_psi"], work["S"], work["M"], alive)
+            us[k] = np.where(alive, u, np.nan)
+            helds[k] = work["held"][0] & alive
+            x = np.where(alive, work["xn"], x)
+            u_prev = np.where(alive, u, u_prev)
+        cv[unknown] = theta
+        _output(compiled, x, plant_values, work["y"])
+        ys[steps] = work["y"]
+        thetas[steps] = theta
+    ym = table[:, : steps + 1].T[:, :, None] * np.ones((1, 1, B))
+    error = np.abs(ys - ym)
+    start = steps - max(1, steps // 10)
+    true_theta = plant_values[unknown]
+    est = np.linalg.norm(thetas[-1] - true_theta, axis=0) if controller == "adaptive" else np.full(B, np.nan)
+    return MimoRun(
+        y=ys, ym=ym, u=us, theta=thetas, held=helds, stable=alive, unstable_at=unstable_at,
+        max_error=np.nanmax(error, axis=0), steady_state_error=np.nanmax(error[start:], axis=0),
+        max_input=np.nanmax(np.abs(us), axis=0), estimation_error=est,
+    )
+
+
+def _output(compiled: MimoCompiled, x, values, out) -> None:
+    """The true outputs y = h(x) at the plant's values (for the metrics)."""
+    _write(out, compiled.functions["output"](*x, *values))
