@@ -239,7 +239,7 @@ def arm_equations(links: int = 2, flexible: int = 0, modes: int = 1, params: Arm
     for index, coordinate in enumerate(coordinates):
         if index >= links:
             F[index] += Dm * vel_syms[index]
-    simplify = _tidy
+    simplify = _tidy if not flex else _tidy_fast
     return ArmEquations(
         positions=tuple(pos_syms),
         velocities=tuple(vel_syms),
@@ -250,6 +250,11 @@ def arm_equations(links: int = 2, flexible: int = 0, modes: int = 1, params: Arm
         constants={s.name: v for s, v in constants.items()},
         flexible=flex,
     )
+
+
+def _tidy_fast(expr):
+    """Expanded and collected in ML, without trigsimp (which costs minutes on flexible links)."""
+    return sympy.collect(sympy.expand(expr), [sympy.Symbol("ML", real=True)])
 
 
 def _tidy(expr):
