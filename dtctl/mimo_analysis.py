@@ -120,6 +120,16 @@ class MimoAnalysisResult:
     regressor: object | None
     jury: object | None
 
+    form = None
+    """No SISO normal form (code written for one input reads it and finds none: no SISO runs)."""
+    attraction = None
+    """No certified region of attraction for several inputs yet."""
+
+    @property
+    def zero(self):
+        """None: the SISO zero-dynamics object (the MIMO Jacobian is ``zero_jacobian``)."""
+        return None
+
     def to_dict(self) -> dict:
         """The ``dtctl analyze --json`` object of a MIMO case (docs/mimo.md)."""
         from dtctl.analysis import _text

@@ -163,7 +163,7 @@ def verdict(data) -> str:
 
 def _names(spec) -> dict:
     """Every declared name as a plain symbol (definitions kept as names, not substituted)."""
-    names = [*spec.states, spec.input, *spec.parameters, *spec.constants, *spec.design, *spec.definitions, "k", "t"]
+    names = [*spec.states, *(spec.inputs or [spec.input]), *spec.parameters, *spec.constants, *spec.design, *spec.definitions, "k", "t"]
     return {name: sympy.Symbol(name) for name in names}
 
 
@@ -172,6 +172,8 @@ def _typeset(lhs: str, text, names: dict) -> str:
     from dtctl.case.expr import parse_expression
     from dtctl.errors import ExpressionError
 
+    if isinstance(text, list):  # MIMO (issue 17): a row of the input map, or the list of outputs
+        return ""
     try:
         expr = parse_expression(text, names)
     except ExpressionError:
