@@ -276,7 +276,7 @@ def analyze_mimo(case, free=(), tolerances: Tolerances = DEFAULT, attraction: bo
         internal = mimo_internal_coordinates(model, degree.flat_xi, tolerances)
         _check_internal(case, model, internal, degree.total)
         if dec.affine:
-            jacobian = mimo_zero_dynamics_jacobian(model, degree.flat_xi, internal.eta, dec.matrix, dec.A)
+            jacobian = mimo_zero_dynamics_jacobian(model, degree.degrees, internal.eta)
             verdict = _verdict(model, jacobian)
             if free_symbols:
                 jury = _jury(model, jacobian, free_symbols)

@@ -38,6 +38,7 @@ from dtctl.symbolic.internal import (
     sampled_directions,
 )
 from dtctl.symbolic.mimo_model import MimoModel
+from dtctl.symbolic.model import discretized_map
 from dtctl.symbolic.relative_degree import probe_center
 from dtctl.tolerances import Tolerances
 
@@ -125,16 +126,60 @@ def _at_equilibrium(model: MimoModel) -> dict:
     return point
 
 
-def mimo_zero_dynamics_jacobian(model: MimoModel, xi, eta, decoupling_matrix: sympy.Matrix, A: sympy.Matrix) -> sympy.Matrix:
-    """The Jacobian of the zero dynamics at the equilibrium (module docstring), symbolic in parameters and design.
+def linearization(model: MimoModel):
+    """Phi = dF/dx and Gamma = dF/du at the equilibrium, symbolic in the parameters and design symbols.
+
+    For a discretized mechanical plant the accelerations a = M^-1 (G u - F)
+    are linearized without differentiating M^-1: at the equilibrium G u - F = 0
+    (u = 0, x_e a fixed point), so da/dx = -M_e^-1 F_x and da/du = M_e^-1 G_e;
+    the discretization's template then carries them to Phi and Gamma.  Other
+    models: the Jacobians of the map, at the equilibrium.
 
     Parameters
     ----------
     model : MimoModel
-    xi : sequence of sympy.Expr, length sum g_i
+
+    Returns
+    -------
+    Phi : sympy.Matrix, shape (n, n)
+    Gamma : sympy.Matrix, shape (n, m)
+    """
+    point = _at_equilibrium(model)
+    states = sympy.Matrix(model.states)
+    inputs = sympy.Matrix(model.inputs)
+    mech = model.mechanics
+    if mech is None or model.discretization is None or mech.input_map.cols != model.m:
+        return model.f.jacobian(states).xreplace(point), model.f.jacobian(inputs).xreplace(point)
+    mass = mech.mass.xreplace(point)
+    forces_x = mech.forces.jacobian(states).xreplace(point)
+    gain = mech.input_map.xreplace(point)
+    acc_x = -mass.LUsolve(forces_x)
+    acc_u = mass.LUsolve(gain)
+    rates = {v: sympy.Dummy(f"rate_{v.name}") for v in mech.velocities}
+    derivative = dict(zip(mech.positions, mech.velocities))
+    template_rates = [derivative[x] if x in derivative else rates[x] for x in model.states]
+    template = discretized_map(model.discretization, model.states, sympy.Matrix(template_rates), model.period)
+    rate_vector = sympy.Matrix([rates[v] for v in mech.velocities])
+    d_rates = template.jacobian(rate_vector)
+    zero_rates = {r: 0 for r in rates.values()}
+    Phi = (template.jacobian(states) + d_rates * acc_x).xreplace(zero_rates).xreplace(point)
+    Gamma = (d_rates * acc_u).xreplace(zero_rates).xreplace(point)
+    return Phi, Gamma
+
+
+def mimo_zero_dynamics_jacobian(model: MimoModel, degrees, eta) -> sympy.Matrix:
+    """The Jacobian of the zero dynamics at the equilibrium (module docstring), symbolic in parameters and design.
+
+    Everything comes from the linearization Phi, Gamma (:func:`linearization`)
+    and the output rows C_i = dh_i/dx at the equilibrium (x_e is a fixed point,
+    so the chain rule gives d y_i(k+s)/dx = C_i Phi^s and D_e = [C_i Phi^(g_i-1) Gamma]).
+
+    Parameters
+    ----------
+    model : MimoModel
+    degrees : sequence of int
+        g_1 .. g_m.
     eta : sequence of sympy.Expr, length n - sum g_i
-    decoupling_matrix : sympy.Matrix, shape (m, m)
-    A : sympy.Matrix, shape (m, 1)
 
     Returns
     -------
@@ -142,16 +187,22 @@ def mimo_zero_dynamics_jacobian(model: MimoModel, xi, eta, decoupling_matrix: sy
     """
     point = _at_equilibrium(model)
     states = sympy.Matrix(model.states)
-    inputs = sympy.Matrix(model.inputs)
-    Fx = model.f.jacobian(states).xreplace(point)
-    Fu = model.f.jacobian(inputs).xreplace(point)
-    Ax = A.jacobian(states).xreplace(point)
-    De = decoupling_matrix.xreplace(point)
-    closed = Fx - Fu * De.LUsolve(Ax)
-    P = sympy.Matrix([*xi, *eta]).jacobian(states).xreplace(point)
+    Phi, Gamma = linearization(model)
+    xi_rows, a_rows, d_rows = [], [], []
+    for h, g in zip(model.controlled, degrees):
+        row = sympy.Matrix([h]).jacobian(states).xreplace(point)
+        for _ in range(g):
+            xi_rows.append(row)
+            last = row
+            row = row * Phi
+        a_rows.append(row)
+        d_rows.append(last * Gamma)
+    Ax = sympy.Matrix.vstack(*a_rows)
+    De = sympy.Matrix.vstack(*d_rows)
+    closed = Phi - Gamma * De.LUsolve(Ax)
+    P = sympy.Matrix.vstack(*xi_rows, sympy.Matrix(list(eta)).jacobian(states).xreplace(point))
     size = len(eta)
     n = model.n
-    # eta-eta block of P closed P^-1: rows of P for eta times closed times the last columns of P^-1
     right = P.LUsolve(sympy.Matrix.vstack(sympy.zeros(n - size, size), sympy.eye(size)))
     block = P[n - size :, :] * closed * right
     return block.applyfunc(sympy.cancel)
