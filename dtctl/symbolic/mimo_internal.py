@@ -10,7 +10,10 @@ rational points, the null space in sympy's polynomial domains - the same
 :func:`~dtctl.symbolic.internal.sampled_directions` and
 :func:`~dtctl.symbolic.internal.annihilators`, on the columns of every input
 stacked side by side), unit vectors first, taken greedily while they raise
-the rank of d(xi, eta)/dx at the equilibrium; plain states last.
+the rank of d(xi, eta)/dx at the equilibrium; plain states last.  When the
+sampled directions are not exact (transcendental numbers, e.g. the cos(q2)
+of an arm's mass matrix) only the unit vectors are candidates (see
+:func:`_exact`).
 
 Zero dynamics and their Jacobian
 --------------------------------
@@ -28,6 +31,8 @@ from __future__ import annotations
 import dataclasses
 
 import sympy
+from sympy.polys.matrices import DomainMatrix
+from sympy.polys.polyerrors import CoercionFailed, GeneratorsError, PolificationFailed
 
 from dtctl.symbolic.internal import (
     _SAMPLE_POINTS,
@@ -52,6 +57,8 @@ def input_view(model: MimoModel, j: int) -> MimoModel:
 
 
 def _free_of_inputs(expr, model: MimoModel, center: dict, tolerances: Tolerances) -> bool:
+    if not sympy.sympify(expr).free_symbols & set(model.inputs):  # safe: sympy objects; structurally free
+        return True
     return all(input_independent(expr, input_view(model, j), center, tolerances) for j in range(model.m))
 
 
@@ -60,6 +67,25 @@ def mimo_eta_input_free(eta, model: MimoModel, tolerances: Tolerances) -> bool:
     substitution = dict(zip(model.states, model.f))
     center = probe_center(model)
     return all(_free_of_inputs(sympy.sympify(e).xreplace(substitution), model, center, tolerances) for e in eta)  # safe: sympy objects
+
+
+def _polynomial_mass(model: MimoModel) -> bool:
+    return all(entry.is_polynomial(*model.states) for entry in model.mechanics.mass)
+
+
+def _exact(columns: sympy.Matrix) -> bool:
+    """Whether the sampled directions lie in an exact polynomial domain (not sympy's slow ``EX``).
+
+    Transcendental numbers at the sample points (cos(3/7) in the mass matrix of
+    an arm) put them in ``EX``, where the null space takes many minutes
+    (measured: more than 10 minutes for the three-coordinate flexible arm);
+    dtctl then keeps the unit-vector candidates (plain states) only.
+    """
+    try:
+        domain = DomainMatrix.from_Matrix(columns.T).domain
+    except (CoercionFailed, GeneratorsError, PolificationFailed):
+        return False
+    return bool(domain.is_Exact and not domain.is_EX)
 
 
 def _candidates(model: MimoModel, tolerances: Tolerances) -> list:
@@ -71,8 +97,13 @@ def _candidates(model: MimoModel, tolerances: Tolerances) -> list:
             num, den = _SAMPLE_POINTS[(i + offset) % len(_SAMPLE_POINTS)]
             point[var] = sympy.Rational(num * (i + 1), den)
         points.append(point)
+    inputs = set(model.inputs)
+    if model.mechanics is not None and model.mechanics.mass.free_symbols & set(model.states) and not _polynomial_mass(model):
+        # transcendental mass matrix (an arm's cos(q2)): the sampled null space would sit in sympy's
+        # slow EX domain; candidates are the states whose rows do not contain an input at all
+        return [x for x, row in zip(reversed(model.states), reversed(list(model.f))) if not row.free_symbols & inputs]
     columns = sympy.Matrix.hstack(*(sampled_directions(input_view(model, j), points) for j in range(model.m)))
-    basis = annihilators(columns)
+    basis = annihilators(columns) if _exact(columns) else []
     center = probe_center(model)
     states = sympy.Matrix(model.states)
     units, others = [], []
@@ -121,8 +152,12 @@ def mimo_internal_coordinates(model: MimoModel, xi, tolerances: Tolerances) -> I
 
 
 def _at_equilibrium(model: MimoModel) -> dict:
+    """States at the equilibrium, inputs 0 and the constants at their exact values (parameters and design stay symbols)."""
+    from dtctl.symbolic.zero_dynamics import constant_values
+
     point = {x: sympy.Rational(repr(float(v))) for x, v in zip(model.states, model.equilibrium)}
     point.update(model.unforced())
+    point.update(constant_values(model))
     return point
 
 
@@ -188,21 +223,53 @@ def mimo_zero_dynamics_jacobian(model: MimoModel, degrees, eta) -> sympy.Matrix:
     point = _at_equilibrium(model)
     states = sympy.Matrix(model.states)
     Phi, Gamma = linearization(model)
+    C = sympy.Matrix([list(sympy.Matrix([h]).jacobian(states).xreplace(point)) for h in model.controlled])
+    E = sympy.Matrix(list(eta)).jacobian(states).xreplace(point)
+    # exact arithmetic over the fraction field of the remaining symbols (parameters, design):
+    # sympy's DomainMatrix, no expression swell and no simplify
+    mats = [DomainMatrix.from_Matrix(M.applyfunc(sympy.cancel)) for M in (Phi, Gamma, C, E)]
+    domain = mats[0].domain
+    for M in mats[1:]:
+        domain = domain.unify(M.domain)
+    if domain.is_EX or not domain.is_Exact:
+        return _zero_block_symbolic(model, degrees, Phi, Gamma, C, E)
+    field = domain.get_field()
+    Phi_d, Gamma_d, C_d, E_d = (M.convert_to(field) for M in mats)
+    n, size = model.n, len(eta)
     xi_rows, a_rows, d_rows = [], [], []
-    for h, g in zip(model.controlled, degrees):
-        row = sympy.Matrix([h]).jacobian(states).xreplace(point)
+    for i, g in enumerate(degrees):
+        row = C_d[i : i + 1, :]
         for _ in range(g):
             xi_rows.append(row)
             last = row
-            row = row * Phi
+            row = row * Phi_d
+        a_rows.append(row)
+        d_rows.append(last * Gamma_d)
+    Ax = a_rows[0].vstack(*a_rows[1:])
+    De = d_rows[0].vstack(*d_rows[1:])
+    closed = Phi_d - Gamma_d * De.lu_solve(Ax)
+    P = xi_rows[0].vstack(*xi_rows[1:], E_d)
+    selector = DomainMatrix.from_Matrix(sympy.Matrix.vstack(sympy.zeros(n - size, size), sympy.eye(size))).convert_to(field)
+    right = P.lu_solve(selector)
+    block = E_d * closed * right
+    return block.to_Matrix().applyfunc(sympy.factor)
+
+
+def _zero_block_symbolic(model, degrees, Phi, Gamma, C, E) -> sympy.Matrix:
+    """The same block with sympy matrices (entries outside the polynomial domains)."""
+    xi_rows, a_rows, d_rows = [], [], []
+    for i, g in enumerate(degrees):
+        row = C[i, :]
+        for _ in range(g):
+            xi_rows.append(row)
+            last = row
+            row = (row * Phi).applyfunc(sympy.cancel)
         a_rows.append(row)
         d_rows.append(last * Gamma)
     Ax = sympy.Matrix.vstack(*a_rows)
     De = sympy.Matrix.vstack(*d_rows)
-    closed = Phi - Gamma * De.LUsolve(Ax)
-    P = sympy.Matrix.vstack(*xi_rows, sympy.Matrix(list(eta)).jacobian(states).xreplace(point))
-    size = len(eta)
-    n = model.n
+    closed = (Phi - Gamma * De.LUsolve(Ax)).applyfunc(sympy.cancel)
+    P = sympy.Matrix.vstack(*xi_rows, E)
+    n, size = model.n, E.rows
     right = P.LUsolve(sympy.Matrix.vstack(sympy.zeros(n - size, size), sympy.eye(size)))
-    block = P[n - size :, :] * closed * right
-    return block.applyfunc(sympy.cancel)
+    return (E * closed * right).applyfunc(sympy.cancel)
