@@ -63,7 +63,18 @@ def _free_of_inputs(expr, model: MimoModel, center: dict, tolerances: Tolerances
 
 
 def mimo_eta_input_free(eta, model: MimoModel, tolerances: Tolerances) -> bool:
-    """Whether every eta(x(k+1)) is independent of every input."""
+    """Whether every eta(x(k+1)) is independent of every input.
+
+    Parameters
+    ----------
+    eta : sequence of sympy.Expr
+    model : MimoModel
+    tolerances : Tolerances
+
+    Returns
+    -------
+    bool
+    """
     substitution = dict(zip(model.states, model.f))
     center = probe_center(model)
     return all(_free_of_inputs(sympy.sympify(e).xreplace(substitution), model, center, tolerances) for e in eta)  # safe: sympy objects
