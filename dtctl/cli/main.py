@@ -230,6 +230,7 @@ def case_flexlink(modes, payload, period, beta1, friction, name):
 cli.add_command(__import__("dtctl.cli.sweep_cmd", fromlist=["sweep"]).sweep)  # dtctl sweep (dtctl/cli/sweep_cmd.py)
 cli.add_command(__import__("dtctl.cli.validate_cmd", fromlist=["validate"]).validate)  # dtctl validate (dtctl/cli/validate_cmd.py)
 case.add_command(__import__("dtctl.cli.case_new_cmd", fromlist=["case_new"]).case_new)  # dtctl case new (interop)
+case.add_command(__import__("dtctl.cli.arm_cmd", fromlist=["case_arm"]).case_arm)  # dtctl case arm (dtctl/cli/arm_cmd.py)
 
 
 def main():

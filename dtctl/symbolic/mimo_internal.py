@@ -1,0 +1,286 @@
+"""Internal coordinates and zero dynamics of a case with several inputs (issue 17).
+
+Internal coordinates
+--------------------
+n - sum g_i functions eta(x) completing the output coordinates xi to a
+coordinate change, given by the case or constructed as
+:mod:`dtctl.symbolic.internal` does for one input: linear functions c' x
+with c annihilating every input direction dF/du_j (sampled exactly at
+rational points, the null space in sympy's polynomial domains - the same
+:func:`~dtctl.symbolic.internal.sampled_directions` and
+:func:`~dtctl.symbolic.internal.annihilators`, on the columns of every input
+stacked side by side), unit vectors first, taken greedily while they raise
+the rank of d(xi, eta)/dx at the equilibrium; plain states last.  When the
+sampled directions are not exact (transcendental numbers, e.g. the cos(q2)
+of an arm's mass matrix) only the unit vectors are candidates (see
+:func:`_exact`).
+
+Zero dynamics and their Jacobian
+--------------------------------
+On xi = 0 the decoupling law makes y(k+g) = 0, i.e. u = -D(x)^-1 A(x).
+Linearized at the equilibrium (x_e, u = 0) the closed loop is
+x+ = (F_x - F_u D_e^-1 A_x) x, and in the coordinates z = (xi, eta) with
+Jacobian P = d(xi, eta)/dx it is block lower-triangular (the xi block
+shifts and ends in zeros), so the Jacobian of the zero dynamics is the
+eta-eta block of P (F_x - F_u D_e^-1 A_x) P^-1.  Everything is kept
+symbolic in the parameters and design symbols (for ``--free``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import sympy
+from sympy.polys.matrices import DomainMatrix
+from sympy.polys.polyerrors import CoercionFailed, GeneratorsError, PolificationFailed
+
+from dtctl.symbolic.internal import (
+    _SAMPLE_POINTS,
+    InternalCoordinates,
+    annihilators,
+    input_independent,
+    jacobian_rank,
+    sampled_directions,
+)
+from dtctl.symbolic.mimo_model import MimoModel
+from dtctl.symbolic.model import discretized_map
+from dtctl.symbolic.relative_degree import probe_center
+from dtctl.tolerances import Tolerances
+
+
+def input_view(model: MimoModel, j: int) -> MimoModel:
+    """The model seen from input j alone: ``input`` = u_j, the mechanics' input map its column j."""
+    mechanics = model.mechanics
+    if mechanics is not None and mechanics.input_map.cols == model.m:
+        mechanics = dataclasses.replace(mechanics, input_map=mechanics.input_map[:, j])
+    return dataclasses.replace(model, input=model.inputs[j], mechanics=mechanics)
+
+
+def _free_of_inputs(expr, model: MimoModel, center: dict, tolerances: Tolerances) -> bool:
+    if not sympy.sympify(expr).free_symbols & set(model.inputs):  # safe: sympy objects; structurally free
+        return True
+    return all(input_independent(expr, input_view(model, j), center, tolerances) for j in range(model.m))
+
+
+def mimo_eta_input_free(eta, model: MimoModel, tolerances: Tolerances) -> bool:
+    """Whether every eta(x(k+1)) is independent of every input.
+
+    Parameters
+    ----------
+    eta : sequence of sympy.Expr
+    model : MimoModel
+    tolerances : Tolerances
+
+    Returns
+    -------
+    bool
+    """
+    substitution = dict(zip(model.states, model.f))
+    center = probe_center(model)
+    return all(_free_of_inputs(sympy.sympify(e).xreplace(substitution), model, center, tolerances) for e in eta)  # safe: sympy objects
+
+
+def _polynomial_mass(model: MimoModel) -> bool:
+    return all(entry.is_polynomial(*model.states) for entry in model.mechanics.mass)
+
+
+def _exact(columns: sympy.Matrix) -> bool:
+    """Whether the sampled directions lie in an exact polynomial domain (not sympy's slow ``EX``).
+
+    Transcendental numbers at the sample points (cos(3/7) in the mass matrix of
+    an arm) put them in ``EX``, where the null space takes many minutes
+    (measured: more than 10 minutes for the three-coordinate flexible arm);
+    dtctl then keeps the unit-vector candidates (plain states) only.
+    """
+    try:
+        domain = DomainMatrix.from_Matrix(columns.T).domain
+    except (CoercionFailed, GeneratorsError, PolificationFailed):
+        return False
+    return bool(domain.is_Exact and not domain.is_EX)
+
+
+def _candidates(model: MimoModel, tolerances: Tolerances) -> list:
+    points = []
+    variables = (*model.states, *model.inputs)
+    for offset in range(len(_SAMPLE_POINTS)):
+        point = {}
+        for i, var in enumerate(variables):
+            num, den = _SAMPLE_POINTS[(i + offset) % len(_SAMPLE_POINTS)]
+            point[var] = sympy.Rational(num * (i + 1), den)
+        points.append(point)
+    inputs = set(model.inputs)
+    if model.mechanics is not None and model.mechanics.mass.free_symbols & set(model.states) and not _polynomial_mass(model):
+        # transcendental mass matrix (an arm's cos(q2)): the sampled null space would sit in sympy's
+        # slow EX domain; candidates are the states whose rows do not contain an input at all
+        return [x for x, row in zip(reversed(model.states), reversed(list(model.f))) if not row.free_symbols & inputs]
+    columns = sympy.Matrix.hstack(*(sampled_directions(input_view(model, j), points) for j in range(model.m)))
+    basis = annihilators(columns) if _exact(columns) else []
+    center = probe_center(model)
+    states = sympy.Matrix(model.states)
+    units, others = [], []
+    for vector in basis:
+        vector = vector.applyfunc(sympy.cancel)
+        nonzero = [i for i, c in enumerate(vector) if c != 0]
+        vector = (vector / vector[nonzero[-1]]).applyfunc(sympy.cancel)
+        if not _free_of_inputs((vector.T * model.f)[0], model, center, tolerances):
+            continue
+        expr = sympy.expand((vector.T * states)[0])
+        (units if len(nonzero) == 1 else others).append(expr)
+    for i, x in enumerate(model.states):
+        if x not in units and _free_of_inputs(model.f[i], model, center, tolerances):
+            units.append(x)
+    return [x for x in reversed(model.states) if x in units] + others
+
+
+def mimo_internal_coordinates(model: MimoModel, xi, tolerances: Tolerances) -> InternalCoordinates:
+    """The eta coordinates: the case's, or constructed (module docstring).
+
+    Parameters
+    ----------
+    model : MimoModel
+    xi : sequence of sympy.Expr, length sum g_i
+    tolerances : Tolerances
+
+    Returns
+    -------
+    InternalCoordinates
+    """
+    if model.internal is not None:
+        eta = tuple(model.internal)
+        return InternalCoordinates(eta, False, mimo_eta_input_free(eta, model, tolerances), jacobian_rank((*xi, *eta), model, tolerances))
+    needed = model.n - len(xi)
+    chosen: list = []
+    rank = jacobian_rank(xi, model, tolerances)
+    for candidate in [*_candidates(model, tolerances), *model.states]:
+        if len(chosen) == needed:
+            break
+        trial = jacobian_rank((*xi, *chosen, candidate), model, tolerances)
+        if trial > rank:
+            chosen.append(candidate)
+            rank = trial
+    eta = tuple(chosen)
+    return InternalCoordinates(eta, True, mimo_eta_input_free(eta, model, tolerances), rank)
+
+
+def _at_equilibrium(model: MimoModel) -> dict:
+    """States at the equilibrium, inputs 0 and the constants at their exact values (parameters and design stay symbols)."""
+    from dtctl.symbolic.zero_dynamics import constant_values
+
+    point = {x: sympy.Rational(repr(float(v))) for x, v in zip(model.states, model.equilibrium)}
+    point.update(model.unforced())
+    point.update(constant_values(model))
+    return point
+
+
+def linearization(model: MimoModel):
+    """Phi = dF/dx and Gamma = dF/du at the equilibrium, symbolic in the parameters and design symbols.
+
+    For a discretized mechanical plant the accelerations a = M^-1 (G u - F)
+    are linearized without differentiating M^-1: at the equilibrium G u - F = 0
+    (u = 0, x_e a fixed point), so da/dx = -M_e^-1 F_x and da/du = M_e^-1 G_e;
+    the discretization's template then carries them to Phi and Gamma.  Other
+    models: the Jacobians of the map, at the equilibrium.
+
+    Parameters
+    ----------
+    model : MimoModel
+
+    Returns
+    -------
+    Phi : sympy.Matrix, shape (n, n)
+    Gamma : sympy.Matrix, shape (n, m)
+    """
+    point = _at_equilibrium(model)
+    states = sympy.Matrix(model.states)
+    inputs = sympy.Matrix(model.inputs)
+    mech = model.mechanics
+    if mech is None or model.discretization is None or mech.input_map.cols != model.m:
+        return model.f.jacobian(states).xreplace(point), model.f.jacobian(inputs).xreplace(point)
+    mass = mech.mass.xreplace(point)
+    forces_x = mech.forces.jacobian(states).xreplace(point)
+    gain = mech.input_map.xreplace(point)
+    acc_x = -mass.LUsolve(forces_x)
+    acc_u = mass.LUsolve(gain)
+    rates = {v: sympy.Dummy(f"rate_{v.name}") for v in mech.velocities}
+    derivative = dict(zip(mech.positions, mech.velocities))
+    template_rates = [derivative[x] if x in derivative else rates[x] for x in model.states]
+    template = discretized_map(model.discretization, model.states, sympy.Matrix(template_rates), model.period)
+    rate_vector = sympy.Matrix([rates[v] for v in mech.velocities])
+    d_rates = template.jacobian(rate_vector)
+    zero_rates = {r: 0 for r in rates.values()}
+    Phi = (template.jacobian(states) + d_rates * acc_x).xreplace(zero_rates).xreplace(point)
+    Gamma = (d_rates * acc_u).xreplace(zero_rates).xreplace(point)
+    return Phi, Gamma
+
+
+def mimo_zero_dynamics_jacobian(model: MimoModel, degrees, eta) -> sympy.Matrix:
+    """The Jacobian of the zero dynamics at the equilibrium (module docstring), symbolic in parameters and design.
+
+    Everything comes from the linearization Phi, Gamma (:func:`linearization`)
+    and the output rows C_i = dh_i/dx at the equilibrium (x_e is a fixed point,
+    so the chain rule gives d y_i(k+s)/dx = C_i Phi^s and D_e = [C_i Phi^(g_i-1) Gamma]).
+
+    Parameters
+    ----------
+    model : MimoModel
+    degrees : sequence of int
+        g_1 .. g_m.
+    eta : sequence of sympy.Expr, length n - sum g_i
+
+    Returns
+    -------
+    sympy.Matrix, shape (n - sum g_i, n - sum g_i)
+    """
+    point = _at_equilibrium(model)
+    states = sympy.Matrix(model.states)
+    Phi, Gamma = linearization(model)
+    C = sympy.Matrix([list(sympy.Matrix([h]).jacobian(states).xreplace(point)) for h in model.controlled])
+    E = sympy.Matrix(list(eta)).jacobian(states).xreplace(point)
+    # exact arithmetic over the fraction field of the remaining symbols (parameters, design):
+    # sympy's DomainMatrix, no expression swell and no simplify
+    mats = [DomainMatrix.from_Matrix(M.applyfunc(sympy.cancel)) for M in (Phi, Gamma, C, E)]
+    domain = mats[0].domain
+    for M in mats[1:]:
+        domain = domain.unify(M.domain)
+    if domain.is_EX or not domain.is_Exact:
+        return _zero_block_symbolic(model, degrees, Phi, Gamma, C, E)
+    field = domain.get_field()
+    Phi_d, Gamma_d, C_d, E_d = (M.convert_to(field) for M in mats)
+    n, size = model.n, len(eta)
+    xi_rows, a_rows, d_rows = [], [], []
+    for i, g in enumerate(degrees):
+        row = C_d[i : i + 1, :]
+        for _ in range(g):
+            xi_rows.append(row)
+            last = row
+            row = row * Phi_d
+        a_rows.append(row)
+        d_rows.append(last * Gamma_d)
+    Ax = a_rows[0].vstack(*a_rows[1:])
+    De = d_rows[0].vstack(*d_rows[1:])
+    closed = Phi_d - Gamma_d * De.lu_solve(Ax)
+    P = xi_rows[0].vstack(*xi_rows[1:], E_d)
+    selector = DomainMatrix.from_Matrix(sympy.Matrix.vstack(sympy.zeros(n - size, size), sympy.eye(size))).convert_to(field)
+    right = P.lu_solve(selector)
+    block = E_d * closed * right
+    return block.to_Matrix().applyfunc(sympy.factor)
+
+
+def _zero_block_symbolic(model, degrees, Phi, Gamma, C, E) -> sympy.Matrix:
+    """The same block with sympy matrices (entries outside the polynomial domains)."""
+    xi_rows, a_rows, d_rows = [], [], []
+    for i, g in enumerate(degrees):
+        row = C[i, :]
+        for _ in range(g):
+            xi_rows.append(row)
+            last = row
+            row = (row * Phi).applyfunc(sympy.cancel)
+        a_rows.append(row)
+        d_rows.append(last * Gamma)
+    Ax = sympy.Matrix.vstack(*a_rows)
+    De = sympy.Matrix.vstack(*d_rows)
+    closed = (Phi - Gamma * De.LUsolve(Ax)).applyfunc(sympy.cancel)
+    P = sympy.Matrix.vstack(*xi_rows, E)
+    n, size = model.n, E.rows
+    right = P.LUsolve(sympy.Matrix.vstack(sympy.zeros(n - size, size), sympy.eye(size)))
+    return (E * closed * right).applyfunc(sympy.cancel)
