@@ -1,0 +1,78 @@
+"""The acceptance experiment of issue 15 (run on demand): every observer / estimator option on the
+emulated test-bed, Figures 6.9-6.11 (M_L-hat(0) = 0.1, 1.0, 1.5) x seeds 1, 2, 3, 7.
+
+    python benchmarks/observer_experiment.py [option ...]
+
+Prints one row per option: the final M_L-hat range over the 12 runs, the worst relative error to
+0.55 kg, the worst max |e| over the quintic (k < 500) and over the run, the steady |e|.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from dtctl import analyze, load_case
+from dtctl.numeric.compile import compile_model
+from dtctl.observe.model import build_observer_model
+from dtctl.observe.options import OPTIONS
+from dtctl.observe.loop import run_observer_batch
+from dtctl.sim.scenario import build_run, reference_function
+
+SEEDS = (1, 2, 3, 7)
+INITIAL = (0.1, 1.0, 1.5)
+
+
+def run_option(case, analysis, compiled, name, models, seeds=SEEDS, initial=INITIAL, scenario="fig6.9", steps=None):
+    observer, estimator = OPTIONS[name]
+    base = build_run(case, analysis, compiled, scenario, batch=len(initial))
+    if steps is not None:
+        base = replace(base, steps=steps)
+    base = replace(base, theta0=np.array(initial, dtype=float)[:, None])
+    key = (observer.model, tuple(observer.measured or ("x1", "x3")))
+    model = None
+    if observer.type != "filter":
+        if key not in models:
+            models[key] = build_observer_model(analysis, list(key[1]), observer.model, substeps=base.testbed.substeps)
+        model = models[key]
+    runs = []
+    for seed in seeds:
+        spec = replace(base, testbed=replace(base.testbed, seed=seed))
+        runs.append(run_observer_batch(spec, compiled, model, reference_function(case, spec), observer, estimator))
+    return runs
+
+
+def summary(runs, truth=0.55, quintic=500):
+    final = np.concatenate([r.final_theta()[:, 0] for r in runs])
+    stable = np.concatenate([r.stable for r in runs])
+    max_q = np.concatenate([r.max_error(0, quintic) for r in runs])
+    max_all = np.concatenate([r.max_error() for r in runs])
+    steady = np.concatenate([r.max_error(-max(1, (r.y.shape[0] - 1) // 10)) for r in runs])
+    return {
+        "stable": int(stable.sum()), "runs": stable.size,
+        "final_min": float(np.nanmin(final)), "final_max": float(np.nanmax(final)),
+        "worst_relative": float(np.nanmax(np.abs(final - truth)) / truth),
+        "max_error_quintic": float(np.nanmax(max_q)), "max_error": float(np.nanmax(max_all)),
+        "steady_error": float(np.nanmax(steady)),
+    }
+
+
+def main(argv):
+    case = load_case("cases/flexlink-testbed.yaml")
+    analysis = analyze(case)
+    compiled = compile_model(analysis)
+    models = {}
+    names = argv or list(OPTIONS)
+    for name in names:
+        start = time.process_time()
+        s = summary(run_option(case, analysis, compiled, name, models))
+        cpu = time.process_time() - start
+        print(f"{name:24s} stable {s['stable']}/{s['runs']}  ML-hat [{s['final_min']:+.4f}, {s['final_max']:+.4f}]  worst {100*s['worst_relative']:6.1f} %  "
+              f"max|e| quintic {s['max_error_quintic']:.2e}  max|e| {s['max_error']:.2e}  steady {s['steady_error']:.2e}  cpu {cpu:.1f} s", flush=True)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

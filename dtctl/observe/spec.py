@@ -1,0 +1,119 @@
+"""The observer and estimator options of an observer-based loop (plain, frozen data).
+
+In a case file (once the engine takes the component; see ``docs/observers.md``)::
+
+    observer:
+      type: ekf                # filter | ekf | joint-ekf | luenberger
+      measured: [x1, x3]       # default: the test-bed's encoder and camera states
+      model: zoh               # map | zoh (default zoh for a continuous case)
+      Q: [1e-8, 1e-4, 1e-8, 1e-4]    # process covariance (diagonal, or a matrix)
+      R: [3.3e-10, 5.2e-7]     # measurement covariance (diagonal, or a matrix)
+      P0: 1e-6
+      parameter_Q: 0.0         # joint-ekf: random-walk variance of theta per sample
+      parameter_P0: 1.0        # joint-ekf: initial variance of theta
+      poles: [...]             # luenberger: observer poles (else the dlqe gain from Q, R)
+    estimator:
+      type: filtered-rls       # rls | filtered-rls
+      source: measured         # measured | observer: the regressor from the measurements or the state estimate
+      bandwidth: 10            # filtered-rls: corner of the second-order low-pass, rad/s
+      forgetting: 1.0          # lambda in (0, 1]
+      reset_trace: 0.0         # reset P to P0 when trace(P) falls below this (0: never)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["ESTIMATOR_TYPES", "OBSERVER_TYPES", "EstimatorOptions", "ObserverOptions"]
+
+OBSERVER_TYPES = ("filter", "ekf", "joint-ekf", "luenberger")
+"""The observer kinds (``filter``: the test-bed's derivative filters, today's runs)."""
+
+ESTIMATOR_TYPES = ("rls", "filtered-rls", "none")
+"""The parameter estimators beside an observer (``none``: no estimation, or the joint EKF's)."""
+
+
+@dataclass(frozen=True)
+class ObserverOptions:
+    """One observer's settings.
+
+    Attributes
+    ----------
+    type : str
+        One of :data:`OBSERVER_TYPES`.
+    measured : tuple of str or None
+        The measured states (None: the test-bed's encoder and camera states, or every state).
+    model : str or None
+        ``map`` or ``zoh`` (None: ``zoh`` for a continuous case).
+    Q : float or tuple
+        Process covariance: a number (times I), a diagonal, or a matrix (nested tuples).
+    R : float or tuple
+        Measurement covariance (same forms).
+    P0 : float or tuple
+        Initial state covariance.
+    parameter_Q, parameter_P0 : float
+        Joint EKF: random-walk variance of theta per sample and its initial variance.
+    poles : tuple of float or None
+        Luenberger observer poles (None: the steady-state Kalman gain from Q and R, python-control ``dlqe``).
+    float32 : bool or None
+        Observer arithmetic in float32 (None: as the test-bed's ``float32``).
+    """
+
+    type: str = "filter"
+    measured: tuple | None = None
+    model: str | None = None
+    Q: object = 1e-6
+    R: object = 1e-6
+    P0: object = 1e-6
+    parameter_Q: float = 0.0
+    parameter_P0: float = 1.0
+    poles: tuple | None = None
+    float32: bool | None = None
+
+    def __post_init__(self):
+        if self.type not in OBSERVER_TYPES:
+            raise ValueError(f"observer.type must be one of {', '.join(OBSERVER_TYPES)}, got {self.type!r}")
+        if self.model not in (None, "map", "zoh"):
+            raise ValueError(f"observer.model must be map or zoh, got {self.model!r}")
+        if not self.parameter_Q >= 0 or not self.parameter_P0 > 0:
+            raise ValueError("observer.parameter_Q must be >= 0 and parameter_P0 > 0")
+
+
+@dataclass(frozen=True)
+class EstimatorOptions:
+    """The parameter estimator beside the observer.
+
+    Attributes
+    ----------
+    type : str
+        One of :data:`ESTIMATOR_TYPES`.
+    source : str
+        ``measured`` (the regressor from what the board measures, with the
+        derivative filters' velocities) or ``observer`` (from the state estimate).
+    bandwidth : float
+        Corner of the regressor's second-order low-pass, rad/s (``filtered-rls``).
+    forgetting : float
+        lambda in (0, 1].
+    reset_trace : float
+        Covariance resetting: P back to P0 where trace(P) < reset_trace (0: never).
+    P0, R : float or None
+        Override the case estimator's P0 and R (None: the case's).
+    """
+
+    type: str = "rls"
+    source: str = "measured"
+    bandwidth: float = 10.0
+    forgetting: float = 1.0
+    reset_trace: float = 0.0
+    P0: float | None = None
+    R: float | None = None
+
+    def __post_init__(self):
+        if self.type not in ESTIMATOR_TYPES:
+            raise ValueError(f"estimator.type must be one of {', '.join(ESTIMATOR_TYPES)}, got {self.type!r}")
+        if self.source not in ("measured", "observer"):
+            raise ValueError(f"estimator.source must be measured or observer, got {self.source!r}")
+        if not (0.0 < self.forgetting <= 1.0):
+            raise ValueError(f"estimator.forgetting must lie in (0, 1], got {self.forgetting}")
+        if not self.bandwidth > 0 or self.reset_trace < 0:
+            raise ValueError("estimator.bandwidth must be positive and reset_trace >= 0")
