@@ -32,7 +32,7 @@ from dtctl.numeric.compile import CompiledModel
 from dtctl.observe.design import luenberger_gain
 from dtctl.observe.model import ObserverModel, to_batch_first, to_batch_last
 from dtctl.observe.spec import EstimatorOptions, ObserverOptions
-from dtctl.observe.steps import bound_steps
+from dtctl.observe.steps import bound_steps, kalman_workspace, rls_workspace
 from dtctl.sim.controllers import LinearizingLaw
 from dtctl.sim.engine import RunSpec, _plant
 from dtctl.sim.testbed import law_input_float32
@@ -187,6 +187,8 @@ def run_observer_batch(spec: RunSpec, compiled: CompiledModel, model: ObserverMo
         P_pred = np.repeat(P0m[:, :, None], B, axis=2).astype(obs_dtype)
         z_post = np.zeros_like(z_pred)
         P_post = np.zeros_like(P_pred)
+        kalman_work = kalman_workspace(na, r, B, obs_dtype)
+        predict_work = np.zeros((na, na, B), dtype=obs_dtype)
         if observer.type == "luenberger":
             values0 = compiled.values_with(spec.controller_values, theta)
             _, Jx, _ = model.predict(np.asarray(spec.x0, dtype=float), np.zeros(B), values0, T)
@@ -211,6 +213,7 @@ def run_observer_batch(spec: RunSpec, compiled: CompiledModel, model: ObserverMo
         first = np.zeros((count, B), dtype=est_dtype)
         second = np.zeros((count, B), dtype=est_dtype)
         pole = est_dtype(np.exp(-estimator.bandwidth * float(T[0])))
+        rls_work = rls_workspace(p, rows, B, est_dtype)
 
     u_prev = np.zeros(B)
     u_applied_prev = u_prev
@@ -239,7 +242,8 @@ def run_observer_batch(spec: RunSpec, compiled: CompiledModel, model: ObserverMo
             if observer.type == "luenberger":
                 z_post = z_pred + np.einsum("irb,rb->ib", K_b, innovation).astype(obs_dtype)
             else:
-                obs_steps.kalman_update(z_pred, P_pred, H, innovation, R, z_post, P_post, na, r)
+                with np.errstate(all="ignore"):
+                    obs_steps.kalman_update(z_pred, P_pred, H, innovation, R, z_post, P_post, *kalman_work, na, r)
             x_hat = to_batch_first(z_post[:n]).astype(float)
             if joint and estimating:
                 theta = np.where(alive[:, None], to_batch_first(z_post[n:]).astype(float), theta)
@@ -258,7 +262,8 @@ def run_observer_batch(spec: RunSpec, compiled: CompiledModel, model: ObserverMo
                 est_steps.lowpass_step(first, second, raw, pole, count)
                 Y_b = second[:rows].copy()
                 psi_b = second[rows:].reshape(rows, p, B).copy()
-            est_steps.rls_step(theta_b, P_b, psi_b, Y_b, R_b, est_dtype(estimator.forgetting), P0_b, est_dtype(estimator.reset_trace), usable, theta_new, P_new, p, rows)
+            with np.errstate(all="ignore"):
+                est_steps.rls_step(theta_b, P_b, psi_b, Y_b, R_b, est_dtype(estimator.forgetting), P0_b, est_dtype(estimator.reset_trace), usable, theta_new, P_new, *rls_work, p, rows)
             theta_b, theta_new = theta_new, theta_b
             P_b, P_new = P_new, P_b
             theta = to_batch_first(theta_b).astype(float)
@@ -307,7 +312,7 @@ def run_observer_batch(spec: RunSpec, compiled: CompiledModel, model: ObserverMo
                     J[:, :n, n:] = Jt
                     J[:, n:, n:] = np.eye(p)
                 J = np.where(ok[:, None, None], J, np.eye(na))
-                obs_steps.covariance_predict(to_batch_last(J).astype(obs_dtype), P_post, Q, P_pred, na)
+                obs_steps.covariance_predict(to_batch_last(J).astype(obs_dtype), P_post, Q, P_pred, predict_work, na)
         u_prev = u
         u_applied_prev = u_applied
 

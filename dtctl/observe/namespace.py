@@ -5,14 +5,13 @@ scalar style of the ``loop`` helper's ``dtctl/sim/step/`` (issue 12): arrays
 are batch-last (``x`` of shape (n, B), ``P`` of shape (n, n, B)), so that
 ``x[i]`` is a (B,) vector here and a scalar in a numba or C backend;
 data-dependent choices are ``select(cond, a, b)``; literals are wrapped in
-``F(...)``; arrays are made with ``empty(shape..., B)``; math functions come
-from this namespace.  :func:`bind` re-binds a step function to another
+``F(...)``; step functions allocate nothing (workspaces are parameters);
+math functions come from this namespace.  :func:`bind` re-binds a step function to another
 namespace (``types.FunctionType`` on the same code object), which is how the
 numba and C backends get the same definition.
 
 When ``dtctl/sim/step/`` lands, this module is replaced by its namespace
-registry (same names: ``select``, ``F``, ``empty``, ``sqrt``, ``fabs``,
-``isfinite``).
+registry (same names: ``select``, ``F``, ``sqrt``, ``fabs``, ``isfinite``).
 """
 
 from __future__ import annotations
@@ -37,18 +36,13 @@ def numpy_namespace(dtype=np.float64, batch: int = 1) -> dict:
     Returns
     -------
     dict
-        Names of the step language: ``F``, ``select``, ``empty``, ``sqrt``,
+        Names of the step language: ``F``, ``select``, ``sqrt``,
         ``fabs``, ``isfinite``, ``tanh``, ``exp``, ``B``.
     """
     kind = np.dtype(dtype).type
-
-    def empty(*shape):
-        return np.zeros(shape + (batch,), dtype=kind)
-
     return {
         "F": kind,
         "select": np.where,
-        "empty": empty,
         "sqrt": np.sqrt,
         "fabs": np.abs,
         "isfinite": np.isfinite,

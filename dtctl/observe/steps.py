@@ -4,8 +4,8 @@ Arrays are batch-last: a state ``x`` has shape (n, B), a covariance ``P``
 (n, n, B), so ``x[i]`` is a (B,) vector under the numpy binding and a scalar
 under numba or C.  Sizes (``n``, ``r``, ``p``) are structural ints; every
 data-dependent choice is ``select``; literals are ``F(...)``; results are
-written into output arrays.  The names ``F``, ``select``, ``empty``,
-``sqrt``, ``fabs`` and ``isfinite`` are bound per backend
+written into output arrays.  The names ``F``, ``select``, ``sqrt``,
+``fabs`` and ``isfinite`` are bound per backend
 (:func:`bound_steps`, :mod:`dtctl.observe.namespace`).
 
 The equations
@@ -28,7 +28,10 @@ The equations
 * Derivative filter (today's test-bed velocities): v = b (x - x_prev) + a v_prev.
 
 Every small linear solve is a Cholesky solve (S is symmetric positive
-definite): no pivoting, no branch.
+definite): no pivoting, no branch.  As in the step language of
+``docs/architecture.md`` (branch ``h/loop``), a function allocates nothing:
+every array it writes, workspaces included, is a parameter
+(:func:`kalman_workspace`, :func:`rls_workspace` make them).
 """
 
 from __future__ import annotations
@@ -39,7 +42,7 @@ from dtctl.observe.namespace import numpy_namespace
 
 __all__ = [
     "STEP_FUNCTIONS", "bound_steps", "cholesky_solve", "covariance_predict", "derivative_filter_step",
-    "kalman_update", "lowpass_step", "matrix_product", "rls_step",
+    "kalman_update", "kalman_workspace", "lowpass_step", "matrix_product", "rls_step", "rls_workspace", "symmetrize",
 ]
 
 # Defaults of the numpy float64 binding for direct calls (the step language's names).
@@ -48,11 +51,6 @@ select = np.where
 sqrt = np.sqrt
 fabs = np.abs
 isfinite = np.isfinite
-
-
-def empty(*shape):
-    """Placeholder allocator: replaced per backend by :func:`bound_steps`."""
-    raise RuntimeError("step functions allocate through a bound namespace: call bound_steps(dtype, batch)")
 
 
 def matrix_product(a, b, out, n, m, l):
@@ -65,9 +63,20 @@ def matrix_product(a, b, out, n, m, l):
             out[i, j] = total
 
 
-def covariance_predict(J, P, Q, out, n):
-    """out = J P J' + Q (all (n, n, B)); the predicted covariance of a Kalman filter."""
-    JP = empty(n, n)
+def symmetrize(P, n):
+    """P <- (P + P')/2 in place, P (n, n, B)."""
+    for i in range(0, n):
+        for j in range(0, i):
+            average = F(0.5) * (P[i, j] + P[j, i])
+            P[i, j] = average
+            P[j, i] = average
+
+
+def covariance_predict(J, P, Q, out, JP, n):
+    """out = J P J' + Q (all (n, n, B)): the predicted covariance of a Kalman filter.
+
+    ``JP`` (n, n, B) is a workspace.
+    """
     matrix_product(J, P, JP, n, n, n)
     for i in range(0, n):
         for j in range(0, n):
@@ -75,47 +84,41 @@ def covariance_predict(J, P, Q, out, n):
             for s in range(1, n):
                 total = total + JP[i, s] * J[j, s]
             out[i, j] = total + Q[i, j]
-    for i in range(0, n):
-        for j in range(0, i):
-            average = F(0.5) * (out[i, j] + out[j, i])
-            out[i, j] = average
-            out[j, i] = average
+    symmetrize(out, n)
 
 
-def cholesky_solve(S, rhs, out, r, c):
+def cholesky_solve(S, rhs, out, L, r, c):
     """out = S^-1 rhs for a symmetric positive definite S (r, r, B) and rhs (r, c, B), by Cholesky.
 
-    A non-positive pivot (S not positive definite, e.g. NaN input) gives
+    ``L`` (r, r, B) is a workspace (the Cholesky factor).  A non-positive
+    pivot (S not positive definite, or NaN input) gives a zero pivot and
     non-finite results, which the caller's guard sees.
     """
-    L = empty(r, r)
     for j in range(0, r):
         diagonal = S[j, j]
         for s in range(0, j):
             diagonal = diagonal - L[j, s] * L[j, s]
-        L[j, j] = sqrt(select(diagonal > F(0.0), diagonal, F(np.nan)))
+        L[j, j] = sqrt(select(diagonal > F(0.0), diagonal, F(0.0)))
         for i in range(j + 1, r):
             total = S[i, j]
             for s in range(0, j):
                 total = total - L[i, s] * L[j, s]
             L[i, j] = total / L[j, j]
     for col in range(0, c):
-        # forward: L z = rhs
-        for i in range(0, r):
+        for i in range(0, r):  # forward: L z = rhs
             total = rhs[i, col]
             for s in range(0, i):
                 total = total - L[i, s] * out[s, col]
             out[i, col] = total / L[i, i]
-        # backward: L' w = z
-        for i in range(r - 1, -1, -1):
+        for i in range(r - 1, -1, -1):  # backward: L' w = z
             total = out[i, col]
             for s in range(i + 1, r):
                 total = total - L[s, i] * out[s, col]
             out[i, col] = total / L[i, i]
 
 
-def kalman_update(x, P, H, innovation, R, x_out, P_out, n, r):
-    """Measurement update of a (extended) Kalman filter, Joseph form.
+def kalman_update(x, P, H, innovation, R, x_out, P_out, HP, S, Kt, IKH, A, KR, L, n, r):
+    """Measurement update of an (extended) Kalman filter, Joseph form.
 
     Parameters
     ----------
@@ -131,25 +134,24 @@ def kalman_update(x, P, H, innovation, R, x_out, P_out, n, r):
         Measurement covariance.
     x_out, P_out : ndarray
         Filtered state (n, B) and covariance (n, n, B), written.
+    HP, S, Kt, IKH, A, KR, L : ndarray
+        Workspaces of shapes (r, n, B), (r, r, B), (r, n, B), (n, n, B),
+        (n, n, B), (n, r, B), (r, r, B) (:func:`kalman_workspace`).
     n, r : int
     """
-    HP = empty(r, n)
     matrix_product(H, P, HP, r, n, n)
-    S = empty(r, r)
     for i in range(0, r):
         for j in range(0, r):
             total = HP[i, 0] * H[j, 0]
             for s in range(1, n):
                 total = total + HP[i, s] * H[j, s]
             S[i, j] = total + R[i, j]
-    Kt = empty(r, n)  # K' = S^-1 H P
-    cholesky_solve(S, HP, Kt, r, n)
+    cholesky_solve(S, HP, Kt, L, r, n)  # K' = S^-1 H P
     for i in range(0, n):
         total = x[i]
         for s in range(0, r):
             total = total + Kt[s, i] * innovation[s]
         x_out[i] = total
-    IKH = empty(n, n)
     for i in range(0, n):
         for j in range(0, n):
             total = F(0.0)
@@ -158,9 +160,7 @@ def kalman_update(x, P, H, innovation, R, x_out, P_out, n, r):
             if i == j:
                 total = total + F(1.0)
             IKH[i, j] = total
-    A = empty(n, n)
     matrix_product(IKH, P, A, n, n, n)
-    KR = empty(n, r)
     for i in range(0, n):
         for j in range(0, r):
             total = Kt[0, i] * R[0, j]
@@ -175,14 +175,10 @@ def kalman_update(x, P, H, innovation, R, x_out, P_out, n, r):
             for s in range(0, r):
                 total = total + KR[i, s] * Kt[s, j]
             P_out[i, j] = total
-    for i in range(0, n):
-        for j in range(0, i):
-            average = F(0.5) * (P_out[i, j] + P_out[j, i])
-            P_out[i, j] = average
-            P_out[j, i] = average
+    symmetrize(P_out, n)
 
 
-def rls_step(theta, P, psi, Y, R, forgetting, P0, reset_trace, active, theta_out, P_out, p, r):
+def rls_step(theta, P, psi, Y, R, forgetting, P0, reset_trace, active, theta_out, P_out, PPsi, S, rhs, solved, L, p, r):
     """One RLS step with forgetting and covariance resetting (eqs 2.8-2.9 for forgetting = 1).
 
     Parameters
@@ -203,23 +199,22 @@ def rls_step(theta, P, psi, Y, R, forgetting, P0, reset_trace, active, theta_out
         Runs to update; the others keep theta and P.
     theta_out, P_out : ndarray
         Written, shapes as theta and P.
+    PPsi, S, rhs, solved, L : ndarray
+        Workspaces (p, r, B), (r, r, B), (r, p + 1, B), (r, p + 1, B), (r, r, B) (:func:`rls_workspace`).
     p, r : int
     """
-    PPsi = empty(p, r)
     for i in range(0, p):
         for j in range(0, r):
             total = P[i, 0] * psi[j, 0]
             for s in range(1, p):
                 total = total + P[i, s] * psi[j, s]
             PPsi[i, j] = total
-    S = empty(r, r)
     for i in range(0, r):
         for j in range(0, r):
             total = psi[i, 0] * PPsi[0, j]
             for s in range(1, p):
                 total = total + psi[i, s] * PPsi[s, j]
             S[i, j] = total + R[i, j]
-    rhs = empty(r, p + 1)
     for i in range(0, r):
         total = Y[i]
         for s in range(0, p):
@@ -227,9 +222,7 @@ def rls_step(theta, P, psi, Y, R, forgetting, P0, reset_trace, active, theta_out
         rhs[i, 0] = total
         for j in range(0, p):
             rhs[i, j + 1] = PPsi[j, i]
-    solved = empty(r, p + 1)
-    cholesky_solve(S, rhs, solved, r, p + 1)
-    trace = F(0.0)
+    cholesky_solve(S, rhs, solved, L, r, p + 1)
     for i in range(0, p):
         total = theta[i]
         for s in range(0, r):
@@ -241,11 +234,9 @@ def rls_step(theta, P, psi, Y, R, forgetting, P0, reset_trace, active, theta_out
             for s in range(0, r):
                 total = total - PPsi[i, s] * solved[s, j + 1]
             P_out[i, j] = total / forgetting
-    for i in range(0, p):
-        for j in range(0, i):
-            average = F(0.5) * (P_out[i, j] + P_out[j, i])
-            P_out[i, j] = average
-            P_out[j, i] = average
+    symmetrize(P_out, p)
+    trace = P_out[0, 0]
+    for i in range(1, p):
         trace = trace + P_out[i, i]
     reset = trace < reset_trace
     for i in range(0, p):
@@ -278,7 +269,8 @@ def derivative_filter_step(position, position_previous, velocity_previous, gain,
 
 
 STEP_FUNCTIONS = (
-    matrix_product, covariance_predict, cholesky_solve, kalman_update, rls_step, lowpass_step, derivative_filter_step,
+    matrix_product, symmetrize, covariance_predict, cholesky_solve, kalman_update, rls_step, lowpass_step,
+    derivative_filter_step,
 )
 """Every step function of this module (bound together by :func:`bound_steps`)."""
 
@@ -300,6 +292,32 @@ class BoundSteps:
         for function in STEP_FUNCTIONS:
             setattr(self, function.__name__, scope[function.__name__])
         self.namespace = namespace
+
+
+def kalman_workspace(n: int, r: int, batch: int, dtype=np.float64) -> tuple:
+    """The workspaces of :func:`kalman_update`: (HP, S, Kt, IKH, A, KR, L).
+
+    Parameters
+    ----------
+    n, r : int
+    batch : int
+        B (0 for the per-run numba backend: no batch axis).
+    dtype : numpy dtype
+
+    Returns
+    -------
+    tuple of ndarray
+    """
+    tail = (batch,) if batch else ()
+    shapes = ((r, n), (r, r), (r, n), (n, n), (n, n), (n, r), (r, r))
+    return tuple(np.zeros(shape + tail, dtype=dtype) for shape in shapes)
+
+
+def rls_workspace(p: int, r: int, batch: int, dtype=np.float64) -> tuple:
+    """The workspaces of :func:`rls_step`: (PPsi, S, rhs, solved, L) (``batch`` 0: none)."""
+    tail = (batch,) if batch else ()
+    shapes = ((p, r), (r, r), (r, p + 1), (r, p + 1), (r, r))
+    return tuple(np.zeros(shape + tail, dtype=dtype) for shape in shapes)
 
 
 def bound_steps(dtype=np.float64, batch: int = 1) -> BoundSteps:
