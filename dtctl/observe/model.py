@@ -104,6 +104,10 @@ class ObserverModel:
         jacobian_x : ndarray, shape (B, n, n)
         jacobian_theta : ndarray, shape (B, n, p)
         """
+        with np.errstate(all="ignore"):  # a diverging run's NaN/inf is the caller's guard's business
+            return self._predict(x, u, values, period)
+
+    def _predict(self, x, u, values, period):
         if self.kind == "map":
             return self._evaluate(x, u, values)
         h = (np.asarray(period, dtype=float) / self.substeps)[:, None]
