@@ -210,3 +210,28 @@ def test_filtered_regressor_removes_the_bias_plain_rls_has():
         assert estimates[kind] == pytest.approx(limit, rel=0.03), kind
     assert estimates["plain"] < 0.7 * m  # plain RLS: biased by more than 30 %
     assert abs(estimates["filtered"] - m) < 0.02 * m  # filtered: within 2 %
+
+
+def test_observer_loop_separates_into_tracking_and_observer_poles(linear_analysis):
+    # g = n = 2: with exact states the loop's poles are the tracking poles 0.2, 0.3 (the roots of
+    # z^2 + alpha_1 z + alpha_2); the observer error's are the placed 0.1, 0.25.  Linearized at
+    # rest the (x, e) loop is block triangular: the four together, to the differences' accuracy.
+    from scipy.optimize import linear_sum_assignment
+
+    from dtctl.numeric.compile import compile_model
+    from dtctl.observe.analysis import observer_loop
+
+    compiled = compile_model(linear_analysis)
+    model = build_observer_model(linear_analysis, ["x1"], kind="map")
+    A = np.array([[0.0, 1.0], [-0.3, 0.9]])
+    K = luenberger_gain(A, model.measurement_matrix(), poles=[0.1, 0.25])
+    values = compiled.nominal_values
+    result = observer_loop(compiled, model, linear_analysis.tracking.alpha, K, values, values, np.zeros(2), 1.0)
+    expected = np.array([0.2, 0.3, 0.1, 0.25])
+    eigenvalues = np.linalg.eigvals(result.jacobian)
+    cost = np.abs(eigenvalues[:, None] - expected[None, :])
+    rows, cols = linear_sum_assignment(cost)
+    # central differences of a linear map: exact up to rounding / h ~ 1e-10
+    assert np.max(cost[rows, cols]) < 1e-7
+    assert result.radius == pytest.approx(0.3, abs=1e-7)
+    assert result.separation_mismatch < 1e-7

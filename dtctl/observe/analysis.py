@@ -1,0 +1,148 @@
+"""The observer loop at rest, linearized: law + observer + plant, and the separation check.
+
+The loop state is (x, x_hat): the plant state and the observer's filtered
+estimate (filter form, fixed gain K: a Luenberger observer, or the EKF at
+its steady-state gain at rest, python-control ``dlqe``).  One sample:
+
+    u       = law(x_hat, y_rest)                       (the controller's values)
+    x+      = f(x, u)                                  (the true values)
+    x_pred  = f_hat(x_hat, u)                          (the controller's values)
+    x_hat+  = x_pred + K (C x+ - C x_pred)
+
+For a model the observer knows exactly, the linearization at rest is block
+triangular in (x, e = x - x_hat): its eigenvalues are those of the loop with
+exact states (the tracking poles and the zero dynamics) and those of the
+observer error, eig(A - K C A).  :func:`observer_loop` computes the
+Jacobian by central differences (as ``dtctl.numeric.loop`` of the ``anysys``
+helper does for the plain loop) and matches its eigenvalues against the
+union; a mismatch means the observer and the law interact (wrong controller
+values, a model mismatch), and the spectral radius of the full Jacobian is
+the verdict.  The joint EKF's parameter adds an eigenvalue at 1 at rest (no
+excitation: the estimate does not move), neutral, as in the plain loop's
+verdict.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dtctl.sim.controllers import LinearizingLaw
+
+__all__ = ["ObserverLoop", "observer_loop"]
+
+FD_STEP = 1e-6
+"""Relative central-difference step: h_j = FD_STEP (1 + |z_j|)."""
+
+
+@dataclass(frozen=True)
+class ObserverLoop:
+    """The linearized observer loop at rest.
+
+    Attributes
+    ----------
+    jacobian : ndarray, shape (2n, 2n)
+        Of (x, x_hat) -> (x+, x_hat+).
+    radius : float
+        Its spectral radius (< 1: the observer loop is stable at rest).
+    plain_radius : float
+        The loop with exact states (no observer).
+    observer_radius : float
+        Spectral radius of the observer error matrix A - K C A.
+    separation_mismatch : float
+        Largest distance between the loop's eigenvalues and the union of the
+        plain loop's and the observer's, matched one to one.
+    """
+
+    jacobian: np.ndarray
+    radius: float
+    plain_radius: float
+    observer_radius: float
+    separation_mismatch: float
+
+    def to_dict(self) -> dict:
+        """Plain numbers for --json and reports."""
+        return {
+            "radius": self.radius,
+            "plain_radius": self.plain_radius,
+            "observer_radius": self.observer_radius,
+            "separation_mismatch": self.separation_mismatch,
+            "stable": bool(self.radius < 1.0),
+        }
+
+
+def _jacobian(step, z0):
+    size = z0.size
+    J = np.empty((size, size))
+    for j in range(size):
+        h = FD_STEP * (1.0 + abs(z0[j]))
+        e = np.zeros(size)
+        e[j] = h
+        J[:, j] = (step(z0 + e) - step(z0 - e)) / (2.0 * h)
+    return J
+
+
+def observer_loop(compiled, model, alpha, gain, plant_values, controller_values, x_rest, period) -> ObserverLoop:
+    """Linearize the observer loop at the rest point ``x_rest`` and check separation.
+
+    Parameters
+    ----------
+    compiled : dtctl.numeric.compile.CompiledModel
+    model : dtctl.observe.model.ObserverModel
+        The prediction model (also the plant here: ``map`` or ``zoh``).
+    alpha : ndarray, shape (g,)
+    gain : ndarray, shape (n, r)
+        The observer's filter-form gain K.
+    plant_values, controller_values : ndarray, shape (V,)
+    x_rest : ndarray, shape (n,)
+        An equilibrium of the plant under the law (the case's equilibrium).
+    period : float
+
+    Returns
+    -------
+    ObserverLoop
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    n = compiled.n
+    law = LinearizingLaw(compiled, np.asarray(alpha, dtype=float))
+    plant_row = np.asarray(plant_values, dtype=float)[None, :]
+    ctrl_row = np.asarray(controller_values, dtype=float)[None, :]
+    T = np.array([float(period)])
+    x_rest = np.asarray(x_rest, dtype=float)
+    y_rest = float(compiled.output(x_rest[None, :], plant_row)[0])
+    y_m = np.full((1, compiled.g + 1), y_rest)
+    C = model.measurement_matrix()
+    K = np.asarray(gain, dtype=float)
+
+    def control(x_seen):
+        u, _ = law.input(x_seen[None, :], y_m, ctrl_row, np.zeros(1))
+        return u
+
+    def full(z):
+        x, xh = z[:n], z[n:]
+        u = control(xh)
+        x_next = model.predict(x[None, :], u, plant_row, T)[0][0]
+        pred = model.predict(xh[None, :], u, ctrl_row, T)[0][0]
+        return np.concatenate([x_next, pred + K @ (C @ x_next - C @ pred)])
+
+    def plain(x):
+        return model.predict(x[None, :], control(x), plant_row, T)[0][0]
+
+    J = _jacobian(full, np.concatenate([x_rest, x_rest]))
+    J_plain = _jacobian(plain, x_rest)
+    u_rest = control(x_rest)
+    A = model.predict(x_rest[None, :], u_rest, ctrl_row, T)[1][0]
+    E = A - K @ C @ A
+    loop_eigs = np.linalg.eigvals(J)
+    union = np.concatenate([np.linalg.eigvals(J_plain), np.linalg.eigvals(E)])
+    cost = np.abs(loop_eigs[:, None] - union[None, :])
+    rows, cols = linear_sum_assignment(cost)
+    return ObserverLoop(
+        jacobian=J,
+        radius=float(np.max(np.abs(loop_eigs))),
+        plain_radius=float(np.max(np.abs(np.linalg.eigvals(J_plain)))),
+        observer_radius=float(np.max(np.abs(np.linalg.eigvals(E)))),
+        separation_mismatch=float(np.max(cost[rows, cols])),
+    )
