@@ -1,0 +1,93 @@
+"""The observer-based loop on the emulated test-bed (cases/flexlink-testbed.yaml): today's filter
+runs reproduced, and the joint EKF's M_L estimate within 5 % of 0.55 kg (thesis Figures 6.9-6.11,
+where plain RLS on the filtered velocities lands on -0.39 kg: docs/testbed.md)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from dtctl.observe.options import OPTIONS
+from dtctl.observe.spec import EstimatorOptions, ObserverOptions
+
+
+@pytest.fixture(scope="module")
+def testbed():
+    from dtctl import analyze, load_case
+    from dtctl.numeric.compile import compile_model
+
+    case = load_case("cases/flexlink-testbed.yaml")
+    analysis = analyze(case)
+    return case, analysis, compile_model(analysis)
+
+
+def _spec(testbed, initial, steps, seed=1):
+    from dtctl.sim.scenario import build_run
+
+    case, analysis, compiled = testbed
+    spec = build_run(case, analysis, compiled, "fig6.9", batch=len(initial))
+    spec = replace(spec, steps=steps, theta0=np.array(initial, dtype=float)[:, None])
+    return replace(spec, testbed=replace(spec.testbed, seed=seed))
+
+
+def test_filter_observer_reproduces_the_engine(testbed):
+    from dtctl.observe.loop import run_observer_batch
+    from dtctl.sim.engine import run_batch
+    from dtctl.sim.scenario import reference_function
+
+    case, _analysis, compiled = testbed
+    spec = _spec(testbed, (0.1,), 200)
+    reference = reference_function(case, spec)
+    engine = run_batch(spec, compiled, reference)
+    ours = run_observer_batch(spec, compiled, None, reference, ObserverOptions(type="filter"), EstimatorOptions(type="rls"))
+    # the same equations; RLS by Cholesky (ours) or LU (the engine), both in float32: the
+    # estimates agree to float32 rounding amplified by a few hundred steps of the loop
+    np.testing.assert_allclose(ours.final_theta()[:, 0], engine.trajectories.theta[-1, :, 0], atol=2e-3)
+    assert ours.final_theta()[0, 0] == pytest.approx(-0.39, abs=0.01)  # docs/testbed.md: -0.3908
+    np.testing.assert_allclose(ours.max_error(), engine.max_error, rtol=0.02)
+
+
+def test_joint_ekf_estimates_the_payload_within_five_percent(testbed):
+    from dtctl.observe.loop import run_observer_batch
+    from dtctl.observe.model import build_observer_model
+    from dtctl.sim.scenario import reference_function
+
+    case, analysis, compiled = testbed
+    observer, estimator = OPTIONS["joint-ekf"]
+    spec = _spec(testbed, (0.1, 1.5), 300, seed=3)
+    model = build_observer_model(analysis, list(observer.measured or ("x1", "x3")), observer.model, substeps=spec.testbed.substeps)
+    run = run_observer_batch(spec, compiled, model, reference_function(case, spec), observer, estimator)
+    assert np.all(run.stable)
+    # acceptance of issue 15 (5 % of 0.55 kg), here after 300 samples of the quintic
+    np.testing.assert_allclose(run.final_theta()[:, 0], 0.55, rtol=0.05)
+    # tracking at least as good as the Tustin-filter run's 1.4e-3 over the quintic (docs/testbed.md)
+    assert np.max(run.max_error()) < 1.4e-3
+
+
+def test_joint_ekf_from_positions_only_on_the_chapter4_simulation():
+    # cases/flexlink.yaml, Figure 4.5 (ZOH plant, M_L = 0.5, M_L-hat(0) = 0.1): the controller sees
+    # the hub angle and the mode only (no velocities), noise-free; the joint EKF recovers both
+    # velocities and M_L, and the loop tracks as with every state measured
+    from dtctl import analyze, load_case
+    from dtctl.numeric.compile import compile_model
+    from dtctl.observe.loop import run_observer_batch
+    from dtctl.observe.model import build_observer_model
+    from dtctl.sim.engine import run_batch
+    from dtctl.sim.scenario import build_run, reference_function
+
+    case = load_case("cases/flexlink.yaml")
+    analysis = analyze(case)
+    compiled = compile_model(analysis)
+    spec = replace(build_run(case, analysis, compiled, "fig4.5"), steps=120)
+    reference = reference_function(case, spec)
+    exact = run_batch(spec, compiled, reference)
+    model = build_observer_model(analysis, ["x1", "x3"], "zoh", substeps=spec.substeps)
+    observer = ObserverOptions(type="joint-ekf", Q=(1e-14, 1e-9, 1e-14, 1e-9), R=(1e-12, 1e-12), P0=1e-10, parameter_P0=1.0, float32=False)
+    run = run_observer_batch(spec, compiled, model, reference, observer, EstimatorOptions(type="none"))
+    # the observer's model is the plant (same RK4): the estimate converges to the truth, 0.5 kg,
+    # closer than RLS on the Euler regressor with exact states (0.4979 at 600 samples)
+    assert run.final_theta()[0, 0] == pytest.approx(0.5, rel=1e-3)
+    assert np.max(np.abs(run.x_hat - run.x)[20:]) < 1e-4
+    assert run.max_error()[0] <= 1.05 * exact.max_error[0]
