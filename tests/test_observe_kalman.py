@@ -235,3 +235,43 @@ def test_observer_loop_separates_into_tracking_and_observer_poles(linear_analysi
     assert np.max(cost[rows, cols]) < 1e-7
     assert result.radius == pytest.approx(0.3, abs=1e-7)
     assert result.separation_mismatch < 1e-7
+
+
+def test_ekf_trajectory_matches_python_control_estimator(linear_analysis):
+    # python-control's create_estimator_iosystem is the discrete Kalman predictor
+    # x(k+1|k) = A x(k|k-1) + B u + A P C'(C P C' + R)^-1 (y - C x(k|k-1)) with its time-varying P:
+    # the EKF here (filter form, then the model's prediction) gives the same x(k+1|k) sequence
+    import control
+
+    model = build_observer_model(linear_analysis, ["x1"], kind="map")
+    A = np.array([[0.0, 1.0], [-0.3, 0.9]])
+    Bu = np.array([[0.0], [0.5]])
+    C = model.measurement_matrix()
+    Q = np.array([[1e-3, 0.0], [0.0, 4e-3]])
+    R = np.array([[0.05]])
+    P0 = np.diag([0.5, 0.2])
+    steps = 40
+    rng = np.random.default_rng(21)
+    y = rng.normal(size=steps)
+    u = np.sin(0.4 * np.arange(steps))
+    # the plant with its two process-noise inputs w after u: x(k+1) = A x + B u + w
+    plant = control.ss(A, np.hstack([Bu, np.eye(2)]), C, 0, dt=1)
+    estimator = control.create_estimator_iosystem(plant, Q, R, P0=P0, control_indices=[0], disturbance_indices=[1, 2])
+    x0 = np.array([0.2, -0.1])
+    response = control.input_output_response(estimator, np.arange(steps), np.vstack([y, u]), np.concatenate([x0, P0.ravel()]))
+    reference = np.asarray(response.outputs)  # (2, steps): x(k|k-1)
+    ops = bound_steps(np.float64, 1)
+    values = np.array([[float(v) for v in linear_analysis.model.values.values()]])
+    x_pred, P_pred = x0[:, None].copy(), P0[:, :, None].copy()
+    x_post, P_post = np.zeros((2, 1)), np.zeros((2, 2, 1))
+    work = kalman_workspace(2, 1, 1)
+    predict_work = np.zeros((2, 2, 1))
+    ours = np.empty((2, steps))
+    for k in range(steps):
+        ours[:, k] = x_pred[:, 0]
+        ops.kalman_update(x_pred, P_pred, C[:, :, None], np.array([[y[k] - x_pred[0, 0]]]), R[:, :, None], x_post, P_post, *work, 2, 1)
+        x_next, Jx, _ = model.predict(x_post.T.copy(), np.array([u[k]]), values, np.ones(1))
+        x_pred = x_next.T.copy()
+        ops.covariance_predict(Jx[0][:, :, None], P_post, Q[:, :, None], P_pred, predict_work, 2)
+    # two algebraically equal recursions (Joseph form vs A P A' - A P C' S^-1 C P A'): rounding only
+    np.testing.assert_allclose(ours, reference, rtol=1e-10, atol=1e-12)
