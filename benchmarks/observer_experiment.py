@@ -11,16 +11,13 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import replace
-
 import numpy as np
 
 from dtctl import analyze, load_case
 from dtctl.numeric.compile import compile_model
 from dtctl.observe.model import build_observer_model
+from dtctl.observe.loop import run_observer_scenario
 from dtctl.observe.options import OPTIONS
-from dtctl.observe.loop import run_observer_batch
-from dtctl.sim.scenario import build_run, reference_function
 
 SEEDS = (1, 2, 3, 7)
 INITIAL = (0.1, 1.0, 1.5)
@@ -28,21 +25,13 @@ INITIAL = (0.1, 1.0, 1.5)
 
 def run_option(case, analysis, compiled, name, models, seeds=SEEDS, initial=INITIAL, scenario="fig6.9", steps=None):
     observer, estimator = OPTIONS[name]
-    base = build_run(case, analysis, compiled, scenario, batch=len(initial))
-    if steps is not None:
-        base = replace(base, steps=steps)
-    base = replace(base, theta0=np.array(initial, dtype=float)[:, None])
     key = (observer.model, tuple(observer.measured or ("x1", "x3")))
     model = None
     if observer.type != "filter":
         if key not in models:
-            models[key] = build_observer_model(analysis, list(key[1]), observer.model, substeps=base.testbed.substeps)
+            models[key] = build_observer_model(analysis, list(key[1]), observer.model, substeps=5)
         model = models[key]
-    runs = []
-    for seed in seeds:
-        spec = replace(base, testbed=replace(base.testbed, seed=seed))
-        runs.append(run_observer_batch(spec, compiled, model, reference_function(case, spec), observer, estimator))
-    return runs
+    return run_observer_scenario(case, analysis, compiled, scenario, observer, estimator, initial=initial, seeds=seeds, steps=steps, model=model)
 
 
 def summary(runs, truth=0.55, quintic=500):

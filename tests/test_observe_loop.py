@@ -50,15 +50,11 @@ def test_filter_observer_reproduces_the_engine(testbed):
 
 
 def test_joint_ekf_estimates_the_payload_within_five_percent(testbed):
-    from dtctl.observe.loop import run_observer_batch
-    from dtctl.observe.model import build_observer_model
-    from dtctl.sim.scenario import reference_function
+    from dtctl.observe.loop import run_observer_scenario
 
     case, analysis, compiled = testbed
     observer, estimator = OPTIONS["joint-ekf"]
-    spec = _spec(testbed, (0.1, 1.5), 300, seed=3)
-    model = build_observer_model(analysis, list(observer.measured or ("x1", "x3")), observer.model, substeps=spec.testbed.substeps)
-    run = run_observer_batch(spec, compiled, model, reference_function(case, spec), observer, estimator)
+    (run,) = run_observer_scenario(case, analysis, compiled, "fig6.9", observer, estimator, initial=(0.1, 1.5), seeds=(3,), steps=300)
     assert np.all(run.stable)
     # acceptance of issue 15 (5 % of 0.55 kg), here after 300 samples of the quintic
     np.testing.assert_allclose(run.final_theta()[:, 0], 0.55, rtol=0.05)

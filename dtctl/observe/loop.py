@@ -37,7 +37,7 @@ from dtctl.sim.controllers import LinearizingLaw
 from dtctl.sim.engine import RunSpec, _plant
 from dtctl.sim.testbed import law_input_float32
 
-__all__ = ["ObserverRun", "covariance_matrix", "run_observer_batch"]
+__all__ = ["ObserverRun", "covariance_matrix", "run_observer_batch", "run_observer_scenario"]
 
 
 def covariance_matrix(value, size: int, name: str = "covariance") -> np.ndarray:
@@ -110,10 +110,6 @@ class ObserverRun:
     def final_theta(self) -> np.ndarray:
         """The estimate at the last sample: shape (B, p)."""
         return self.theta[-1]
-
-
-def _measured_columns(spec: RunSpec, model: ObserverModel) -> list:
-    return list(model.measured)
 
 
 def run_observer_batch(spec: RunSpec, compiled: CompiledModel, model: ObserverModel | None, reference_values, observer: ObserverOptions, estimator: EstimatorOptions) -> ObserverRun:
@@ -320,3 +316,55 @@ def run_observer_batch(spec: RunSpec, compiled: CompiledModel, model: ObserverMo
         stable=alive.copy(), theta=tr_theta, x=tr_x, x_hat=tr_xh, y=tr_y, y_m=tr_ym, u=tr_u,
         held_steps=held_steps, diagnostics=plant.diagnostics(xp),
     )
+
+
+def run_observer_scenario(case, analysis, compiled, name: str, observer: ObserverOptions, estimator: EstimatorOptions, *, initial=None, seeds=None, steps=None, model=None) -> list:
+    """Run a case's scenario with an observer: one batch per seed, one run per initial estimate.
+
+    Parameters
+    ----------
+    case : dtctl.case.loader.Case
+    analysis : dtctl.analysis.AnalysisResult
+    compiled : CompiledModel
+    name : str
+        A scenario of the case (adaptive or nominal).
+    observer : ObserverOptions
+    estimator : EstimatorOptions
+    initial : sequence of float, optional
+        Initial estimates of the (single) unknown parameter, one run each (default: the scenario's).
+    seeds : sequence of int, optional
+        Test-bed noise seeds, one batch each (default: the scenario's).
+    steps : int, optional
+        Override the horizon.
+    model : ObserverModel, optional
+        A prediction model already compiled (default: built from ``observer``;
+        measured states default to the test-bed's encoder and camera states).
+
+    Returns
+    -------
+    list of ObserverRun
+        One per seed.
+    """
+    from dataclasses import replace
+
+    from dtctl.observe.model import build_observer_model
+    from dtctl.sim.scenario import build_run, reference_function
+
+    batch = 1 if initial is None else len(initial)
+    base = build_run(case, analysis, compiled, name, batch=batch)
+    if steps is not None:
+        base = replace(base, steps=int(steps))
+    if initial is not None:
+        base = replace(base, theta0=np.array(initial, dtype=float).reshape(batch, -1))
+    if observer.type != "filter" and model is None:
+        measured = observer.measured
+        if measured is None:
+            names = [s.name for s in case.model.states]
+            measured = [names[base.testbed.hub], names[base.testbed.mode]] if base.testbed is not None else names
+        substeps = base.testbed.substeps if base.testbed is not None else base.substeps
+        model = build_observer_model(analysis, list(measured), observer.model, substeps=substeps)
+    runs = []
+    for seed in (seeds if seeds is not None else [None]):
+        spec = base if seed is None or base.testbed is None else replace(base, testbed=replace(base.testbed, seed=int(seed)))
+        runs.append(run_observer_batch(spec, compiled, model if observer.type != "filter" else None, reference_function(case, spec), observer, estimator))
+    return runs

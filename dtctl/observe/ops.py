@@ -56,14 +56,33 @@ def model_operations(model) -> dict:
 
 
 def kalman_operations(na: int, r: int) -> int:
-    """One measurement update plus one covariance prediction, counted on the step functions."""
+    """One measurement update plus one covariance prediction, counted on the step functions.
+
+    Parameters
+    ----------
+    na, r : int
+
+    Returns
+    -------
+    int
+    """
     update = count_operations("kalman_update", (na,), (na, na), (r, na), (r,), (r, r), (na,), (na, na), (r, na), (r, r), (r, na), (na, na), (na, na), (na, r), (r, r), structural=(na, r))
     predict = count_operations("covariance_predict", (na, na), (na, na), (na, na), (na, na), (na, na), structural=(na,))
     return update + predict
 
 
 def rls_operations(p: int, r: int, filtered: bool) -> int:
-    """One RLS step (with forgetting and reset test), plus the regressor's low-pass when filtered."""
+    """One RLS step (with forgetting and reset test), plus the regressor's low-pass when filtered.
+
+    Parameters
+    ----------
+    p, r : int
+    filtered : bool
+
+    Returns
+    -------
+    int
+    """
     ops = count_operations("rls_step", (p,), (p, p), (r, p), (r,), (r, r), 1.0, (p, p), 0.0, True, (p,), (p, p), (p, r), (r, r), (r, p + 1), (r, p + 1), (r, r), structural=(p, r))
     if filtered:
         ops += count_operations("lowpass_step", (r + r * p,), (r + r * p,), (r + r * p,), 0.9, structural=(r + r * p,))

@@ -34,5 +34,6 @@ OPTIONS = {
     "ekf-filtered-rls-measured": (ObserverOptions(type="ekf", Q=_Q, R=_R, P0=1e-8), EstimatorOptions(type="filtered-rls", source="measured", bandwidth=5.0)),
     "joint-ekf": (ObserverOptions(type="joint-ekf", Q=_Q, R=_R, P0=1e-8, parameter_P0=1.0), EstimatorOptions(type="none")),
     "luenberger-rls": (ObserverOptions(type="luenberger", Q=_Q, R=_R), EstimatorOptions(type="rls", source="observer")),
+    "luenberger-filtered-rls-measured": (ObserverOptions(type="luenberger", Q=_Q, R=_R), EstimatorOptions(type="filtered-rls", source="measured", bandwidth=5.0)),
 }
 """name -> (ObserverOptions, EstimatorOptions)."""

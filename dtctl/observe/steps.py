@@ -54,7 +54,15 @@ isfinite = np.isfinite
 
 
 def matrix_product(a, b, out, n, m, l):
-    """out = a b for a (n, m, B) and b (m, l, B); out (n, l, B)."""
+    """out = a b, written into ``out``.
+
+    Parameters
+    ----------
+    a : ndarray, shape (n, m, B)
+    b : ndarray, shape (m, l, B)
+    out : ndarray, shape (n, l, B)
+    n, m, l : int
+    """
     for i in range(0, n):
         for j in range(0, l):
             total = a[i, 0] * b[0, j]
@@ -73,9 +81,21 @@ def symmetrize(P, n):
 
 
 def covariance_predict(J, P, Q, out, JP, n):
-    """out = J P J' + Q (all (n, n, B)): the predicted covariance of a Kalman filter.
+    """out = J P J' + Q: the predicted covariance of a Kalman filter.
 
-    ``JP`` (n, n, B) is a workspace.
+    Parameters
+    ----------
+    J : ndarray, shape (n, n, B)
+        The model's Jacobian.
+    P : ndarray, shape (n, n, B)
+        The filtered covariance.
+    Q : ndarray, shape (n, n, B)
+        Process covariance.
+    out : ndarray, shape (n, n, B)
+        Written.
+    JP : ndarray, shape (n, n, B)
+        Workspace.
+    n : int
     """
     matrix_product(J, P, JP, n, n, n)
     for i in range(0, n):
@@ -88,11 +108,20 @@ def covariance_predict(J, P, Q, out, JP, n):
 
 
 def cholesky_solve(S, rhs, out, L, r, c):
-    """out = S^-1 rhs for a symmetric positive definite S (r, r, B) and rhs (r, c, B), by Cholesky.
+    """out = S^-1 rhs for a symmetric positive definite S, by Cholesky (no pivoting, no branch).
 
-    ``L`` (r, r, B) is a workspace (the Cholesky factor).  A non-positive
-    pivot (S not positive definite, or NaN input) gives a zero pivot and
-    non-finite results, which the caller's guard sees.
+    A non-positive pivot (S not positive definite, or NaN input) gives a
+    zero pivot and non-finite results, which the caller's guard sees.
+
+    Parameters
+    ----------
+    S : ndarray, shape (r, r, B)
+    rhs : ndarray, shape (r, c, B)
+    out : ndarray, shape (r, c, B)
+        Written.
+    L : ndarray, shape (r, r, B)
+        Workspace (the Cholesky factor).
+    r, c : int
     """
     for j in range(0, r):
         diagonal = S[j, j]
@@ -264,7 +293,18 @@ def lowpass_step(first, second, value, pole, count):
 
 
 def derivative_filter_step(position, position_previous, velocity_previous, gain, pole):
-    """v = gain (x - x_prev) + pole v_prev: the test-bed's velocity filter (``observer: filter``)."""
+    """v = gain (x - x_prev) + pole v_prev: the test-bed's velocity filter (``observer: filter``).
+
+    Parameters
+    ----------
+    position, position_previous : ndarray, shape (B,)
+    velocity_previous : ndarray, shape (B,)
+    gain, pole : float
+
+    Returns
+    -------
+    ndarray, shape (B,)
+    """
     return gain * (position - position_previous) + pole * velocity_previous
 
 
@@ -314,7 +354,19 @@ def kalman_workspace(n: int, r: int, batch: int, dtype=np.float64) -> tuple:
 
 
 def rls_workspace(p: int, r: int, batch: int, dtype=np.float64) -> tuple:
-    """The workspaces of :func:`rls_step`: (PPsi, S, rhs, solved, L) (``batch`` 0: none)."""
+    """The workspaces of :func:`rls_step`: (PPsi, S, rhs, solved, L).
+
+    Parameters
+    ----------
+    p, r : int
+    batch : int
+        B (0: no batch axis).
+    dtype : numpy dtype
+
+    Returns
+    -------
+    tuple of ndarray
+    """
     tail = (batch,) if batch else ()
     shapes = ((p, r), (r, r), (r, p + 1), (r, p + 1), (r, r))
     return tuple(np.zeros(shape + tail, dtype=dtype) for shape in shapes)
