@@ -87,3 +87,31 @@ def test_joint_ekf_from_positions_only_on_the_chapter4_simulation():
     assert run.final_theta()[0, 0] == pytest.approx(0.5, rel=1e-3)
     assert np.max(np.abs(run.x_hat - run.x)[20:]) < 1e-4
     assert run.max_error()[0] <= 1.05 * exact.max_error[0]
+
+
+def test_observer_loop_at_rest_on_the_link(testbed):
+    # the link behind the ZOH with the dlqe gain at rest: with the controller's M_L true the
+    # linearized (x, x_hat) loop separates into the exact-state loop and the observer error
+    from dtctl.observe.analysis import observer_loop
+    from dtctl.observe.design import kalman_filter_gain
+    from dtctl.observe.loop import covariance_matrix
+    from dtctl.observe.model import build_observer_model
+    from dtctl.observe.options import _Q, _R
+
+    case, analysis, compiled = testbed
+    spec = _spec(testbed, (0.55,), 10)
+    model = build_observer_model(analysis, ["x1", "x3"], "zoh", substeps=spec.testbed.substeps)
+    values = spec.plant_values[0]
+    T = float(spec.period[0])
+    A = model.predict(np.zeros((1, 4)), np.zeros(1), values[None, :], np.array([T]))[1][0]
+    K, _, _ = kalman_filter_gain(A, model.measurement_matrix(), covariance_matrix(_Q, 4), covariance_matrix(_R, 2))
+    exact = observer_loop(compiled, model, spec.alpha, K, values, values, np.zeros(4), T)
+    # central differences with h ~ 1e-6 on an O(1) map: eigenvalues to ~1e-9 (dtctl.numeric.loop's bound)
+    assert exact.separation_mismatch < 1e-7
+    assert exact.radius == pytest.approx(max(exact.plain_radius, exact.observer_radius), abs=1e-8)
+    assert exact.observer_radius < 1.0 and exact.radius < 1.0
+    wrong = values.copy()
+    wrong[compiled.unknown_index] = 1.5
+    coupled = observer_loop(compiled, model, spec.alpha, K, values, wrong, np.zeros(4), T)
+    assert coupled.separation_mismatch > 1e-3  # a wrong M_L in the law couples the blocks
+    assert coupled.radius < 1.0
