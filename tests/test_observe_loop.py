@@ -96,7 +96,7 @@ def test_observer_loop_at_rest_on_the_link(testbed):
     from dtctl.observe.design import kalman_filter_gain
     from dtctl.observe.loop import covariance_matrix
     from dtctl.observe.model import build_observer_model
-    from dtctl.observe.options import _Q, _R
+    from dtctl.observe.options import MEASUREMENT_COVARIANCE, PROCESS_COVARIANCE
 
     case, analysis, compiled = testbed
     spec = _spec(testbed, (0.55,), 10)
@@ -104,7 +104,7 @@ def test_observer_loop_at_rest_on_the_link(testbed):
     values = spec.plant_values[0]
     T = float(spec.period[0])
     A = model.predict(np.zeros((1, 4)), np.zeros(1), values[None, :], np.array([T]))[1][0]
-    K, _, _ = kalman_filter_gain(A, model.measurement_matrix(), covariance_matrix(_Q, 4), covariance_matrix(_R, 2))
+    K, _, _ = kalman_filter_gain(A, model.measurement_matrix(), covariance_matrix(PROCESS_COVARIANCE, 4), covariance_matrix(MEASUREMENT_COVARIANCE, 2))
     exact = observer_loop(compiled, model, spec.alpha, K, values, values, np.zeros(4), T)
     # central differences with h ~ 1e-6 on an O(1) map: eigenvalues to ~1e-9 (dtctl.numeric.loop's bound)
     assert exact.separation_mismatch < 1e-7

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from dtctl.observe.spec import EstimatorOptions, ObserverOptions
 
-__all__ = ["CAMERA_VARIANCE", "ENCODER_VARIANCE", "OPTIONS"]
+__all__ = ["CAMERA_VARIANCE", "ENCODER_VARIANCE", "MEASUREMENT_COVARIANCE", "OPTIONS", "PROCESS_COVARIANCE"]
 
 ENCODER_VARIANCE = (6.283185307179586e-05) ** 2 / 12.0
 """Variance of the encoder's quantization error at the hub, rad^2."""
@@ -22,8 +22,13 @@ ENCODER_VARIANCE = (6.283185307179586e-05) ** 2 / 12.0
 CAMERA_VARIANCE = (0.0025 / 2.0) ** 2 / 3.0
 """Variance of the camera's error in delta_1 (uniform within 0.25 cm / phi_1(L) = 2)."""
 
-_Q = (1e-12, 1e-7, 1e-12, 1e-7)
-_R = (ENCODER_VARIANCE, CAMERA_VARIANCE)
+PROCESS_COVARIANCE = (1e-12, 1e-7, 1e-12, 1e-7)
+"""Q of the test-bed observers: diagonal over (x1, x2, x3, x4)."""
+
+MEASUREMENT_COVARIANCE = (ENCODER_VARIANCE, CAMERA_VARIANCE)
+"""R of the test-bed observers: diagonal over (encoder, camera)."""
+
+_Q, _R = PROCESS_COVARIANCE, MEASUREMENT_COVARIANCE
 
 OPTIONS = {
     "filter-rls": (ObserverOptions(type="filter"), EstimatorOptions(type="rls")),
