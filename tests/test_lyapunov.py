@@ -48,11 +48,9 @@ def test_lambda_agrees_with_python_control(design):
 
 
 @pytest.mark.parametrize("order", [1, 3, 9, 10, 14])
-def test_solver_agrees_with_scipy_on_both_sides_of_the_direct_limit(order):
-    # Below order 10 the solver is scipy's direct method in numpy, from 10 on scipy itself;
-    # check both against scipy.linalg.solve_discrete_lyapunov on a random stable non-normal a.
-    import scipy.linalg
-
+def test_solver_agrees_with_the_kronecker_closed_form(order):
+    # The solver (scipy's) against an independent closed form, vec(X) = (I - a kron a)^-1 vec(q),
+    # on a random stable non-normal a.
     from dtctl.numeric.lyapunov import solve_discrete_lyapunov
 
     rng = np.random.default_rng(order)
@@ -61,7 +59,7 @@ def test_solver_agrees_with_scipy_on_both_sides_of_the_direct_limit(order):
     m = rng.standard_normal((order, order))
     q = m @ m.T + np.eye(order)
     x = solve_discrete_lyapunov(a, q)
-    reference = scipy.linalg.solve_discrete_lyapunov(a, q)
+    reference = np.linalg.solve(np.eye(order * order) - np.kron(a, a), q.flatten()).reshape(order, order)
     # radius 0.9: cond(I - a kron a) is at most ~1e3 here, so 1e-9 relative is far above rounding
     assert np.allclose(x, reference, rtol=1e-9, atol=1e-9 * np.max(np.abs(reference)))
     assert np.max(np.abs(a @ x @ a.T - x + q)) < 1e-9 * np.max(np.abs(x))

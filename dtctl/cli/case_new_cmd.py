@@ -34,7 +34,7 @@ def case_new(kind, name, out):
     if path.exists():
         click.echo(f"{out}: exists; not overwritten (choose another --out or remove it)", err=True)
         raise SystemExit(2)
-    from dtctl.sim.output import atomic_write_text
+    from dtctl.io import atomic_write_text
 
     atomic_write_text(path, text)
     click.echo(f"wrote {out} (template {kind}); next: dtctl analyze {out}", err=True)

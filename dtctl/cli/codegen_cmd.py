@@ -35,7 +35,7 @@ def codegen(case, scenario, out, single, prefix, check):
         from dtctl.codegen.build import CompileError, compile_shared
         from dtctl.codegen.generate import Unsupported, generate_controller
         from dtctl.numeric.compile import compile_model
-        from dtctl.sim.output import atomic_write_text
+        from dtctl.io import atomic_write_text
         from dtctl.sim.scenario import build_run
 
         loaded = load_case(case)

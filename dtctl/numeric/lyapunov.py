@@ -231,17 +231,11 @@ def _decay_constants(Lambda: np.ndarray, weight_plus_identity: np.ndarray) -> tu
     return float(np.sqrt(lambda_eigs[-1] / lambda_eigs[0])), float(np.sqrt(rho))
 
 
-_DIRECT_MAX_ORDER = 10
-
-
 def solve_discrete_lyapunov(a: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Solve ``a X a' - X + q = 0`` for real ``X``.
+    """Solve ``a X a' - X + q = 0`` for real ``X`` with scipy (python-control's ``dlyap`` is the test cross-check).
 
-    Below order 10 this is scipy's own ``method="direct"`` (the one
-    ``scipy.linalg.solve_discrete_lyapunov`` picks there): the Kronecker
-    system ``(I - a kron a) vec(X) = vec(q)``, solved here with numpy so that
-    ``dtctl analyze`` of a small case does not import ``scipy.linalg`` (about
-    0.5 s of start-up).  From order 10 on, scipy's bilinear method is used.
+    ``scipy.linalg`` is imported here, on first use, so that ``dtctl --help`` and
+    the commands that never solve a Lyapunov equation do not pay for it.
 
     Parameters
     ----------
@@ -255,23 +249,16 @@ def solve_discrete_lyapunov(a: np.ndarray, q: np.ndarray) -> np.ndarray:
     ndarray, shape (g, g)
         The solution ``X`` (float).
     """
-    a = np.asarray(a, dtype=float)
-    q = np.asarray(q, dtype=float)
-    order = a.shape[0]
-    if order >= _DIRECT_MAX_ORDER:
-        import scipy.linalg  # large orders only: scipy.linalg costs ~0.5 s of start-up
+    import scipy.linalg
 
-        return np.asarray(scipy.linalg.solve_discrete_lyapunov(a, q), dtype=float)
-    lhs = np.eye(order * order) - np.kron(a, a)
-    return np.linalg.solve(lhs, q.flatten()).reshape(order, order)
+    return np.asarray(scipy.linalg.solve_discrete_lyapunov(np.asarray(a, dtype=float), np.asarray(q, dtype=float)), dtype=float)
 
 
 def design_tracking(poles: Sequence[float], Q=1.0, *, tolerances: Tolerances = DEFAULT) -> TrackingDesign:
     """Design the tracking error dynamics and solve its Lyapunov equation.
 
     Solves ``A' Lambda A - Lambda + I = -Q`` with
-    ``solve_discrete_lyapunov(A.T, Q + I)`` (scipy's convention and, below
-    order 10, scipy's direct method; it solves
+    ``solve_discrete_lyapunov(A.T, Q + I)`` (scipy's solver; it solves
     ``A X A' - X + Q = 0``, so passing ``A.T`` gives
     ``A' X A - X + (Q + I) = 0``; python-control's ``dlyap`` uses the same
     convention and is the cross-check in the tests), symmetrizes ``Lambda``

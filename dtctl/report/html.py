@@ -12,7 +12,7 @@ from dtctl.report import figures
 from dtctl.report.checks import format_value
 from dtctl.report.glossary import gloss
 from dtctl.report.numbers import format_number
-from dtctl.sim.output import atomic_write_text
+from dtctl.io import atomic_write_text
 from dtctl.templates import environment
 
 # The page templates are files of dtctl/templates/html (package data), rendered by the one

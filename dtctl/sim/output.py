@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dtctl.io import atomic_write_bytes, atomic_write_text  # noqa: F401 - the writer lives in dtctl.io
+from dtctl.io import atomic_write_bytes, atomic_write_chunks, atomic_write_text  # noqa: F401 - the writers live in dtctl.io
 
 
 def csv_columns(result) -> list[str]:
@@ -172,34 +172,3 @@ def write_scenario(result, directory: Path, case_name: str, signal_format: str =
     atomic_write_text(json_path, json.dumps({"case": case_name, "scenario": result.name, **result.run_dict()}, indent=2) + "\n")
     return signals_path, json_path
 
-
-def atomic_write_chunks(path: Path, chunks) -> None:
-    """Stream ``chunks`` (bytes) to ``path`` through a temporary file, fsync and a rename.
-
-    The streaming form of ``atomic_write_bytes`` (same temporary-file rules):
-    the text of a long run is never held in memory as a whole.
-
-    Parameters
-    ----------
-    path : Path
-    chunks : iterable of bytes
-    """
-    import os
-    import tempfile
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            for chunk in chunks:
-                stream.write(chunk)
-            stream.flush()
-            os.fsync(stream.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(temporary, 0o666 & ~umask)  # mkstemp makes 0600; results are ordinary files
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
