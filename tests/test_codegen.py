@@ -91,11 +91,12 @@ def test_step_estimators_transpile_and_agree():
 
     p, r = 3, 2
     scope = Scope(constants={"P": ("long", p), "R": ("long", r), "C1": ("long", 1 + p)}, dtype=np.float64)
+    solve = transpile_function(estimators.spd_solve, scope, signature=COMPONENTS["spd_solve"])
     rls = transpile_function(estimators.rls_update, scope, signature=COMPONENTS["rls_update"])
     proj = transpile_function(estimators.projection_update, scope, signature=COMPONENTS["projection_update"])
     wrappers = (f"void rls(dt_real *t, dt_real *P, const dt_real *s, const dt_real *Y, const dt_real *R, dt_real *Pp, dt_real *S, dt_real *M) {{ {rls.c_name}(t, P, s, Y, R, {p}L, {r}L, Pp, S, M, 1L); }}\n"
                 f"void proj(dt_real *t, const dt_real *s, dt_real y) {{ {proj.c_name}(t, s, y, 1.2, 0.5, {p}L, 1L); }}\n")
-    source, header = _unit([rls.source, proj.source], np.float64, wrappers)
+    source, header = _unit([solve.source, rls.source, proj.source], np.float64, wrappers)
     lib = ctypes.CDLL(str(compile_shared(source, header, "unit")))
     space = {k: v for k, v in numba_namespace().items() if k not in ("select", "both", "either", "negate")}
     space.update(select=lambda c, a, b: a if c else b, both=lambda a, b: a and b, either=lambda a, b: a or b, negate=lambda a: not a)

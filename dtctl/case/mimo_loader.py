@@ -79,7 +79,7 @@ def build_mimo_model(spec, file: str) -> MimoModel:
     if spec.internal is not None:
         internal = tuple(b.parse(text, f"internal[{i}]") for i, text in enumerate(spec.internal))
     period = _build_period(b, design)
-    equilibrium = _build_equilibrium(b, states)
+    equilibrium, _ = _build_equilibrium(b, states, values)  # MIMO: states only (an equilibrium input is SISO this release)
     _check_run_keys(b, states, unknown)
     b.raise_if_failed()
 

@@ -99,7 +99,7 @@ def analyze(cases, free, as_json, attraction, attraction_map, frozen, mu):
             for path in cases
         ]
         for result in results:  # what is absent and what would give it (issue 11), on stderr
-            for note in result.notes:
+            for note in getattr(result, "notes", ()):  # a MIMO result has no notes
                 click.echo(f"note: {result.case.file}: {note}", err=True)
         if as_json:
             payload = [r.to_dict() for r in results]

@@ -45,6 +45,7 @@ COMPONENTS = {
                           "affine": "long", "xi": "real[G]", "ab": "real[2]", "held": "long[1]"},
     "pd_input": {"x": "real[N]", "y_m": "real", "cv": "real[V]", "error_prev": "real", "first": "long", "kp": "real", "kd": "real",
                  "period": "real", "y": "real[1]", "error": "real[1]"},
+    "spd_solve": {"S": "real[R,R]", "M": "real[R,C1]", "r": "long", "c": "long"},
     "rls_update": {"theta": "real[P]", "P": "real[P,P]", "psi": "real[R*P]", "Y": "real[R]", "R": "real[R,R]", "p": "long", "r": "long",
                    "P_psi": "real[P,R]", "S": "real[R,R]", "M": "real[R,C1]", "active": "long"},
     "projection_update": {"theta": "real[P]", "psi": "real[R*P]", "y": "real", "a": "real", "c": "real", "p": "long", "active": "long"},
@@ -55,20 +56,16 @@ _DRIVER = ("init", "measure_testbed", "estimate", "step")
 
 
 def component_source():
-    """Where the components come from: ``dtctl.sim.step``'s law and estimators (the one definition), else the fallback.
+    """The closed-loop components: ``dtctl.sim.step``'s law and estimators (the one definition).
 
     Returns
     -------
     (str, dict)
-        A label (``"dtctl.sim.step"`` or ``"dtctl.codegen.fallback"``) and name -> function.
+        The label ``"dtctl.sim.step"`` and name -> function.
     """
-    try:
-        from dtctl.sim.step import estimators, law
-    except ImportError:
-        from dtctl.codegen import fallback
+    from dtctl.sim.step import estimators, law
 
-        return "dtctl.codegen.fallback", {name: getattr(fallback, name) for name in COMPONENTS}
-    modules = {"rls_update": estimators, "projection_update": estimators}
+    modules = {"spd_solve": estimators, "rls_update": estimators, "projection_update": estimators}
     return "dtctl.sim.step", {name: getattr(modules.get(name, law), name) for name in COMPONENTS}
 
 

@@ -4,7 +4,7 @@ The driver of one sample (``init``, ``step``, ``estimate``) sequences the
 components as the numpy engine does (``dtctl/sim/engine.py``); the
 components themselves - ``linearizing_input``, ``pd_input``, ``rls_update``,
 ``projection_update`` - are the one definition of ``dtctl/sim/step/``
-(issue 12) when it is importable, else :mod:`dtctl.codegen.fallback`.
+(issue 12).
 REMAINING DUPLICATION: ``measure_testbed`` and the D/A arithmetic in ``step``
 restate the test-bed's controller-side sensor processing
 (``dtctl/sim/testbed.py``, ``sensors.py``, ``filters.py``), which the one
