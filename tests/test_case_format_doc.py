@@ -35,7 +35,10 @@ def _container(annotation) -> str:
         return ".*."
     if origin is list:
         return "[]."
-    for argument in typing.get_args(annotation):
+    arguments = typing.get_args(annotation)
+    if any(isinstance(a, type) and issubclass(a, BaseModel) for a in arguments):
+        return "."  # a model or a list of it (a MIMO case's reference per output): the model's own keys
+    for argument in arguments:
         inner = typing.get_origin(argument)
         if inner is dict:
             return ".*."

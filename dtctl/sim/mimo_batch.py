@@ -161,6 +161,7 @@ def mimo_backend(compiled: MimoCompiled, dtype=np.float64):
         mimo_law.mimo_external_input,
         mimo_law.decoupling_input,
         mimo_law.joint_pd_input,
+        estimators.spd_solve,
         estimators.rls_update,
         plants.discrete_step,
         plants.rk4_step,
