@@ -99,7 +99,7 @@ def test_singular_decoupling_matrix_holds_the_input():
     held = np.zeros((1, B), dtype=bool)
     with np.errstate(all="ignore"):
         be.decoupling_input(np.zeros((4, B)), ym, np.zeros((1, B)), np.zeros((4, 1)), u_prev, np.array([2, 2]), m,
-                            np.zeros((4, B)), np.zeros((6, B)), np.zeros((m, B)), np.zeros((m, m, B)), np.zeros((m, B)), u, held)
+                            np.zeros((4, B)), np.zeros((6, B)), np.zeros((m, B)), np.zeros((m, m, B)), np.zeros((m, 1, B)), u, held)
     assert held[0].tolist() == [True, False]
     np.testing.assert_allclose(u[:, 0], [7.0, 8.0])
     np.testing.assert_allclose(u[:, 1], [1.0, 2.0], rtol=1e-15)

@@ -318,7 +318,7 @@ def simulate_mimo(
     kd_a = np.asarray(kd if kd is not None else np.zeros(m), dtype=float)
     work = {
         "xi": np.zeros((total_g, B)), "ad": np.zeros((m + m * m, B)), "v": np.zeros((m, B)), "N": np.zeros((m, m, B)),
-        "w": np.zeros((m, B)), "held": np.zeros((1, B), dtype=bool), "y": np.zeros((m, B)), "err": np.zeros((m, B)),
+        "w": np.zeros((m, 1, B)), "held": np.zeros((1, B), dtype=bool), "y": np.zeros((m, B)), "err": np.zeros((m, B)),
         "xn": np.zeros((n, B)), "xs": np.zeros((n, B)), "k1": np.zeros((n, B)), "k2": np.zeros((n, B)),
         "k3": np.zeros((n, B)), "k4": np.zeros((n, B)), "psi": np.zeros((r * p, B)), "Y": np.zeros((r, B)),
         "P_psi": np.zeros((p, r, B)), "S": np.zeros((r, r, B)), "M": np.zeros((r, 1 + p, B)),

@@ -26,7 +26,7 @@ output i holding y_m,i(k), ..., y_m,i(k+g_i) (sum (g_i + 1)); ``ad`` as
 from __future__ import annotations
 
 # Names read from the backend namespace (dtctl.sim.step.lang, plus DECOUPLING_RCOND of
-# dtctl.sim.mimo_batch): F, select, either, negate, fabs, isfinite, DECOUPLING_RCOND, model_xi,
+# dtctl.sim.mimo_batch): F, select, either, negate, fabs, isfinite, DECOUPLING_RCOND, spd_solve (dtctl.sim.step.estimators), model_xi,
 # model_law, model_output.
 # ruff: noqa: F821
 
@@ -77,7 +77,7 @@ def decoupling_input(x, ym, cv, alpha, u_prev, degrees, m, xi, ad, v, N, w, u, h
     u_prev : array, shape (m,)
     degrees : int array, shape (m,)
     m : int
-    xi, ad, v, N, w : arrays, shapes (sum g,), (m + m^2,), (m,), (m, m), (m,)
+    xi, ad, v, N, w : arrays, shapes (sum g,), (m + m^2,), (m,), (m, m), (m, 1) (w: a right-hand side column, as spd_solve takes it)
         Workspaces.
     u : array, shape (m,)
         Output: the input.
@@ -99,7 +99,7 @@ def decoupling_input(x, ym, cv, alpha, u_prev, degrees, m, xi, ad, v, N, w, u, h
         s = F(0.0)
         for k in range(m):
             s = s + ad[m + k * m + i] * (v[k] - ad[k])
-        w[i] = s
+        w[i, 0] = s
         for j in range(m):
             s = F(0.0)
             for k in range(m):
@@ -108,36 +108,14 @@ def decoupling_input(x, ym, cv, alpha, u_prev, degrees, m, xi, ad, v, N, w, u, h
     top = N[0, 0]
     for i in range(1, m):
         top = select(N[i, i] > top, N[i, i], top)
-    # N = L D L' in place: D on the diagonal, L (unit lower) below it
-    for j in range(m):
-        d = N[j, j]
-        for k in range(j):
-            d = d - N[j, k] * N[j, k] * N[k, k]
-        N[j, j] = d
-        for i in range(j + 1, m):
-            s = N[i, j]
-            for k in range(j):
-                s = s - N[i, k] * N[j, k] * N[k, k]
-            N[i, j] = s / d
+    # w <- N^-1 w by the one definition's L D L' solve (N keeps D on its diagonal)
+    spd_solve(N, w, m, 1)
     low = N[0, 0]
     for i in range(1, m):
         low = select(N[i, i] < low, N[i, i], low)
-    # w <- N^-1 w: L z = w, z / D, L' u = z
-    for i in range(m):
-        s = w[i]
-        for k in range(i):
-            s = s - N[i, k] * w[k]
-        w[i] = s
-    for i in range(m):
-        w[i] = w[i] / N[i, i]
-    for i in range(m - 1, -1, -1):
-        s = w[i]
-        for k in range(i + 1, m):
-            s = s - N[k, i] * w[k]
-        w[i] = s
     hold = either(negate(low > F(DECOUPLING_RCOND) * top), bad)
     for i in range(m):
-        u[i] = select(hold, u_prev[i], w[i])
+        u[i] = select(hold, u_prev[i], w[i, 0])
     held[0] = hold
     return None
 
