@@ -114,7 +114,7 @@ class Scope:
         """A size annotation (``"N"``, ``"P*P"``, ``"3"``) evaluated on the integer constants."""
         names = {k: int(v) for k, (kind, v) in self.constants.items() if kind == "long" and np.ndim(v) == 0}
         try:
-            return int(eval(compile(text, "<size>", "eval"), {"__builtins__": {}}, names))  # noqa: S307 - sizes of our own annotations
+            return int(eval(compile(text, "<size>", "eval"), {"__builtins__": {}}, names))  # noqa: S307 - safe: sizes of our own annotations, never user text
         except Exception as exc:  # noqa: BLE001 - reported as a transpile error
             raise TranspileError(f"size {text!r} is not an integer expression of the constants ({exc})") from None
 
