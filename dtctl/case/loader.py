@@ -223,35 +223,8 @@ def build_model(spec: CaseSpec, file: str) -> SymbolicModel:
     b = _Builder(spec, file)
     states = tuple(b.declare(name, f"states[{i}]") for i, name in enumerate(spec.states))
     input_symbol = b.declare(spec.input, "input")
-    parameters = tuple(b.declare(name, f"parameters.{name}") for name in spec.parameters)
-    constants = tuple(b.declare(name, f"constants.{name}") for name in spec.constants)
-    design = tuple(b.declare(name, f"design.{name}") for name in spec.design)
-    for name in TIME_NAMES:
-        b.names[name] = sympy.Symbol(name, real=True)
-    b.raise_if_failed()
-
-    for name, text in spec.definitions.items():
-        path = f"definitions.{name}"
-        if name in RESERVED_NAMES or name in TIME_NAMES or name in b.names:
-            b.fail(path, f"'{name}' is already declared or reserved; a definition needs a new name")
-            continue
-        value = b.parse(text, path)
-        if value is not None:
-            b.names[name] = value
-
-    values = {}
-    for sym, (name, parameter) in zip(parameters, spec.parameters.items()):
-        values[sym] = float(parameter.value)
-    for sym, value in zip(constants, spec.constants.values()):
-        values[sym] = float(value)
-    for sym, value in zip(design, spec.design.values()):
-        values[sym] = float(value)
-    bounds = {
-        sym: (float(p.bounds[0]), float(p.bounds[1]))
-        for sym, p in zip(parameters, spec.parameters.values())
-        if p.bounds is not None
-    }
-    unknown = tuple(sym for sym, p in zip(parameters, spec.parameters.values()) if p.unknown)
+    parameters, constants, design = _declare_parameters_and_definitions(b)
+    values, bounds, unknown = _values_bounds_unknown(spec, parameters, constants, design)
 
     mechanics = _build_mechanics(b, states) if spec.mechanics is not None else None
     rhs = _build_dynamics(b, states) if spec.dynamics is not None else None
@@ -358,6 +331,64 @@ def _build_period(b: _Builder, design):
         b.fail("discretization.period", f"'{disc.period}' is not a design symbol; give a number or a name from 'design'")
         return None
     return sympy.Rational(repr(float(disc.period)))
+
+
+def _declare_parameters_and_definitions(b: _Builder) -> tuple:
+    """Declare parameters, constants, design symbols and time names, then parse the definitions (after states and inputs).
+
+    Parameters
+    ----------
+    b : _Builder
+
+    Returns
+    -------
+    (parameters, constants, design) : tuples of sympy.Symbol
+    """
+    spec = b.spec
+    parameters = tuple(b.declare(name, f"parameters.{name}") for name in spec.parameters)
+    constants = tuple(b.declare(name, f"constants.{name}") for name in spec.constants)
+    design = tuple(b.declare(name, f"design.{name}") for name in spec.design)
+    for name in TIME_NAMES:
+        b.names[name] = sympy.Symbol(name, real=True)
+    b.raise_if_failed()
+    for name, text in spec.definitions.items():
+        path = f"definitions.{name}"
+        if name in RESERVED_NAMES or name in TIME_NAMES or name in b.names:
+            b.fail(path, f"'{name}' is already declared or reserved; a definition needs a new name")
+            continue
+        value = b.parse(text, path)
+        if value is not None:
+            b.names[name] = value
+    return parameters, constants, design
+
+
+def _values_bounds_unknown(spec, parameters, constants, design) -> tuple:
+    """The numeric value of every valued symbol, the parameters' bounds, and the unknown parameters.
+
+    Parameters
+    ----------
+    spec : CaseSpec
+    parameters, constants, design : tuples of sympy.Symbol
+        In the spec's order.
+
+    Returns
+    -------
+    (dict, dict, tuple)
+    """
+    values = {}
+    for sym, parameter in zip(parameters, spec.parameters.values()):
+        values[sym] = float(parameter.value)
+    for sym, value in zip(constants, spec.constants.values()):
+        values[sym] = float(value)
+    for sym, value in zip(design, spec.design.values()):
+        values[sym] = float(value)
+    bounds = {
+        sym: (float(p.bounds[0]), float(p.bounds[1]))
+        for sym, p in zip(parameters, spec.parameters.values())
+        if p.bounds is not None
+    }
+    unknown = tuple(sym for sym, p in zip(parameters, spec.parameters.values()) if p.unknown)
+    return values, bounds, unknown
 
 
 def _build_equilibrium(b: _Builder, states, values: dict) -> tuple:

@@ -10,15 +10,15 @@ from __future__ import annotations
 import sympy
 
 from dtctl.case.loader import (
-    TIME_NAMES,
     _build_dynamics,
     _build_equilibrium,
     _build_period,
     _Builder,
     _check_equilibrium,
     _check_run_keys,
+    _declare_parameters_and_definitions,
+    _values_bounds_unknown,
 )
-from dtctl.case.expr import RESERVED_NAMES
 from dtctl.symbolic.mimo_model import MimoModel, mimo_mechanics_rhs
 from dtctl.symbolic.model import MechanicsModel, discretized_map
 
@@ -44,32 +44,8 @@ def build_mimo_model(spec, file: str) -> MimoModel:
     b = _Builder(spec, file)
     states = tuple(b.declare(name, f"states[{i}]") for i, name in enumerate(spec.states))
     inputs = tuple(b.declare(name, f"inputs[{i}]") for i, name in enumerate(spec.inputs))
-    parameters = tuple(b.declare(name, f"parameters.{name}") for name in spec.parameters)
-    constants = tuple(b.declare(name, f"constants.{name}") for name in spec.constants)
-    design = tuple(b.declare(name, f"design.{name}") for name in spec.design)
-    for name in TIME_NAMES:
-        b.names[name] = sympy.Symbol(name, real=True)
-    b.raise_if_failed()
-    for name, text in spec.definitions.items():
-        path = f"definitions.{name}"
-        if name in RESERVED_NAMES or name in TIME_NAMES or name in b.names:
-            b.fail(path, f"'{name}' is already declared or reserved; a definition needs a new name")
-            continue
-        value = b.parse(text, path)
-        if value is not None:
-            b.names[name] = value
-
-    values = {}
-    for sym, parameter in zip(parameters, spec.parameters.values()):
-        values[sym] = float(parameter.value)
-    for sym, value in zip(constants, spec.constants.values()):
-        values[sym] = float(value)
-    for sym, value in zip(design, spec.design.values()):
-        values[sym] = float(value)
-    bounds = {
-        sym: (float(p.bounds[0]), float(p.bounds[1])) for sym, p in zip(parameters, spec.parameters.values()) if p.bounds is not None
-    }
-    unknown = tuple(sym for sym, p in zip(parameters, spec.parameters.values()) if p.unknown)
+    parameters, constants, design = _declare_parameters_and_definitions(b)
+    values, bounds, unknown = _values_bounds_unknown(spec, parameters, constants, design)
 
     mechanics = _build_mimo_mechanics(b, states) if spec.mechanics is not None else None
     rhs = _build_dynamics(b, states) if spec.dynamics is not None else None
