@@ -105,7 +105,7 @@ def test_readme_install_command_has_the_documented_form():
     language, first = blocks(ROOT / "README.md")[0]
     assert language == "bash"
     assert 'pip install -e ".[dev]"' in first and "python3 -m venv .venv" in first
-    assert "python -m pytest -q" in first
+    assert "python -m pytest -q -n auto" in first
     assert "dtctl analyze cases/flexlink.yaml" in first
 
 
@@ -116,7 +116,7 @@ def test_readme_is_short_and_its_commands_and_library_snippet_run(workdir):
     def rewrite(line):
         if "pip install" in line:  # the install command: its dtctl part only (the form is checked above)
             return line.rsplit("&&", 1)[1].strip()
-        if line == "python -m pytest -q":  # the test command is this suite itself
+        if line == "python -m pytest -q -n auto":  # the test command is this suite itself
             return None
         return line.replace("/tmp/", "")
 
