@@ -148,3 +148,17 @@ def test_validate_lists_every_error_of_a_file_at_once(ch3_text, tmp_path):
     paths = {issue["path"] for issue in first["issues"]}
     assert {"parameters.theta1.value", "tracking.poles[1]", "parameters.theta2.value", "colour"} <= paths, first
     assert not second["valid"] and "no such file" in second["issues"][0]["message"]
+
+
+def test_number_and_schema_issues_name_the_same_key_path():
+    """The raw-document walk (case/checks.py) and the pydantic errors (case/validation_errors.py) print one path syntax."""
+    from dtctl.case.checks import number_issues
+    from dtctl.case.validation_errors import format_path
+
+    document = {"parameters": {"theta1": {"bounds": [0.0, float("nan")]}}, "poles": [0.5, float("inf")]}
+    paths = sorted(issue.path for issue in number_issues(document))
+    assert paths == ["parameters.theta1.bounds[1]", "poles[1]"]
+    assert format_path(("parameters", "theta1", "bounds", 1)) == "parameters.theta1.bounds[1]"
+    deep = {"a": [[[[1.0]]]]}
+    (issue,) = number_issues(deep, max_depth=3)
+    assert issue.path == "a[0][0]" and "nested more than 3 levels deep" in issue.message

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dtctl.case.validation_errors import format_path
 from dtctl.errors import CaseIssue, ModelError, UsageError
 
 MAX_MAGNITUDE = 1e300
@@ -41,16 +42,6 @@ SYMMETRY_TOLERANCE = 1e-12
 
 ALLOW_OUTSIDE_ENV = "DTCTL_ALLOW_OUTSIDE_PATHS"
 """Set to 1 to let ``plant_case`` and a sweep file's ``case`` name files outside the folder tree."""
-
-
-def _path_text(parts) -> str:
-    text = ""
-    for part in parts:
-        if isinstance(part, int):
-            text += f"[{part}]"
-        else:
-            text += f".{part}" if text else str(part)
-    return text
 
 
 def number_issues(document, max_depth: int = MAX_DEPTH) -> list[CaseIssue]:
@@ -76,7 +67,7 @@ def number_issues(document, max_depth: int = MAX_DEPTH) -> list[CaseIssue]:
     while stack:
         parts, value = stack.pop()
         if len(parts) > max_depth:
-            issues.append(CaseIssue(_path_text(parts[:max_depth]), f"nested more than {max_depth} levels deep"))
+            issues.append(CaseIssue(format_path(parts[:max_depth]), f"nested more than {max_depth} levels deep"))
             continue
         if isinstance(value, dict):
             stack.extend(((*parts, str(k)), v) for k, v in reversed(list(value.items())))
@@ -86,13 +77,13 @@ def number_issues(document, max_depth: int = MAX_DEPTH) -> list[CaseIssue]:
             continue
         elif isinstance(value, float):
             if not math.isfinite(value):
-                issues.append(CaseIssue(_path_text(parts), f"expected a finite number, found {value}"))
+                issues.append(CaseIssue(format_path(parts), f"expected a finite number, found {value}"))
             elif abs(value) > MAX_MAGNITUDE:
-                issues.append(CaseIssue(_path_text(parts), f"expected a number of magnitude at most {MAX_MAGNITUDE:g}"))
+                issues.append(CaseIssue(format_path(parts), f"expected a number of magnitude at most {MAX_MAGNITUDE:g}"))
         elif isinstance(value, int):
             if value.bit_length() > 1000 or abs(value) > MAX_MAGNITUDE:
                 digits = str(len(str(abs(value)))) if value.bit_length() < 13_000 else "more than 3900"
-                issues.append(CaseIssue(_path_text(parts), f"integer of {digits} digits; expected a number of magnitude at most {MAX_MAGNITUDE:g}"))
+                issues.append(CaseIssue(format_path(parts), f"integer of {digits} digits; expected a number of magnitude at most {MAX_MAGNITUDE:g}"))
     return issues
 
 
