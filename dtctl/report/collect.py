@@ -1,16 +1,16 @@
 """Collect everything a case report shows, by calling the library (analysis, simulation).
 
 The renderer (:mod:`dtctl.report.html`) reads only what this returns.  The
-scenario runs of all the cases of one ``dtctl report`` are spread over a pool
-of worker processes (``jobs``); each worker loads, analyzes and compiles a
-case once and runs its share of the scenarios, exactly as
+scenario runs of all the cases of one ``dtctl report`` are spread over the
+sweep's process runner (``jobs``); each task prepares its case once (a
+:class:`~dtctl.sim.prepared.PreparedCase` owned by the task: no cache is
+kept between tasks) and runs its share of the scenarios, exactly as
 ``dtctl simulate`` would.
 """
 
 from __future__ import annotations
 
 import datetime
-import functools
 import os
 import sys
 from dataclasses import dataclass, field
@@ -26,7 +26,7 @@ from dtctl.errors import CaseError, CaseIssue
 from dtctl.numeric.compile import compile_model
 from dtctl.report.checks import CheckOutcome, evaluate_all
 from dtctl.sim.output import csv_columns, signal_table
-from dtctl.sim.scenario import simulate
+from dtctl.sim.prepared import PreparedCase
 
 REGION_GRID = 121
 """Grid points per axis of the stability-region plot."""
@@ -194,18 +194,12 @@ def collect(case: Case, scenarios=None, command: str = "", attraction: bool = Tr
     """
     checks = published_checks(case)
     result, full = _analyses(case, checks, attraction)
-    from dtctl.report.figures import run_figure
-    from dtctl.results import true_values
-
     runs, signals, drawn = {}, {}, {}
     names = _wanted(case, scenarios)
     if names and result.form is not None:
-        compiled = compile_model(result)
+        prepared = PreparedCase(case, result, compile_model(result))  # owned here, for this case's runs
         for name in names:
-            run = simulate(case, result, name, compiled=compiled)
-            runs[name] = run.run_dict()
-            signals[name] = _table(run)
-            drawn[name] = run_figure(case, name, signals[name], runs[name], true_values(run, case))  # interop
+            runs[name], signals[name], drawn[name] = _run_entry(prepared, name)
     return _finish(case, result, full, runs, signals, command, checks, drawn)
 
 
@@ -213,56 +207,69 @@ def collect(case: Case, scenarios=None, command: str = "", attraction: bool = Tr
 # several cases, the runs spread over worker processes
 # ----------------------------------------------------------------------------------
 
-@functools.lru_cache(maxsize=8)
-def _worker_case(path: str, sha256: str):
-    """(case, analysis, compiled) of a case file, once per worker process."""
-    case = load_case(path)
-    if case.sha256 != sha256:
-        raise RuntimeError(f"{path} changed while the reports were being made")
-    result = analyze(case)
-    return case, result, (compile_model(result) if result.form is not None else None)
-
-
-def _worker_run(path: str, sha256: str, name: str) -> dict:
-    """Run one scenario in a worker process.
-
-    Returns ``{"name", "run", "signals", "figure"}`` (``run`` None when the
-    case has no relative degree; ``figure`` the SVG of the run's panels, drawn
-    here so that drawing is spread over the workers too), or
-    ``{"name", "case_error": (file, [(path, message)])}``: a CaseError does not
-    survive pickling, its content does.
-    """
+def _run_entry(prepared: PreparedCase, name: str) -> tuple[dict, dict, str]:
+    """(metrics, signal table, SVG of the run's panels) of one scenario of a prepared case."""
     from dtctl.report.figures import run_figure
     from dtctl.results import true_values
 
-    try:
-        case, result, compiled = _worker_case(path, sha256)
-        if compiled is None:
-            return {"name": name, "run": None, "signals": None, "figure": None}
-        run = simulate(case, result, name, compiled=compiled)
-    except CaseError as exc:
-        return {"name": name, "case_error": (exc.file, [(i.path, i.message) for i in exc.issues])}
+    run = prepared.simulate(name)
     table = _table(run)
     metrics = run.run_dict()
-    figure = run_figure(case, name, table, metrics, true_values(run, case))  # interop: units, truth, divergence
-    return {"name": name, "run": metrics, "signals": table, "figure": figure}
+    return metrics, table, run_figure(prepared.case, name, table, metrics, true_values(run, prepared.case))  # interop
 
 
-def _runner_task(shared, path: str, sha256: str, name: str):
-    """``(path, _worker_run(...))``: one run as a task of a :mod:`dtctl.sweep.runners` runner."""
-    return path, _worker_run(path, sha256, name)
+def _worker_runs(shared, path: str, sha256: str, names: tuple) -> tuple[str, dict]:
+    """Run some scenarios of one case file in a worker process (a task of a :mod:`dtctl.sweep.runners` runner).
+
+    The worker prepares the case once for the task (:class:`PreparedCase`,
+    owned by this call: nothing is kept once it returns) and runs ``names``
+    on it; the runs of a case are split into at most ``jobs`` tasks
+    (:func:`_tasks`), so a case is prepared at most once per worker.
+
+    Returns
+    -------
+    (path, outcome)
+        ``outcome`` is ``{"runs": {name: (metrics, table, figure)}}`` (empty
+        when the case has no relative degree) or ``{"case_error": (file,
+        [(path, message)])}``: a CaseError does not survive pickling, its
+        content does.
+    """
+    try:
+        case = load_case(path)
+        if case.sha256 != sha256:
+            raise RuntimeError(f"{path} changed while the reports were being made")
+        prepared = PreparedCase.from_case(case)
+        if prepared.compiled is None:
+            return path, {"runs": {}}
+        return path, {"runs": {name: _run_entry(prepared, name) for name in names}}
+    except CaseError as exc:
+        return path, {"case_error": (exc.file, [(i.path, i.message) for i in exc.issues])}
 
 
-def _unpack(outcome: dict):
+def _unpack(outcome: dict) -> dict:
     if "case_error" in outcome:
         file, issues = outcome["case_error"]
         raise CaseError(file, [CaseIssue(path, message) for path, message in issues])
-    return outcome["name"], outcome["run"], outcome["signals"], outcome["figure"]
+    return outcome["runs"]
 
 
 def _cost(case: Case, name: str) -> float:
     scenario = case.spec.scenarios[name]
     return scenario.steps * (ZOH_COST if scenario.plant != "discrete" else 1.0)
+
+
+def _tasks(cases, scenarios, jobs: int) -> list[tuple[float, Case, tuple]]:
+    """(cost, case, scenario names) per task, longest first: each case's runs in at most ``jobs`` balanced parts."""
+    tasks = []
+    for case in cases:
+        names = sorted(_wanted(case, scenarios), key=lambda name: -_cost(case, name))
+        parts = [[0.0, []] for _ in range(min(jobs, len(names)))]
+        for name in names:  # longest first onto the lightest part
+            part = min(parts, key=lambda p: p[0])
+            part[0] += _cost(case, name)
+            part[1].append(name)
+        tasks.extend((cost, case, tuple(part_names)) for cost, part_names in parts)
+    return sorted(tasks, key=lambda task: -task[0])
 
 
 def default_jobs() -> int:
@@ -276,12 +283,13 @@ def default_jobs() -> int:
 def collect_many(cases, scenarios=None, command: str = "", attraction: bool = True, jobs: int | None = 1) -> list[ReportData]:
     """:func:`collect` for several cases, the scenario runs spread over ``jobs`` processes.
 
-    The runs are submitted longest first; the analyses (symbolic work, the
-    attraction certificate) are made in this process meanwhile.  With
-    ``jobs`` 1, or cases that do not come from a file, everything runs here.
-    Workers are started with ``spawn``: like any multiprocessing program, a
-    script calling this with ``jobs`` > 1 needs the
-    ``if __name__ == "__main__":`` guard (the ``dtctl`` command has it).
+    The runs go through the sweep's runner (:func:`dtctl.sweep.runners.make_runner`),
+    longest first; the analyses (symbolic work, the attraction certificate)
+    are made in this process meanwhile.  With ``jobs`` 1, or cases that do
+    not come from a file, everything runs here.  Workers are started with
+    ``spawn``: like any multiprocessing program, a script calling this with
+    ``jobs`` > 1 needs the ``if __name__ == "__main__":`` guard (the
+    ``dtctl`` command has it).
 
     Parameters
     ----------
@@ -308,22 +316,20 @@ def collect_many(cases, scenarios=None, command: str = "", attraction: bool = Tr
     checks = [published_checks(case) for case in cases]
     jobs = default_jobs() if jobs is None else max(1, int(jobs))
     from_files = all(Path(case.file).is_file() for case in cases)
-    tasks = [(case, name) for case in cases for name in _wanted(case, scenarios)]
+    tasks = _tasks(cases, scenarios, jobs)
     if jobs == 1 or len(tasks) <= 1 or not from_files:
         return [collect(case, scenarios, command, attraction) for case in cases]
-    tasks.sort(key=lambda task: -_cost(*task))
-    # interop: the runs go through the sweep's process runner (dtctl.sweep.runners), consumed on a
-    # thread so that the analyses (symbolic work, the attraction certificate) proceed here meanwhile.
+    # the runs consumed on a thread, so that the analyses proceed here meanwhile
     import threading
 
-    from dtctl.sweep.runners import ProcessRunner
+    from dtctl.sweep.runners import make_runner
 
     outcomes: list = []
     failure: list = []
-    with ProcessRunner(min(jobs, len(tasks))) as runner:
+    with make_runner(min(jobs, len(tasks))) as runner:
         def consume():
             try:
-                outcomes.extend(runner.map(_runner_task, None, [(case.file, case.sha256, name) for case, name in tasks]))
+                outcomes.extend(runner.map(_worker_runs, None, [(case.file, case.sha256, names) for _, case, names in tasks]))
             except BaseException as exc:  # noqa: BLE001 - re-raised in the calling thread
                 failure.append(exc)
 
@@ -335,9 +341,7 @@ def collect_many(cases, scenarios=None, command: str = "", attraction: bool = Tr
             raise failure[0]
     finished: dict = {}
     for file, outcome in outcomes:
-        name, run, table, figure = _unpack(outcome)
-        if run is not None:
-            finished.setdefault(file, {})[name] = (run, table, figure)
+        finished.setdefault(file, {}).update(_unpack(outcome))
     out = []
     for case, case_checks, (result, full) in zip(cases, checks, analyses):
         done = finished.get(case.file, {})
