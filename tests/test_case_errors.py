@@ -162,3 +162,24 @@ def test_number_and_schema_issues_name_the_same_key_path():
     deep = {"a": [[[[1.0]]]]}
     (issue,) = number_issues(deep, max_depth=3)
     assert issue.path == "a[0][0]" and "nested more than 3 levels deep" in issue.message
+
+
+@pytest.mark.parametrize(
+    "key, table",
+    [(("scenarios", "adaptive", "controller"), "CONTROLLERS"), (("scenarios", "adaptive", "plant"), "PLANTS"), (("estimator", "type"), "ESTIMATORS")],
+)
+def test_unknown_part_names_list_the_registered_ones(key, table, ch3_text, tmp_path):
+    """The schema's choices come from dtctl/sim/registry.py: the message lists every name a case may give, in its order."""
+    from dtctl.case.schema import NOT_CASE_PLANTS
+    from dtctl.sim import registry
+
+    path = tmp_path / "case.yaml"
+    path.write_text(_mutate(ch3_text, _set(list(key), "bogus")))
+    result = CliRunner().invoke(cli, ["validate", str(path)])
+    assert result.exit_code == 2, result.output
+    message = result.stderr
+    assert ".".join(key) in message and "'bogus'" in message
+    names = [name for name in getattr(registry, table) if name not in NOT_CASE_PLANTS]
+    positions = [message.find(f"'{name}'") for name in names]
+    assert -1 not in positions and positions == sorted(positions), (names, message)
+    assert "zoh-reference" not in message

@@ -22,6 +22,19 @@ from pydantic import (
 )
 
 from dtctl.case.testbed_spec import TestbedSpec
+from dtctl.sim import registry
+
+NOT_CASE_PLANTS = ("zoh-reference",)
+"""Registered plants a case file cannot name: ``zoh-reference`` is an override of ``simulate()``."""
+
+ControllerName = Literal[tuple(registry.CONTROLLERS)]
+"""A scenario's ``controller``: the keys of :data:`dtctl.sim.registry.CONTROLLERS` (in its order)."""
+
+PlantName = Literal[tuple(name for name in registry.PLANTS if name not in NOT_CASE_PLANTS)]
+"""A scenario's ``plant``: the keys of :data:`dtctl.sim.registry.PLANTS` a case may name."""
+
+EstimatorName = Literal[tuple(registry.ESTIMATORS)]
+"""An estimator's ``type``: the keys of :data:`dtctl.sim.registry.ESTIMATORS`."""
 
 Number = Union[StrictInt, StrictFloat]
 """A YAML number (booleans are not numbers here)."""
@@ -176,7 +189,7 @@ class ReferenceSpec(_Strict):
 class EstimatorSpec(_Strict):
     """Parameter estimator: multi-output RLS (eqs 2.8-2.9) or projection (eq 5.14)."""
 
-    type: Literal["rls", "projection"]
+    type: EstimatorName
     P0: ScalarOrMatrix = 100
     R: ScalarOrMatrix = 1
     gain: Number = Field(default=1.0, gt=0, lt=2)
@@ -187,8 +200,8 @@ class EstimatorSpec(_Strict):
 class ScenarioSpec(_Strict):
     """One closed-loop run."""
 
-    controller: Literal["adaptive", "nominal", "pd", "direct-adaptive"]
-    plant: Literal["discrete", "zoh", "testbed"] = "discrete"
+    controller: ControllerName
+    plant: PlantName = "discrete"
     steps: StrictInt = Field(gt=0, le=10_000_000)
     truth: dict[Name, Number] = Field(default_factory=dict)
     design: dict[Name, Number] = Field(default_factory=dict)

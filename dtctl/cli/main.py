@@ -16,6 +16,7 @@ import click
 
 from dtctl import __version__
 from dtctl.errors import AnalysisError, CaseError, DtctlError, UsageError
+from dtctl.sim.registry import ENGINES
 
 
 def _fail(message: str, status: int) -> None:
@@ -118,7 +119,7 @@ def analyze(cases, free, as_json, attraction, attraction_map, frozen, mu):
 @click.option("--scenario", "scenarios", multiple=True, metavar="NAME", help="Run only this scenario (repeatable; default: all).")
 @click.option("--out", "out", type=click.Path(file_okay=False), default="reports", show_default=True, help="Folder for the CSV and metrics JSON of each scenario.")
 @click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON on stdout.")
-@click.option("--engine", type=click.Choice(["auto", "numpy", "numba", "c"]), default="auto", show_default=True,
+@click.option("--engine", type=click.Choice(list(ENGINES)), default="auto", show_default=True,
               help="numpy engine, compiled numba kernel (2-8 s of JIT once, then 40-500x faster), auto by estimated cost, or c (the generated C controller in the loop).")
 @click.option("--format", "signal_format", type=click.Choice(["csv", "parquet"]), default="csv", show_default=True,
               help="File format of the signals (parquet needs pyarrow: same columns, nulls where the CSV is empty).")
