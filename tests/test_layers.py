@@ -60,3 +60,51 @@ def test_no_module_level_cache_beyond_the_listed_ones():
         if names:
             found[path.relative_to(PACKAGE).as_posix()] = names
     assert found == ALLOWED_CACHES
+
+
+FORBIDDEN_FROM_SIM = ("dtctl.case", "dtctl.cli", "dtctl.report")
+"""Layers above the simulation: sim/ reads CompiledModel and plain data, never these."""
+
+SIM_BRIDGE = "sim/scenario.py"
+"""The one bridge from a case to a RunSpec (docs/architecture.md): it may read dtctl.case, not the CLI or reports."""
+
+
+def _imported_modules(tree: ast.AST) -> list[str]:
+    """Every module an ``import``/``from`` statement (at any depth) or an ``__import__("...")``/``import_module("...")`` names."""
+    names = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.extend(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.append(node.module)
+            names.extend(f"{node.module}.{alias.name}" for alias in node.names)
+        elif isinstance(node, ast.Call) and node.args and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str):
+            func = node.func
+            name = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", "")
+            if name in ("__import__", "import_module"):
+                names.append(node.args[0].value)
+    return names
+
+
+def _forbidden(modules, prefixes) -> list[str]:
+    return [m for m in modules if any(m == p or m.startswith(p + ".") for p in prefixes)]
+
+
+def test_sim_does_not_import_the_case_cli_or_report_layers():
+    bad = {}
+    for path in sorted((PACKAGE / "sim").rglob("*.py")):
+        relative = path.relative_to(PACKAGE).as_posix()
+        prefixes = ("dtctl.cli", "dtctl.report") if relative == SIM_BRIDGE else FORBIDDEN_FROM_SIM
+        found = _forbidden(_imported_modules(ast.parse(path.read_text(encoding="utf-8"))), prefixes)
+        if found:
+            bad[relative] = found
+    assert bad == {}
+
+
+def test_the_import_walk_sees_nested_and_dynamic_imports():
+    """The walk above is not vacuous: it finds an import inside a function and one by name."""
+    source = "def f():\n    from dtctl.case.schema import ReferenceSpec\n    __import__('dtctl.report.html')\nimport numpy\n"
+    found = _forbidden(_imported_modules(ast.parse(source)), FORBIDDEN_FROM_SIM)
+    assert set(found) == {"dtctl.case.schema", "dtctl.case.schema.ReferenceSpec", "dtctl.report.html"}
+    bridge = (PACKAGE / SIM_BRIDGE).read_text(encoding="utf-8")
+    assert _forbidden(_imported_modules(ast.parse(bridge)), ("dtctl.case",))  # the bridge does read the case layer

@@ -1,7 +1,8 @@
 """Reference trajectories ``y_m(k)`` for the closed-loop simulations.
 
-Three kinds, as in CASE_FORMAT.md (``reference:`` block, see
-:class:`dtctl.case.schema.ReferenceSpec`):
+Three kinds, as in CASE_FORMAT.md (``reference:`` block; :func:`make_reference`
+reads any object with the attributes of :class:`ReferenceBlock`, e.g. the case
+schema's ``ReferenceSpec``: ``sim/`` does not import the case layer):
 
 ``sines``
     ``y_m(k) = sum_i A_i sin(2 pi k / N_i + phi_i)``, periods ``N_i`` in
@@ -26,13 +27,32 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, Protocol, Sequence
 
 import numpy as np
 
-from dtctl.case.schema import ReferenceSpec
+__all__ = ["Reference", "ReferenceBlock", "Segment", "SineComponent", "make_reference", "quintic_blend"]
 
-__all__ = ["Reference", "Segment", "SineComponent", "make_reference", "quintic_blend"]
+
+class ReferenceBlock(Protocol):
+    """What :func:`make_reference` reads of a ``reference:`` block (the case schema's ``ReferenceSpec`` has it).
+
+    Attributes
+    ----------
+    type : {"sines", "quintic", "steps"}
+    terms : sequence
+        ``sines``: items with ``amplitude``, ``period``, ``phase``.
+    segments : sequence
+        ``quintic``/``steps``: items with ``to``, ``duration``, ``hold`` (None when absent).
+    period_unit : {"samples", "seconds"}, optional
+        Of the ``sines`` periods (default samples).
+    scale : float, optional
+    plus : sequence of ReferenceBlock, optional
+    """
+
+    type: str
+    terms: Sequence
+    segments: Sequence
 
 _SNAP = 1e-9
 """A segment boundary ``t_b / T`` within this relative distance of an integer is
@@ -312,13 +332,14 @@ def _sines(samples: np.ndarray, terms: tuple[SineComponent, ...]) -> np.ndarray:
     return np.sum(amplitude * np.sin(2.0 * np.pi * (reduced / period) + phase), axis=-1)
 
 
-def make_reference(spec: ReferenceSpec, period: float) -> Reference:
+def make_reference(spec: ReferenceBlock, period: float) -> Reference:
     """Build the reference described by a case file's ``reference:`` block.
 
     Parameters
     ----------
-    spec : ReferenceSpec
-        The validated block (``type`` with ``terms`` or ``segments``).
+    spec : ReferenceBlock
+        The validated block (``type`` with ``terms`` or ``segments``), e.g.
+        a ``dtctl.case.schema.ReferenceSpec``.
     period : float
         Sampling period ``T`` in seconds (``t = k T`` for ``quintic`` and
         ``steps``).
