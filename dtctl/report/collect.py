@@ -208,13 +208,22 @@ def collect(case: Case, scenarios=None, command: str = "", attraction: bool = Tr
 # ----------------------------------------------------------------------------------
 
 def _run_entry(prepared: PreparedCase, name: str) -> tuple[dict, dict, str]:
-    """(metrics, signal table, SVG of the run's panels) of one scenario of a prepared case."""
+    """(metrics, signal table, SVG of the run's panels) of one scenario of a prepared case.
+
+    The metrics are ``simulate --json``'s entry; a test-bed run's ``testbed``
+    entry gets ``c_code`` (the generated controller's cost on the target) as
+    ``simulate --engine c`` gives it.
+    """
     from dtctl.report.figures import run_figure
     from dtctl.results import true_values
+
+    from dtctl.report.runs import target_cost
 
     run = prepared.simulate(name)
     table = _table(run)
     metrics = run.run_dict()
+    if "testbed" in metrics and "c_code" not in metrics["testbed"]:  # the C controller's cost on the board (issue 16 item 3)
+        metrics["testbed"]["c_code"] = target_cost(prepared, run.spec)
     return metrics, table, run_figure(prepared.case, name, table, metrics, true_values(run, prepared.case))  # interop
 
 

@@ -12,6 +12,7 @@ from dtctl.report import figures
 from dtctl.report.checks import format_value
 from dtctl.report.glossary import gloss
 from dtctl.report.numbers import format_number
+from dtctl.report.runs import loop_verdict, target_cost_row
 from dtctl.io import atomic_write_text
 from dtctl.templates import environment
 
@@ -154,6 +155,7 @@ def _scenario_checks(data) -> dict:
 
 def _run_rows(data, published, output_names) -> list[dict]:
     by_metric = _scenario_checks(data)
+    zero_dynamics = data.analysis["zero_dynamics"]["minimum_phase"] is not None
     rows = []
     for name, run in data.runs.items():
         pub = published.get(name, {}) if isinstance(published.get(name), dict) else {}
@@ -173,7 +175,7 @@ def _run_rows(data, published, output_names) -> list[dict]:
             stable_text += f" [{'stable' if pub['stable'] else 'unstable'}]"
         rows.append({"name": name, "controller": run["controller"], "plant": run["plant"], "stable": run["stable"],
                      "stable_text": stable_text, "stable_differs": stable_check is not None and stable_check.holds is False,
-                     "zero_ok": run["zero_dynamics_stable"], "cells": cells})
+                     "zero_ok": run["zero_dynamics_stable"], "cells": cells, "verdict": loop_verdict(run, zero_dynamics)})
     return rows
 
 
@@ -253,6 +255,7 @@ def render_case(data) -> str:
         eigen_svg=eigen_svg, eigen_text=eigen_text, zero_map=zero_map, region_svg=_region_svg(data, published),
         jury_rows=jury_rows, regressor_rows=regressor_rows, checks=_check_rows(data),
         runs=data.runs, run_rows=_run_rows(data, published, output_names), output_names=output_names,
+        target_rows=[row for row in (target_cost_row(name, run) for name, run in data.runs.items()) if row is not None],
         run_figures=run_figures, provenance=data.provenance, **_attraction_parts(data),
     )
 
