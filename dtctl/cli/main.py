@@ -180,7 +180,8 @@ def report(cases, out, scenarios, attraction, jobs):
     """Write a self-contained HTML report per case and an index.
 
     Exits with status 1, after writing every report, when a published-figure
-    check the case marks ``expect: hold`` does not hold.
+    check the case marks ``expect: hold`` does not hold, or a case cannot be
+    simulated (no relative degree, B(x_eq) = 0: its report shows the analysis).
     """
 
     def action():
@@ -199,6 +200,7 @@ def report(cases, out, scenarios, attraction, jobs):
         for written in write_reports(datas, out):
             click.echo(str(written))
         failures = [outcome.message(data.case.name, index) for data in datas for index, outcome in data.failed_checks]
+        failures += [f"not simulated: {data.refusal}" for data in datas if data.refusal]  # report written, exit 1 (docs/reports.md)
         if failures:
             _fail("\n".join(failures), 1)
 

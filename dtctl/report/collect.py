@@ -22,7 +22,8 @@ from dtctl import __version__
 from dtctl.analysis import analyze, jury_map
 from dtctl.case.loader import Case, load_case
 from dtctl.case.published import published_checks
-from dtctl.errors import CaseError, CaseIssue
+from dtctl.case.checks import check_simulable
+from dtctl.errors import CaseError, CaseIssue, ModelError
 from dtctl.numeric.compile import compile_model
 from dtctl.report.checks import CheckOutcome, evaluate_all
 from dtctl.sim.output import csv_columns, signal_table
@@ -61,6 +62,10 @@ class ReportData:
     run_figures : dict
         Scenario name -> the SVG of its panels, when a worker process drew
         them already (:func:`collect_many`); the renderer draws the others.
+    refusal : str or None
+        Why the scenarios asked for were not simulated (no relative degree at
+        the equilibrium, B(x_eq) = 0: :func:`dtctl.case.checks.check_simulable`'s
+        message); the report shows it and ``dtctl report`` exits with status 1.
     """
 
     case: Case
@@ -73,6 +78,7 @@ class ReportData:
     checks: list = field(default_factory=list)
     attraction: object | None = None
     run_figures: dict = field(default_factory=dict)
+    refusal: str | None = None
 
     @property
     def failed_checks(self) -> list[tuple[int, CheckOutcome]]:
@@ -157,12 +163,23 @@ def _analyses(case: Case, checks, attraction: bool):
     return result, full
 
 
-def _finish(case: Case, result, full, runs, signals, command, checks, run_figures=None) -> ReportData:
+def _refusal(case: Case, result, names) -> str | None:
+    """Why ``names`` cannot be simulated (:func:`dtctl.case.checks.check_simulable`), or None (also when none is asked for)."""
+    if not names:
+        return None
+    try:
+        check_simulable(case, result, list(names))
+    except ModelError as exc:
+        return str(exc)
+    return None
+
+
+def _finish(case: Case, full, runs, signals, command, checks, run_figures=None, refusal=None) -> ReportData:
     analysis = full.to_dict()
     outcomes = evaluate_all(checks, analysis, runs)
     region = _region(case, full if full.jury is not None else None)
     return ReportData(case, analysis, runs, signals, region, _provenance(case, command), [], outcomes, full.attraction,
-                      dict(run_figures or {}))
+                      dict(run_figures or {}), refusal)
 
 
 def _wanted(case: Case, scenarios) -> list[str]:
@@ -196,11 +213,12 @@ def collect(case: Case, scenarios=None, command: str = "", attraction: bool = Tr
     result, full = _analyses(case, checks, attraction)
     runs, signals, drawn = {}, {}, {}
     names = _wanted(case, scenarios)
-    if names and result.form is not None:
+    refusal = _refusal(case, result, names)
+    if names and refusal is None:
         prepared = PreparedCase(case, result, compile_model(result))  # owned here, for this case's runs
         for name in names:
             runs[name], signals[name], drawn[name] = _run_entry(prepared, name)
-    return _finish(case, result, full, runs, signals, command, checks, drawn)
+    return _finish(case, full, runs, signals, command, checks, drawn, refusal)
 
 
 # ----------------------------------------------------------------------------------
@@ -239,7 +257,7 @@ def _worker_runs(shared, path: str, sha256: str, names: tuple) -> tuple[str, dic
     -------
     (path, outcome)
         ``outcome`` is ``{"runs": {name: (metrics, table, figure)}}`` (empty
-        when the case has no relative degree) or ``{"case_error": (file,
+        when the case cannot be simulated: :func:`_refusal`) or ``{"case_error": (file,
         [(path, message)])}``: a CaseError does not survive pickling, its
         content does.
     """
@@ -248,7 +266,7 @@ def _worker_runs(shared, path: str, sha256: str, names: tuple) -> tuple[str, dic
         if case.sha256 != sha256:
             raise RuntimeError(f"{path} changed while the reports were being made")
         prepared = PreparedCase.from_case(case)
-        if prepared.compiled is None:
+        if _refusal(case, prepared.analysis, names) is not None:  # the parent reports why, from its own analysis
             return path, {"runs": {}}
         return path, {"runs": {name: _run_entry(prepared, name) for name in names}}
     except CaseError as exc:
@@ -354,9 +372,9 @@ def collect_many(cases, scenarios=None, command: str = "", attraction: bool = Tr
     out = []
     for case, case_checks, (result, full) in zip(cases, checks, analyses):
         done = finished.get(case.file, {})
-        order = [name for name in _wanted(case, scenarios) if name in done] if result.form is not None else []
+        order = [name for name in _wanted(case, scenarios) if name in done]
         runs = {name: done[name][0] for name in order}
         signals = {name: done[name][1] for name in order}
         drawn = {name: done[name][2] for name in order}
-        out.append(_finish(case, result, full, runs, signals, command, case_checks, drawn))
+        out.append(_finish(case, full, runs, signals, command, case_checks, drawn, _refusal(case, result, _wanted(case, scenarios))))
     return out

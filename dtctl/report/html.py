@@ -54,6 +54,8 @@ def verdict(data) -> str:
     if data.runs:
         stable = sum(1 for r in data.runs.values() if r["stable"])
         parts.append(f"{stable}/{len(data.runs)} runs stable")
+    if getattr(data, "refusal", None):
+        parts.append("NOT SIMULATED (no control law at the equilibrium)")
     checks = getattr(data, "checks", [])
     if checks:
         evaluated = [c for c in checks if c.holds is not None]
@@ -249,7 +251,7 @@ def render_case(data) -> str:
     regressor_rows = list(zip(a["regressor"]["observation"], a["regressor"]["matrix"])) if a.get("regressor") else []
     return environment().get_template("case.html.j2").render(
         gloss=gloss, unit_y=f" [{units['y']}]" if units.get("y") else "", unit_u=f" [{units['u']}]" if units.get("u") else "",
-        name=data.case.name, title=spec.title, verdict=verdict(data), kind=spec.kind,
+        name=data.case.name, title=spec.title, verdict=verdict(data), refusal=getattr(data, "refusal", None), kind=spec.kind,
         discretization=spec.discretization.method if spec.discretization else None, states=spec.states, input=spec.input,
         output=spec.output, equations=_equations(data), parameters=parameters, constants=constants, a=a,
         eigen_svg=eigen_svg, eigen_text=eigen_text, zero_map=zero_map, region_svg=_region_svg(data, published),
@@ -272,7 +274,8 @@ def results_document(data) -> dict:
     dict
         ``case``, ``title``, ``verdict``, ``report`` (the HTML file's name),
         ``analysis`` (``dtctl analyze --json``), ``runs`` (``dtctl simulate
-        --json`` entries), ``checks`` and ``provenance``: plain JSON values.
+        --json`` entries), ``not_simulated`` (why no scenario ran, or null),
+        ``checks`` and ``provenance``: plain JSON values.
     """
     checks = [
         {"check": o.check.label, "value": o.value if o.holds is not None else None, "published": o.check.published,
@@ -286,6 +289,7 @@ def results_document(data) -> dict:
         "report": f"{data.case.name}.html",
         "analysis": data.analysis,
         "runs": data.runs,
+        "not_simulated": getattr(data, "refusal", None),
         "checks": checks,
         "provenance": data.provenance,
     }
