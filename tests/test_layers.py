@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import ast
+import fnmatch
+import re
 from collections import Counter
 from pathlib import Path
 
@@ -108,3 +110,39 @@ def test_the_import_walk_sees_nested_and_dynamic_imports():
     assert set(found) == {"dtctl.case.schema", "dtctl.case.schema.ReferenceSpec", "dtctl.report.html"}
     bridge = (PACKAGE / SIM_BRIDGE).read_text(encoding="utf-8")
     assert _forbidden(_imported_modules(ast.parse(bridge)), ("dtctl.case",))  # the bridge does read the case layer
+
+
+README = PACKAGE.parent / "README.md"
+
+
+def _module_map() -> list[str]:
+    """The module names (backticked, glob patterns allowed) of the README's module map table."""
+    text = README.read_text(encoding="utf-8")
+    section = text[text.index("## Module map"):]
+    section = section[: section.index("\n## ", 1)]
+    names = []
+    for line in section.splitlines():
+        if line.startswith("| `"):
+            first_cell = line.split("|")[1]
+            names.extend(re.findall(r"`(dtctl[\w.*]*)`", first_cell))
+    return names
+
+
+def _modules() -> set[str]:
+    """Every module and package of dtctl, dotted."""
+    out = set()
+    for path in PACKAGE.rglob("*.py"):
+        parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+        out.add(".".join(parts[:-1] if parts[-1] == "__init__" else parts))
+    return out
+
+
+def test_every_module_the_readme_names_exists_and_every_top_level_one_is_named():
+    modules = _modules()
+    names = _module_map()
+    assert len(names) >= 10, names  # the table was found
+    missing = [name for name in names if not fnmatch.filter(modules, name)]
+    assert missing == []
+    top_level = {".".join(m.split(".")[:2]) for m in modules if m != "dtctl"}
+    unnamed = sorted(m for m in top_level if not any(fnmatch.fnmatch(m, name) for name in names))
+    assert unnamed == []
