@@ -17,33 +17,19 @@ from dtctl.sweep.figures import CATEGORY_LABELS
 
 # x(k+1) = 2 x + b u with the law u = (0.5 x - 2 x)/b_hat (pole 0.5, y_m = 0 at rest): x+ = (2 - 1.5 b/b_hat) x,
 # so the loop at rest has the one eigenvalue 2 - 1.5 b/b_hat (no zero dynamics: g = n = 1).
-SCALAR = """
-name: scalar
-kind: discrete
-states: [x]
-input: u
-parameters:
-  b: {value: 1.0, unknown: true}
-dynamics:
-  x: 2*x + b*u
-output: x
-tracking: {poles: [0.5]}
-reference:
-  type: sines
-  terms: [{amplitude: 0.1, period: 50}]
-estimator: {type: rls, P0: 100, R: 1, initial: {b: 0.8}}
-scenarios:
-  nominal: {controller: nominal, plant: discrete, steps: 100}
-  nominal-3: {controller: nominal, plant: discrete, steps: 100, truth: {b: 3.0}}
-  adaptive: {controller: adaptive, plant: discrete, steps: 100, truth: {b: 2.4}}
-"""
+SCENARIOS = {
+    "nominal": {"controller": "nominal", "plant": "discrete", "steps": 100},
+    "nominal-3": {"controller": "nominal", "plant": "discrete", "steps": 100, "truth": {"b": 3.0}},
+    "adaptive": {"controller": "adaptive", "plant": "discrete", "steps": 100, "truth": {"b": 2.4}},
+}
+"""The issue's scalar example (tests/test_loop_verdict.py: b_hat(0) = 0.8) with these scenarios."""
 RADIUS_TOLERANCE = 1e-6
 """The loop's Jacobian is by central differences of a linear map: exact up to rounding (eps/h ~ 1e-10)."""
 
 
-def _rows(html: str) -> dict:
-    """Scenario -> the cells of its row in the runs table (text, tags removed)."""
-    table = html[html.index("<h2>Closed-loop runs"):]
+def _rows(html: str, heading: str = "<h2>Closed-loop runs") -> dict:
+    """Scenario -> the cells of its row in the table after ``heading`` (text, tags removed)."""
+    table = html[html.index(heading):]
     table = table[: table.index("</table>")]
     rows = {}
     for row in re.findall(r"<tr>(.*?)</tr>", table, flags=re.S)[1:]:
@@ -72,8 +58,14 @@ def test_verdict_words_are_the_sweep_pages_and_large_signal_needs_a_stable_loop(
 
 
 def test_report_rows_show_the_loop_radius_of_the_closed_form(tmp_path):
+    from test_loop_verdict import SCALAR
+
+    document = yaml.safe_load(SCALAR)
+    document["scenarios"] = SCENARIOS
+    assert document["dynamics"] == {"x": "2*x + b*u"} and document["tracking"]["poles"] == [0.5]  # the closed form below
+    assert document["estimator"]["initial"] == {"b": 0.8} and document["parameters"]["b"]["value"] == 1.0
     path = tmp_path / "scalar.yaml"
-    path.write_text(SCALAR)
+    path.write_text(yaml.safe_dump(document, sort_keys=False))
     data = collect(load_case(path), attraction=False)
     rows = _rows(render_case(data))
     # columns: scenario, controller, plant, stable, loop radius, zero-dynamics radius, verdict, metrics...
@@ -118,12 +110,7 @@ def test_testbed_runs_show_the_controller_cost_on_the_target(testbed_case):
 
     data = collect(testbed_case, attraction=False)
     html = render_case(data)
-    section = html[html.index("<h3>The controller on the target"):]
-    section = section[: section.index("</table>")]
-    rows = {}
-    for row in re.findall(r"<tr>(.*?)</tr>", section, flags=re.S)[1:]:
-        cells = [html_text.unescape(re.sub(r"<[^>]+>", "", cell)).strip() for cell in re.findall(r"<td[^>]*>(.*?)</td>", row, flags=re.S)]
-        rows[cells[0]] = cells
+    rows = _rows(html, "<h3>The controller on the target")
     assert set(rows) == {"fig6.5", "fig6.9"}  # fig6.4 runs on plant: zoh, no board
     period = 1 / 200  # thesis Chapter 6: the C30 samples at 200 Hz
     for name, cells in rows.items():
