@@ -148,3 +148,38 @@ def test_validate_lists_every_error_of_a_file_at_once(ch3_text, tmp_path):
     paths = {issue["path"] for issue in first["issues"]}
     assert {"parameters.theta1.value", "tracking.poles[1]", "parameters.theta2.value", "colour"} <= paths, first
     assert not second["valid"] and "no such file" in second["issues"][0]["message"]
+
+
+def test_number_and_schema_issues_name_the_same_key_path():
+    """The raw-document walk (case/checks.py) and the pydantic errors (case/validation_errors.py) print one path syntax."""
+    from dtctl.case.checks import number_issues
+    from dtctl.case.validation_errors import format_path
+
+    document = {"parameters": {"theta1": {"bounds": [0.0, float("nan")]}}, "poles": [0.5, float("inf")]}
+    paths = sorted(issue.path for issue in number_issues(document))
+    assert paths == ["parameters.theta1.bounds[1]", "poles[1]"]
+    assert format_path(("parameters", "theta1", "bounds", 1)) == "parameters.theta1.bounds[1]"
+    deep = {"a": [[[[1.0]]]]}
+    (issue,) = number_issues(deep, max_depth=3)
+    assert issue.path == "a[0][0]" and "nested more than 3 levels deep" in issue.message
+
+
+@pytest.mark.parametrize(
+    "key, table",
+    [(("scenarios", "adaptive", "controller"), "CONTROLLERS"), (("scenarios", "adaptive", "plant"), "PLANTS"), (("estimator", "type"), "ESTIMATORS")],
+)
+def test_unknown_part_names_list_the_registered_ones(key, table, ch3_text, tmp_path):
+    """The schema's choices come from dtctl/sim/registry.py: the message lists every name a case may give, in its order."""
+    from dtctl.case.schema import NOT_CASE_PLANTS
+    from dtctl.sim import registry
+
+    path = tmp_path / "case.yaml"
+    path.write_text(_mutate(ch3_text, _set(list(key), "bogus")))
+    result = CliRunner().invoke(cli, ["validate", str(path)])
+    assert result.exit_code == 2, result.output
+    message = result.stderr
+    assert ".".join(key) in message and "'bogus'" in message
+    names = [name for name in getattr(registry, table) if name not in NOT_CASE_PLANTS]
+    positions = [message.find(f"'{name}'") for name in names]
+    assert -1 not in positions and positions == sorted(positions), (names, message)
+    assert "zoh-reference" not in message

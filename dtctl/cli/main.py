@@ -16,6 +16,7 @@ import click
 
 from dtctl import __version__
 from dtctl.errors import AnalysisError, CaseError, DtctlError, UsageError
+from dtctl.sim.registry import ENGINES
 
 
 def _fail(message: str, status: int) -> None:
@@ -118,7 +119,7 @@ def analyze(cases, free, as_json, attraction, attraction_map, frozen, mu):
 @click.option("--scenario", "scenarios", multiple=True, metavar="NAME", help="Run only this scenario (repeatable; default: all).")
 @click.option("--out", "out", type=click.Path(file_okay=False), default="reports", show_default=True, help="Folder for the CSV and metrics JSON of each scenario.")
 @click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON on stdout.")
-@click.option("--engine", type=click.Choice(["auto", "numpy", "numba", "c"]), default="auto", show_default=True,
+@click.option("--engine", type=click.Choice(list(ENGINES)), default="auto", show_default=True,
               help="numpy engine, compiled numba kernel (2-8 s of JIT once, then 40-500x faster), auto by estimated cost, or c (the generated C controller in the loop).")
 @click.option("--format", "signal_format", type=click.Choice(["csv", "parquet"]), default="csv", show_default=True,
               help="File format of the signals (parquet needs pyarrow: same columns, nulls where the CSV is empty).")
@@ -179,7 +180,8 @@ def report(cases, out, scenarios, attraction, jobs):
     """Write a self-contained HTML report per case and an index.
 
     Exits with status 1, after writing every report, when a published-figure
-    check the case marks ``expect: hold`` does not hold.
+    check the case marks ``expect: hold`` does not hold, or a case cannot be
+    simulated (no relative degree, B(x_eq) = 0: its report shows the analysis).
     """
 
     def action():
@@ -198,6 +200,7 @@ def report(cases, out, scenarios, attraction, jobs):
         for written in write_reports(datas, out):
             click.echo(str(written))
         failures = [outcome.message(data.case.name, index) for data in datas for index, outcome in data.failed_checks]
+        failures += [f"not simulated: {data.refusal}" for data in datas if data.refusal]  # report written, exit 1 (docs/reports.md)
         if failures:
             _fail("\n".join(failures), 1)
 

@@ -12,6 +12,7 @@ from dtctl.report import figures
 from dtctl.report.checks import format_value
 from dtctl.report.glossary import gloss
 from dtctl.report.numbers import format_number
+from dtctl.report.runs import loop_verdict, target_cost_row
 from dtctl.io import atomic_write_text
 from dtctl.templates import environment
 
@@ -53,6 +54,8 @@ def verdict(data) -> str:
     if data.runs:
         stable = sum(1 for r in data.runs.values() if r["stable"])
         parts.append(f"{stable}/{len(data.runs)} runs stable")
+    if getattr(data, "refusal", None):
+        parts.append("NOT SIMULATED (no control law at the equilibrium)")
     checks = getattr(data, "checks", [])
     if checks:
         evaluated = [c for c in checks if c.holds is not None]
@@ -154,6 +157,7 @@ def _scenario_checks(data) -> dict:
 
 def _run_rows(data, published, output_names) -> list[dict]:
     by_metric = _scenario_checks(data)
+    zero_dynamics = data.analysis["zero_dynamics"]["minimum_phase"] is not None
     rows = []
     for name, run in data.runs.items():
         pub = published.get(name, {}) if isinstance(published.get(name), dict) else {}
@@ -173,7 +177,7 @@ def _run_rows(data, published, output_names) -> list[dict]:
             stable_text += f" [{'stable' if pub['stable'] else 'unstable'}]"
         rows.append({"name": name, "controller": run["controller"], "plant": run["plant"], "stable": run["stable"],
                      "stable_text": stable_text, "stable_differs": stable_check is not None and stable_check.holds is False,
-                     "zero_ok": run["zero_dynamics_stable"], "cells": cells})
+                     "zero_ok": run["zero_dynamics_stable"], "cells": cells, "verdict": loop_verdict(run, zero_dynamics)})
     return rows
 
 
@@ -247,12 +251,13 @@ def render_case(data) -> str:
     regressor_rows = list(zip(a["regressor"]["observation"], a["regressor"]["matrix"])) if a.get("regressor") else []
     return environment().get_template("case.html.j2").render(
         gloss=gloss, unit_y=f" [{units['y']}]" if units.get("y") else "", unit_u=f" [{units['u']}]" if units.get("u") else "",
-        name=data.case.name, title=spec.title, verdict=verdict(data), kind=spec.kind,
+        name=data.case.name, title=spec.title, verdict=verdict(data), refusal=getattr(data, "refusal", None), kind=spec.kind,
         discretization=spec.discretization.method if spec.discretization else None, states=spec.states, input=spec.input,
         output=spec.output, equations=_equations(data), parameters=parameters, constants=constants, a=a,
         eigen_svg=eigen_svg, eigen_text=eigen_text, zero_map=zero_map, region_svg=_region_svg(data, published),
         jury_rows=jury_rows, regressor_rows=regressor_rows, checks=_check_rows(data),
         runs=data.runs, run_rows=_run_rows(data, published, output_names), output_names=output_names,
+        target_rows=[row for row in (target_cost_row(name, run) for name, run in data.runs.items()) if row is not None],
         run_figures=run_figures, provenance=data.provenance, **_attraction_parts(data),
     )
 
@@ -269,7 +274,8 @@ def results_document(data) -> dict:
     dict
         ``case``, ``title``, ``verdict``, ``report`` (the HTML file's name),
         ``analysis`` (``dtctl analyze --json``), ``runs`` (``dtctl simulate
-        --json`` entries), ``checks`` and ``provenance``: plain JSON values.
+        --json`` entries), ``not_simulated`` (why no scenario ran, or null),
+        ``checks`` and ``provenance``: plain JSON values.
     """
     checks = [
         {"check": o.check.label, "value": o.value if o.holds is not None else None, "published": o.check.published,
@@ -283,6 +289,7 @@ def results_document(data) -> dict:
         "report": f"{data.case.name}.html",
         "analysis": data.analysis,
         "runs": data.runs,
+        "not_simulated": getattr(data, "refusal", None),
         "checks": checks,
         "provenance": data.provenance,
     }
