@@ -48,6 +48,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dtctl.sim.step import sensors as _steps
+from dtctl.sim.step.lang import bind, numpy_namespace
+
 __all__ = ["PRINTED_GAIN", "PRINTED_POLE", "DerivativeFilter", "backward_difference", "printed_filter", "tustin_filter"]
 
 PRINTED_GAIN = 9.09091
@@ -55,6 +58,9 @@ PRINTED_GAIN = 9.09091
 
 PRINTED_POLE = 0.9802
 """The pole a printed in thesis section 6.1."""
+
+_FILTER = {np.dtype(t): bind([_steps.velocity_filter], numpy_namespace(t)).velocity_filter for t in (np.float32, np.float64)}
+"""The one velocity filter (:func:`dtctl.sim.step.sensors.velocity_filter`) bound to numpy per float type."""
 
 
 @dataclass(frozen=True)
@@ -87,10 +93,11 @@ class DerivativeFilter:
         ndarray, shape (B,)
             In the dtype of the inputs (float32 inputs give float32 arithmetic).
         """
-        dtype = np.result_type(x, x_previous, v_previous)
+        dtype = np.float32 if np.result_type(x, x_previous, v_previous) == np.float32 else np.float64
         gain = np.asarray(self.gain, dtype=dtype)
         pole = np.asarray(self.pole, dtype=dtype)
-        return gain * (x - x_previous) + pole * v_previous
+        x, x_previous, v_previous = (np.asarray(a, dtype=dtype) for a in (x, x_previous, v_previous))
+        return _FILTER[np.dtype(dtype)](x, x_previous, v_previous, False, gain, pole)
 
     def ramp_gain(self, period) -> np.ndarray:
         """The settled output for a ramp of unit slope: gain x T / (1 - pole) (1 for an unbiased velocity)."""

@@ -19,7 +19,9 @@
   +/-1 cm at 25 cm, and saturation beyond.
 
 Every function is pure; randomness comes in as an argument (a unit noise
-drawn by the caller from a seeded generator).
+drawn by the caller from a seeded generator).  The arithmetic is the one
+definition of :mod:`dtctl.sim.step.sensors` (bound to numpy in float64:
+:data:`HARDWARE`); these classes hold the converters' constants.
 """
 
 from __future__ import annotations
@@ -29,7 +31,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Actuator", "Camera", "Encoder", "Quantizer"]
+from dtctl.sim.step import sensors as _steps
+from dtctl.sim.step.lang import bind, numpy_namespace
+
+__all__ = ["HARDWARE", "Actuator", "Camera", "Encoder", "Quantizer"]
+
+HARDWARE = bind([getattr(_steps, name) for name in _steps.__all__], numpy_namespace(np.float64))
+"""The sensor step functions of :mod:`dtctl.sim.step.sensors` bound to numpy in float64 (the converters' arithmetic)."""
 
 
 @dataclass(frozen=True)
@@ -69,7 +77,7 @@ class Quantizer:
         ndarray of float (integer values), same shape
         """
         low, high = self.code_range
-        return np.clip(np.rint(np.asarray(volts, dtype=float) / self.lsb), low, high)
+        return HARDWARE.quantize(np.asarray(volts, dtype=float), self.lsb, float(low), float(high))
 
     def convert(self, volts) -> np.ndarray:
         """The converted value ``code(volts) * lsb``: quantized and saturated (same shape)."""
@@ -133,9 +141,9 @@ class Actuator:
         ndarray, same shape
             gear x motor constant x clip(gain x D/A(command / 11.75), +/- limit).
         """
-        volts = self.dac.convert(self.voltage(command))
-        current = np.clip(self.amplifier_gain * volts, -self.amplifier_limit, self.amplifier_limit)
-        return self.gear * self.motor_constant * current
+        low, high = self.dac.code_range
+        code = HARDWARE.dac_code(np.asarray(command, dtype=float), self.newton_metres_per_volt, self.dac.lsb, float(low), float(high))
+        return HARDWARE.dac_torque(code, self.dac.lsb, self.amplifier_gain, self.amplifier_limit, self.gear * self.motor_constant)
 
     def saturated(self, command) -> np.ndarray:
         """Where the command lies beyond the D/A range or the amplifier's limit: bool, same shape."""
@@ -178,11 +186,11 @@ class Encoder:
 
     def count(self, hub_angle) -> np.ndarray:
         """The decoder's absolute count of edges: floor(hub angle / resolution), as float (same shape)."""
-        return np.floor(np.asarray(hub_angle, dtype=float) * (self.counts * self.gear) / (2.0 * math.pi))
+        return HARDWARE.encoder_count(np.asarray(hub_angle, dtype=float), float(self.counts * self.gear), 2.0 * math.pi)
 
     def register(self, count) -> np.ndarray:
         """What the counter chip shows: count modulo 2^bits, in [0, 2^bits) (same shape)."""
-        return np.mod(np.asarray(count, dtype=float), self.modulus)
+        return HARDWARE.wrap(np.asarray(count, dtype=float), float(self.modulus))
 
     def unwrap(self, register, register_previous, total_previous) -> np.ndarray:
         """The software's running count: the previous total plus the counter's change as a signed number.
@@ -205,9 +213,8 @@ class Encoder:
         ndarray
             The running count (float with integer values).
         """
-        half = self.modulus // 2
-        change = np.mod(np.asarray(register, dtype=float) - register_previous + half, self.modulus) - half
-        return np.asarray(total_previous, dtype=float) + change
+        register, register_previous, total_previous = (np.asarray(a, dtype=float) for a in (register, register_previous, total_previous))
+        return HARDWARE.encoder_unwrap(register, register_previous, total_previous, float(self.modulus // 2), float(self.modulus))
 
 
 @dataclass(frozen=True)
@@ -251,10 +258,12 @@ class Camera:
         -------
         ndarray, same shape, m
         """
-        magnitude = np.abs(np.asarray(deflection, dtype=float))
-        rising = (magnitude - self.noise_knee) / max(self.range - self.noise_knee, 1e-300)
-        slope = np.clip(rising, 0.0, 1.0)
-        return self.noise_near + (self.noise_far - self.noise_near) * slope
+        return HARDWARE.camera_error_bound(np.asarray(deflection, dtype=float), self.noise_near, self.noise_knee, self.span, self.noise_far)
+
+    @property
+    def span(self) -> float:
+        """Deflections over which the error bound rises: max(range - knee, 1e-300), m."""
+        return max(self.range - self.noise_knee, 1e-300)
 
     def code(self, deflection, unit_noise) -> np.ndarray:
         """The A/D code of a reading: the error added, then the signal's saturation and the conversion.
@@ -270,9 +279,9 @@ class Camera:
         -------
         ndarray of float (integer values)
         """
-        deflection = np.asarray(deflection, dtype=float)
-        noisy = deflection + self.noise_bound(deflection) * np.asarray(unit_noise, dtype=float)
-        return self.adc.code(noisy * (self.adc.full_scale / self.range))
+        low, high = self.adc.code_range
+        return HARDWARE.camera_code(np.asarray(deflection, dtype=float), np.asarray(unit_noise, dtype=float), self.noise_near, self.noise_knee,
+                                    self.span, self.noise_far, self.adc.full_scale / self.range, self.adc.lsb, float(low), float(high))
 
     def read(self, deflection, unit_noise) -> np.ndarray:
         """The measured deflection, m: :meth:`code` x :attr:`resolution` (within about +/- range).
@@ -292,4 +301,4 @@ class Camera:
 
     def saturated(self, deflection) -> np.ndarray:
         """Where the true deflection lies beyond the camera's range: bool, same shape."""
-        return np.abs(np.asarray(deflection, dtype=float)) > self.range
+        return HARDWARE.camera_beyond_range(np.asarray(deflection, dtype=float), self.range)

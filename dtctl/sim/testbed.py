@@ -29,6 +29,7 @@ every run of a batch sees the same noise sequence (common random numbers).
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 import sympy
@@ -48,11 +49,12 @@ from dtctl.sim.filters import (
     tustin_filter,
 )
 from dtctl.sim.plants import PlantInterface, ZohPlant
-from dtctl.sim.sensors import Actuator, Camera, Encoder, Quantizer
+from dtctl.sim.sensors import HARDWARE, Actuator, Camera, Encoder, Quantizer
+from dtctl.sim.step import numpy_backend
 
 __all__ = [
     "TestbedConfig", "TestbedPlant", "law_input_float32", "make_testbed_plant", "operation_count",
-    "pd_input_float32", "resolve_testbed", "rls_flops", "rls_update_float32", "sliding_loop_radius",
+    "pd_input_float32", "resolve_testbed", "rls_flops", "rls_update_float32", "sensor_constants", "sliding_loop_radius",
 ]
 
 
@@ -243,6 +245,20 @@ class TestbedPlant(PlantInterface):
         output = np.arange(n + 3 + m, n + 3 + 2 * m)
         return sample, register, total, previous, output, n + 3 + 2 * m, n + 4 + 2 * m
 
+    @cached_property
+    def _zoh(self) -> ZohPlant:
+        return ZohPlant(self.compiled, self.period, self.config.substeps)
+
+    @cached_property
+    def _board(self):
+        """The sensor step functions in the board's arithmetic (float32 or float64), numpy batch backend."""
+        return numpy_backend(None, np.float32 if self.config.float32 else np.float64)
+
+    @cached_property
+    def constants(self) -> dict:
+        """The converters' factors the sensor step functions take (:func:`sensor_constants`)."""
+        return sensor_constants(self.config, self.period)
+
     def initial(self, x0: np.ndarray) -> np.ndarray:
         """Plant state at sample 0: the link at ``x0``, the encoder reading its angle, filters at rest.
 
@@ -250,11 +266,12 @@ class TestbedPlant(PlantInterface):
         the running count starts at the count of ``x0``.
         """
         x0 = np.asarray(x0, dtype=float)
+        c = self.constants
         sample, register, total, _previous, _output, _dac, _camera = self._columns()
         xp = np.zeros((x0.shape[0], self.width))
         xp[:, : self.compiled.n] = x0
-        count = self.config.encoder.count(x0[:, self.config.hub])
-        xp[:, register] = self.config.encoder.register(count)
+        count = HARDWARE.encoder_count(x0[:, self.config.hub], c["per_turn"], c["two_pi"])
+        xp[:, register] = HARDWARE.wrap(count, c["modulus"])
         xp[:, total] = count
         xp[:, sample] = 0.0
         return xp
@@ -268,37 +285,37 @@ class TestbedPlant(PlantInterface):
         return xp[:, : self.compiled.n]
 
     def _sample(self, xp: np.ndarray):
-        """The board's reading of sample k = xp[:, sample]: (x_seen (B, n), sensor columns)."""
-        cfg = self.config
+        """The board's reading of sample k = xp[:, sample]: (x_seen (B, n), sensor columns).
+
+        The arithmetic is :mod:`dtctl.sim.step.sensors` (hardware in float64,
+        the board's software in its float type).
+        """
+        cfg, c, board = self.config, self.constants, self._board
         n = self.compiled.n
-        dtype = np.float32 if cfg.float32 else np.float64
+        F = np.float32 if cfg.float32 else np.float64
         sample, register_col, total_col, previous, output, _dac, _camera = self._columns()
         x = xp[:, :n]
         k = xp[:, sample].astype(np.int64)
         first = k == 0
-        encoder = cfg.encoder
-        register = encoder.register(encoder.count(x[:, cfg.hub]))
-        total = encoder.unwrap(register, xp[:, register_col], xp[:, total_col])
-        hub_angle = total.astype(dtype) * dtype(encoder.resolution)
+        register = HARDWARE.encoder_register(x[:, cfg.hub], c["per_turn"], c["two_pi"], c["modulus"])
+        total = HARDWARE.encoder_unwrap(register, xp[:, register_col], xp[:, total_col], c["half"], c["modulus"])
+        hub_angle = board.scaled_reading(total, F(c["encoder_resolution"]))
         unit = self.noise[np.clip(k, 0, self.noise.shape[0] - 1)]
-        camera = cfg.camera
-        code = camera.code(cfg.tip_factor * x[:, cfg.mode], unit)
-        mode_value = code.astype(dtype) * dtype(camera.resolution / cfg.tip_factor)
+        code = HARDWARE.camera_code(cfg.tip_factor * x[:, cfg.mode], unit, *camera_arguments(c))
+        mode_value = board.scaled_reading(code, F(c["camera_resolution"]))
         positions = {cfg.hub: hub_angle, cfg.mode: mode_value}
         seen = np.array(x, dtype=float, copy=True)
         seen[:, cfg.hub] = hub_angle
         seen[:, cfg.mode] = mode_value
-        filt = cfg.derivative_filter(self.period)
+        gain, pole = np.asarray(c["filter_gain"]).astype(F), np.asarray(c["filter_pole"]).astype(F)
         new_previous = np.empty((xp.shape[0], len(cfg.velocities)))
         new_output = np.empty_like(new_previous)
         for j, (velocity, position) in enumerate(cfg.velocities):
             now = positions[position]
-            if filt is None:
-                value = x[:, velocity].astype(dtype)
+            if cfg.filter_type == "none":
+                value = x[:, velocity].astype(F)
             else:
-                before = np.where(first, now, xp[:, previous[j]]).astype(dtype)
-                last = np.where(first, 0.0, xp[:, output[j]]).astype(dtype)
-                value = filt.step(now, before, last)
+                value = board.velocity_filter(now, xp[:, previous[j]].astype(F), xp[:, output[j]].astype(F), first, gain, pole)
             seen[:, velocity] = value
             new_previous[:, j] = now
             new_output[:, j] = value
@@ -313,7 +330,9 @@ class TestbedPlant(PlantInterface):
 
     def actuate(self, u: np.ndarray) -> np.ndarray:
         """The hub torque for a commanded ``u``: D/A, amplifier, motor, gear (quantized, at most 35.25 N m)."""
-        return self.config.actuator.torque(u)
+        c = self.constants
+        code = HARDWARE.dac_code(np.asarray(u, dtype=float), *dac_code_arguments(c))
+        return HARDWARE.dac_torque(code, *dac_torque_arguments(c))
 
     def step(self, xp: np.ndarray, u: np.ndarray, values: np.ndarray) -> np.ndarray:
         """One period: the board's sensor memories of sample k, then the link under the held torque ``u``.
@@ -330,23 +349,20 @@ class TestbedPlant(PlantInterface):
         -------
         ndarray, shape (B, n_p)
         """
-        cfg = self.config
+        cfg, c = self.config, self.constants
         n = self.compiled.n
         sample, register_col, total_col, previous, output, dac_col, camera_col = self._columns()
         _seen, (register, total, new_previous, new_output) = self._sample(xp)
         out = np.empty_like(xp)
-        out[:, :n] = ZohPlant(self.compiled, self.period, cfg.substeps).step(xp[:, :n], u, values)
+        out[:, :n] = self._zoh.step(xp[:, :n], u, values)
         out[:, sample] = xp[:, sample] + 1.0
         out[:, register_col] = register
         out[:, total_col] = total
         out[:, previous] = new_previous
         out[:, output] = new_output
-        actuator = cfg.actuator
-        codes = actuator.dac.code(actuator.voltage(u))  # u is already a D/A output: its codes are exact
-        low, high = actuator.dac.code_range
-        at_limit = (codes <= low) | (codes >= high) | (np.abs(actuator.amplifier_gain * codes * actuator.dac.lsb) >= actuator.amplifier_limit)
+        at_limit = HARDWARE.dac_at_limit(u, *dac_code_arguments(c), c["amp_gain"], c["amp_limit"])  # u is a D/A output: its codes are exact
         out[:, dac_col] = xp[:, dac_col] + at_limit
-        out[:, camera_col] = xp[:, camera_col] + cfg.camera.saturated(cfg.tip_factor * xp[:, cfg.mode])
+        out[:, camera_col] = xp[:, camera_col] + HARDWARE.camera_beyond_range(cfg.tip_factor * xp[:, cfg.mode], c["camera_range"])
         return out
 
     def diagnostics(self, xp: np.ndarray) -> dict:
@@ -381,6 +397,54 @@ def make_testbed_plant(compiled: CompiledModel, config: TestbedConfig, period: n
     else:
         noise = np.zeros(steps + 1)
     return TestbedPlant(compiled, config, np.asarray(period, dtype=float), noise)
+
+
+def sensor_constants(config: TestbedConfig, period) -> dict:
+    """The factors the sensor step functions (:mod:`dtctl.sim.step.sensors`) take, computed once from a configuration.
+
+    Parameters
+    ----------
+    config : TestbedConfig
+    period : float or ndarray, shape (B,)
+        The runs' periods (a Tustin or backward filter depends on them).
+
+    Returns
+    -------
+    dict
+        Plain floats (``filter_gain``, ``filter_pole``: float or (B,) arrays;
+        both 0 for ``filter: none``).  The resolutions are in double: the
+        drivers round them to the board's float type.
+    """
+    encoder, camera, act = config.encoder, config.camera, config.actuator
+    filt = config.derivative_filter(period)
+    dac_low, dac_high = act.dac.code_range
+    adc_low, adc_high = camera.adc.code_range
+    return {
+        "per_turn": float(encoder.counts * encoder.gear), "two_pi": 2.0 * np.pi,
+        "modulus": float(encoder.modulus), "half": float(encoder.modulus // 2),
+        "encoder_resolution": encoder.resolution, "camera_resolution": camera.resolution / config.tip_factor,
+        "noise_near": camera.noise_near, "noise_knee": camera.noise_knee, "noise_span": camera.span, "noise_far": camera.noise_far,
+        "volts_per_metre": camera.adc.full_scale / camera.range, "adc_lsb": camera.adc.lsb,
+        "adc_low": float(adc_low), "adc_high": float(adc_high), "camera_range": camera.range,
+        "nmpv": act.newton_metres_per_volt, "dac_lsb": act.dac.lsb, "dac_low": float(dac_low), "dac_high": float(dac_high),
+        "amp_gain": act.amplifier_gain, "amp_limit": act.amplifier_limit, "gear_kt": act.gear * act.motor_constant,
+        "filter_gain": 0.0 if filt is None else filt.gain, "filter_pole": 0.0 if filt is None else filt.pole,
+    }
+
+
+def camera_arguments(c: dict) -> tuple:
+    """The constant arguments of :func:`dtctl.sim.step.sensors.camera_code` after (deflection, unit)."""
+    return (c["noise_near"], c["noise_knee"], c["noise_span"], c["noise_far"], c["volts_per_metre"], c["adc_lsb"], c["adc_low"], c["adc_high"])
+
+
+def dac_code_arguments(c: dict) -> tuple:
+    """The constant arguments of :func:`dtctl.sim.step.sensors.dac_code` after u."""
+    return (c["nmpv"], c["dac_lsb"], c["dac_low"], c["dac_high"])
+
+
+def dac_torque_arguments(c: dict) -> tuple:
+    """The constant arguments of :func:`dtctl.sim.step.sensors.dac_torque` after the code."""
+    return (c["dac_lsb"], c["amp_gain"], c["amp_limit"], c["gear_kt"])
 
 
 # --- float32 arithmetic of the board ------------------------------------------------------------

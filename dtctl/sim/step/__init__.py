@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dtctl.sim.step import estimators, law, metrics, plants
+from dtctl.sim.step import estimators, law, metrics, plants, sensors
 from dtctl.sim.step.lang import MODEL_NAMES, bind, numba_namespace, numpy_namespace
 
 __all__ = ["STEP_FUNCTIONS", "numba_backend", "numpy_backend", "numpy_model_functions"]
@@ -27,6 +27,20 @@ STEP_FUNCTIONS = (
     plants.rk4_step,
     metrics.running_max,
     metrics.within_bound,
+    sensors.clip,
+    sensors.wrap,
+    sensors.quantize,
+    sensors.encoder_count,
+    sensors.encoder_register,
+    sensors.encoder_unwrap,
+    sensors.scaled_reading,
+    sensors.camera_error_bound,
+    sensors.camera_code,
+    sensors.camera_beyond_range,
+    sensors.velocity_filter,
+    sensors.dac_code,
+    sensors.dac_torque,
+    sensors.dac_at_limit,
 )
 """Every closed-loop component (the functions the backends are made of)."""
 

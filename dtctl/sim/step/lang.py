@@ -25,8 +25,11 @@ from dtctl.sim.step import constants
 
 __all__ = ["CONSTANT_NAMES", "MATH_NAMES", "MODEL_NAMES", "bind", "numba_namespace", "numpy_namespace"]
 
-MATH_NAMES = ("F", "select", "both", "either", "negate", "fabs", "sqrt", "exp", "log", "sin", "cos", "tanh", "isfinite", "isnan")
-"""The namespace functions a step function may call (``F`` is the float type of the backend)."""
+MATH_NAMES = (
+    "F", "D", "select", "both", "either", "negate", "fabs", "sqrt", "exp", "log", "sin", "cos", "tanh", "rint", "floor",
+    "isfinite", "isnan",
+)
+"""The namespace functions a step function may call (``F`` is the float type of the backend, ``D`` double)."""
 
 MODEL_NAMES = (
     "model_map", "model_rhs", "model_output", "model_outputs", "model_xi", "model_law",
@@ -61,6 +64,7 @@ def numpy_namespace(dtype=np.float64) -> dict:
     """
     space = {
         "F": np.dtype(dtype).type,
+        "D": np.float64,
         "select": np.where,
         "both": np.logical_and,
         "either": np.logical_or,
@@ -72,6 +76,8 @@ def numpy_namespace(dtype=np.float64) -> dict:
         "sin": np.sin,
         "cos": np.cos,
         "tanh": np.tanh,
+        "rint": np.rint,
+        "floor": np.floor,
         "isfinite": np.isfinite,
         "isnan": np.isnan,
     }
@@ -135,6 +141,7 @@ def numba_namespace(dtype=np.float64, jit_options=None) -> dict:
     jit = numba.njit(**(jit_options or {}))
     space = {
         "F": np.dtype(dtype).type,
+        "D": np.float64,
         "select": jit(_select),
         "both": jit(_both),
         "either": jit(_either),
@@ -146,6 +153,8 @@ def numba_namespace(dtype=np.float64, jit_options=None) -> dict:
         "sin": math.sin,
         "cos": math.cos,
         "tanh": math.tanh,
+        "rint": np.rint,
+        "floor": np.floor,
         "isfinite": math.isfinite,
         "isnan": math.isnan,
     }
