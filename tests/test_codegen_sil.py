@@ -210,11 +210,18 @@ def test_generated_families_bit_for_bit_or_refused(generated_case, tmp_path):
         _same(numpy_run, hooked)
 
 
-@pytest.mark.xfail(strict=True, reason="after the merge of the one definition, the delayed run's first RLS update differs in "
-                   "the 4th digit from the float32 numpy engine (theta(1) -0.40049 against -0.40024): not yet explained; "
-                   "the undelayed fig6.9 run is bit for bit (see the session note)")
-def test_testbed_with_computation_delay_bit_for_bit(testbed_case):
-    """The one-sample delay (the torque computed at k reaches the D/A at k + 1), 120 samples of fig6.9."""
+def test_testbed_with_computation_delay_bit_for_bit(testbed_case, monkeypatch):
+    """The one-sample delay (the torque computed at k reaches the D/A at k + 1), 120 samples of fig6.9.
+
+    Why the C matches the numpy engine only with the same solve: the float32 numpy backend solves
+    S X = M of the RLS with LAPACK's sgesv (LU with partial pivoting: ``lang.lapack_solve``, kept so
+    the float32 reference runs stay bit for bit), the C with the one definition's L D L'
+    (``spd_solve``).  Undelayed, both give the same bits on fig6.9.  With the delay the first
+    transition is motionless (the D/A holds 0), Psi' = (-58.39, -116.78) and S = P0 Psi' Psi + R has
+    condition number 1 + 10 |Psi|^2 = 1.7e5: in float32 (eps 6e-8) the two solves round apart,
+    theta(1) = -0.40024 (gesv) against -0.40049 (L D L').  With the numpy engine's solve bound to
+    the L D L' step function the runs are equal bit for bit; with gesv theta stays within 1e-3.
+    """
     from dtctl.codegen.generate import generate_controller
     from dtctl.codegen.sil import load_controller, run_batch_c
     from dtctl.sim.engine import run_batch
@@ -226,4 +233,13 @@ def test_testbed_with_computation_delay_bit_for_bit(testbed_case):
     ref = reference_function(case, spec)
     generated = generate_controller(case, analysis, compiled, spec)
     assert "#define DT_DELAY 1L" in generated.source
-    _same(run_batch(spec, compiled, ref), run_batch_c(spec, compiled, ref, load_controller(generated)))
+    c_run = run_batch_c(spec, compiled, ref, load_controller(generated))
+    gesv_run = run_batch(spec, compiled, ref)
+    from dtctl.sim.step import estimators, lang
+
+    monkeypatch.setattr(lang, "lapack_solve", lang.bind([estimators.spd_solve], lang.numpy_namespace(np.float64)).spd_solve)
+    ldl_run = run_batch(spec, compiled, ref)
+    _same(ldl_run, c_run)
+    dtheta = np.abs(gesv_run.trajectories.theta - c_run.trajectories.theta)
+    assert 1e-4 < dtheta[1].max() < 1e-3  # the first update: -0.40024 against -0.40049
+    assert np.nanmax(dtheta) < 1e-3

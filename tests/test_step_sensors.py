@@ -112,3 +112,47 @@ def test_numba_backend_equals_numpy_backend_bit_for_bit():
         args = (0.0025, 0.10, 0.15, 0.01, 12.0, 6.0 / 65536.0, -32768.0, 32767.0)
         assert jit.camera_code(d, unit, *args) == HW.camera_code(np.array([d]), np.array([unit]), *args)[0]
     assert jit.encoder_unwrap(3.0, 65530.0, 10.0, 32768.0, 65536.0) == 19.0
+
+
+@pytest.mark.skipif(not __import__("shutil").which("cc"), reason="no C compiler")
+def test_board_side_in_c_equals_numpy_including_the_forward_wrap():
+    """The transpiled encoder_unwrap, dac_code, dac_torque and velocity_filter (float32 board) against numpy, bit for bit.
+
+    The C restatement these replace computed the counter's change with C's ``%`` on longs, which is
+    negative for a negative left operand: a forward wrap 65535 -> 0 gave -65535 counts instead of +1.
+    """
+    import ctypes
+
+    from dtctl.codegen.build import compile_shared
+    from dtctl.codegen.generate import COMPONENTS, _PRELUDE, _math_block
+    from dtctl.codegen.transpile import Scope, transpile_function
+
+    scope = Scope(dtype=np.float32)
+    names = ("clip", "wrap", "quantize", "encoder_unwrap", "scaled_reading", "velocity_filter", "dac_code", "dac_torque")
+    sources = [transpile_function(getattr(steps, name), scope, signature=COMPONENTS[name]).source for name in names]
+    wrappers = ("double unwrap(double a, double b, double t) { return dt_encoder_unwrap(a, b, t, 32768.0, 65536.0); }\n"
+                "double torque(double u) { return dt_dac_torque(dt_dac_code(u, 11.75, 6.0 / 65536.0, -32768.0, 32767.0), 6.0 / 65536.0, 2.0, 6.0, 5.875); }\n"
+                "float filt(float n, float p, float o, long f) { return dt_velocity_filter(n, p, o, f, 9.09091f, 0.9802f); }\n"
+                "float scaled(double c) { return dt_scaled_reading(c, 6.2831852e-5f); }\n")
+    source = '#include "unit.h"\n' + _math_block("float32") + "\n".join(sources) + "\n" + wrappers
+    lib = ctypes.CDLL(str(compile_shared(source, "#define DT_FLOAT32 1\n" + _PRELUDE, "unit")))
+    lib.unwrap.restype = lib.torque.restype = ctypes.c_double
+    lib.unwrap.argtypes = [ctypes.c_double] * 3
+    lib.torque.argtypes = [ctypes.c_double]
+    lib.filt.restype = ctypes.c_float
+    lib.filt.argtypes = [ctypes.c_float] * 3 + [ctypes.c_long]
+    assert lib.unwrap(0.0, 65535.0, 100.0) == 101.0  # forward across the end
+    assert lib.unwrap(65535.0, 0.0, 100.0) == 99.0
+    rng = np.random.default_rng(5)
+    for a, b, t in zip(rng.integers(0, 65536, 200), rng.integers(0, 65536, 200), rng.integers(-10**6, 10**6, 200)):
+        assert lib.unwrap(float(a), float(b), float(t)) == HW.encoder_unwrap(np.array([float(a)]), float(b), float(t), 32768.0, 65536.0)[0]
+    for u in rng.uniform(-50.0, 50.0, 200):
+        want = HW.dac_torque(HW.dac_code(np.array([u]), 11.75, 6.0 / 65536.0, -32768.0, 32767.0), 6.0 / 65536.0, 2.0, 6.0, 5.875)[0]
+        assert lib.torque(u) == want
+    board = numpy_backend(None, np.float32)
+    for n, p, o in rng.uniform(-1.0, 1.0, (100, 3)).astype(np.float32):
+        want = board.velocity_filter(np.array([n]), np.array([p]), np.array([o]), np.array([False]), np.float32(9.09091), np.float32(0.9802))[0]
+        assert lib.filt(n, p, o, 0) == want
+    lib.scaled.restype = ctypes.c_float
+    lib.scaled.argtypes = [ctypes.c_double]
+    assert lib.scaled(123457.0) == board.scaled_reading(np.array([123457.0]), np.float32(6.2831852e-5))[0]

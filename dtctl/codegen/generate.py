@@ -39,6 +39,14 @@ CONTROLLERS = {"adaptive": 0, "nominal": 1, "pd": 2, "direct-adaptive": 3}
 _ESTIMATORS = {None: 0, "rls": 1, "projection": 2}
 
 COMPONENTS = {
+    "clip": {"a": "double", "low": "double", "high": "double"},
+    "wrap": {"a": "double", "modulus": "double"},
+    "quantize": {"volts": "double", "lsb": "double", "low": "double", "high": "double"},
+    "encoder_unwrap": {"reading": "double", "reading_prev": "double", "total_prev": "double", "half": "double", "modulus": "double"},
+    "scaled_reading": {"code": "double", "resolution": "real"},
+    "velocity_filter": {"now": "real", "previous": "real", "output": "real", "first": "long", "gain": "real", "pole": "real"},
+    "dac_code": {"u": "double", "nmpv": "double", "lsb": "double", "low": "double", "high": "double"},
+    "dac_torque": {"code": "double", "lsb": "double", "amp_gain": "double", "amp_limit": "double", "gear_kt": "double"},
     "external_input": {"xi": "real[G]", "ym": "real[G+1]", "alpha": "real[G]", "g": "long"},
     "pd_law": {"e": "real", "e_prev": "real", "kp": "real", "kd": "real", "period": "real"},
     "linearizing_input": {"x": "real[N]", "ym": "real[G+1]", "cv": "real[V]", "alpha": "real[G]", "u_prev": "real", "g": "long",
@@ -63,9 +71,10 @@ def component_source():
     (str, dict)
         The label ``"dtctl.sim.step"`` and name -> function.
     """
-    from dtctl.sim.step import estimators, law
+    from dtctl.sim.step import estimators, law, sensors
 
     modules = {"spd_solve": estimators, "rls_update": estimators, "projection_update": estimators}
+    modules.update({name: sensors for name in sensors.__all__})
     return "dtctl.sim.step", {name: getattr(modules.get(name, law), name) for name in COMPONENTS}
 
 
@@ -124,8 +133,8 @@ def _fields(n, g, p, m, testbed, angle="rad"):
         "error_prev": ("real", None, "output units", "previous PD error h(x) - y_m"),
         "theta": ("real", max(p, 1), "parameter units", "parameter estimates theta-hat"),
         "Pm": ("real", max(p, 1) ** 2, "parameter units squared", "RLS covariance P, row-major"),
-        "reg_prev": ("long", None, "counts", "previous encoder counter reading"),
-        "total": ("long", None, "counts", "running encoder count (wrap-around accumulated)"),
+        "reg_prev": ("double", None, "counts", "previous encoder counter reading"),
+        "total": ("double", None, "counts", "running encoder count (wrap-around accumulated; exact integers below 2^53)"),
         "filt_prev": ("real", max(m, 1), "rad or m", "velocity filters: previous positions"),
         "filt_out": ("real", max(m, 1), "rad/s or m/s", "velocity filters: previous outputs"),
         "pending": ("double", None, "N m", "computation delay: torque written at the next sample"),
@@ -205,30 +214,31 @@ def _constants(spec, compiled, analysis, testbed, dtype, b: int = 0):
         if covered != set(range(n)):
             missing = sorted(set(range(n)) - covered)
             raise Unsupported(f"states {missing} have no sensor or velocity filter on the test-bed: the board could not compute the law")
-        filt = testbed.derivative_filter(spec.period[b:b + 1])
-        gain = np.broadcast_to(np.asarray(filt.gain, dtype=float), (1,))[0]
-        pole = np.broadcast_to(np.asarray(filt.pole, dtype=float), (1,))[0]
+        from dtctl.sim.sensors import HARDWARE
+        from dtctl.sim.testbed import sensor_constants
+
+        k = sensor_constants(testbed, spec.period[b:b + 1])
+        gain = np.broadcast_to(np.asarray(k["filter_gain"], dtype=float), (1,))[0]
+        pole = np.broadcast_to(np.asarray(k["filter_pole"], dtype=float), (1,))[0]
         m = len(testbed.velocities)
-        encoder, camera, act = testbed.encoder, testbed.camera, testbed.actuator
         x0 = np.asarray(spec.x0[b], dtype=float)
-        count0 = float(encoder.count(x0[testbed.hub]))
-        low, high = act.dac.code_range
+        count0 = float(HARDWARE.encoder_count(x0[testbed.hub], k["per_turn"], k["two_pi"]))
         c.update({
             "M": ("long", m), "HUB": ("long", testbed.hub), "MODE": ("long", testbed.mode),
-            "HALF": ("long", encoder.modulus // 2), "MODULUS": ("long", encoder.modulus),
-            "COUNT0": ("long", int(count0)), "REG0": ("long", int(encoder.register(count0))),
-            "ENC_RES": ("real", encoder.resolution), "CAM_RES": ("real", camera.resolution / testbed.tip_factor),
+            "HALF": ("double", k["half"]), "MODULUS": ("double", k["modulus"]),
+            "COUNT0": ("double", count0), "REG0": ("double", float(HARDWARE.wrap(count0, k["modulus"]))),
+            "ENC_RES": ("real", k["encoder_resolution"]), "CAM_RES": ("real", k["camera_resolution"]),
             "POS_IS_HUB": ("long", np.array([int(pos == testbed.hub) for _, pos in testbed.velocities])),
             "VEL_COL": ("long", np.array([v for v, _ in testbed.velocities])),
             "FGAIN": ("real", np.full(m, gain)), "FPOLE": ("real", np.full(m, pole)),
-            "NMPV": ("double", act.newton_metres_per_volt), "LSB": ("double", act.dac.lsb),
-            "DAC_LOW": ("double", float(low)), "DAC_HIGH": ("double", float(high)),
-            "AMP_GAIN": ("double", act.amplifier_gain), "AMP_LIMIT": ("double", act.amplifier_limit),
-            "GEAR_KT": ("double", act.gear * act.motor_constant),
+            "NMPV": ("double", k["nmpv"]), "LSB": ("double", k["dac_lsb"]),
+            "DAC_LOW": ("double", k["dac_low"]), "DAC_HIGH": ("double", k["dac_high"]),
+            "AMP_GAIN": ("double", k["amp_gain"]), "AMP_LIMIT": ("double", k["amp_limit"]),
+            "GEAR_KT": ("double", k["gear_kt"]),
         })
     else:
-        c.update({k: ("long", 0) for k in ("M", "HUB", "MODE", "COUNT0", "REG0")})
-        c.update({"HALF": ("long", 1), "MODULUS": ("long", 2)})
+        c.update({k: ("long", 0) for k in ("M", "HUB", "MODE")})
+        c.update({"HALF": ("double", 1.0), "MODULUS": ("double", 2.0), "COUNT0": ("double", 0.0), "REG0": ("double", 0.0)})
         c.update({k: ("real", 0.0) for k in ("ENC_RES", "CAM_RES")})
         c.update({"POS_IS_HUB": ("long", np.zeros(1, dtype=int)), "VEL_COL": ("long", np.zeros(1, dtype=int)),
                   "FGAIN": ("real", np.zeros(1)), "FPOLE": ("real", np.zeros(1))})

@@ -34,6 +34,8 @@ import numpy as np
 from dtctl.codegen.build import compile_shared, install_numpy_hooks
 from dtctl.codegen.generate import GeneratedController
 from dtctl.sim.engine import BatchResult, RunSpec, Trajectories, _plant
+from dtctl.sim.sensors import HARDWARE
+from dtctl.sim.testbed import dac_torque_arguments
 
 __all__ = ["CController", "load_controller", "run_batch_c"]
 
@@ -215,9 +217,7 @@ def run_batch_c(spec: RunSpec, compiled, reference_values, controller: CControll
         u = float(outputs.u)
         held_steps += int(outputs.held)
         if board is not None:
-            act = board.actuator
-            current = np.clip(act.amplifier_gain * (np.array([outputs.dac_code]) * act.dac.lsb), -act.amplifier_limit, act.amplifier_limit)
-            applied = act.gear * act.motor_constant * current
+            applied = HARDWARE.dac_torque(np.array([outputs.dac_code]), *dac_torque_arguments(plant.constants))
         else:
             applied = plant.actuate(np.array([u]))
         x_next = plant.step(xp, applied, values)

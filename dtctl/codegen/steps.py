@@ -3,12 +3,10 @@
 The driver of one sample (``init``, ``step``, ``estimate``) sequences the
 components as the numpy engine does (``dtctl/sim/engine.py``); the
 components themselves - ``linearizing_input``, ``pd_input``, ``rls_update``,
-``projection_update`` - are the one definition of ``dtctl/sim/step/``
-(issue 12).
-REMAINING DUPLICATION: ``measure_testbed`` and the D/A arithmetic in ``step``
-restate the test-bed's controller-side sensor processing
-(``dtctl/sim/testbed.py``, ``sensors.py``, ``filters.py``), which the one
-definition keeps numpy-only this session.
+``projection_update`` and the board's sensor processing ``encoder_unwrap``,
+``scaled_reading``, ``velocity_filter``, ``dac_code``, ``dac_torque`` - are the
+one definition of ``dtctl/sim/step/`` (issue 12); these functions only
+sequence them and keep the controller's state.
 
 Names the transpiler resolves (:mod:`dtctl.codegen.transpile`): ``cfg.NAME``
 compile-time constants of the scenario; ``s``, ``inp``, ``out`` the state,
@@ -58,21 +56,19 @@ def measure_testbed(s, inp, xs: "real[N]"):
     xs : dt_real[N]
         Written: the state the controller computes with.
     """
-    change = (inp.encoder_register - s.reg_prev + cfg.HALF) % cfg.MODULUS - cfg.HALF
-    total = s.total + change
-    hub = R(total) * cfg.ENC_RES
-    mode = R(inp.camera_code) * cfg.CAM_RES
+    reading = D(inp.encoder_register)
+    total = encoder_unwrap(reading, s.reg_prev, s.total, cfg.HALF, cfg.MODULUS)
+    hub = scaled_reading(total, cfg.ENC_RES)
+    mode = scaled_reading(D(inp.camera_code), cfg.CAM_RES)
     xs[cfg.HUB] = hub
     xs[cfg.MODE] = mode
     for j in range(cfg.M):
         now = select(cfg.POS_IS_HUB[j] == 1, hub, mode)
-        before = select(s.k == 0, now, s.filt_prev[j])
-        last = select(s.k == 0, F(0.0), s.filt_out[j])
-        value = cfg.FGAIN[j] * (now - before) + cfg.FPOLE[j] * last
+        value = velocity_filter(now, s.filt_prev[j], s.filt_out[j], s.k == 0, cfg.FGAIN[j], cfg.FPOLE[j])
         xs[cfg.VEL_COL[j]] = value
         s.filt_prev[j] = now
         s.filt_out[j] = value
-    s.reg_prev = inp.encoder_register
+    s.reg_prev = reading
     s.total = total
 
 
@@ -144,11 +140,8 @@ def step(s, inp, out):
     out.held = held[0]
     s.held_steps = s.held_steps + held[0]
     if cfg.TESTBED == 1:
-        code = rint(D(u) / cfg.NMPV / cfg.LSB)
-        code = select(code < cfg.DAC_LOW, cfg.DAC_LOW, select(code > cfg.DAC_HIGH, cfg.DAC_HIGH, code))
-        current = cfg.AMP_GAIN * (code * cfg.LSB)
-        current = select(current < -cfg.AMP_LIMIT, -cfg.AMP_LIMIT, select(current > cfg.AMP_LIMIT, cfg.AMP_LIMIT, current))
-        torque = cfg.GEAR_KT * current
+        code = dac_code(D(u), cfg.NMPV, cfg.LSB, cfg.DAC_LOW, cfg.DAC_HIGH)
+        torque = dac_torque(code, cfg.LSB, cfg.AMP_GAIN, cfg.AMP_LIMIT, cfg.GEAR_KT)
         if cfg.DELAY == 1:
             out.dac_code = s.pending_code
             out.torque = s.pending

@@ -130,7 +130,7 @@ def encoder_register(angle, per_turn, two_pi, modulus):
     return wrap(encoder_count(angle, per_turn, two_pi), modulus)
 
 
-def encoder_unwrap(register, register_prev, total_prev, half, modulus):
+def encoder_unwrap(reading, reading_prev, total_prev, half, modulus):
     """The software's running count: total_prev + the counter's change as a signed number.
 
     Right while the motor turns less than half the counter (16 motor
@@ -138,8 +138,8 @@ def encoder_unwrap(register, register_prev, total_prev, half, modulus):
 
     Parameters
     ----------
-    register, register_prev : scalar
-        This sample's and the previous reading (counts).
+    reading, reading_prev : scalar
+        This sample's and the previous counter reading (counts).
     total_prev : scalar
         The previous running count.
     half, modulus : scalar
@@ -150,7 +150,7 @@ def encoder_unwrap(register, register_prev, total_prev, half, modulus):
     scalar
         The running count (integer-valued double).
     """
-    change = wrap(register - register_prev + half, modulus) - half
+    change = wrap(reading - reading_prev + half, modulus) - half
     return total_prev + change
 
 
