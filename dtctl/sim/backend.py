@@ -10,9 +10,12 @@ has no start-up cost and covers every plant.
 the kernel when it is already compiled for the case (it lives in the caller's
 compiled model, ``compiled.built``: see :class:`dtctl.sim.prepared.PreparedCase`), or when the numpy
 engine's estimated time for the batch exceeds :data:`AUTO_SECONDS`; otherwise,
-and always for the plants the kernel does not cover (``zoh-reference``,
-``testbed``: see :mod:`dtctl.sim.registry`), the numpy engine.  A
-``plant_case`` runs on the kernel (one more compiled loop per plant).
+and always for the plants the kernel does not cover (``zoh-reference``:
+see :mod:`dtctl.sim.registry`), the numpy engine.  A ``plant_case`` runs on
+the kernel (one more compiled loop per plant).  The test-bed runs on its own
+compiled loop (:mod:`dtctl.sim.testbed_kernel`, one per board precision) by
+the same rule: ``auto`` takes it when it is built, or when the numpy engine
+would take longer than :data:`AUTO_SECONDS` (its JIT costs about 10-15 s).
 """
 
 from __future__ import annotations
@@ -23,8 +26,8 @@ from dtctl.sim.registry import ENGINES, engines_for
 AUTO_SECONDS = 4.0
 """With ``engine="auto"``, a batch the numpy engine would take longer than this (estimated) goes to the kernel."""
 
-NUMPY_SECONDS_PER_STEP = {"discrete": 2.5e-4, "zoh": 2.5e-3}
-"""Measured cost of one step of the numpy engine at B = 1 (ch3 discrete, flexlink ZOH with 10 substeps; 2-core Xeon)."""
+NUMPY_SECONDS_PER_STEP = {"discrete": 2.5e-4, "zoh": 2.5e-3, "testbed": 1.4e-3}
+"""Measured cost of one step of the numpy engine at B = 1 (ch3 discrete, flexlink ZOH with 10 substeps, the flexlink test-bed with 5; 2-core Xeon)."""
 
 
 def kernel_supports(spec: RunSpec) -> bool:
@@ -33,7 +36,12 @@ def kernel_supports(spec: RunSpec) -> bool:
         engines = engines_for(spec.controller, spec.plant, spec.estimator, getattr(spec, "plant_model", None) is not None)
     except ValueError:
         return False
-    return "numba" in engines and getattr(spec, "testbed", None) is None
+    return "numba" in engines
+
+
+def _testbed_kernel_key(spec: RunSpec) -> str:
+    """The ``compiled.built`` key of the test-bed kernel this spec runs on (:func:`dtctl.sim.testbed_kernel.compile_testbed_kernel`)."""
+    return f"testbed-kernel-{'float32' if spec.testbed is not None and spec.testbed.float32 else 'float64'}"
 
 
 def estimated_numpy_seconds(spec: RunSpec) -> float:
@@ -41,6 +49,8 @@ def estimated_numpy_seconds(spec: RunSpec) -> float:
     per_step = NUMPY_SECONDS_PER_STEP.get(spec.plant, NUMPY_SECONDS_PER_STEP["zoh"])
     if spec.plant == "zoh":
         per_step *= spec.substeps / 10
+    if spec.plant == "testbed" and spec.testbed is not None:
+        per_step *= spec.testbed.substeps / 5
     return spec.steps * per_step * (1.0 + spec.batch / 100.0)
 
 
@@ -68,13 +78,16 @@ def choose_engine(spec: RunSpec, compiled, engine: str = "auto") -> str:
         return engine
     if not kernel_supports(spec):
         if engine == "numba":
-            raise ValueError(f"the numba engine covers the discrete and zoh plants (the case's own model or a plant_case), not plant: {spec.plant}; use --engine numpy")
+            raise ValueError(f"the numba engine covers the discrete, zoh and testbed plants (the case's own model or a plant_case), not plant: {spec.plant}; use --engine numpy")
         return "numpy"
     if engine == "numba":
         return "numba"
     from dtctl.sim.kernel import cached_kernel
 
-    if cached_kernel(compiled) is not None:
+    if spec.plant == "testbed":
+        if _testbed_kernel_key(spec) in compiled.built:
+            return "numba"
+    elif cached_kernel(compiled) is not None:
         return "numba"
     return "numba" if estimated_numpy_seconds(spec) > AUTO_SECONDS else "numpy"
 
@@ -103,6 +116,18 @@ def run(spec: RunSpec, analysis, compiled, reference_values, *, engine: str = "a
         from dtctl.codegen.engine import run_c
 
         return run_c(spec, analysis, compiled, reference_values, progress=progress), "c"
+    if chosen == "numba" and spec.plant == "testbed":
+        import numpy as np
+
+        from dtctl.sim.testbed_kernel import compile_testbed_kernel, run_testbed_compiled
+
+        try:
+            kernel = compile_testbed_kernel(analysis, compiled, np.float32 if spec.testbed.float32 else np.float64)
+        except NotImplementedError:
+            if engine == "numba":
+                raise
+            return run_batch(spec, compiled, reference_values, progress=progress), "numpy"
+        return run_testbed_compiled(spec, kernel, reference_values, progress=progress), "numba"
     if chosen == "numba":
         from dtctl.sim.kernel import compile_kernel, run_batch_compiled
 

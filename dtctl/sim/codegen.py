@@ -30,6 +30,7 @@ case.
 
 from __future__ import annotations
 
+import ast
 import keyword
 from dataclasses import dataclass, field
 
@@ -123,7 +124,56 @@ def _locations(states, input_symbol, next_symbols, value_symbols) -> dict:
     return where
 
 
-def scalar_function(name: str, args, exprs, locations: dict) -> ScalarFunction:
+class _Float32Literals(ast.NodeTransformer):
+    """Every number of the printed code as a float32 global (what numpy does with a Python scalar and a float32 array).
+
+    numpy 2 converts a Python number to the array's float32 before operating
+    (NEP 50); numba would promote float32 with a float64 or int64 literal to
+    float64.  So each literal becomes a global ``_dtc<i>`` = ``np.float32(value)``
+    (a compile-time constant for numba), except array indices and the integer
+    exponent 2 (numpy's square, numba's x*x); ``pi`` and ``e`` likewise.
+    """
+
+    def __init__(self):
+        self.constants = {}
+
+    def _name(self, value):
+        key = f"_dtc{len(self.constants)}"
+        self.constants[key] = np.float32(value)
+        return ast.Name(id=key, ctx=ast.Load())
+
+    def visit_Subscript(self, node):
+        node.value = self.visit(node.value)
+        return node  # indices stay integers
+
+    def visit_BinOp(self, node):
+        if isinstance(node.op, ast.Pow) and isinstance(node.right, ast.Constant) and node.right.value == 2 and isinstance(node.right.value, int):
+            node.left = self.visit(node.left)
+            return node
+        return self.generic_visit(node)
+
+    def visit_Constant(self, node):
+        if isinstance(node.value, (int, float)) and not isinstance(node.value, bool):
+            return self._name(node.value)
+        return node
+
+    def visit_Name(self, node):
+        if node.id in ("pi", "e") and isinstance(node.ctx, ast.Load):
+            return self._name(getattr(np, node.id))
+        return node
+
+
+def _as_float32(source: str, namespace: dict) -> str:
+    """The printed function with its literals as float32 globals (added to ``namespace``); the new source."""
+    tree = ast.parse(source)
+    function = tree.body[0]
+    transformer = _Float32Literals()
+    function.body = [stmt if isinstance(stmt, ast.Return) else transformer.visit(stmt) for stmt in function.body]
+    namespace.update(transformer.constants)
+    return ast.unparse(ast.fix_missing_locations(tree)) + "\n"
+
+
+def scalar_function(name: str, args, exprs, locations: dict, dtype=np.float64) -> ScalarFunction:
     """Print ``exprs`` (functions of ``args``) as the scalar function ``_dt_<name>``.
 
     Parameters
@@ -137,6 +187,9 @@ def scalar_function(name: str, args, exprs, locations: dict) -> ScalarFunction:
         The rows.
     locations : dict
         Symbol -> source text reading it (``"_dtx[0]"``, ``"_dtu"``, ...).
+    dtype : numpy float type
+        float32: every literal is a float32 constant (:class:`_Float32Literals`),
+        so that numba computes in float32 as numpy does on float32 arrays.
 
     Returns
     -------
@@ -185,6 +238,8 @@ def scalar_function(name: str, args, exprs, locations: dict) -> ScalarFunction:
             lines.append(f"    _dtout[{i}] = {float(e)!r}")
     lines.append("    return None")
     source = "\n".join(lines) + "\n"
+    if np.dtype(dtype) == np.float32:
+        source = _as_float32(source, namespace)
     exec(compile(source, f"<dtctl-kernel {name}>", "exec"), namespace)  # noqa: S102 - code printed by sympy from dtctl's own model
     return ScalarFunction(name=name, rows=len(exprs), source=source, function=namespace[f"_dt_{name.replace('-', '_')}"])
 
@@ -200,7 +255,7 @@ def _filler(name: str, rows: int) -> ScalarFunction:
     return ScalarFunction(name=name, rows=rows, source=source, function=namespace[f"_dt_{name}"])
 
 
-def generate_functions(analysis, compiled) -> dict:
+def generate_functions(analysis, compiled, dtype=np.float64) -> dict:
     """The scalar functions of an analyzed case, those of ``compile_model`` in scalar form.
 
     Parameters
@@ -209,6 +264,8 @@ def generate_functions(analysis, compiled) -> dict:
         With a relative degree (``analysis.form`` not None).
     compiled : dtctl.numeric.compile.CompiledModel
         The batch functions of the same analysis (for the value order and the sizes).
+    dtype : numpy float type
+        The arithmetic (float32: the test-bed board's, see :func:`scalar_function`).
 
     Returns
     -------
@@ -236,20 +293,20 @@ def generate_functions(analysis, compiled) -> dict:
     n, q = compiled.n, len(compiled.output_names)
     p, r = len(compiled.unknown_index), compiled.regressor_rows
     functions = {
-        "map": scalar_function("map", with_input, list(model.f), where),
-        "output": scalar_function("output", state_only, [model.h], where),
-        "xi": scalar_function("xi", state_only, list(form.xi), where),
-        "y_ahead": scalar_function("y_ahead", with_input, [form.y_ahead, sympy.diff(form.y_ahead, u)], where),
+        "map": scalar_function("map", with_input, list(model.f), where, dtype),
+        "output": scalar_function("output", state_only, [model.h], where, dtype),
+        "xi": scalar_function("xi", state_only, list(form.xi), where, dtype),
+        "y_ahead": scalar_function("y_ahead", with_input, [form.y_ahead, sympy.diff(form.y_ahead, u)], where, dtype),
     }
     functions["rhs"] = (
-        scalar_function("rhs", with_input, list(model.continuous_rhs), where) if model.continuous_rhs is not None else _filler("rhs", n)
+        scalar_function("rhs", with_input, list(model.continuous_rhs), where, dtype) if model.continuous_rhs is not None else _filler("rhs", n)
     )
-    functions["outputs"] = scalar_function("outputs", state_only, list(model.outputs.values()), where) if q else _filler("outputs", 0)
-    functions["law"] = scalar_function("law", state_only, [form.A, form.B], where) if form.affine else _filler("law", 2)
+    functions["outputs"] = scalar_function("outputs", state_only, list(model.outputs.values()), where, dtype) if q else _filler("outputs", 0)
+    functions["law"] = scalar_function("law", state_only, [form.A, form.B], where, dtype) if form.affine else _filler("law", 2)
     if reg is not None:
         reg_args = (*states, u, *next_symbols, *value_symbols)
-        functions["observation"] = scalar_function("observation", reg_args, list(reg.observation), where)
-        functions["regressor"] = scalar_function("regressor", reg_args, list(reg.matrix), where)
+        functions["observation"] = scalar_function("observation", reg_args, list(reg.observation), where, dtype)
+        functions["regressor"] = scalar_function("regressor", reg_args, list(reg.matrix), where, dtype)
     else:
         functions["observation"] = _filler("observation", max(r, 1))
         functions["regressor"] = _filler("regressor", max(r, 1) * max(p, 1))

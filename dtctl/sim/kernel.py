@@ -547,7 +547,7 @@ def run_batch_compiled(spec: RunSpec, kernel: Kernel, reference_values, progress
     if spec.plant == "zoh-reference":
         raise NotImplementedError("the zoh-reference plant (scipy solve_ivp) is not compiled; use run_batch")
     if spec.plant == "testbed" or getattr(spec, "testbed", None) is not None:
-        raise NotImplementedError("the test-bed plant (sensors, float32, delay) is not compiled; use run_batch")
+        raise NotImplementedError("the test-bed plant has its own compiled loop (sensors, float32, delay): dtctl.sim.testbed_kernel.run_testbed_compiled")
     plant_model = getattr(spec, "plant_model", None)
     if spec.plant not in _PLANTS:
         raise ValueError(f"unknown plant {spec.plant!r}; expected discrete, zoh, zoh-reference or testbed")

@@ -59,7 +59,7 @@ PLANTS = {
         Part("discrete", 0, _BOTH, description="the case's discrete map"),
         Part("zoh", 1, _BOTH, description="the continuous model behind a zero-order hold, RK4"),
         Part("zoh-reference", -1, _NUMPY, description="the ZOH integrated by scipy solve_ivp (a reference; numpy only)"),
-        Part("testbed", -1, _NUMPY, description="the emulated DSP test-bed (sensors, float32, delay; numpy only this release)"),
+        Part("testbed", -1, _BOTH, description="the emulated DSP test-bed (sensors, float32, delay; numba: dtctl.sim.testbed_kernel)"),
     )
 }
 """Plant name -> Part.  A ``plant_case`` (a plant from another case file) runs as ``discrete`` or ``zoh`` on both engines."""

@@ -55,6 +55,7 @@ from dtctl.sim.step import numpy_backend
 __all__ = [
     "TestbedConfig", "TestbedPlant", "law_input_float32", "make_testbed_plant", "operation_count",
     "pd_input_float32", "resolve_testbed", "rls_flops", "rls_update_float32", "sensor_constants", "sliding_loop_radius",
+    "testbed_noise",
 ]
 
 
@@ -392,11 +393,24 @@ def make_testbed_plant(compiled: CompiledModel, config: TestbedConfig, period: n
     """
     if "rhs" not in compiled.functions:
         raise ValueError("plant: testbed needs a continuous case (its model behind the zero-order hold)")
+    return TestbedPlant(compiled, config, np.asarray(period, dtype=float), testbed_noise(config, steps))
+
+
+def testbed_noise(config: TestbedConfig, steps: int) -> np.ndarray:
+    """The unit camera noise of samples 0..steps: uniform in [-1, 1] from ``default_rng(seed)``, zeros without noise.
+
+    Parameters
+    ----------
+    config : TestbedConfig
+    steps : int
+
+    Returns
+    -------
+    ndarray, shape (steps + 1,)
+    """
     if config.noise:
-        noise = np.random.default_rng(config.seed).uniform(-1.0, 1.0, size=steps + 1)
-    else:
-        noise = np.zeros(steps + 1)
-    return TestbedPlant(compiled, config, np.asarray(period, dtype=float), noise)
+        return np.random.default_rng(config.seed).uniform(-1.0, 1.0, size=steps + 1)
+    return np.zeros(steps + 1)
 
 
 def sensor_constants(config: TestbedConfig, period) -> dict:

@@ -23,7 +23,7 @@ import numpy as np
 
 from dtctl.sim.step import constants
 
-__all__ = ["CONSTANT_NAMES", "MATH_NAMES", "MODEL_NAMES", "bind", "numba_namespace", "numpy_namespace"]
+__all__ = ["CONSTANT_NAMES", "MATH_NAMES", "MODEL_NAMES", "bind", "lapack_solve", "numba_lapack_solve", "numba_namespace", "numpy_namespace"]
 
 MATH_NAMES = (
     "F", "D", "select", "both", "either", "negate", "fabs", "sqrt", "exp", "log", "sin", "cos", "tanh", "rint", "floor",
@@ -105,6 +105,37 @@ def lapack_solve(S, M, r, c):
     """
     M[...] = np.moveaxis(np.linalg.solve(np.moveaxis(S, -1, 0), np.moveaxis(M, -1, 0)), 0, -1)
     return None
+
+
+def _solve_into(S, M):  # called from numba's object mode
+    M[...] = np.linalg.solve(S, M)
+
+
+def numba_lapack_solve(jit_options=None):
+    """``spd_solve`` for the float32 numba backend: numpy.linalg.solve (LAPACK sgesv) through numba's object mode.
+
+    The float32 numpy backend solves with LAPACK (:func:`lapack_solve`, kept for the
+    test-bed's reference runs); numba's own ``np.linalg.solve`` rounds differently
+    (it calls scipy's LAPACK), so the kernel calls numpy's, once per RLS step of a run
+    (a few microseconds), and its float32 runs take the same solve.
+
+    Parameters
+    ----------
+    jit_options : dict, optional
+
+    Returns
+    -------
+    numba dispatcher
+        ``spd_solve(S, M, r, c)``: M <- S^-1 M.
+    """
+    import numba
+
+    def spd_solve(S, M, r, c):  # pragma: no cover - compiled by numba
+        with numba.objmode():
+            _solve_into(S, M)
+        return None
+
+    return numba.njit(**(jit_options or {}))(spd_solve)
 
 
 def _select(cond, a, b):  # pragma: no cover - compiled by numba

@@ -1,0 +1,450 @@
+"""The emulated test-bed (``plant: testbed``) on the compiled (numba) kernel.
+
+The same step functions as the numpy engine's :class:`dtctl.sim.testbed.TestbedPlant`
+and :func:`dtctl.sim.engine.run_batch` - sensors (:mod:`dtctl.sim.step.sensors`),
+law, RLS / projection, RK4 - bound twice to numba: the board's side (law,
+estimator, the board's sensor software) in its float type, with the case's
+functions printed with float32 literals (:func:`dtctl.sim.codegen.generate_functions`
+with ``dtype``), and the hardware and the link in float64.  The loop below only
+sequences them, in the numpy engine's order, one run at a time::
+
+    kernel = compile_testbed_kernel(analysis, compiled, np.float32)   # kept in compiled.built
+    result = run_testbed_compiled(spec, kernel, reference_function(case, spec))
+
+Differences from the numpy engine: the elementary functions (numba's ``tanh``
+against numpy's SIMD one: 1 ulp in about 1 % of the float32 observations here)
+and nothing else; the float32 RLS solve is numpy's LAPACK call through numba's
+object mode (:func:`dtctl.sim.step.lang.numba_lapack_solve`) as in the numpy
+engine.  ``tests/test_testbed_kernel.py`` bounds the differences.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+
+from dtctl.sim import registry
+from dtctl.sim.codegen import generate_functions
+from dtctl.sim.engine import BatchResult, RunSpec, Trajectories, recording_interval
+from dtctl.sim.estimators import check_projection, rls_init, rls_weight
+from dtctl.sim.step import numba_backend
+from dtctl.sim.step.constants import PROGRESS_EVERY, STEADY_STATE_FRACTION
+from dtctl.sim.step.lang import numba_lapack_solve
+from dtctl.sim.sensors import HARDWARE
+from dtctl.sim.testbed import sensor_constants, testbed_noise
+
+__all__ = ["TestbedKernel", "compile_testbed_kernel", "run_testbed_compiled"]
+
+_JIT_OPTIONS = {"error_model": "numpy", "nogil": True}
+
+_HARDWARE = ("per_turn", "two_pi", "modulus", "half", "noise_near", "noise_knee", "noise_span", "noise_far", "volts_per_metre",
+             "adc_lsb", "adc_low", "adc_high", "camera_range", "nmpv", "dac_lsb", "dac_low", "dac_high", "amp_gain", "amp_limit", "gear_kt")
+"""The float64 sensor constants the loop reads, in the order of its ``hw`` argument."""
+
+
+def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
+    """The njit loop of the test-bed: runs one after another, steps k_start..k_stop-1."""
+    F = np.dtype(dtype).type
+    overrides = {"spd_solve": numba_lapack_solve({"error_model": "numpy"})} if F is np.float32 else {}  # object mode: no nogil
+    ctl = numba_backend(ctl_fns, _JIT_OPTIONS, dtype, overrides)
+    hw = numba_backend(plant_fns, _JIT_OPTIONS)
+    linearizing_input, pd_input = ctl.linearizing_input, ctl.pd_input
+    rls_update, projection_update = ctl.rls_update, ctl.projection_update
+    scaled_reading, velocity_filter = ctl.scaled_reading, ctl.velocity_filter
+    f_obs, f_reg = ctl_fns["observation"], ctl_fns["regressor"]
+    rk4_step, running_max, within_bound = hw.rk4_step, hw.running_max, hw.within_bound
+    encoder_register, encoder_unwrap, camera_code = hw.encoder_register, hw.encoder_unwrap, hw.camera_code
+    dac_code, dac_torque, dac_at_limit, camera_beyond_range = hw.dac_code, hw.dac_torque, hw.dac_at_limit, hw.camera_beyond_range
+    f_output, f_named = plant_fns["output"], plant_fns["outputs"]
+    r_rows, p_cols, q_cols = max(r, 1), max(p, 1), max(q, 1)
+    fraction = STEADY_STATE_FRACTION
+
+    def loop(k_start, k_stop, steps, controller, estimator, substeps, bound, gain, offset, kp, kd, period, period_c,
+             plant_values, nominal_c, unknown, ym, ym_row, alpha, R, record, delay, noise, hw_c, enc_res, cam_res,
+             fgain, fpole, hub, mode, tip, vel_cols, pos_is_hub, filtered,
+             x_state, seen_prev_state, theta_state, theta_seen_state, P_state, u_prev_state, applied_prev_state, pending_state, error_prev_state,
+             sensor_state, fprev_state, fout_state, alive, unstable_at, held_steps, dac_count, camera_count,
+             max_error, steady_error, max_input, out_max, out_steady, tr_x, tr_y, tr_u, tr_theta, tr_out):  # pragma: no cover - compiled
+        B = x_state.shape[0]
+        mv = vel_cols.shape[0]
+        steady_from = steps - max(1, steps // fraction)
+        per_turn, two_pi, modulus, half = hw_c[0], hw_c[1], hw_c[2], hw_c[3]
+        camera_args = hw_c[4:12]
+        camera_range, nmpv, dac_lsb, dac_low, dac_high = hw_c[12], hw_c[13], hw_c[14], hw_c[15], hw_c[16]
+        amp_gain, amp_limit, gear_kt = hw_c[17], hw_c[18], hw_c[19]
+        for b in range(B):
+            if not alive[b]:
+                continue
+            x = x_state[b].copy()
+            xn = np.empty(n)
+            xs = np.empty(n)
+            k1 = np.empty(n)
+            k2 = np.empty(n)
+            k3 = np.empty(n)
+            k4 = np.empty(n)
+            seen = np.empty(n, dtype=F)
+            seen_prev = seen_prev_state[b].copy()
+            positions = np.empty(mv, dtype=F)
+            values_now = np.empty(mv, dtype=F)
+            fprev = fprev_state[b].copy()
+            fout = fout_state[b].copy()
+            ytmp = np.empty(1)
+            ytmp_c = np.empty(1, dtype=F)
+            etmp = np.empty(1, dtype=F)
+            held_flag = np.zeros(1, dtype=np.bool_)
+            named = np.empty(q_cols)
+            xi = np.empty(g, dtype=F)
+            ab = np.empty(2, dtype=F)
+            obs = np.empty(r_rows, dtype=F)
+            psi = np.empty(r_rows * p_cols, dtype=F)
+            P_psi = np.empty((p_cols, r_rows), dtype=F)
+            S = np.empty((r_rows, r_rows), dtype=F)
+            M = np.empty((r_rows, 1 + p_cols), dtype=F)
+            ym_c = np.empty(g + 1, dtype=F)
+            theta = theta_state[b].copy()
+            theta_seen = theta_seen_state[b].copy()  # what the numpy engine shows: theta0 as given until the first update
+            P = P_state[b].copy()
+            pv = plant_values[b]
+            nominal = nominal_c[b]
+            cv = nominal_c[b].copy()
+            h = period[b] / substeps
+            u_prev = u_prev_state[b]
+            applied_prev = applied_prev_state[b]
+            pending = pending_state[b]
+            error_prev = error_prev_state[b]
+            reading, total = sensor_state[b, 0], sensor_state[b, 1]
+            run_alive = True
+            run_max_error, run_steady, run_max_input = max_error[b], steady_error[b], max_input[b]
+            run_held, run_dac, run_camera = held_steps[b], dac_count[b], camera_count[b]
+            row = ym_row[b]
+            for k in range(k_start, k_stop):
+                # --- the board reads its sensors (dtctl.sim.step.sensors) ---------------------
+                first = k == 0
+                new_reading = encoder_register(x[hub], per_turn, two_pi, modulus)
+                new_total = encoder_unwrap(new_reading, reading, total, half, modulus)
+                hub_angle = scaled_reading(new_total, enc_res)
+                unit = noise[min(k, noise.shape[0] - 1)]
+                deflection = tip * x[mode]
+                code = camera_code(deflection, unit, camera_args[0], camera_args[1], camera_args[2], camera_args[3],
+                                   camera_args[4], camera_args[5], camera_args[6], camera_args[7])
+                mode_value = scaled_reading(code, cam_res)
+                for i in range(n):
+                    seen[i] = F(x[i])
+                seen[hub] = hub_angle
+                seen[mode] = mode_value
+                for j in range(mv):
+                    now = hub_angle if pos_is_hub[j] else mode_value
+                    if filtered:
+                        value = velocity_filter(now, fprev[j], fout[j], first, fgain[b], fpole[b])
+                    else:
+                        value = F(x[vel_cols[j]])
+                    seen[vel_cols[j]] = value
+                    positions[j] = now
+                    values_now[j] = value
+
+                # --- the estimator on the last transition, as the board measured it ----------
+                if estimator != 0 and k > 0:
+                    applied_c = F(applied_prev)
+                    f_obs(seen_prev, applied_c, seen, nominal, obs)
+                    f_reg(seen_prev, applied_c, seen, nominal, psi)
+                    usable = True
+                    for i in range(r_rows):
+                        if not np.isfinite(obs[i]):
+                            usable = False
+                    for i in range(r_rows * p_cols):
+                        if not np.isfinite(psi[i]):
+                            usable = False
+                    if usable:
+                        if estimator == 1:
+                            rls_update(theta, P, psi, obs, R, p_cols, r_rows, P_psi, S, M, True)
+                        else:
+                            projection_update(theta, psi, obs[0], gain, offset, p_cols, True)
+                    for j in range(p):
+                        theta_seen[j] = np.float64(theta[j])
+
+                # --- metrics and recording (the true link, float64) --------------------------
+                y_m = ym[row, k]
+                f_output(x, 0.0, x, pv, ytmp)
+                y = ytmp[0]
+                abs_error = abs(y - y_m)
+                run_max_error = running_max(run_max_error, abs_error)
+                if k >= steady_from:
+                    run_steady = running_max(run_steady, abs_error)
+                if q > 0:
+                    f_named(x, 0.0, x, pv, named)
+                    for i in range(q):
+                        d = abs(named[i] - y_m)
+                        out_max[b, i] = running_max(out_max[b, i], d)
+                        if k >= steady_from:
+                            out_steady[b, i] = running_max(out_steady[b, i], d)
+                recording = record > 0 and k % max(record, 1) == 0
+                at = k // max(record, 1)
+                if recording:
+                    for i in range(n):
+                        tr_x[at, b, i] = x[i]
+                    tr_y[at, b] = y
+                    for j in range(p):
+                        tr_theta[at, b, j] = theta_seen[j]
+                    for i in range(q):
+                        tr_out[at, b, i] = named[i]
+                if k == steps:
+                    if recording:
+                        tr_u[at, b] = u_prev
+                    break
+
+                # --- the board's law (dtctl.sim.step.law) ------------------------------------
+                for i in range(g + 1):
+                    ym_c[i] = F(ym[row, k + i])
+                if controller == 2:
+                    u_c = pd_input(seen, ym_c[0], nominal, error_prev, first, kp[b], kd[b], period_c[b], ytmp_c, etmp)
+                    error_prev = etmp[0]
+                else:
+                    if controller != 1:
+                        for j in range(p):
+                            cv[unknown[j]] = theta[j]
+                    u_c = linearizing_input(seen, ym_c, cv, alpha, F(u_prev), g, affine, xi, ab, held_flag)
+                    if held_flag[0]:
+                        run_held += 1
+                u = np.float64(u_c)
+
+                # --- D/A, delay, the link behind the hold -------------------------------------
+                torque = dac_torque(dac_code(u, nmpv, dac_lsb, dac_low, dac_high), dac_lsb, amp_gain, amp_limit, gear_kt)
+                applied = torque
+                if delay:
+                    applied = pending
+                    pending = torque
+                rk4_step(x, applied, pv, h, substeps, n, xn, xs, k1, k2, k3, k4)
+                within = within_bound(xn, n, u, bound)
+                if recording:
+                    tr_u[at, b] = u
+                if not within:
+                    unstable_at[b] = k
+                    run_alive = False
+                    break
+                run_max_input = running_max(run_max_input, abs(u))
+                if dac_at_limit(applied, nmpv, dac_lsb, dac_low, dac_high, amp_gain, amp_limit):
+                    run_dac += 1
+                if camera_beyond_range(deflection, camera_range):
+                    run_camera += 1
+                reading, total = new_reading, new_total
+                for j in range(mv):
+                    fprev[j] = positions[j]
+                    fout[j] = values_now[j]
+                for i in range(n):
+                    x[i] = xn[i]
+                    seen_prev[i] = seen[i]
+                u_prev = u
+                applied_prev = applied
+
+            x_state[b] = x
+            seen_prev_state[b] = seen_prev
+            theta_state[b] = theta
+            theta_seen_state[b] = theta_seen
+            P_state[b] = P
+            u_prev_state[b] = u_prev
+            applied_prev_state[b] = applied_prev
+            pending_state[b] = pending
+            error_prev_state[b] = error_prev
+            sensor_state[b, 0] = reading
+            sensor_state[b, 1] = total
+            fprev_state[b] = fprev
+            fout_state[b] = fout
+            alive[b] = run_alive
+            max_error[b], steady_error[b], max_input[b] = run_max_error, run_steady, run_max_input
+            held_steps[b], dac_count[b], camera_count[b] = run_held, run_dac, run_camera
+
+    return numba.njit(**_JIT_OPTIONS)(loop)
+
+
+@dataclass(frozen=True)
+class TestbedKernel:
+    """The compiled test-bed loop of one case and one board precision.
+
+    Attributes
+    ----------
+    n, g, p, r, q : int
+    unknown_index : ndarray of int64
+    affine : bool
+    dtype : numpy dtype
+        The board's arithmetic.
+    codegen_seconds, jit_seconds : float
+        Printing the functions; numba compilation (measured on the first run).
+    """
+
+    __test__ = False
+
+    n: int
+    g: int
+    p: int
+    r: int
+    q: int
+    unknown_index: np.ndarray
+    affine: bool
+    dtype: object
+    codegen_seconds: float = 0.0
+    timings: dict = field(default_factory=dict, compare=False)
+    _loop: list = field(default_factory=list, repr=False, compare=False)
+    _functions: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def loop(self):
+        """The njit loop (compiled lazily by numba on its first call)."""
+        if not self._loop:
+            jit = numba.njit(**_JIT_OPTIONS)
+            ctl = {name: jit(f.function) for name, f in self._functions["board"].items()}
+            plant = ctl if np.dtype(self.dtype) == np.float64 else {name: jit(f.function) for name, f in self._functions["link"].items()}
+            self._loop.append(_make_loop(ctl, plant, self.n, self.g, self.p, self.r, self.q, self.affine, self.dtype))
+        return self._loop[0]
+
+
+def compile_testbed_kernel(analysis, compiled, dtype=np.float32) -> TestbedKernel:
+    """The test-bed kernel of an analyzed case in a board precision, built once per CompiledModel (``compiled.built``).
+
+    Parameters
+    ----------
+    analysis : dtctl.analysis.AnalysisResult
+    compiled : dtctl.numeric.compile.CompiledModel
+    dtype : numpy float type
+        The board's arithmetic (the test-bed's ``float32`` key).
+
+    Returns
+    -------
+    TestbedKernel
+
+    Raises
+    ------
+    NotImplementedError
+        When the model's code cannot be compiled by numba.
+    """
+    key = f"testbed-kernel-{np.dtype(dtype).name}"
+    kernel = compiled.built.get(key)
+    if kernel is None:
+        start = time.perf_counter()
+        board = generate_functions(analysis, compiled, dtype)
+        link = board if np.dtype(dtype) == np.float64 else generate_functions(analysis, compiled)
+        kernel = TestbedKernel(
+            n=compiled.n, g=compiled.g, p=len(compiled.unknown_index), r=compiled.regressor_rows, q=len(compiled.output_names),
+            unknown_index=np.array(compiled.unknown_index, dtype=np.int64), affine=bool(compiled.affine), dtype=np.dtype(dtype),
+            codegen_seconds=time.perf_counter() - start,
+        )
+        kernel._functions.update(board=board, link=link)
+        compiled.built[key] = kernel
+    return kernel
+
+
+def _f64(a, shape=None):
+    array = np.array(a, dtype=np.float64, order="C", copy=True)
+    return array if shape is None else array.reshape(shape)
+
+
+def run_testbed_compiled(spec: RunSpec, kernel: TestbedKernel, reference_values, progress=None) -> BatchResult:
+    """Run a test-bed batch on the compiled kernel (what :func:`dtctl.sim.engine.run_batch` computes).
+
+    Parameters
+    ----------
+    spec : RunSpec
+        ``plant == "testbed"`` with its ``testbed`` configuration; the kernel's
+        dtype must be the board's (``float32`` key).
+    kernel : TestbedKernel
+    reference_values : callable
+        As for ``run_batch``.
+    progress : callable, optional
+        ``progress(step)`` every 250 steps.
+
+    Returns
+    -------
+    BatchResult
+
+    Raises
+    ------
+    ValueError
+        For another plant, a kernel of the other precision, or the estimator
+        settings the numpy engine rejects.
+    """
+    board = spec.testbed
+    if spec.plant != "testbed" or board is None:
+        raise ValueError("run_testbed_compiled runs plant: testbed scenarios (with their testbed configuration)")
+    F = np.float32 if board.float32 else np.float64
+    if np.dtype(F) != np.dtype(kernel.dtype):
+        raise ValueError(f"the board computes in {np.dtype(F).name}; this kernel was built for {np.dtype(kernel.dtype).name}")
+    if spec.controller not in registry.CONTROLLERS:
+        raise ValueError(f"unknown controller {spec.controller!r}; expected one of {', '.join(registry.CONTROLLERS)}")
+    B, n, g, p, q = spec.batch, kernel.n, kernel.g, kernel.p, kernel.q
+    r = max(kernel.r, 1)
+    steps = int(spec.steps)
+    period = _f64(spec.period, (B,))
+    c = sensor_constants(board, period)
+    estimating = registry.CONTROLLERS[spec.controller].estimates and spec.estimator is not None and p > 0
+    estimator, P0, R = 0, np.broadcast_to(np.eye(max(p, 1)), (B, max(p, 1), max(p, 1))), np.eye(r)
+    if estimating and spec.estimator == "rls":
+        state = rls_init(np.asarray(spec.theta0, dtype=float), spec.P0, B)
+        estimator, P0, R = registry.ESTIMATORS["rls"].code, state.P, rls_weight(spec.R, r).matrix
+    elif estimating:
+        check_projection(float(spec.gain), float(spec.offset))
+        estimator = registry.ESTIMATORS["projection"].code
+    pd = spec.controller == "pd"
+    gains = [np.array(np.broadcast_to(np.asarray(v if pd else 0.0, dtype=float), (B,))).astype(F) for v in (spec.kp, spec.kd)]
+    length = steps + g + 1
+    ym_all = np.asarray(reference_values(np.arange(length)), dtype=np.float64)
+    if ym_all.shape != (B, length):
+        raise ValueError(f"reference_values must return shape ({B}, {length}), got {ym_all.shape}")
+    ym, ym_row = np.ascontiguousarray(ym_all), np.arange(B, dtype=np.int64)
+    noise = testbed_noise(board, steps)
+    x0 = _f64(spec.x0, (B, n))
+    count0 = HARDWARE.encoder_count(x0[:, board.hub], c["per_turn"], c["two_pi"])
+    mv = len(board.velocities)
+    theta0 = _f64(np.asarray(spec.theta0, dtype=float).reshape(B, p) if p else np.zeros((B, 1)))
+    arrays = {
+        "x": x0, "seen_prev": np.zeros((B, n), F),
+        "theta": np.array(theta0, dtype=F, order="C"), "theta_seen": theta0,
+        "P": np.array(P0, dtype=F, order="C"), "u_prev": np.zeros(B), "applied_prev": np.zeros(B), "pending": np.zeros(B),
+        "error_prev": np.zeros(B, F), "sensor": np.ascontiguousarray(np.stack([HARDWARE.wrap(count0, c["modulus"]), count0], axis=1)),
+        "fprev": np.zeros((B, max(mv, 1)), F), "fout": np.zeros((B, max(mv, 1)), F),
+        "alive": np.ones(B, dtype=np.bool_), "unstable_at": np.full(B, -1, dtype=np.int64), "held": np.zeros(B, dtype=np.int64),
+        "dac": np.zeros(B, dtype=np.int64), "camera": np.zeros(B, dtype=np.int64),
+        "max_error": np.zeros(B), "steady": np.zeros(B), "max_input": np.zeros(B), "out_max": np.zeros((B, q)), "out_steady": np.zeros((B, q)),
+    }
+    every = recording_interval(spec.record)
+    rows, RB = (steps // max(every, 1) + 1, B) if every else (1, 1)
+    rec = [np.full((rows, RB, n), np.nan), np.full((rows, RB), np.nan), np.full((rows, RB), np.nan), np.full((rows, RB, p), np.nan), np.full((rows, RB, q), np.nan)]
+    fgain = np.array(np.broadcast_to(np.asarray(c["filter_gain"], dtype=float), (B,))).astype(F)
+    fpole = np.array(np.broadcast_to(np.asarray(c["filter_pole"], dtype=float), (B,))).astype(F)
+    fixed = (steps, registry.CONTROLLERS[spec.controller].code, estimator, int(board.substeps), float(spec.divergence_bound),
+             F(spec.gain), F(spec.offset), gains[0], gains[1], period, period.astype(F),
+             _f64(spec.plant_values), np.array(spec.controller_values, dtype=F, order="C"), kernel.unknown_index, ym, ym_row,
+             np.array(spec.alpha, dtype=F).reshape(g), np.array(R, dtype=F, order="C"), every, bool(board.delay), noise,
+             np.array([c[name] for name in _HARDWARE], dtype=np.float64), F(c["encoder_resolution"]), F(c["camera_resolution"]),
+             fgain, fpole, int(board.hub), int(board.mode), float(board.tip_factor),
+             np.array([v for v, _ in board.velocities], dtype=np.int64), np.array([pos == board.hub for _, pos in board.velocities], dtype=np.bool_),
+             board.filter_type != "none")
+    state = tuple(arrays.values())
+    loop = kernel.loop()
+    start = time.perf_counter()
+    if progress is None:
+        loop(0, steps + 1, *fixed, *state, *rec)
+    else:
+        bounds = [0, *range(1, steps + 1, PROGRESS_EVERY), steps + 1]
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            loop(a, b, *fixed, *state, *rec)
+            if b - 1 < steps and (b - 1) % PROGRESS_EVERY == 0:
+                progress(b - 1)
+    kernel.timings.setdefault("first_call_seconds", time.perf_counter() - start)
+    alive = arrays["alive"].copy()
+    theta = arrays["theta_seen"][:, :p]
+    theta_true = np.asarray(spec.plant_values, dtype=float)[:, kernel.unknown_index]
+    estimation_error = np.where(alive, np.linalg.norm(theta - theta_true, axis=1), np.nan) if estimating else None
+    trajectories = None
+    if every:
+        y_m = np.ascontiguousarray(ym[ym_row, : steps + 1 : every].T)
+        trajectories = Trajectories(rec[0], rec[1], y_m, rec[2], rec[3], rec[4])
+    dead = lambda a: np.where(alive, a, np.nan)  # noqa: E731
+    return BatchResult(
+        stable=alive, unstable_at=arrays["unstable_at"], max_error=dead(arrays["max_error"]), steady_state_error=dead(arrays["steady"]),
+        max_input=dead(arrays["max_input"]), estimation_error=estimation_error, held_steps=arrays["held"],
+        output_max_error=np.where(alive[:, None], arrays["out_max"], np.nan),
+        output_steady_state_error=np.where(alive[:, None], arrays["out_steady"], np.nan),
+        trajectories=trajectories,
+        diagnostics={"dac_saturated_steps": arrays["dac"].astype(int), "camera_saturated_steps": arrays["camera"].astype(int)},
+    )
