@@ -118,8 +118,7 @@ def test_numba_backend_equals_numpy_backend_bit_for_bit():
 def test_board_side_in_c_equals_numpy_including_the_forward_wrap():
     """The transpiled encoder_unwrap, dac_code, dac_torque and velocity_filter (float32 board) against numpy, bit for bit.
 
-    The C restatement these replace computed the counter's change with C's ``%`` on longs, which is
-    negative for a negative left operand: a forward wrap 65535 -> 0 gave -65535 counts instead of +1.
+    Including the counter's wrap in both directions (65535 -> 0 is +1 count, 0 -> 65535 is -1).
     """
     import ctypes
 

@@ -333,8 +333,72 @@ def test_sliding_loop_radius_explains_the_filter_choice():
 # --- compute budget ------------------------------------------------------------------------------
 
 def test_rls_flops_hand_count():
-    # p = 1, r = 2: P Psi 2, S 4 + 4, innovation 2 + 2, LU 5 + solves 16, theta 4, P 3 + 1, symmetrize 2
-    assert rls_flops(1, 2) == 45
+    # p = 1, r = 2, as rls_update does it (sums start from 0): P Psi 2 x (1 mul + 1 add) = 4; S 4 x (1 + 1) + 4 (R) = 12;
+    # innovation 2 x (1 + 1 + 1) = 6; L D L' of the 2 x 2 S: d1 (2 mul, 1 sub), l21 (1 div), then for each of the
+    # 2 right-hand sides forward 2, diagonal 2 divisions, backward 2: 3 + 1 + 12 = 16; theta 2 + 2 + 1 = 5;
+    # P 2 + 2 + 1 = 5; symmetrize 1 + 1 = 2.  (The LU count of the earlier version gave 45.)
+    assert rls_flops(1, 2) == 4 + 12 + 6 + 16 + 5 + 5 + 2 == 50
+
+
+class _Counted:
+    """A float that counts the operations done on it (an independent count of what a step function executes)."""
+
+    counts = None
+
+    def __init__(self, value):
+        self.value = float(value)
+
+    def _op(self, kind, value):
+        _Counted.counts[kind] += 1
+        return _Counted(value)
+
+    def __add__(self, other):
+        return self._op("add", self.value + float(other))
+
+    __radd__ = __add__
+
+    def __sub__(self, other):
+        return self._op("add", self.value - float(other))
+
+    def __rsub__(self, other):
+        return self._op("add", float(other) - self.value)
+
+    def __mul__(self, other):
+        return self._op("mul", self.value * float(other))
+
+    __rmul__ = __mul__
+
+    def __truediv__(self, other):
+        return self._op("div", self.value / float(other))
+
+    def __rtruediv__(self, other):
+        return self._op("div", float(other) / self.value)
+
+    def __float__(self):
+        return self.value
+
+
+@pytest.mark.parametrize(("p", "r"), [(1, 1), (1, 2), (3, 2), (4, 4), (2, 5)])
+def test_rls_flops_counts_what_the_step_function_executes(p, r):
+    """rls_flops against the operations rls_update (with its L D L' spd_solve) performs on counting numbers."""
+    from collections import Counter
+
+    from dtctl.sim.step import estimators
+    from dtctl.sim.step.lang import bind
+    from dtctl.sim.testbed import rls_operations
+
+    space = {"F": _Counted, "select": lambda c, a, b: a if c else b}
+    rls = bind([estimators.spd_solve, estimators.rls_update], space).rls_update
+    rng = np.random.default_rng(p * 10 + r)
+    cast = np.vectorize(_Counted, otypes=[object])
+    A = rng.standard_normal((p, p))
+    theta, P = cast(rng.standard_normal(p)), cast(A @ A.T + np.eye(p))
+    psi, Y, R = cast(rng.standard_normal(r * p)), cast(rng.standard_normal(r)), cast(np.eye(r))
+    work = [np.empty(shape, dtype=object) for shape in ((p, r), (r, r), (r, 1 + p))]
+    _Counted.counts = Counter()
+    rls(theta, P, psi, Y, R, p, r, *work, True)
+    assert dict(_Counted.counts) == rls_operations(p, r)
+    assert rls_flops(p, r) == sum(_Counted.counts.values())
 
 
 def test_operation_count_against_the_board():

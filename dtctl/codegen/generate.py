@@ -456,17 +456,18 @@ def _operation_count(models, constants, estimator, testbed, controller) -> dict:
     if estimator is not None:
         total += models["observation"].operations
         total += models["regressor"].operations
-        if estimator == "rls":
-            total.update({
-                "mul": p * r * p + r * r * p + r * p + p * r + p * p * r + p * p + (r * (r - 1) // 2) * (r + 1 + p) + r * (r - 1) // 2 * (1 + p),
-                "add": p * r * (p - 1) + r * r * p + r * p + p * r + p * p * r + p * p + (r * (r - 1) // 2) * (r + p) + r * (r - 1) // 2 * (1 + p),
-                "div": 2 * r, "compare": r * (r - 1) // 2,
-            })
+        if estimator == "rls":  # the operations rls_update and its L D L' spd_solve execute (tests/test_testbed.py counts them)
+            from dtctl.sim.testbed import rls_operations
+
+            total.update(rls_operations(p, r))
         else:
             total.update({"mul": 3 * p + 1, "add": 3 * p, "div": 1})
     if testbed is not None:
         m = constants["M"][1]
-        total.update({"add": 3 + 2 * m, "mul": 3 + 2 * m, "div": 2, "rint": 1, "compare": 4})
+        # dtctl.sim.step.sensors on the board: encoder_unwrap (5 add, 1 mul, 1 div, 1 floor), two scaled_reading
+        # (2 mul), m velocity_filter (2 add, 2 mul, 2 selects; 1 select of the position), dac_code (2 div, 1 rint,
+        # clip: 2 compares), dac_torque (3 mul, clip: 2 compares)
+        total.update({"add": 5 + 2 * m, "mul": 6 + 2 * m, "div": 3, "rint": 1, "floor": 1, "compare": 4 + 3 * m})
     return dict(sorted(total.items()))
 
 

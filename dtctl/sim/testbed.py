@@ -54,7 +54,7 @@ from dtctl.sim.step import numpy_backend
 
 __all__ = [
     "TestbedConfig", "TestbedPlant", "law_input_float32", "make_testbed_plant", "operation_count",
-    "pd_input_float32", "resolve_testbed", "rls_flops", "rls_update_float32", "sensor_constants", "sliding_loop_radius",
+    "pd_input_float32", "resolve_testbed", "rls_flops", "rls_operations", "rls_update_float32", "sensor_constants", "sliding_loop_radius",
     "testbed_noise",
 ]
 
@@ -533,13 +533,41 @@ def _expression_operations(expressions) -> int:
     return int(sum(sympy.count_ops(e) for _, e in replacements) + sum(sympy.count_ops(e) for e in reduced))
 
 
-def rls_flops(p: int, r: int) -> int:
-    """Floating-point operations of one RLS step (eqs 2.8-2.9) as implemented, for p parameters and r outputs.
+def rls_operations(p: int, r: int) -> dict:
+    """Floating-point operations of one RLS step as :func:`dtctl.sim.step.estimators.rls_update` performs them, by type.
 
-    P Psi: p r (2p - 1); S = Psi' P Psi + R: r^2 (2p - 1) + r^2; innovation:
-    r (2p - 1) + r; LU of S and solves for 1 + p right-hand sides:
-    2 r^3 / 3 + 2 r^2 (1 + p); theta update: 2 p r; P update: p^2 (2r - 1) + p^2;
-    symmetrization: 2 p^2.
+    P Psi (p r sums of p products from 0), S = Psi' P Psi + R (r^2), the
+    innovation Y - Psi' theta (r), the L D L' solve of ``spd_solve`` for
+    1 + p right-hand sides (factor: r(r-1)/2 divisions, r(r-1) + r(r-1)(r-2)/3
+    products, r(r-1)/2 + r(r-1)(r-2)/6 subtractions; per right-hand side
+    r(r-1) products and subtractions and r divisions), the theta update (p),
+    P - P Psi S^-1 Psi' P (p^2) and the symmetrization (p(p+1)/2 sums and halvings).
+    The selects that keep inactive runs are not counted.
+
+    Parameters
+    ----------
+    p : int
+    r : int
+
+    Returns
+    -------
+    dict
+        ``add`` (additions and subtractions), ``mul``, ``div``.
+    """
+    pairs, triples = r * (r - 1) // 2, r * (r - 1) * (r - 2) // 6
+    c = 1 + p
+    mul = p * p * r + r * r * p + r * p + (2 * pairs + 2 * triples) + c * r * (r - 1) + p * r + p * p * r + p * (p + 1) // 2
+    add = (p * p * r) + (r * r * p + r * r) + (r * p + r) + (pairs + triples) + c * r * (r - 1) + (p * r + p) + (p * p * r + p * p) + p * (p + 1) // 2
+    div = pairs + c * r
+    return {"add": int(add), "mul": int(mul), "div": int(div)}
+
+
+def rls_flops(p: int, r: int) -> int:
+    """Floating-point operations of one RLS step (eqs 2.8-2.9) as implemented: the sum of :func:`rls_operations`.
+
+    The solve is the L D L' of ``spd_solve`` (the one definition: numba and the
+    generated C; the float32 numpy backend calls LAPACK's sgesv instead, whose LU
+    of an r x r system costs about as much for the r <= 4 here).
 
     Parameters
     ----------
@@ -550,9 +578,7 @@ def rls_flops(p: int, r: int) -> int:
     -------
     int
     """
-    total = p * r * (2 * p - 1) + r * r * (2 * p - 1) + r * r + r * (2 * p - 1) + r
-    total += round(2 * r**3 / 3) + 2 * r * r * (1 + p) + 2 * p * r + p * p * (2 * r - 1) + p * p + 2 * p * p
-    return int(total)
+    return int(sum(rls_operations(p, r).values()))
 
 
 def operation_count(compiled: CompiledModel, controller: str, estimator: str | None, config: TestbedConfig, period: float) -> dict:
