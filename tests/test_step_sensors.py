@@ -16,7 +16,7 @@ import pytest
 
 from dtctl.sim.step import numpy_backend
 from dtctl.sim.step import sensors as steps
-from dtctl.sim.step.lang import bind, numpy_namespace
+from dtctl.sim.step.lang import bind
 
 HW = numpy_backend(None)
 

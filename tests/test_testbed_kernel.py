@@ -149,3 +149,18 @@ def test_kernel_refuses_the_other_precision(bed):
     spec = replace(spec, testbed=replace(spec.testbed, float32=False))
     with pytest.raises(ValueError, match="float64"):
         run_testbed_compiled(spec, kernel, reference_function(case, spec))
+
+
+@pytest.mark.skipif(not __import__("os").environ.get("DTCTL_TESTBED_KERNEL_ALL"),
+                    reason="a second JIT (the float64 board, about 10 s): DTCTL_TESTBED_KERNEL_ALL=1 runs it")
+def test_float64_board_on_the_kernel(bed):
+    from dtctl.sim.engine import run_batch
+    from dtctl.sim.scenario import build_run, reference_function
+    from dtctl.sim.testbed_kernel import compile_testbed_kernel, run_testbed_compiled
+
+    case, analysis, compiled, _kernel = bed
+    spec = build_run(case, analysis, compiled, "fig6.9")
+    spec = replace(spec, testbed=replace(spec.testbed, float32=False))
+    reference = reference_function(case, spec)
+    kernel = compile_testbed_kernel(analysis, compiled, np.float64)
+    _agree(run_batch(spec, compiled, reference), run_testbed_compiled(spec, kernel, reference), "fig6.9 float64")
