@@ -164,3 +164,21 @@ def test_float64_board_on_the_kernel(bed):
     reference = reference_function(case, spec)
     kernel = compile_testbed_kernel(analysis, compiled, np.float64)
     _agree(run_batch(spec, compiled, reference), run_testbed_compiled(spec, kernel, reference), "fig6.9 float64")
+
+
+def test_chunked_run_with_progress_equals_one_call(bed):
+    """With a progress callback the loop runs in chunks of 250 samples; the carried state makes it the same run."""
+    from dtctl.sim.scenario import build_run, reference_function
+    from dtctl.sim.testbed_kernel import run_testbed_compiled
+
+    case, analysis, compiled, kernel = bed
+    spec = replace(build_run(case, analysis, compiled, "fig6.9"), steps=600)
+    reference = reference_function(case, spec)
+    seen = []
+    whole = run_testbed_compiled(spec, kernel, reference)
+    chunked = run_testbed_compiled(spec, kernel, reference, progress=seen.append)
+    assert seen == [0, 250, 500]  # as the numpy engine reports
+    for field in ("x", "u", "theta", "y"):
+        np.testing.assert_array_equal(getattr(chunked.trajectories, field), getattr(whole.trajectories, field))
+    for field in (*METRICS, *EXACT):
+        np.testing.assert_array_equal(getattr(chunked, field), getattr(whole, field))
