@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dtctl.sim.step import estimators, law, metrics, plants
+from dtctl.sim.step import estimators, law, metrics, plants, sensors
 from dtctl.sim.step.lang import MODEL_NAMES, bind, numba_namespace, numpy_namespace
 
 __all__ = ["STEP_FUNCTIONS", "numba_backend", "numpy_backend", "numpy_model_functions"]
@@ -27,6 +27,20 @@ STEP_FUNCTIONS = (
     plants.rk4_step,
     metrics.running_max,
     metrics.within_bound,
+    sensors.clip,
+    sensors.wrap,
+    sensors.quantize,
+    sensors.encoder_count,
+    sensors.encoder_register,
+    sensors.encoder_unwrap,
+    sensors.scaled_reading,
+    sensors.camera_error_bound,
+    sensors.camera_code,
+    sensors.camera_beyond_range,
+    sensors.velocity_filter,
+    sensors.dac_code,
+    sensors.dac_torque,
+    sensors.dac_at_limit,
 )
 """Every closed-loop component (the functions the backends are made of)."""
 
@@ -104,7 +118,7 @@ def numpy_backend(functions: dict | None, dtype=np.float64, overrides: dict | No
     return bound
 
 
-def numba_backend(dispatchers: dict, jit_options: dict, dtype=np.float64):
+def numba_backend(dispatchers: dict, jit_options: dict, dtype=np.float64, overrides: dict | None = None):
     """The step functions compiled by numba over a case's scalar model functions.
 
     Parameters
@@ -114,6 +128,8 @@ def numba_backend(dispatchers: dict, jit_options: dict, dtype=np.float64):
     jit_options : dict
         Options of ``numba.njit``.
     dtype : numpy float type
+    overrides : dict, optional
+        Namespace entries to replace (the float32 kernel's ``spd_solve``).
 
     Returns
     -------
@@ -122,4 +138,4 @@ def numba_backend(dispatchers: dict, jit_options: dict, dtype=np.float64):
     import numba
 
     models = {f"model_{name}": dispatcher for name, dispatcher in dispatchers.items() if f"model_{name}" in MODEL_NAMES}
-    return bind(STEP_FUNCTIONS, {**numba_namespace(dtype, jit_options), **models}, compile=numba.njit(**jit_options))
+    return bind(STEP_FUNCTIONS, {**numba_namespace(dtype, jit_options), **models, **(overrides or {})}, compile=numba.njit(**jit_options))

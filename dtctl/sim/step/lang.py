@@ -23,10 +23,13 @@ import numpy as np
 
 from dtctl.sim.step import constants
 
-__all__ = ["CONSTANT_NAMES", "MATH_NAMES", "MODEL_NAMES", "bind", "numba_namespace", "numpy_namespace"]
+__all__ = ["CONSTANT_NAMES", "MATH_NAMES", "MODEL_NAMES", "bind", "lapack_solve", "numba_lapack_solve", "numba_namespace", "numpy_namespace"]
 
-MATH_NAMES = ("F", "select", "both", "either", "negate", "fabs", "sqrt", "exp", "log", "sin", "cos", "tanh", "isfinite", "isnan")
-"""The namespace functions a step function may call (``F`` is the float type of the backend)."""
+MATH_NAMES = (
+    "F", "D", "select", "both", "either", "negate", "fabs", "sqrt", "exp", "log", "sin", "cos", "tanh", "rint", "floor",
+    "isfinite", "isnan",
+)
+"""The namespace functions a step function may call (``F`` is the float type of the backend, ``D`` double)."""
 
 MODEL_NAMES = (
     "model_map", "model_rhs", "model_output", "model_outputs", "model_xi", "model_law",
@@ -61,6 +64,7 @@ def numpy_namespace(dtype=np.float64) -> dict:
     """
     space = {
         "F": np.dtype(dtype).type,
+        "D": np.float64,
         "select": np.where,
         "both": np.logical_and,
         "either": np.logical_or,
@@ -72,6 +76,8 @@ def numpy_namespace(dtype=np.float64) -> dict:
         "sin": np.sin,
         "cos": np.cos,
         "tanh": np.tanh,
+        "rint": np.rint,
+        "floor": np.floor,
         "isfinite": np.isfinite,
         "isnan": np.isnan,
     }
@@ -99,6 +105,37 @@ def lapack_solve(S, M, r, c):
     """
     M[...] = np.moveaxis(np.linalg.solve(np.moveaxis(S, -1, 0), np.moveaxis(M, -1, 0)), 0, -1)
     return None
+
+
+def _solve_into(S, M):  # called from numba's object mode
+    M[...] = np.linalg.solve(S, M)
+
+
+def numba_lapack_solve(jit_options=None):
+    """``spd_solve`` for the float32 numba backend: numpy.linalg.solve (LAPACK sgesv) through numba's object mode.
+
+    The float32 numpy backend solves with LAPACK (:func:`lapack_solve`, kept for the
+    test-bed's reference runs); numba's own ``np.linalg.solve`` rounds differently
+    (it calls scipy's LAPACK), so the kernel calls numpy's, once per RLS step of a run
+    (a few microseconds), and its float32 runs take the same solve.
+
+    Parameters
+    ----------
+    jit_options : dict, optional
+
+    Returns
+    -------
+    numba dispatcher
+        ``spd_solve(S, M, r, c)``: M <- S^-1 M.
+    """
+    import numba
+
+    def spd_solve(S, M, r, c):  # pragma: no cover - compiled by numba
+        with numba.objmode():
+            _solve_into(S, M)
+        return None
+
+    return numba.njit(**(jit_options or {}))(spd_solve)
 
 
 def _select(cond, a, b):  # pragma: no cover - compiled by numba
@@ -135,6 +172,7 @@ def numba_namespace(dtype=np.float64, jit_options=None) -> dict:
     jit = numba.njit(**(jit_options or {}))
     space = {
         "F": np.dtype(dtype).type,
+        "D": np.float64,
         "select": jit(_select),
         "both": jit(_both),
         "either": jit(_either),
@@ -146,6 +184,8 @@ def numba_namespace(dtype=np.float64, jit_options=None) -> dict:
         "sin": math.sin,
         "cos": math.cos,
         "tanh": math.tanh,
+        "rint": np.rint,
+        "floor": np.floor,
         "isfinite": math.isfinite,
         "isnan": math.isnan,
     }
