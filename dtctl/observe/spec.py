@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["ESTIMATOR_TYPES", "OBSERVER_TYPES", "EstimatorOptions", "ObserverOptions"]
+__all__ = ["ESTIMATOR_TYPES", "OBSERVER_TYPES", "EstimatorOptions", "ObserverOptions", "ObserverSetup"]
 
 OBSERVER_TYPES = ("filter", "ekf", "joint-ekf", "luenberger")
 """The observer kinds (``filter``: the test-bed's derivative filters, today's runs)."""
@@ -55,8 +55,6 @@ class ObserverOptions:
         Joint EKF: random-walk variance of theta per sample and its initial variance.
     poles : tuple of float or None
         Luenberger observer poles (None: the steady-state Kalman gain from Q and R, python-control ``dlqe``).
-    float32 : bool or None
-        Observer arithmetic in float32 (None: as the test-bed's ``float32``).
     """
 
     type: str = "filter"
@@ -68,7 +66,6 @@ class ObserverOptions:
     parameter_Q: float = 0.0
     parameter_P0: float = 1.0
     poles: tuple | None = None
-    float32: bool | None = None
 
     def __post_init__(self):
         if self.type not in OBSERVER_TYPES:
@@ -117,3 +114,24 @@ class EstimatorOptions:
             raise ValueError(f"estimator.forgetting must lie in (0, 1], got {self.forgetting}")
         if not self.bandwidth > 0 or self.reset_trace < 0:
             raise ValueError("estimator.bandwidth must be positive and reset_trace >= 0")
+
+
+@dataclass(frozen=True)
+class ObserverSetup:
+    """What a RunSpec's ``observer`` field holds: the options and the compiled prediction model.
+
+    Attributes
+    ----------
+    observer : ObserverOptions
+    estimation : EstimatorOptions
+    model : dtctl.observe.model.ObserverModel or None
+        None for ``filter``.
+    """
+
+    observer: ObserverOptions
+    estimation: EstimatorOptions
+    model: object = None
+
+    def __post_init__(self):
+        if self.observer.type == "joint-ekf" and self.estimation.type != "none":
+            raise ValueError("the joint EKF estimates theta itself: use estimation type 'none' with it")

@@ -33,7 +33,7 @@ def kernel_supports(spec: RunSpec) -> bool:
         engines = engines_for(spec.controller, spec.plant, spec.estimator, getattr(spec, "plant_model", None) is not None)
     except ValueError:
         return False
-    return "numba" in engines and getattr(spec, "testbed", None) is None
+    return "numba" in engines and getattr(spec, "testbed", None) is None and getattr(spec, "observer", None) is None  # issue 15: observers run on numpy
 
 
 def estimated_numpy_seconds(spec: RunSpec) -> float:
@@ -67,6 +67,8 @@ def choose_engine(spec: RunSpec, compiled, engine: str = "auto") -> str:
     if engine in ("numpy", "c"):  # c: the generated C controller in the loop (dtctl/codegen, issue 16)
         return engine
     if not kernel_supports(spec):
+        if engine == "numba" and getattr(spec, "observer", None) is not None:
+            raise ValueError("an observer runs on the numpy engine only (this release); use --engine numpy")
         if engine == "numba":
             raise ValueError(f"the numba engine covers the discrete and zoh plants (the case's own model or a plant_case), not plant: {spec.plant}; use --engine numpy")
         return "numpy"

@@ -19,6 +19,14 @@ and a one-sample computation delay (the input computed at k reaches the
 plant at k + 1; the D/A holds 0 before the first one).  The estimator is
 given the input the plant received over the last period (the commanded one
 for every other plant, which applies it as computed).
+
+An observer (``RunSpec.observer``, issue 15; :mod:`dtctl.sim.observer`) sits
+between the measurement and the law: its measurement update gives the state
+estimate the law reads (and the estimator, with ``source: observer``), its
+prediction follows the plant's step under the applied input; the joint EKF
+supplies theta-hat itself.  The estimator's options (``filtered-rls``: the
+regressor's low-pass before the one RLS; forgetting factor and covariance
+resetting after it) come with it.
 """
 
 from __future__ import annotations
@@ -30,6 +38,7 @@ import numpy as np
 from dtctl.numeric.compile import CompiledModel
 from dtctl.sim import registry
 from dtctl.sim.estimators import check_projection, rls_init, rls_weight
+from dtctl.sim.observer import ObserverSlot
 from dtctl.sim.plant_model import ModelPlant
 from dtctl.sim.plants import DiscretePlant, ReferenceZohPlant, ZohPlant
 from dtctl.sim.step import numpy_backend
@@ -79,6 +88,9 @@ class RunSpec:
         The emulated DSP test-bed's configuration (``plant: testbed``).
     reference : dtctl.case.schema.ReferenceSpec, optional
         The scenario's own reference (None: the case's).
+    observer : dtctl.observe.spec.ObserverSetup, optional
+        An observer between the measurement and the law, with the estimator's
+        options (numpy engine only; None: the law reads the measurement).
     """
 
     controller: str
@@ -103,6 +115,7 @@ class RunSpec:
     plant_model: object | None = None
     testbed: object | None = None
     reference: object | None = None
+    observer: object | None = None
 
     @property
     def batch(self) -> int:
@@ -120,6 +133,8 @@ class Trajectories:
         u[k] is the input applied at step k (the last row repeats the previous one).
         With a recording interval N (``RunSpec.record``) the rows are the steps
         0, N, 2N, ..., K // N * N.
+    x_hat : (K+1, B, n) or None
+        The state the law read (the observer's estimate) when the run has an observer.
     """
 
     x: np.ndarray
@@ -128,6 +143,7 @@ class Trajectories:
     u: np.ndarray
     theta: np.ndarray
     outputs: np.ndarray
+    x_hat: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -245,7 +261,14 @@ def _run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progres
     if pd:
         kp, kd = (np.asarray(a, dtype=float).astype(dtype) for a in (spec.kp, spec.kd))
         period_c = np.asarray(spec.period, dtype=float).astype(dtype)
+    slot = ObserverSlot(spec, compiled, ctl, dtype) if spec.observer is not None else None
+    estimation = spec.observer.estimation if slot is not None else None
     estimating = registry.CONTROLLERS[spec.controller].estimates and spec.estimator is not None and p > 0
+    joint = estimating and slot is not None and slot.joint  # the joint EKF estimates theta itself
+    if slot is not None and (estimation.type == "none" or joint):
+        estimating = False
+    rls_options = estimating and spec.estimator == "rls" and slot is not None and (estimation.forgetting != 1.0 or estimation.reset_trace > 0)
+    filtered = estimating and slot is not None and estimation.type == "filtered-rls"
     theta_true = spec.plant_values[:, compiled.unknown_index]
     board = spec.testbed if spec.plant == "testbed" else None
     delay = board is not None and board.delay
@@ -259,12 +282,17 @@ def _run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progres
         theta_c = np.array(rls.theta.T, dtype=dtype)  # (p, B)
         P_c = np.array(np.transpose(rls.P, (1, 2, 0)), dtype=dtype)  # (p, p, B)
         P_psi, S, M = np.empty((p, r, B), dtype), np.empty((r, r, B), dtype), np.empty((r, 1 + p, B), dtype)
+        if rls_options:
+            P_reset, forgetting, reset_trace = P_c.copy(), F(estimation.forgetting), F(estimation.reset_trace)
     elif estimating:
         check_projection(float(spec.gain), float(spec.offset))
         theta_c = np.array(theta.T, dtype=dtype)
         gain, offset = F(spec.gain), F(spec.offset)
     obs = np.empty((r, B), dtype)
     psi = np.empty((r * max(p, 1), B), dtype)
+    if filtered:
+        first, second = np.zeros((r + r * p, B), dtype), np.zeros((r + r * p, B), dtype)
+        pole = F(np.exp(-estimation.bandwidth * float(spec.period[0])))
     xi_w, ab_w, y_w, err_w = np.empty((g, B), dtype), np.empty((2, B), dtype), np.empty((1, B), dtype), np.empty((1, B), dtype)
     held_w = np.zeros((1, B), dtype=bool)
     u_prev = np.zeros(B)
@@ -290,6 +318,7 @@ def _run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progres
         tr_u = np.full((rows, B), np.nan)
         tr_theta = np.full((rows, B, p), np.nan)
         tr_out = np.full((rows, B, q), np.nan)
+        tr_xhat = np.full((rows, B, n), np.nan) if slot is not None else None
     lookahead = np.arange(g + 1)
     bound = spec.divergence_bound
     running_max = metrics.running_max
@@ -297,6 +326,13 @@ def _run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progres
     x_seen_prev = None
     for k in range(spec.steps + 1):
         x_seen = plant.measure(xp, k)
+        x_law = x_seen  # the state the law reads: the measurement, or the observer's estimate
+        if slot is not None:
+            x_law = slot.update(x_seen)
+            if joint:
+                theta = slot.theta(alive, theta)
+            if not slot.source_measured:
+                x_seen = x_law  # the estimator's regressor from the estimate
         if estimating and k > 0:
             # eqs 2.8-2.9 / 5.14 on the last transition, as the controller measured it
             args = (np.asarray(x_seen_prev.T, dtype=dtype), np.asarray(u_applied_prev, dtype=dtype),
@@ -305,8 +341,13 @@ def _run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progres
             ctl.model_observation(*args, obs)
             ctl.model_regressor(*args, psi)
             usable = alive & np.all(np.isfinite(obs), axis=0) & np.all(np.isfinite(psi), axis=0)
+            if filtered:  # both sides of Y = Psi' theta through the same low-pass (a stopped run's zeros)
+                obs[:, ~usable], psi[:, ~usable] = 0.0, 0.0
+                ctl.regressor_lowpass(obs, psi, first, second, pole, r, r * p)
             if spec.estimator == "rls":
                 ctl.rls_update(theta_c, P_c, psi, obs, weight, p, r, P_psi, S, M, usable)
+                if rls_options:
+                    ctl.rls_options(P_c, P_reset, forgetting, reset_trace, p, usable)
             else:
                 ctl.projection_update(theta_c, psi, obs[0], gain, offset, p, usable)
             theta = theta_c.T.astype(float)
@@ -331,12 +372,14 @@ def _run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progres
             tr_theta[at] = np.where(alive[:, None], theta, np.nan)
             if q:
                 tr_out[at] = np.where(alive[:, None], named, np.nan)
+            if slot is not None:
+                tr_xhat[at] = np.where(alive[:, None], x_law, np.nan)
         if k == spec.steps:
             if record:
                 tr_u[at] = np.where(alive, u_prev, np.nan)
             break
 
-        x_c = np.asarray(x_seen.T, dtype=dtype)
+        x_c = np.asarray(x_law.T, dtype=dtype)
         ym_c = np.asarray(y_m_ahead.T, dtype=dtype)
         if pd:
             cv = np.asarray(spec.controller_values.T, dtype=dtype)
@@ -364,17 +407,19 @@ def _run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progres
             tr_u[at] = np.where(alive | newly_dead, u, np.nan)
 
         xp = np.where(alive[:, None], x_next, xp)
+        if slot is not None:
+            slot.predict(u_applied, theta, alive)
         x_seen_prev = x_seen
         u_prev = u
         u_applied_prev = u_applied
         if progress is not None and k % PROGRESS_EVERY == 0:
             progress(k)
 
-    estimation_error = np.linalg.norm(theta - theta_true, axis=1) if estimating else None
+    estimation_error = np.linalg.norm(theta - theta_true, axis=1) if estimating or joint else None
     if estimation_error is not None:
         estimation_error = np.where(alive, estimation_error, np.nan)
     nan_if_dead = lambda a: np.where(alive, a, np.nan)  # noqa: E731
-    trajectories = Trajectories(tr_x, tr_y, tr_ym, tr_u, tr_theta, tr_out) if every else None
+    trajectories = Trajectories(tr_x, tr_y, tr_ym, tr_u, tr_theta, tr_out, tr_xhat) if every else None
     return BatchResult(
         stable=alive.copy(),
         unstable_at=unstable_at,

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["CONTROLLERS", "ENGINES", "ESTIMATORS", "PLANTS", "Part", "engines_for"]
+__all__ = ["CONTROLLERS", "ENGINES", "ESTIMATION_OPTIONS", "ESTIMATORS", "OBSERVERS", "PLANTS", "Part", "engines_for"]
 
 
 @dataclass(frozen=True)
@@ -72,6 +72,28 @@ ESTIMATORS = {
     )
 }
 """Estimator name -> Part (kernel code 0 is no estimation)."""
+
+OBSERVERS = {
+    part.name: part
+    for part in (
+        Part("filter", 0, _NUMPY, description="the measurement as is (the test-bed's derivative filters): today's runs"),
+        Part("ekf", 1, _NUMPY, description="extended Kalman filter on the discrete model (map or RK4 ZOH), theta-hat in its model"),
+        Part("joint-ekf", 2, _NUMPY, True, "the EKF on (x, theta): estimates the unknown parameters itself (replaces RLS)"),
+        Part("luenberger", 3, _NUMPY, description="fixed filter-form gain: pole placement or the steady-state Kalman gain (control.place / dlqe)"),
+    )
+}
+"""Observer name -> Part (``observer:`` block, issue 15; ``estimates``: it supplies theta-hat).
+The step functions (dtctl/sim/step/observers.py) bind to numba; the kernel does not sequence them yet."""
+
+ESTIMATION_OPTIONS = {
+    part.name: part
+    for part in (
+        Part("rls", 1, _NUMPY, description="the case's estimator (eqs 2.8-2.9), with forgetting and covariance resetting"),
+        Part("filtered-rls", 2, _NUMPY, description="Y and Psi' through the same second-order low-pass, then RLS"),
+        Part("none", 0, _NUMPY, description="no estimation beside the observer (the joint EKF's own)"),
+    )
+}
+"""``observer.estimation.type`` -> Part."""
 
 ENGINES = ("auto", "numpy", "numba", "c")
 """The accepted values of ``engine`` (``auto`` chooses; ``c`` is the generated C controller in the loop, dtctl.codegen, never chosen by ``auto``)."""

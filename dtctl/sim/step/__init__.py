@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dtctl.sim.step import estimators, law, metrics, plants
+from dtctl.sim.step import estimators, law, metrics, observers, plants
 from dtctl.sim.step.lang import MODEL_NAMES, bind, numba_namespace, numpy_namespace
 
 __all__ = ["STEP_FUNCTIONS", "numba_backend", "numpy_backend", "numpy_model_functions"]
@@ -23,6 +23,14 @@ STEP_FUNCTIONS = (
     estimators.rls_update,
     estimators.spd_solve,
     estimators.projection_update,
+    estimators.rls_options,
+    observers.matrix_product,
+    observers.symmetrize,
+    observers.covariance_predict,
+    observers.measured_innovation,
+    observers.kalman_update,
+    observers.luenberger_update,
+    observers.regressor_lowpass,
     plants.discrete_step,
     plants.rk4_step,
     metrics.running_max,

@@ -9,6 +9,10 @@ square root: for r = 1 the solve is one division).  The normalized projection
 algorithm (eq 5.14 with d = 1): theta -= a psi (psi' theta - y) / (c + psi' psi).
 
 Runs with ``active`` false keep theta and P bit for bit (their data may be NaN).
+
+The options of that one RLS (issue 15) are a step after it, :func:`rls_options`:
+a forgetting factor lambda (P <- P / lambda) and covariance resetting (P <- P0
+where trace P < a threshold); with lambda = 1 and no threshold it is skipped.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from __future__ import annotations
 # numpy float32 backend's LAPACK solve, see dtctl.sim.step.lang.numpy_namespace).
 # ruff: noqa: F821
 
-__all__ = ["projection_update", "rls_update", "spd_solve"]
+__all__ = ["projection_update", "rls_options", "rls_update", "spd_solve"]
 
 
 def rls_update(theta, P, psi, Y, R, p, r, P_psi, S, M, active):
@@ -80,6 +84,43 @@ def rls_update(theta, P, psi, Y, R, p, r, P_psi, S, M, active):
             a = F(0.5) * (P[i, j] + P[j, i])
             P[i, j] = select(active, a, P[i, j])
             P[j, i] = select(active, a, P[j, i])
+    return None
+
+
+def rls_options(P, P0, forgetting, reset_trace, p, active):
+    """The RLS options after :func:`rls_update`: P <- P / forgetting, then P <- P0 where trace P < reset_trace.
+
+    With the update of :func:`rls_update` this is RLS with forgetting factor
+    lambda = ``forgetting`` (P+ = (P - P Psi S^-1 Psi' P) / lambda) and
+    covariance resetting (``reset_trace`` = 0: never).
+
+    Parameters
+    ----------
+    P : array, shape (p, p)
+        Covariance (updated).
+    P0 : array, shape (p, p)
+        The covariance a reset returns to.
+    forgetting : scalar
+        lambda in (0, 1] (checked by the caller).
+    reset_trace : scalar
+        The trace below which P is reset (0: never).
+    p : int
+    active : bool
+        Apply to this run (else P is kept).
+
+    Returns
+    -------
+    None
+    """
+    trace = F(0.0)
+    for i in range(p):
+        trace = trace + P[i, i]
+    trace = trace / forgetting
+    reset = both(active, trace < reset_trace)
+    for i in range(p):
+        for j in range(p):
+            scaled = select(active, P[i, j] / forgetting, P[i, j])
+            P[i, j] = select(reset, P0[i, j], scaled)
     return None
 
 

@@ -1,0 +1,200 @@
+"""The observer component of the numpy engine (issue 15): measurement -> observer -> state estimate.
+
+:class:`ObserverSlot` holds, per run of a batch, the observer's prediction and
+covariance (batch-last, in the controller's dtype) and sequences the step
+functions of :mod:`dtctl.sim.step.observers`; :func:`dtctl.sim.engine.run_batch`
+calls it between the plant's measurement and the law and estimator
+(:meth:`ObserverSlot.update`), and after the plant's step with the input the
+plant received (:meth:`ObserverSlot.predict`).  The prediction model
+(``spec.observer.model``: the case's map or the RK4 ZOH with its tangent
+Jacobians, :mod:`dtctl.observe.model`) is compiled once per case, like the
+case's own functions.
+
+Kinds (``spec.observer.observer.type``, :data:`dtctl.sim.registry.OBSERVERS`):
+
+* ``filter``: the measurement as is (the test-bed's derivative filters): no slot state;
+* ``ekf``: extended Kalman filter; the estimator's theta-hat enters its model;
+* ``joint-ekf``: the EKF on (x, theta), theta a random walk: it estimates theta itself;
+* ``luenberger``: a fixed filter-form gain K (pole placement, or the steady-state
+  Kalman gain of the model linearized at the initial state: python-control ``dlqe``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["ObserverSlot", "covariance_matrix"]
+
+
+def covariance_matrix(value, size: int, name: str = "covariance") -> np.ndarray:
+    """A number (times I), a diagonal (length ``size``) or a (size, size) matrix, as a matrix.
+
+    Parameters
+    ----------
+    value : float or sequence
+    size : int
+    name : str
+        For messages.
+
+    Returns
+    -------
+    ndarray, shape (size, size)
+
+    Raises
+    ------
+    ValueError
+        For a wrong shape or a negative or non-finite entry on the diagonal.
+    """
+    array = np.asarray(value, dtype=float)
+    if array.ndim == 0:
+        matrix = float(array) * np.eye(size)
+    elif array.shape == (size,):
+        matrix = np.diag(array)
+    elif array.shape == (size, size):
+        matrix = 0.5 * (array + array.T)
+    else:
+        raise ValueError(f"{name} must be a number, {size} diagonal entries or a {size}x{size} matrix, got shape {array.shape}")
+    if np.any(np.diag(matrix) < 0) or not np.all(np.isfinite(matrix)):
+        raise ValueError(f"{name} must be finite with a non-negative diagonal")
+    return matrix
+
+
+def _tiled(matrix: np.ndarray, batch: int, dtype) -> np.ndarray:
+    return np.ascontiguousarray(np.repeat(np.asarray(matrix, dtype=float)[..., None], batch, axis=-1)).astype(dtype)
+
+
+class ObserverSlot:
+    """The observer of a batch: its state, covariance and workspaces, and the two calls per sample.
+
+    Parameters
+    ----------
+    spec : dtctl.sim.engine.RunSpec
+        With ``spec.observer`` (a :class:`dtctl.observe.spec.ObserverSetup`).
+    compiled : dtctl.numeric.compile.CompiledModel
+    ops : types.SimpleNamespace
+        The step functions bound to numpy in the controller's dtype (the engine's).
+    dtype : numpy float type
+        The controller's arithmetic (float32 on a single-precision board).
+
+    Attributes
+    ----------
+    kind : str
+    joint : bool
+        Whether the observer estimates theta (``joint-ekf``).
+    source_measured : bool
+        Whether the estimator's regressor reads the measurement (else the estimate).
+    """
+
+    def __init__(self, spec, compiled, ops, dtype):
+        setup = spec.observer
+        options = setup.observer
+        self.kind = options.type
+        self.joint = self.kind == "joint-ekf"
+        self.source_measured = self.kind == "filter" or setup.estimation.source == "measured"
+        self.ops, self.dtype = ops, dtype
+        if self.kind == "filter":
+            return
+        model = setup.model
+        if model is None:
+            raise ValueError(f"observer {self.kind!r} needs its prediction model (ObserverSetup.model)")
+        B, n = spec.batch, compiled.n
+        p = len(compiled.unknown_index)
+        self.model, self.n, self.p, self.r = model, n, p, model.r
+        self.na = na = n + p if self.joint else n
+        self.measured = np.asarray(model.measured, dtype=np.int64)
+        self.period = np.asarray(spec.period, dtype=float)
+        self.controller_values = spec.controller_values
+        self.values_with = compiled.values_with
+        Q = np.zeros((na, na))
+        Q[:n, :n] = covariance_matrix(options.Q, n, "observer.Q")
+        P0 = np.zeros((na, na))
+        P0[:n, :n] = covariance_matrix(options.P0, n, "observer.P0")
+        if self.joint:
+            Q[n:, n:] = options.parameter_Q * np.eye(p)
+            P0[n:, n:] = options.parameter_P0 * np.eye(p)
+        R = covariance_matrix(options.R, self.r, "observer.R")
+        H = np.zeros((self.r, na))
+        H[:, :n] = model.measurement_matrix()
+        self.H, self.Q, self.R = _tiled(H, B, dtype), _tiled(Q, B, dtype), _tiled(R, B, dtype)
+        self.z_pred = np.zeros((na, B), dtype)
+        self.z_pred[:n] = np.asarray(spec.x0, dtype=float).T
+        if self.joint:
+            self.z_pred[n:] = np.asarray(spec.theta0, dtype=float).T
+        self.P_pred = _tiled(P0, B, dtype)
+        self.z_post = self.z_pred.copy()
+        self.P_post = np.zeros_like(self.P_pred)
+        self.innovation = np.zeros((self.r, B), dtype)
+        shapes = ((self.r, na), (self.r, self.r), (self.r, na), (na, na), (na, na), (na, self.r))
+        self.work = tuple(np.zeros(shape + (B,), dtype) for shape in shapes)
+        self.JP = np.zeros((na, na, B), dtype)
+        self.J = np.zeros((na, na, B), dtype)
+        if self.joint:
+            for i in range(p):
+                self.J[n + i, n + i] = 1.0
+        if self.kind == "luenberger":
+            from dtctl.observe.design import luenberger_gain  # python-control: place / dlqe
+
+            values0 = self.values_with(spec.controller_values, np.asarray(spec.theta0, dtype=float))
+            _, Jx, _ = model.predict(np.asarray(spec.x0, dtype=float), np.zeros(B), values0, self.period)
+            gain = luenberger_gain(Jx[0], model.measurement_matrix(), poles=options.poles, Q=Q[:n, :n], R=R)
+            self.gain = _tiled(gain, B, dtype)
+
+    def update(self, x_seen: np.ndarray) -> np.ndarray:
+        """The measurement update at this sample: the state estimate the law (and estimator) read.
+
+        Parameters
+        ----------
+        x_seen : ndarray, shape (B, n)
+            The plant's measurement (the measured states' columns are read).
+
+        Returns
+        -------
+        ndarray, shape (B, n), float64
+        """
+        if self.kind == "filter":
+            return x_seen
+        y = np.asarray(x_seen[:, self.measured].T, dtype=self.dtype)
+        self.ops.measured_innovation(y, self.z_pred, self.measured, self.innovation, self.r)
+        if self.kind == "luenberger":
+            self.ops.luenberger_update(self.z_pred, self.gain, self.innovation, self.z_post, self.n, self.r)
+        else:
+            self.ops.kalman_update(self.z_pred, self.P_pred, self.H, self.innovation, self.R, self.z_post, self.P_post, *self.work, self.na, self.r)
+        return np.asarray(self.z_post[: self.n].T, dtype=float)
+
+    def theta(self, alive: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """The joint EKF's parameter estimate (B, p) where ``alive``, ``theta`` elsewhere."""
+        return np.where(alive[:, None], np.asarray(self.z_post[self.n:].T, dtype=float), theta)
+
+    def predict(self, u_applied: np.ndarray, theta: np.ndarray, alive: np.ndarray) -> None:
+        """The prediction to the next sample under the input the plant received, with the current theta-hat.
+
+        Parameters
+        ----------
+        u_applied : ndarray, shape (B,)
+        theta : ndarray, shape (B, p)
+            The parameter estimate in the model's values.
+        alive : ndarray of bool, shape (B,)
+            Runs still going (a stopped run keeps its estimate).
+        """
+        if self.kind == "filter":
+            return
+        n = self.n
+        values = self.values_with(self.controller_values, theta)
+        x_post = np.asarray(self.z_post[:n].T, dtype=float)
+        x_next, Jx, Jt = self.model.predict(x_post, np.asarray(u_applied, dtype=float), values, self.period)
+        ok = alive & np.all(np.isfinite(x_next), axis=1)
+        self.z_pred[:] = self.z_post
+        self.z_pred[:n] = np.where(ok[:, None], x_next, x_post).T
+        if self.kind == "luenberger":
+            return
+        self.J[:n, :n] = np.moveaxis(Jx, 0, -1)
+        if self.joint:
+            self.J[:n, n:] = np.moveaxis(Jt, 0, -1)
+        keep = ~ok
+        if keep.any():
+            self.J[:, :, keep] = np.eye(self.na)[:, :, None]
+        self.ops.covariance_predict(self.J, self.P_post, self.Q, self.P_pred, self.JP, self.na)
+
+    def estimate(self) -> np.ndarray:
+        """The filtered state estimate of this sample, (B, n) float64 (for recording)."""
+        return np.asarray(self.z_post[: self.n].T, dtype=float)

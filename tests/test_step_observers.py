@@ -1,0 +1,155 @@
+"""The observer steps of the one definition (dtctl/sim/step/observers.py) and the RLS options
+(dtctl/sim/step/estimators.py: rls_options) against independent numpy formulas, on the numpy
+float64/float32 bindings and bound to numba (numba.njit on the same function objects)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dtctl.sim.estimators import RLSState, rls_update, rls_weight
+from dtctl.sim.step import numpy_backend
+
+B = 4
+
+
+def _spd(rng, size, batch):
+    a = rng.normal(size=(batch, size, size))
+    return a @ np.swapaxes(a, 1, 2) + np.eye(size)
+
+
+def _last(a):
+    return np.ascontiguousarray(np.moveaxis(a, 0, -1))
+
+
+def _first(a):
+    return np.moveaxis(a, -1, 0)
+
+
+def _kalman_workspace(n, r, tail=(B,), dtype=np.float64):
+    return tuple(np.zeros(shape + tail, dtype) for shape in ((r, n), (r, r), (r, n), (n, n), (n, n), (n, r)))
+
+
+def _kalman_reference(x, P, H, nu, R):
+    S = H @ P @ H.T + R
+    K = P @ H.T @ np.linalg.inv(S)
+    return x + K @ nu, (np.eye(len(x)) - K @ H) @ P
+
+
+def test_kalman_update_matches_textbook_formula():
+    # the Joseph form equals (I - K H) P for the optimal gain K: an independent formula;
+    # condition numbers of S here are < 1e3, so 1e-10 relative leaves room for rounding
+    rng = np.random.default_rng(2)
+    n, r = 4, 2
+    P, R = _spd(rng, n, B), _spd(rng, r, B) * 0.1
+    H, x, nu = rng.normal(size=(B, r, n)), rng.normal(size=(B, n)), rng.normal(size=(B, r))
+    x_out, P_out = np.zeros((n, B)), np.zeros((n, n, B))
+    numpy_backend(None).kalman_update(_last(x), _last(P), _last(H), _last(nu), _last(R), x_out, P_out, *_kalman_workspace(n, r), n, r)
+    for b in range(B):
+        xr, Pr = _kalman_reference(x[b], P[b], H[b], nu[b], R[b])
+        np.testing.assert_allclose(x_out[:, b], xr, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(P_out[:, :, b], 0.5 * (Pr + Pr.T), rtol=1e-9, atol=1e-11)
+
+
+def test_covariance_predict_and_luenberger_update():
+    rng = np.random.default_rng(3)
+    n, r = 3, 2
+    J, P, Q = rng.normal(size=(B, n, n)), _spd(rng, n, B), _spd(rng, n, B)
+    out = np.zeros((n, n, B))
+    ops = numpy_backend(None)
+    ops.covariance_predict(_last(J), _last(P), _last(Q), out, np.zeros((n, n, B)), n)
+    np.testing.assert_allclose(_first(out), J @ P @ np.swapaxes(J, 1, 2) + Q, rtol=1e-12, atol=1e-12)
+    K, x, y = rng.normal(size=(B, n, r)), rng.normal(size=(B, n)), rng.normal(size=(B, r))
+    measured = np.array([2, 0])
+    nu, x_out = np.zeros((r, B)), np.zeros((n, B))
+    ops.measured_innovation(_last(y), _last(x), measured, nu, r)
+    np.testing.assert_array_equal(_first(nu), y - x[:, measured])
+    ops.luenberger_update(_last(x), _last(K), nu, x_out, n, r)
+    np.testing.assert_allclose(_first(x_out), x + np.einsum("bij,bj->bi", K, y - x[:, measured]), rtol=1e-13, atol=1e-14)
+
+
+def test_rls_options_forgetting_scales_the_one_rls_update():
+    # rls_update then rls_options(lambda): theta as plain RLS, P as plain RLS's divided by lambda
+    rng = np.random.default_rng(3)
+    p, r = 3, 2
+    theta, P = rng.normal(size=(B, p)), _spd(rng, p, B)
+    psi, Y = rng.normal(size=(B, r, p)), rng.normal(size=(B, r))
+    reference = rls_update(RLSState(theta, P), psi, Y, rls_weight(1.0, r))
+    ops = numpy_backend(None)
+    active = np.ones(B, dtype=bool)
+    for forgetting in (1.0, 0.9):
+        th, Pc = _last(theta).copy(), _last(P).copy()
+        work = np.zeros((p, r, B)), np.zeros((r, r, B)), np.zeros((r, 1 + p, B))
+        ops.rls_update(th, Pc, _last(psi.reshape(B, r * p)), _last(Y), np.eye(r), p, r, *work, active)
+        ops.rls_options(Pc, _last(P), forgetting, 0.0, p, active)
+        np.testing.assert_allclose(_first(th), reference.theta, rtol=1e-11, atol=1e-12)
+        np.testing.assert_allclose(_first(Pc), reference.P / forgetting, rtol=1e-10, atol=1e-12)
+
+
+def test_covariance_reset_and_inactive_runs():
+    p, r = 1, 1
+    theta = np.array([[0.5, 0.5]])
+    P = np.full((1, 1, 2), 1e-3)
+    psi, Y = np.full((1, 2), 10.0), np.ones((1, 2))
+    P0 = np.full((1, 1, 2), 5.0)
+    active = np.array([True, False])
+    ops = numpy_backend(None)
+    ops.rls_update(theta, P, psi, Y, np.ones((1, 1)), p, r, np.zeros((1, 1, 2)), np.zeros((1, 1, 2)), np.zeros((1, 2, 2)), active)
+    # P+ = P - P^2 psi^2 / (psi^2 P + 1) = 1e-3 / 1.1 < 1e-2: reset to P0 on the active run only
+    ops.rls_options(P, P0, 1.0, 1e-2, p, active)
+    assert P[0, 0, 0] == 5.0
+    assert P[0, 0, 1] == 1e-3 and theta[0, 1] == 0.5
+    # theta+ = 0.5 + 1e-3 * 10 * (1 - 5) / 1.1
+    np.testing.assert_allclose(theta[0, 0], 0.5 + 1e-2 * (1.0 - 5.0) / 1.1, rtol=1e-14)
+
+
+def test_regressor_lowpass_is_two_unit_gain_sections():
+    # a constant input w through z <- a z + (1 - a) w twice from rest: second = w (1 - a^k (1 + k (1 - a)))
+    r, rp, a, steps = 1, 2, 0.8, 7
+    first, second = np.zeros((r + rp, 1)), np.zeros((r + rp, 1))
+    for k in range(1, steps + 1):
+        Y, psi = np.array([[2.0]]), np.array([[1.0], [-3.0]])
+        numpy_backend(None).regressor_lowpass(Y, psi, first, second, a, r, rp)
+    expected = 1.0 - a ** steps * (1.0 + steps * (1.0 - a))
+    np.testing.assert_allclose(Y[0, 0], 2.0 * expected, rtol=1e-13)
+    np.testing.assert_allclose(psi[:, 0], np.array([1.0, -3.0]) * expected, rtol=1e-13)
+
+
+def test_float32_binding_computes_in_float32():
+    rng = np.random.default_rng(4)
+    n, r = 3, 1
+    P, H = _spd(rng, n, B), rng.normal(size=(B, r, n))
+    x, nu, R = rng.normal(size=(B, n)), rng.normal(size=(B, r)), np.ones((B, r, r))
+    results = {}
+    for dtype in (np.float64, np.float32):
+        x_out, P_out = np.zeros((n, B), dtype), np.zeros((n, n, B), dtype)
+        args = [_last(a).astype(dtype) for a in (x, P, H, nu, R)]
+        numpy_backend(None, dtype).kalman_update(*args, x_out, P_out, *_kalman_workspace(n, r, dtype=dtype), n, r)
+        results[dtype] = x_out
+    assert results[np.float32].dtype == np.float32
+    # a few dozen float32 operations on O(10) numbers: within 1e-4 relative of float64
+    np.testing.assert_allclose(results[np.float32], results[np.float64], rtol=1e-4, atol=1e-4)
+    assert not np.array_equal(results[np.float32].astype(float), results[np.float64])
+
+
+def test_kalman_update_binds_to_numba():
+    # the same function objects, numba.njit-compiled per run (dtctl.sim.step.numba_backend)
+    pytest.importorskip("numba")
+    from dtctl.sim.step import numba_backend
+
+    rng = np.random.default_rng(5)
+    n, r = 4, 2
+    P, R = _spd(rng, n, B), _spd(rng, r, B) * 0.1
+    H, x, nu = rng.normal(size=(B, r, n)), rng.normal(size=(B, n)), rng.normal(size=(B, r))
+    x_out, P_out = np.zeros((n, B)), np.zeros((n, n, B))
+    numpy_backend(None).kalman_update(_last(x), _last(P), _last(H), _last(nu), _last(R), x_out, P_out, *_kalman_workspace(n, r), n, r)
+    compiled = numba_backend({}, {"cache": False})
+    for b in range(B):
+        xb, Pb = np.zeros(n), np.zeros((n, n))
+        compiled.kalman_update(x[b], P[b], H[b], nu[b], R[b], xb, Pb, *_kalman_workspace(n, r, tail=()), n, r)
+        # the same operations in the same order: equal up to FMA contraction by LLVM
+        np.testing.assert_allclose(xb, x_out[:, b], rtol=1e-13, atol=1e-14)
+        np.testing.assert_allclose(Pb, P_out[:, :, b], rtol=1e-12, atol=1e-14)
+    P1 = P[0].copy()
+    compiled.rls_options(P1, np.eye(n), 0.5, 0.0, n, True)
+    np.testing.assert_allclose(P1, 2.0 * P[0], rtol=1e-15)
