@@ -15,31 +15,30 @@ import numpy as np
 
 from dtctl import analyze, load_case
 from dtctl.numeric.compile import compile_model
-from dtctl.observe.model import build_observer_model
-from dtctl.observe.loop import run_observer_scenario
 from dtctl.observe.options import OPTIONS
+from dtctl.observe.setup import run_observer_scenario
 
 SEEDS = (1, 2, 3, 7)
 INITIAL = (0.1, 1.0, 1.5)
 
 
-def run_option(case, analysis, compiled, name, models, seeds=SEEDS, initial=INITIAL, scenario="fig6.9", steps=None):
+def run_option(case, analysis, compiled, name, seeds=SEEDS, initial=INITIAL, scenario="fig6.9", steps=None):
+    """One option through the engine (dtctl.sim.engine.run_batch with RunSpec.observer): one batch per seed."""
     observer, estimator = OPTIONS[name]
-    key = (observer.model, tuple(observer.measured or ("x1", "x3")))
-    model = None
-    if observer.type != "filter":
-        if key not in models:
-            models[key] = build_observer_model(analysis, list(key[1]), observer.model, substeps=5)
-        model = models[key]
-    return run_observer_scenario(case, analysis, compiled, scenario, observer, estimator, initial=initial, seeds=seeds, steps=steps, model=model)
+    return run_observer_scenario(case, analysis, compiled, scenario, observer, estimator, initial=initial, seeds=seeds, steps=steps)
+
+
+def _max_error(result, start=0, stop=None):
+    tr = result.trajectories
+    return np.nanmax(np.abs(tr.y[start:stop] - tr.y_m[start:stop]), axis=0)
 
 
 def summary(runs, truth=0.55, quintic=500):
-    final = np.concatenate([r.final_theta()[:, 0] for r in runs])
+    final = np.concatenate([r.trajectories.theta[-1, :, 0] for r in runs])
     stable = np.concatenate([r.stable for r in runs])
-    max_q = np.concatenate([r.max_error(0, quintic) for r in runs])
-    max_all = np.concatenate([r.max_error() for r in runs])
-    steady = np.concatenate([r.max_error(-max(1, (r.y.shape[0] - 1) // 10)) for r in runs])
+    max_q = np.concatenate([_max_error(r, 0, quintic) for r in runs])
+    max_all = np.concatenate([r.max_error for r in runs])
+    steady = np.concatenate([r.steady_state_error for r in runs])
     return {
         "stable": int(stable.sum()), "runs": stable.size,
         "final_min": float(np.nanmin(final)), "final_max": float(np.nanmax(final)),
@@ -53,11 +52,10 @@ def main(argv):
     case = load_case("cases/flexlink-testbed.yaml")
     analysis = analyze(case)
     compiled = compile_model(analysis)
-    models = {}
     names = argv or list(OPTIONS)
     for name in names:
         start = time.process_time()
-        s = summary(run_option(case, analysis, compiled, name, models))
+        s = summary(run_option(case, analysis, compiled, name))
         cpu = time.process_time() - start
         print(f"{name:24s} stable {s['stable']}/{s['runs']}  ML-hat [{s['final_min']:+.4f}, {s['final_max']:+.4f}]  worst {100*s['worst_relative']:6.1f} %  "
               f"max|e| quintic {s['max_error_quintic']:.2e}  max|e| {s['max_error']:.2e}  steady {s['steady_error']:.2e}  cpu {cpu:.1f} s", flush=True)

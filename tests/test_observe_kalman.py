@@ -1,4 +1,4 @@
-"""The (extended) Kalman filter of dtctl.observe against independent steady-state solutions
+"""The (extended) Kalman filter (dtctl/sim/step/observers.py, the observer models of dtctl.observe) against independent steady-state solutions
 (a closed-form scalar Riccati root and python-control's dlqe), the joint EKF identifying a
 parameter, and the filtered-regressor RLS against the closed-form bias of plain RLS."""
 
@@ -11,7 +11,13 @@ import pytest
 
 from dtctl.observe.design import kalman_filter_gain, luenberger_gain
 from dtctl.observe.model import build_observer_model
-from dtctl.observe.steps import bound_steps, kalman_workspace, rls_workspace
+from dtctl.sim.observer import kalman_workspace
+from dtctl.sim.step import numpy_backend
+
+
+def bound_steps(dtype=np.float64, batch=1):
+    """The one definition's step functions on numpy (batch-last arrays)."""
+    return numpy_backend(None, dtype)
 
 LINEAR_CASE = """\
 name: lin2
@@ -182,20 +188,15 @@ def test_filtered_regressor_removes_the_bias_plain_rls_has():
     for kind in ("plain", "filtered"):
         theta = np.array([[1.0]])
         P = np.array([[[100.0]]])
-        P0 = P.copy()
         first, second = np.zeros((2, 1)), np.zeros((2, 1))
-        theta_out, P_out = np.zeros((1, 1)), np.zeros((1, 1, 1))
-        work = rls_workspace(1, 1, 1)
+        work = np.zeros((1, 1, 1)), np.zeros((1, 1, 1)), np.zeros((1, 2, 1))
         Y_f, psi_f = np.zeros(steps), np.zeros(steps)
         for k in range(steps):
-            raw = np.array([[Y[k]], [psi[k]]])
-            if kind == "filtered":
-                ops.lowpass_step(first, second, raw, pole, 2)
-                raw = second.copy()
-            Y_f[k], psi_f[k] = raw[0, 0], raw[1, 0]
-            ops.rls_step(theta, P, raw[1:].reshape(1, 1, 1), raw[:1], np.ones((1, 1, 1)), 1.0, P0, 0.0, np.array([True]), theta_out, P_out, *work, 1, 1)
-            theta, theta_out = theta_out, theta
-            P, P_out = P_out, P
+            Yk, psik = np.array([[Y[k]]]), np.array([[psi[k]]])
+            if kind == "filtered":  # the engine's filtered-rls: the low-pass, then the one rls_update
+                ops.regressor_lowpass(Yk, psik, first, second, pole, 1, 1)
+            Y_f[k], psi_f[k] = Yk[0, 0], psik[0, 0]
+            ops.rls_update(theta, P, psik, Yk, np.ones((1, 1)), 1, 1, *work, np.array([True]))
         estimates[kind] = float(theta[0, 0])
         if kind == "plain":
             S = np.mean((u[:steps] / m) ** 2)

@@ -1,6 +1,7 @@
-"""The observer-based loop on the emulated test-bed (cases/flexlink-testbed.yaml): today's filter
-runs reproduced, and the joint EKF's M_L estimate within 5 % of 0.55 kg (thesis Figures 6.9-6.11,
-where plain RLS on the filtered velocities lands on -0.39 kg: docs/testbed.md)."""
+"""The observer-based loop through the engine (RunSpec.observer) on the emulated test-bed
+(cases/flexlink-testbed.yaml): today's filter runs reproduced, and the joint EKF's M_L estimate
+within 5 % of 0.55 kg (thesis Figures 6.9-6.11, where plain RLS on the filtered velocities lands on
+-0.39 kg: docs/testbed.md)."""
 
 from __future__ import annotations
 
@@ -33,7 +34,7 @@ def _spec(testbed, initial, steps, seed=1):
 
 
 def test_filter_observer_reproduces_the_engine(testbed):
-    from dtctl.observe.loop import run_observer_batch
+    from dtctl.observe.spec import ObserverSetup
     from dtctl.sim.engine import run_batch
     from dtctl.sim.scenario import reference_function
 
@@ -41,25 +42,26 @@ def test_filter_observer_reproduces_the_engine(testbed):
     spec = _spec(testbed, (0.1,), 200)
     reference = reference_function(case, spec)
     engine = run_batch(spec, compiled, reference)
-    ours = run_observer_batch(spec, compiled, None, reference, ObserverOptions(type="filter"), EstimatorOptions(type="rls"))
-    # the same equations; RLS by Cholesky (ours) or LU (the engine), both in float32: the
-    # estimates agree to float32 rounding amplified by a few hundred steps of the loop
-    np.testing.assert_allclose(ours.final_theta()[:, 0], engine.trajectories.theta[-1, :, 0], atol=2e-3)
-    assert ours.final_theta()[0, 0] == pytest.approx(-0.39, abs=0.01)  # docs/testbed.md: -0.3908
-    np.testing.assert_allclose(ours.max_error(), engine.max_error, rtol=0.02)
+    setup = ObserverSetup(ObserverOptions(type="filter"), EstimatorOptions(type="rls"))
+    ours = run_batch(replace(spec, observer=setup), compiled, reference)
+    # observer: filter with plain RLS is today's loop: the same calls in the same order, bit for bit
+    np.testing.assert_array_equal(ours.trajectories.theta, engine.trajectories.theta)
+    np.testing.assert_array_equal(ours.trajectories.u, engine.trajectories.u)
+    assert ours.trajectories.x_hat is not None and engine.trajectories.x_hat is None
+    assert ours.trajectories.theta[-1, 0, 0] == pytest.approx(-0.39, abs=0.01)  # docs/testbed.md: -0.3908
 
 
 def test_joint_ekf_estimates_the_payload_within_five_percent(testbed):
-    from dtctl.observe.loop import run_observer_scenario
+    from dtctl.observe.setup import run_observer_scenario
 
     case, analysis, compiled = testbed
     observer, estimator = OPTIONS["joint-ekf"]
     (run,) = run_observer_scenario(case, analysis, compiled, "fig6.9", observer, estimator, initial=(0.1, 1.5), seeds=(3,), steps=300)
     assert np.all(run.stable)
     # acceptance of issue 15 (5 % of 0.55 kg), here after 300 samples of the quintic
-    np.testing.assert_allclose(run.final_theta()[:, 0], 0.55, rtol=0.05)
+    np.testing.assert_allclose(run.trajectories.theta[-1, :, 0], 0.55, rtol=0.05)
     # tracking at least as good as the Tustin-filter run's 1.4e-3 over the quintic (docs/testbed.md)
-    assert np.max(run.max_error()) < 1.4e-3
+    assert np.max(run.max_error) < 1.4e-3
 
 
 def test_joint_ekf_from_positions_only_on_the_chapter4_simulation():
@@ -68,8 +70,7 @@ def test_joint_ekf_from_positions_only_on_the_chapter4_simulation():
     # velocities and M_L, and the loop tracks as with every state measured
     from dtctl import analyze, load_case
     from dtctl.numeric.compile import compile_model
-    from dtctl.observe.loop import run_observer_batch
-    from dtctl.observe.model import build_observer_model
+    from dtctl.observe.setup import observer_setup
     from dtctl.sim.engine import run_batch
     from dtctl.sim.scenario import build_run, reference_function
 
@@ -79,14 +80,15 @@ def test_joint_ekf_from_positions_only_on_the_chapter4_simulation():
     spec = replace(build_run(case, analysis, compiled, "fig4.5"), steps=120)
     reference = reference_function(case, spec)
     exact = run_batch(spec, compiled, reference)
-    model = build_observer_model(analysis, ["x1", "x3"], "zoh", substeps=spec.substeps)
-    observer = ObserverOptions(type="joint-ekf", Q=(1e-14, 1e-9, 1e-14, 1e-9), R=(1e-12, 1e-12), P0=1e-10, parameter_P0=1.0, float32=False)
-    run = run_observer_batch(spec, compiled, model, reference, observer, EstimatorOptions(type="none"))
+    observer = ObserverOptions(type="joint-ekf", measured=("x1", "x3"), model="zoh", Q=(1e-14, 1e-9, 1e-14, 1e-9), R=(1e-12, 1e-12), P0=1e-10, parameter_P0=1.0)
+    setup = observer_setup(analysis, compiled, observer, EstimatorOptions(type="none"), substeps=spec.substeps)
+    run = run_batch(replace(spec, observer=setup), compiled, reference)
+    tr = run.trajectories
     # the observer's model is the plant (same RK4): the estimate converges to the truth, 0.5 kg,
     # closer than RLS on the Euler regressor with exact states (0.4979 at 600 samples)
-    assert run.final_theta()[0, 0] == pytest.approx(0.5, rel=1e-3)
-    assert np.max(np.abs(run.x_hat - run.x)[20:]) < 1e-4
-    assert run.max_error()[0] <= 1.05 * exact.max_error[0]
+    assert tr.theta[-1, 0, 0] == pytest.approx(0.5, rel=1e-3)
+    assert np.max(np.abs(tr.x_hat - tr.x)[20:]) < 1e-4
+    assert run.max_error[0] <= 1.05 * exact.max_error[0]
 
 
 def test_observer_loop_at_rest_on_the_link(testbed):
@@ -94,9 +96,9 @@ def test_observer_loop_at_rest_on_the_link(testbed):
     # linearized (x, x_hat) loop separates into the exact-state loop and the observer error
     from dtctl.observe.analysis import observer_loop
     from dtctl.observe.design import kalman_filter_gain
-    from dtctl.observe.loop import covariance_matrix
     from dtctl.observe.model import build_observer_model
     from dtctl.observe.options import MEASUREMENT_COVARIANCE, PROCESS_COVARIANCE
+    from dtctl.sim.observer import covariance_matrix
 
     case, analysis, compiled = testbed
     spec = _spec(testbed, (0.55,), 10)

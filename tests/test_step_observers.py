@@ -153,3 +153,19 @@ def test_kalman_update_binds_to_numba():
     P1 = P[0].copy()
     compiled.rls_options(P1, np.eye(n), 0.5, 0.0, n, True)
     np.testing.assert_allclose(P1, 2.0 * P[0], rtol=1e-15)
+
+
+def test_operation_counts_match_closed_forms():
+    from dtctl.observe.ops import count_operations, rls_operations
+
+    # an n x m by m x l product: n l (2 m - 1) operations
+    assert count_operations("matrix_product", (3, 4), (4, 2), (3, 2), structural=(3, 4, 2)) == 3 * 2 * 7
+    # two first-order sections per signal: 4 operations each (a z, (1 - a) w, their sum, twice: 6), plus 1 - pole once
+    assert count_operations("regressor_lowpass", (1,), (2,), (3,), (3,), 0.9, structural=(1, 2)) == 3 * 6 + 1
+    # p = r = 1 RLS, counted by hand: P psi (mul + add to F(0): 2), S (2 + 1), the innovation
+    # (2 + 1), the L D L' solve (r = 1: one division per column, 2), theta (2 + 1 + select),
+    # P (2 + 1 + select), symmetrize (2 + 2 selects): 22
+    assert count_operations("rls_update", (1,), (1, 1), (1,), (1,), (1, 1), 1, 1, (1, 1), (1, 1), (1, 2), True) == 22
+    # the options' step: trace (1), / lambda (1), the test (1 + both), the scaling (1) and 2 selects
+    assert count_operations("rls_options", (1, 1), (1, 1), 1.0, 0.0, 1, True) == 7
+    assert rls_operations(1, 1, False) == 29

@@ -1,13 +1,16 @@
 """Observers and noise-robust estimation for the closed loop (issue 15).
 
-* :mod:`dtctl.observe.steps`: the observer and estimator arithmetic (Kalman
-  update, covariance prediction, Cholesky solve, RLS with forgetting and
-  covariance resetting, the regressor's low-pass, the derivative filter) in
-  the restricted scalar style of ``dtctl/sim/step/`` (one definition for
-  numpy, numba and C);
+The arithmetic is the one definition: the observer steps in
+:mod:`dtctl.sim.step.observers`, the RLS and its options in
+:mod:`dtctl.sim.step.estimators`, sequenced by the numpy engine's observer
+slot (:mod:`dtctl.sim.observer`, ``RunSpec.observer``).  This package holds
+what is built around them, once per case:
+
+* :mod:`dtctl.observe.spec`: the ``observer:`` options as plain data, and :class:`~dtctl.observe.spec.ObserverSetup`;
 * :mod:`dtctl.observe.model`: the prediction model and its Jacobians from sympy;
 * :mod:`dtctl.observe.design`: fixed observer gains (python-control ``dlqe`` / ``place``);
-* :mod:`dtctl.observe.loop`: the observer-based adaptive loop on a batch
-  (numpy), until the engine takes an ``observer`` component;
-* :mod:`dtctl.observe.spec`: the ``observer:`` / ``estimator`` options as plain data.
+* :mod:`dtctl.observe.setup`: the setup of a run, and scenarios run with an observer;
+* :mod:`dtctl.observe.analysis`: the observer loop at rest and the separation check;
+* :mod:`dtctl.observe.ops`: operations per sample, counted on the one definition;
+* :mod:`dtctl.observe.options`: the options compared on the test-bed.
 """

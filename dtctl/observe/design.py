@@ -1,6 +1,6 @@
 """Fixed observer gains: pole placement and the steady-state Kalman gain (python-control).
 
-The observers of :mod:`dtctl.observe.loop` are in *filter* form:
+The observers of :mod:`dtctl.sim.observer` are in *filter* form:
 x(k|k) = x(k|k-1) + K (y(k) - C x(k|k-1)), x(k+1|k) = f(x(k|k), u(k)), whose
 linear error obeys e(k+1|k+1) = (I - K C) A e(k|k): its poles are the
 eigenvalues of A - K C A.  python-control's ``dlqe`` returns the *predictor*

@@ -13,7 +13,7 @@ are sympy derivatives of the map or of the continuous right-hand side,
 lambdified once with common-subexpression elimination
 (:func:`dtctl.numeric.compile.lambdify_rows`).  The model layer is
 batch-first, like :class:`dtctl.numeric.compile.CompiledModel`; the step
-functions of :mod:`dtctl.observe.steps` are batch-last
+functions of :mod:`dtctl.sim.step.observers` are batch-last
 (:func:`to_batch_last`).
 """
 

@@ -1,8 +1,9 @@
 """Operations per sample of each observer / estimator option, against the board's budget.
 
 The step functions' counts come from their one definition
-(:func:`dtctl.observe.backends.count_operations`: every arithmetic
-operation, comparison, select and square root); the model functions' from
+(:func:`count_operations`: the functions of :mod:`dtctl.sim.step` bound to a
+namespace of counting scalars; every arithmetic operation, comparison,
+select and square root counts one); the model functions' from
 sympy ``count_ops`` after common-subexpression elimination (as
 :func:`dtctl.sim.testbed.operation_count` counts the law; a call such as
 tanh counts one).  The RK4 tangent recursion of a ``zoh`` model is counted
@@ -11,11 +12,109 @@ by formula (see :func:`model_operations`).
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
 import sympy
 
-from dtctl.observe.backends import count_operations
+from dtctl.sim.step import STEP_FUNCTIONS
+from dtctl.sim.step.lang import bind
 
-__all__ = ["model_operations", "option_operations"]
+__all__ = ["count_operations", "kalman_operations", "model_operations", "option_operations", "rls_operations"]
+
+
+def _counting_scalar(tally: list):
+    class Counted:
+        """A number that counts the operations done on it (``tally[0]``)."""
+
+        __slots__ = ("value",)
+
+        def __init__(self, value=0.0):
+            self.value = value.value if isinstance(value, Counted) else float(value)
+
+        def _op(self, other, op, reflected=False):
+            tally[0] += 1
+            other = other.value if isinstance(other, Counted) else other
+            a, b = (other, self.value) if reflected else (self.value, other)
+            return op(a, b)
+
+        def __add__(self, o): return Counted(self._op(o, lambda a, b: a + b))  # noqa: E704
+        def __radd__(self, o): return Counted(self._op(o, lambda a, b: a + b, True))  # noqa: E704
+        def __sub__(self, o): return Counted(self._op(o, lambda a, b: a - b))  # noqa: E704
+        def __rsub__(self, o): return Counted(self._op(o, lambda a, b: a - b, True))  # noqa: E704
+        def __mul__(self, o): return Counted(self._op(o, lambda a, b: a * b))  # noqa: E704
+        def __rmul__(self, o): return Counted(self._op(o, lambda a, b: a * b, True))  # noqa: E704
+        def __truediv__(self, o): return Counted(self._op(o, lambda a, b: a / b if b != 0 else math.nan))  # noqa: E704
+        def __rtruediv__(self, o): return Counted(self._op(o, lambda a, b: a / b if b != 0 else math.nan, True))  # noqa: E704
+        def __lt__(self, o): return self._op(o, lambda a, b: a < b)  # noqa: E704
+        def __gt__(self, o): return self._op(o, lambda a, b: a > b)  # noqa: E704
+        def __le__(self, o): return self._op(o, lambda a, b: a <= b)  # noqa: E704
+        def __ge__(self, o): return self._op(o, lambda a, b: a >= b)  # noqa: E704
+
+        def __neg__(self):
+            tally[0] += 1
+            return Counted(-self.value)
+
+    return Counted
+
+
+def count_operations(function_name: str, *shapes_and_scalars, structural=()) -> int:
+    """Operations of one call of a step function of :mod:`dtctl.sim.step`, counted on its one definition.
+
+    Parameters
+    ----------
+    function_name : str
+        A function of :data:`dtctl.sim.step.STEP_FUNCTIONS`.
+    *shapes_and_scalars : tuple or float or bool
+        For each array argument (workspaces included) its shape without the batch
+        axis (filled with 2 on the diagonal of square blocks and 0.1 elsewhere, so
+        every division is defined); a float becomes a counting scalar; an int, a
+        bool or an int array (``measured``) is passed as is.
+    structural : tuple of int
+        The trailing structural arguments (n, r, p, ...).
+
+    Returns
+    -------
+    int
+        Arithmetic operations, comparisons, selects and math calls.
+    """
+    tally = [0]
+    Counted = _counting_scalar(tally)
+
+    def make(shape):
+        array = np.empty(shape, dtype=object)
+        for index in np.ndindex(*shape):
+            diagonal = len(index) >= 2 and index[-1] == index[-2]
+            array[index] = Counted(2.0 if diagonal else 0.1)
+        return array
+
+    def counted(function):
+        def call(*args):
+            tally[0] += 1
+            return function(*args)
+
+        return call
+
+    space = {
+        "F": Counted,
+        "select": counted(lambda c, a, b: a if c else b),
+        "both": counted(lambda a, b: a and b),
+        "either": counted(lambda a, b: a or b),
+        "negate": counted(lambda a: not a),
+        "sqrt": counted(lambda a: Counted(math.sqrt(max(a.value, 0.0)))),
+        "fabs": counted(lambda a: Counted(abs(a.value))),
+    }
+    bound = bind(STEP_FUNCTIONS, space)
+    arguments = []
+    for item in shapes_and_scalars:
+        if isinstance(item, tuple):
+            arguments.append(make(item))
+        elif isinstance(item, (bool, int, np.ndarray)):
+            arguments.append(item)
+        else:
+            arguments.append(Counted(item))
+    getattr(bound, function_name)(*arguments, *structural)
+    return tally[0]
 
 
 def _cse_operations(expressions) -> int:
@@ -66,13 +165,14 @@ def kalman_operations(na: int, r: int) -> int:
     -------
     int
     """
-    update = count_operations("kalman_update", (na,), (na, na), (r, na), (r,), (r, r), (na,), (na, na), (r, na), (r, r), (r, na), (na, na), (na, na), (na, r), (r, r), structural=(na, r))
+    update = count_operations("kalman_update", (na,), (na, na), (r, na), (r,), (r, r), (na,), (na, na), (r, na), (r, r), (r, na), (na, na), (na, na), (na, r), structural=(na, r))
     predict = count_operations("covariance_predict", (na, na), (na, na), (na, na), (na, na), (na, na), structural=(na,))
-    return update + predict
+    innovation = count_operations("measured_innovation", (r,), (na,), np.arange(r), (r,), structural=(r,))
+    return update + predict + innovation
 
 
 def rls_operations(p: int, r: int, filtered: bool) -> int:
-    """One RLS step (with forgetting and reset test), plus the regressor's low-pass when filtered.
+    """One RLS step (``rls_update``), its options' step (forgetting, reset test) and the regressor's low-pass when filtered.
 
     Parameters
     ----------
@@ -83,9 +183,10 @@ def rls_operations(p: int, r: int, filtered: bool) -> int:
     -------
     int
     """
-    ops = count_operations("rls_step", (p,), (p, p), (r, p), (r,), (r, r), 1.0, (p, p), 0.0, True, (p,), (p, p), (p, r), (r, r), (r, p + 1), (r, p + 1), (r, r), structural=(p, r))
+    ops = count_operations("rls_update", (p,), (p, p), (r * p,), (r,), (r, r), p, r, (p, r), (r, r), (r, 1 + p), True)
+    ops += count_operations("rls_options", (p, p), (p, p), 1.0, 0.0, p, True)
     if filtered:
-        ops += count_operations("lowpass_step", (r + r * p,), (r + r * p,), (r + r * p,), 0.9, structural=(r + r * p,))
+        ops += count_operations("regressor_lowpass", (r,), (r * p,), (r + r * p,), (r + r * p,), 0.9, structural=(r, r * p))
     return ops
 
 
@@ -121,7 +222,7 @@ def option_operations(base: dict, compiled, model, observer, estimator) -> dict:
             prediction = f_ops if model.kind == "map" else model.substeps * (4 * f_ops + 10 * model.n)
             observer_ops = prediction + 2 * model.n * model.r + model.r
         else:
-            observer_ops = prediction + kalman_operations(na, model.r) + model.r
+            observer_ops = prediction + kalman_operations(na, model.r)
     if observer.type != "filter" and (observer.type == "joint-ekf" or estimator.source == "observer"):
         sensors = sensors - 4 * ((sensors - 3) // 4)  # no derivative filters: positions and the D/A only
     estimator_ops = 0

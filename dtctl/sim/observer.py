@@ -23,7 +23,25 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["ObserverSlot", "covariance_matrix"]
+__all__ = ["ObserverSlot", "covariance_matrix", "kalman_workspace"]
+
+
+def kalman_workspace(n: int, r: int, batch: int, dtype=np.float64) -> tuple:
+    """The workspaces of :func:`dtctl.sim.step.observers.kalman_update`: (HP, S, Kt, IKH, A, KR).
+
+    Parameters
+    ----------
+    n, r : int
+    batch : int
+        B (0: no batch axis, one run of the numba binding).
+    dtype : numpy float type
+
+    Returns
+    -------
+    tuple of ndarray
+    """
+    tail = (batch,) if batch else ()
+    return tuple(np.zeros(shape + tail, dtype) for shape in ((r, n), (r, r), (r, n), (n, n), (n, n), (n, r)))
 
 
 def covariance_matrix(value, size: int, name: str = "covariance") -> np.ndarray:
@@ -124,8 +142,7 @@ class ObserverSlot:
         self.z_post = self.z_pred.copy()
         self.P_post = np.zeros_like(self.P_pred)
         self.innovation = np.zeros((self.r, B), dtype)
-        shapes = ((self.r, na), (self.r, self.r), (self.r, na), (na, na), (na, na), (na, self.r))
-        self.work = tuple(np.zeros(shape + (B,), dtype) for shape in shapes)
+        self.work = kalman_workspace(na, self.r, B, dtype)
         self.JP = np.zeros((na, na, B), dtype)
         self.J = np.zeros((na, na, B), dtype)
         if self.joint:
