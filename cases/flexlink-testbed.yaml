@@ -79,7 +79,23 @@ testbed:
   # 200 rad/s here; `fig6.9-printed-filter` runs the printed recursion.
   filter: {type: tustin, bandwidth: 200}
   seed: 1
-# Horizons: 700 samples (3.5 s) per run, 1600 (8 s) for the two four-quintic runs: 13,300 samples in all.
+observer:
+  # Issue 15 (docs/observers.md): the settings the `-ekf`, `-joint`, `-luenberger` and
+  # `-filtered-rls` scenarios share.  `type: filter` with plain RLS is the loop without an observer
+  # (the filters' velocities, the case's RLS): every other scenario runs as before.
+  # R: the sensors' own error variances, the encoder's quantization q^2/12 (q = 2 pi/100000 rad at
+  # the hub) and the camera's uniform +/-0.25 cm at the tip (over phi1L = 2: variance 1.25e-3^2/3);
+  # Q: a small unmodelled change of the velocities per sample (the model is the plant's own RK4).
+  type: filter
+  measured: [x1, x3]
+  model: zoh
+  Q: [1.0e-12, 1.0e-7, 1.0e-12, 1.0e-7]
+  R: [3.29e-10, 5.21e-7]
+  P0: 1.0e-8
+  parameter_P0: 1.0
+  estimation: {source: measured, bandwidth: 5.0}
+# Horizons: 700 samples (3.5 s) per run, 1600 (8 s) for the two four-quintic runs: 13,300 samples in all
+# (and the observer scenarios of issue 15 at the end).
 scenarios:
   # Figure 6.4: the simulation (exact states, no noise): the estimate reaches 0.55 kg within 0.2 s.
   fig6.4:  {controller: adaptive, plant: zoh, steps: 700}
@@ -118,3 +134,28 @@ scenarios:
   pd-kp1000: {controller: pd, plant: testbed, steps: 700, kp: 1000, kd: 50}
   # Figure 6.9 with the velocity filter as printed in section 6.1
   fig6.9-printed-filter: {controller: adaptive, plant: testbed, steps: 700, testbed: {filter: {type: printed}}}
+  # Issue 15: Figures 6.9-6.11 (same seed and M_L-hat(0)) with an observer or a noise-robust
+  # estimator (docs/observers.md, docs/testbed.md): `-ekf` the EKF for the law and RLS on the
+  # filtered regressor; `-joint` the joint EKF (x and M_L, no RLS); `-luenberger` a fixed-gain
+  # observer (the steady-state Kalman gain at rest) with the filtered RLS; `-filtered-rls` no
+  # observer, the filtered regressor only.  Figure 6.12 with the joint EKF.
+  fig6.9-ekf: {controller: adaptive, plant: testbed, steps: 700, observer: {type: ekf, estimation: {type: filtered-rls}}}
+  fig6.9-joint: {controller: adaptive, plant: testbed, steps: 700, observer: {type: joint-ekf}}
+  fig6.9-luenberger: {controller: adaptive, plant: testbed, steps: 700, observer: {type: luenberger, estimation: {type: filtered-rls}}}
+  fig6.9-filtered-rls: {controller: adaptive, plant: testbed, steps: 700, observer: {estimation: {type: filtered-rls}}}
+  fig6.10-ekf: {controller: adaptive, plant: testbed, steps: 700, initial: {ML: 1.0}, observer: {type: ekf, estimation: {type: filtered-rls}}}
+  fig6.10-joint: {controller: adaptive, plant: testbed, steps: 700, initial: {ML: 1.0}, observer: {type: joint-ekf}}
+  fig6.10-luenberger: {controller: adaptive, plant: testbed, steps: 700, initial: {ML: 1.0}, observer: {type: luenberger, estimation: {type: filtered-rls}}}
+  fig6.10-filtered-rls: {controller: adaptive, plant: testbed, steps: 700, initial: {ML: 1.0}, observer: {estimation: {type: filtered-rls}}}
+  fig6.11-ekf: {controller: adaptive, plant: testbed, steps: 700, initial: {ML: 1.5}, observer: {type: ekf, estimation: {type: filtered-rls}}}
+  fig6.11-joint: {controller: adaptive, plant: testbed, steps: 700, initial: {ML: 1.5}, observer: {type: joint-ekf}}
+  fig6.11-luenberger: {controller: adaptive, plant: testbed, steps: 700, initial: {ML: 1.5}, observer: {type: luenberger, estimation: {type: filtered-rls}}}
+  fig6.11-filtered-rls: {controller: adaptive, plant: testbed, steps: 700, initial: {ML: 1.5}, observer: {estimation: {type: filtered-rls}}}
+  fig6.12-joint:
+    controller: adaptive
+    plant: testbed
+    steps: 1600
+    observer: {type: joint-ekf}
+    reference:
+      type: quintic
+      segments: [{to: 0.2, duration: 2.0}, {to: 0.0, duration: 2.0}, {to: 0.2, duration: 2.0}, {to: 0.0, duration: 2.0}]

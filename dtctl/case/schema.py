@@ -21,6 +21,7 @@ from pydantic import (
     model_validator,
 )
 
+from dtctl.case.observer_schema import ObserverSpec  # issue 15 (observer helper)
 from dtctl.case.testbed_spec import TestbedSpec
 
 Number = Union[StrictInt, StrictFloat]
@@ -200,6 +201,7 @@ class ScenarioSpec(_Strict):
     plant_case: StrictStr | None = None
     plant_states: dict[Name, Name] = Field(default_factory=dict)
     testbed: TestbedSpec | None = None
+    observer: ObserverSpec | None = None  # issue 15: over the case's, key by key
 
     @model_validator(mode="after")
     def _plant_case_needs_a_model_plant(self) -> "ScenarioSpec":
@@ -255,6 +257,7 @@ class CaseSpec(_Strict):
     reference: ReferenceSpec | list[ReferenceSpec] | None = None  # MIMO (issue 17): a list, one per output
     estimator: EstimatorSpec | None = None
     testbed: TestbedSpec | None = None
+    observer: ObserverSpec | None = None  # issue 15: every scenario's observer
     scenarios: dict[ScenarioName, ScenarioSpec] = Field(default_factory=dict)
     units: UnitsSpec | None = None  # interop (issue 14)
 

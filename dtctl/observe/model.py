@@ -58,7 +58,8 @@ class ObserverModel:
     measured : tuple of int
         State columns the controller measures (y = x[measured]).
     functions : dict
-        ``f``, ``fx``, ``ftheta`` (map or continuous right-hand side and its Jacobians).
+        ``all``: the map or continuous right-hand side f and its Jacobians (rows f, then
+        df/dx and df/dtheta row-major, one common-subexpression pass); ``f``: f alone.
     """
 
     n: int
@@ -80,11 +81,9 @@ class ObserverModel:
 
     def _evaluate(self, x, u, values):
         columns = [x[:, i] for i in range(self.n)] + [u] + [values[:, j] for j in range(values.shape[1])]
-        B = x.shape[0]
-        f = self.functions["f"](*columns)
-        fx = self.functions["fx"](*columns).reshape(B, self.n, self.n)
-        ft = self.functions["ftheta"](*columns).reshape(B, self.n, self.p)
-        return f, fx, ft
+        B, n, p = x.shape[0], self.n, self.p
+        rows = self.functions["all"](*columns)  # f, df/dx, df/dtheta with one common-subexpression pass
+        return rows[:, :n], rows[:, n:n + n * n].reshape(B, n, n), rows[:, n + n * n:].reshape(B, n, p)
 
     def predict(self, x, u, values, period):
         """x(k+1) and its Jacobians in x(k) and theta.
@@ -179,9 +178,8 @@ def build_observer_model(analysis, measured, kind: str | None = None, substeps: 
     jac_x = rows.jacobian(states)
     jac_t = rows.jacobian(unknown) if unknown else sympy.zeros(len(states), 0)
     functions = {
+        "all": lambdify_rows(args, list(rows) + list(jac_x) + list(jac_t)),
         "f": lambdify_rows(args, list(rows)),
-        "fx": lambdify_rows(args, list(jac_x)),
-        "ftheta": lambdify_rows(args, list(jac_t)) if unknown else (lambda *a: np.zeros((np.broadcast(*a).shape[0], 0))),
     }
     return ObserverModel(
         n=len(states),

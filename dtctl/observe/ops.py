@@ -144,7 +144,7 @@ def model_operations(model) -> dict:
         ``evaluation`` (f and Jacobians once), ``total``.
     """
     f = model.functions
-    evaluation = _cse_operations(list(f["f"].expressions) + list(f["fx"].expressions) + (list(f["ftheta"].expressions) if model.p else []))
+    evaluation = _cse_operations(list(f["all"].expressions))
     if model.kind == "map":
         return {"evaluation": evaluation, "total": evaluation}
     n, p = model.n, model.p

@@ -17,7 +17,7 @@ import numpy as np
 from dtctl.observe.model import build_observer_model
 from dtctl.observe.spec import EstimatorOptions, ObserverOptions, ObserverSetup
 
-__all__ = ["default_measured", "observer_setup", "run_observer_scenario"]
+__all__ = ["default_measured", "observer_setup", "options_from_spec", "run_observer_scenario", "scenario_observer"]
 
 
 def default_measured(state_names, testbed=None) -> tuple:
@@ -70,6 +70,95 @@ def observer_setup(analysis, compiled, observer: ObserverOptions, estimation: Es
     if key not in compiled.built:
         compiled.built[key] = build_observer_model(analysis, list(measured), observer.model, substeps=steps)
     return ObserverSetup(observer, estimation, compiled.built[key])
+
+
+def options_from_spec(block) -> tuple[ObserverOptions, EstimatorOptions]:
+    """The plain options of a case file's ``observer:`` block (:class:`dtctl.case.observer_schema.ObserverSpec`).
+
+    Parameters
+    ----------
+    block : dtctl.case.observer_schema.ObserverSpec
+
+    Returns
+    -------
+    (ObserverOptions, EstimatorOptions)
+    """
+    def plain(value):
+        return tuple(plain(v) for v in value) if isinstance(value, list) else value
+
+    est = block.estimation
+    kind = est.type if est.type is not None else ("none" if block.type == "joint-ekf" else "rls")
+    observer = ObserverOptions(
+        type=block.type, measured=plain(block.measured), model=block.model, Q=plain(block.Q), R=plain(block.R),
+        P0=plain(block.P0), parameter_Q=float(block.parameter_Q), parameter_P0=float(block.parameter_P0), poles=plain(block.poles),
+    )
+    estimation = EstimatorOptions(type=kind, source=est.source, bandwidth=float(est.bandwidth), forgetting=float(est.forgetting), reset_trace=float(est.reset))
+    return observer, estimation
+
+
+def scenario_observer(case, analysis, compiled, name: str, *, testbed=None, substeps: int = 10) -> ObserverSetup | None:
+    """The ``RunSpec.observer`` of scenario ``name``: its ``observer:`` block over the case's (None: none).
+
+    Parameters
+    ----------
+    case : dtctl.case.loader.Case
+    analysis : dtctl.analysis.AnalysisResult
+    compiled : dtctl.numeric.compile.CompiledModel
+    name : str
+    testbed : dtctl.sim.testbed.TestbedConfig, optional
+    substeps : int
+
+    Returns
+    -------
+    ObserverSetup or None
+
+    Raises
+    ------
+    CaseError
+        With the block's path, for a measured name that is not a state, a covariance
+        or pole list of the wrong size, a model the case cannot give, or options the
+        case's estimator does not take.
+    """
+    from dtctl.case.observer_schema import merge_observer
+    from dtctl.errors import CaseError
+    from dtctl.sim.observer import covariance_matrix
+
+    scenario = case.spec.scenarios[name]
+    own = getattr(scenario, "observer", None)
+    block = merge_observer(getattr(case.spec, "observer", None), own)
+    if block is None:
+        return None
+    path = f"scenarios.{name}.observer" if own is not None else "observer"
+
+    def fail(key, message):
+        return CaseError.single(case.file, f"{path}.{key}" if key else path, message)
+
+    observer, estimation = options_from_spec(block)
+    states = [s.name for s in case.model.states]
+    n = len(states)
+    estimator = case.spec.estimator
+    if estimation.type != "none" and estimator is not None and estimator.type == "projection" and (estimation.forgetting != 1.0 or estimation.reset_trace > 0):
+        raise fail("estimation", "forgetting and reset are options of RLS; this case's estimator is the projection algorithm")
+    if observer.type == "filter":
+        if estimation.type == "rls" and estimation.forgetting == 1.0 and estimation.reset_trace == 0.0:
+            return None  # the measurement and the case's RLS as they are: the loop without an observer
+        return ObserverSetup(observer, estimation, None)
+    for state in observer.measured or ():
+        if state not in states:
+            raise fail("measured", f"'{state}' is not a state; the states are {', '.join(states)}")
+    measured = observer.measured or default_measured(states, testbed)
+    if observer.model == "zoh" and case.model.continuous_rhs is None:
+        raise fail("model", "model: zoh needs a continuous case (kind: continuous); use model: map")
+    for key, value, size in (("Q", observer.Q, n), ("R", observer.R, len(measured)), ("P0", observer.P0, n)):
+        try:
+            covariance_matrix(value, size, key)
+        except ValueError as exc:
+            raise fail(key, str(exc)) from exc
+    if observer.poles is not None and len(observer.poles) != n:
+        raise fail("poles", f"a luenberger observer of this case has {n} error poles, got {len(observer.poles)}")
+    if observer.type == "joint-ekf" and not len(compiled.unknown_index):
+        raise fail("type", "the joint EKF estimates the unknown parameters: this case has none")
+    return observer_setup(analysis, compiled, observer, estimation, testbed=testbed, substeps=substeps)
 
 
 def run_observer_scenario(case, analysis, compiled, name: str, observer: ObserverOptions, estimation: EstimatorOptions, *, initial=None, seeds=None, steps=None) -> list:

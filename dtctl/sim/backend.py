@@ -64,6 +64,8 @@ def choose_engine(spec: RunSpec, compiled, engine: str = "auto") -> str:
     """
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; expected one of {', '.join(ENGINES)}")
+    if engine == "c" and getattr(spec, "observer", None) is not None:
+        raise ValueError("an observer runs on the numpy engine only (the generated C controller has none yet); use --engine numpy")
     if engine in ("numpy", "c"):  # c: the generated C controller in the loop (dtctl/codegen, issue 16)
         return engine
     if not kernel_supports(spec):

@@ -261,7 +261,7 @@ def _run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progres
     if pd:
         kp, kd = (np.asarray(a, dtype=float).astype(dtype) for a in (spec.kp, spec.kd))
         period_c = np.asarray(spec.period, dtype=float).astype(dtype)
-    slot = ObserverSlot(spec, compiled, ctl, dtype) if spec.observer is not None else None
+    slot = ObserverSlot(spec, compiled, ctl, dtype, metrics) if spec.observer is not None else None
     estimation = spec.observer.estimation if slot is not None else None
     estimating = registry.CONTROLLERS[spec.controller].estimates and spec.estimator is not None and p > 0
     joint = estimating and slot is not None and slot.joint  # the joint EKF estimates theta itself

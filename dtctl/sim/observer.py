@@ -93,6 +93,11 @@ class ObserverSlot:
         The step functions bound to numpy in the controller's dtype (the engine's).
     dtype : numpy float type
         The controller's arithmetic (float32 on a single-precision board).
+    model_ops : types.SimpleNamespace
+        The step functions bound to numpy in float64 with the case's functions: the
+        fixed-gain observer predicts with the one ``rk4_step`` / ``discrete_step``
+        (the Kalman filters with the RK4 tangent recursion of their model, which
+        gives the Jacobians too).
 
     Attributes
     ----------
@@ -103,13 +108,13 @@ class ObserverSlot:
         Whether the estimator's regressor reads the measurement (else the estimate).
     """
 
-    def __init__(self, spec, compiled, ops, dtype):
+    def __init__(self, spec, compiled, ops, dtype, model_ops=None):
         setup = spec.observer
         options = setup.observer
         self.kind = options.type
         self.joint = self.kind == "joint-ekf"
         self.source_measured = self.kind == "filter" or setup.estimation.source == "measured"
-        self.ops, self.dtype = ops, dtype
+        self.ops, self.dtype, self.model_ops = ops, dtype, model_ops
         if self.kind == "filter":
             return
         model = setup.model
@@ -198,7 +203,17 @@ class ObserverSlot:
         n = self.n
         values = self.values_with(self.controller_values, theta)
         x_post = np.asarray(self.z_post[:n].T, dtype=float)
-        x_next, Jx, Jt = self.model.predict(x_post, np.asarray(u_applied, dtype=float), values, self.period)
+        u = np.asarray(u_applied, dtype=float)
+        if self.kind == "luenberger":  # no Jacobian: the one definition's plant step on the model
+            from dtctl.sim.plants import map_step, zoh_step
+
+            with np.errstate(all="ignore"):
+                if self.model.kind == "zoh":
+                    x_next = zoh_step(self.model_ops, x_post, u, values, self.period, self.model.substeps)
+                else:
+                    x_next = map_step(self.model_ops, x_post, u, values)
+        else:
+            x_next, Jx, Jt = self.model.predict(x_post, u, values, self.period)
         ok = alive & np.all(np.isfinite(x_next), axis=1)
         self.z_pred[:] = self.z_post
         self.z_pred[:n] = np.where(ok[:, None], x_next, x_post).T

@@ -23,6 +23,7 @@ from dtctl.sim.engine import BatchResult, RunSpec
 from dtctl.sim.plant_model import PlantModel, compile_plant_model
 from dtctl.sim.reference import make_reference
 from dtctl.sim.testbed import TestbedConfig, operation_count, resolve_testbed
+from dtctl.observe.setup import scenario_observer  # issue 15 (observer helper)
 
 
 def _matrix(value, size: int) -> np.ndarray:
@@ -220,6 +221,7 @@ def build_run(case: Case, analysis, compiled: CompiledModel, name: str, *, batch
         plant_model=plant_model_of(case, compiled, name),
         testbed=testbed,
         reference=scenario.reference,
+        observer=scenario_observer(case, analysis, compiled, name, testbed=testbed, substeps=testbed.substeps if testbed is not None else 10),  # issue 15
     )
 
 
@@ -389,6 +391,10 @@ def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None 
         tr = result.trajectories.x
         eta = compiled.eta(tr.reshape(-1, compiled.n), np.tile(spec.plant_values, (tr.shape[0], 1))).reshape(tr.shape[0], tr.shape[1], -1)
     summary = _testbed_summary(spec, compiled) if spec.plant == "testbed" else None
+    if summary is not None and spec.observer is not None:  # issue 15: the observer's operations per sample
+        from dtctl.observe.ops import option_operations
+
+        summary["observer"] = option_operations(summary, compiled, spec.observer.model, spec.observer.observer, spec.observer.estimation)
     if summary is not None and used == "c":  # issue 16: the generated C controller's cost (dtctl/codegen/engine.py)
         from dtctl.codegen.engine import controller_cost
 
