@@ -12,6 +12,7 @@ from dtctl.report import figures
 from dtctl.report.checks import format_value
 from dtctl.report.glossary import gloss
 from dtctl.report.numbers import format_number
+from dtctl.report.observers import observer_section  # issue 15
 from dtctl.io import atomic_write_text
 from dtctl.templates import environment
 
@@ -254,6 +255,7 @@ def render_case(data) -> str:
         jury_rows=jury_rows, regressor_rows=regressor_rows, checks=_check_rows(data),
         runs=data.runs, run_rows=_run_rows(data, published, output_names), output_names=output_names,
         run_figures=run_figures, provenance=data.provenance, **_attraction_parts(data),
+        observer_section=observer_section(data),  # issue 15 (dtctl/report/observers.py)
     )
 
 
