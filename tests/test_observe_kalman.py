@@ -276,3 +276,63 @@ def test_ekf_trajectory_matches_python_control_estimator(linear_analysis):
         ops.covariance_predict(Jx[0][:, :, None], P_post, Q[:, :, None], P_pred, predict_work, 2)
     # two algebraically equal recursions (Joseph form vs A P A' - A P C' S^-1 C P A'): rounding only
     np.testing.assert_allclose(ours, reference, rtol=1e-10, atol=1e-12)
+
+
+ENGINE_CASE = LINEAR_CASE + """\
+reference:
+  type: sines
+  terms:
+    - {amplitude: 0.1, period: 12}
+observer:
+  type: ekf
+  measured: [x1]
+  model: map
+  Q: [[1.0e-3, 0.0], [0.0, 4.0e-3]]
+  R: 0.05
+  P0: [0.5, 0.2]
+  estimation: {type: none}
+scenarios:
+  wrong-gain: {controller: nominal, steps: 40, initial: {b: 0.4}, x0: {x1: 0.2, x2: -0.1}}
+"""
+
+
+def test_engine_ekf_matches_python_control_estimator(tmp_path):
+    # The whole path: the case file's observer block -> RunSpec.observer -> the engine's observer slot.
+    # The law believes b = 0.4 (the plant's is 0.5), so the observer's model (the law's values) is
+    # wrong and its innovation is not zero.  python-control's create_estimator_iosystem, the discrete
+    # Kalman predictor x(k+1|k) = A x(k|k-1) + B u + A P C'(C P C' + R)^-1 (y - C x(k|k-1)) with its
+    # time-varying P, fed the engine's y = x1 and u, gives x(k+1|k) = A x(k|k) + B u(k) of the
+    # engine's filtered estimates.
+    import control
+
+    from dtctl import analyze, load_case
+    from dtctl.numeric.compile import compile_model
+    from dtctl.sim.engine import run_batch
+    from dtctl.sim.scenario import build_run, reference_function
+
+    path = tmp_path / "lin2-observer.yaml"
+    path.write_text(ENGINE_CASE)
+    case = load_case(str(path))
+    analysis = analyze(case)
+    compiled = compile_model(analysis)
+    spec = build_run(case, analysis, compiled, "wrong-gain")
+    assert spec.observer is not None and spec.observer.observer.type == "ekf"
+    result = run_batch(spec, compiled, reference_function(case, spec))
+    tr = result.trajectories
+    y, u, x_hat = tr.x[:, 0, 0], tr.u[:-1, 0], tr.x_hat[:, 0, :]
+    steps = len(u)
+    A = np.array([[0.0, 1.0], [-0.3, 0.9]])
+    Bu = np.array([[0.0], [0.4]])  # the observer's model: the law's b
+    C = np.array([[1.0, 0.0]])
+    Q, R, P0 = np.array([[1e-3, 0.0], [0.0, 4e-3]]), np.array([[0.05]]), np.diag([0.5, 0.2])
+    plant = control.ss(A, np.hstack([Bu, np.eye(2)]), C, 0, dt=1)
+    estimator = control.create_estimator_iosystem(plant, Q, R, P0=P0, control_indices=[0], disturbance_indices=[1, 2])
+    x0 = np.array([0.2, -0.1])
+    response = control.input_output_response(estimator, np.arange(steps), np.vstack([y[:steps], u]), np.concatenate([x0, P0.ravel()]))
+    predicted = np.asarray(response.outputs)  # (2, steps): x(k|k-1)
+    ours = (A @ x_hat[: steps - 1].T + Bu @ u[None, : steps - 1])  # x(k+1|k) from the engine's x(k|k)
+    innovation = np.abs(y[:steps] - predicted[0])
+    assert np.max(innovation) > 1e-3  # the wrong b makes the filter work
+    # two algebraically equal recursions (Joseph form vs A P A' - A P C' S^-1 C P A') on O(1)
+    # numbers for 40 steps: rounding only
+    np.testing.assert_allclose(ours, predicted[:, 1:], rtol=1e-9, atol=1e-11)

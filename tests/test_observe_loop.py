@@ -51,17 +51,23 @@ def test_filter_observer_reproduces_the_engine(testbed):
     assert ours.trajectories.theta[-1, 0, 0] == pytest.approx(-0.39, abs=0.01)  # docs/testbed.md: -0.3908
 
 
-def test_joint_ekf_estimates_the_payload_within_five_percent(testbed):
+def test_joint_ekf_estimates_the_payload_within_five_percent_for_every_seed_and_start(testbed):
+    # Acceptance of issue 15: thesis Figures 6.9-6.11 (M_L-hat(0) = 0.1, 1.0, 1.5) on the emulated
+    # board (noise, quantization, float32) for 4 noise seeds, 700 samples each, through the engine.
+    # Cost: 4 batches of 3 runs, about 12 CPU s (the acceptance is about the end of the full run).
     from dtctl.observe.setup import run_observer_scenario
 
     case, analysis, compiled = testbed
     observer, estimator = OPTIONS["joint-ekf"]
-    (run,) = run_observer_scenario(case, analysis, compiled, "fig6.9", observer, estimator, initial=(0.1, 1.5), seeds=(3,), steps=300)
-    assert np.all(run.stable)
-    # acceptance of issue 15 (5 % of 0.55 kg), here after 300 samples of the quintic
-    np.testing.assert_allclose(run.trajectories.theta[-1, :, 0], 0.55, rtol=0.05)
-    # tracking at least as good as the Tustin-filter run's 1.4e-3 over the quintic (docs/testbed.md)
-    assert np.max(run.max_error) < 1.4e-3
+    runs = run_observer_scenario(case, analysis, compiled, "fig6.9", observer, estimator, initial=(0.1, 1.0, 1.5), seeds=(1, 2, 3, 7))
+    final = np.array([run.trajectories.theta[-1, :, 0] for run in runs])
+    assert all(np.all(run.stable) for run in runs)
+    # within 5 % of 0.55 kg (plain RLS on the filtered velocities: -0.39 kg, docs/testbed.md)
+    np.testing.assert_allclose(final, 0.55, rtol=0.05)
+    # tracking no worse than the printed filter's run (fig6.9-printed-filter, docs/observers.md:
+    # max |e| 0.127 rad, steady 1.3e-3 rad)
+    assert max(float(np.max(run.max_error)) for run in runs) < 0.127
+    assert max(float(np.max(run.steady_state_error)) for run in runs) < 1.3e-3
 
 
 def test_joint_ekf_from_positions_only_on_the_chapter4_simulation():

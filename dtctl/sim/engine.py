@@ -407,8 +407,8 @@ def _run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progres
             tr_u[at] = np.where(alive | newly_dead, u, np.nan)
 
         xp = np.where(alive[:, None], x_next, xp)
-        if slot is not None:
-            slot.predict(u_applied, theta, alive)
+        if slot is not None:  # the observer's model with the law's values (theta-hat for an estimating law)
+            slot.predict(u_applied, spec.controller_values if spec.controller == "nominal" else compiled.values_with(spec.controller_values, theta), alive)
         x_seen_prev = x_seen
         u_prev = u
         u_applied_prev = u_applied

@@ -126,8 +126,6 @@ class ObserverSlot:
         self.na = na = n + p if self.joint else n
         self.measured = np.asarray(model.measured, dtype=np.int64)
         self.period = np.asarray(spec.period, dtype=float)
-        self.controller_values = spec.controller_values
-        self.values_with = compiled.values_with
         Q = np.zeros((na, na))
         Q[:n, :n] = covariance_matrix(options.Q, n, "observer.Q")
         P0 = np.zeros((na, na))
@@ -156,7 +154,7 @@ class ObserverSlot:
         if self.kind == "luenberger":
             from dtctl.observe.design import luenberger_gain  # python-control: place / dlqe
 
-            values0 = self.values_with(spec.controller_values, np.asarray(spec.theta0, dtype=float))
+            values0 = spec.controller_values if spec.controller == "nominal" else compiled.values_with(spec.controller_values, np.asarray(spec.theta0, dtype=float))
             _, Jx, _ = model.predict(np.asarray(spec.x0, dtype=float), np.zeros(B), values0, self.period)
             gain = luenberger_gain(Jx[0], model.measurement_matrix(), poles=options.poles, Q=Q[:n, :n], R=R)
             self.gain = _tiled(gain, B, dtype)
@@ -187,21 +185,21 @@ class ObserverSlot:
         """The joint EKF's parameter estimate (B, p) where ``alive``, ``theta`` elsewhere."""
         return np.where(alive[:, None], np.asarray(self.z_post[self.n:].T, dtype=float), theta)
 
-    def predict(self, u_applied: np.ndarray, theta: np.ndarray, alive: np.ndarray) -> None:
-        """The prediction to the next sample under the input the plant received, with the current theta-hat.
+    def predict(self, u_applied: np.ndarray, values: np.ndarray, alive: np.ndarray) -> None:
+        """The prediction to the next sample under the input the plant received, with the law's values.
 
         Parameters
         ----------
         u_applied : ndarray, shape (B,)
-        theta : ndarray, shape (B, p)
-            The parameter estimate in the model's values.
+        values : ndarray, shape (B, V)
+            The values the law used (the controller's, with theta-hat in the unknown
+            parameters' columns for an estimating controller).
         alive : ndarray of bool, shape (B,)
             Runs still going (a stopped run keeps its estimate).
         """
         if self.kind == "filter":
             return
         n = self.n
-        values = self.values_with(self.controller_values, theta)
         x_post = np.asarray(self.z_post[:n].T, dtype=float)
         u = np.asarray(u_applied, dtype=float)
         if self.kind == "luenberger":  # no Jacobian: the one definition's plant step on the model
