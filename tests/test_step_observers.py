@@ -11,6 +11,7 @@ from dtctl.sim.estimators import RLSState, rls_update, rls_weight
 from dtctl.sim.step import numpy_backend
 
 B = 4
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
 
 
 def _spd(rng, size, batch):
@@ -169,3 +170,46 @@ def test_operation_counts_match_closed_forms():
     # the options' step: trace (1), / lambda (1), the test (1 + both), the scaling (1) and 2 selects
     assert count_operations("rls_options", (1, 1), (1, 1), 1.0, 0.0, 1, True) == 7
     assert rls_operations(1, 1, False) == 29
+
+
+def test_observer_registry_equals_the_case_schema_choices():
+    import typing
+
+    from dtctl.case.observer_schema import EstimationSpec, ObserverSpec
+    from dtctl.observe.spec import ESTIMATOR_TYPES, OBSERVER_TYPES
+    from dtctl.sim import registry
+
+    assert set(typing.get_args(ObserverSpec.model_fields["type"].annotation)) == set(registry.OBSERVERS) == set(OBSERVER_TYPES)
+    kinds = {a for arg in typing.get_args(EstimationSpec.model_fields["type"].annotation) for a in typing.get_args(arg)}
+    assert kinds == set(registry.ESTIMATION_OPTIONS) == set(ESTIMATOR_TYPES)
+    # observers run on the numpy engine only (this release): the engine choice never gives them to the kernel
+    assert all(part.engines == {"numpy"} for part in registry.OBSERVERS.values())
+
+
+def test_case_errors_name_the_observer_key(tmp_path):
+    from dtctl import analyze, load_case
+    from dtctl.errors import CaseError
+    from dtctl.numeric.compile import compile_model
+    from dtctl.sim.scenario import build_run
+
+    base = (ROOT / "cases" / "ch2-full.yaml").read_text()
+    case_text = base
+    assert case_text.count("\nscenarios:") == 1
+    bad = {
+        "observer: {type: ekf, measured: [x9]}": "observer.measured",
+        "observer: {type: ekf, Q: [1.0, 2.0, 3.0, 4.0, 5.0]}": "observer.Q",
+        "observer: {type: ekf, model: zoh}": "observer.model",
+    }
+    for block, where in bad.items():
+        path = tmp_path / "bad.yaml"
+        path.write_text(case_text.replace("\nscenarios:", f"\n{block}\nscenarios:", 1))
+        case = load_case(str(path))
+        analysis = analyze(case)
+        name = next(iter(case.spec.scenarios))
+        with pytest.raises(CaseError) as caught:
+            build_run(case, analysis, compile_model(analysis), name)
+        assert caught.value.issues[0].path == where, block
+    path = tmp_path / "joint.yaml"
+    path.write_text(case_text.replace("\nscenarios:", "\nobserver: {type: joint-ekf, estimation: {type: rls}}\nscenarios:", 1))
+    with pytest.raises(CaseError, match="estimates the parameters itself"):
+        load_case(str(path))
