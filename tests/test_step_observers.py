@@ -169,7 +169,7 @@ def test_operation_counts_match_closed_forms():
     assert count_operations("rls_update", (1,), (1, 1), (1,), (1,), (1, 1), 1, 1, (1, 1), (1, 1), (1, 2), True) == 22
     # the options' step: trace (1), / lambda (1), the test (1 + both), the scaling (1) and 2 selects
     assert count_operations("rls_options", (1, 1), (1, 1), 1.0, 0.0, 1, True) == 7
-    assert rls_operations(1, 1, False) == 29
+    assert rls_operations(1, 1, False) == 29 and rls_operations(1, 1, False, options=False) == 22
 
 
 def test_observer_registry_equals_the_case_schema_choices():

@@ -171,20 +171,23 @@ def kalman_operations(na: int, r: int) -> int:
     return update + predict + innovation
 
 
-def rls_operations(p: int, r: int, filtered: bool) -> int:
+def rls_operations(p: int, r: int, filtered: bool, options: bool = True) -> int:
     """One RLS step (``rls_update``), its options' step (forgetting, reset test) and the regressor's low-pass when filtered.
 
     Parameters
     ----------
     p, r : int
     filtered : bool
+    options : bool
+        Whether the options' step runs (a forgetting factor or covariance resetting is set).
 
     Returns
     -------
     int
     """
     ops = count_operations("rls_update", (p,), (p, p), (r * p,), (r,), (r, r), p, r, (p, r), (r, r), (r, 1 + p), True)
-    ops += count_operations("rls_options", (p, p), (p, p), 1.0, 0.0, p, True)
+    if options:
+        ops += count_operations("rls_options", (p, p), (p, p), 1.0, 0.0, p, True)
     if filtered:
         ops += count_operations("regressor_lowpass", (r,), (r * p,), (r + r * p,), (r + r * p,), 0.9, structural=(r, r * p))
     return ops
@@ -227,7 +230,8 @@ def option_operations(base: dict, compiled, model, observer, estimator) -> dict:
         sensors = sensors - 4 * ((sensors - 3) // 4)  # no derivative filters: positions and the D/A only
     estimator_ops = 0
     if observer.type != "joint-ekf" and estimator.type != "none" and p:
-        estimator_ops = regressor + rls_operations(p, r_reg, estimator.type == "filtered-rls")
+        options = estimator.forgetting != 1.0 or estimator.reset_trace > 0
+        estimator_ops = regressor + rls_operations(p, r_reg, estimator.type == "filtered-rls", options)
     total = law + sensors + observer_ops + estimator_ops
     capacity = base["capacity_per_sample"]
     return {
