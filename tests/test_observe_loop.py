@@ -123,3 +123,24 @@ def test_observer_loop_at_rest_on_the_link(testbed):
     coupled = observer_loop(compiled, model, spec.alpha, K, values, wrong, np.zeros(4), T)
     assert coupled.separation_mismatch > 1e-3  # a wrong M_L in the law couples the blocks
     assert coupled.radius < 1.0
+
+
+def test_the_case_file_scenarios_build_their_observers(testbed):
+    # cases/flexlink-testbed.yaml: the case-level block (type filter, plain RLS) leaves every old
+    # scenario without an observer (so they run as before, fig6.4 on the kernel); the issue-15
+    # endings get theirs, merged key by key over the case's covariances
+    from dtctl.sim.backend import kernel_supports
+    from dtctl.sim.scenario import build_run
+
+    case, analysis, compiled = testbed
+    old = [name for name in case.spec.scenarios if not name.endswith(("-ekf", "-joint", "-luenberger", "-filtered-rls"))]
+    assert all(build_run(case, analysis, compiled, name).observer is None for name in old)
+    assert kernel_supports(build_run(case, analysis, compiled, "fig6.4"))
+    expected = {"-ekf": ("ekf", "filtered-rls"), "-joint": ("joint-ekf", "none"), "-luenberger": ("luenberger", "filtered-rls"), "-filtered-rls": ("filter", "filtered-rls")}
+    for figure in ("fig6.9", "fig6.10", "fig6.11"):
+        for ending, (kind, estimation) in expected.items():
+            setup = build_run(case, analysis, compiled, figure + ending).observer
+            assert (setup.observer.type, setup.estimation.type) == (kind, estimation)
+            assert setup.observer.R == (3.29e-10, 5.21e-7) and setup.estimation.bandwidth == 5.0
+            assert (setup.model is None) == (kind == "filter")
+    assert build_run(case, analysis, compiled, "fig6.12-joint").observer.observer.type == "joint-ekf"

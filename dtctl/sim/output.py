@@ -19,6 +19,8 @@ def csv_columns(result) -> list[str]:
         columns += [name, f"e_{name}"]
     if result.eta_trajectory is not None:
         columns += [f"eta{i + 1}" for i in range(result.eta_trajectory.shape[2])]
+    if getattr(result.batch.trajectories, "x_hat", None) is not None:  # issue 15: the observer's estimate
+        columns += [f"{name}_hat" for name in result.state_names]
     return columns
 
 
@@ -34,6 +36,8 @@ def signal_table(result, run: int = 0) -> np.ndarray:
         parts += [tr.outputs[:, run, i], tr.outputs[:, run, i] - tr.y_m[:, run]]
     if result.eta_trajectory is not None:
         parts += [result.eta_trajectory[:, run, i] for i in range(result.eta_trajectory.shape[2])]
+    if getattr(tr, "x_hat", None) is not None:
+        parts += [tr.x_hat[:, run, i] for i in range(tr.x_hat.shape[2])]
     return np.column_stack(parts)
 
 

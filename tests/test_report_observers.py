@@ -1,0 +1,60 @@
+"""The report section comparing observer options (dtctl/report/observers.py), on runs made up here:
+the rows, the bias against the case's truth and the groups (no simulation: cheap)."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+
+@pytest.fixture(scope="module")
+def case():
+    from dtctl import load_case
+
+    return load_case("cases/flexlink-testbed.yaml")
+
+
+def _run(max_error, operations=None):
+    board = {"operations_per_sample": 245, "utilization": 245 / 166500.0}
+    if operations is not None:
+        board["observer"] = {"total": operations, "utilization": operations / 166500.0}
+    return {"stable": True, "max_error": max_error, "steady_state_error": max_error / 10, "max_input": 150.0,
+            "outputs": {"yt": {"max_error": 0.12}}, "testbed": board}
+
+
+def _signals(final):
+    t = np.linspace(0.0, 3.5, 8)
+    return {"t": t, "theta_hat_ML": np.linspace(0.1, final, 8)}
+
+
+def test_rows_set_each_observer_scenario_beside_its_base(case):
+    from dtctl.report.observers import observer_rows, observer_section
+
+    data = SimpleNamespace(
+        case=case,
+        runs={"fig6.9": _run(4.6e-3), "fig6.9-joint": _run(4.0e-3, 9793), "fig6.10-ekf": _run(1.8e-2, 9357), "fig6.4": _run(1e-5)},
+        signals={"fig6.9": _signals(-0.39), "fig6.9-joint": _signals(0.5522), "fig6.10-ekf": _signals(0.53), "fig6.4": _signals(0.55)},
+    )
+    rows = observer_rows(data)
+    # fig6.4 has no observer and is nobody's base here; fig6.10 is not among the runs
+    assert [r["name"] for r in rows] == ["fig6.9", "fig6.9-joint", "fig6.10-ekf"]
+    assert [r["group"] for r in rows] == ["fig6.9", "fig6.9", "fig6.10"]
+    base, joint, ekf = rows
+    assert base["option"] == "filter + rls" and joint["option"] == "joint-ekf"
+    assert ekf["option"] == "ekf + filtered-rls (5 rad/s, from the measurement)"
+    # the truth is the case's M_L = 0.55 (no scenario truth): bias = final - 0.55
+    assert joint["bias"]["ML"] == pytest.approx(0.5522 - 0.55, abs=1e-12)
+    assert joint["relative_bias"] == pytest.approx(0.0022 / 0.55, rel=1e-9)
+    assert base["relative_bias"] == pytest.approx(0.94 / 0.55, rel=1e-9)
+    assert joint["operations"] == 9793 and base["operations"] == 245
+    html = observer_section(data)
+    assert "<h2>Observers and estimators</h2>" in html and html.count("<tr>") == 4 and "<svg" in html
+
+
+def test_no_section_without_observer_scenarios(case):
+    from dtctl.report.observers import observer_section
+
+    data = SimpleNamespace(case=case, runs={"fig6.9": _run(4.6e-3)}, signals={"fig6.9": _signals(-0.39)})
+    assert observer_section(data) == ""
