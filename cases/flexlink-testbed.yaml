@@ -138,18 +138,16 @@ scenarios:
   # estimator (docs/observers.md, docs/testbed.md): `-ekf` the EKF for the law and RLS on the
   # filtered regressor; `-joint` the joint EKF (x and M_L, no RLS); `-luenberger` a fixed-gain
   # observer (the steady-state Kalman gain at rest) with the filtered RLS; `-filtered-rls` no
-  # observer, the filtered regressor only.  Figure 6.12 with the joint EKF.
+  # observer, the filtered regressor only.  Figures 6.10, 6.11 and 6.12 with the joint EKF and the
+  # filtered RLS only: each observer run costs 3-4 CPU s on the numpy engine, and `dtctl report
+  # cases/*.yaml` runs every scenario in CI (docs/observers.md).
   fig6.9-ekf: {controller: adaptive, plant: testbed, steps: 700, observer: {type: ekf, estimation: {type: filtered-rls}}}
   fig6.9-joint: {controller: adaptive, plant: testbed, steps: 700, observer: {type: joint-ekf}}
   fig6.9-luenberger: {controller: adaptive, plant: testbed, steps: 700, observer: {type: luenberger, estimation: {type: filtered-rls}}}
   fig6.9-filtered-rls: {controller: adaptive, plant: testbed, steps: 700, observer: {estimation: {type: filtered-rls}}}
-  fig6.10-ekf: {controller: adaptive, plant: testbed, steps: 700, initial: {ML: 1.0}, observer: {type: ekf, estimation: {type: filtered-rls}}}
   fig6.10-joint: {controller: adaptive, plant: testbed, steps: 700, initial: {ML: 1.0}, observer: {type: joint-ekf}}
-  fig6.10-luenberger: {controller: adaptive, plant: testbed, steps: 700, initial: {ML: 1.0}, observer: {type: luenberger, estimation: {type: filtered-rls}}}
   fig6.10-filtered-rls: {controller: adaptive, plant: testbed, steps: 700, initial: {ML: 1.0}, observer: {estimation: {type: filtered-rls}}}
-  fig6.11-ekf: {controller: adaptive, plant: testbed, steps: 700, initial: {ML: 1.5}, observer: {type: ekf, estimation: {type: filtered-rls}}}
   fig6.11-joint: {controller: adaptive, plant: testbed, steps: 700, initial: {ML: 1.5}, observer: {type: joint-ekf}}
-  fig6.11-luenberger: {controller: adaptive, plant: testbed, steps: 700, initial: {ML: 1.5}, observer: {type: luenberger, estimation: {type: filtered-rls}}}
   fig6.11-filtered-rls: {controller: adaptive, plant: testbed, steps: 700, initial: {ML: 1.5}, observer: {estimation: {type: filtered-rls}}}
   fig6.12-joint:
     controller: adaptive

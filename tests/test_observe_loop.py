@@ -137,10 +137,12 @@ def test_the_case_file_scenarios_build_their_observers(testbed):
     assert all(build_run(case, analysis, compiled, name).observer is None for name in old)
     assert kernel_supports(build_run(case, analysis, compiled, "fig6.4"))
     expected = {"-ekf": ("ekf", "filtered-rls"), "-joint": ("joint-ekf", "none"), "-luenberger": ("luenberger", "filtered-rls"), "-filtered-rls": ("filter", "filtered-rls")}
-    for figure in ("fig6.9", "fig6.10", "fig6.11"):
-        for ending, (kind, estimation) in expected.items():
-            setup = build_run(case, analysis, compiled, figure + ending).observer
-            assert (setup.observer.type, setup.estimation.type) == (kind, estimation)
-            assert setup.observer.R == (3.29e-10, 5.21e-7) and setup.estimation.bandwidth == 5.0
-            assert (setup.model is None) == (kind == "filter")
+    names = [f + e for f in ("fig6.9", "fig6.10", "fig6.11") for e in expected if f == "fig6.9" or e in ("-joint", "-filtered-rls")]
+    assert set(names) == {n for n in case.spec.scenarios if n.startswith(("fig6.9-", "fig6.10-", "fig6.11-")) and n != "fig6.9-printed-filter"}
+    for name in names:
+        kind, estimation = expected[name[name.index("-"):]]
+        setup = build_run(case, analysis, compiled, name).observer
+        assert (setup.observer.type, setup.estimation.type) == (kind, estimation)
+        assert setup.observer.R == (3.29e-10, 5.21e-7) and setup.estimation.bandwidth == 5.0
+        assert (setup.model is None) == (kind == "filter")
     assert build_run(case, analysis, compiled, "fig6.12-joint").observer.observer.type == "joint-ekf"
