@@ -213,3 +213,65 @@ def test_case_errors_name_the_observer_key(tmp_path):
     path.write_text(case_text.replace("\nscenarios:", "\nobserver: {type: joint-ekf, estimation: {type: rls}}\nscenarios:", 1))
     with pytest.raises(CaseError, match="estimates the parameters itself"):
         load_case(str(path))
+
+
+def test_observer_steps_transpile_to_c_and_agree():
+    # the C backend (dtctl.codegen) takes the same functions: transpiled, compiled, and equal bit for
+    # bit to the same functions on Python floats (the same operations in the same order)
+    import ctypes
+    import shutil
+
+    if not shutil.which("cc"):
+        pytest.skip("no C compiler")
+    from dtctl.codegen.build import compile_shared
+    from dtctl.codegen.generate import _PRELUDE, _math_block
+    from dtctl.codegen.transpile import Scope, transpile_function
+    from dtctl.sim.step import STEP_FUNCTIONS, estimators, observers
+    from dtctl.sim.step.lang import bind, numba_namespace
+
+    n, r = 4, 2
+    scope = Scope(constants={"N": ("long", n), "R": ("long", r)}, dtype=np.float64)
+    real = lambda shape: f"real[{shape}]"  # noqa: E731
+    signatures = [
+        (estimators.spd_solve, {"S": real("R,R"), "M": real("R,N"), "r": "long", "c": "long"}),
+        (observers.matrix_product, {"a": real("N,N"), "b": real("N,N"), "out": real("N,N"), "n": "long", "m": "long", "l": "long"}),
+        (observers.symmetrize, {"P": real("N,N"), "n": "long"}),
+        (observers.covariance_predict, {"J": real("N,N"), "P": real("N,N"), "Q": real("N,N"), "out": real("N,N"), "JP": real("N,N"), "n": "long"}),
+        (observers.kalman_update, {"x": real("N"), "P": real("N,N"), "H": real("R,N"), "innovation": real("R"), "R": real("R,R"), "x_out": real("N"),
+                                   "P_out": real("N,N"), "HP": real("R,N"), "S": real("R,R"), "Kt": real("R,N"), "IKH": real("N,N"), "A": real("N,N"),
+                                   "KR": real("N,R"), "n": "long", "r": "long"}),
+        (estimators.rls_options, {"P": real("N,N"), "P0": real("N,N"), "forgetting": "real", "reset_trace": "real", "p": "long", "active": "long"}),
+    ]
+    sources = [transpile_function(f, scope, signature=sig).source for f, sig in signatures]
+    wrappers = ("void kalman(const dt_real *x, const dt_real *P, const dt_real *H, const dt_real *nu, const dt_real *R, dt_real *xo, dt_real *Po,"
+                " dt_real *w1, dt_real *w2, dt_real *w3, dt_real *w4, dt_real *w5, dt_real *w6) {"
+                f" dt_kalman_update(x, P, H, nu, R, xo, Po, w1, w2, w3, w4, w5, w6, {n}L, {r}L); }}\n"
+                f"void predict(const dt_real *J, const dt_real *P, const dt_real *Q, dt_real *out, dt_real *JP) {{ dt_covariance_predict(J, P, Q, out, JP, {n}L); }}\n"
+                f"void options(dt_real *P, const dt_real *P0) {{ dt_rls_options(P, P0, 0.9, 30.0, {n}L, 1L); }}\n")
+    header = _PRELUDE
+    lib = ctypes.CDLL(str(compile_shared("#include \"observers.h\"\n" + _math_block("float64") + "\n".join(sources) + "\n" + wrappers, header, "observers")))
+    space = {k: v for k, v in numba_namespace().items() if k not in ("select", "both", "either", "negate")}
+    space.update(select=lambda c, a, b: a if c else b, both=lambda a, b: a and b, either=lambda a, b: a or b, negate=lambda a: not a)
+    python = bind(STEP_FUNCTIONS, space)
+    ptr = lambda a: a.ctypes.data_as(ctypes.c_void_p)  # noqa: E731
+    rng = np.random.default_rng(6)
+    P, R = _spd(rng, n, 1)[0], _spd(rng, r, 1)[0] * 0.1
+    H, x, nu, J = rng.normal(size=(r, n)), rng.normal(size=n), rng.normal(size=r), rng.normal(size=(n, n))
+    outs = {}
+    for name in ("python", "c"):
+        xo, Po = np.zeros(n), np.zeros((n, n))
+        work = [np.zeros(shape) for shape in ((r, n), (r, r), (r, n), (n, n), (n, n), (n, r))]
+        Pp, JP = np.zeros((n, n)), np.zeros((n, n))
+        Popt = P.copy()
+        if name == "python":
+            python.kalman_update(x, P, H, nu, R, xo, Po, *work, n, r)
+            python.covariance_predict(J, Po, P, Pp, JP, n)
+            python.rls_options(Popt, np.eye(n), 0.9, 30.0, n, True)
+        else:
+            lib.kalman(ptr(x), ptr(P), ptr(H), ptr(nu), ptr(R), ptr(xo), ptr(Po), *(ptr(w) for w in work))
+            lib.predict(ptr(J), ptr(Po), ptr(P), ptr(Pp), ptr(JP))
+            lib.options(ptr(Popt), ptr(np.eye(n)))
+        outs[name] = (xo, Po, Pp, Popt)
+    for a, b in zip(outs["python"], outs["c"]):
+        np.testing.assert_array_equal(b, a)
+    np.testing.assert_allclose(outs["python"][0], _kalman_reference(x, P, H, nu, R)[0], rtol=1e-10)

@@ -34,7 +34,10 @@ __all__ = [
 
 
 def matrix_product(a, b, out, n, m, l):
-    """out = a b (a (n, m), b (m, l), out (n, l)).
+    """out = a b (a (n, m), b (m, l), out (n, l)); the callers pass square operands (n = m = l).
+
+    The C backend gives an array parameter one shape per function: a product of
+    another shape is written out where it is needed (``kalman_update``'s H P).
 
     Parameters
     ----------
@@ -155,7 +158,12 @@ def kalman_update(x, P, H, innovation, R, x_out, P_out, HP, S, Kt, IKH, A, KR, n
     -------
     None
     """
-    matrix_product(H, P, HP, r, n, n)
+    for i in range(r):  # H P, written out: matrix_product takes square operands only (fixed C shapes)
+        for j in range(n):
+            s = H[i, 0] * P[0, j]
+            for k in range(1, n):
+                s = s + H[i, k] * P[k, j]
+            HP[i, j] = s
     for i in range(r):
         for j in range(r):
             s = HP[i, 0] * H[j, 0]
