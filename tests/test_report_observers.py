@@ -34,23 +34,26 @@ def test_rows_set_each_observer_scenario_beside_its_base(case):
 
     data = SimpleNamespace(
         case=case,
-        runs={"fig6.9": _run(4.6e-3), "fig6.9-joint": _run(4.0e-3, 9793), "fig6.10-ekf": _run(1.8e-2, 9357), "fig6.4": _run(1e-5)},
-        signals={"fig6.9": _signals(-0.39), "fig6.9-joint": _signals(0.5522), "fig6.10-ekf": _signals(0.53), "fig6.4": _signals(0.55)},
+        runs={"fig6.9": _run(4.6e-3), "fig6.9-joint": _run(4.0e-3, 9793), "fig6.9-ekf": _run(1.8e-2, 9357),
+              "fig6.10-filtered-rls": _run(2.7e-2, 279), "fig6.4": _run(1e-5)},
+        signals={"fig6.9": _signals(-0.39), "fig6.9-joint": _signals(0.5522), "fig6.9-ekf": _signals(0.53),
+                 "fig6.10-filtered-rls": _signals(0.6), "fig6.4": _signals(0.55)},
     )
     rows = observer_rows(data)
     # fig6.4 has no observer and is nobody's base here; fig6.10 is not among the runs
-    assert [r["name"] for r in rows] == ["fig6.9", "fig6.9-joint", "fig6.10-ekf"]
-    assert [r["group"] for r in rows] == ["fig6.9", "fig6.9", "fig6.10"]
-    base, joint, ekf = rows
+    assert [r["name"] for r in rows] == ["fig6.9", "fig6.9-joint", "fig6.9-ekf", "fig6.10-filtered-rls"]
+    assert [r["group"] for r in rows] == ["fig6.9", "fig6.9", "fig6.9", "fig6.10"]
+    base, joint, ekf, filtered = rows
     assert base["option"] == "filter + rls" and joint["option"] == "joint-ekf"
     assert ekf["option"] == "ekf + filtered-rls (5 rad/s, from the measurement)"
+    assert filtered["option"] == "filter + filtered-rls (5 rad/s)"
     # the truth is the case's M_L = 0.55 (no scenario truth): bias = final - 0.55
     assert joint["bias"]["ML"] == pytest.approx(0.5522 - 0.55, abs=1e-12)
     assert joint["relative_bias"] == pytest.approx(0.0022 / 0.55, rel=1e-9)
     assert base["relative_bias"] == pytest.approx(0.94 / 0.55, rel=1e-9)
     assert joint["operations"] == 9793 and base["operations"] == 245
     html = observer_section(data)
-    assert "<h2>Observers and estimators</h2>" in html and html.count("<tr>") == 4 and "<svg" in html
+    assert "<h2>Observers and estimators</h2>" in html and html.count("<tr>") == 5 and "<svg" in html
 
 
 def test_no_section_without_observer_scenarios(case):
