@@ -146,3 +146,12 @@ def test_the_case_file_scenarios_build_their_observers(testbed):
         assert setup.observer.R == (3.29e-10, 5.21e-7) and setup.estimation.bandwidth == 5.0
         assert (setup.model is None) == (kind == "filter")
     assert build_run(case, analysis, compiled, "fig6.12-joint").observer.observer.type == "joint-ekf"
+    # the observer loop at rest of fig6.9-luenberger (the dlqe gain, the law's M_L-hat(0) = 0.1):
+    # docs/observers.md's row for the controller's M_L = 0.1 (radius 0.999621, observer 0.967,
+    # blocks coupled by the wrong M_L); finite differences: eigenvalues to ~1e-9
+    from dtctl.observe.analysis import scenario_observer_loop
+
+    loop = scenario_observer_loop(build_run(case, analysis, compiled, "fig6.9-luenberger"), compiled)
+    assert loop["radius"] == pytest.approx(0.999621, abs=2e-6) and loop["plain_radius"] == pytest.approx(0.999646, abs=2e-6)
+    assert loop["observer_radius"] == pytest.approx(0.967, abs=1e-3) and loop["separation_mismatch"] > 1e-2
+    assert scenario_observer_loop(build_run(case, analysis, compiled, "fig6.9-joint"), compiled) is None

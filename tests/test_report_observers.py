@@ -19,7 +19,7 @@ def case():
 def _run(max_error, operations=None):
     board = {"operations_per_sample": 245, "utilization": 245 / 166500.0}
     if operations is not None:
-        board["observer"] = {"total": operations, "utilization": operations / 166500.0}
+        board["observer"] = {"total": operations, "utilization": operations / 166500.0, "loop_at_rest": {"radius": 0.999621, "separation_mismatch": 0.088}}
     return {"stable": True, "max_error": max_error, "steady_state_error": max_error / 10, "max_input": 150.0,
             "outputs": {"yt": {"max_error": 0.12}}, "testbed": board}
 
@@ -52,8 +52,9 @@ def test_rows_set_each_observer_scenario_beside_its_base(case):
     assert joint["relative_bias"] == pytest.approx(0.0022 / 0.55, rel=1e-9)
     assert base["relative_bias"] == pytest.approx(0.94 / 0.55, rel=1e-9)
     assert joint["operations"] == 9793 and base["operations"] == 245
+    assert joint["loop_radius"] == 0.999621 and base["loop_radius"] is None
     html = observer_section(data)
-    assert "<h2>Observers and estimators</h2>" in html and html.count("<tr>") == 5 and "<svg" in html
+    assert "<h2>Observers and estimators</h2>" in html and html.count("<tr>") == 5 and "<svg" in html and "<td>0.999621</td>" in html
 
 
 def test_no_section_without_observer_scenarios(case):

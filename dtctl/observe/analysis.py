@@ -146,3 +146,47 @@ def observer_loop(compiled, model, alpha, gain, plant_values, controller_values,
         observer_radius=float(np.max(np.abs(np.linalg.eigvals(E)))),
         separation_mismatch=float(np.max(cost[rows, cols])),
     )
+
+
+def scenario_observer_loop(spec, compiled) -> dict | None:
+    """The observer loop at rest of a RunSpec with a state observer (``ekf`` or ``luenberger``), as plain numbers.
+
+    The gain is the observer's own (``luenberger``: its placed or dlqe gain) or,
+    for the EKF, its steady-state gain at rest (python-control ``dlqe`` on the
+    model's Jacobian there, with the observer's Q and R); the plant is the
+    observer's model with the true values, the law and the observer use the
+    controller's values with theta-hat(0).  The rest point is the run's initial state.
+
+    Parameters
+    ----------
+    spec : dtctl.sim.engine.RunSpec
+    compiled : dtctl.numeric.compile.CompiledModel
+
+    Returns
+    -------
+    dict or None
+        :meth:`ObserverLoop.to_dict` and ``gain`` (``placed``, ``dlqe``); None without
+        a state observer (``filter``, ``joint-ekf``: its parameter adds a neutral
+        eigenvalue at 1 at rest; not analysed here).
+    """
+    from dtctl.observe.design import kalman_filter_gain, luenberger_gain
+    from dtctl.sim.observer import covariance_matrix
+
+    setup = getattr(spec, "observer", None)
+    if setup is None or setup.observer.type not in ("ekf", "luenberger"):
+        return None
+    options, model = setup.observer, setup.model
+    n = compiled.n
+    x_rest = np.asarray(spec.x0[0], dtype=float)
+    values = spec.controller_values[0].copy()
+    if spec.controller != "nominal":
+        values[compiled.unknown_index] = spec.theta0[0]
+    T = np.array([float(spec.period[0])])
+    A = model.predict(x_rest[None, :], np.zeros(1), values[None, :], T)[1][0]
+    Q, R = covariance_matrix(options.Q, n), covariance_matrix(options.R, model.r)
+    if options.type == "luenberger" and options.poles is not None:
+        K, kind = luenberger_gain(A, model.measurement_matrix(), poles=options.poles), "placed"
+    else:
+        K, kind = kalman_filter_gain(A, model.measurement_matrix(), Q, R)[0], "dlqe"
+    loop = observer_loop(compiled, model, spec.alpha, K, spec.plant_values[0], values, x_rest, float(T[0]))
+    return {**loop.to_dict(), "gain": kind}

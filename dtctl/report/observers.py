@@ -88,7 +88,9 @@ def observer_rows(data) -> list[dict]:
         ``name``, ``group`` (the base scenario), ``option``, ``stable``, ``final`` and
         ``bias`` ({parameter: value}), ``relative_bias``, ``max_error``,
         ``steady_error``, ``output_errors`` ({output: max |e|}), ``max_input``,
-        ``operations``, ``utilization`` (None off the test-bed).
+        ``operations``, ``utilization`` (None off the test-bed), ``loop_radius`` (the
+        observer loop at rest, linearized: :func:`dtctl.observe.analysis.scenario_observer_loop`;
+        None without a state observer or off the test-bed).
     """
     case = data.case
     chosen = [name for name in data.runs if _uses_observer(case, name)]
@@ -113,6 +115,7 @@ def observer_rows(data) -> list[dict]:
         observer_ops = board.get("observer")
         operations = observer_ops["total"] if observer_ops else board.get("operations_per_sample")
         utilization = observer_ops["utilization"] if observer_ops else board.get("utilization")
+        loop = (observer_ops or {}).get("loop_at_rest") or {}
         block = _observer_block(case, name) if _uses_observer(case, name) else None
         rows.append({
             "name": name, "group": _base_name(case, name) if block is not None else name, "option": _option_text(block),
@@ -120,6 +123,7 @@ def observer_rows(data) -> list[dict]:
             "max_error": run["max_error"], "steady_error": run["steady_state_error"],
             "output_errors": {o: v.get("max_error") for o, v in run.get("outputs", {}).items()},
             "max_input": run["max_input"], "operations": operations, "utilization": utilization,
+            "loop_radius": loop.get("radius"), "separation_mismatch": loop.get("separation_mismatch"),
         })
     return rows
 
@@ -180,7 +184,7 @@ def observer_section(data) -> str:
     head = "".join(f"<th>final {html.escape(p)}-hat</th><th>bias</th>" for p in parameters)
     head += "<th>|bias| / truth</th><th>max |e|</th><th>steady |e|</th>"
     head += "".join(f"<th>max |e_{html.escape(o)}|</th>" for o in outputs)
-    head += "<th>max |u|</th><th>operations / sample</th><th>of the board</th>"
+    head += "<th>max |u|</th><th>operations / sample</th><th>of the board</th><th>loop radius at rest</th><th>separation mismatch</th>"
     lines = []
     for row in rows:
         cells = "".join(f"<td>{_number(row['final'].get(p), 4)}</td><td>{_number(row['bias'].get(p), 3)}</td>" for p in parameters)
@@ -191,6 +195,7 @@ def observer_section(data) -> str:
         share = row["utilization"]
         cells += f"<td>{_number(row['max_input'])}</td><td>{'' if row['operations'] is None else int(row['operations'])}</td>"
         cells += f"<td>{'' if share is None else f'{100 * share:.2f} %'}</td>"
+        cells += f"<td>{_number(row['loop_radius'], 6)}</td><td>{_number(row['separation_mismatch'], 2)}</td>"
         stable = "" if row["stable"] else " (unstable)"
         lines.append(f"<tr><td>{html.escape(row['name'])}</td><td>{html.escape(row['option'] + stable)}</td>{cells}</tr>")
     figure = _estimate_figure(data, rows)
@@ -199,7 +204,10 @@ def observer_section(data) -> str:
         "<p>Each scenario with an observer (docs/observers.md) beside the scenario it varies: the law reads the "
         "observer's state estimate, the estimator the measurement or the estimate. Bias: final estimate minus the "
         "truth. Operations per sample: law, sensors, observer and estimator, counted on their one definition, "
-        "against the board's budget.</p>\n"
+        "against the board's budget. Loop radius at rest: the spectral radius of law + observer + plant linearized "
+        "at the initial state (the observer's model as the plant, its gain or the EKF's steady-state gain, the "
+        "law's theta-hat(0)); separation mismatch: how far its eigenvalues are from those of the exact-state loop "
+        "and the observer error's (0: they separate).</p>\n"
         f"<table><tr><th>scenario</th><th>option</th>{head}</tr>\n" + "\n".join(lines) + "</table>\n"
         + (f'<div class="figure wide">{figure}</div>\n' if figure else "")
     )

@@ -392,9 +392,11 @@ def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None 
         eta = compiled.eta(tr.reshape(-1, compiled.n), np.tile(spec.plant_values, (tr.shape[0], 1))).reshape(tr.shape[0], tr.shape[1], -1)
     summary = _testbed_summary(spec, compiled) if spec.plant == "testbed" else None
     if summary is not None and spec.observer is not None:  # issue 15: the observer's operations per sample
+        from dtctl.observe.analysis import scenario_observer_loop
         from dtctl.observe.ops import option_operations
 
         summary["observer"] = option_operations(summary, compiled, spec.observer.model, spec.observer.observer, spec.observer.estimation)
+        summary["observer"]["loop_at_rest"] = scenario_observer_loop(spec, compiled)
     if summary is not None and used == "c":  # issue 16: the generated C controller's cost (dtctl/codegen/engine.py)
         from dtctl.codegen.engine import controller_cost
 
