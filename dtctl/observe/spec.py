@@ -1,23 +1,10 @@
 """The observer and estimator options of an observer-based loop (plain, frozen data).
 
-In a case file (once the engine takes the component; see ``docs/observers.md``)::
-
-    observer:
-      type: ekf                # filter | ekf | joint-ekf | luenberger
-      measured: [x1, x3]       # default: the test-bed's encoder and camera states
-      model: zoh               # map | zoh (default zoh for a continuous case)
-      Q: [1e-8, 1e-4, 1e-8, 1e-4]    # process covariance (diagonal, or a matrix)
-      R: [3.3e-10, 5.2e-7]     # measurement covariance (diagonal, or a matrix)
-      P0: 1e-6
-      parameter_Q: 0.0         # joint-ekf: random-walk variance of theta per sample
-      parameter_P0: 1.0        # joint-ekf: initial variance of theta
-      poles: [...]             # luenberger: observer poles (else the dlqe gain from Q, R)
-    estimator:
-      type: filtered-rls       # rls | filtered-rls
-      source: measured         # measured | observer: the regressor from the measurements or the state estimate
-      bandwidth: 10            # filtered-rls: corner of the second-order low-pass, rad/s
-      forgetting: 1.0          # lambda in (0, 1]
-      reset_trace: 0.0         # reset P to P0 when trace(P) falls below this (0: never)
+A case file's ``observer:`` block (:mod:`dtctl.case.observer_schema`, docs/case-format.md)
+becomes these options (:func:`dtctl.observe.setup.options_from_spec`); with the compiled
+prediction model they make the :class:`ObserverSetup` a RunSpec's ``observer`` field holds,
+which the numpy engine runs (:mod:`dtctl.sim.observer`).  ``EstimatorOptions.reset_trace`` is
+the case file's ``estimation.reset``.
 """
 
 from __future__ import annotations

@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import html
 
-import numpy as np
-
 from dtctl.report.numbers import format_number
 
 __all__ = ["observer_rows", "observer_section"]
