@@ -48,6 +48,8 @@ def codegen(case, scenario, out, single, prefix, check):
         analysis = analyze(loaded)
         compiled = compile_model(analysis)
         spec = build_run(loaded, analysis, compiled, name, record=False)
+        if spec.observer is not None:  # issue 15: the generated controller has no observer yet (docs/observers.md)
+            raise CaseError.single(loaded.file, f"scenarios.{name}.observer", "cannot generate C: the generated controller has no observer yet (the observer runs on the numpy engine)")
         dtype = None if single is None else (np.float32 if single else np.float64)
         try:
             generated = generate_controller(loaded, analysis, compiled, spec, dtype=dtype, prefix=prefix)
