@@ -24,7 +24,7 @@ def _observer_block(case, name: str):
     from dtctl.case.observer_schema import merge_observer
 
     scenario = case.spec.scenarios[name]
-    return merge_observer(case.spec.observer, scenario.observer)
+    return merge_observer(getattr(case.spec, "observer", None), getattr(scenario, "observer", None))
 
 
 def _option_text(block) -> str:
@@ -155,7 +155,8 @@ def _estimate_figure(data, rows) -> str:
         axis.set_title(group or "", fontsize=9)
         axis.set_xlabel("t [s]")
     axes[0][0].set_ylabel(f"{parameter} estimate")
-    axes[0][-1].legend(fontsize=6, loc="best")
+    if axes[0][-1].get_legend_handles_labels()[0]:
+        axes[0][-1].legend(fontsize=6, loc="best")
     return to_svg(figure)
 
 
