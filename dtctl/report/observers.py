@@ -138,7 +138,7 @@ def _estimate_figure(data, rows) -> str:
     if not groups or not parameters:
         return ""
     parameter = parameters[0]
-    figure, axes = plt.subplots(1, len(groups), figsize=(min(3.2 * len(groups), 12.8), 2.6), squeeze=False, sharey=True)
+    figure, axes = plt.subplots(1, len(groups), figsize=(min(3.6 * len(groups), 12.8), 2.8), squeeze=False, sharey=True)
     for axis, group in zip(axes[0], groups):
         truth = None
         for row in rows:
@@ -156,7 +156,7 @@ def _estimate_figure(data, rows) -> str:
         axis.set_xlabel("t [s]")
     axes[0][0].set_ylabel(f"{parameter} estimate")
     if axes[0][-1].get_legend_handles_labels()[0]:
-        axes[0][-1].legend(fontsize=6, loc="best")
+        axes[0][-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))  # outside: the curves stay visible
     return to_svg(figure)
 
 
