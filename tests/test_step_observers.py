@@ -209,6 +209,13 @@ def test_case_errors_name_the_observer_key(tmp_path):
         with pytest.raises(CaseError) as caught:
             build_run(case, analysis, compile_model(analysis), name)
         assert caught.value.issues[0].path == where, block
+    path = tmp_path / "nominal-joint.yaml"
+    nominal = next(n for n, sc in load_case(str(ROOT / "cases" / "ch2-full.yaml")).spec.scenarios.items() if sc.controller == "nominal")
+    path.write_text(case_text.replace("\nscenarios:", "\nobserver: {type: joint-ekf}\nscenarios:", 1))
+    case = load_case(str(path))
+    analysis = analyze(case)
+    with pytest.raises(CaseError, match="feed an adaptive law"):
+        build_run(case, analysis, compile_model(analysis), nominal)
     path = tmp_path / "joint.yaml"
     path.write_text(case_text.replace("\nscenarios:", "\nobserver: {type: joint-ekf, estimation: {type: rls}}\nscenarios:", 1))
     with pytest.raises(CaseError, match="estimates the parameters itself"):

@@ -158,6 +158,8 @@ def scenario_observer(case, analysis, compiled, name: str, *, testbed=None, subs
         raise fail("poles", f"a luenberger observer of this case has {n} error poles, got {len(observer.poles)}")
     if observer.type == "joint-ekf" and not len(compiled.unknown_index):
         raise fail("type", "the joint EKF estimates the unknown parameters: this case has none")
+    if observer.type == "joint-ekf" and scenario.controller not in ("adaptive", "direct-adaptive"):
+        raise fail("type", f"the joint EKF's estimates feed an adaptive law; scenario '{name}' runs controller: {scenario.controller}")
     return observer_setup(analysis, compiled, observer, estimation, testbed=testbed, substeps=substeps)
 
 
