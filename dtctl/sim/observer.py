@@ -16,7 +16,8 @@ Kinds (``spec.observer.observer.type``, :data:`dtctl.sim.registry.OBSERVERS`):
 * ``ekf``: extended Kalman filter; the estimator's theta-hat enters its model;
 * ``joint-ekf``: the EKF on (x, theta), theta a random walk: it estimates theta itself;
 * ``luenberger``: a fixed filter-form gain K (pole placement, or the steady-state
-  Kalman gain of the model linearized at the initial state: python-control ``dlqe``).
+  Kalman gain of the model linearized at the initial state: python-control ``dlqe``),
+  computed once for the batch at run 0's initial state and estimate.
 """
 
 from __future__ import annotations
@@ -224,7 +225,3 @@ class ObserverSlot:
         if keep.any():
             self.J[:, :, keep] = np.eye(self.na)[:, :, None]
         self.ops.covariance_predict(self.J, self.P_post, self.Q, self.P_pred, self.JP, self.na)
-
-    def estimate(self) -> np.ndarray:
-        """The filtered state estimate of this sample, (B, n) float64 (for recording)."""
-        return np.asarray(self.z_post[: self.n].T, dtype=float)
