@@ -4,6 +4,8 @@ float64/float32 bindings and bound to numba (numba.njit on the same function obj
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -282,3 +284,54 @@ def test_observer_steps_transpile_to_c_and_agree():
     for a, b in zip(outs["python"], outs["c"]):
         np.testing.assert_array_equal(b, a)
     np.testing.assert_allclose(outs["python"][0], _kalman_reference(x, P, H, nu, R)[0], rtol=1e-10)
+
+
+@pytest.mark.parametrize("estimation", ["{forgetting: 0.95}", "{type: filtered-rls, bandwidth: 0.3, reset: 250.0}"])
+def test_engine_estimation_options_match_a_direct_recursion(tmp_path, estimation):
+    # ch2-full's adaptive run with the estimation options of an observer: filter block (no observer):
+    # the engine's theta-hat trajectory against RLS written out here with numpy.linalg on the run's
+    # recorded states and inputs (the regressor from the compiled model): forgetting P / lambda,
+    # the two low-pass sections on Y and Psi', covariance resetting to P0 below the trace
+    from dataclasses import replace
+
+    from dtctl import analyze, load_case
+    from dtctl.numeric.compile import compile_model
+    from dtctl.sim.engine import run_batch
+    from dtctl.sim.scenario import build_run, reference_function
+
+    text = (ROOT / "cases" / "ch2-full.yaml").read_text()
+    path = tmp_path / "options.yaml"
+    path.write_text(text.replace("\nscenarios:", f"\nobserver: {{type: filter, estimation: {estimation}}}\nscenarios:", 1))
+    case = load_case(str(path))
+    analysis = analyze(case)
+    compiled = compile_model(analysis)
+    spec = replace(build_run(case, analysis, compiled, "adaptive"), steps=60)
+    setup = spec.observer
+    tr = run_batch(spec, compiled, reference_function(case, spec)).trajectories
+    x, u = tr.x[:, 0], tr.u[:, 0]
+    p = len(compiled.unknown_index)
+    theta, P, P0 = spec.theta0[0].copy(), spec.P0.copy(), spec.P0.copy()
+    lam, reset = setup.estimation.forgetting, setup.estimation.reset_trace
+    filtered = setup.estimation.type == "filtered-rls"
+    a = math.exp(-setup.estimation.bandwidth * float(spec.period[0]))
+    first = second = None
+    resets = 0
+    for k in range(1, spec.steps + 1):
+        Y, Psi = compiled.regressor(x[k - 1][None], u[k - 1 : k], x[k][None], spec.controller_values[:1])
+        Y, Psi = Y[0], Psi[0]
+        if filtered:
+            w = np.concatenate([Y, Psi.ravel()])
+            first = (1 - a) * w if first is None else a * first + (1 - a) * w
+            second = (1 - a) * first if second is None else a * second + (1 - a) * first
+            Y, Psi = second[: len(Y)], second[len(Y):].reshape(Psi.shape)
+        S = Psi @ P @ Psi.T + spec.R
+        gain = P @ Psi.T @ np.linalg.inv(S)
+        theta = theta + gain @ (Y - Psi @ theta)
+        P = (P - gain @ Psi @ P) / lam
+        P = 0.5 * (P + P.T)
+        if np.trace(P) < reset:
+            P, resets = P0.copy(), resets + 1
+        # the engine's theta at k is the estimate after the update on the transition k-1 -> k;
+        # 60 steps of a well-conditioned recursion (S >= 1): rounding only
+        np.testing.assert_allclose(tr.theta[k, 0], theta, rtol=1e-9, atol=1e-12)
+    assert p == 3 and (resets > 0) == (reset > 0)  # the resetting was exercised
