@@ -1,6 +1,7 @@
-"""The observer-based loop on the emulated test-bed (cases/flexlink-testbed.yaml): today's filter
-runs reproduced, and the joint EKF's M_L estimate within 5 % of 0.55 kg (thesis Figures 6.9-6.11,
-where plain RLS on the filtered velocities lands on -0.39 kg: docs/testbed.md)."""
+"""The observer-based loop through the engine (RunSpec.observer) on the emulated test-bed
+(cases/flexlink-testbed.yaml): today's filter runs reproduced, and the joint EKF's M_L estimate
+within 5 % of 0.55 kg (thesis Figures 6.9-6.11, where plain RLS on the filtered velocities lands on
+-0.39 kg: docs/testbed.md)."""
 
 from __future__ import annotations
 
@@ -33,7 +34,7 @@ def _spec(testbed, initial, steps, seed=1):
 
 
 def test_filter_observer_reproduces_the_engine(testbed):
-    from dtctl.observe.loop import run_observer_batch
+    from dtctl.observe.spec import ObserverSetup
     from dtctl.sim.engine import run_batch
     from dtctl.sim.scenario import reference_function
 
@@ -41,25 +42,32 @@ def test_filter_observer_reproduces_the_engine(testbed):
     spec = _spec(testbed, (0.1,), 200)
     reference = reference_function(case, spec)
     engine = run_batch(spec, compiled, reference)
-    ours = run_observer_batch(spec, compiled, None, reference, ObserverOptions(type="filter"), EstimatorOptions(type="rls"))
-    # the same equations; RLS by Cholesky (ours) or LU (the engine), both in float32: the
-    # estimates agree to float32 rounding amplified by a few hundred steps of the loop
-    np.testing.assert_allclose(ours.final_theta()[:, 0], engine.trajectories.theta[-1, :, 0], atol=2e-3)
-    assert ours.final_theta()[0, 0] == pytest.approx(-0.39, abs=0.01)  # docs/testbed.md: -0.3908
-    np.testing.assert_allclose(ours.max_error(), engine.max_error, rtol=0.02)
+    setup = ObserverSetup(ObserverOptions(type="filter"), EstimatorOptions(type="rls"))
+    ours = run_batch(replace(spec, observer=setup), compiled, reference)
+    # observer: filter with plain RLS is today's loop: the same calls in the same order, bit for bit
+    np.testing.assert_array_equal(ours.trajectories.theta, engine.trajectories.theta)
+    np.testing.assert_array_equal(ours.trajectories.u, engine.trajectories.u)
+    assert ours.trajectories.x_hat is not None and engine.trajectories.x_hat is None
+    assert ours.trajectories.theta[-1, 0, 0] == pytest.approx(-0.39, abs=0.01)  # docs/testbed.md: -0.3908
 
 
-def test_joint_ekf_estimates_the_payload_within_five_percent(testbed):
-    from dtctl.observe.loop import run_observer_scenario
+def test_joint_ekf_estimates_the_payload_within_five_percent_for_every_seed_and_start(testbed):
+    # Acceptance of issue 15: thesis Figures 6.9-6.11 (M_L-hat(0) = 0.1, 1.0, 1.5) on the emulated
+    # board (noise, quantization, float32) for 4 noise seeds, 700 samples each, through the engine.
+    # Cost: 4 batches of 3 runs, about 12 CPU s (the acceptance is about the end of the full run).
+    from dtctl.observe.setup import run_observer_scenario
 
     case, analysis, compiled = testbed
     observer, estimator = OPTIONS["joint-ekf"]
-    (run,) = run_observer_scenario(case, analysis, compiled, "fig6.9", observer, estimator, initial=(0.1, 1.5), seeds=(3,), steps=300)
-    assert np.all(run.stable)
-    # acceptance of issue 15 (5 % of 0.55 kg), here after 300 samples of the quintic
-    np.testing.assert_allclose(run.final_theta()[:, 0], 0.55, rtol=0.05)
-    # tracking at least as good as the Tustin-filter run's 1.4e-3 over the quintic (docs/testbed.md)
-    assert np.max(run.max_error()) < 1.4e-3
+    runs = run_observer_scenario(case, analysis, compiled, "fig6.9", observer, estimator, initial=(0.1, 1.0, 1.5), seeds=(1, 2, 3, 7))
+    final = np.array([run.trajectories.theta[-1, :, 0] for run in runs])
+    assert all(np.all(run.stable) for run in runs)
+    # within 5 % of 0.55 kg (plain RLS on the filtered velocities: -0.39 kg, docs/testbed.md)
+    np.testing.assert_allclose(final, 0.55, rtol=0.05)
+    # tracking no worse than the printed filter's run (fig6.9-printed-filter, docs/observers.md:
+    # max |e| 0.127 rad, steady 1.3e-3 rad)
+    assert max(float(np.max(run.max_error)) for run in runs) < 0.127
+    assert max(float(np.max(run.steady_state_error)) for run in runs) < 1.3e-3
 
 
 def test_joint_ekf_from_positions_only_on_the_chapter4_simulation():
@@ -68,8 +76,7 @@ def test_joint_ekf_from_positions_only_on_the_chapter4_simulation():
     # velocities and M_L, and the loop tracks as with every state measured
     from dtctl import analyze, load_case
     from dtctl.numeric.compile import compile_model
-    from dtctl.observe.loop import run_observer_batch
-    from dtctl.observe.model import build_observer_model
+    from dtctl.observe.setup import observer_setup
     from dtctl.sim.engine import run_batch
     from dtctl.sim.scenario import build_run, reference_function
 
@@ -79,14 +86,15 @@ def test_joint_ekf_from_positions_only_on_the_chapter4_simulation():
     spec = replace(build_run(case, analysis, compiled, "fig4.5"), steps=120)
     reference = reference_function(case, spec)
     exact = run_batch(spec, compiled, reference)
-    model = build_observer_model(analysis, ["x1", "x3"], "zoh", substeps=spec.substeps)
-    observer = ObserverOptions(type="joint-ekf", Q=(1e-14, 1e-9, 1e-14, 1e-9), R=(1e-12, 1e-12), P0=1e-10, parameter_P0=1.0, float32=False)
-    run = run_observer_batch(spec, compiled, model, reference, observer, EstimatorOptions(type="none"))
+    observer = ObserverOptions(type="joint-ekf", measured=("x1", "x3"), model="zoh", Q=(1e-14, 1e-9, 1e-14, 1e-9), R=(1e-12, 1e-12), P0=1e-10, parameter_P0=1.0)
+    setup = observer_setup(analysis, compiled, observer, EstimatorOptions(type="none"), substeps=spec.substeps)
+    run = run_batch(replace(spec, observer=setup), compiled, reference)
+    tr = run.trajectories
     # the observer's model is the plant (same RK4): the estimate converges to the truth, 0.5 kg,
     # closer than RLS on the Euler regressor with exact states (0.4979 at 600 samples)
-    assert run.final_theta()[0, 0] == pytest.approx(0.5, rel=1e-3)
-    assert np.max(np.abs(run.x_hat - run.x)[20:]) < 1e-4
-    assert run.max_error()[0] <= 1.05 * exact.max_error[0]
+    assert tr.theta[-1, 0, 0] == pytest.approx(0.5, rel=1e-3)
+    assert np.max(np.abs(tr.x_hat - tr.x)[20:]) < 1e-4
+    assert run.max_error[0] <= 1.05 * exact.max_error[0]
 
 
 def test_observer_loop_at_rest_on_the_link(testbed):
@@ -94,9 +102,9 @@ def test_observer_loop_at_rest_on_the_link(testbed):
     # linearized (x, x_hat) loop separates into the exact-state loop and the observer error
     from dtctl.observe.analysis import observer_loop
     from dtctl.observe.design import kalman_filter_gain
-    from dtctl.observe.loop import covariance_matrix
     from dtctl.observe.model import build_observer_model
     from dtctl.observe.options import MEASUREMENT_COVARIANCE, PROCESS_COVARIANCE
+    from dtctl.sim.observer import covariance_matrix
 
     case, analysis, compiled = testbed
     spec = _spec(testbed, (0.55,), 10)
@@ -115,3 +123,49 @@ def test_observer_loop_at_rest_on_the_link(testbed):
     coupled = observer_loop(compiled, model, spec.alpha, K, values, wrong, np.zeros(4), T)
     assert coupled.separation_mismatch > 1e-3  # a wrong M_L in the law couples the blocks
     assert coupled.radius < 1.0
+
+
+def test_the_case_file_scenarios_build_their_observers(testbed):
+    # cases/flexlink-testbed.yaml: the case-level block (type filter, plain RLS) leaves every old
+    # scenario without an observer (so they run as before, fig6.4 on the kernel); the issue-15
+    # endings get theirs, merged key by key over the case's covariances
+    from dtctl.sim.backend import kernel_supports
+    from dtctl.sim.scenario import build_run
+
+    case, analysis, compiled = testbed
+    old = [name for name in case.spec.scenarios if not name.endswith(("-ekf", "-joint", "-luenberger", "-filtered-rls"))]
+    assert all(build_run(case, analysis, compiled, name).observer is None for name in old)
+    assert kernel_supports(build_run(case, analysis, compiled, "fig6.4"))
+    expected = {"-ekf": ("ekf", "filtered-rls"), "-joint": ("joint-ekf", "none"), "-luenberger": ("luenberger", "filtered-rls"), "-filtered-rls": ("filter", "filtered-rls")}
+    names = [f + e for f in ("fig6.9", "fig6.10", "fig6.11") for e in expected if f == "fig6.9" or e in ("-joint", "-filtered-rls")]
+    assert set(names) == {n for n in case.spec.scenarios if n.startswith(("fig6.9-", "fig6.10-", "fig6.11-")) and n != "fig6.9-printed-filter"}
+    for name in names:
+        kind, estimation = expected[name[name.index("-"):]]
+        setup = build_run(case, analysis, compiled, name).observer
+        assert (setup.observer.type, setup.estimation.type) == (kind, estimation)
+        assert setup.observer.R == (3.29e-10, 5.21e-7) and setup.estimation.bandwidth == 5.0
+        assert (setup.model is None) == (kind == "filter")
+    assert build_run(case, analysis, compiled, "fig6.12-joint").observer.observer.type == "joint-ekf"
+    # the observer loop at rest of fig6.9-luenberger (the dlqe gain, the law's M_L-hat(0) = 0.1):
+    # docs/observers.md's row for the controller's M_L = 0.1 (radius 0.999621, observer 0.967,
+    # blocks coupled by the wrong M_L); finite differences: eigenvalues to ~1e-9
+    from dtctl.observe.analysis import scenario_observer_loop
+
+    loop = scenario_observer_loop(build_run(case, analysis, compiled, "fig6.9-luenberger"), compiled)
+    assert loop["radius"] == pytest.approx(0.999621, abs=2e-6) and loop["plain_radius"] == pytest.approx(0.999646, abs=2e-6)
+    assert loop["observer_radius"] == pytest.approx(0.967, abs=1e-3) and loop["separation_mismatch"] > 1e-2
+    assert scenario_observer_loop(build_run(case, analysis, compiled, "fig6.9-joint"), compiled) is None
+
+
+def test_compiled_engines_refuse_an_observer_with_exit_2(tmp_path):
+    # the kernel and the generated C controller do not sequence the observer (yet): a clear error
+    # naming it, not a run without the observer
+    from click.testing import CliRunner
+
+    from dtctl.cli.main import cli
+
+    case = "cases/flexlink-testbed.yaml"
+    result = CliRunner().invoke(cli, ["simulate", case, "--scenario", "fig6.9-joint", "--engine", "numba", "--out", str(tmp_path)])
+    assert result.exit_code == 2 and "observer runs on the numpy engine" in result.output
+    result = CliRunner().invoke(cli, ["codegen", case, "--scenario", "fig6.9-joint", "--out", str(tmp_path)])
+    assert result.exit_code == 2 and "scenarios.fig6.9-joint.observer" in result.output

@@ -1,30 +1,17 @@
 """The observer and estimator options of an observer-based loop (plain, frozen data).
 
-In a case file (once the engine takes the component; see ``docs/observers.md``)::
-
-    observer:
-      type: ekf                # filter | ekf | joint-ekf | luenberger
-      measured: [x1, x3]       # default: the test-bed's encoder and camera states
-      model: zoh               # map | zoh (default zoh for a continuous case)
-      Q: [1e-8, 1e-4, 1e-8, 1e-4]    # process covariance (diagonal, or a matrix)
-      R: [3.3e-10, 5.2e-7]     # measurement covariance (diagonal, or a matrix)
-      P0: 1e-6
-      parameter_Q: 0.0         # joint-ekf: random-walk variance of theta per sample
-      parameter_P0: 1.0        # joint-ekf: initial variance of theta
-      poles: [...]             # luenberger: observer poles (else the dlqe gain from Q, R)
-    estimator:
-      type: filtered-rls       # rls | filtered-rls
-      source: measured         # measured | observer: the regressor from the measurements or the state estimate
-      bandwidth: 10            # filtered-rls: corner of the second-order low-pass, rad/s
-      forgetting: 1.0          # lambda in (0, 1]
-      reset_trace: 0.0         # reset P to P0 when trace(P) falls below this (0: never)
+A case file's ``observer:`` block (:mod:`dtctl.case.observer_schema`, docs/case-format.md)
+becomes these options (:func:`dtctl.observe.setup.options_from_spec`); with the compiled
+prediction model they make the :class:`ObserverSetup` a RunSpec's ``observer`` field holds,
+which the numpy engine runs (:mod:`dtctl.sim.observer`).  ``EstimatorOptions.reset_trace`` is
+the case file's ``estimation.reset``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["ESTIMATOR_TYPES", "OBSERVER_TYPES", "EstimatorOptions", "ObserverOptions"]
+__all__ = ["ESTIMATOR_TYPES", "OBSERVER_TYPES", "EstimatorOptions", "ObserverOptions", "ObserverSetup"]
 
 OBSERVER_TYPES = ("filter", "ekf", "joint-ekf", "luenberger")
 """The observer kinds (``filter``: the test-bed's derivative filters, today's runs)."""
@@ -55,8 +42,6 @@ class ObserverOptions:
         Joint EKF: random-walk variance of theta per sample and its initial variance.
     poles : tuple of float or None
         Luenberger observer poles (None: the steady-state Kalman gain from Q and R, python-control ``dlqe``).
-    float32 : bool or None
-        Observer arithmetic in float32 (None: as the test-bed's ``float32``).
     """
 
     type: str = "filter"
@@ -68,7 +53,6 @@ class ObserverOptions:
     parameter_Q: float = 0.0
     parameter_P0: float = 1.0
     poles: tuple | None = None
-    float32: bool | None = None
 
     def __post_init__(self):
         if self.type not in OBSERVER_TYPES:
@@ -117,3 +101,24 @@ class EstimatorOptions:
             raise ValueError(f"estimator.forgetting must lie in (0, 1], got {self.forgetting}")
         if not self.bandwidth > 0 or self.reset_trace < 0:
             raise ValueError("estimator.bandwidth must be positive and reset_trace >= 0")
+
+
+@dataclass(frozen=True)
+class ObserverSetup:
+    """What a RunSpec's ``observer`` field holds: the options and the compiled prediction model.
+
+    Attributes
+    ----------
+    observer : ObserverOptions
+    estimation : EstimatorOptions
+    model : dtctl.observe.model.ObserverModel or None
+        None for ``filter``.
+    """
+
+    observer: ObserverOptions
+    estimation: EstimatorOptions
+    model: object = None
+
+    def __post_init__(self):
+        if self.observer.type == "joint-ekf" and self.estimation.type != "none":
+            raise ValueError("the joint EKF estimates theta itself: use estimation type 'none' with it")

@@ -13,6 +13,7 @@ from dtctl.report.checks import format_value
 from dtctl.report.glossary import gloss
 from dtctl.report.numbers import format_number
 from dtctl.report.runs import loop_verdict, target_cost_row
+from dtctl.report.observers import observer_section  # issue 15
 from dtctl.io import atomic_write_text
 from dtctl.templates import environment
 
@@ -259,6 +260,7 @@ def render_case(data) -> str:
         runs=data.runs, run_rows=_run_rows(data, published, output_names), output_names=output_names,
         target_rows=[row for row in (target_cost_row(name, run) for name, run in data.runs.items()) if row is not None],
         run_figures=run_figures, provenance=data.provenance, **_attraction_parts(data),
+        observer_section=observer_section(data),  # issue 15 (dtctl/report/observers.py)
     )
 
 

@@ -36,7 +36,7 @@ def kernel_supports(spec: RunSpec) -> bool:
         engines = engines_for(spec.controller, spec.plant, spec.estimator, getattr(spec, "plant_model", None) is not None)
     except ValueError:
         return False
-    return "numba" in engines
+    return "numba" in engines and getattr(spec, "observer", None) is None  # issue 15: observers run on numpy
 
 
 def _testbed_kernel_key(spec: RunSpec) -> str:
@@ -74,9 +74,13 @@ def choose_engine(spec: RunSpec, compiled, engine: str = "auto") -> str:
     """
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; expected one of {', '.join(ENGINES)}")
+    if engine == "c" and getattr(spec, "observer", None) is not None:
+        raise ValueError("an observer runs on the numpy engine only (the generated C controller has none yet); use --engine numpy")
     if engine in ("numpy", "c"):  # c: the generated C controller in the loop (dtctl/codegen, issue 16)
         return engine
     if not kernel_supports(spec):
+        if engine == "numba" and getattr(spec, "observer", None) is not None:
+            raise ValueError("an observer runs on the numpy engine only (this release); use --engine numpy")
         if engine == "numba":
             raise ValueError(f"the numba engine covers the discrete, zoh and testbed plants (the case's own model or a plant_case), not plant: {spec.plant}; use --engine numpy")
         return "numpy"
