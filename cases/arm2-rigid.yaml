@@ -41,4 +41,22 @@ estimator:
   P0: 100
   R: 1
   initial: {ML: 0.15}
-scenarios: {}
+scenarios:
+  nominal:
+    controller: nominal
+    steps: 2000
+    x0: {w1: 0.4712195193546202, w2: 0.1713558720351032}
+  nominal-heavy:
+    controller: nominal
+    steps: 2000
+    truth: {ML: 1.0}
+  adaptive:
+    controller: adaptive
+    steps: 2000
+    truth: {ML: 1.0}
+  pd:
+    controller: pd
+    steps: 2000
+    truth: {ML: 1.0}
+    kp: [20.0, 10.0]
+    kd: [2.0, 1.0]

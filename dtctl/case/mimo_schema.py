@@ -45,6 +45,10 @@ def check_mimo_shape(spec) -> None:
     _check_references(spec.reference, m, "reference")
     for name, scenario in spec.scenarios.items():
         _check_references(scenario.reference, m, f"scenarios.{name}.reference")
+        for key in ("kp", "kd"):
+            gains = getattr(scenario, key)
+            if isinstance(gains, list) and len(gains) != m:
+                raise ValueError(f"'scenarios.{name}.{key}' must be a number or a list of {m} gains (one per joint)")
     if spec.mechanics is not None:
         rows = spec.mechanics.input_map
         if not all(isinstance(row, list) and len(row) == m for row in rows):
@@ -58,6 +62,9 @@ def _check_siso(spec) -> None:
         raise ValueError("'tracking.poles' lists of lists are for several outputs ('inputs'); give one list of poles")
     if isinstance(spec.reference, list) or any(isinstance(s.reference, list) for s in spec.scenarios.values()):
         raise ValueError("a list of references is for several outputs ('inputs'); give one reference")
+    for name, scenario in spec.scenarios.items():
+        if isinstance(scenario.kp, list) or isinstance(scenario.kd, list):
+            raise ValueError(f"'scenarios.{name}': lists of PD gains are for several joints ('inputs'); give one kp and one kd")
     if spec.mechanics is not None and any(isinstance(row, list) for row in spec.mechanics.input_map):
         raise ValueError("'mechanics.input_map' as a matrix is for several inputs ('inputs'); give one entry per position")
 

@@ -194,8 +194,8 @@ class ScenarioSpec(_Strict):
     design: dict[Name, Number] = Field(default_factory=dict)
     initial: dict[Name, Number] = Field(default_factory=dict)
     x0: dict[Name, Number] = Field(default_factory=dict)
-    kp: Number | None = None
-    kd: Number | None = None
+    kp: Number | list[Number] | None = None  # MIMO (issue 17): a list, one gain per joint
+    kd: Number | list[Number] | None = None
     reference: ReferenceSpec | list[ReferenceSpec] | None = None  # MIMO (issue 17): a list, one per output
     plant_case: StrictStr | None = None
     plant_states: dict[Name, Name] = Field(default_factory=dict)

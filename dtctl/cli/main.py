@@ -148,6 +148,10 @@ def simulate(case, scenarios, out, as_json, engine, signal_format):
             raise CaseError.single(loaded.file, "scenarios", "the case has no scenarios to simulate")
         check_scenario_names([loaded], names, "--scenario")
         prepare_output_folder(out, create=False)
+        if loaded.spec.inputs is not None:  # several inputs (issue 17): dtctl/cli/simulate_mimo.py
+            from dtctl.cli.simulate_mimo import simulate_mimo_case
+
+            return simulate_mimo_case(loaded, names, out, as_json, engine, signal_format)
         analysis = analyze_case(loaded)
         check_simulable(loaded, analysis, names)
         compiled = compile_model(analysis)

@@ -355,7 +355,41 @@ def arm_case(
         "lyapunov": {"Q": 1},
         "reference": references,
         "estimator": {"type": "rls", "P0": 100, "R": 1, "initial": {"ML": _digits(0.5 * payload) if payload else 0.1}},
-        "scenarios": {},
+        "scenarios": {} if flexible else rigid_scenarios(references, period),
+    }
+
+
+def rigid_scenarios(references, period: float) -> dict:
+    """The shipped runs of a rigid arm (docs/mimo.md): nominal from a consistent start, adaptive, PD.
+
+    ``nominal`` starts on the reference (q(0) = y_m(0) = 0 and, Euler model,
+    q(1) = T w(0) = y_m(1)), so with exact parameters it tracks every joint to
+    rounding; ``nominal-heavy`` keeps the law's M_L while the payload is 1 kg;
+    ``adaptive`` estimates that payload from the estimator's wrong start;
+    ``pd`` is the per-joint PD baseline on the same plant.
+
+    Parameters
+    ----------
+    references : list of dict
+        One ``sines`` reference per joint, as :func:`arm_case` writes them.
+    period : float
+        T [s].
+
+    Returns
+    -------
+    dict
+    """
+    links = len(references)
+    x0 = {}
+    for i, ref in enumerate(references):
+        first = sum(t["amplitude"] * math.sin(2 * math.pi / t["period"] + t["phase"]) - t["amplitude"] * math.sin(t["phase"]) for t in ref["terms"])
+        x0[f"w{i + 1}"] = first / period
+    heavy = lambda: {"ML": 1.0}  # noqa: E731 - a new mapping per scenario (no YAML anchors)
+    return {
+        "nominal": {"controller": "nominal", "steps": 2000, "x0": x0},
+        "nominal-heavy": {"controller": "nominal", "steps": 2000, "truth": heavy()},
+        "adaptive": {"controller": "adaptive", "steps": 2000, "truth": heavy()},
+        "pd": {"controller": "pd", "steps": 2000, "truth": heavy(), "kp": [20.0 / (i + 1) for i in range(links)], "kd": [2.0 / (i + 1) for i in range(links)]},
     }
 
 

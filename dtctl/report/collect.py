@@ -165,6 +165,10 @@ def _finish(case: Case, result, full, runs, signals, command, checks, run_figure
                       dict(run_figures or {}))
 
 
+def _is_mimo(case: Case) -> bool:
+    return case.spec.inputs is not None
+
+
 def _wanted(case: Case, scenarios) -> list[str]:
     return list(case.spec.scenarios) if scenarios is None else [s for s in scenarios if s in case.spec.scenarios]
 
@@ -199,7 +203,9 @@ def collect(case: Case, scenarios=None, command: str = "", attraction: bool = Tr
 
     runs, signals, drawn = {}, {}, {}
     names = _wanted(case, scenarios)
-    if names and result.form is not None:
+    if _is_mimo(case):  # several inputs (issue 17): dtctl/report/mimo.py
+        runs, signals, drawn = __import__("dtctl.report.mimo", fromlist=["mimo_runs"]).mimo_runs(case, result, names)
+    elif names and result.form is not None:
         compiled = compile_model(result)
         for name in names:
             run = simulate(case, result, name, compiled=compiled)
@@ -237,6 +243,8 @@ def _worker_run(path: str, sha256: str, name: str) -> dict:
 
     try:
         case, result, compiled = _worker_case(path, sha256)
+        if _is_mimo(case):  # several inputs (issue 17): dtctl/report/mimo.py
+            return __import__("dtctl.report.mimo", fromlist=["mimo_worker_run"]).mimo_worker_run(case, result, name)
         if compiled is None:
             return {"name": name, "run": None, "signals": None, "figure": None}
         run = simulate(case, result, name, compiled=compiled)
@@ -341,7 +349,7 @@ def collect_many(cases, scenarios=None, command: str = "", attraction: bool = Tr
     out = []
     for case, case_checks, (result, full) in zip(cases, checks, analyses):
         done = finished.get(case.file, {})
-        order = [name for name in _wanted(case, scenarios) if name in done] if result.form is not None else []
+        order = [name for name in _wanted(case, scenarios) if name in done] if result.form is not None or _is_mimo(case) else []
         runs = {name: done[name][0] for name in order}
         signals = {name: done[name][1] for name in order}
         drawn = {name: done[name][2] for name in order}

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import sympy
 
-from dtctl.report import figures
+from dtctl.report import figures, mimo
 from dtctl.report.checks import format_value
 from dtctl.report.glossary import gloss
 from dtctl.report.numbers import format_number
@@ -248,12 +248,13 @@ def render_case(data) -> str:
     return environment().get_template("case.html.j2").render(
         gloss=gloss, unit_y=f" [{units['y']}]" if units.get("y") else "", unit_u=f" [{units['u']}]" if units.get("u") else "",
         name=data.case.name, title=spec.title, verdict=verdict(data), kind=spec.kind,
-        discretization=spec.discretization.method if spec.discretization else None, states=spec.states, input=spec.input,
+        discretization=spec.discretization.method if spec.discretization else None, states=spec.states, input=spec.input or ", ".join(spec.inputs),
         output=spec.output, equations=_equations(data), parameters=parameters, constants=constants, a=a,
         eigen_svg=eigen_svg, eigen_text=eigen_text, zero_map=zero_map, region_svg=_region_svg(data, published),
         jury_rows=jury_rows, regressor_rows=regressor_rows, checks=_check_rows(data),
         runs=data.runs, run_rows=_run_rows(data, published, output_names), output_names=output_names,
         run_figures=run_figures, provenance=data.provenance, **_attraction_parts(data),
+        xi_labels=mimo.xi_labels(a), mimo_section=mimo.analysis_section(data),  # several inputs (issue 17): dtctl/report/mimo.py
     )
 
 

@@ -180,6 +180,8 @@ class MimoRun:
     ----------
     y, ym : ndarray, shape (K + 1, m, B)
         Outputs and references.
+    x : ndarray, shape (K + 1, n, B)
+        States (a run stopped by the divergence guard keeps its last finite state).
     u : ndarray, shape (K, m, B)
     theta : ndarray, shape (K + 1, p, B)
         Estimates (constant for nominal and PD).
@@ -197,6 +199,7 @@ class MimoRun:
 
     y: np.ndarray
     ym: np.ndarray
+    x: np.ndarray
     u: np.ndarray
     theta: np.ndarray
     held: np.ndarray
@@ -249,6 +252,9 @@ def simulate_mimo(
     kd=None,
     substeps: int = RK4_SUBSTEPS,
     bound: float = DIVERGENCE_BOUND,
+    controller_values=None,
+    period: float | None = None,
+    progress=None,
 ) -> MimoRun:
     """Run the MIMO closed loop for a batch of B runs (numpy backend).
 
@@ -276,6 +282,14 @@ def simulate_mimo(
         RK4 steps per period for ``plant="zoh"``.
     bound : float
         Divergence bound on |x| and |u|.
+    controller_values : ndarray, shape (V,), optional
+        The values the law uses (default: the nominal values); the adaptive
+        controller replaces the unknown ones by its estimates.
+    period : float, optional
+        The sampling period of the references and the zoh plant (default
+        ``compiled.period``; give it when the values' T is not the default).
+    progress : callable, optional
+        ``progress(k)`` after every step.
 
     Returns
     -------
@@ -304,13 +318,15 @@ def simulate_mimo(
         B = max(B, np.shape(initial)[1])
     plant_values = np.broadcast_to(truth.reshape(V, -1), (V, B)).copy()
     x = np.zeros((n, B)) if x0 is None else np.broadcast_to(np.asarray(x0, dtype=float).reshape(n, -1), (n, B)).copy()
-    theta = np.broadcast_to(compiled.nominal_values[unknown].reshape(p, 1), (p, B)).copy()
+    base = np.asarray(compiled.nominal_values if controller_values is None else controller_values, dtype=float)
+    theta = np.broadcast_to(base[unknown].reshape(p, 1), (p, B)).copy()
     if initial is not None and controller == "adaptive":
         theta = np.broadcast_to(np.asarray(initial, dtype=float).reshape(p, -1), (p, B)).copy()
-    cv = np.broadcast_to(compiled.nominal_values.reshape(V, 1), (V, B)).copy()
+    cv = np.broadcast_to(base.reshape(V, 1), (V, B)).copy()
+    period = compiled.period if period is None else float(period)
     total_g = int(degrees.sum())
     flat_alpha = np.concatenate([np.asarray(a, dtype=float) for a in alpha]).reshape(total_g, 1)
-    table = reference_table(references, steps, degrees, compiled.period)
+    table = reference_table(references, steps, degrees, period)
     r = compiled.regressor_rows
     P = np.broadcast_to((float(P0) * np.eye(p)).reshape(p, p, 1), (p, p, B)).copy()
     Rm = float(R) * np.eye(r) if r else np.zeros((0, 0))
@@ -329,23 +345,25 @@ def simulate_mimo(
     ys = np.full((steps + 1, m, B), np.nan)
     us = np.full((steps, m, B), np.nan)
     thetas = np.full((steps + 1, p, B), np.nan)
+    xs = np.full((steps + 1, n, B), np.nan)
     helds = np.zeros((steps, B), dtype=bool)
     alive = np.ones(B, dtype=bool)
     unstable_at = np.full(B, -1)
-    h = compiled.period / substeps
+    h = period / substeps
     with np.errstate(all="ignore"):
         for k in range(steps):
             cv[unknown] = theta
             _output(compiled, x, plant_values, work["y"])
             ys[k] = work["y"]
             thetas[k] = theta
+            xs[k] = x
             offset = 0
             for i in range(m):
                 g = int(degrees[i])
                 ym_flat[offset : offset + g + 1] = table[i, k : k + g + 1, None]
                 offset += g + 1
             if controller == "pd":
-                be.joint_pd_input(x, table[:, k, None], cv, work["err"], k == 0, kp_a, kd_a, compiled.period, m, work["y"], work["err"], u)
+                be.joint_pd_input(x, table[:, k, None], cv, work["err"], k == 0, kp_a, kd_a, period, m, work["y"], work["err"], u)
                 work["held"][0] = False
             else:
                 be.decoupling_input(x, ym_flat, cv, flat_alpha, u_prev, degrees, m, work["xi"], work["ad"], work["v"], work["N"], work["w"], u, work["held"])
@@ -368,17 +386,20 @@ def simulate_mimo(
             helds[k] = work["held"][0] & alive
             x = np.where(alive, work["xn"], x)
             u_prev = np.where(alive, u, u_prev)
+            if progress is not None:
+                progress(k + 1)
         cv[unknown] = theta
         _output(compiled, x, plant_values, work["y"])
         ys[steps] = work["y"]
         thetas[steps] = theta
+        xs[steps] = x
     ym = table[:, : steps + 1].T[:, :, None] * np.ones((1, 1, B))
     error = np.abs(ys - ym)
     start = steps - max(1, steps // 10)
     true_theta = plant_values[unknown]
     est = np.linalg.norm(thetas[-1] - true_theta, axis=0) if controller == "adaptive" else np.full(B, np.nan)
     return MimoRun(
-        y=ys, ym=ym, u=us, theta=thetas, held=helds, stable=alive, unstable_at=unstable_at,
+        y=ys, ym=ym, x=xs, u=us, theta=thetas, held=helds, stable=alive, unstable_at=unstable_at,
         max_error=np.nanmax(error, axis=0), steady_state_error=np.nanmax(error[start:], axis=0),
         max_input=np.nanmax(np.abs(us), axis=0), estimation_error=est,
     )

@@ -1,0 +1,61 @@
+"""``dtctl simulate`` of a case with several inputs (issue 17): the glue over :mod:`dtctl.sim.mimo_scenario`.
+
+Called by :func:`dtctl.cli.main.simulate` when the case gives ``inputs``; it
+writes the same files (a CSV or Parquet of the signals and a metrics JSON per
+scenario) and prints the same table or ``--json`` object, with the metrics per
+output (docs/mimo.md).
+"""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from dtctl.errors import UsageError
+
+
+def simulate_mimo_case(loaded, names, out, as_json: bool, engine: str, signal_format: str) -> None:
+    """Run the scenarios ``names`` of the MIMO case ``loaded`` and report them.
+
+    Parameters
+    ----------
+    loaded : Case
+        A case with ``inputs`` (its scenario names already checked).
+    names : list of str
+    out : str
+        The output folder (checked by the caller).
+    as_json : bool
+        Print the metrics as JSON instead of the table.
+    engine : str
+        ``auto`` or ``numpy``: the MIMO loop runs on the numpy backend only.
+    signal_format : {"csv", "parquet"}
+
+    Raises
+    ------
+    UsageError
+        For ``--engine numba`` or ``c`` (exit 2).
+    """
+    if engine not in ("auto", "numpy"):
+        raise UsageError("--engine", f"{engine}: the loop of several inputs runs on the numpy engine only (docs/mimo.md, 'Left to do')")
+    from dtctl.analysis import analyze as analyze_case
+    from dtctl.cli.render import progress_bar, render_simulation
+    from dtctl.sim.mimo_scenario import compile_model_or_refuse, scenario_arguments, simulate_mimo_scenario, write_mimo_scenario
+
+    analysis = analyze_case(loaded)
+    compiled = compile_model_or_refuse(loaded, analysis)
+    for name in names:  # every scenario's refusals before the first run
+        scenario_arguments(loaded, analysis, compiled, name)
+    results = {}
+    with progress_bar(enabled=not as_json) as bar:
+        for name in names:
+            steps = loaded.spec.scenarios[name].steps
+            task = bar.add_task(name, total=steps)
+            result = simulate_mimo_scenario(loaded, analysis, name, compiled=compiled, progress=lambda k, task=task: bar.update(task, completed=k))
+            write_mimo_scenario(result, out, loaded.name, signal_format)
+            results[name] = result.run_dict()
+    payload = {"case": loaded.name, "scenarios": results}
+    if as_json:
+        click.echo(json.dumps(payload, indent=2))
+    else:
+        render_simulation(payload, out)

@@ -1,0 +1,328 @@
+"""The scenarios of a case with several inputs: from the case file to :func:`dtctl.sim.mimo_batch.simulate_mimo` (issue 17).
+
+The MIMO counterpart of :mod:`dtctl.sim.scenario` for ``dtctl simulate`` and
+``dtctl report``: it reads a scenario's keys (controller, plant, steps, truth,
+design, initial, x0, kp/kd per joint, references per output), runs it once
+(B = 1, numpy) and gives the metrics per output in the ``simulate --json``
+form and the signals as CSV columns (docs/mimo.md).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import sympy
+
+from dtctl.errors import CaseError, ModelError
+from dtctl.sim.mimo_batch import MimoCompiled, MimoRun, compile_mimo, simulate_mimo
+
+CONTROLLERS = ("nominal", "adaptive", "pd")
+"""The controllers a MIMO scenario may ask for."""
+
+PLANTS = ("discrete", "zoh")
+"""The plants a MIMO scenario may ask for."""
+
+ESTIMATORS = ("rls",)
+"""The estimator types of the adaptive MIMO loop."""
+
+
+def output_labels(m: int) -> tuple[str, ...]:
+    """``y1 .. ym``: the names of the controlled outputs in the metrics and the CSV."""
+    return tuple(f"y{i + 1}" for i in range(m))
+
+
+@dataclass(frozen=True)
+class MimoScenarioResult:
+    """One MIMO scenario's outcome (B = 1).
+
+    Attributes
+    ----------
+    name, controller, plant : str
+    steps : int
+    period : float
+        The sampling period of the run.
+    run : MimoRun
+    outputs : tuple of str
+        The controlled outputs' expressions (case file text), labelled ``y1 .. ym``.
+    input_names, state_names, theta_names : tuple of str
+    zero_dynamics_radius : float
+        Spectral radius of the zero dynamics' Jacobian at the plant's values
+        (0 without internal dynamics).
+    """
+
+    name: str
+    controller: str
+    plant: str
+    steps: int
+    period: float
+    run: MimoRun
+    outputs: tuple
+    input_names: tuple
+    state_names: tuple
+    theta_names: tuple
+    zero_dynamics_radius: float = 0.0
+    engine: str = field(default="numpy")
+
+    def run_dict(self) -> dict:
+        """The ``dtctl simulate --json`` entry: the SISO keys (maxima over the outputs) plus ``outputs`` and ``inputs`` per channel."""
+        r = self.run
+        number = lambda a: None if a is None or not np.isfinite(a) else float(a)  # noqa: E731
+        outputs = {
+            label: {"expression": text, "max_error": number(r.max_error[i, 0]), "steady_state_error": number(r.steady_state_error[i, 0])}
+            for i, (label, text) in enumerate(zip(output_labels(len(self.outputs)), self.outputs))
+        }
+        inputs = {name: {"max_input": number(r.max_input[j, 0])} for j, name in enumerate(self.input_names)}
+        with np.errstate(all="ignore"):
+            top = lambda a: number(np.nanmax(a[:, 0])) if np.isfinite(a[:, 0]).any() else None  # noqa: E731
+            return {
+                "controller": self.controller,
+                "plant": self.plant,
+                "engine": self.engine,
+                "stable": bool(r.stable[0]),
+                "steps": int(self.steps),
+                "unstable_at": None if r.unstable_at[0] < 0 else int(r.unstable_at[0]),
+                "zero_dynamics_stable": bool(self.zero_dynamics_radius < 1.0),
+                "zero_dynamics_radius": float(self.zero_dynamics_radius),
+                "max_error": top(r.max_error),
+                "steady_state_error": top(r.steady_state_error),
+                "max_input": top(r.max_input),
+                "estimation_error": number(r.estimation_error[0]),
+                "held_steps": int(r.held[:, 0].sum()),
+                "final_estimates": {name: number(r.theta[-1, i, 0]) for i, name in enumerate(self.theta_names)},
+                "outputs": outputs,
+                "inputs": inputs,
+            }
+
+    def columns(self) -> list[str]:
+        """The CSV header: k, t, then y_i, y_m_i, e_i per output, the inputs, the states, the estimates."""
+        labels = output_labels(len(self.outputs))
+        out = ["k", "t"]
+        for label in labels:
+            out += [label, f"{label}_m", f"e_{label}"]
+        return out + list(self.input_names) + list(self.state_names) + [f"theta_hat_{name}" for name in self.theta_names]
+
+    def table(self) -> np.ndarray:
+        """The signals as a (K + 1, columns) array in the order of :meth:`columns` (the inputs NaN at the last sample)."""
+        r = self.run
+        K = r.y.shape[0]
+        k = np.arange(K, dtype=float)
+        parts = [k, k * self.period]
+        for i in range(r.y.shape[1]):
+            parts += [r.y[:, i, 0], r.ym[:, i, 0], r.y[:, i, 0] - r.ym[:, i, 0]]
+        u = np.vstack([r.u[:, :, 0], np.full((1, r.u.shape[1]), np.nan)])
+        parts += [u[:, j] for j in range(u.shape[1])]
+        parts += [r.x[:, i, 0] for i in range(r.x.shape[1])]
+        parts += [r.theta[:, i, 0] for i in range(r.theta.shape[1])]
+        return np.column_stack(parts)
+
+    def signals(self) -> dict:
+        """{CSV column: ndarray}, the form ``dtctl report`` keeps."""
+        table = self.table()
+        return {column: table[:, i] for i, column in enumerate(self.columns())}
+
+
+def _gains(value, m: int):
+    if value is None:
+        return None
+    return [float(v) for v in value] if isinstance(value, list) else [float(value)] * m
+
+
+def _period(model, values: dict) -> float:
+    if model.period is None:
+        return 1.0
+    return float(sympy.sympify(model.period).xreplace(values))  # safe: a sympy object, not text
+
+
+def scenario_arguments(case, analysis, compiled: MimoCompiled, name: str) -> dict:
+    """The keyword arguments of :func:`simulate_mimo` for scenario ``name`` (plus ``steps``).
+
+    Parameters
+    ----------
+    case : Case
+        A MIMO case.
+    analysis : MimoAnalysisResult
+    compiled : MimoCompiled
+    name : str
+        A key of ``case.spec.scenarios``.
+
+    Returns
+    -------
+    dict
+
+    Raises
+    ------
+    CaseError
+        When the scenario asks for something the MIMO loop does not have (exit 2).
+    """
+    spec = case.spec
+    scenario = spec.scenarios[name]
+    path = f"scenarios.{name}"
+    model = case.model
+    if scenario.controller not in CONTROLLERS:
+        raise CaseError.single(case.file, f"{path}.controller", f"a case with several inputs runs {', '.join(CONTROLLERS)}, not {scenario.controller}")
+    if scenario.plant not in PLANTS or scenario.plant_case is not None:
+        raise CaseError.single(case.file, f"{path}.plant", f"a case with several inputs runs plant {' or '.join(PLANTS)} of its own model (no plant_case, no testbed yet)")
+    if scenario.plant == "zoh" and "rhs" not in compiled.functions:
+        raise CaseError.single(case.file, f"{path}.plant", "plant: zoh needs a continuous case (kind: continuous)")
+    references = scenario.reference if scenario.reference is not None else spec.reference
+    if references is None:
+        raise CaseError.single(case.file, f"{path}.reference", f"a case with several outputs needs a list of {model.m} references (here or in 'reference')")
+    symbols = compiled.value_symbols
+    column = {s.name: i for i, s in enumerate(symbols)}
+    nominal = compiled.nominal_values.copy()
+    unknown = compiled.unknown_index
+    truth = nominal.copy()
+    if "scale" in scenario.truth:
+        truth[unknown] = nominal[unknown] * float(scenario.truth["scale"])
+    for key, value in scenario.truth.items():
+        if key != "scale":
+            truth[column[key]] = float(value)
+    for key, value in scenario.design.items():
+        truth[column[key]] = nominal[column[key]] = float(value)
+    period = _period(model, {s: nominal[i] for i, s in enumerate(symbols)})
+    x0 = np.array(model.equilibrium, dtype=float)
+    names = [s.name for s in model.states]
+    for key, value in scenario.x0.items():
+        x0[names.index(key)] = float(value)
+    arguments = {"steps": scenario.steps, "controller": scenario.controller, "plant": scenario.plant, "truth": truth, "x0": x0,
+                 "references": references, "period": period}
+    unknown_names = [s.name for s in model.unknown]
+    if scenario.controller == "adaptive":
+        estimator = spec.estimator
+        if estimator is None:
+            raise CaseError.single(case.file, "estimator", f"scenario '{name}' is adaptive: the case needs an 'estimator' block")
+        if estimator.type not in ESTIMATORS:
+            raise CaseError.single(case.file, "estimator.type", f"the adaptive loop of several outputs uses {' or '.join(ESTIMATORS)}, not {estimator.type}")
+        if "regressor" not in compiled.functions:
+            raise CaseError.single(case.file, path, "an adaptive controller needs unknown parameters that enter linearly (no regressor form)")
+        for key in ("P0", "R"):
+            if not isinstance(getattr(estimator, key), (int, float)):
+                raise CaseError.single(case.file, f"estimator.{key}", "the loop of several outputs takes a number (times the identity)")
+        initial = nominal[unknown].copy()
+        for key, value in {**estimator.initial, **scenario.initial}.items():
+            initial[unknown_names.index(key)] = float(value)
+        arguments.update(initial=initial, P0=float(estimator.P0), R=float(estimator.R), controller_values=nominal)
+    else:
+        for key, value in scenario.initial.items():  # nominal: the law's parameter values
+            nominal[column[key]] = float(value)
+        arguments["controller_values"] = nominal
+    if scenario.controller == "pd":
+        arguments.update(kp=_gains(scenario.kp, model.m), kd=_gains(scenario.kd, model.m))
+    return arguments
+
+
+def _zero_radius(analysis, compiled: MimoCompiled, values: np.ndarray) -> float:
+    jacobian = analysis.zero_jacobian
+    if jacobian is None or jacobian.shape[0] == 0:
+        return 0.0
+    point = {s: float(v) for s, v in zip(compiled.value_symbols, values)}
+    matrix = np.array(jacobian.xreplace(point).evalf().tolist(), dtype=float)
+    return float(np.max(np.abs(np.linalg.eigvals(matrix)))) if np.all(np.isfinite(matrix)) else float("inf")
+
+
+def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled | None = None, progress=None) -> MimoScenarioResult:
+    """Run scenario ``name`` of a MIMO case once (B = 1, numpy backend), recording every signal.
+
+    Parameters
+    ----------
+    case : Case
+    analysis : MimoAnalysisResult
+    name : str
+    compiled : MimoCompiled, optional
+        Reuse an already compiled model (:func:`compile_model_or_refuse`).
+    progress : callable, optional
+        ``progress(step)``.
+
+    Returns
+    -------
+    MimoScenarioResult
+
+    Raises
+    ------
+    CaseError
+        An unknown scenario or one the MIMO loop cannot run (exit 2).
+    ModelError
+        No decoupling law to simulate (exit 1).
+    """
+    if name not in case.spec.scenarios:
+        known = ", ".join(case.spec.scenarios) or "none"
+        raise CaseError.single(case.file, "scenarios", f"no scenario named '{name}'; the case has: {known}")
+    compiled = compiled or compile_model_or_refuse(case, analysis)
+    arguments = scenario_arguments(case, analysis, compiled, name)
+    steps = arguments.pop("steps")
+    references = arguments.pop("references")
+    alpha = [channel.alpha for channel in analysis.tracking.channels]
+    run = simulate_mimo(compiled, alpha, references, steps, progress=progress, **arguments)
+    return MimoScenarioResult(
+        name=name,
+        controller=arguments["controller"],
+        plant=arguments["plant"],
+        steps=steps,
+        period=arguments["period"],
+        run=run,
+        outputs=tuple(str(text) for text in case.spec.output),
+        input_names=tuple(s.name for s in case.model.inputs),
+        state_names=tuple(s.name for s in case.model.states),
+        theta_names=tuple(s.name for s in case.model.unknown),
+        zero_dynamics_radius=_zero_radius(analysis, compiled, arguments["truth"]),
+    )
+
+
+def compile_model_or_refuse(case, analysis) -> MimoCompiled:
+    """:func:`compile_mimo`, its refusals as a ModelError naming the case (exit 1).
+
+    Parameters
+    ----------
+    case : Case
+    analysis : MimoAnalysisResult
+
+    Returns
+    -------
+    MimoCompiled
+
+    Raises
+    ------
+    ModelError
+        No vector relative degree, a dynamic extension, or y(k+g) not affine in the inputs.
+    """
+    if analysis.decoupling is None or analysis.tracking is None:
+        raise ModelError(case.file, "output", "the vector relative degree is not defined at the equilibrium; there is no decoupling law to simulate")
+    try:
+        return compile_mimo(analysis)
+    except ValueError as exc:
+        raise ModelError(case.file, "output", str(exc)) from exc
+
+
+def write_mimo_scenario(result: MimoScenarioResult, directory: Path, case_name: str, signal_format: str = "csv") -> tuple[Path, Path]:
+    """Write ``<case>-<scenario>.csv`` (or ``.parquet``) and ``<case>-<scenario>.json``, atomically (as :func:`dtctl.sim.output.write_scenario`).
+
+    Parameters
+    ----------
+    result : MimoScenarioResult
+    directory : Path
+    case_name : str
+    signal_format : {"csv", "parquet"}
+
+    Returns
+    -------
+    signals_path, json_path : Path
+    """
+    from dtctl.io import atomic_write_bytes, atomic_write_chunks, atomic_write_text
+    from dtctl.sim.output import SIGNAL_FORMATS, csv_chunks, parquet_bytes
+
+    if signal_format not in SIGNAL_FORMATS:
+        raise ValueError(f"signal_format must be one of {SIGNAL_FORMATS}, got {signal_format!r}")
+    directory = Path(directory)
+    stem = f"{case_name}-{result.name}"
+    header, table = result.columns(), result.table()
+    signals_path = directory / f"{stem}.{signal_format}"
+    json_path = directory / f"{stem}.json"
+    if signal_format == "parquet":
+        atomic_write_bytes(signals_path, parquet_bytes(header, table))
+    else:
+        atomic_write_chunks(signals_path, csv_chunks(header, table))
+    atomic_write_text(json_path, json.dumps({"case": case_name, "scenario": result.name, **result.run_dict()}, indent=2) + "\n")
+    return signals_path, json_path
