@@ -154,7 +154,7 @@ def mimo_backend(compiled: MimoCompiled, dtype=np.float64):
     -------
     types.SimpleNamespace
     """
-    from dtctl.sim.step import estimators, metrics, mimo_law, plants
+    from dtctl.sim.step import estimators, metrics, mimo_estimators, mimo_law, plants
     from dtctl.sim.step.lang import bind, numpy_namespace
 
     functions = (
@@ -163,6 +163,7 @@ def mimo_backend(compiled: MimoCompiled, dtype=np.float64):
         mimo_law.joint_pd_input,
         estimators.spd_solve,
         estimators.rls_update,
+        mimo_estimators.mimo_projection_update,
         plants.discrete_step,
         plants.rk4_step,
         metrics.running_max,
@@ -255,6 +256,9 @@ def simulate_mimo(
     controller_values=None,
     period: float | None = None,
     progress=None,
+    estimator: str = "rls",
+    gain: float = 1.0,
+    offset: float = 1.0,
 ) -> MimoRun:
     """Run the MIMO closed loop for a batch of B runs (numpy backend).
 
@@ -290,6 +294,12 @@ def simulate_mimo(
         ``compiled.period``; give it when the values' T is not the default).
     progress : callable, optional
         ``progress(k)`` after every step.
+    estimator : {"rls", "projection"}
+        The adaptive controller's estimator: multi-output RLS (eqs 2.8-2.9) or
+        the multi-output normalized projection (eq 5.14,
+        :mod:`dtctl.sim.step.mimo_estimators`) with ``gain`` a and ``offset`` c.
+    gain, offset : float
+        a in (0, 2) and c > 0 of the projection.
 
     Returns
     -------
@@ -303,6 +313,10 @@ def simulate_mimo(
         raise ValueError("plant zoh needs a continuous case")
     if controller == "adaptive" and "regressor" not in compiled.functions:
         raise ValueError("the adaptive controller needs a regressor (unknown parameters the model is linear in)")
+    if estimator not in ("rls", "projection"):
+        raise ValueError(f"estimator must be rls or projection, found {estimator!r}")
+    if estimator == "projection" and not (0.0 < gain < 2.0 and offset > 0.0):
+        raise ValueError(f"the projection needs 0 < gain < 2 and offset > 0 (eq 5.24), found {gain}, {offset}")
     if controller == "pd" and (kp is None or kd is None):
         raise ValueError("the pd controller needs kp and kd")
     be = mimo_backend(compiled)
@@ -381,7 +395,10 @@ def simulate_mimo(
                 fn = compiled.functions
                 work["psi"][...] = np.moveaxis(fn["regressor"](*x, *u, *work["xn"], *cv), -1, 0).reshape(r * p, B)
                 work["Y"][...] = np.moveaxis(fn["observation"](*x, *u, *work["xn"], *cv), -1, 0).reshape(r, B)
-                be.rls_update(theta, P, work["psi"], work["Y"], Rm, p, r, work["P_psi"], work["S"], work["M"], alive)
+                if estimator == "rls":
+                    be.rls_update(theta, P, work["psi"], work["Y"], Rm, p, r, work["P_psi"], work["S"], work["M"], alive)
+                else:
+                    be.mimo_projection_update(theta, work["psi"], work["Y"], gain, offset, p, r, work["M"][:, 0], alive)
             us[k] = np.where(alive, u, np.nan)
             helds[k] = work["held"][0] & alive
             x = np.where(alive, work["xn"], x)

@@ -25,7 +25,7 @@ CONTROLLERS = ("nominal", "adaptive", "pd")
 PLANTS = ("discrete", "zoh")
 """The plants a MIMO scenario may ask for."""
 
-ESTIMATORS = ("rls",)
+ESTIMATORS = ("rls", "projection")
 """The estimator types of the adaptive MIMO loop."""
 
 
@@ -198,13 +198,15 @@ def scenario_arguments(case, analysis, compiled: MimoCompiled, name: str) -> dic
             raise CaseError.single(case.file, "estimator.type", f"the adaptive loop of several outputs uses {' or '.join(ESTIMATORS)}, not {estimator.type}")
         if "regressor" not in compiled.functions:
             raise CaseError.single(case.file, path, "an adaptive controller needs unknown parameters that enter linearly (no regressor form)")
-        for key in ("P0", "R"):
+        for key in ("P0", "R") if estimator.type == "rls" else ():
             if not isinstance(getattr(estimator, key), (int, float)):
                 raise CaseError.single(case.file, f"estimator.{key}", "the loop of several outputs takes a number (times the identity)")
         initial = nominal[unknown].copy()
         for key, value in {**estimator.initial, **scenario.initial}.items():
             initial[unknown_names.index(key)] = float(value)
-        arguments.update(initial=initial, P0=float(estimator.P0), R=float(estimator.R), controller_values=nominal)
+        arguments.update(initial=initial, controller_values=nominal, estimator=estimator.type, gain=float(estimator.gain), offset=float(estimator.offset))
+        if estimator.type == "rls":
+            arguments.update(P0=float(estimator.P0), R=float(estimator.R))
     else:
         for key, value in scenario.initial.items():  # nominal: the law's parameter values
             nominal[column[key]] = float(value)
