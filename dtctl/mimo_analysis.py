@@ -226,7 +226,7 @@ class MimoAnalysisResult:
         }
 
 
-def analyze_mimo(case, free=(), tolerances: Tolerances = DEFAULT, attraction: bool = False, mu=None, **_ignored) -> MimoAnalysisResult:
+def analyze_mimo(case, free=(), tolerances: Tolerances = DEFAULT, attraction: bool = False, mu=None, zero_dynamics: bool = True, **_ignored) -> MimoAnalysisResult:
     """Analyze a MIMO case (module docstring).
 
     Parameters
@@ -238,6 +238,11 @@ def analyze_mimo(case, free=(), tolerances: Tolerances = DEFAULT, attraction: bo
     tolerances : Tolerances
     attraction, mu
         Not available for several inputs yet: asking for them is a usage error.
+    zero_dynamics : bool
+        False skips the symbolic zero-dynamics Jacobian (32 s for the
+        elbow-flexible arm): enough for the closed loop
+        (:func:`dtctl.sim.mimo_batch.compile_mimo`); the numeric route per
+        design point is :mod:`dtctl.numeric.mimo_region`.
 
     Returns
     -------
@@ -275,7 +280,7 @@ def analyze_mimo(case, free=(), tolerances: Tolerances = DEFAULT, attraction: bo
     if degree.total < model.n:
         internal = mimo_internal_coordinates(model, degree.flat_xi, tolerances)
         _check_internal(case, model, internal, degree.total)
-        if dec.affine:
+        if dec.affine and zero_dynamics:
             jacobian = mimo_zero_dynamics_jacobian(model, degree.degrees, internal.eta)
             verdict = _verdict(model, jacobian)
             if free_symbols:

@@ -116,3 +116,49 @@ def _build_mimo_mechanics(b: _Builder, states) -> MechanicsModel | None:
         forces=sympy.Matrix(forces),
         input_map=sympy.Matrix(input_map),
     )
+
+
+def build_mimo_mechanics(spec, file: str):
+    """The mechanical part of a MIMO case without the symbolic M(x)^-1 solve (for numeric routes).
+
+    :func:`build_mimo_model` solves M(x) qdd = G u - F symbolically, which
+    costs 18 s for the arm with two flexible links; a linearization at the
+    equilibrium needs only M, F and G (:mod:`dtctl.numeric.mimo_region`).
+
+    Parameters
+    ----------
+    spec : CaseSpec
+        With ``inputs`` and ``mechanics``.
+    file : str
+
+    Returns
+    -------
+    tuple
+        (states, inputs, mechanics : MechanicsModel, controlled outputs, values :
+        dict symbol -> float, design symbols, equilibrium state values).
+
+    Raises
+    ------
+    CaseError
+    """
+    b = _Builder(spec, file)
+    states = tuple(b.declare(name, f"states[{i}]") for i, name in enumerate(spec.states))
+    inputs = tuple(b.declare(name, f"inputs[{i}]") for i, name in enumerate(spec.inputs))
+    parameters, constants, design = _declare_parameters_and_definitions(b)
+    values, _, _ = _values_bounds_unknown(spec, parameters, constants, design)
+    if spec.mechanics is None:
+        b.fail("mechanics", "the numeric linearization reads a 'mechanics' block (M, F, G)")
+    mechanics = _build_mimo_mechanics(b, states) if spec.mechanics is not None else None
+    controlled = tuple(b.parse(text, f"output[{i}]") for i, text in enumerate(spec.output))
+    equilibrium, _ = _build_equilibrium(b, states, values)
+    b.raise_if_failed()
+    return states, inputs, mechanics, controlled, values, design, equilibrium
+
+
+def load_mimo_mechanics(path):
+    """:func:`build_mimo_mechanics` of a case file (read and validated as :func:`dtctl.case.loader.load_case` does)."""
+    from dtctl.case.loader import read_case_document, validate_document
+
+    file = str(path)
+    document, _ = read_case_document(path)
+    return build_mimo_mechanics(validate_document(document, file), file)

@@ -1,0 +1,283 @@
+"""The zero dynamics of a mechanical MIMO case at its equilibrium, numerically per design point (issue 17; docs/mimo.md).
+
+The symbolic route (:func:`dtctl.mimo_analysis.analyze_mimo`) builds the
+zero-dynamics Jacobian in exact arithmetic: 32 s for the elbow-flexible arm,
+unfinished for two flexible links.  This module evaluates it per design
+point instead, from the mechanical linearization at the equilibrium
+(q, v) = 0, u = 0 of M(q) qdd + F(q, v) = G u (where qdd = 0, so
+d(M^-1)/dx does not enter):
+
+    A_c = [[0, I], [-M_e^-1 F_q, -M_e^-1 F_v]],   B_c = [[0], [M_e^-1 G]],   C = dh/dx,
+
+compiled once (``sympy.lambdify`` of M_e, F_q, F_v, G, C over the values),
+then per point the Euler model Phi = I + T A_c, Gamma = T B_c, the vector
+relative degree g_i (first s with C_i Phi^(s-1) Gamma != 0), the decoupling
+matrix D = [C_i Phi^(g_i-1) Gamma], the linearized closed loop
+Phi_cl = Phi - Gamma D^-1 [C_i Phi^g_i] and its restriction to the subspace
+ker [C_i Phi^s, s < g_i] (where every xi = 0; invariant under Phi_cl), in an
+orthonormal basis N (``scipy.linalg.null_space``): J = N' Phi_cl N, whose
+eigenvalues are those of the symbolic route's eta-eta block.
+
+Analytic frontier in T (Euler models): on that subspace C x = C A_c x = 0 and
+Phi_cl x = (I + T A_zd) x with A_zd the same construction for the continuous
+model (T drops out), so the discrete zero dynamics are the Euler
+discretization of the continuous ones: z = 1 + T lambda, |z| < 1 exactly when
+T < -2 Re(lambda) / |lambda|^2.  :func:`euler_frontier` gives
+T* = min over lambda of that bound (0 when some Re(lambda) >= 0): the
+zero dynamics are stable exactly for T < T*.  For the arm with modal damping
+Dm and modal stiffness K_i the constrained modes obey
+M_r e'' + Dm e' + K e = 0 (M_r = M_ee - M_e,theta B with B = diag(beta_i)),
+so a single flexible link gives T* = Dm/K whatever beta (docs/mimo.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+import sympy
+
+__all__ = ["MechanicalLinearization", "euler_frontier", "invariant_zeros", "linearize_mechanics", "zero_dynamics_sweep"]
+
+DEGREE_TOLERANCE = 1e-9
+"""C_i Phi^(s-1) Gamma counts as zero below this times ||C_i|| ||Phi||^(s-1) ||Gamma|| (rounding of the products)."""
+
+MAX_DEGREE = 8
+"""Relative degrees searched up to this (a mechanical output has g_i = 2 on the Euler model)."""
+
+
+@dataclass(frozen=True)
+class MechanicalLinearization:
+    """The compiled linearization of a mechanical MIMO case at its equilibrium.
+
+    Attributes
+    ----------
+    n, m, nq : int
+        States, inputs, positions.
+    value_symbols : tuple of sympy.Symbol
+        Order of the values vector of every function.
+    defaults : ndarray, shape (V,)
+        The case's values.
+    functions : dict
+        ``mass`` (nq, nq), ``force_q``, ``force_v`` (nq, nq), ``input_map`` (nq, m),
+        ``output`` (m, n): each a function of the values vector.
+    period_symbol : sympy.Symbol or None
+        The design symbol of the sampling period (``T``).
+    """
+
+    n: int
+    m: int
+    nq: int
+    value_symbols: tuple
+    defaults: np.ndarray
+    functions: dict
+    period_symbol: object
+
+    def index(self, name: str) -> int:
+        """Position of the value named ``name`` in the values vector."""
+        return [s.name for s in self.value_symbols].index(name)
+
+    def values_with(self, **changes) -> np.ndarray:
+        """The defaults with some values replaced by name."""
+        out = self.defaults.copy()
+        for name, value in changes.items():
+            out[self.index(name)] = float(value)
+        return out
+
+    def continuous(self, values) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(A_c, B_c, C) at the values (module docstring)."""
+        v = np.asarray(values, dtype=float)
+        M = np.asarray(self.functions["mass"](*v), dtype=float)
+        Fq = np.asarray(self.functions["force_q"](*v), dtype=float)
+        Fv = np.asarray(self.functions["force_v"](*v), dtype=float)
+        G = np.asarray(self.functions["input_map"](*v), dtype=float)
+        nq = self.nq
+        A = np.zeros((self.n, self.n))
+        A[:nq, nq:] = np.eye(nq)
+        A[nq:, :nq] = -np.linalg.solve(M, Fq)
+        A[nq:, nq:] = -np.linalg.solve(M, Fv)
+        Bc = np.zeros((self.n, self.m))
+        Bc[nq:] = np.linalg.solve(M, G)
+        C = np.asarray(self.functions["output"](*v), dtype=float).reshape(self.m, self.n)
+        return A, Bc, C
+
+    def euler(self, values) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(Phi, Gamma, C) of the Euler model at the values (T read from them)."""
+        A, Bc, C = self.continuous(values)
+        T = float(np.asarray(values, dtype=float)[self.value_symbols.index(self.period_symbol)])
+        return np.eye(self.n) + T * A, T * Bc, C
+
+
+def linearize_mechanics(states, mechanics, controlled, values: dict, equilibrium, period_symbol=None) -> MechanicalLinearization:
+    """Compile the linearization at the equilibrium (symbolic derivatives of F and h once, no M^-1).
+
+    Parameters
+    ----------
+    states : sequence of sympy.Symbol
+        Positions then velocities, as ``mechanics`` lists them.
+    mechanics : MechanicsModel
+    controlled : sequence of sympy.Expr, length m
+    values : dict
+        Symbol -> value of every parameter, constant and design symbol.
+    equilibrium : sequence of float
+        The equilibrium state (its forces must vanish: F(x_e) = 0 at u = 0).
+    period_symbol : sympy.Symbol, optional
+        The sampling period's symbol (default: the value named ``T``).
+
+    Returns
+    -------
+    MechanicalLinearization
+
+    Raises
+    ------
+    ValueError
+        When the states are not the positions followed by the velocities.
+    """
+    q, v = tuple(mechanics.positions), tuple(mechanics.velocities)
+    if tuple(states) != q + v:
+        raise ValueError("the linearization needs the states ordered as the positions, then the velocities")
+    symbols = tuple(values)
+    point = dict(zip(states, (sympy.Float(x) for x in equilibrium)))
+    forces = sympy.Matrix(mechanics.forces)
+    parts = {
+        "mass": mechanics.mass.xreplace(point),
+        "force_q": forces.jacobian(q).xreplace(point),
+        "force_v": forces.jacobian(v).xreplace(point),
+        "input_map": mechanics.input_map.xreplace(point),
+        "output": sympy.Matrix(list(controlled)).jacobian(list(states)).xreplace(point),
+    }
+    functions = {name: sympy.lambdify(symbols, matrix, modules="numpy") for name, matrix in parts.items()}
+    if period_symbol is None:
+        period_symbol = next((s for s in symbols if s.name == "T"), None)
+    return MechanicalLinearization(
+        n=len(states), m=len(controlled), nq=len(q), value_symbols=symbols,
+        defaults=np.array([float(values[s]) for s in symbols]), functions=functions, period_symbol=period_symbol,
+    )
+
+
+def vector_degrees(Phi, Gamma, C) -> tuple[int, ...]:
+    """g_i: the first s with C_i Phi^(s-1) Gamma != 0 (relative to the sizes of the factors).
+
+    Raises
+    ------
+    ValueError
+        When an output has no relative degree up to :data:`MAX_DEGREE`.
+    """
+    degrees = []
+    norm_phi, norm_gamma = np.linalg.norm(Phi, 2), np.linalg.norm(Gamma, 2)
+    for row in C:
+        power = row.copy()
+        for s in range(1, MAX_DEGREE + 1):
+            scale = np.linalg.norm(row) * norm_phi ** (s - 1) * norm_gamma
+            if np.linalg.norm(power @ Gamma) > DEGREE_TOLERANCE * scale:
+                degrees.append(s)
+                break
+            power = power @ Phi
+        else:
+            raise ValueError(f"an output has no relative degree up to {MAX_DEGREE} on the linearization")
+    return tuple(degrees)
+
+
+def zero_dynamics_matrix(Phi, Gamma, C) -> tuple[np.ndarray, tuple[int, ...], np.ndarray]:
+    """(J, degrees, D): the zero dynamics' Jacobian of the linearized decoupling loop (module docstring).
+
+    Parameters
+    ----------
+    Phi : ndarray, shape (n, n)
+    Gamma : ndarray, shape (n, m)
+    C : ndarray, shape (m, n)
+
+    Returns
+    -------
+    J : ndarray, shape (n - sum g, n - sum g)
+    degrees : tuple of int
+    D : ndarray, shape (m, m)
+        The decoupling matrix of the linearization.
+    """
+    degrees = vector_degrees(Phi, Gamma, C)
+    xi_rows, ahead, D = [], [], []
+    for row, g in zip(C, degrees):
+        power = row.copy()
+        for _ in range(g - 1):
+            xi_rows.append(power)
+            power = power @ Phi
+        xi_rows.append(power)
+        D.append(power @ Gamma)
+        ahead.append(power @ Phi)
+    D = np.array(D)
+    closed = Phi - Gamma @ np.linalg.solve(D, np.array(ahead))
+    basis = scipy.linalg.null_space(np.array(xi_rows))
+    return basis.T @ closed @ basis, degrees, D
+
+
+def continuous_zero_dynamics(A, Bc, C) -> np.ndarray:
+    """A_zd of the continuous model (the same construction with time derivatives; T-free)."""
+    J, _, _ = zero_dynamics_matrix(A, Bc, C)
+    return J
+
+
+def euler_frontier(lin: MechanicalLinearization, values) -> float:
+    """T*: the zero dynamics of the Euler model are stable exactly for T < T* (module docstring; 0 if never, inf if always).
+
+    Parameters
+    ----------
+    lin : MechanicalLinearization
+    values : ndarray, shape (V,)
+        T among them is not used.
+
+    Returns
+    -------
+    float
+    """
+    A, Bc, C = lin.continuous(values)
+    lam = np.linalg.eigvals(continuous_zero_dynamics(A, Bc, C))
+    if lam.size == 0:
+        return float("inf")
+    if np.any(lam.real >= 0):
+        return 0.0
+    return float(np.min(-2.0 * lam.real / np.abs(lam) ** 2))
+
+
+def invariant_zeros(Phi, Gamma, C) -> np.ndarray:
+    """The finite invariant zeros of (Phi, Gamma, C): generalized eigenvalues of the Rosenbrock pencil (a second method).
+
+    [[Phi, Gamma], [C, 0]] v = z [[I, 0], [0, 0]] v; the infinite eigenvalues
+    (sum g_i + m of them for a square system with D nonsingular) are dropped.
+    """
+    n, m = Gamma.shape
+    left = np.block([[Phi, Gamma], [C, np.zeros((m, m))]])
+    right = np.block([[np.eye(n), np.zeros((n, m))], [np.zeros((m, n)), np.zeros((m, m))]])
+    alpha, beta = scipy.linalg.eig(left, right, right=False, homogeneous_eigvals=True)
+    finite = np.abs(beta) > 1e-12 * np.abs(alpha).max()
+    return alpha[finite] / beta[finite]
+
+
+def zero_dynamics_sweep(lin: MechanicalLinearization, axes: dict, base=None) -> np.ndarray:
+    """Spectral radius of the discrete zero dynamics on a grid of design points.
+
+    Parameters
+    ----------
+    lin : MechanicalLinearization
+    axes : dict
+        Value name -> 1-D grid (e.g. ``{"beta1": ..., "beta2": ..., "T": ...}``).
+    base : ndarray, shape (V,), optional
+        The other values (default: the case's).
+
+    Returns
+    -------
+    ndarray
+        Shape ``tuple(len(grid) for grid in axes.values())``.
+    """
+    base = lin.defaults if base is None else np.asarray(base, dtype=float)
+    names = list(axes)
+    grids = [np.asarray(axes[name], dtype=float) for name in names]
+    out = np.empty(tuple(len(g) for g in grids))
+    index = [lin.index(name) for name in names]
+    for position in np.ndindex(out.shape):
+        values = base.copy()
+        for axis, (i, grid) in enumerate(zip(index, grids)):
+            values[i] = grid[position[axis]]
+        J, _, _ = zero_dynamics_matrix(*lin.euler(values))
+        out[position] = np.max(np.abs(np.linalg.eigvals(J))) if J.size else 0.0
+    return out

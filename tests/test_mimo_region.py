@@ -1,0 +1,182 @@
+"""Zero dynamics of the flexible arms per design point (dtctl/numeric/mimo_region.py; docs/mimo.md).
+
+Cases: ``cases/mimo/arm2-flexible.yaml`` (elbow link flexible, one mode,
+n = 6) and ``cases/mimo/arm2-flexible2.yaml`` (both links flexible, n = 8),
+read without the symbolic M^-1 solve (``load_mimo_mechanics``, 0.2 s and
+1.7 s).  Modal damping Dm = 0.4, modal stiffness K1_1 = 572.33, K2_1 = 593.39.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import CASES
+
+from dtctl.case.mimo_loader import load_mimo_mechanics
+from dtctl.numeric.mimo_region import (
+    euler_frontier,
+    invariant_zeros,
+    linearize_mechanics,
+    zero_dynamics_matrix,
+    zero_dynamics_sweep,
+)
+from dtctl.testing.spectra import assert_same_spectrum
+
+
+def linearization(name):
+    states, _, mechanics, controlled, values, _, equilibrium = load_mimo_mechanics(CASES / "mimo" / f"{name}.yaml")
+    return linearize_mechanics(states, mechanics, controlled, values, equilibrium)
+
+
+@pytest.fixture(scope="module")
+def elbow():
+    return linearization("arm2-flexible")
+
+
+@pytest.fixture(scope="module")
+def both():
+    return linearization("arm2-flexible2")
+
+
+def symbolic_elbow_jacobian(T, beta2, ML):
+    """The exact Jacobian of the symbolic route, as docs/mimo.md prints it (5 significant digits)."""
+    den = 2.2627e19 * ML * beta2 - 1.28e20 * ML + 5.148e18 * beta2 - 2.56e19
+    return np.array([[1.0, -T / beta2], [-9.4943e21 * T * beta2 / den, 1 + 6.4e18 * T / den]])
+
+
+@pytest.mark.parametrize("T, beta2, ML", [(0.01, -0.5, 0.3), (0.0005, 1.5, 0.0), (0.002, -2.0, 2.0)])
+def test_elbow_zero_dynamics_match_the_symbolic_route(elbow, T, beta2, ML):
+    J, degrees, _ = zero_dynamics_matrix(*elbow.euler(elbow.values_with(T=T, beta2=beta2, ML=ML)))
+    assert degrees == (2, 2) and J.shape == (2, 2)
+    # eigenvalues z = 1 + T lambda: compare lambda, which the printed 5 digits fix to about 1e-4 relative
+    lam = (np.linalg.eigvals(J) - 1) / T
+    reference = (np.linalg.eigvals(symbolic_elbow_jacobian(T, beta2, ML)) - 1) / T
+    assert_same_spectrum(lam, reference, rtol=2e-4)
+
+
+def test_default_elbow_case_is_not_minimum_phase_as_the_symbolic_analysis_says(elbow):
+    J, _, _ = zero_dynamics_matrix(*elbow.euler(elbow.defaults))
+    # docs/mimo.md (exact symbolic route at T = 0.01, beta2 = -0.5, M_L = 0.3): 0.99954 +- 0.11649j, radius 1.0063
+    assert_same_spectrum(np.linalg.eigvals(J), [0.99954 + 0.11649j, 0.99954 - 0.11649j], atol=1e-5)
+
+
+@pytest.mark.parametrize("name", ["arm2-flexible", "arm2-flexible2"])
+def test_zero_dynamics_are_the_invariant_zeros(name, request):
+    # a second method: the finite generalized eigenvalues of the Rosenbrock pencil [[Phi, Gamma], [C, 0]]
+    lin = request.getfixturevalue({"arm2-flexible": "elbow", "arm2-flexible2": "both"}[name])
+    for T in (0.0005, 0.01):
+        Phi, Gamma, C = lin.euler(lin.values_with(T=T))
+        J, _, _ = zero_dynamics_matrix(Phi, Gamma, C)
+        zeros = invariant_zeros(Phi, Gamma, C)
+        assert zeros.size == J.shape[0] == lin.n - 4
+        # |z| ~ 1 and the QZ / eig backward errors are ~1e-12 of the pencil's norm (entries up to 1/T)
+        assert_same_spectrum(zeros, np.linalg.eigvals(J), atol=1e-8)
+
+
+@pytest.mark.parametrize("beta2", [-3.0, -0.5, 0.5, 3.0])
+@pytest.mark.parametrize("ML", [0.0, 0.3, 2.0])
+def test_elbow_frontier_is_damping_over_stiffness_whatever_beta(elbow, beta2, ML):
+    # held outputs leave the modal oscillator m_r e'' + Dm e' + K2_1 e = 0 (m_r > 0 depends on beta2 and M_L):
+    # Euler keeps |1 + T lambda| < 1 exactly for T < -2 Re(lambda)/|lambda|^2 = (Dm/m_r)/(K/m_r) = Dm/K
+    values = elbow.values_with(beta2=beta2, ML=ML)
+    assert euler_frontier(elbow, values) == pytest.approx(0.4 / 593.39344168, rel=1e-9)
+
+
+def test_elbow_sweep_agrees_with_the_frontier(elbow):
+    frontier = 0.4 / 593.39344168
+    T = np.concatenate([np.linspace(0.2e-3, 20e-3, 25), frontier * np.array([0.999, 1.001])])
+    beta2 = np.linspace(-3, 3, 13)
+    for ML in (0.0, 2.0):
+        radius = zero_dynamics_sweep(elbow, {"T": T, "beta2": beta2}, base=elbow.values_with(ML=ML))
+        # |z|^2 - 1 = T |lambda|^2 (T - T*): 0.1 % from the frontier is |z| - 1 ~ +-5e-8, far above rounding
+        np.testing.assert_array_equal(radius < 1, np.broadcast_to((T < frontier)[:, None], radius.shape))
+
+
+def test_both_flexible_region_in_beta1_beta2_T_is_below_the_analytic_frontier(both):
+    betas = np.linspace(-3, 3, 7)
+    frontier = np.array([[euler_frontier(both, both.values_with(beta1=b1, beta2=b2)) for b2 in betas] for b1 in betas])
+    # measured: T* between Dm/K2_1 = 0.6741 ms and Dm/K1_1 = 0.6989 ms, each mode's Dm / (its stiffness share);
+    # not a theorem here (the constrained mass M_r is not symmetric), so checked as a measurement
+    assert np.all(frontier > 0.4 / 593.39344168 * (1 - 1e-9)) and np.all(frontier < 0.4 / 572.331637423)
+    assert frontier.max() - frontier.min() > 5e-6  # the frontier does move with beta (0.6746 .. 0.6827 ms)
+    T = np.concatenate([np.linspace(0.3e-3, 1.2e-3, 10), [0.675e-3, 0.678e-3, 0.681e-3]])
+    radius = zero_dynamics_sweep(both, {"beta1": betas, "beta2": betas, "T": T})
+    expected = T[None, None, :] < frontier[:, :, None]
+    near = np.abs(T[None, None, :] / frontier[:, :, None] - 1) < 1e-6
+    assert np.array_equal((radius < 1) | near, expected | near)
+    assert expected.any() and (~expected).any()
+
+
+def test_discrete_zero_dynamics_are_the_euler_steps_of_the_continuous_ones(both):
+    # on ker [C; C A_c] the closed loop is I + T A_zd: the eigenvalues are 1 + T lambda_zd for every T
+    from dtctl.numeric.mimo_region import continuous_zero_dynamics
+
+    values = both.values_with(beta1=0.7, beta2=-1.2, ML=1.1)
+    lam = np.linalg.eigvals(continuous_zero_dynamics(*both.continuous(values)))
+    for T in (1e-4, 1e-3, 1e-2):
+        values[both.index("T")] = T
+        J, _, _ = zero_dynamics_matrix(*both.euler(values))
+        assert_same_spectrum(np.linalg.eigvals(J), 1 + T * lam, atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def elbow_loop():
+    from dtctl.case.loader import load_case
+    from dtctl.mimo_analysis import analyze_mimo
+    from dtctl.sim.mimo_batch import compile_mimo
+
+    case = load_case(CASES / "mimo" / "arm2-flexible.yaml")
+    result = analyze_mimo(case, zero_dynamics=False)  # the loop needs no symbolic zero-dynamics Jacobian
+    return case, result, compile_mimo(result)
+
+
+def loop_values(compiled, **changes):
+    names = [s.name for s in compiled.value_symbols]
+    out = compiled.nominal_values.copy()
+    for name, value in changes.items():
+        out[names.index(name)] = value
+    return out
+
+
+def test_nonlinear_loop_on_the_zero_dynamics_follows_the_linearization(elbow, elbow_loop):
+    # y_m = 0 and x0 on the zero-dynamics manifold (e2_1 = 1e-3, q2 = -beta2 e2_1, at rest: y(0) = y(1) = 0):
+    # the nominal law keeps y = 0 and the state moves by the zero dynamics alone, eta(k) = J^k eta(0)
+    from dtctl.sim.mimo_batch import simulate_mimo
+
+    _, result, compiled = elbow_loop
+    alpha = [ch.alpha for ch in result.tracking.channels]
+    zero = [lambda k: 0.0 * k, lambda k: 0.0 * k]
+    for T, steps in ((0.5e-3, 600), (10e-3, 600)):
+        values = loop_values(compiled, T=T)
+        x0 = np.array([0.0, 0.5e-3, 1e-3, 0.0, 0.0, 0.0])  # q1, q2 = -beta2 e2_1 (beta2 = -0.5), e2_1, w1, w2, r2_1
+        run = simulate_mimo(compiled, alpha, zero, steps, controller="nominal", x0=x0, truth=values, controller_values=values, period=T)
+        assert run.stable.all() and np.max(run.max_error) < 1e-13  # y held at 0 but for rounding
+        Phi, Gamma, C = elbow.euler(elbow.values_with(T=T))
+        J, _, _ = zero_dynamics_matrix(Phi, Gamma, C)
+        import scipy.linalg
+
+        xi_rows = np.vstack([C, C @ Phi])
+        N = scipy.linalg.null_space(xi_rows)
+        eta = run.x[:, :, 0] @ N  # coordinates on the manifold (the state stays in ker [C; C Phi])
+        predicted = np.array([np.linalg.matrix_power(J, k) @ eta[0] for k in range(steps + 1)])
+        # the deflection is 1e-3: the neglected terms are second order, ~1e-3 relative over these horizons
+        np.testing.assert_allclose(eta, predicted, rtol=0, atol=5e-3 * np.max(np.abs(predicted)))
+    # outside the region (T = 10 ms, |z| = 1.0063) the internal motion grows: 1.0063^600 = 43
+    assert np.max(np.abs(eta[-50:])) > 20 * np.max(np.abs(eta[:50]))
+
+
+def test_adaptive_loop_inside_the_region_tracks_and_finds_the_payload(elbow, elbow_loop):
+    from dtctl.sim.mimo_batch import simulate_mimo
+
+    _, result, compiled = elbow_loop
+    T = 0.5e-3  # inside: T* = Dm/K2_1 = 0.674 ms
+    J, _, _ = zero_dynamics_matrix(*elbow.euler(elbow.values_with(T=T, ML=1.0)))
+    assert np.max(np.abs(np.linalg.eigvals(J))) < 1
+    alpha = [ch.alpha for ch in result.tracking.channels]
+    references = [lambda k: 0.3 * np.sin(2 * np.pi * k / 4000), lambda k: 0.15 * np.sin(2 * np.pi * k / 5500)]
+    run = simulate_mimo(compiled, alpha, references, 1200, controller="adaptive", truth=loop_values(compiled, T=T, ML=1.0),
+                        controller_values=loop_values(compiled, T=T), initial=[0.15], period=T)
+    assert run.stable.all()
+    # the regressor is exact on the Euler plant: measured |ML_hat - 1| = 3e-9 after 1200 steps and steady errors ~1e-13
+    assert abs(run.theta[-1, 0, 0] - 1.0) < 1e-6
+    assert np.max(run.steady_state_error) < 1e-9 and np.max(run.max_error) < 2e-3
