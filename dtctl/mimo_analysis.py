@@ -25,7 +25,7 @@ from dtctl.symbolic.mimo import Decoupling, VectorRelativeDegree, decoupling, ve
 from dtctl.symbolic.mimo_extension import Extension, dynamic_extension
 from dtctl.symbolic.mimo_internal import mimo_internal_coordinates, mimo_zero_dynamics_jacobian
 from dtctl.symbolic.mimo_model import MimoModel
-from dtctl.symbolic.mimo_regressor import mimo_regressor
+from dtctl.symbolic.regressor import regressor as mimo_regressor  # one input is its case m = 1
 from dtctl.tolerances import DEFAULT, Tolerances
 
 

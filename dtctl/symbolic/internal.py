@@ -92,14 +92,18 @@ def jacobian_rank(exprs, model: SymbolicModel, tolerances: Tolerances) -> int:
     return int(np.sum(singular > tolerances.rank * max(1.0, singular[0])))
 
 
-def eta_input_free(eta, model: SymbolicModel, tolerances: Tolerances) -> bool:
-    """Whether every eta(x(k+1)) is independent of u(k).
+def eta_input_free(eta, model: SymbolicModel, tolerances: Tolerances, independent=None) -> bool:
+    """Whether every eta(x(k+1)) is independent of u(k) (of every input, for several).
 
     Parameters
     ----------
     eta : sequence of sympy.Expr
     model : SymbolicModel
     tolerances : Tolerances
+    independent : callable, optional
+        ``independent(expr, center)``: whether ``expr`` is free of the input(s);
+        default :func:`input_independent` of the one input (several inputs:
+        :mod:`dtctl.symbolic.mimo_internal` passes its own).
 
     Returns
     -------
@@ -107,7 +111,8 @@ def eta_input_free(eta, model: SymbolicModel, tolerances: Tolerances) -> bool:
     """
     substitution = dict(zip(model.states, model.f))
     center = probe_center(model)
-    return all(input_independent(sympy.sympify(e).xreplace(substitution), model, center, tolerances) for e in eta)  # safe: sympy objects
+    test = independent or (lambda expr, c: input_independent(expr, model, c, tolerances))
+    return all(test(sympy.sympify(e).xreplace(substitution), center) for e in eta)  # safe: sympy objects
 
 
 def input_independent(expr, model: SymbolicModel, center: dict, tolerances: Tolerances) -> bool:
@@ -169,35 +174,45 @@ def internal_coordinates(model: SymbolicModel, xi, tolerances: Tolerances) -> In
     -------
     InternalCoordinates
     """
+    return complete_coordinates(model, xi, tolerances, lambda: _candidates(model, tolerances), lambda eta: eta_input_free(eta, model, tolerances))
+
+
+def complete_coordinates(model: SymbolicModel, xi, tolerances: Tolerances, candidates, input_free) -> InternalCoordinates:
+    """The case's eta, or candidates then plain states taken greedily while they raise the rank of d(xi, eta)/dx.
+
+    Shared by one input (:func:`internal_coordinates`) and several
+    (:func:`dtctl.symbolic.mimo_internal.mimo_internal_coordinates`), which
+    differ only in their candidates and in what "input-free" means.
+
+    Parameters
+    ----------
+    model : SymbolicModel
+    xi : sequence of sympy.Expr
+    tolerances : Tolerances
+    candidates : callable
+        ``candidates()``: the ordered candidate functions (called only when eta is constructed).
+    input_free : callable
+        ``input_free(eta)``: whether every eta(x(k+1)) is free of the input(s).
+
+    Returns
+    -------
+    InternalCoordinates
+    """
     if model.internal is not None:
         eta = tuple(model.internal)
-        return InternalCoordinates(
-            eta=eta,
-            constructed=False,
-            input_free=eta_input_free(eta, model, tolerances),
-            rank=jacobian_rank((*xi, *eta), model, tolerances),
-        )
+        return InternalCoordinates(eta=eta, constructed=False, input_free=input_free(eta), rank=jacobian_rank((*xi, *eta), model, tolerances))
     needed = model.n - len(xi)
     chosen: list = []
     rank = jacobian_rank(xi, model, tolerances)
-    for candidate in _candidates(model, tolerances):
+    for candidate in [*candidates(), *model.states]:  # plain states last, even if their dynamics see u
         if len(chosen) == needed:
             break
         trial = jacobian_rank((*xi, *chosen, candidate), model, tolerances)
         if trial > rank:
             chosen.append(candidate)
             rank = trial
-    for x in model.states:  # fallback: plain states, even if their dynamics see u
-        if len(chosen) == needed:
-            break
-        trial = jacobian_rank((*xi, *chosen, x), model, tolerances)
-        if trial > rank:
-            chosen.append(x)
-            rank = trial
     eta = tuple(chosen)
-    return InternalCoordinates(
-        eta=eta, constructed=True, input_free=eta_input_free(eta, model, tolerances), rank=rank
-    )
+    return InternalCoordinates(eta=eta, constructed=True, input_free=input_free(eta), rank=rank)
 
 
 def sampled_directions(model: SymbolicModel, points) -> sympy.Matrix:
@@ -315,18 +330,44 @@ def annihilators(columns: sympy.Matrix) -> list:
     return [rows[i, :].T for i in range(rows.rows)]
 
 
-def _candidates(model: SymbolicModel, tolerances: Tolerances) -> list:
-    """Linear functions c' x annihilating the input direction, unit vectors first."""
+def sample_points(variables) -> list[dict]:
+    """The exact rational points at which the input directions are sampled (one per offset of :data:`_SAMPLE_POINTS`).
+
+    Parameters
+    ----------
+    variables : sequence of sympy.Symbol
+        The states, then the input(s).
+
+    Returns
+    -------
+    list of dict
+    """
     points = []
-    variables = (*model.states, model.input)
     for offset in range(len(_SAMPLE_POINTS)):
         point = {}
         for i, var in enumerate(variables):
             num, den = _SAMPLE_POINTS[(i + offset) % len(_SAMPLE_POINTS)]
             point[var] = sympy.Rational(num * (i + 1), den)
         points.append(point)
-    basis = annihilators(sampled_directions(model, points))
-    center = probe_center(model)
+    return points
+
+
+def ordered_candidates(model: SymbolicModel, basis, independent) -> list:
+    """Candidate coordinates c' x from annihilating vectors, unit vectors (plain states, last first) before the others.
+
+    Parameters
+    ----------
+    model : SymbolicModel
+    basis : list of sympy.Matrix
+        Vectors c with c' dF/du = 0 at the samples (:func:`annihilators`).
+    independent : callable
+        ``independent(expr)``: whether ``expr`` is free of the input(s) (a
+        vector whose c' F still depends on them is dropped).
+
+    Returns
+    -------
+    list of sympy.Expr
+    """
     states = sympy.Matrix(model.states)
     units, others = [], []
     for vector in basis:
@@ -334,15 +375,21 @@ def _candidates(model: SymbolicModel, tolerances: Tolerances) -> list:
         nonzero = [i for i, c in enumerate(vector) if c != 0]
         pivot = vector[nonzero[-1]]
         vector = (vector / pivot).applyfunc(sympy.cancel)
-        if not input_independent((vector.T * model.f)[0], model, center, tolerances):
+        if not independent((vector.T * model.f)[0]):
             continue
         expr = sympy.expand((vector.T * states)[0])
         (units if len(nonzero) == 1 else others).append(expr)
     # Unit vectors that sympy's basis mixed with others: plain states whose rows of dF/du vanish.
     for i, x in enumerate(model.states):
-        if x not in units and input_independent(model.f[i], model, center, tolerances):
+        if x not in units and independent(model.f[i]):
             units.append(x)
     # last states first: the states farthest from the input come last in the usual
     # orderings (q before the modes); this reproduces the thesis's choices (eq 3.35, eq 4.13)
-    ordered = [x for x in reversed(model.states) if x in units] + others
-    return ordered
+    return [x for x in reversed(model.states) if x in units] + others
+
+
+def _candidates(model: SymbolicModel, tolerances: Tolerances) -> list:
+    """Linear functions c' x annihilating the input direction, unit vectors first."""
+    basis = annihilators(sampled_directions(model, sample_points((*model.states, model.input))))
+    center = probe_center(model)
+    return ordered_candidates(model, basis, lambda expr: input_independent(expr, model, center, tolerances))

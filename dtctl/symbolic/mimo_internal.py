@@ -35,11 +35,13 @@ from sympy.polys.matrices import DomainMatrix
 from sympy.polys.polyerrors import CoercionFailed, GeneratorsError, PolificationFailed
 
 from dtctl.symbolic.internal import (
-    _SAMPLE_POINTS,
     InternalCoordinates,
     annihilators,
+    complete_coordinates,
+    eta_input_free,
     input_independent,
-    jacobian_rank,
+    ordered_candidates,
+    sample_points,
     sampled_directions,
 )
 from dtctl.symbolic.mimo_model import MimoModel
@@ -63,7 +65,7 @@ def _free_of_inputs(expr, model: MimoModel, center: dict, tolerances: Tolerances
 
 
 def mimo_eta_input_free(eta, model: MimoModel, tolerances: Tolerances) -> bool:
-    """Whether every eta(x(k+1)) is independent of every input.
+    """Whether every eta(x(k+1)) is independent of every input (:func:`~dtctl.symbolic.internal.eta_input_free` for m inputs).
 
     Parameters
     ----------
@@ -75,9 +77,7 @@ def mimo_eta_input_free(eta, model: MimoModel, tolerances: Tolerances) -> bool:
     -------
     bool
     """
-    substitution = dict(zip(model.states, model.f))
-    center = probe_center(model)
-    return all(_free_of_inputs(sympy.sympify(e).xreplace(substitution), model, center, tolerances) for e in eta)  # safe: sympy objects
+    return eta_input_free(eta, model, tolerances, lambda expr, center: _free_of_inputs(expr, model, center, tolerances))
 
 
 def _polynomial_mass(model: MimoModel) -> bool:
@@ -100,40 +100,20 @@ def _exact(columns: sympy.Matrix) -> bool:
 
 
 def _candidates(model: MimoModel, tolerances: Tolerances) -> list:
-    points = []
-    variables = (*model.states, *model.inputs)
-    for offset in range(len(_SAMPLE_POINTS)):
-        point = {}
-        for i, var in enumerate(variables):
-            num, den = _SAMPLE_POINTS[(i + offset) % len(_SAMPLE_POINTS)]
-            point[var] = sympy.Rational(num * (i + 1), den)
-        points.append(point)
     inputs = set(model.inputs)
     if model.mechanics is not None and model.mechanics.mass.free_symbols & set(model.states) and not _polynomial_mass(model):
         # transcendental mass matrix (an arm's cos(q2)): the sampled null space would sit in sympy's
         # slow EX domain; candidates are the states whose rows do not contain an input at all
         return [x for x, row in zip(reversed(model.states), reversed(list(model.f))) if not row.free_symbols & inputs]
+    points = sample_points((*model.states, *model.inputs))
     columns = sympy.Matrix.hstack(*(sampled_directions(input_view(model, j), points) for j in range(model.m)))
     basis = annihilators(columns) if _exact(columns) else []
     center = probe_center(model)
-    states = sympy.Matrix(model.states)
-    units, others = [], []
-    for vector in basis:
-        vector = vector.applyfunc(sympy.cancel)
-        nonzero = [i for i, c in enumerate(vector) if c != 0]
-        vector = (vector / vector[nonzero[-1]]).applyfunc(sympy.cancel)
-        if not _free_of_inputs((vector.T * model.f)[0], model, center, tolerances):
-            continue
-        expr = sympy.expand((vector.T * states)[0])
-        (units if len(nonzero) == 1 else others).append(expr)
-    for i, x in enumerate(model.states):
-        if x not in units and _free_of_inputs(model.f[i], model, center, tolerances):
-            units.append(x)
-    return [x for x in reversed(model.states) if x in units] + others
+    return ordered_candidates(model, basis, lambda expr: _free_of_inputs(expr, model, center, tolerances))
 
 
 def mimo_internal_coordinates(model: MimoModel, xi, tolerances: Tolerances) -> InternalCoordinates:
-    """The eta coordinates: the case's, or constructed (module docstring).
+    """The eta coordinates: the case's, or constructed (module docstring; the greedy completion of one input).
 
     Parameters
     ----------
@@ -145,21 +125,7 @@ def mimo_internal_coordinates(model: MimoModel, xi, tolerances: Tolerances) -> I
     -------
     InternalCoordinates
     """
-    if model.internal is not None:
-        eta = tuple(model.internal)
-        return InternalCoordinates(eta, False, mimo_eta_input_free(eta, model, tolerances), jacobian_rank((*xi, *eta), model, tolerances))
-    needed = model.n - len(xi)
-    chosen: list = []
-    rank = jacobian_rank(xi, model, tolerances)
-    for candidate in [*_candidates(model, tolerances), *model.states]:
-        if len(chosen) == needed:
-            break
-        trial = jacobian_rank((*xi, *chosen, candidate), model, tolerances)
-        if trial > rank:
-            chosen.append(candidate)
-            rank = trial
-    eta = tuple(chosen)
-    return InternalCoordinates(eta, True, mimo_eta_input_free(eta, model, tolerances), rank)
+    return complete_coordinates(model, xi, tolerances, lambda: _candidates(model, tolerances), lambda eta: mimo_eta_input_free(eta, model, tolerances))
 
 
 def _at_equilibrium(model: MimoModel) -> dict:

@@ -131,9 +131,15 @@ def _affine_split(rows, theta, center, tolerances: Tolerances, model: SymbolicMo
 def regressor(model: SymbolicModel, tolerances: Tolerances) -> Regressor | None:
     """The regressor form of the case's unknown parameters, or None.
 
+    For several inputs (a :class:`~dtctl.symbolic.mimo_model.MimoModel`) the
+    mechanical residual is M dv + F - G u with G a matrix and u the vector of
+    inputs, one row per generalized coordinate, so Y is a vector (the
+    multi-output RLS of eqs 2.8-2.9); one input is the case m = 1 (G a column).
+
     Parameters
     ----------
     model : SymbolicModel
+        Or a MimoModel.
     tolerances : Tolerances
 
     Returns
@@ -156,12 +162,18 @@ def regressor(model: SymbolicModel, tolerances: Tolerances) -> Regressor | None:
     mech = model.mechanics
     index = {x: i for i, x in enumerate(model.states)}
     dv = sympy.Matrix([(next_symbols[index[v]] - v) / model.period for v in mech.velocities])
-    residual = mech.mass * dv + mech.forces - mech.input_map * model.input
+    residual = mech.mass * dv + mech.forces - mech.input_map * _input_vector(model)
     split = _affine_split(list(residual), theta, center, tolerances, model)
     if split is None:
         return None
     base, columns = split
     return _assemble(base, [[-c for c in column] for column in columns], next_symbols, "mechanics")
+
+
+def _input_vector(model: SymbolicModel):
+    """u: the column of inputs of a model with several (``inputs``), the one input symbol otherwise."""
+    inputs = getattr(model, "inputs", ())
+    return sympy.Matrix(list(inputs)) if inputs else model.input
 
 
 def nonlinear_unknown(model: SymbolicModel, tolerances: Tolerances) -> tuple | None:
