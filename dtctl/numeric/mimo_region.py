@@ -159,6 +159,16 @@ def linearize_mechanics(states, mechanics, controlled, values: dict, equilibrium
 def vector_degrees(Phi, Gamma, C) -> tuple[int, ...]:
     """g_i: the first s with C_i Phi^(s-1) Gamma != 0 (relative to the sizes of the factors).
 
+    Parameters
+    ----------
+    Phi : ndarray, shape (n, n)
+    Gamma : ndarray, shape (n, m)
+    C : ndarray, shape (m, n)
+
+    Returns
+    -------
+    tuple of int
+
     Raises
     ------
     ValueError
@@ -212,7 +222,18 @@ def zero_dynamics_matrix(Phi, Gamma, C) -> tuple[np.ndarray, tuple[int, ...], np
 
 
 def continuous_zero_dynamics(A, Bc, C) -> np.ndarray:
-    """A_zd of the continuous model (the same construction with time derivatives; T-free)."""
+    """A_zd of the continuous model (the same construction with time derivatives; T-free).
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+    Bc : ndarray, shape (n, m)
+    C : ndarray, shape (m, n)
+
+    Returns
+    -------
+    ndarray, shape (n - sum g, n - sum g)
+    """
     J, _, _ = zero_dynamics_matrix(A, Bc, C)
     return J
 
@@ -244,6 +265,16 @@ def invariant_zeros(Phi, Gamma, C) -> np.ndarray:
 
     [[Phi, Gamma], [C, 0]] v = z [[I, 0], [0, 0]] v; the infinite eigenvalues
     (sum g_i + m of them for a square system with D nonsingular) are dropped.
+
+    Parameters
+    ----------
+    Phi : ndarray, shape (n, n)
+    Gamma : ndarray, shape (n, m)
+    C : ndarray, shape (m, n)
+
+    Returns
+    -------
+    ndarray of complex
     """
     n, m = Gamma.shape
     left = np.block([[Phi, Gamma], [C, np.zeros((m, m))]])

@@ -80,7 +80,19 @@ def mimo_runs(case, analysis, names) -> tuple[dict, dict, dict]:
 
 
 def mimo_worker_run(case, analysis, name: str) -> dict:
-    """:func:`mimo_run` in the form of ``dtctl.report.collect._worker_run``'s answer."""
+    """:func:`mimo_run` in the form of ``dtctl.report.collect._worker_run``'s answer.
+
+    Parameters
+    ----------
+    case : Case
+    analysis : MimoAnalysisResult
+    name : str
+
+    Returns
+    -------
+    dict
+        ``name``, ``run``, ``signals``, ``figure``.
+    """
     metrics, signals, figure = mimo_run(case, analysis, name)
     return {"name": name, "run": metrics, "signals": signals, "figure": figure}
 
