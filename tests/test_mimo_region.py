@@ -165,18 +165,19 @@ def test_nonlinear_loop_on_the_zero_dynamics_follows_the_linearization(elbow, el
     assert np.max(np.abs(eta[-50:])) > 20 * np.max(np.abs(eta[:50]))
 
 
-def test_adaptive_loop_inside_the_region_tracks_and_finds_the_payload(elbow, elbow_loop):
-    from dtctl.sim.mimo_batch import simulate_mimo
+def test_shipped_adaptive_runs_inside_and_outside_the_region(elbow, elbow_loop):
+    # the case's scenarios (dtctl case arm --flexible 1): T = 0.5 ms (inside: T* = Dm/K2_1 = 0.674 ms) and the
+    # default T = 10 ms (outside), both estimating a 1 kg payload from 0.15 on references 0.3 sin, 0.15 sin
+    from dtctl.sim.mimo_scenario import simulate_mimo_scenario, zero_dynamics_linearization
 
-    _, result, compiled = elbow_loop
-    T = 0.5e-3  # inside: T* = Dm/K2_1 = 0.674 ms
-    J, _, _ = zero_dynamics_matrix(*elbow.euler(elbow.values_with(T=T, ML=1.0)))
-    assert np.max(np.abs(np.linalg.eigvals(J))) < 1
-    alpha = [ch.alpha for ch in result.tracking.channels]
-    references = [lambda k: 0.3 * np.sin(2 * np.pi * k / 4000), lambda k: 0.15 * np.sin(2 * np.pi * k / 5500)]
-    run = simulate_mimo(compiled, alpha, references, 1200, controller="adaptive", truth=loop_values(compiled, T=T, ML=1.0),
-                        controller_values=loop_values(compiled, T=T), initial=[0.15], period=T)
-    assert run.stable.all()
-    # the regressor is exact on the Euler plant: measured |ML_hat - 1| = 3e-9 after 1200 steps and steady errors ~1e-13
-    assert abs(run.theta[-1, 0, 0] - 1.0) < 1e-6
-    assert np.max(run.steady_state_error) < 1e-9 and np.max(run.max_error) < 2e-3
+    case, result, compiled = elbow_loop
+    linearization = zero_dynamics_linearization(result)  # the analysis skipped the symbolic Jacobian
+    inside = simulate_mimo_scenario(case, result, "adaptive-inside", compiled=compiled, linearization=linearization).run_dict()
+    outside = simulate_mimo_scenario(case, result, "adaptive-outside", compiled=compiled, linearization=linearization).run_dict()
+    for run, T in ((inside, 0.5e-3), (outside, 10e-3)):
+        J, _, _ = zero_dynamics_matrix(*elbow.euler(elbow.values_with(T=T, ML=1.0)))
+        assert run["zero_dynamics_radius"] == pytest.approx(np.max(np.abs(np.linalg.eigvals(J))), rel=1e-12)
+    assert inside["zero_dynamics_stable"] and not outside["zero_dynamics_stable"]
+    # inside: stable, the regressor is exact on the Euler plant (measured |ML_hat - 1| = 1.1e-8, steady errors 1.6e-13)
+    assert inside["stable"] and abs(inside["final_estimates"]["ML"] - 1.0) < 1e-6
+    assert inside["steady_state_error"] < 1e-9 and inside["max_error"] < 2e-3

@@ -43,4 +43,20 @@ estimator:
   P0: 100
   R: 1
   initial: {ML: 0.15}
-scenarios: {}
+scenarios:
+  adaptive-inside:
+    controller: adaptive
+    steps: 1200
+    design: {T: 0.0005}
+    truth: {ML: 1.0}
+    reference:
+    - type: sines
+      terms:
+      - {amplitude: 0.3, period: 4000.0, phase: 0.0}
+    - type: sines
+      terms:
+      - {amplitude: 0.15, period: 5500.0, phase: 0.0}
+  adaptive-outside:
+    controller: adaptive
+    steps: 1200
+    truth: {ML: 1.0}

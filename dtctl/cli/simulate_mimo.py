@@ -38,12 +38,21 @@ def simulate_mimo_case(loaded, names, out, as_json: bool, engine: str, signal_fo
     """
     if engine not in ("auto", "numpy"):
         raise UsageError("--engine", f"{engine}: the loop of several inputs runs on the numpy engine only (docs/mimo.md, 'Left to do')")
-    from dtctl.analysis import analyze as analyze_case
     from dtctl.cli.render import progress_bar, render_simulation
-    from dtctl.sim.mimo_scenario import compile_model_or_refuse, scenario_arguments, simulate_mimo_scenario, write_mimo_scenario
+    from dtctl.mimo_analysis import analyze_mimo
+    from dtctl.sim.mimo_scenario import (
+        compile_model_or_refuse,
+        scenario_arguments,
+        simulate_mimo_scenario,
+        write_mimo_scenario,
+        zero_dynamics_linearization,
+    )
 
-    analysis = analyze_case(loaded)
+    # the loop needs no symbolic zero-dynamics Jacobian (32 s for the elbow-flexible arm, unfinished
+    # for two flexible links): the runs' zero-dynamics radius comes from the numeric linearization
+    analysis = analyze_mimo(loaded, zero_dynamics=False)
     compiled = compile_model_or_refuse(loaded, analysis)
+    linearization = zero_dynamics_linearization(analysis)
     for name in names:  # every scenario's refusals before the first run
         scenario_arguments(loaded, analysis, compiled, name)
     results = {}
@@ -51,7 +60,8 @@ def simulate_mimo_case(loaded, names, out, as_json: bool, engine: str, signal_fo
         for name in names:
             steps = loaded.spec.scenarios[name].steps
             task = bar.add_task(name, total=steps)
-            result = simulate_mimo_scenario(loaded, analysis, name, compiled=compiled, progress=lambda k, task=task: bar.update(task, completed=k))
+            result = simulate_mimo_scenario(loaded, analysis, name, compiled=compiled, linearization=linearization,
+                                            progress=lambda k, task=task: bar.update(task, completed=k))
             write_mimo_scenario(result, out, loaded.name, signal_format)
             results[name] = result.run_dict()
     payload = {"case": loaded.name, "scenarios": results}

@@ -355,7 +355,37 @@ def arm_case(
         "lyapunov": {"Q": 1},
         "reference": references,
         "estimator": {"type": "rls", "P0": 100, "R": 1, "initial": {"ML": _digits(0.5 * payload) if payload else 0.1}},
-        "scenarios": {} if flexible else rigid_scenarios(references, period),
+        "scenarios": flexible_scenarios(references) if flexible else rigid_scenarios(references, period),
+    }
+
+
+INSIDE_PERIOD = 0.0005
+"""T [s] of the flexible arms' ``adaptive-inside`` run: below the zero dynamics' frontier T* = Dm/K (0.674 ms
+for the default parameters; docs/mimo.md), where the Euler model's zero dynamics are stable."""
+
+
+def flexible_scenarios(references) -> dict:
+    """The shipped runs of a flexible arm (docs/mimo.md): the adaptive loop inside and outside the zero dynamics' region.
+
+    ``adaptive-inside`` runs at T = :data:`INSIDE_PERIOD` with references ten
+    times slower in samples (the same motion in seconds at a twentieth of
+    the period, about); ``adaptive-outside`` at the case's T (10 ms), where
+    the zero dynamics are unstable (|z| = 1.006 to 1.023).  Both estimate a
+    1 kg payload from the estimator's start.
+
+    Parameters
+    ----------
+    references : list of dict
+        One ``sines`` reference per joint, as :func:`arm_case` writes them.
+
+    Returns
+    -------
+    dict
+    """
+    slow = [{"type": "sines", "terms": [{**term, "period": 10 * term["period"]} for term in ref["terms"]]} for ref in references]
+    return {
+        "adaptive-inside": {"controller": "adaptive", "steps": 1200, "design": {"T": INSIDE_PERIOD}, "truth": {"ML": 1.0}, "reference": slow},
+        "adaptive-outside": {"controller": "adaptive", "steps": 1200, "truth": {"ML": 1.0}},
     }
 
 

@@ -38,7 +38,16 @@ import numpy as np
 import scipy.linalg
 import sympy
 
-__all__ = ["MechanicalLinearization", "euler_frontier", "invariant_zeros", "linearize_mechanics", "zero_dynamics_sweep"]
+__all__ = [
+    "MapLinearization",
+    "MechanicalLinearization",
+    "euler_frontier",
+    "invariant_zeros",
+    "linearize_mechanics",
+    "linearize_model",
+    "zero_dynamics_radius",
+    "zero_dynamics_sweep",
+]
 
 DEGREE_TOLERANCE = 1e-9
 """C_i Phi^(s-1) Gamma counts as zero below this times ||C_i|| ||Phi||^(s-1) ||Gamma|| (rounding of the products)."""
@@ -107,6 +116,87 @@ class MechanicalLinearization:
         A, Bc, C = self.continuous(values)
         T = float(np.asarray(values, dtype=float)[self.value_symbols.index(self.period_symbol)])
         return np.eye(self.n) + T * A, T * Bc, C
+
+    discrete = euler
+
+
+@dataclass(frozen=True)
+class MapLinearization:
+    """The compiled Jacobians of a discrete map at its equilibrium (any MIMO model; no mechanics needed).
+
+    Attributes
+    ----------
+    n, m : int
+    value_symbols : tuple of sympy.Symbol
+    defaults : ndarray, shape (V,)
+    functions : dict
+        ``phi`` (n, n), ``gamma`` (n, m), ``output`` (m, n) of the values vector.
+    """
+
+    n: int
+    m: int
+    value_symbols: tuple
+    defaults: np.ndarray
+    functions: dict
+
+    def discrete(self, values) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(Phi, Gamma, C) at the values."""
+        v = np.asarray(values, dtype=float)
+        return tuple(np.asarray(self.functions[name](*v), dtype=float) for name in ("phi", "gamma", "output"))
+
+
+def linearize_model(model):
+    """The linearization of a MIMO model at its equilibrium: the mechanical route for an Euler-discretized
+    ``mechanics`` plant (no M^-1), the map's Jacobians otherwise.
+
+    Parameters
+    ----------
+    model : MimoModel
+
+    Returns
+    -------
+    MechanicalLinearization or MapLinearization
+    """
+    values = {s: float(model.values[s]) for s in (*model.parameters, *model.constants, *model.design)}
+    mech = model.mechanics
+    if mech is not None and model.discretization == "euler" and tuple(model.states) == tuple(mech.positions) + tuple(mech.velocities):
+        period = model.period if isinstance(model.period, sympy.Symbol) else None
+        if period is not None:
+            return linearize_mechanics(model.states, mech, model.controlled, values, model.equilibrium, period)
+    symbols = tuple(values)
+    point = dict(zip(model.states, (sympy.Float(x) for x in model.equilibrium)))
+    point.update(model.unforced())
+    f = sympy.Matrix(model.f)
+    parts = {
+        "phi": f.jacobian(list(model.states)).xreplace(point),
+        "gamma": f.jacobian(list(model.inputs)).xreplace(point),
+        "output": sympy.Matrix(list(model.controlled)).jacobian(list(model.states)).xreplace(point),
+    }
+    return MapLinearization(
+        n=model.n, m=model.m, value_symbols=symbols, defaults=np.array([values[s] for s in symbols]),
+        functions={name: sympy.lambdify(symbols, matrix, modules="numpy") for name, matrix in parts.items()},
+    )
+
+
+def zero_dynamics_radius(lin, values) -> float:
+    """Spectral radius of the zero dynamics at the values (0 without internal dynamics, inf if not finite).
+
+    Parameters
+    ----------
+    lin : MechanicalLinearization or MapLinearization
+    values : ndarray, shape (V,)
+        In ``lin.value_symbols`` order.
+
+    Returns
+    -------
+    float
+    """
+    J, _, _ = zero_dynamics_matrix(*lin.discrete(values))
+    if not J.size:
+        return 0.0
+    if not np.all(np.isfinite(J)):
+        return float("inf")
+    return float(np.max(np.abs(np.linalg.eigvals(J))))
 
 
 def linearize_mechanics(states, mechanics, controlled, values: dict, equilibrium, period_symbol=None) -> MechanicalLinearization:
@@ -309,6 +399,5 @@ def zero_dynamics_sweep(lin: MechanicalLinearization, axes: dict, base=None) -> 
         values = base.copy()
         for axis, (i, grid) in enumerate(zip(index, grids)):
             values[i] = grid[position[axis]]
-        J, _, _ = zero_dynamics_matrix(*lin.euler(values))
-        out[position] = np.max(np.abs(np.linalg.eigvals(J))) if J.size else 0.0
+        out[position] = zero_dynamics_radius(lin, values)
     return out

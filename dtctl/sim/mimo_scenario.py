@@ -216,16 +216,42 @@ def scenario_arguments(case, analysis, compiled: MimoCompiled, name: str) -> dic
     return arguments
 
 
-def _zero_radius(analysis, compiled: MimoCompiled, values: np.ndarray) -> float:
+def zero_dynamics_linearization(analysis):
+    """The numeric linearization that gives the zero dynamics' radius when the analysis skipped the symbolic Jacobian.
+
+    Parameters
+    ----------
+    analysis : MimoAnalysisResult
+
+    Returns
+    -------
+    MechanicalLinearization or MapLinearization or None
+        None when the symbolic Jacobian is there or there are no internal dynamics.
+    """
+    if analysis.zero_jacobian is not None or analysis.internal is None or not analysis.internal.eta:
+        return None
+    from dtctl.numeric.mimo_region import linearize_model
+
+    return linearize_model(analysis.model)
+
+
+def _zero_radius(analysis, compiled: MimoCompiled, values: np.ndarray, linearization=None) -> float:
     jacobian = analysis.zero_jacobian
-    if jacobian is None or jacobian.shape[0] == 0:
+    if jacobian is None:
+        linearization = linearization or zero_dynamics_linearization(analysis)
+        if linearization is None:
+            return 0.0
+        from dtctl.numeric.mimo_region import zero_dynamics_radius
+
+        return zero_dynamics_radius(linearization, values)  # same value order as compile_mimo's
+    if jacobian.shape[0] == 0:
         return 0.0
     point = {s: float(v) for s, v in zip(compiled.value_symbols, values)}
     matrix = np.array(jacobian.xreplace(point).evalf().tolist(), dtype=float)
     return float(np.max(np.abs(np.linalg.eigvals(matrix)))) if np.all(np.isfinite(matrix)) else float("inf")
 
 
-def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled | None = None, progress=None) -> MimoScenarioResult:
+def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled | None = None, progress=None, linearization=None) -> MimoScenarioResult:
     """Run scenario ``name`` of a MIMO case once (B = 1, numpy backend), recording every signal.
 
     Parameters
@@ -237,6 +263,10 @@ def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled 
         Reuse an already compiled model (:func:`compile_model_or_refuse`).
     progress : callable, optional
         ``progress(step)``.
+    linearization : optional
+        :func:`zero_dynamics_linearization` of the analysis, built once by a
+        caller that runs several scenarios (an analysis without the symbolic
+        zero-dynamics Jacobian; default: built here when needed).
 
     Returns
     -------
@@ -269,7 +299,7 @@ def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled 
         input_names=tuple(s.name for s in case.model.inputs),
         state_names=tuple(s.name for s in case.model.states),
         theta_names=tuple(s.name for s in case.model.unknown),
-        zero_dynamics_radius=_zero_radius(analysis, compiled, arguments["truth"]),
+        zero_dynamics_radius=_zero_radius(analysis, compiled, arguments["truth"], linearization),
     )
 
 
