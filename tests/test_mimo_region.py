@@ -181,3 +181,21 @@ def test_shipped_adaptive_runs_inside_and_outside_the_region(elbow, elbow_loop):
     # inside: stable, the regressor is exact on the Euler plant (measured |ML_hat - 1| = 1.1e-8, steady errors 1.6e-13)
     assert inside["stable"] and abs(inside["final_estimates"]["ML"] - 1.0) < 1e-6
     assert inside["steady_state_error"] < 1e-9 and inside["max_error"] < 2e-3
+
+
+def test_map_linearization_of_a_discrete_case_gives_the_hand_worked_zero_dynamics(tmp_path):
+    # the linear case of test_mimo_analysis (worked by hand: 0.7 - 0.4 * 0.3 = 0.58), with a quadratic term
+    # that vanishes at the equilibrium: the map route (no mechanics) linearizes x3(k+1) = 0.7 x3 + 0.4 u1 + x3^2
+    from test_mimo_analysis import write_case
+
+    from dtctl.case.loader import load_case
+    from dtctl.numeric.mimo_region import MapLinearization, linearize_model, zero_dynamics_radius
+
+    case = load_case(write_case(tmp_path, "zd2", "x1: u1 + 0.3*x3\nx2: u2 + x3\nx3: 0.7*x3 + 0.4*u1 + x3**2"))
+    lin = linearize_model(case.model)
+    assert isinstance(lin, MapLinearization)
+    J, degrees, D = zero_dynamics_matrix(*lin.discrete(lin.defaults))
+    assert degrees == (1, 1)
+    np.testing.assert_allclose(D, np.eye(2), atol=1e-15)
+    assert J.shape == (1, 1) and J[0, 0] == pytest.approx(0.58, abs=1e-14)
+    assert zero_dynamics_radius(lin, lin.defaults) == pytest.approx(0.58, abs=1e-14)
