@@ -206,6 +206,8 @@ class MimoAnalysisResult:
                 "polynomial": [_text(c) for c in self.jury.polynomial],
                 "conditions": [_text(c) for c in self.jury.conditions],
                 "labels": list(self.jury.labels),
+                "method": self.jury.method,
+                "note": self.jury.note,
             }
             out["stability_region"] = {name: interval.to_dict() for name, interval in self.jury.regions.items()}
         return out
@@ -221,7 +223,8 @@ class MimoAnalysisResult:
             "eigenvalues": [[float(z.real), float(z.imag)] for z in verdict.eigenvalues],
             "spectral_radius": verdict.spectral_radius,
             "minimum_phase": verdict.minimum_phase,
-            "jacobian_symbolic": [[_text(e) for e in row] for row in self.zero_jacobian.tolist()],
+            "jacobian_symbolic": None if self.zero_jacobian is None else [[_text(e) for e in row] for row in self.zero_jacobian.tolist()],
+            "method": "symbolic" if self.zero_jacobian is not None else "numeric (dtctl/numeric/mimo_region.py)",
             "map": None,
         }
 
@@ -280,7 +283,9 @@ def analyze_mimo(case, free=(), tolerances: Tolerances = DEFAULT, attraction: bo
     if degree.total < model.n:
         internal = mimo_internal_coordinates(model, degree.flat_xi, tolerances)
         _check_internal(case, model, internal, degree.total)
-        if dec.affine and zero_dynamics:
+        if dec.affine and zero_dynamics and len(internal.eta) > SYMBOLIC_MAX_ORDER:
+            verdict, jury = _numeric_zero_dynamics(model, internal.eta, free_symbols)
+        elif dec.affine and zero_dynamics:
             jacobian = mimo_zero_dynamics_jacobian(model, degree.degrees, internal.eta)
             verdict = _verdict(model, jacobian)
             if free_symbols:
@@ -289,6 +294,39 @@ def analyze_mimo(case, free=(), tolerances: Tolerances = DEFAULT, attraction: bo
         raise CaseError.single(case.file, "internal", f"the relative degrees add up to n = {model.n}: there are no internal coordinates; remove 'internal'")
     tracking = _tracking(case, degree)
     return MimoAnalysisResult(case, model, degree, dec, extension, original, internal, jacobian, verdict, tracking, reg, jury)
+
+
+SYMBOLIC_MAX_ORDER = 2
+"""Largest zero-dynamics order whose Jacobian is built symbolically (order 2: 16-38 s for the elbow-flexible
+arm; order 4, two flexible links: unfinished); above, the numeric route of :mod:`dtctl.numeric.mimo_region`."""
+
+NUMERIC_BOX_POINTS = 5
+"""Grid points per bounded parameter of the numeric route's stability intervals (the symbolic route's 33
+would cost minutes: each point is an eigenvalue problem of the linearization)."""
+
+
+def _numeric_zero_dynamics(model, eta, free_symbols):
+    """(verdict, jury) of the zero dynamics from the numeric linearization at the case's values (docs/mimo.md)."""
+    import sympy
+
+    from dtctl.analysis import JuryAnalysis, ZeroDynamicsVerdict
+    from dtctl.numeric.mimo_region import linearize_model, stability_regions, zero_dynamics_in_coordinates
+
+    lin = linearize_model(model)
+    point = dict(zip(model.states, (sympy.Float(x) for x in model.equilibrium)))
+    eta_jacobian = sympy.Matrix(list(eta)).jacobian(list(model.states)).xreplace(point)
+    E = np.array(eta_jacobian.xreplace({s: sympy.Float(lin.defaults[i]) for i, s in enumerate(lin.value_symbols)}).evalf().tolist(), dtype=float)
+    J = zero_dynamics_in_coordinates(lin, E, lin.defaults)
+    eigenvalues = np.linalg.eigvals(J)
+    radius = float(np.max(np.abs(eigenvalues)))
+    verdict = ZeroDynamicsVerdict(J, eigenvalues, radius, bool(radius < 1.0))
+    if not free_symbols:
+        return verdict, None
+    bounded = {s.name: tuple(float(b) for b in model.bounds[s]) for s in model.parameters if s in model.bounds}
+    regions = stability_regions(lin, [s.name for s in free_symbols], bounded, NUMERIC_BOX_POINTS)
+    note = (f"zero dynamics of order {len(eta)} > {SYMBOLIC_MAX_ORDER}: eigenvalues of the numeric linearization per design point "
+            f"(dtctl/numeric/mimo_region.py), robust over {NUMERIC_BOX_POINTS} points per bounded parameter")
+    return verdict, JuryAnalysis(tuple(free_symbols), (), (), (), regions, "eigenvalues", note)
 
 
 def _check_internal(case, model, internal, total: int) -> None:

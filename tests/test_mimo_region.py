@@ -19,6 +19,7 @@ from dtctl.numeric.mimo_region import (
     linearize_mechanics,
     zero_dynamics_matrix,
     zero_dynamics_sweep,
+    zero_dynamics_with_basis,
 )
 from dtctl.testing.spectra import assert_same_spectrum
 
@@ -151,13 +152,9 @@ def test_nonlinear_loop_on_the_zero_dynamics_follows_the_linearization(elbow, el
         x0 = np.array([0.0, 0.5e-3, 1e-3, 0.0, 0.0, 0.0])  # q1, q2 = -beta2 e2_1 (beta2 = -0.5), e2_1, w1, w2, r2_1
         run = simulate_mimo(compiled, alpha, zero, steps, controller="nominal", x0=x0, truth=values, controller_values=values, period=T)
         assert run.stable.all() and np.max(run.max_error) < 1e-13  # y held at 0 but for rounding
-        Phi, Gamma, C = elbow.euler(elbow.values_with(T=T))
-        J, _, _ = zero_dynamics_matrix(Phi, Gamma, C)
-        import scipy.linalg
-
-        xi_rows = np.vstack([C, C @ Phi])
-        N = scipy.linalg.null_space(xi_rows)
-        eta = run.x[:, :, 0] @ N  # coordinates on the manifold (the state stays in ker [C; C Phi])
+        values = elbow.values_with(T=T)
+        J, _, _, N = zero_dynamics_with_basis(*elbow.euler(values), elbow.step_matrix(values))
+        eta = run.x[:, :, 0] @ N  # coordinates on the manifold (the state stays in ker [C; C Phi], N orthonormal)
         predicted = np.array([np.linalg.matrix_power(J, k) @ eta[0] for k in range(steps + 1)])
         # the deflection is 1e-3: the neglected terms are second order, ~1e-3 relative over these horizons
         np.testing.assert_allclose(eta, predicted, rtol=0, atol=5e-3 * np.max(np.abs(predicted)))
@@ -199,3 +196,30 @@ def test_map_linearization_of_a_discrete_case_gives_the_hand_worked_zero_dynamic
     np.testing.assert_allclose(D, np.eye(2), atol=1e-15)
     assert J.shape == (1, 1) and J[0, 0] == pytest.approx(0.58, abs=1e-14)
     assert zero_dynamics_radius(lin, lin.defaults) == pytest.approx(0.58, abs=1e-14)
+
+
+def test_analyze_numeric_route_gives_the_eta_block_and_the_frontier_as_interval(elbow_loop, monkeypatch):
+    # zero dynamics above SYMBOLIC_MAX_ORDER (two flexible links: order 4) go the numeric route; forced here on
+    # the elbow case (order 2), whose symbolic eta-eta block is E = [[1, -T/beta2], [., .]] in eta = (e2_1, w2)
+    import dtctl.mimo_analysis as mimo_analysis
+
+    case, _, _ = elbow_loop
+    monkeypatch.setattr(mimo_analysis, "SYMBOLIC_MAX_ORDER", 1)
+    result = mimo_analysis.analyze_mimo(case, free=("T",))
+    assert result.zero_jacobian is None and [str(e) for e in result.internal.eta] == ["e2_1", "w2"]
+    J = result.zero_verdict.jacobian
+    # first row exact in the symbolic route: e2_1(k+1) = e2_1 - (T/beta2) w2 on the manifold (T = 0.01, beta2 = -0.5)
+    np.testing.assert_allclose(J[0], [1.0, 0.02], rtol=0, atol=1e-12)
+    assert result.zero_verdict.spectral_radius == pytest.approx(1.0063074676, rel=1e-9)  # the symbolic route's value
+    interval = result.jury.regions["T"]
+    assert result.jury.method == "eigenvalues" and not interval.contains_default  # T = 10 ms is outside
+    data = result.to_dict()
+    assert data["zero_dynamics"]["method"].startswith("numeric") and data["zero_dynamics"]["jacobian_symbolic"] is None
+    # with the default T inside (0.5 ms) the interval's upper end is the frontier Dm/K2_1, whatever M_L in [0, 2]
+    import dataclasses
+
+    T = case.model.symbol("T")
+    inside = dataclasses.replace(case, model=dataclasses.replace(case.model, values={**case.model.values, T: 0.0005}))
+    interval = mimo_analysis.analyze_mimo(inside, free=("T",)).jury.regions["T"]
+    assert interval.contains_default and interval.upper == pytest.approx(0.4 / 593.39344168, rel=1e-9)
+    assert interval.lower == pytest.approx(0.0, abs=1e-9)  # T -> 0: z -> 1 (the Euler step vanishes)

@@ -119,6 +119,12 @@ class MechanicalLinearization:
 
     discrete = euler
 
+    def step_matrix(self, values) -> np.ndarray:
+        """Delta = Phi - I = T A_c, computed without forming I + T A_c (whose damping entries T a would lose
+        log10(1/(T a)) digits to the rounding of 1 + T a)."""
+        A, _, _ = self.continuous(values)
+        return float(np.asarray(values, dtype=float)[self.value_symbols.index(self.period_symbol)]) * A
+
 
 @dataclass(frozen=True)
 class MapLinearization:
@@ -143,6 +149,11 @@ class MapLinearization:
         """(Phi, Gamma, C) at the values."""
         v = np.asarray(values, dtype=float)
         return tuple(np.asarray(self.functions[name](*v), dtype=float) for name in ("phi", "gamma", "output"))
+
+    def step_matrix(self, values) -> np.ndarray:
+        """Delta = Phi - I (a plain map carries no better information)."""
+        Phi, _, _ = self.discrete(values)
+        return Phi - np.eye(self.n)
 
 
 def linearize_model(model):
@@ -191,7 +202,7 @@ def zero_dynamics_radius(lin, values) -> float:
     -------
     float
     """
-    J, _, _ = zero_dynamics_matrix(*lin.discrete(values))
+    J, _, _ = zero_dynamics_matrix(*lin.discrete(values), lin.step_matrix(values))
     if not J.size:
         return 0.0
     if not np.all(np.isfinite(J)):
@@ -246,14 +257,20 @@ def linearize_mechanics(states, mechanics, controlled, values: dict, equilibrium
     )
 
 
-def vector_degrees(Phi, Gamma, C) -> tuple[int, ...]:
+def vector_degrees(Phi, Gamma, C, delta=None) -> tuple[int, ...]:
     """g_i: the first s with C_i Phi^(s-1) Gamma != 0 (relative to the sizes of the factors).
+
+    Decided on C_i Delta^(s-1) Gamma (Delta = Phi - I): the first nonzero of the
+    two sequences is the same (binomial relation), and its size is measured
+    against ||C_i|| ||Delta||^(s-1) ||Gamma||, which stays meaningful as T -> 0.
 
     Parameters
     ----------
     Phi : ndarray, shape (n, n)
     Gamma : ndarray, shape (n, m)
     C : ndarray, shape (m, n)
+    delta : ndarray, shape (n, n), optional
+        Phi - I computed accurately (default: the difference).
 
     Returns
     -------
@@ -264,22 +281,23 @@ def vector_degrees(Phi, Gamma, C) -> tuple[int, ...]:
     ValueError
         When an output has no relative degree up to :data:`MAX_DEGREE`.
     """
+    delta = Phi - np.eye(Phi.shape[0]) if delta is None else delta
     degrees = []
-    norm_phi, norm_gamma = np.linalg.norm(Phi, 2), np.linalg.norm(Gamma, 2)
+    norm_delta, norm_gamma = np.linalg.norm(delta, 2), np.linalg.norm(Gamma, 2)
     for row in C:
         power = row.copy()
         for s in range(1, MAX_DEGREE + 1):
-            scale = np.linalg.norm(row) * norm_phi ** (s - 1) * norm_gamma
+            scale = np.linalg.norm(row) * norm_delta ** (s - 1) * norm_gamma
             if np.linalg.norm(power @ Gamma) > DEGREE_TOLERANCE * scale:
                 degrees.append(s)
                 break
-            power = power @ Phi
+            power = power @ delta
         else:
             raise ValueError(f"an output has no relative degree up to {MAX_DEGREE} on the linearization")
     return tuple(degrees)
 
 
-def zero_dynamics_matrix(Phi, Gamma, C) -> tuple[np.ndarray, tuple[int, ...], np.ndarray]:
+def zero_dynamics_matrix(Phi, Gamma, C, delta=None) -> tuple[np.ndarray, tuple[int, ...], np.ndarray]:
     """(J, degrees, D): the zero dynamics' Jacobian of the linearized decoupling loop (module docstring).
 
     Parameters
@@ -287,28 +305,58 @@ def zero_dynamics_matrix(Phi, Gamma, C) -> tuple[np.ndarray, tuple[int, ...], np
     Phi : ndarray, shape (n, n)
     Gamma : ndarray, shape (n, m)
     C : ndarray, shape (m, n)
+    delta : ndarray, shape (n, n), optional
+        Phi - I computed accurately (``step_matrix`` of a linearization; default: the difference).
 
     Returns
     -------
     J : ndarray, shape (n - sum g, n - sum g)
+        In an orthonormal basis of the subspace xi = 0.
     degrees : tuple of int
     D : ndarray, shape (m, m)
         The decoupling matrix of the linearization.
     """
-    degrees = vector_degrees(Phi, Gamma, C)
+    J, degrees, D, _ = zero_dynamics_with_basis(Phi, Gamma, C, delta)
+    return J, degrees, D
+
+
+def zero_dynamics_with_basis(Phi, Gamma, C, delta=None):
+    """:func:`zero_dynamics_matrix` and its basis N (columns, orthonormal), computed with Delta = Phi - I.
+
+    The rows C_i Delta^s (s < g_i, each scaled to norm 1) span the rows C_i Phi^s
+    (triangular binomial relation), and on their null space C_i Phi^g_i x =
+    C_i Delta^g_i x, so J = I + N'(Delta N - Gamma D^-1 C Delta^g N): every term
+    is of the size of the step T, none is a difference of O(1/T) quantities,
+    and the radius stays accurate as T -> 0 (where [C; C Phi] is nearly singular).
+
+    Parameters
+    ----------
+    Phi, Gamma, C, delta
+        As for :func:`zero_dynamics_matrix`.
+
+    Returns
+    -------
+    J, degrees, D
+        As :func:`zero_dynamics_matrix`.
+    N : ndarray, shape (n, n - sum g)
+        The orthonormal basis J is written in (x = N z on the subspace xi = 0).
+    """
+    n = Phi.shape[0]
+    delta = Phi - np.eye(n) if delta is None else delta
+    degrees = vector_degrees(Phi, Gamma, C, delta)
     xi_rows, ahead, D = [], [], []
     for row, g in zip(C, degrees):
         power = row.copy()
-        for _ in range(g - 1):
-            xi_rows.append(power)
-            power = power @ Phi
-        xi_rows.append(power)
-        D.append(power @ Gamma)
-        ahead.append(power @ Phi)
+        for _ in range(g):
+            size = np.linalg.norm(power)
+            xi_rows.append(power / size if size > 0 else power)
+            power = power @ delta
+        ahead.append(power)
+        D.append(row @ np.linalg.matrix_power(Phi, g - 1) @ Gamma)
     D = np.array(D)
-    closed = Phi - Gamma @ np.linalg.solve(D, np.array(ahead))
     basis = scipy.linalg.null_space(np.array(xi_rows))
-    return basis.T @ closed @ basis, degrees, D
+    step = basis.T @ (delta @ basis - Gamma @ np.linalg.solve(D, np.array(ahead) @ basis))
+    return np.eye(basis.shape[1]) + step, degrees, D, basis
 
 
 def continuous_zero_dynamics(A, Bc, C) -> np.ndarray:
@@ -401,3 +449,75 @@ def zero_dynamics_sweep(lin: MechanicalLinearization, axes: dict, base=None) -> 
             values[i] = grid[position[axis]]
         out[position] = zero_dynamics_radius(lin, values)
     return out
+
+
+def zero_dynamics_in_coordinates(lin, eta_jacobian: np.ndarray, values) -> np.ndarray:
+    """The zero dynamics' Jacobian in the case's internal coordinates eta (the symbolic route's eta-eta block).
+
+    On ker L (basis N) eta = E x = (E N) z, so the block is (E N) J (E N)^-1.
+
+    Parameters
+    ----------
+    lin : MechanicalLinearization or MapLinearization
+    eta_jacobian : ndarray, shape (n - sum g, n)
+        d eta/dx at the equilibrium (E).
+    values : ndarray, shape (V,)
+
+    Returns
+    -------
+    ndarray, shape (n - sum g, n - sum g)
+    """
+    J, _, _, basis = zero_dynamics_with_basis(*lin.discrete(values), lin.step_matrix(values))
+    EN = np.asarray(eta_jacobian, dtype=float) @ basis
+    return EN @ J @ np.linalg.inv(EN)
+
+
+def stability_regions(lin, free_names, bounded: dict, per_axis: int) -> dict:
+    """Stability interval of each free design symbol (the others at their values), robust over the parameters' box.
+
+    The numeric counterpart of :func:`dtctl.numeric.eigen_region.eigenvalue_regions`:
+    the margin of a value s is 1 - max rho(J(s, p)) over the grid points p of
+    the bounded parameters' box, refined by
+    :func:`dtctl.numeric.region.stability_interval`.
+
+    Parameters
+    ----------
+    lin : MechanicalLinearization or MapLinearization
+    free_names : sequence of str
+    bounded : dict
+        Parameter name -> (lower, upper).
+    per_axis : int
+        Grid points per bounded parameter.
+
+    Returns
+    -------
+    dict
+        Name -> :class:`dtctl.numeric.region.Interval`.
+    """
+    from dtctl.numeric.region import box_points, stability_interval
+
+    names = list(bounded)
+    box = box_points([bounded[n] for n in names], per_axis) if names else np.zeros((1, 0))
+    columns = [lin.index(n) for n in names]
+    regions = {}
+    for name in free_names:
+        at = lin.index(name)
+
+        def margin(s, at=at):
+            out = np.empty(len(s))
+            for k, value in enumerate(np.asarray(s, dtype=float)):
+                worst = 0.0
+                for point in box:
+                    values = lin.defaults.copy()
+                    values[columns] = point
+                    values[at] = value
+                    with np.errstate(all="ignore"):
+                        try:
+                            worst = max(worst, zero_dynamics_radius(lin, values))
+                        except (np.linalg.LinAlgError, ValueError):
+                            worst = float("inf")
+                out[k] = 1.0 - worst
+            return out
+
+        regions[name] = stability_interval(margin, float(lin.defaults[at]))
+    return regions
