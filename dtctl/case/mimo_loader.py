@@ -41,11 +41,7 @@ def build_mimo_model(spec, file: str) -> MimoModel:
     ------
     CaseError
     """
-    b = _Builder(spec, file)
-    states = tuple(b.declare(name, f"states[{i}]") for i, name in enumerate(spec.states))
-    inputs = tuple(b.declare(name, f"inputs[{i}]") for i, name in enumerate(spec.inputs))
-    parameters, constants, design = _declare_parameters_and_definitions(b)
-    values, bounds, unknown = _values_bounds_unknown(spec, parameters, constants, design)
+    b, states, inputs, (parameters, constants, design), (values, bounds, unknown) = _declare(spec, file)
 
     mechanics = _build_mimo_mechanics(b, states) if spec.mechanics is not None else None
     rhs = _build_dynamics(b, states) if spec.dynamics is not None else None
@@ -92,6 +88,15 @@ def build_mimo_model(spec, file: str) -> MimoModel:
     _check_equilibrium(b, model)
     b.raise_if_failed()
     return model
+
+
+def _declare(spec, file: str):
+    """The builder, the states and inputs declared, (parameters, constants, design) and (values, bounds, unknown)."""
+    b = _Builder(spec, file)
+    states = tuple(b.declare(name, f"states[{i}]") for i, name in enumerate(spec.states))
+    inputs = tuple(b.declare(name, f"inputs[{i}]") for i, name in enumerate(spec.inputs))
+    declared = _declare_parameters_and_definitions(b)
+    return b, states, inputs, declared, _values_bounds_unknown(spec, *declared)
 
 
 def _build_mimo_mechanics(b: _Builder, states) -> MechanicsModel | None:
@@ -141,11 +146,7 @@ def build_mimo_mechanics(spec, file: str):
     ------
     CaseError
     """
-    b = _Builder(spec, file)
-    states = tuple(b.declare(name, f"states[{i}]") for i, name in enumerate(spec.states))
-    inputs = tuple(b.declare(name, f"inputs[{i}]") for i, name in enumerate(spec.inputs))
-    parameters, constants, design = _declare_parameters_and_definitions(b)
-    values, _, _ = _values_bounds_unknown(spec, parameters, constants, design)
+    b, states, inputs, (_, _, design), (values, _, _) = _declare(spec, file)
     if spec.mechanics is None:
         b.fail("mechanics", "the numeric linearization reads a 'mechanics' block (M, F, G)")
     mechanics = _build_mimo_mechanics(b, states) if spec.mechanics is not None else None

@@ -20,18 +20,6 @@ def is_mimo_case(case) -> bool:
     return getattr(case.spec, "inputs", None) is not None
 
 
-def true_unknowns(case, name: str) -> dict:
-    """Unknown parameter name -> its true value in scenario ``name`` (for the estimate panel)."""
-    scenario = case.spec.scenarios[name]
-    out = {}
-    for symbol in case.model.unknown:
-        value = float(case.model.values[symbol])
-        if "scale" in scenario.truth:
-            value *= float(scenario.truth["scale"])
-        out[symbol.name] = float(scenario.truth.get(symbol.name, value))
-    return out
-
-
 def mimo_run(case, analysis, name: str, compiled=None) -> tuple[dict, dict, str]:
     """(``simulate --json`` entry, signals, figure) of one scenario.
 
@@ -51,7 +39,7 @@ def mimo_run(case, analysis, name: str, compiled=None) -> tuple[dict, dict, str]
     result = simulate_mimo_scenario(case, analysis, name, compiled=compiled)
     metrics = result.run_dict()
     signals = result.signals()
-    return metrics, signals, mimo_run_figure(case, name, signals, metrics, true_unknowns(case, name))
+    return metrics, signals, mimo_run_figure(case, name, signals, metrics, result.true_unknowns)
 
 
 def mimo_runs(case, analysis, names) -> tuple[dict, dict, dict]:

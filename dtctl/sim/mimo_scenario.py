@@ -9,7 +9,6 @@ form and the signals as CSV columns (docs/mimo.md).
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -51,6 +50,8 @@ class MimoScenarioResult:
     zero_dynamics_radius : float
         Spectral radius of the zero dynamics' Jacobian at the plant's values
         (0 without internal dynamics).
+    true_unknowns : dict
+        Unknown parameter name -> the plant's value (for the estimate panel).
     """
 
     name: str
@@ -65,6 +66,7 @@ class MimoScenarioResult:
     theta_names: tuple
     zero_dynamics_radius: float = 0.0
     engine: str = field(default="numpy")
+    true_unknowns: dict = field(default_factory=dict)
 
     def run_dict(self) -> dict:
         """The ``dtctl simulate --json`` entry: the SISO keys (maxima over the outputs) plus ``outputs`` and ``inputs`` per channel."""
@@ -300,6 +302,7 @@ def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled 
         state_names=tuple(s.name for s in case.model.states),
         theta_names=tuple(s.name for s in case.model.unknown),
         zero_dynamics_radius=_zero_radius(analysis, compiled, arguments["truth"], linearization),
+        true_unknowns={s.name: float(arguments["truth"][i]) for s, i in zip(case.model.unknown, compiled.unknown_index)},
     )
 
 
@@ -342,19 +345,6 @@ def write_mimo_scenario(result: MimoScenarioResult, directory: Path, case_name: 
     -------
     signals_path, json_path : Path
     """
-    from dtctl.io import atomic_write_bytes, atomic_write_chunks, atomic_write_text
-    from dtctl.sim.output import SIGNAL_FORMATS, csv_chunks, parquet_bytes
+    from dtctl.sim.output import write_signals_and_metrics
 
-    if signal_format not in SIGNAL_FORMATS:
-        raise ValueError(f"signal_format must be one of {SIGNAL_FORMATS}, got {signal_format!r}")
-    directory = Path(directory)
-    stem = f"{case_name}-{result.name}"
-    header, table = result.columns(), result.table()
-    signals_path = directory / f"{stem}.{signal_format}"
-    json_path = directory / f"{stem}.json"
-    if signal_format == "parquet":
-        atomic_write_bytes(signals_path, parquet_bytes(header, table))
-    else:
-        atomic_write_chunks(signals_path, csv_chunks(header, table))
-    atomic_write_text(json_path, json.dumps({"case": case_name, "scenario": result.name, **result.run_dict()}, indent=2) + "\n")
-    return signals_path, json_path
+    return write_signals_and_metrics(directory, case_name, result.name, result.columns(), result.table(), result.run_dict(), signal_format)

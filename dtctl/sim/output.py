@@ -157,18 +157,40 @@ def write_scenario(result, directory: Path, case_name: str, signal_format: str =
     -------
     signals_path, json_path : Path
     """
+    return write_signals_and_metrics(directory, case_name, result.name, csv_columns(result), signal_table(result), result.run_dict(), signal_format)
+
+
+def write_signals_and_metrics(directory: Path, case_name: str, scenario: str, header: list, table: np.ndarray, metrics: dict,
+                              signal_format: str = "csv") -> tuple[Path, Path]:
+    """Write ``<case>-<scenario>.<format>`` (the signals) and ``<case>-<scenario>.json`` (the metrics), atomically.
+
+    Shared by one input (:func:`write_scenario`) and several
+    (:func:`dtctl.sim.mimo_scenario.write_mimo_scenario`).
+
+    Parameters
+    ----------
+    directory : Path
+    case_name, scenario : str
+    header : list of str
+    table : ndarray, shape (K, len(header))
+    metrics : dict
+        The run's ``simulate --json`` entry.
+    signal_format : {"csv", "parquet"}
+
+    Returns
+    -------
+    signals_path, json_path : Path
+    """
     if signal_format not in SIGNAL_FORMATS:
         raise ValueError(f"signal_format must be one of {SIGNAL_FORMATS}, got {signal_format!r}")
     directory = Path(directory)
-    stem = f"{case_name}-{result.name}"
-    table = signal_table(result)
-    header = csv_columns(result)
+    stem = f"{case_name}-{scenario}"
     signals_path = directory / f"{stem}.{signal_format}"
     json_path = directory / f"{stem}.json"
     if signal_format == "parquet":
         atomic_write_bytes(signals_path, parquet_bytes(header, table))
     else:
         atomic_write_chunks(signals_path, csv_chunks(header, table))
-    atomic_write_text(json_path, json.dumps({"case": case_name, "scenario": result.name, **result.run_dict()}, indent=2) + "\n")
+    atomic_write_text(json_path, json.dumps({"case": case_name, "scenario": scenario, **metrics}, indent=2) + "\n")
     return signals_path, json_path
 
