@@ -160,3 +160,19 @@ def test_report_has_panels_and_metrics_per_output(tmp_path):
     page = render_case(data)
     assert "Metrics per output and input" in page and "xi2,1 = y2(k+1)" in page and "1/1 runs stable" in page
     assert data.run_figures["adaptive"].startswith(("<svg", "<img"))
+
+
+def test_report_of_an_extended_case_shows_the_analysis_without_runs(tmp_path):
+    # the loop of a dynamically extended case is not available: simulate refuses it (exit 1), the report skips the runs
+    from test_mimo_analysis import write_case
+
+    from dtctl.case.loader import load_case
+    from dtctl.report.collect import collect
+
+    path = write_case(tmp_path, "singular-ext", "x1: u1 + x3\nx2: u1\nx3: u2", poles="[[0.5, 0.5], [0.5, 0.5]]")
+    path.write_text(path.read_text() + "reference:\n- {type: sines, terms: [{amplitude: 0.1, period: 50}]}\n"
+                    "- {type: sines, terms: [{amplitude: 0.1, period: 70}]}\nscenarios:\n  run: {controller: nominal, steps: 20}\n")
+    result = CliRunner().invoke(cli, ["simulate", str(path), "--out", str(tmp_path / "out")])
+    assert result.exit_code == 1 and "dynamically extended" in result.output
+    data = collect(load_case(path), attraction=False)
+    assert data.runs == {} and data.analysis["dynamic_extension"] is not None

@@ -20,6 +20,11 @@ def is_mimo_case(case) -> bool:
     return getattr(case.spec, "inputs", None) is not None
 
 
+def has_loop(analysis) -> bool:
+    """Whether the analysis gives a decoupling law to simulate (a vector relative degree, no dynamic extension)."""
+    return analysis.decoupling is not None and analysis.tracking is not None and analysis.extension is None and analysis.decoupling.affine
+
+
 def mimo_run(case, analysis, name: str, compiled=None) -> tuple[dict, dict, str]:
     """(``simulate --json`` entry, signals, figure) of one scenario.
 
@@ -59,7 +64,7 @@ def mimo_runs(case, analysis, names) -> tuple[dict, dict, dict]:
     from dtctl.sim.mimo_scenario import compile_model_or_refuse
 
     runs, signals, figures = {}, {}, {}
-    if not names:
+    if not names or not has_loop(analysis):
         return runs, signals, figures
     compiled = compile_model_or_refuse(case, analysis)
     for name in names:
@@ -81,6 +86,8 @@ def mimo_worker_run(case, analysis, name: str) -> dict:
     dict
         ``name``, ``run``, ``signals``, ``figure``.
     """
+    if not has_loop(analysis):  # as for one input without a normal form: the report shows the analysis only
+        return {"name": name, "run": None, "signals": None, "figure": None}
     metrics, signals, figure = mimo_run(case, analysis, name)
     return {"name": name, "run": metrics, "signals": signals, "figure": figure}
 
