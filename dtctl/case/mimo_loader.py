@@ -41,11 +41,7 @@ def build_mimo_model(spec, file: str) -> MimoModel:
     ------
     CaseError
     """
-    b = _Builder(spec, file)
-    states = tuple(b.declare(name, f"states[{i}]") for i, name in enumerate(spec.states))
-    inputs = tuple(b.declare(name, f"inputs[{i}]") for i, name in enumerate(spec.inputs))
-    parameters, constants, design = _declare_parameters_and_definitions(b)
-    values, bounds, unknown = _values_bounds_unknown(spec, parameters, constants, design)
+    b, states, inputs, (parameters, constants, design), (values, bounds, unknown) = _declare(spec, file)
 
     mechanics = _build_mimo_mechanics(b, states) if spec.mechanics is not None else None
     rhs = _build_dynamics(b, states) if spec.dynamics is not None else None
@@ -94,6 +90,15 @@ def build_mimo_model(spec, file: str) -> MimoModel:
     return model
 
 
+def _declare(spec, file: str):
+    """The builder, the states and inputs declared, (parameters, constants, design) and (values, bounds, unknown)."""
+    b = _Builder(spec, file)
+    states = tuple(b.declare(name, f"states[{i}]") for i, name in enumerate(spec.states))
+    inputs = tuple(b.declare(name, f"inputs[{i}]") for i, name in enumerate(spec.inputs))
+    declared = _declare_parameters_and_definitions(b)
+    return b, states, inputs, declared, _values_bounds_unknown(spec, *declared)
+
+
 def _build_mimo_mechanics(b: _Builder, states) -> MechanicsModel | None:
     mech = b.spec.mechanics
     declared = list(mech.positions) + list(mech.velocities)
@@ -116,3 +121,45 @@ def _build_mimo_mechanics(b: _Builder, states) -> MechanicsModel | None:
         forces=sympy.Matrix(forces),
         input_map=sympy.Matrix(input_map),
     )
+
+
+def build_mimo_mechanics(spec, file: str):
+    """The mechanical part of a MIMO case without the symbolic M(x)^-1 solve (for numeric routes).
+
+    :func:`build_mimo_model` solves M(x) qdd = G u - F symbolically, which
+    costs 18 s for the arm with two flexible links; a linearization at the
+    equilibrium needs only M, F and G (:mod:`dtctl.numeric.mimo_region`).
+
+    Parameters
+    ----------
+    spec : CaseSpec
+        With ``inputs`` and ``mechanics``.
+    file : str
+
+    Returns
+    -------
+    tuple
+        (states, inputs, mechanics : MechanicsModel, controlled outputs, values :
+        dict symbol -> float, design symbols, equilibrium state values).
+
+    Raises
+    ------
+    CaseError
+    """
+    b, states, inputs, (_, _, design), (values, _, _) = _declare(spec, file)
+    if spec.mechanics is None:
+        b.fail("mechanics", "the numeric linearization reads a 'mechanics' block (M, F, G)")
+    mechanics = _build_mimo_mechanics(b, states) if spec.mechanics is not None else None
+    controlled = tuple(b.parse(text, f"output[{i}]") for i, text in enumerate(spec.output))
+    equilibrium, _ = _build_equilibrium(b, states, values)
+    b.raise_if_failed()
+    return states, inputs, mechanics, controlled, values, design, equilibrium
+
+
+def load_mimo_mechanics(path):
+    """:func:`build_mimo_mechanics` of a case file (read and validated as :func:`dtctl.case.loader.load_case` does)."""
+    from dtctl.case.loader import read_case_document, validate_document
+
+    file = str(path)
+    document, _ = read_case_document(path)
+    return build_mimo_mechanics(validate_document(document, file), file)

@@ -355,7 +355,71 @@ def arm_case(
         "lyapunov": {"Q": 1},
         "reference": references,
         "estimator": {"type": "rls", "P0": 100, "R": 1, "initial": {"ML": _digits(0.5 * payload) if payload else 0.1}},
-        "scenarios": {},
+        "scenarios": flexible_scenarios(references) if flexible else rigid_scenarios(references, period),
+    }
+
+
+INSIDE_PERIOD = 0.0005
+"""T [s] of the flexible arms' ``adaptive-inside`` run: below the zero dynamics' frontier T* = Dm/K (0.674 ms
+for the default parameters; docs/mimo.md), where the Euler model's zero dynamics are stable."""
+
+
+def flexible_scenarios(references) -> dict:
+    """The shipped runs of a flexible arm (docs/mimo.md): the adaptive loop inside and outside the zero dynamics' region.
+
+    ``adaptive-inside`` runs at T = :data:`INSIDE_PERIOD` with references ten
+    times slower in samples (the same motion in seconds at a twentieth of
+    the period, about); ``adaptive-outside`` at the case's T (10 ms), where
+    the zero dynamics are unstable (|z| = 1.006 to 1.023).  Both estimate a
+    1 kg payload from the estimator's start.
+
+    Parameters
+    ----------
+    references : list of dict
+        One ``sines`` reference per joint, as :func:`arm_case` writes them.
+
+    Returns
+    -------
+    dict
+    """
+    slow = [{"type": "sines", "terms": [{**term, "period": 10 * term["period"]} for term in ref["terms"]]} for ref in references]
+    return {
+        "adaptive-inside": {"controller": "adaptive", "steps": 1200, "design": {"T": INSIDE_PERIOD}, "truth": {"ML": 1.0}, "reference": slow},
+        "adaptive-outside": {"controller": "adaptive", "steps": 1200, "truth": {"ML": 1.0}},
+    }
+
+
+def rigid_scenarios(references, period: float) -> dict:
+    """The shipped runs of a rigid arm (docs/mimo.md): nominal from a consistent start, adaptive, PD.
+
+    ``nominal`` starts on the reference (q(0) = y_m(0) = 0 and, Euler model,
+    q(1) = T w(0) = y_m(1)), so with exact parameters it tracks every joint to
+    rounding; ``nominal-heavy`` keeps the law's M_L while the payload is 1 kg;
+    ``adaptive`` estimates that payload from the estimator's wrong start;
+    ``pd`` is the per-joint PD baseline on the same plant.
+
+    Parameters
+    ----------
+    references : list of dict
+        One ``sines`` reference per joint, as :func:`arm_case` writes them.
+    period : float
+        T [s].
+
+    Returns
+    -------
+    dict
+    """
+    links = len(references)
+    x0 = {}
+    for i, ref in enumerate(references):
+        first = sum(t["amplitude"] * math.sin(2 * math.pi / t["period"] + t["phase"]) - t["amplitude"] * math.sin(t["phase"]) for t in ref["terms"])
+        x0[f"w{i + 1}"] = first / period
+    heavy = lambda: {"ML": 1.0}  # noqa: E731 - a new mapping per scenario (no YAML anchors)
+    return {
+        "nominal": {"controller": "nominal", "steps": 2000, "x0": x0},
+        "nominal-heavy": {"controller": "nominal", "steps": 2000, "truth": heavy()},
+        "adaptive": {"controller": "adaptive", "steps": 2000, "truth": heavy()},
+        "pd": {"controller": "pd", "steps": 2000, "truth": heavy(), "kp": [20.0 / (i + 1) for i in range(links)], "kd": [2.0 / (i + 1) for i in range(links)]},
     }
 
 

@@ -165,7 +165,7 @@ def _analyses(case: Case, checks, attraction: bool):
 
 def _refusal(case: Case, result, names) -> str | None:
     """Why ``names`` cannot be simulated (:func:`dtctl.case.checks.check_simulable`), or None (also when none is asked for)."""
-    if not names:
+    if not names or _is_mimo(case):  # a MIMO case's loop is checked by dtctl/report/mimo.py
         return None
     try:
         check_simulable(case, result, list(names))
@@ -180,6 +180,10 @@ def _finish(case: Case, full, runs, signals, command, checks, run_figures=None, 
     region = _region(case, full if full.jury is not None else None)
     return ReportData(case, analysis, runs, signals, region, _provenance(case, command), [], outcomes, full.attraction,
                       dict(run_figures or {}), refusal)
+
+
+def _is_mimo(case: Case) -> bool:
+    return case.spec.inputs is not None
 
 
 def _wanted(case: Case, scenarios) -> list[str]:
@@ -214,7 +218,11 @@ def collect(case: Case, scenarios=None, command: str = "", attraction: bool = Tr
     runs, signals, drawn = {}, {}, {}
     names = _wanted(case, scenarios)
     refusal = _refusal(case, result, names)
-    if names and refusal is None:
+    if _is_mimo(case):  # several inputs (issue 17): dtctl/report/mimo.py
+        from dtctl.report.mimo import mimo_runs
+
+        runs, signals, drawn = mimo_runs(case, result, names)
+    elif names and refusal is None:
         prepared = PreparedCase(case, result, compile_model(result))  # owned here, for this case's runs
         for name in names:
             runs[name], signals[name], drawn[name] = _run_entry(prepared, name)
@@ -265,6 +273,12 @@ def _worker_runs(shared, path: str, sha256: str, names: tuple) -> tuple[str, dic
         case = load_case(path)
         if case.sha256 != sha256:
             raise RuntimeError(f"{path} changed while the reports were being made")
+        if _is_mimo(case):  # several inputs (issue 17): dtctl/report/mimo.py
+            from dtctl.analysis import analyze
+            from dtctl.report.mimo import has_loop, mimo_run
+
+            analysis = analyze(case)
+            return path, {"runs": {name: mimo_run(case, analysis, name) for name in names} if has_loop(analysis) else {}}
         prepared = PreparedCase.from_case(case)
         if _refusal(case, prepared.analysis, names) is not None:  # the parent reports why, from its own analysis
             return path, {"runs": {}}
