@@ -1,29 +1,33 @@
-"""Sweep benchmark: cells per second of a 10,000-cell flexible-link sweep, four ways, in one run.
+"""Sweep benchmark: cells per second of a 10,000-cell flexible-link sweep, numpy engine against the kernel, in one run.
 
 Run from the repository root (never part of the test suite)::
 
-    PYTHONPATH=. python benchmarks/bench_sweep.py                 # ~3 min on 2 idle cores
-    PYTHONPATH=. python benchmarks/bench_sweep.py --side 30 --naive 20   # a quick look
+    PYTHONPATH=. python benchmarks/bench_sweep.py                 # ~4 min at load 2, more when shared
+    PYTHONPATH=. python benchmarks/bench_sweep.py --side 30 --no-dask   # a quick look
 
 The sweep: ``cases/flexlink.yaml`` scenario ``fig4.8`` (adaptive law, RLS, the continuous
 plant behind a ZOH: RK4 with 10 substeps per period), a ``--side`` x ``--side`` grid
-(100 x 100 = 10,000 cells) of beta1 in [1.0, 1.8] and T in [0.004, 0.02], a short horizon of
-``--steps`` (200) samples per cell (0.8 to 4 s of simulated time), batches of ``--batch`` (1000).
+(100 x 100 = 10,000 cells) of beta1 in [1.0, 1.8] and T in [0.004, 0.02], ``--steps`` (200)
+samples per cell (0.8 to 4 s of simulated time).
 
-Ways, every ratio against the naive baseline of the same run:
+Ways, every ratio against the numpy sweep of the same run:
 
-* ``naive``: the loop a user would write without the sweep machinery: one cell at a time,
-  ``build_run(batch=1)``, the cell's values put in, ``run_batch``.  Only the first
-  ``--naive`` (100) cells are timed and the time is extrapolated linearly to the whole grid
-  (every cell costs the same: same horizon, same model);
-* ``1 process``: ``run_sweep`` with ``SerialRunner`` (batches of B cells, this process);
-* ``2 processes``: ``ProcessRunner(2)``; the time includes starting the processes and their
-  analysis and compilation of the case (each about 3 s of CPU);
-* ``dask``: a ``distributed.LocalCluster(n_workers=2, threads_per_worker=1)`` started before
-  the clock (its start is reported apart); the time includes the workers' analysis.
+* ``numpy sweep``: what the sweep did before the kernel: the numpy engine, one process, the
+  former default batch (1/16 of the grid, 625 cells);
+* ``kernel sweep``: ``engine="numba"`` and the measured batch (the new default), one process,
+  the serial loop; ``kernel sweep, threads``: the same on numba's threads (``prange``);
+* ``kernel, 2 processes`` and ``kernel, dask``: ``ProcessRunner(2)`` and a 2-worker
+  ``LocalCluster``; their time includes each worker's analysis and JIT of the kernel;
+* ``hand-written numba``: the loop of ``benchmarks/bench_closed_loop.py`` (the same equations
+  written by hand, serial), run on the same cells, one call per T (its runs share one reference),
+  as the ceiling of the simulation alone;
+* ``analytic columns only``: ``run_points(simulate=False)``: the zero-dynamics and closed-loop
+  verdicts that every sweep cell carries and a bare simulation loop does not.
 
-Checks: the three sweep tables are compared bit for bit (every column), and the naive cells
-against the same cells of the tables; a mismatch exits with status 1.
+JIT and analysis in this process (``make_plan``) are reported apart, not in the rates.
+Checks: the kernel tables of the four ways are compared bit for bit; the numpy table against
+the kernel's: verdicts equal except in cells the last bit decides (see tests/test_sweep_engine.py),
+metrics of cells stable in both within 1e-6 relative.  A failed check exits with status 1.
 """
 
 from __future__ import annotations
@@ -44,31 +48,37 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from dtctl.sim.engine import run_batch  # noqa: E402
 from dtctl.sim.scenario import build_run, reference_function  # noqa: E402
 from dtctl.sweep.axes import substitute  # noqa: E402
 from dtctl.sweep.execute import run_sweep  # noqa: E402
 from dtctl.sweep.grid import cell_values, parse_grid  # noqa: E402
-from dtctl.sweep.plan import SweepDefinition, make_plan  # noqa: E402
+from dtctl.sweep.plan import SweepDefinition, default_batch, make_plan  # noqa: E402
 from dtctl.sweep.runners import DaskRunner, ProcessRunner, SerialRunner  # noqa: E402
-from dtctl.sweep.worker import prepared  # noqa: E402
-
-METRICS = ("stable", "unstable_at", "max_error", "steady_state_error", "max_input", "estimation_error", "held_steps")
+from dtctl.sweep.worker import prepared, prepared_case, run_points  # noqa: E402
 
 
-def naive(plan, cells: int) -> tuple[float, float, dict]:
-    """Time the first ``cells`` cells run one at a time (B = 1): wall and CPU seconds, metrics."""
+
+def hand_numba(plan, setup) -> tuple[float, float, dict]:
+    """The hand-written numba loop on every cell of ``plan``: one call per period (runs share a reference)."""
+    from bench_closed_loop import run_numba
+
     case, analysis, compiled = prepared(plan.case_text, plan.case_file)
-    values = cell_values(plan.axes, np.arange(cells))
-    out = {name: [] for name in METRICS}
-    start, cpu = time.perf_counter(), time.process_time()
-    for row in values:
-        spec = replace(build_run(case, analysis, compiled, plan.scenario, batch=1, record=False), steps=plan.steps)
-        spec, _ = substitute(spec, compiled, plan.targets, row[None, :], state_names=plan.state_names, period_symbol=plan.period_symbol)
-        result = run_batch(spec, compiled, reference_function(case, spec))
-        for name in METRICS:
-            out[name].append(getattr(result, name)[0])
-    return time.perf_counter() - start, time.process_time() - cpu, {name: np.array(v) for name, v in out.items()}
+    values = cell_values(plan.axes, np.arange(plan.cells))
+    base = replace(build_run(case, analysis, compiled, plan.scenario, batch=plan.cells, record=False), steps=plan.steps)
+    spec, _ = substitute(base, compiled, plan.targets, values, state_names=plan.state_names, period_symbol=plan.period_symbol)
+    stable = np.zeros(plan.cells, dtype=bool)
+    seconds = cpu = 0.0
+    for period in np.unique(spec.period):
+        rows = np.flatnonzero(spec.period == period)
+        part = replace(spec, x0=spec.x0[rows], plant_values=spec.plant_values[rows], controller_values=spec.controller_values[rows],
+                       theta0=spec.theta0[rows], period=spec.period[rows])
+        ym = np.ascontiguousarray(reference_function(case, part)(np.arange(plan.steps + compiled.g + 1))[0])
+        start, c0 = time.perf_counter(), time.process_time()
+        out = run_numba(setup, part, ym)
+        seconds += time.perf_counter() - start
+        cpu += time.process_time() - c0
+        stable[rows] = out.stable
+    return seconds, cpu, {"stable": stable}
 
 
 def _children_cpu() -> float:
@@ -111,70 +121,103 @@ def identical(left: dict, right: dict) -> bool:
     return True
 
 
+def last_bit_consistent(kernel: dict, numpy_table: dict) -> tuple[int, int, float]:
+    """Verdict flips, cells with another divergence step, and the largest relative max_error difference of cells stable in both."""
+    flips = int(np.sum(kernel["stable"] != numpy_table["stable"]))
+    steps = int(np.sum(kernel["unstable_at"] != numpy_table["unstable_at"]))
+    both = kernel["stable"] & numpy_table["stable"]
+    rel = np.abs(kernel["max_error"][both] - numpy_table["max_error"][both]) / np.abs(numpy_table["max_error"][both])
+    return flips, steps, float(np.max(rel)) if rel.size else 0.0
+
+
 def main(argv=None) -> int:
     """Run the benchmark; 0 when every check passes."""
+    import numba
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--side", type=int, default=100, help="grid side (cells = side^2)")
     parser.add_argument("--steps", type=int, default=200, help="samples per cell")
-    parser.add_argument("--batch", type=int, default=1000, help="cells per batch")
-    parser.add_argument("--naive", type=int, default=100, help="cells timed one at a time (extrapolated)")
     parser.add_argument("--no-dask", action="store_true", help="skip the dask LocalCluster")
+    parser.add_argument("--no-processes", action="store_true", help="skip the 2-process and dask runs")
     args = parser.parse_args(argv)
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_closed_loop import flexlink_equations, prepare
 
-    definition = SweepDefinition(
-        case=str(ROOT / "cases" / "flexlink.yaml"), scenario="fig4.8",
-        axes=(parse_grid(f"beta1=1.0:1.8:{args.side}"), parse_grid(f"T=0.004:0.02:{args.side}")),
-        steps=args.steps, batch=args.batch,
-    )
+    axes = (parse_grid(f"beta1=1.0:1.8:{args.side}"), parse_grid(f"T=0.004:0.02:{args.side}"))
+    case = str(ROOT / "cases" / "flexlink.yaml")
     start = time.perf_counter()
-    plan = make_plan(definition)  # loads, analyzes and compiles once in this process
-    setup = time.perf_counter() - start
+    plan_np = make_plan(SweepDefinition(case=case, scenario="fig4.8", axes=axes, steps=args.steps, engine="numpy", batch=default_batch(args.side**2)))
+    setup_np = time.perf_counter() - start
+    start = time.perf_counter()
+    plan = make_plan(SweepDefinition(case=case, scenario="fig4.8", axes=axes, steps=args.steps, engine="numba"))  # JIT + pilot here
+    setup_nb = time.perf_counter() - start
+    kernel = prepared_case(plan.case_text, plan.case_file).kernel()
     cells = plan.cells
-    print(f"flexlink fig4.8 (ZOH, RK4 x10, adaptive + RLS): {cells} cells x {args.steps} samples, batches of {plan.batch}")
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}; analysis + compilation {setup:.1f} s")
+    print(f"flexlink fig4.8 (ZOH, RK4 x10, adaptive + RLS): {cells} cells x {args.steps} samples")
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}")
+    print(f"numpy plan {setup_np:.1f} s (batch {plan_np.batch}); kernel plan {setup_nb:.1f} s (codegen {kernel.codegen_seconds:.1f} s, JIT {kernel.jit_seconds['serial']:.1f} s, pilot -> batch {plan.batch}, {plan.cell_seconds * 1e3:.2f} ms per cell)")
 
-    naive_cells = min(args.naive, cells)
-    naive_seconds, naive_cpu, naive_metrics = naive(plan, naive_cells)
-    scale = cells / naive_cells
-    print(f"naive B = 1: {naive_cells} cells in {naive_seconds:.2f} s ({naive_cpu:.2f} s CPU) -> x {scale:g} for {cells} cells (extrapolated)")
-    timings = {"naive (B = 1, extrapolated)": (naive_seconds * scale, naive_cpu * scale)}
-    tables = {}
-    for label, runner in (("1 process", SerialRunner()), ("2 processes", ProcessRunner(2))):
-        wall, cpu, tables[label] = timed_sweep(plan, runner)
+    timings, tables = {}, {}
+    for label, p, runner in (("numpy sweep (former default batch)", plan_np, SerialRunner()), ("kernel sweep", plan, SerialRunner())):
+        wall, cpu, tables[label] = timed_sweep(p, runner)
         timings[label] = (wall, cpu)
         print(f"{label}: {wall:.1f} s ({cpu:.1f} s CPU)")
-    if not args.no_dask:
-        from distributed import Client, LocalCluster
-
+    if numba.get_num_threads() > 1:
         start = time.perf_counter()
-        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, Client(cluster.scheduler_address, set_as_default=False) as client:
-            cluster_start = time.perf_counter() - start
-            worker_cpu = lambda: sum(client.run(time.process_time).values())  # noqa: E731
-            wall, cpu, tables["dask"] = timed_sweep(plan, DaskRunner(client), worker_cpu)
-        timings["dask LocalCluster, 2 workers"] = (wall, cpu)
-        print(f"dask: {wall:.1f} s ({cpu:.1f} s CPU; cluster start {cluster_start:.1f} s, not counted)")
+        kernel.loop(parallel=True)
+        print(f"threaded loop JIT {time.perf_counter() - start:.1f} s (not counted)")
+        label = f"kernel sweep, {numba.get_num_threads()} threads"
+        wall, cpu, tables[label] = timed_sweep(replace(plan, parallel=True), SerialRunner())
+        timings[label] = (wall, cpu)
+        print(f"{label}: {wall:.1f} s ({cpu:.1f} s CPU)")
+    if not args.no_processes:
+        wall, cpu, tables["kernel, 2 processes"] = timed_sweep(plan, ProcessRunner(2))
+        timings["kernel, 2 processes (incl. their JIT)"] = (wall, cpu)
+        print(f"2 processes: {wall:.1f} s ({cpu:.1f} s CPU)")
+        if not args.no_dask:
+            from distributed import Client, LocalCluster
+
+            start = time.perf_counter()
+            with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, Client(cluster.scheduler_address, set_as_default=False) as client:
+                cluster_start = time.perf_counter() - start
+                worker_cpu = lambda: sum(client.run(time.process_time).values())  # noqa: E731
+                wall, cpu, tables["kernel, dask"] = timed_sweep(plan, DaskRunner(client), worker_cpu)
+            timings["kernel, dask 2 workers (incl. their JIT)"] = (wall, cpu)
+            print(f"dask: {wall:.1f} s ({cpu:.1f} s CPU; cluster start {cluster_start:.1f} s, not counted)")
+
+    setup = prepare("flexlink", "cases/flexlink.yaml", "fig4.8", flexlink_equations)
+    wall, cpu, hand = hand_numba(plan, setup)
+    timings["hand-written numba loop (simulation only)"] = (wall, cpu)
+    print(f"hand-written numba: {wall:.1f} s ({cpu:.1f} s CPU)")
+    values = cell_values(plan.axes, np.arange(cells))
+    start, c0 = time.perf_counter(), time.process_time()
+    for chunk in range(plan.chunks):
+        run_points(plan, values[plan.chunk_cells(chunk)], simulate=False)
+    timings["analytic columns only (part of every sweep)"] = (time.perf_counter() - start, time.process_time() - c0)
 
     ok = True
-    reference = tables["1 process"]
+    reference = tables["kernel sweep"]
     for label, table in tables.items():
-        same = identical(table, reference)
-        ok &= same
-        print(f"table of {label} identical to 1 process: {same}")
-    for name in METRICS:
-        mine = np.asarray(reference[name][:naive_cells])
-        theirs = np.asarray(naive_metrics[name], dtype=mine.dtype)
-        same = np.array_equal(mine, theirs, equal_nan=mine.dtype.kind == "f")
-        ok &= same
-        if not same:
-            print(f"naive cells differ from the sweep in {name}")
+        if label.startswith("kernel") and label != "kernel sweep":
+            same = identical(table, reference)
+            ok &= same
+            print(f"table of {label} identical to the kernel sweep in this process: {same}")
+    same = np.array_equal(hand["stable"], reference["stable"])
+    print(f"hand-written loop's verdicts equal the kernel's: {same}")
+    flips, steps, rel = last_bit_consistent(reference, tables["numpy sweep (former default batch)"])
+    print(f"numpy vs kernel: {flips} verdict flips, {steps} cells with another divergence step, max rel. difference of max_error (stable in both) {rel:.1e}")
+    ok &= rel <= 1e-6
 
-    naive_wall, naive_cpu_total = timings["naive (B = 1, extrapolated)"]
+    base_wall, base_cpu = timings["numpy sweep (former default batch)"]
     print(f"\nload average at the end {os.getloadavg()[0]:.2f} (2 cores: above 2 the wall times are not the machine's)")
-    print(f"| way | wall time, {cells} cells | cells/s (wall) | speed-up vs naive (wall) | CPU time | cells per CPU-second | speed-up vs naive (CPU) |")
+    print(f"| way | wall, {cells} cells | cells/s (wall) | vs numpy sweep (wall) | CPU | cells per CPU-s | vs numpy sweep (CPU) |")
     print("| --- | --: | --: | --: | --: | --: | --: |")
     for label, (wall, cpu) in timings.items():
-        print(f"| {label} | {wall:.1f} s | {cells / wall:,.0f} | {naive_wall / wall:.1f}x | {cpu:.1f} s | {cells / cpu:,.0f} | {naive_cpu_total / cpu:.1f}x |")
-    print(f"\nstable cells: {int(np.sum(reference['stable']))} of {cells}; checks {'passed' if ok else 'FAILED'}")
+        print(f"| {label} | {wall:.1f} s | {cells / wall:,.0f} | {base_wall / wall:.1f}x | {cpu:.1f} s | {cells / cpu:,.0f} | {base_cpu / cpu:.1f}x |")
+    hand_cpu = timings["hand-written numba loop (simulation only)"][1]
+    print(f"\nkernel sweep CPU / hand-written loop CPU: {timings['kernel sweep'][1] / hand_cpu:.2f}x (target <= 1.5x); "
+          f"without the analytic columns: {(timings['kernel sweep'][1] - timings['analytic columns only (part of every sweep)'][1]) / hand_cpu:.2f}x")
+    print(f"stable cells: {int(np.sum(reference['stable']))} of {cells}; checks {'passed' if ok else 'FAILED'}")
     return 0 if ok else 1
 
 

@@ -63,7 +63,7 @@ class _Progress:
         self.progress.update(self.tasks[phase], completed=done, total=total)
 
 
-def _definition(case, spec_file, scenario, grids, steps, duration, plant, batch, refine, metric):
+def _definition(case, spec_file, scenario, grids, steps, duration, plant, batch, refine, metric, engine=None):
     from dtctl.sweep.grid import parse_grid
     from dtctl.sweep.plan import SweepDefinition
     from dtctl.sweep.spec import load_sweep_file
@@ -85,7 +85,7 @@ def _definition(case, spec_file, scenario, grids, steps, duration, plant, batch,
         out_default = spec.out
     else:
         definition = SweepDefinition(case=case, scenario=scenario, axes=tuple(flag_axes))
-    changes = {"scenario": scenario, "steps": steps, "duration": duration, "plant": plant, "batch": batch, "metric": metric}
+    changes = {"scenario": scenario, "steps": steps, "duration": duration, "plant": plant, "batch": batch, "metric": metric, "engine": engine}
     changes = {k: v for k, v in changes.items() if v is not None}
     if steps is not None:
         changes["duration"] = None
@@ -130,12 +130,13 @@ def _finite_duration(ctx, param, value):
 @click.option("--steps", "--horizon", "steps", type=click.IntRange(1, 10_000_000), default=None, help="Horizon in samples (default: the scenario's).")
 @click.option("--duration", type=click.FloatRange(min=0, min_open=True), default=None, callback=lambda ctx, param, v: _finite_duration(ctx, param, v), help="Horizon in seconds instead: round(duration / T) samples per cell.")
 @click.option("--plant", type=click.Choice(PLANT_CHOICES), default=None, help="Override the scenario's plant.")
-@click.option("--batch", type=click.IntRange(1, 100_000), default=None, help="Cells per batch (default: 1/16 of the grid, 50..1000).")
+@click.option("--batch", type=click.IntRange(1, 100_000), default=None, help="Cells per batch (default: from a timed pilot, docs/sweeps.md).")
+@click.option("--engine", type=click.Choice(["auto", "numpy", "numba"]), default=None, help="numba: the compiled kernel; auto (default): the kernel when the grid is large enough to pay for its JIT.")
 @click.option("--refine", multiple=True, metavar="[AXIS=]TOL", help="Bisect the stable/unstable frontiers along every axis (TOL) or one axis (AXIS=TOL, repeatable) to that tolerance: boundary.json.")
 @click.option("--metric", default=None, help="Metric of the heatmap (default max_error).")
 @click.option("--csv", "as_csv", is_flag=True, help="Write sweep.csv even when pyarrow is installed.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout (no progress bar).")
-def sweep(case, spec_file, scenario, grids, out, workers, scheduler, resume, steps, duration, plant, batch, refine, metric, as_csv, as_json):
+def sweep(case, spec_file, scenario, grids, out, workers, scheduler, resume, steps, duration, plant, batch, refine, metric, as_csv, as_json, engine):
     """Run a scenario over a grid of values: a stability map (table, boundary, heatmap, HTML)."""
     from dtctl.cli.main import (
         run_guarded,  # here: main imports this module to register the command
@@ -158,7 +159,7 @@ def sweep(case, spec_file, scenario, grids, out, workers, scheduler, resume, ste
         from dtctl.sweep.api import run_definition
         from dtctl.sweep.execute import SweepInterrupted
 
-        definition, out_default = _definition(case, spec_file, scenario, grids, steps, duration, plant, batch, refine, metric)
+        definition, out_default = _definition(case, spec_file, scenario, grids, steps, duration, plant, batch, refine, metric, engine)
         if not definition.axes:
             raise CaseError(definition.case, [CaseIssue("--grid", "a sweep needs at least one --grid NAME=START:STOP:COUNT")])
         folder = out or out_default or f"reports/sweeps/{_stem(definition.case)}-{definition.scenario}"

@@ -11,7 +11,7 @@
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +22,7 @@ from dtctl.sweep.execute import SweepInterrupted, SweepOutcome, run_sweep
 from dtctl.sweep.figures import CATEGORY_LABELS, analytic_column, categories, sweep_figure
 from dtctl.sweep.page import render_page
 from dtctl.sweep.plan import make_plan
-from dtctl.sweep.runners import make_runner
+from dtctl.sweep.runners import SerialRunner, make_runner
 from dtctl.sweep.store import IGNORED_ON_RESUME, FolderLock, atomic_write_bytes
 from dtctl.sweep.worker import metric_columns
 
@@ -180,6 +180,8 @@ def run_definition(definition, out, *, workers=None, scheduler=None, resume: boo
     """
     from dtctl.io import prepare_output_folder
 
+    if resume and definition.batch is None:
+        definition = replace(definition, batch=_stored_batch(out))  # the batches already stored decide the cut
     plan = make_plan(definition)
     tolerances = _check_options(definition, plan)
     _check_horizon(plan)
@@ -187,9 +189,39 @@ def run_definition(definition, out, *, workers=None, scheduler=None, resume: boo
         runner = make_runner(workers, scheduler)
     except ValueError as exc:
         raise CaseError(plan.case_file, [CaseIssue("--workers/--scheduler", str(exc))]) from None
+    plan = replace(plan, parallel=use_threads(plan, runner))
     out = prepare_output_folder(out)
     with FolderLock(out):  # one writer per sweep folder (docs/errors.md)
         return _run_locked(plan, definition, tolerances, runner, out, resume, progress, on_chunk, table_format, command)
+
+
+def _stored_batch(out) -> int | None:
+    """The batch size of the sweep stored in ``out`` (None when there is none)."""
+    from dtctl.sweep.store import MANIFEST
+
+    try:
+        stored = json.loads((Path(out) / MANIFEST).read_text(encoding="utf-8"))
+        batch = stored["definition"]["batch"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return batch if isinstance(batch, int) and batch > 0 else None
+
+
+def use_threads(plan, runner) -> bool:
+    """Whether the kernel's loop runs on numba's threads: the kernel, a runner in this process, and it pays (:func:`dtctl.sweep.cost.threads_pay`).
+
+    Processes and dask workers run one thread each (they are the parallelism;
+    numba's default threading layer must not be entered from two threads).
+    """
+    if plan.engine != "numba" or not isinstance(runner, SerialRunner):
+        return False
+    import numba
+
+    from dtctl.sweep.cost import threads_pay
+    from dtctl.sweep.worker import prepared_case
+
+    kernel = prepared_case(plan.case_text, plan.case_file).kernel()
+    return threads_pay(plan.cells, plan.cell_seconds, kernel, numba.get_num_threads())
 
 
 MAX_HORIZON_STEPS = 10_000_000

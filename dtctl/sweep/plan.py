@@ -63,6 +63,8 @@ class SweepDefinition:
         Free text (e.g. what the thesis claims), copied into the HTML page.
     marks : tuple of dict
         ``{"axis", "value", "label"}``: published bounds drawn over the heatmap.
+    engine : {"auto", "numpy", "numba"}
+        Which engine runs the cells (:func:`choose_engine`).
     """
 
     case: str
@@ -77,6 +79,7 @@ class SweepDefinition:
     title: str = ""
     notes: str = ""
     marks: tuple = ()
+    engine: str = "auto"
 
 
 @dataclass(frozen=True)
@@ -101,6 +104,17 @@ class SweepPlan:
     state_names : tuple of str
     output_names : tuple of str
         The case's named outputs (each adds two metric columns).
+    engine : str
+        ``numpy`` or ``numba`` (the compiled kernel): part of the definition
+        (the manifest records it; a resume with another engine is refused).
+    parallel : bool
+        Run the kernel's loop on numba's threads (``prange`` over the runs).
+        Not part of the definition: each run's arithmetic does not depend on
+        it.  Set by :func:`dtctl.sweep.api.run_definition` for a runner in
+        this process.
+    cell_seconds : float or None
+        The measured cost of one cell (:func:`dtctl.sweep.cost.measured_batch`;
+        None when the batch was given or the grid is small).
     """
 
     case_file: str
@@ -117,6 +131,9 @@ class SweepPlan:
     period_symbol: str | None
     state_names: tuple
     output_names: tuple = ()
+    engine: str = "numpy"
+    parallel: bool = False
+    cell_seconds: float | None = None
 
     @property
     def cells(self) -> int:
@@ -153,6 +170,7 @@ class SweepPlan:
             "duration": self.duration,
             "plant": self.plant,
             "batch": self.batch,
+            "engine": self.engine,
         }
 
 
@@ -230,7 +248,13 @@ def make_plan(definition: SweepDefinition, prepared=None) -> SweepPlan:
         if target.name == period_symbol and target.kind == "design" and min(axis.values) <= 0:
             raise CaseError.single(file, "--grid", f"the sampling period {axis.name} must be positive; the grid has {min(axis.values)}")
     # build one cell now, so that a scenario the engine cannot run fails here and not in a worker
-    case_w, analysis, compiled = prepared(plan.case_text, plan.case_file)
+    if prepared is worker.prepared:
+        found = worker.prepared_case(plan.case_text, plan.case_file)  # the kernel, once compiled, stays in it
+    else:
+        from dtctl.sim.prepared import PreparedCase
+
+        found = PreparedCase(*prepared(plan.case_text, plan.case_file))
+    case_w, analysis, compiled = found.case, found.analysis, found.compiled
     base = build_run(case_w, analysis, compiled, plan.scenario, batch=1, record=False)
     where = f"scenarios.{definition.scenario}"
     if base.plant_model is not None and plant not in ("discrete", "zoh"):  # the checks of simulate()
@@ -243,4 +267,25 @@ def make_plan(definition: SweepDefinition, prepared=None) -> SweepPlan:
         missing = [g for g, v in (("kp", base.kp), ("kd", base.kd)) if v is None and g not in gains]
         if missing:
             raise CaseError(file, [CaseIssue(f"scenarios.{plan.scenario}", f"a pd scenario needs {' and '.join(missing)} (in the case or as an axis)")])
+    return _engine_and_batch(definition, plan, base, found)
+
+
+def _engine_and_batch(definition, plan, base, found):
+    """The plan with its engine (:func:`dtctl.sweep.cost.choose_engine`) and, when not given, a measured batch."""
+    from dataclasses import replace
+
+    from dtctl.sweep import cost
+
+    horizon = cost.horizon_steps(plan, base.steps, float(np.ravel(base.period)[0]))
+    run_base = replace(base, plant=plan.plant) if plan.plant is not None else base
+    try:
+        engine, _why = cost.choose_engine(definition.engine, run_base, plan, horizon, found.kernel)
+    except ValueError as exc:
+        raise CaseError.single(plan.case_file, "--engine", str(exc)) from None
+    plan = replace(plan, engine=engine)
+    if definition.batch is None and plan.cells >= cost.PILOT_MIN_CELLS:
+        from dtctl.sweep.worker import run_points
+
+        measured = cost.measured_batch(plan, horizon, run_points)
+        plan = replace(plan, batch=measured.batch, cell_seconds=measured.cell_seconds)
     return plan

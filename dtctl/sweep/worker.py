@@ -3,14 +3,22 @@
 Everything here is importable by a spawned process or a dask worker: the
 functions are module-level, their arguments plain data (a
 :class:`~dtctl.sweep.plan.SweepPlan` and a value array).  The symbolic
-analysis and the compilation of a case take seconds; :func:`prepared` keeps
-them for the life of the process (a per-process cache, keyed by the case
-text, is the point of this module: it is the only state kept between calls).
+analysis, the compilation of a case and the JIT of its kernel take seconds;
+:func:`prepared_case` keeps one :class:`~dtctl.sim.prepared.PreparedCase`
+per case text for the life of the process (the kernel lives in it), the only
+state kept between calls.
+
+The engine is the plan's (``plan.engine``, chosen once by
+:func:`~dtctl.sweep.plan.make_plan` and recorded in the manifest): the
+compiled kernel (:func:`dtctl.sim.kernel.run_batch_compiled`) or the numpy
+engine.  Each run's arithmetic is the same whatever the batch it is in and
+the number of threads (``plan.parallel``: numba's ``prange`` over the runs),
+so the tables do not depend on the runner (``tests/test_sweep_engine.py``).
 """
 
 from __future__ import annotations
 
-import functools
+import hashlib
 
 import numpy as np
 
@@ -38,9 +46,15 @@ class SweepWorkerError(DtctlError):
     """A batch of cells failed in a worker (carries the message only, so that it pickles)."""
 
 
-@functools.lru_cache(maxsize=4)
-def prepared(case_text: str, case_file: str):
-    """Load, analyze and compile a case from its text, once per process.
+PREPARED_CASES = 4
+"""How many prepared cases a process keeps (the oldest is dropped first)."""
+
+_PREPARED: dict = {}
+"""(sha256 of the case text, file name) -> PreparedCase, for this process."""
+
+
+def prepared_case(case_text: str, case_file: str):
+    """The case of this text loaded, analyzed and compiled, once per process.
 
     Parameters
     ----------
@@ -52,28 +66,64 @@ def prepared(case_text: str, case_file: str):
 
     Returns
     -------
-    case : dtctl.case.loader.Case
-    analysis : dtctl.analysis.AnalysisResult
-    compiled : dtctl.numeric.compile.CompiledModel
+    dtctl.sim.prepared.PreparedCase
+        Its kernel, once compiled, stays in it (``compiled.built``).
+
+    Raises
+    ------
+    SweepWorkerError
+        When the text does not validate (only when it was never checked).
     """
+    key = (hashlib.sha256(case_text.encode("utf-8")).hexdigest(), case_file)
+    found = _PREPARED.get(key)
+    if found is not None:
+        return found
     import yaml
     from pydantic import ValidationError
 
-    from dtctl.analysis import analyze
+    from dtctl.case.checks import check_simulable  # issue 18: no control law, no sweep (exit 1)
     from dtctl.case.loader import case_from_spec
     from dtctl.case.schema import CaseSpec
-    from dtctl.numeric.compile import compile_model
+    from dtctl.sim.prepared import PreparedCase
 
     try:
         spec = CaseSpec.model_validate(yaml.safe_load(case_text))
     except (yaml.YAMLError, ValidationError) as exc:  # only when the text was never checked
         raise SweepWorkerError(f"{case_file}: the case text does not validate: {exc}") from None
     case = case_from_spec(spec, case_file)
-    analysis = analyze(case)
-    from dtctl.case.checks import check_simulable  # issue 18: no control law, no sweep (exit 1)
+    from dtctl.analysis import analyze
 
+    analysis = analyze(case)
     check_simulable(case, analysis)
-    return case, analysis, compile_model(analysis)
+    found = PreparedCase(case, analysis, _compile(analysis))
+    while len(_PREPARED) >= PREPARED_CASES:
+        _PREPARED.pop(next(iter(_PREPARED)))
+    _PREPARED[key] = found
+    return found
+
+
+def _compile(analysis):
+    from dtctl.numeric.compile import compile_model
+
+    return compile_model(analysis)
+
+
+def prepared(case_text: str, case_file: str):
+    """``(case, analysis, compiled)`` of :func:`prepared_case` (the same objects on every call).
+
+    Parameters
+    ----------
+    case_text : str
+    case_file : str
+
+    Returns
+    -------
+    case : dtctl.case.loader.Case
+    analysis : dtctl.analysis.AnalysisResult
+    compiled : dtctl.numeric.compile.CompiledModel
+    """
+    found = prepared_case(case_text, case_file)
+    return found.case, found.analysis, found.compiled
 
 
 def metric_columns(output_names) -> list[tuple[str, str]]:
@@ -150,19 +200,38 @@ def run_points(plan, values, simulate: bool = True) -> dict:
         When the case cannot be run (the message of the library error).
     """
     try:
-        return _run_points(plan, np.asarray(values, dtype=float).reshape(-1, len(plan.axes)), simulate)
+        with one_blas_thread():
+            return _run_points(plan, np.asarray(values, dtype=float).reshape(-1, len(plan.axes)), simulate)
     except DtctlError as exc:
         raise SweepWorkerError(str(exc)) from None
+
+
+def one_blas_thread():
+    """A context in which BLAS/LAPACK run on one thread (threadpoolctl; a no-op without it).
+
+    A batch's linear algebra is on tiny matrices (the ZOH ``expm`` of the loop
+    verdicts, 5 x 5 on the flexible link): OpenBLAS's threads only wait for
+    each other there, 6x the CPU of one thread on a shared 2-core machine.
+    The cores are the runner's to use (processes, or numba's threads).
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl is a dependency
+        import contextlib
+
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")
 
 
 def _run_points(plan, values, simulate):
     from dataclasses import replace
 
-    from dtctl.sim.engine import run_batch
     from dtctl.sim.scenario import build_run, reference_function
     from dtctl.sweep.axes import scaled_reference, substitute
 
-    case, analysis, compiled = prepared(plan.case_text, plan.case_file)
+    found = prepared_case(plan.case_text, plan.case_file)
+    case, analysis, compiled = found.case, found.analysis, found.compiled
+    run = _engine_runner(plan, found)
     count = values.shape[0]
     base = build_run(case, analysis, compiled, plan.scenario, batch=count, record=False)
     if plan.plant is not None:
@@ -186,7 +255,7 @@ def _run_points(plan, values, simulate):
         # diverging cells are the point of a sweep: the engine's guard marks them unstable, and
         # the floating-point warnings of their last steps (inf - inf in the RK4 stages) are noise
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            result = run_batch(part, compiled, scaled_reference(reference_function(case, part), part_scale))
+            result = run(part, scaled_reference(reference_function(case, part), part_scale))
         out["stable"][rows] = result.stable
         out["unstable_at"][rows] = result.unstable_at
         out["max_error"][rows] = result.max_error
@@ -198,6 +267,19 @@ def _run_points(plan, values, simulate):
             out[f"output.{name}.max_error"][rows] = result.output_max_error[:, i]
             out[f"output.{name}.steady_state_error"][rows] = result.output_steady_state_error[:, i]
     return out
+
+
+def _engine_runner(plan, found):
+    """``run(spec, reference_values) -> BatchResult`` on the plan's engine."""
+    if getattr(plan, "engine", "numpy") == "numba":
+        from dtctl.sim.kernel import run_batch_compiled
+
+        kernel = found.kernel()  # compiled on the first batch of this process, then kept
+        parallel = bool(getattr(plan, "parallel", False))
+        return lambda spec, reference: run_batch_compiled(spec, kernel, reference, parallel=parallel)
+    from dtctl.sim.engine import run_batch
+
+    return lambda spec, reference: run_batch(spec, found.compiled, reference)
 
 
 def _take(spec, rows, steps):
