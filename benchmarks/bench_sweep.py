@@ -25,9 +25,9 @@ Ways, every ratio against the numpy sweep of the same run:
   verdicts that every sweep cell carries and a bare simulation loop does not.
 
 JIT and analysis in this process (``make_plan``) are reported apart, not in the rates.
-Checks: the kernel tables of the four ways are compared bit for bit; the numpy table against
-the kernel's: verdicts equal except in cells the last bit decides (see tests/test_sweep_engine.py),
-metrics of cells stable in both within 1e-6 relative.  A failed check exits with status 1.
+Checks: the kernel tables of the four ways are compared bit for bit (a mismatch exits with
+status 1).  The numpy table against the kernel's is reported (verdict flips, divergence steps,
+metric differences), not checked: the bound on it is tested in tests/test_sweep_engine.py.
 """
 
 from __future__ import annotations
@@ -121,13 +121,37 @@ def identical(left: dict, right: dict) -> bool:
     return True
 
 
-def last_bit_consistent(kernel: dict, numpy_table: dict) -> tuple[int, int, float]:
-    """Verdict flips, cells with another divergence step, and the largest relative max_error difference of cells stable in both."""
+OLD_SWEEP = r"""
+import sys, time, resource, tempfile
+from dtctl.sweep.execute import run_sweep
+from dtctl.sweep.grid import parse_grid
+from dtctl.sweep.plan import SweepDefinition, make_plan
+side, steps, case = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+plan = make_plan(SweepDefinition(case=case, scenario="fig4.8", axes=(parse_grid(f"beta1=1.0:1.8:{side}"), parse_grid(f"T=0.004:0.02:{side}")), steps=steps))
+start, cpu = time.perf_counter(), time.process_time()
+outcome = run_sweep(plan, tempfile.mkdtemp(prefix="bench-old-"))
+print(time.perf_counter() - start, time.process_time() - cpu, int(outcome.table["stable"].sum()), plan.batch)
+"""
+
+
+def old_sweep(tree: str, side: int, steps: int) -> tuple[float, float, int, int]:
+    """Today's sweep (the code of ``tree``, e.g. /work/main: numpy engine, its default batch) in a child process."""
+    import subprocess
+
+    env = {**os.environ, "PYTHONPATH": tree}
+    out = subprocess.run([sys.executable, "-c", OLD_SWEEP, str(side), str(steps), str(Path(tree) / "cases" / "flexlink.yaml")],
+                         capture_output=True, text=True, env=env, check=True, cwd=tree)
+    wall, cpu, stable, batch = out.stdout.split()[-4:]
+    return float(wall), float(cpu), int(stable), int(batch)
+
+
+def last_bit_consistent(kernel: dict, numpy_table: dict) -> tuple[int, int, float, int]:
+    """Verdict flips, cells with another divergence step, the largest relative max_error difference of cells stable in both, and how many exceed 1e-6."""
     flips = int(np.sum(kernel["stable"] != numpy_table["stable"]))
     steps = int(np.sum(kernel["unstable_at"] != numpy_table["unstable_at"]))
     both = kernel["stable"] & numpy_table["stable"]
     rel = np.abs(kernel["max_error"][both] - numpy_table["max_error"][both]) / np.abs(numpy_table["max_error"][both])
-    return flips, steps, float(np.max(rel)) if rel.size else 0.0
+    return flips, steps, float(np.max(rel)) if rel.size else 0.0, int(np.sum(rel > 1e-6))
 
 
 def main(argv=None) -> int:
@@ -139,6 +163,9 @@ def main(argv=None) -> int:
     parser.add_argument("--steps", type=int, default=200, help="samples per cell")
     parser.add_argument("--no-dask", action="store_true", help="skip the dask LocalCluster")
     parser.add_argument("--no-processes", action="store_true", help="skip the 2-process and dask runs")
+    parser.add_argument("--old", default=None, metavar="TREE", help="also run today's sweep from this checkout (e.g. /work/main) in a child process")
+    parser.add_argument("--no-hand", action="store_true", help="skip the hand-written numba loop")
+    parser.add_argument("--no-threads", action="store_true", help="skip the threaded loop (its JIT)")
     args = parser.parse_args(argv)
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from bench_closed_loop import flexlink_equations, prepare
@@ -158,11 +185,15 @@ def main(argv=None) -> int:
     print(f"numpy plan {setup_np:.1f} s (batch {plan_np.batch}); kernel plan {setup_nb:.1f} s (codegen {kernel.codegen_seconds:.1f} s, JIT {kernel.jit_seconds['serial']:.1f} s, pilot -> batch {plan.batch}, {plan.cell_seconds * 1e3:.2f} ms per cell)")
 
     timings, tables = {}, {}
+    if args.old:
+        wall, cpu, stable, batch = old_sweep(args.old, args.side, args.steps)
+        timings[f"today's sweep ({args.old}: numpy, batch {batch})"] = (wall, cpu)
+        print(f"today's sweep from {args.old}: {wall:.1f} s ({cpu:.1f} s CPU), {stable} stable cells")
     for label, p, runner in (("numpy sweep (former default batch)", plan_np, SerialRunner()), ("kernel sweep", plan, SerialRunner())):
         wall, cpu, tables[label] = timed_sweep(p, runner)
         timings[label] = (wall, cpu)
         print(f"{label}: {wall:.1f} s ({cpu:.1f} s CPU)")
-    if numba.get_num_threads() > 1:
+    if numba.get_num_threads() > 1 and not args.no_threads:
         start = time.perf_counter()
         kernel.loop(parallel=True)
         print(f"threaded loop JIT {time.perf_counter() - start:.1f} s (not counted)")
@@ -185,10 +216,12 @@ def main(argv=None) -> int:
             timings["kernel, dask 2 workers (incl. their JIT)"] = (wall, cpu)
             print(f"dask: {wall:.1f} s ({cpu:.1f} s CPU; cluster start {cluster_start:.1f} s, not counted)")
 
-    setup = prepare("flexlink", "cases/flexlink.yaml", "fig4.8", flexlink_equations)
-    wall, cpu, hand = hand_numba(plan, setup)
-    timings["hand-written numba loop (simulation only)"] = (wall, cpu)
-    print(f"hand-written numba: {wall:.1f} s ({cpu:.1f} s CPU)")
+    hand = None
+    if not args.no_hand:
+        setup = prepare("flexlink", "cases/flexlink.yaml", "fig4.8", flexlink_equations)
+        wall, cpu, hand = hand_numba(plan, setup)
+        timings["hand-written numba loop (simulation only)"] = (wall, cpu)
+        print(f"hand-written numba: {wall:.1f} s ({cpu:.1f} s CPU)")
     values = cell_values(plan.axes, np.arange(cells))
     start, c0 = time.perf_counter(), time.process_time()
     for chunk in range(plan.chunks):
@@ -202,11 +235,12 @@ def main(argv=None) -> int:
             same = identical(table, reference)
             ok &= same
             print(f"table of {label} identical to the kernel sweep in this process: {same}")
-    same = np.array_equal(hand["stable"], reference["stable"])
-    print(f"hand-written loop's verdicts equal the kernel's: {same}")
-    flips, steps, rel = last_bit_consistent(reference, tables["numpy sweep (former default batch)"])
-    print(f"numpy vs kernel: {flips} verdict flips, {steps} cells with another divergence step, max rel. difference of max_error (stable in both) {rel:.1e}")
-    ok &= rel <= 1e-6
+    if hand is not None:
+        print(f"hand-written loop's verdicts: {int(np.sum(hand['stable'] != reference['stable']))} cells differ from the kernel's "
+              "(its own guards and one reference per T; for information)")
+    flips, steps, rel, far = last_bit_consistent(reference, tables["numpy sweep (former default batch)"])
+    print(f"numpy vs kernel (information; the bound is tested in tests/test_sweep_engine.py): {flips} verdict flips, {steps} cells "
+          f"with another divergence step, {far} cells stable in both with max_error differing by more than 1e-6 relative (max {rel:.1e})")
 
     base_wall, base_cpu = timings["numpy sweep (former default batch)"]
     print(f"\nload average at the end {os.getloadavg()[0]:.2f} (2 cores: above 2 the wall times are not the machine's)")
@@ -214,9 +248,13 @@ def main(argv=None) -> int:
     print("| --- | --: | --: | --: | --: | --: | --: |")
     for label, (wall, cpu) in timings.items():
         print(f"| {label} | {wall:.1f} s | {cells / wall:,.0f} | {base_wall / wall:.1f}x | {cpu:.1f} s | {cells / cpu:,.0f} | {base_cpu / cpu:.1f}x |")
-    hand_cpu = timings["hand-written numba loop (simulation only)"][1]
-    print(f"\nkernel sweep CPU / hand-written loop CPU: {timings['kernel sweep'][1] / hand_cpu:.2f}x (target <= 1.5x); "
-          f"without the analytic columns: {(timings['kernel sweep'][1] - timings['analytic columns only (part of every sweep)'][1]) / hand_cpu:.2f}x")
+    if hand is not None:
+        hand_cpu = timings["hand-written numba loop (simulation only)"][1]
+        print(f"\nkernel sweep CPU / hand-written loop CPU: {timings['kernel sweep'][1] / hand_cpu:.2f}x (target <= 1.5x); "
+              f"without the analytic columns: {(timings['kernel sweep'][1] - timings['analytic columns only (part of every sweep)'][1]) / hand_cpu:.2f}x")
+    for label, (wall, cpu) in timings.items():
+        if label.startswith("today"):
+            print(f"kernel sweep against today's sweep: {wall / timings['kernel sweep'][0]:.1f}x the cells/s (wall), {cpu / timings['kernel sweep'][1]:.1f}x (CPU); target >= 10x")
     print(f"stable cells: {int(np.sum(reference['stable']))} of {cells}; checks {'passed' if ok else 'FAILED'}")
     return 0 if ok else 1
 

@@ -12,6 +12,7 @@ Keys (unknown keys are errors)::
     steps: 400                                     # or duration: 10.0 (seconds; round(10 / T) samples per cell)
     plant: zoh                                     # optional override of the scenario's plant
     batch: 500                                     # optional cells per batch
+    engine: auto                                   # optional: auto, numpy or numba
     refine: {beta1: 0.001, T: 0.0001}              # optional bisection of the frontiers: a tolerance per
                                                    # axis, or one number for every axis
     metric: max_error                              # the heatmap's metric
@@ -72,6 +73,7 @@ class SweepFileSpec(_Strict):
     duration: Number | None = Field(default=None, gt=0)
     plant: Literal["discrete", "zoh", "zoh-reference"] | None = None
     batch: StrictInt | None = Field(default=None, gt=0, le=100_000)
+    engine: Literal["auto", "numpy", "numba"] = "auto"
     refine: Annotated[Number, Field(gt=0)] | dict[StrictStr, Annotated[Number, Field(gt=0)]] | None = None
     metric: StrictStr = "max_error"
     marks: list[MarkSpec] = Field(default_factory=list)
@@ -161,6 +163,7 @@ def load_sweep_file(path) -> tuple[SweepDefinition, SweepFileSpec]:
         duration=None if spec.duration is None else float(spec.duration),
         plant=spec.plant,
         batch=spec.batch,
+        engine=spec.engine,
         refine=refine,
         metric=spec.metric,
         title=spec.title,
