@@ -215,3 +215,20 @@ def _one_cell_spec(plan):
 
     found = prepared_case(plan.case_text, plan.case_file)
     return build_run(found.case, found.analysis, found.compiled, plan.scenario, batch=1, record=False)
+
+
+def test_the_cli_refuses_the_kernel_where_it_cannot_run_and_reports_the_engine(tmp_path):
+    from click.testing import CliRunner
+
+    from dtctl.cli.main import cli
+
+    runner = CliRunner()
+    args = ["sweep", str(CASES / "flexlink.yaml"), "--scenario", "fig4.8", "--grid", "beta1=1.0,1.5", "--steps", "10", "--out", str(tmp_path / "a")]
+    refused = runner.invoke(cli, [*args, "--plant", "zoh-reference", "--engine", "numba"])
+    assert refused.exit_code == 2 and "--engine" in refused.output and "zoh-reference" in refused.output
+    done = runner.invoke(cli, [*args, "--engine", "numpy", "--json"])
+    assert done.exit_code == 0, done.output
+    summary = json.loads(done.output)
+    assert summary["engine"] == "numpy" and summary["batch"] == 50
+    manifest = json.loads((tmp_path / "a" / "manifest.json").read_text())
+    assert manifest["definition"]["engine"] == "numpy"

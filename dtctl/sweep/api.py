@@ -61,6 +61,8 @@ class SweepReport:
             "cells_computed": self.outcome.cells_computed,
             "complete": self.outcome.complete,
             "runner": self.outcome.runner,
+            "engine": self.outcome.plan.engine,
+            "batch": self.outcome.plan.batch,
             "seconds": seconds,
             "cells_per_second": self.outcome.cells_computed / seconds if seconds > 0 and self.outcome.cells_computed else None,
             "stable": int(np.sum(table["stable"])),
