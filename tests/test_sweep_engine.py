@@ -191,7 +191,7 @@ def test_the_measured_batch_reads_the_fixed_and_per_cell_costs_off_two_pilots(mo
     plan = make_plan(SweepDefinition(case=str(CASES / "ch3-partial.yaml"), scenario="nominal", axes=(parse_grid("truth.scale=1.0:1.2:5"),), steps=4000, batch=5, engine="numpy"))
     plan = replace(plan, axes=(parse_grid("truth.scale=1.0:1.2:5000"),))
     measured = cost.measured_batch(plan, 4000.0, fake_run_points)
-    assert calls == [(cost.PILOT_STEPS, 1), (cost.PILOT_STEPS, 1), (cost.PILOT_STEPS, cost.PILOT_CELLS)]
+    assert calls == [(cost.PILOT_STEPS, 1)] * 3 + [(cost.PILOT_STEPS, cost.PILOT_CELLS)]  # warm-up, 2 x one cell, the batch
     scale = 4000 / cost.PILOT_STEPS  # both parts scale with the horizon (the numpy engine's overhead is per step)
     assert measured.cell_seconds == pytest.approx(2e-3 * scale) and measured.fixed_seconds == pytest.approx(0.2 * scale)
     assert measured.batch == cost.batch_for(0.2 * scale, 2e-3 * scale, 5000) == 1250  # 5000 / MIN_BATCHES

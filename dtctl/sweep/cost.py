@@ -13,8 +13,8 @@ Two choices made once, in the process that makes the plan:
 * :func:`measured_batch`: the cells per batch from a measured pilot.  A batch
   costs a fixed part (building the runs, the loop verdicts' set-up, the
   numpy engine's per-step Python overhead) plus a part per cell.  Two timed
-  pilot batches (1 cell and :data:`PILOT_CELLS` cells, on the first cells of
-  the grid, at most :data:`PILOT_STEPS` samples, after one warm-up call) give
+  pilot batches (1 cell, the better of two, and :data:`PILOT_CELLS` copies of it,
+  the grid's middle cell, at most :data:`PILOT_STEPS` samples, after one warm-up call) give
   both parts; the batch is the smallest whose fixed part is at most
   :data:`OVERHEAD_SHARE` of its time, but no more than the grid over
   :data:`MIN_BATCHES` (progress, interrupts, several workers) unless that
@@ -36,8 +36,9 @@ import numpy as np
 PILOT_MIN_CELLS = 256
 """Grids with fewer cells keep :func:`dtctl.sweep.plan.default_batch` (a pilot would cost a good part of the sweep)."""
 
-PILOT_CELLS = 16
-"""Cells of the larger pilot batch."""
+PILOT_CELLS = 128
+"""Cells of the larger pilot batch (enough that their cost stands out of the timing noise of the fixed part:
+on the numpy engine a batch of 1 and one of 16 cells cost the same to within that noise)."""
 
 PILOT_STEPS = 400
 """At most this many samples per pilot cell (the measured costs are scaled to the horizon)."""
@@ -176,12 +177,17 @@ def measured_batch(plan, horizon: float, run_points) -> BatchCost:
 
     steps = int(max(1, min(PILOT_STEPS, round(horizon))))
     pilot = replace(plan, steps=steps, duration=None)
-    cells = min(PILOT_CELLS, plan.cells)
-    values = cell_values(plan.axes, np.arange(cells))
+    # copies of one cell (the grid's middle one): consecutive cells of a grid differ in the last
+    # axis, and when that is T each distinct period costs the numpy engine a reference per step;
+    # 16 periods in 16 cells would be read as a cost per cell (a batch of 1000 has only the grid's)
+    cells = PILOT_CELLS
+    values = np.repeat(cell_values(plan.axes, [plan.cells // 2]), cells, axis=0)
     run_points(pilot, values[:1])  # warm-up: lazily built functions, the first kernel call
-    start = time.process_time()
-    run_points(pilot, values[:1])
-    one = time.process_time() - start
+    one = float("inf")
+    for _ in range(2):  # the fixed part: the better of two (noise only adds)
+        start = time.process_time()
+        run_points(pilot, values[:1])
+        one = min(one, time.process_time() - start)
     start = time.process_time()
     run_points(pilot, values)
     many = time.process_time() - start
