@@ -1,7 +1,8 @@
 """Sweeps on the compiled kernel (issue 13 items 4 and 8).
 
 * The table of a kernel sweep is the same, bit for bit, in this process (serial loop, threaded
-  loop on 1 and 2 numba threads), in a worker process, and cut into batches of another size: each run's arithmetic depends on nothing but its own values.
+  loop on 1 and 2 numba threads), on a dask worker (another process), and cut into batches
+  of another size: each run's arithmetic depends on nothing but its own values.
 * Near a stability frontier the two engines may disagree, and the test says by how much: the
   numpy engine and the kernel round ``tanh`` differently (numpy's SIMD routine against the C
   library's, about 1 ulp), so a disagreement is allowed only in a cell whose own numpy result
@@ -11,8 +12,8 @@
   measured pilot (the rule is tested on a fake clock).
 
 Cost: the flexible link's kernel is compiled in this process (serial and threaded loops) and in
-one worker process: about 30 s of a CI run at load 2, nearly all of it numba's JIT (there is no
-disk cache of the kernel yet).
+one dask worker: 74 s at load 6 (86 s with a ProcessRunner test as well, dropped for that),
+nearly all of it numba's JIT (there is no disk cache of the kernel yet).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from dtctl.sweep import cost
 from dtctl.sweep.execute import run_sweep
 from dtctl.sweep.grid import cell_values, parse_grid
 from dtctl.sweep.plan import SweepDefinition, make_plan
-from dtctl.sweep.runners import ProcessRunner
+from dtctl.sweep.runners import DaskRunner
 from dtctl.sweep.worker import prepared_case, run_points
 
 numba = pytest.importorskip("numba")
@@ -101,12 +102,14 @@ def test_batches_of_another_size_give_the_same_table(plan, serial, tmp_path):
     assert_tables_identical(table, serial[0].table)
 
 
-def test_a_worker_process_gives_the_same_table(plan, serial, tmp_path):
-    # one spawned worker (its own analysis and JIT: each worker compiles the kernel, about 10 s of CI);
-    # 2 processes and a dask cluster run the same worker function: tests/test_sweep_runners.py on the
-    # numpy engine, benchmarks/bench_sweep.py (bit for bit) on the kernel
-    with ProcessRunner(1) as runner:
-        assert_tables_identical(run_sweep(plan, tmp_path / "process", runner=runner).table, serial[0].table)
+def test_a_dask_worker_gives_the_same_table(plan, serial, tmp_path):
+    # a worker process with its own analysis and JIT (about 20 s at load 6); ProcessRunner runs the same
+    # worker function (tests/test_sweep_runners.py on the numpy engine; benchmarks/bench_sweep.py compares
+    # 2 processes and 2 dask workers with this process bit for bit on the kernel)
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        with distributed.Client(cluster.scheduler_address, set_as_default=False) as client, DaskRunner(client) as runner:
+            assert_tables_identical(run_sweep(plan, tmp_path / "dask", runner=runner).table, serial[0].table)
 
 
 def _nudged(plan, values, ulps):

@@ -64,7 +64,7 @@ class SweepDefinition:
     marks : tuple of dict
         ``{"axis", "value", "label"}``: published bounds drawn over the heatmap.
     engine : {"auto", "numpy", "numba"}
-        Which engine runs the cells (:func:`choose_engine`).
+        Which engine runs the cells (:func:`dtctl.sweep.cost.choose_engine`).
     """
 
     case: str
@@ -188,6 +188,11 @@ def _horizon_issue(definition: SweepDefinition) -> str | None:
 
 def make_plan(definition: SweepDefinition, prepared=None) -> SweepPlan:
     """Check a sweep definition against its case and make the plan.
+
+    Also chooses the engine (:func:`dtctl.sweep.cost.choose_engine`; the kernel is
+    compiled here when it is chosen) and, when ``definition.batch`` is None and the
+    grid has at least :data:`dtctl.sweep.cost.PILOT_MIN_CELLS` cells, the batch size
+    from a timed pilot (:func:`dtctl.sweep.cost.measured_batch`).
 
     Parameters
     ----------
