@@ -42,6 +42,12 @@ def _cache_decorated(tree: ast.AST) -> list[str]:
                 name = target.attr if isinstance(target, ast.Attribute) else getattr(target, "id", "")
                 if name in ("lru_cache", "cache"):  # cached_property lives with its instance: not module state
                     found.append(node.name)
+    for node in getattr(tree, "body", []):  # a module-level empty dict or list, filled later: a cache by another name
+        target, value = (node.targets[0], node.value) if isinstance(node, ast.Assign) else (node.target, node.value) if isinstance(node, ast.AnnAssign) else (None, None)
+        empty = isinstance(value, (ast.Dict, ast.List)) and not (value.keys if isinstance(value, ast.Dict) else value.elts)
+        empty = empty or (isinstance(value, ast.Call) and getattr(value.func, "id", "") in ("dict", "list", "OrderedDict") and not value.args)
+        if empty and isinstance(target, ast.Name):
+            found.append(target.id)
     return found
 
 
@@ -49,9 +55,11 @@ def _cache_decorated(tree: ast.AST) -> list[str]:
 ALLOWED_CACHES = {
     # the one jinja environment: built once, holds no data of any case
     "templates/__init__.py": ["environment"],
-    # a sweep worker process prepares the plan's case once for all its batches (the plan's text is the key);
-    # owned by the sweep ("speed" helper): the report's tasks prepare their case per task instead
-    "sweep/worker.py": ["prepared"],
+    # a sweep worker process prepares the plan's case once for all its batches (key: the case text's
+    # sha256; at most PREPARED_CASES kept, oldest dropped): the report's tasks prepare their case per task
+    "sweep/worker.py": ["_PREPARED"],
+    # ctypes callbacks must outlive the C library that calls them (no case data)
+    "codegen/build.py": ["_KEEP"],
 }
 
 
