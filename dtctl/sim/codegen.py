@@ -241,7 +241,9 @@ def scalar_function(name: str, args, exprs, locations: dict, dtype=np.float64) -
     if np.dtype(dtype) == np.float32:
         source = _as_float32(source, namespace)
     exec(compile(source, f"<dtctl-kernel {name}>", "exec"), namespace)  # noqa: S102 - code printed by sympy from dtctl's own model
-    return ScalarFunction(name=name, rows=len(exprs), source=source, function=namespace[f"_dt_{name.replace('-', '_')}"])
+    function = namespace[f"_dt_{name.replace('-', '_')}"]
+    function.dtctl_source = source  # for the disk cache of the kernels (dtctl.sim.jitcache)
+    return ScalarFunction(name=name, rows=len(exprs), source=source, function=function)
 
 
 def _filler(name: str, rows: int) -> ScalarFunction:
@@ -252,7 +254,9 @@ def _filler(name: str, rows: int) -> ScalarFunction:
     source = "\n".join(lines) + "\n"
     namespace = {"np": np}
     exec(compile(source, f"<dtctl-kernel {name}>", "exec"), namespace)  # noqa: S102 - fixed text
-    return ScalarFunction(name=name, rows=rows, source=source, function=namespace[f"_dt_{name}"])
+    function = namespace[f"_dt_{name}"]
+    function.dtctl_source = source
+    return ScalarFunction(name=name, rows=rows, source=source, function=function)
 
 
 def generate_functions(analysis, compiled, dtype=np.float64) -> dict:

@@ -65,6 +65,7 @@ from dtctl.sim.codegen import generate_functions, generate_plant_functions
 from dtctl.sim.engine import BatchResult, RunSpec, Trajectories, recording_interval
 from dtctl.sim.estimators import check_projection, rls_init, rls_weight
 from dtctl.sim import registry
+from dtctl.sim.jitcache import disk_cached
 from dtctl.sim.step import numba_backend
 from dtctl.sim.step.constants import DIVERGENCE_BOUND, PROGRESS_EVERY, STEADY_STATE_FRACTION
 
@@ -259,7 +260,7 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
             max_input[b] = run_max_input
             held_steps[b] = run_held
 
-    return numba.njit(parallel=parallel, **_JIT_OPTIONS)(loop)
+    return disk_cached(numba.njit(parallel=parallel, **_JIT_OPTIONS)(loop))
 
 
 # ---------------------------------------------------------------------------

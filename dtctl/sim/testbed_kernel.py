@@ -30,6 +30,7 @@ from dtctl.sim import registry
 from dtctl.sim.codegen import generate_functions
 from dtctl.sim.engine import BatchResult, RunSpec, Trajectories, recording_interval
 from dtctl.sim.estimators import check_projection, rls_init, rls_weight
+from dtctl.sim.jitcache import disk_cached
 from dtctl.sim.step import numba_backend
 from dtctl.sim.step.constants import PROGRESS_EVERY, STEADY_STATE_FRACTION
 from dtctl.sim.step.lang import numba_lapack_solve
@@ -256,7 +257,7 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
             max_error[b], steady_error[b], max_input[b] = run_max_error, run_steady, run_max_input
             held_steps[b], dac_count[b], camera_count[b] = run_held, run_dac, run_camera
 
-    return numba.njit(**_JIT_OPTIONS)(loop)
+    return disk_cached(numba.njit(**_JIT_OPTIONS)(loop))
 
 
 @dataclass(frozen=True)
