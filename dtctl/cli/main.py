@@ -244,3 +244,4 @@ def main():
 if __name__ == "__main__":
     main()
 cli.add_command(__import__("dtctl.cli.codegen_cmd", fromlist=["codegen"]).codegen)  # dtctl codegen (dtctl/cli/codegen_cmd.py, issue 16)
+cli.add_command(__import__("dtctl.cli.cache_cmd", fromlist=["cache"]).cache)  # dtctl cache info|clear (dtctl/cli/cache_cmd.py, issue 13)
