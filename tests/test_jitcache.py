@@ -261,6 +261,12 @@ def test_a_damaged_cache_is_rebuilt_and_an_unusable_one_falls_back(small, tmp_pa
     out = np.zeros(1)
     small(2.0)(values, out)  # rebuilt, compiled again
     assert out[0] == 6.5 and jitcache._intact(folder, jitcache.kernel_sources(small(2.0, cached=False)))
+    lib, cache = tmp_path / "lib", tmp_path / "cache"
+    assert _run(RUN_SMALL, [lib, 2.0], cache)["out"] == [6.5]  # another process compiles into the rebuilt directory
+    data = next((folder / "__pycache__").glob("*.nbc"))
+    data.write_bytes(data.read_bytes()[:10])  # a truncated numba data file (numba itself would raise on loading it)
+    assert not jitcache._intact(folder, jitcache.kernel_sources(small(2.0, cached=False)))
+    assert _run(RUN_SMALL, [lib, 2.0], cache) == {"out": [6.5], "inside": True, "path": str(folder)}  # rebuilt, compiled
 
     blocker = tmp_path / "a-file"
     blocker.write_text("")

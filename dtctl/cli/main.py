@@ -120,7 +120,7 @@ def analyze(cases, free, as_json, attraction, attraction_map, frozen, mu):
 @click.option("--out", "out", type=click.Path(file_okay=False), default="reports", show_default=True, help="Folder for the CSV and metrics JSON of each scenario.")
 @click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON on stdout.")
 @click.option("--engine", type=click.Choice(list(ENGINES)), default="auto", show_default=True,
-              help="numpy engine, compiled numba kernel (2-8 s of JIT once, then 40-500x faster), auto by estimated cost, or c (the generated C controller in the loop).")
+              help="numpy engine, compiled numba kernel (2-25 s of JIT on the first run of a case, then loaded from the disk cache, see `dtctl cache`; 40-500x faster), auto by estimated cost, or c (the generated C controller in the loop).")
 @click.option("--format", "signal_format", type=click.Choice(["csv", "parquet"]), default="csv", show_default=True,
               help="File format of the signals (parquet needs pyarrow: same columns, nulls where the CSV is empty).")
 def simulate(case, scenarios, out, as_json, engine, signal_format):

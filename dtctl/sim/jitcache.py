@@ -302,6 +302,8 @@ def _intact(folder: Path, modules: dict) -> bool:
             with open(index, "rb") as stream:
                 pickle.load(stream)  # numba's index: a pickled version, then its pickled entries
                 pickle.loads(stream.read())
+        for data in (folder / "__pycache__").glob("*.nbc"):
+            pickle.loads(data.read_bytes())  # numba's data file: one pickle (numba would raise on a damaged one)
     except Exception:  # noqa: BLE001 - any damage means: rebuild
         return False
     return True
@@ -355,8 +357,9 @@ def disk_cached(loop):
         return loop
     try:
         cached.dtctl_cache_path = str(folder)
+        cached.dtctl_in_memory = loop  # what to compile if loading fails after all (Kernel.loop)
     except AttributeError:
-        pass
+        return loop
     return cached
 
 

@@ -45,6 +45,11 @@ the ``zoh-reference`` plant (scipy's ``solve_ivp``), the ``testbed`` plant
 (sensors, float32 arithmetic, delay), and models whose printed code needs a
 function numba cannot compile on scalars.
 
+Compiled once per machine: the loop and the functions it calls are written as
+modules under the user cache directory and compiled with numba's ``cache=True``
+(:mod:`dtctl.sim.jitcache`), so a later process loads the machine code
+(``dtctl cache info|clear``; ``DTCTL_NO_DISK_CACHE=1`` compiles in memory).
+
 Threads: ``parallel=True`` spreads the runs over numba's threads
 (``NUMBA_NUM_THREADS``); each run is computed by one thread with the same
 operations, so results do not depend on the number of threads.  Numba's
@@ -287,7 +292,8 @@ class Kernel:
         Time to print the functions (sympy cse and printing).
     jit_seconds : dict
         ``"serial"`` (and ``"parallel"`` once used) -> seconds of numba
-        compilation, measured by a warm-up run.
+        compilation, or of loading the machine code from the disk cache
+        (:mod:`dtctl.sim.jitcache`), measured by a warm-up run.
     """
 
     n: int
@@ -327,7 +333,14 @@ class Kernel:
                 plant_fns = {name: numba.njit(**_JIT_OPTIONS)(f.function) for name, f in generate_plant_functions(plant_model).items()}
                 m = plant_model.n
             compiled_loop = _make_loop(self._dispatchers, self.n, self.g, self.p, self.r, self.q, self.affine, parallel, plant_fns, m)
-            _warm_up(self, compiled_loop, m, len(plant_model.nominal_values) if plant_model is not None else None)
+            plant_values = len(plant_model.nominal_values) if plant_model is not None else None
+            try:
+                _warm_up(self, compiled_loop, m, plant_values)
+            except Exception:
+                if not hasattr(compiled_loop, "dtctl_in_memory"):
+                    raise
+                compiled_loop = compiled_loop.dtctl_in_memory  # the disk cache failed to load: compile in memory
+                _warm_up(self, compiled_loop, m, plant_values)
             self.jit_seconds[key if isinstance(key, str) else f"{key[0]} {plant_model.file}"] = time.perf_counter() - start
             self._loops[key] = compiled_loop
         return self._loops[key]
