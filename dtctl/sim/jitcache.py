@@ -36,9 +36,10 @@ import hashlib
 import importlib
 import importlib.util
 import inspect
+import io
 import math
 import os
-import pickle
+import pickletools
 import shutil
 import sys
 import tempfile
@@ -298,15 +299,32 @@ def _intact(folder: Path, modules: dict) -> bool:
         for name, text in modules.items():
             if (folder / f"{name}.py").read_text(encoding="utf-8") != text:
                 return False
-        for index in (folder / "__pycache__").glob("*.nbi"):
-            with open(index, "rb") as stream:
-                pickle.load(stream)  # numba's index: a pickled version, then its pickled entries
-                pickle.loads(stream.read())
-        for data in (folder / "__pycache__").glob("*.nbc"):
-            pickle.loads(data.read_bytes())  # numba's data file: one pickle (numba would raise on a damaged one)
+        for path in (folder / "__pycache__").glob("*.nb[ic]"):
+            _check_pickles(path.read_bytes(), 2 if path.suffix == ".nbi" else 1)
     except Exception:  # noqa: BLE001 - any damage means: rebuild
         return False
     return True
+
+
+def _check_pickles(data: bytes, count: int) -> None:
+    """Parse ``count`` consecutive pickles of ``data`` without running them (numba's index: two; its data: one).
+
+    Parsing (:func:`pickletools.genops`) finds a truncated or overwritten file; unpickling
+    would need the kernel's module imported first.
+
+    Raises
+    ------
+    ValueError
+        When ``data`` is not ``count`` complete pickles.
+    """
+    stream = io.BytesIO(data)
+    for _ in range(count):
+        for opcode, _arg, _pos in pickletools.genops(stream):
+            pass
+        if opcode.name != "STOP":
+            raise ValueError("truncated pickle")
+    if stream.read():
+        raise ValueError("data after the pickles")
 
 
 def _import(folder: Path, package: str):
