@@ -10,8 +10,8 @@ What is checked, and why it could fail:
   ``*.nbi`` / ``*.nbc``, are written only when it compiles), and the same numbers;
 * another model gets another directory (the hash covers every module's text);
 * two processes starting on an empty cache both succeed with equal results;
-* a damaged file, an unwritable cache dir, DTCTL_NO_DISK_CACHE=1 or an object the cache cannot
-  write: the in-memory JIT (or a rebuilt directory), never a failure.
+* a damaged file, a kernel that fails to load, an unwritable cache dir, DTCTL_NO_DISK_CACHE=1
+  or an object the cache cannot write: the in-memory JIT (or a rebuilt directory), never a failure.
 
 Nothing is timed (the speed is in benchmarks/bench_jitcache.py).  The real kernel is compiled
 twice (disk and in-memory, ~7 s CPU each on a one-state case); the other tests use a small loop
@@ -124,6 +124,20 @@ def _run(script, args, cache, **extra):
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+class _FailingLoader:
+    """A disk-cached loop whose loading fails (as a damaged numba file would), with the in-memory loop to fall back on."""
+
+    def __init__(self, loop):
+        self.dtctl_in_memory = loop
+
+    def __call__(self, *args):
+        raise RuntimeError("cannot load the cached kernel")
+
+
+def _failing_loader(loop):
+    return _FailingLoader(loop)
+
+
 def _files(cache):
     return {str(p.relative_to(cache)): p.stat().st_mtime_ns for p in Path(cache).rglob("*") if p.is_file()}
 
@@ -163,8 +177,8 @@ def test_the_cached_kernel_is_bit_for_bit_the_in_memory_one_and_a_second_process
     analysis = analyze(case)
     runs = {}
     for mode in ("disk", "memory"):
-        if mode == "memory":
-            monkeypatch.setenv("DTCTL_NO_DISK_CACHE", "1")
+        if mode == "memory":  # the disk cache fails to load in the warm-up: Kernel.loop compiles in memory
+            monkeypatch.setattr("dtctl.sim.kernel.disk_cached", _failing_loader)
         compiled = compile_model(analysis)
         kernel = compile_kernel(analysis, compiled)
         spec = build_run(case, analysis, compiled, "adaptive")
