@@ -115,8 +115,8 @@ def _decorator(dispatcher) -> str:
     return f"@numba.njit(cache=True{', ' + text if text else ''})"
 
 
-def _function_source(function) -> str:
-    """The dedented source of a Python function without its decorators."""
+def _function_source(function) -> ast.FunctionDef:
+    """The syntax tree of a Python function's source, dedented, without its decorators."""
     source = getattr(function, "__dict__", {}).get("dtctl_source")
     if source is None:
         try:
@@ -168,6 +168,8 @@ def _model_function(key: str, dispatcher, lines: list) -> str:
 def _dispatcher_source(key: str, dispatcher, lines: list, imports: list) -> str:
     """A njit function of a namespace (a step function, a helper, a model function) as decorated module text."""
     function = dispatcher.py_func
+    if function.__code__.co_freevars:  # a closure: its cells are not module text
+        raise Uncacheable(f"{function.__qualname__} is a closure")
     if "dtctl_source" in function.__dict__:
         return _model_function(key, dispatcher, lines)
     node = _function_source(function)
