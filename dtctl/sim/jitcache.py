@@ -168,8 +168,11 @@ def _model_function(key: str, dispatcher, lines: list) -> str:
 def _dispatcher_source(key: str, dispatcher, lines: list, imports: list) -> str:
     """A njit function of a namespace (a step function, a helper, a model function) as decorated module text."""
     function = dispatcher.py_func
-    if function.__code__.co_freevars:  # a closure: its cells are not module text
-        raise Uncacheable(f"{function.__qualname__} is a closure")
+    for name, cell in zip(function.__code__.co_freevars, function.__closure__ or ()):
+        if not isinstance(cell.cell_contents, types.ModuleType):  # a closure over data: not module text
+            raise Uncacheable(f"{function.__qualname__} is a closure over {name}")
+        if name not in ("numba", "np", "math"):  # a module imported in the enclosing function
+            imports.append(f"import {cell.cell_contents.__name__} as {name}")
     if "dtctl_source" in function.__dict__:
         return _model_function(key, dispatcher, lines)
     node = _function_source(function)

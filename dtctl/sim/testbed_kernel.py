@@ -271,8 +271,12 @@ class TestbedKernel:
     affine : bool
     dtype : numpy dtype
         The board's arithmetic.
-    codegen_seconds, jit_seconds : float
-        Printing the functions; numba compilation (measured on the first run).
+    codegen_seconds : float
+        Printing the functions.
+    timings : dict
+        ``"jit_seconds"``: numba compilation, or loading it from the disk cache
+        (:mod:`dtctl.sim.jitcache`), measured by a call with no step before the first
+        run; ``"first_call_seconds"``: the first run.
     """
 
     __test__ = False
@@ -333,6 +337,29 @@ def compile_testbed_kernel(analysis, compiled, dtype=np.float32) -> TestbedKerne
         kernel._functions.update(board=board, link=link)
         compiled.built[key] = kernel
     return kernel
+
+
+def _compiled_loop(kernel: TestbedKernel, fixed, state, rec):
+    """The kernel's loop, compiled (or loaded from the disk cache) by a call with no step on copies of the state.
+
+    A call with ``k_start == k_stop`` runs no step and writes back what it read.  If the
+    disk-cached loop fails to load (:mod:`dtctl.sim.jitcache`), the in-memory one is compiled
+    instead.  ``kernel.timings["jit_seconds"]`` is the time of that first call.
+    """
+    loop = kernel.loop()
+    if "jit_seconds" in kernel.timings:
+        return loop
+    copies = [np.copy(a) for a in state]
+    start = time.perf_counter()
+    try:
+        loop(0, 0, *fixed, *copies, *rec)
+    except Exception:
+        if not hasattr(loop, "dtctl_in_memory"):
+            raise
+        loop = kernel._loop[0] = loop.dtctl_in_memory  # the disk cache failed to load: compile in memory
+        loop(0, 0, *fixed, *copies, *rec)
+    kernel.timings["jit_seconds"] = time.perf_counter() - start
+    return loop
 
 
 def _f64(a, shape=None):
@@ -421,7 +448,7 @@ def run_testbed_compiled(spec: RunSpec, kernel: TestbedKernel, reference_values,
              np.array([v for v, _ in board.velocities], dtype=np.int64), np.array([pos == board.hub for _, pos in board.velocities], dtype=np.bool_),
              board.filter_type != "none")
     state = tuple(arrays.values())
-    loop = kernel.loop()
+    loop = _compiled_loop(kernel, fixed, state, rec)
     start = time.perf_counter()
     if progress is None:
         loop(0, steps + 1, *fixed, *state, *rec)
