@@ -45,6 +45,11 @@ the ``zoh-reference`` plant (scipy's ``solve_ivp``), the ``testbed`` plant
 (sensors, float32 arithmetic, delay), and models whose printed code needs a
 function numba cannot compile on scalars.
 
+Compiled once per machine: the loop and the functions it calls are written as
+modules under the user cache directory and compiled with numba's ``cache=True``
+(:mod:`dtctl.sim.jitcache`), so a later process loads the machine code
+(``dtctl cache info|clear``; ``DTCTL_NO_DISK_CACHE=1`` compiles in memory).
+
 Threads: ``parallel=True`` spreads the runs over numba's threads
 (``NUMBA_NUM_THREADS``); each run is computed by one thread with the same
 operations, so results do not depend on the number of threads.  Numba's
@@ -65,6 +70,7 @@ from dtctl.sim.codegen import generate_functions, generate_plant_functions
 from dtctl.sim.engine import BatchResult, RunSpec, Trajectories, recording_interval
 from dtctl.sim.estimators import check_projection, rls_init, rls_weight
 from dtctl.sim import registry
+from dtctl.sim.jitcache import disk_cached
 from dtctl.sim.step import numba_backend
 from dtctl.sim.step.constants import DIVERGENCE_BOUND, PROGRESS_EVERY, STEADY_STATE_FRACTION
 
@@ -259,7 +265,7 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
             max_input[b] = run_max_input
             held_steps[b] = run_held
 
-    return numba.njit(parallel=parallel, **_JIT_OPTIONS)(loop)
+    return disk_cached(numba.njit(parallel=parallel, **_JIT_OPTIONS)(loop))
 
 
 # ---------------------------------------------------------------------------
@@ -286,7 +292,8 @@ class Kernel:
         Time to print the functions (sympy cse and printing).
     jit_seconds : dict
         ``"serial"`` (and ``"parallel"`` once used) -> seconds of numba
-        compilation, measured by a warm-up run.
+        compilation, or of loading the machine code from the disk cache
+        (:mod:`dtctl.sim.jitcache`), measured by a warm-up run.
     """
 
     n: int
@@ -326,7 +333,14 @@ class Kernel:
                 plant_fns = {name: numba.njit(**_JIT_OPTIONS)(f.function) for name, f in generate_plant_functions(plant_model).items()}
                 m = plant_model.n
             compiled_loop = _make_loop(self._dispatchers, self.n, self.g, self.p, self.r, self.q, self.affine, parallel, plant_fns, m)
-            _warm_up(self, compiled_loop, m, len(plant_model.nominal_values) if plant_model is not None else None)
+            plant_values = len(plant_model.nominal_values) if plant_model is not None else None
+            try:
+                _warm_up(self, compiled_loop, m, plant_values)
+            except Exception:
+                if not hasattr(compiled_loop, "dtctl_in_memory"):
+                    raise
+                compiled_loop = compiled_loop.dtctl_in_memory  # the disk cache failed to load: compile in memory
+                _warm_up(self, compiled_loop, m, plant_values)
             self.jit_seconds[key if isinstance(key, str) else f"{key[0]} {plant_model.file}"] = time.perf_counter() - start
             self._loops[key] = compiled_loop
         return self._loops[key]
