@@ -57,6 +57,15 @@ def _same(a, b):
         np.testing.assert_array_equal(getattr(a, field), getattr(b, field), err_msg=field)
 
 
+@pytest.mark.parametrize("name", ["fig6.10", "fig6.11", "fig6.12"])
+def test_testbed_adaptive_runs_bit_for_bit(testbed_case, name):
+    # the other adaptive test-bed runs (M_L-hat(0) = 1.0, 1.5; the step reference): every backend
+    # solves the RLS's S X = M with the one definition's L D L' (spd_solve), so the C controller's
+    # float32 arithmetic is the numpy engine's operation for operation
+    numpy_run, (hooked,) = _both(*testbed_case, name)
+    _same(numpy_run, hooked)
+
+
 def test_testbed_adaptive_run_is_reproduced_bit_for_bit(testbed_case):
     numpy_run, (hooked, plain) = _both(*testbed_case, "fig6.9", hooks=(True, False))
     _same(numpy_run, hooked)
@@ -210,17 +219,15 @@ def test_generated_families_bit_for_bit_or_refused(generated_case, tmp_path):
         _same(numpy_run, hooked)
 
 
-def test_testbed_with_computation_delay_bit_for_bit(testbed_case, monkeypatch):
+def test_testbed_with_computation_delay_bit_for_bit(testbed_case):
     """The one-sample delay (the torque computed at k reaches the D/A at k + 1), 120 samples of fig6.9.
 
-    Why the C matches the numpy engine only with the same solve: the float32 numpy backend solves
-    S X = M of the RLS with LAPACK's sgesv (LU with partial pivoting: ``lang.lapack_solve``, kept so
-    the float32 reference runs stay bit for bit), the C with the one definition's L D L'
-    (``spd_solve``).  Undelayed, both give the same bits on fig6.9.  With the delay the first
-    transition is motionless (the D/A holds 0), Psi' = (-58.39, -116.78) and S = P0 Psi' Psi + R has
-    condition number 1 + 10 |Psi|^2 = 1.7e5: in float32 (eps 6e-8) the two solves round apart,
-    theta(1) = -0.40024 (gesv) against -0.40049 (L D L').  With the numpy engine's solve bound to
-    the L D L' step function the runs are equal bit for bit; with gesv theta stays within 1e-3.
+    The delayed run is the sharpest test of the solve: its first transition is motionless (the D/A
+    holds 0), Psi' = (-58.39, -116.78) and S = P0 Psi' Psi + R has condition number
+    1 + 10 |Psi|^2 = 1.7e5, so in float32 (eps 6e-8) two different solves round apart in the 4th
+    digit (LAPACK's sgesv gave theta(1) = -0.40024, the L D L' -0.40049: the reason every backend
+    now binds the one definition's L D L', docs/codegen.md).  With the same solve the runs are
+    equal bit for bit.
     """
     from dtctl.codegen.generate import generate_controller
     from dtctl.codegen.sil import load_controller, run_batch_c
@@ -234,12 +241,6 @@ def test_testbed_with_computation_delay_bit_for_bit(testbed_case, monkeypatch):
     generated = generate_controller(case, analysis, compiled, spec)
     assert "#define DT_DELAY 1L" in generated.source
     c_run = run_batch_c(spec, compiled, ref, load_controller(generated))
-    gesv_run = run_batch(spec, compiled, ref)
-    from dtctl.sim.step import estimators, lang
-
-    monkeypatch.setattr(lang, "lapack_solve", lang.bind([estimators.spd_solve], lang.numpy_namespace(np.float64)).spd_solve)
-    ldl_run = run_batch(spec, compiled, ref)
-    _same(ldl_run, c_run)
-    dtheta = np.abs(gesv_run.trajectories.theta - c_run.trajectories.theta)
-    assert 1e-4 < dtheta[1].max() < 1e-3  # the first update: -0.40024 against -0.40049
-    assert np.nanmax(dtheta) < 1e-3
+    numpy_run = run_batch(spec, compiled, ref)
+    _same(numpy_run, c_run)
+    assert abs(float(numpy_run.trajectories.theta[1, 0, 0]) + 0.40049) < 5e-5  # the L D L' value of the first update

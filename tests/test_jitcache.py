@@ -348,14 +348,13 @@ def test_the_generated_modules_name_no_object_of_this_process(small):
     assert " at 0x" not in text and "<function" not in text and "<locals>" not in text
 
 
-def test_the_float32_board_binding_with_its_object_mode_solve_is_written_as_source():
-    # the test-bed's board: float32 namespace, spd_solve replaced by numpy's LAPACK through object mode
-    # (a function nested in lang.numba_lapack_solve that imports numba locally); nothing is compiled here
+def test_the_float32_board_and_the_float64_link_are_written_as_two_modules():
+    # the test-bed's board (float32 namespace) and its hardware/link (float64) bind the same step
+    # functions twice: two modules, each with its own F and dtype-dependent constants; nothing is compiled here
     from dtctl.sim.step import numba_backend
-    from dtctl.sim.step.lang import numba_lapack_solve
 
     options = {"error_model": "numpy", "nogil": True}
-    board = numba_backend({}, options, np.float32, {"spd_solve": numba_lapack_solve({"error_model": "numpy"})})
+    board = numba_backend({}, options, np.float32)
     link = numba_backend({}, options)
     rls_update, running_max = board.rls_update, link.running_max
 
@@ -366,11 +365,10 @@ def test_the_float32_board_binding_with_its_object_mode_solve_is_written_as_sour
     modules = jitcache.kernel_sources(numba.njit(**options)(loop))
     assert set(modules) == {"b0", "b1", "loop"}
     board_text = next(text for text in modules.values() if "F = np.float32" in text)
-    assert "from dtctl.sim.step.lang import _solve_into" in board_text and "numba.objmode()" in board_text
     from dtctl.sim.step.constants import newton_tolerance
 
     tolerance = newton_tolerance(np.float32)
     assert f"NEWTON_TOLERANCE = {jitcache._literal(tolerance)}" in board_text and eval(jitcache._literal(tolerance), {"np": np}) == tolerance  # noqa: S307
-    assert "error_model='numpy')\ndef spd_solve" in board_text  # object mode: no nogil, as the in-memory one
+    assert "def spd_solve" in board_text and "objmode" not in board_text  # the one definition's L D L', compiled
     link_text = next(text for name, text in modules.items() if name != "loop" and text is not board_text)
-    assert "F = np.float64" in link_text and "_solve_into" not in link_text
+    assert "F = np.float64" in link_text and "F = np.float32" not in link_text

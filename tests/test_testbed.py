@@ -303,11 +303,20 @@ def test_nominal_law_error_against_the_controllers_payload():
 
 
 def test_the_printed_filter_saturates_the_loop():
-    printed, tustin = shipped("fig6.9-printed-filter").run_dict(), shipped("fig6.9").run_dict()
+    # The printed recursion lags the velocity (sliding_loop_radius 1.020 > 1, the next test): the
+    # torque sits at the amplifier's limit and tracking is lost.  Whether the run then stays bounded
+    # in a saturating cycle or diverges depends on float32 rounding: with LAPACK's sgesv as the RLS
+    # solve (before every backend took the one L D L') it stayed bounded (282 of 700 samples
+    # saturated, max |e| 0.127 rad); with the L D L' it diverges at k = 164 after 92 saturated
+    # samples (docs/testbed.md).  Asserted: what both share, over the samples the run lasts.
+    printed_run, tustin_run = shipped("fig6.9-printed-filter"), shipped("fig6.9")
+    printed, tustin = printed_run.run_dict(), tustin_run.run_dict()
     assert printed["testbed"]["filter"] == "printed"
-    assert printed["testbed"]["dac_saturated_steps"] > 0.3 * printed["steps"]
+    lasted = printed["unstable_at"] or printed["steps"]
+    assert printed["testbed"]["dac_saturated_steps"] > 0.3 * lasted
     assert tustin["testbed"]["dac_saturated_steps"] < 0.02 * tustin["steps"]
-    assert printed["max_error"] > 10 * tustin["max_error"]
+    trajectories = printed_run.batch.trajectories
+    assert np.nanmax(np.abs(trajectories.y_m - trajectories.y)) > 10 * tustin["max_error"]
 
 
 def test_sliding_loop_radius_explains_the_filter_choice():

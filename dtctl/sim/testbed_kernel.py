@@ -13,9 +13,8 @@ sequences them, in the numpy engine's order, one run at a time::
 
 Differences from the numpy engine: the elementary functions (numba's ``tanh``
 against numpy's SIMD one: 1 ulp in about 1 % of the float32 observations here)
-and nothing else; the float32 RLS solve is numpy's LAPACK call through numba's
-object mode (:func:`dtctl.sim.step.lang.numba_lapack_solve`) as in the numpy
-engine.  ``tests/test_testbed_kernel.py`` bounds the differences.
+and nothing else; the float32 RLS solve is the one definition's L D L'
+(``spd_solve``), as in the numpy engine and the generated C.  ``tests/test_testbed_kernel.py`` bounds the differences.
 """
 
 from __future__ import annotations
@@ -33,7 +32,6 @@ from dtctl.sim.estimators import check_projection, rls_init, rls_weight
 from dtctl.sim.jitcache import disk_cached
 from dtctl.sim.step import numba_backend
 from dtctl.sim.step.constants import PROGRESS_EVERY, STEADY_STATE_FRACTION
-from dtctl.sim.step.lang import numba_lapack_solve
 from dtctl.sim.sensors import HARDWARE
 from dtctl.sim.testbed import sensor_constants, testbed_noise
 
@@ -49,8 +47,7 @@ _HARDWARE = ("per_turn", "two_pi", "modulus", "half", "noise_near", "noise_knee"
 def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
     """The njit loop of the test-bed: runs one after another, steps k_start..k_stop-1."""
     F = np.dtype(dtype).type
-    overrides = {"spd_solve": numba_lapack_solve({"error_model": "numpy"})} if F is np.float32 else {}  # object mode: no nogil
-    ctl = numba_backend(ctl_fns, _JIT_OPTIONS, dtype, overrides)
+    ctl = numba_backend(ctl_fns, _JIT_OPTIONS, dtype)
     hw = numba_backend(plant_fns, _JIT_OPTIONS)
     linearizing_input, pd_input = ctl.linearizing_input, ctl.pd_input
     rls_update, projection_update = ctl.rls_update, ctl.projection_update

@@ -126,7 +126,7 @@ def numpy_backend(functions: dict | None, dtype=np.float64, overrides: dict | No
     return bound
 
 
-def numba_backend(dispatchers: dict, jit_options: dict, dtype=np.float64, overrides: dict | None = None):
+def numba_backend(dispatchers: dict, jit_options: dict, dtype=np.float64):
     """The step functions compiled by numba over a case's scalar model functions.
 
     Parameters
@@ -136,8 +136,6 @@ def numba_backend(dispatchers: dict, jit_options: dict, dtype=np.float64, overri
     jit_options : dict
         Options of ``numba.njit``.
     dtype : numpy float type
-    overrides : dict, optional
-        Namespace entries to replace (the float32 kernel's ``spd_solve``).
 
     Returns
     -------
@@ -146,4 +144,4 @@ def numba_backend(dispatchers: dict, jit_options: dict, dtype=np.float64, overri
     import numba
 
     models = {f"model_{name}": dispatcher for name, dispatcher in dispatchers.items() if f"model_{name}" in MODEL_NAMES}
-    return bind(STEP_FUNCTIONS, {**numba_namespace(dtype, jit_options), **models, **(overrides or {})}, compile=numba.njit(**jit_options))
+    return bind(STEP_FUNCTIONS, {**numba_namespace(dtype, jit_options), **models}, compile=numba.njit(**jit_options))

@@ -23,7 +23,7 @@ import numpy as np
 
 from dtctl.sim.step import constants
 
-__all__ = ["CONSTANT_NAMES", "MATH_NAMES", "MODEL_NAMES", "bind", "lapack_solve", "numba_lapack_solve", "numba_namespace", "numpy_namespace"]
+__all__ = ["CONSTANT_NAMES", "MATH_NAMES", "MODEL_NAMES", "bind", "numba_namespace", "numpy_namespace"]
 
 MATH_NAMES = (
     "F", "D", "select", "both", "either", "negate", "fabs", "sqrt", "exp", "log", "sin", "cos", "tanh", "rint", "floor",
@@ -81,61 +81,8 @@ def numpy_namespace(dtype=np.float64) -> dict:
         "isfinite": np.isfinite,
         "isnan": np.isnan,
     }
-    if np.dtype(dtype) == np.float32:
-        # float32 is the test-bed board's arithmetic, whose reference runs solved S X = M with
-        # LAPACK's sgesv (LU with partial pivoting): the float32 batch backend keeps that solve,
-        # so those runs (some chaotic: a saturating loop) are reproduced bit for bit.
-        space["spd_solve"] = lapack_solve
     space.update(_constants(dtype))
     return space
-
-
-def lapack_solve(S, M, r, c):
-    """M <- S^-1 M on batch-last arrays by numpy.linalg.solve (LAPACK gesv): the float32 batch backend's solve.
-
-    Parameters
-    ----------
-    S : ndarray, shape (r, r, B)
-    M : ndarray, shape (r, c, B)
-    r, c : int
-
-    Returns
-    -------
-    None
-    """
-    M[...] = np.moveaxis(np.linalg.solve(np.moveaxis(S, -1, 0), np.moveaxis(M, -1, 0)), 0, -1)
-    return None
-
-
-def _solve_into(S, M):  # called from numba's object mode
-    M[...] = np.linalg.solve(S, M)
-
-
-def numba_lapack_solve(jit_options=None):
-    """``spd_solve`` for the float32 numba backend: numpy.linalg.solve (LAPACK sgesv) through numba's object mode.
-
-    The float32 numpy backend solves with LAPACK (:func:`lapack_solve`, kept for the
-    test-bed's reference runs); numba's own ``np.linalg.solve`` rounds differently
-    (it calls scipy's LAPACK), so the kernel calls numpy's, once per RLS step of a run
-    (a few microseconds), and its float32 runs take the same solve.
-
-    Parameters
-    ----------
-    jit_options : dict, optional
-
-    Returns
-    -------
-    numba dispatcher
-        ``spd_solve(S, M, r, c)``: M <- S^-1 M.
-    """
-    import numba
-
-    def spd_solve(S, M, r, c):  # pragma: no cover - compiled by numba
-        with numba.objmode():
-            _solve_into(S, M)
-        return None
-
-    return numba.njit(**(jit_options or {}))(spd_solve)
 
 
 def _select(cond, a, b):  # pragma: no cover - compiled by numba
