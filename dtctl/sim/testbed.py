@@ -565,9 +565,8 @@ def rls_operations(p: int, r: int) -> dict:
 def rls_flops(p: int, r: int) -> int:
     """Floating-point operations of one RLS step (eqs 2.8-2.9) as implemented: the sum of :func:`rls_operations`.
 
-    The solve is the L D L' of ``spd_solve`` (the one definition: numba and the
-    generated C; the float32 numpy backend calls LAPACK's sgesv instead, whose LU
-    of an r x r system costs about as much for the r <= 4 here).
+    The solve is the L D L' of ``spd_solve`` (the one definition, bound by every
+    backend: numpy, numba and the generated C).
 
     Parameters
     ----------
