@@ -269,3 +269,69 @@ def test_example_two_sweep_frontiers_and_loop_radius_column(tmp_path):
     assert len(simulated) == 2
     assert (2 - reach) / 1.5 - 1e-3 <= simulated[0] <= 2 / 3 + 1e-3
     assert 2 - 1e-3 <= simulated[1] <= (2 + reach) / 1.5 + 1e-3
+
+
+def _scalar_until_divergence(s, reference, steps, bound=1e6):
+    """The example-two loop in plain Python: max |e| and max |u| of x+ = 2x + s u up to its divergence.
+
+    The law of b = 1 with pole 0.5: u = y_m(k+1) + 0.5 (x - y_m(k)) - 2 x.  The run stops at the first
+    step k whose x(k+1) or u(k) leaves |.| <= bound (dtctl's guard); e is measured at k = 0..that k,
+    u at the same steps (the crossing step's u included, when finite).
+    """
+    x, max_e, max_u = 0.0, 0.0, 0.0
+    for k in range(steps):
+        max_e = max(max_e, abs(x - reference[k]))
+        u = reference[k + 1] + 0.5 * (x - reference[k]) - 2 * x
+        x = 2 * x + s * u
+        if math.isfinite(u):
+            max_u = max(max_u, abs(u))
+        if not (abs(x) <= bound and abs(u) <= bound):
+            return k, max_e, max_u
+    return None, max_e, max_u
+
+
+def test_a_diverged_run_reports_its_max_error_and_input_up_to_divergence(tmp_path):
+    # issue 11: a diverged sweep cell reported NaN max|e| / max|u|.  The maxima up to the divergence are
+    # checked against the plain-Python loop above; the scalar loop's arithmetic is the same up to rounding
+    # of a sum of three terms (~1e-16 relative) grown by the loop's gain |2 - 1.5 s| <= 2.5 over <= 200
+    # steps: rel=1e-9 is far above that (2.5^200 rounding amplification concerns x, but the maxima are
+    # read up to the step where |x| reaches 1e6 only, from a start of ~1e-3: ~25 steps of growth).
+    from dtctl.sim.engine import run_batch
+    from dtctl.sim.reference import make_reference
+    from dtctl.sim.scenario import reference_function
+
+    case, result, compiled = _prepared(_write(tmp_path, "example-two", EXAMPLE_2))
+    s = np.array([0.3, 0.6, 1.0, 2.2, 2.6])
+    spec = build_run(case, result, compiled, "nominal", batch=s.size)
+    plant = spec.plant_values.copy()
+    plant[:, compiled.unknown_index[0]] = s
+    spec = replace(spec, plant_values=plant)
+    ym = make_reference(case.spec.reference, 1.0).values(np.arange(spec.steps + 2))
+    batches = {"numpy": run_batch(spec, compiled, reference_function(case, spec))}
+    try:
+        from dtctl.sim.kernel import compile_kernel, run_batch_compiled
+
+        batches["kernel"] = run_batch_compiled(spec, compile_kernel(result, compiled), reference_function(case, spec))
+    except ImportError:  # numba is optional
+        pass
+    for engine, batch in batches.items():
+        for b, scale in enumerate(s):
+            stop, max_e, max_u = _scalar_until_divergence(scale, ym, spec.steps)
+            if stop is None:  # |2 - 1.5 s| = 0.5 for s = 1: stable; the old columns carry the maxima
+                assert batch.stable[b] and math.isnan(batch.max_error_before_divergence[b]), engine
+                assert batch.max_error[b] == pytest.approx(max_e, rel=1e-9)
+                continue
+            assert not batch.stable[b] and batch.unstable_at[b] == stop, (engine, scale, batch.unstable_at[b], stop)
+            assert math.isnan(batch.max_error[b])  # unchanged: an unstable run has no max_error
+            assert batch.max_error_before_divergence[b] == pytest.approx(max_e, rel=1e-9), (engine, scale)
+            assert batch.max_input_before_divergence[b] == pytest.approx(max_u, rel=1e-9), (engine, scale)
+            assert 1e-3 < max_e < 1e6 and math.isfinite(max_u)  # |u| at the crossing step may pass the guard
+    # simulate --json (its numbers come from the recorded trajectories) agrees for a diverged run
+    text = EXAMPLE_2.replace("nominal: {controller: nominal, plant: discrete, steps: 200}",
+                             "nominal: {controller: nominal, plant: discrete, steps: 200, truth: {b: 2.6}}")
+    case, result, compiled = _prepared(_write(tmp_path, "example-two-b26", text))
+    run = simulate(case, result, "nominal", compiled=compiled).run_dict()
+    stop, max_e, max_u = _scalar_until_divergence(2.6, ym, 200)
+    assert run["stable"] is False and run["unstable_at"] == stop and run["max_error"] is None
+    assert run["max_error_before_divergence"] == pytest.approx(max_e, rel=1e-9)
+    assert run["max_input_before_divergence"] == pytest.approx(max_u, rel=1e-9)

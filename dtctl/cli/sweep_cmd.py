@@ -195,7 +195,8 @@ def _render(summary: dict) -> None:
     rate = summary["cells_per_second"]
     console.print(
         f"{summary['case']} / {summary['scenario']}: {summary['cells']} cells ({summary['cells_computed']} run now, {summary['runner']}"
-        + (f", {rate:,.0f} cells/s" if rate else "") + f"); {summary['stable']} stable runs, {summary['zero_dynamics_stable']} with stable zero dynamics"
+        + (f", {rate:,.0f} cells/s" if rate else "") + f"); {summary['stable']} stable runs; the loop at rest stable in {summary['loop_stable']}"
+        + f" (the zero dynamics alone: {summary['zero_dynamics_stable']})"
     )
     table = Table(title="cells by outcome")
     table.add_column("simulated run; analytic verdict")

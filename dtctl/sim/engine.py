@@ -144,6 +144,9 @@ class BatchResult:
     held_steps : ndarray of int, shape (B,)
     output_max_error, output_steady_state_error : ndarray, shape (B, q)
     trajectories : Trajectories or None
+    max_error_before_divergence, max_input_before_divergence : ndarray, shape (B,), or None
+        A diverged run's max |e| and max |u| up to its divergence (the input of the step that crossed
+        the guard included when finite); NaN for a run that did not diverge (see ``max_error``).
     diagnostics : dict or None
         The plant's per-run counts (the test-bed's saturated samples), arrays of shape (B,).
     """
@@ -159,6 +162,8 @@ class BatchResult:
     output_steady_state_error: np.ndarray
     trajectories: Trajectories | None = field(default=None, repr=False)
     diagnostics: dict | None = field(default=None, repr=False)
+    max_error_before_divergence: np.ndarray | None = field(default=None, repr=False)
+    max_input_before_divergence: np.ndarray | None = field(default=None, repr=False)
 
 
 def _plant(spec: RunSpec, compiled: CompiledModel):
@@ -359,7 +364,7 @@ def _run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progres
         newly_dead = alive & ~within
         unstable_at[newly_dead] = k
         alive = alive & within
-        max_input = running_max(max_input, np.where(alive, np.abs(u), 0.0))
+        max_input = running_max(max_input, np.where(alive | (newly_dead & np.isfinite(u)), np.abs(u), 0.0))
         if record:
             tr_u[at] = np.where(alive | newly_dead, u, np.nan)
 
@@ -387,4 +392,6 @@ def _run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progres
         output_steady_state_error=np.where(alive[:, None], out_steady, np.nan),
         trajectories=trajectories,
         diagnostics=plant.diagnostics(xp),
+        max_error_before_divergence=np.where(alive, np.nan, max_error),
+        max_input_before_divergence=np.where(alive, np.nan, max_input),
     )

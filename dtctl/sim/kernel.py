@@ -221,6 +221,8 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
                 if recording:
                     tr_u[at, b] = u
                 if not within:
+                    if np.isfinite(u):  # a diverged run's max |u| includes the step that crossed the guard
+                        run_max_input = running_max(run_max_input, abs(u))
                     unstable_at[b] = k
                     run_alive = False
                     break
@@ -663,4 +665,6 @@ def _result(spec, kernel, state, record, ym, ym_row, estimating) -> BatchResult:
         output_max_error=np.where(alive[:, None], state.out_max, np.nan),
         output_steady_state_error=np.where(alive[:, None], state.out_steady, np.nan),
         trajectories=trajectories,
+        max_error_before_divergence=np.where(alive, np.nan, state.max_error),
+        max_input_before_divergence=np.where(alive, np.nan, state.max_input),
     )

@@ -28,6 +28,8 @@ BASE_COLUMNS = (
     ("max_error", "float"),
     ("steady_state_error", "float"),
     ("max_input", "float"),
+    ("max_error_before_divergence", "float"),
+    ("max_input_before_divergence", "float"),
     ("estimation_error", "float"),
     ("held_steps", "int"),
 )
@@ -192,6 +194,9 @@ def _run_points(plan, values, simulate):
         out["max_error"][rows] = result.max_error
         out["steady_state_error"][rows] = result.steady_state_error
         out["max_input"][rows] = result.max_input
+        for name in ("max_error_before_divergence", "max_input_before_divergence"):  # a diverged cell's maxima (issue 11)
+            reached = getattr(result, name)
+            out[name][rows] = np.nan if reached is None else reached
         out["estimation_error"][rows] = np.nan if result.estimation_error is None else result.estimation_error
         out["held_steps"][rows] = result.held_steps
         for i, name in enumerate(compiled.output_names):
