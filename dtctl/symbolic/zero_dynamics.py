@@ -31,6 +31,36 @@ from dtctl.symbolic.normal_form import NormalForm
 SOLVE_MAX_STATES = 6
 """q0(eta) is attempted (sympy.solve) only for polynomial models of at most this many states."""
 
+SIMPLIFY_MAX_OPS = 200
+"""Largest expression (``sympy.count_ops``) handed to ``sympy.simplify``.
+
+``simplify`` tries many rewritings (factor, powsimp, trigsimp, ...) and its
+cost grows much faster than the expression: on a generated five-state case
+with a seventh power in its internal dynamics it took 15 of the analysis's
+17 s.  Larger expressions are only put over a common denominator
+(``sympy.cancel``, polynomial arithmetic), which is exact and canonical for
+the rational functions q0 consists of.
+"""
+
+
+def bounded_simplify(expr, max_ops: int = SIMPLIFY_MAX_OPS):
+    """``sympy.simplify`` for small expressions, ``sympy.cancel`` for the rest (both exact).
+
+    Parameters
+    ----------
+    expr : sympy.Expr
+    max_ops : int, optional
+        The size (``sympy.count_ops``) above which ``simplify`` is not tried.
+
+    Returns
+    -------
+    sympy.Expr
+    """
+    expr = as_expr(expr)
+    if sympy.count_ops(expr) <= max_ops:
+        return as_expr(sympy.simplify(expr))
+    return as_expr(sympy.cancel(expr))
+
 
 @dataclass(frozen=True)
 class ZeroDynamics:
@@ -174,7 +204,7 @@ def nonlinear_zero_dynamics(model: SymbolicModel, form: NormalForm, eta):
     full = dict(state_of_eta)
     full[model.input] = u_solutions[0][model.input]
     eta_next = [substitute(e, dict(zip(model.states, model.f))) for e in eta]
-    q0 = tuple(as_expr(sympy.simplify(sympy.expand(substitute(e, full)))) for e in eta_next)
+    q0 = tuple(bounded_simplify(sympy.expand(substitute(e, full))) for e in eta_next)
     return q0, eta_symbols
 
 

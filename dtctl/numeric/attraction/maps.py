@@ -11,6 +11,7 @@ import scipy.linalg
 import sympy
 
 from dtctl.numeric.compile import lambdify_rows
+from dtctl.symbolic.zero_dynamics import bounded_simplify
 
 NO_VALUES = MappingProxyType({})
 """An empty, read-only mapping (the default ``values``)."""
@@ -72,10 +73,29 @@ def prepare(q0, eta, values) -> tuple[tuple, tuple]:
         raise ValueError(f"q0 has symbols without a value: {', '.join(missing)}")
     exprs = tuple(q.xreplace({s: exact(by_name[s.name]) for s in others}) for q in exprs)
     at_zero = [q.xreplace({e: sympy.Integer(0) for e in eta}) for q in exprs]
-    at_zero = [v if v.is_Number else sympy.simplify(v) for v in at_zero]
-    if not all(v.is_Number and v == 0 for v in at_zero):
+    at_zero = [v if v.is_Number else bounded_simplify(v) for v in at_zero]
+    if not all(_is_zero(v) for v in at_zero):
         raise ValueError(f"q0(0) = {tuple(at_zero)} is not 0: the origin is not a fixed point")
     return exprs, eta
+
+
+ZERO_DIGITS = 50
+"""Digits of the numeric check of q0(0) = 0 where exact cancellation did not reduce it to a number."""
+
+
+def _is_zero(value) -> bool:
+    """Whether an exact constant is 0: exactly, or to ZERO_DIGITS - 10 digits where it did not cancel.
+
+    The constants are rationals and radicals of the case's (exact decimal)
+    values; a large one that ``cancel`` leaves unreduced (radicals of an
+    equilibrium written as an expression) is evaluated at 50 digits, where
+    an exact zero comes out below 1e-40 and the fixed-point errors that
+    matter (a mistyped equilibrium) are many orders larger.
+    """
+    if value.is_Number:
+        return value == 0
+    number = value.evalf(ZERO_DIGITS)
+    return bool(number.is_number) and abs(complex(number)) < 10.0 ** (10 - ZERO_DIGITS)
 
 
 def linearization(exprs, eta) -> np.ndarray:
