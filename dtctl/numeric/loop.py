@@ -37,10 +37,14 @@ How
 The Jacobian f_x + f_u kappa_x of the step x+ = f(x, kappa(x)), with the
 law's derivative by the implicit function theorem, kappa_x = (v_x - S_x)/S_u
 (S(x, u) = y(k+g) at the law's values, v the external input).  Given the
-case's model, f_x, f_u, S_x and the xi_x are exact: sympy derivatives of the
-very expressions the simulation compiled, compiled once per model
-(:func:`loop_pieces`, then microseconds per cell), and S_u is the compiled
-dy(k+g)/du.  Exact derivatives rather than finite differences because the
+case's model, f_x, f_u, S_x and the xi_x are exact: f_x, f_u and h_x are
+sympy derivatives of the very expressions the simulation compiled, compiled
+once per model (:func:`loop_pieces`, then microseconds per cell), and S_x and
+the xi_x follow by the chain rule along the law model's own orbit from the
+rest point (:func:`output_chain`: xi_i = h(f^(i-1)(x)), S = h(f^g(x, u)));
+S_u is the compiled dy(k+g)/du.  (Differentiating y(k+g) symbolically took
+minutes per state for a generated taylor2 case with n = g = 7, whose y(k+g)
+has ~1e5 operations.)  Exact derivatives rather than finite differences because the
 law's gain 1/S_u can be large (an Euler model's y(k+g) carries T^g): central
 differences, right to ~1e-10 per entry, then err by 1e-10 |S_x / S_u| - a
 3e-3 error in the radius of a generated g = 6 Euler case.  Without the model
@@ -207,11 +211,14 @@ def _zoh_matrices(compiled, x_rest, u_rest, values, period):
 def loop_pieces(compiled, model) -> dict:
     """Compiled exact derivatives of the closed loop's pieces, made once per compiled model.
 
-    ``f_x`` (n x n) and ``f_u`` (n) of the discrete map, ``s_x`` (n) of
-    y(k+g) and ``xi_x`` (g x n) of the output coordinates, by sympy
-    differentiation of the very expressions :func:`dtctl.numeric.compile.compile_model`
-    compiled, compiled by its :func:`~dtctl.numeric.compile.lambdify_rows`.
-    Stored in ``compiled.functions["loop_pieces"]``.
+    ``f_x`` (n x n) and ``f_u`` (n) of the discrete map and ``h_x`` (n) of
+    the output, by sympy differentiation of the very expressions
+    :func:`dtctl.numeric.compile.compile_model` compiled, compiled by its
+    :func:`~dtctl.numeric.compile.lambdify_rows`.  Stored in
+    ``compiled.functions["loop_pieces"]``.  The derivatives of y(k+g) and
+    of the output coordinates xi are chained from these
+    (:func:`output_chain`), never by differentiating y(k+g) itself, whose
+    expression can be very large.
 
     Parameters
     ----------
@@ -234,16 +241,55 @@ def loop_pieces(compiled, model) -> dict:
     states, u = list(model.states), model.input
     args = (*states, u, *compiled.value_symbols)
     f = list(compiled.functions["map"].expressions)
-    y_ahead = compiled.functions["y_ahead"].expressions[0]
-    xi = list(compiled.functions["xi"].expressions)
+    h = compiled.functions["output"].expressions[0]
     pieces = {
         "f_x": lambdify_rows(args, [sympy.diff(fi, x) for fi in f for x in states]),
         "f_u": lambdify_rows(args, [sympy.diff(fi, u) for fi in f]),
-        "s_x": lambdify_rows(args, [sympy.diff(y_ahead, x) for x in states]),
-        "xi_x": lambdify_rows(args, [sympy.diff(e, x) for e in xi for x in states]),
+        "h_x": lambdify_rows(args, [sympy.diff(h, x) for x in states]),
     }
     compiled.functions["loop_pieces"] = pieces
     return pieces
+
+
+def output_chain(compiled, pieces, x, u, values, g: int):
+    """d xi_i / dx (i = 1..g) and dS/dx, S = y(k+g), by the chain rule along the orbit from ``x``.
+
+    With relative degree g, xi_i = y(k+i-1) = h(f^(i-1)(x)) does not depend
+    on the inputs, and y(k+g) = h(f^g(x)) depends on the first input only;
+    every input of the orbit is therefore taken as ``u``, and
+    d h(f^j(x))/dx = h_x(z_j) f_x(z_(j-1), u) ... f_x(z_0, u), z_0 = x,
+    z_j = f(z_(j-1), u).  At the rest point of the law's own model the orbit
+    stays at x; it is followed anyway, so that a rest point that is not a
+    fixed point of the law's model (mismatched parameters in an
+    equilibrium) is still differentiated where y(k+g) is evaluated.
+
+    Parameters
+    ----------
+    compiled : dtctl.numeric.compile.CompiledModel
+    pieces : dict
+        :func:`loop_pieces`.
+    x : ndarray, shape (B, n)
+    u : ndarray, shape (B,)
+    values : ndarray, shape (B, V)
+    g : int
+
+    Returns
+    -------
+    xi_x : ndarray, shape (B, g, n)
+    s_x : ndarray, shape (B, n)
+    """
+    B, n = x.shape
+    cols = lambda a: [a[:, j] for j in range(a.shape[1])]  # noqa: E731
+    z = np.array(x, dtype=float)
+    chain = np.broadcast_to(np.eye(n), (B, n, n)).copy()  # d z_j / dx
+    xi_x = np.empty((B, g, n))
+    for j in range(g + 1):
+        row = np.einsum("bi,bij->bj", pieces["h_x"](*cols(z), u, *cols(values)), chain)
+        if j == g:
+            return xi_x, row
+        xi_x[:, j, :] = row
+        chain = pieces["f_x"](*cols(z), u, *cols(values)).reshape(B, n, n) @ chain
+        z = compiled.map(z, u, values)
 
 
 def _state_jacobian(fn, x, h):
@@ -342,7 +388,7 @@ def closed_loop_jacobian(
         if is_pd:
             kp_b = np.broadcast_to(np.asarray(kp, dtype=float), (B,))
             kd_b = np.broadcast_to(np.asarray(kd, dtype=float), (B,))
-            h_x = (exact("xi_x", law_values).reshape(B, -1, n)[:, 0, :] if pieces is not None
+            h_x = (exact("h_x", law_values) if pieces is not None
                else _state_jacobian(lambda x: compiled.output(x, law_values)[:, None], x_rest, h)[:, 0, :])  # (B, n): xi_0 = h
             # u = -kp e - kd (e - e_prev)/T with e = h(x) - y_m: state (x, e_prev)
             u_x = -(kp_b + kd_b / period)[:, None] * h_x
@@ -355,8 +401,7 @@ def closed_loop_jacobian(
         g = compiled.g
         _, s_u = compiled.y_ahead(x_rest, u_safe, law_values)
         if pieces is not None:
-            s_x = exact("s_x", law_values)
-            xi_x = exact("xi_x", law_values).reshape(B, g, n)
+            xi_x, s_x = output_chain(compiled, pieces, x_rest, u_safe, law_values, g)
         else:
             s_x = _state_jacobian(lambda x: compiled.y_ahead(x, u_safe, law_values)[0][:, None], x_rest, h)[:, 0, :]
             xi_x = _state_jacobian(lambda x: compiled.xi(x, law_values), x_rest, h)  # (B, g, n)
