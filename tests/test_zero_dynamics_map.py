@@ -90,3 +90,71 @@ def test_fixed_point_check_of_a_large_map_whose_constant_is_a_sum_of_nested_radi
     assert len(exprs) == 1
     with pytest.raises(ValueError, match="not a fixed point"):
         prepare([sympy.Rational(1, 2) * e + zero + sympy.Rational(1, 10**6)], [e], {})
+
+
+# ---------------------------------------------------------------- maps about an equilibrium that needs an input
+
+# x(k+1) with the rest point x_e = (1, 0), u_e = 1 (the input's name in `equilibrium`): y_e = 1 and
+# eta = x2 - x1/5 is -1/5 at rest.  The same plant written about the origin is SHIFTED_BACK (x1 -> x1 + 1).
+HELD_AT_ONE = """
+name: held-at-one
+kind: discrete
+states: [x1, x2]
+input: u
+dynamics:
+  x1: 0.5*x2 + u
+  x2: 0.8*x2 - x2**3 + (x1 - 1) + 0.2*(u - 1)
+output: x1
+equilibrium: {x1: 1, u: 1}
+tracking: {poles: [0.5]}
+"""
+SHIFTED_BACK = """
+name: held-at-zero
+kind: discrete
+states: [x1, x2]
+input: u
+dynamics:
+  x1: 0.5*x2 + u - 1
+  x2: 0.8*x2 - x2**3 + x1 + 0.2*(u - 1)
+output: x1
+equilibrium: {u: 1}
+tracking: {poles: [0.5]}
+"""
+
+
+def _analysis(tmp_path, name, text, **options):
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(text)
+    return analyze(load_case(path), **options)
+
+
+def test_zero_dynamics_about_an_equilibrium_with_an_input_at_rest(tmp_path):
+    # on e = 0 (y = 1): u = 1 - x2/2 and x2+ = 0.7 x2 - x2^3, eta - eta_e = x2: q0(eta) = 0.7 eta - eta^3.
+    # Before, the map was that of y = 0 (q0 = 0.7 eta - eta^3 - 6/5, origin not a fixed point: an
+    # internal error under --attraction).  Basin: the period-2 orbit eta^2 = 1.7 bounds it.
+    result = _analysis(tmp_path, "held-at-one", HELD_AT_ONE, attraction=True)
+    (q,), (eta,) = result.zero.q0, result.zero.eta_symbols
+    assert sympy.expand(q - (sympy.Rational(7, 10) * eta - eta**3)) == 0
+    region = result.to_dict()["attraction"]
+    edge = 1.7 ** 0.5
+    assert region["certified"] and 0.99 * edge <= region["ball_radius"] <= edge, region["ball_radius"]
+
+
+def test_tracking_loop_map_about_an_equilibrium_with_an_input_at_rest(tmp_path):
+    from dtctl.numeric import attraction as att
+
+    maps = {}
+    for name, text in (("held-at-one", HELD_AT_ONE), ("held-at-zero", SHIFTED_BACK)):
+        result = _analysis(tmp_path, name, text)
+        loop = att.tracking_loop(result.case.model, result.form, result.internal.eta, result.tracking.alpha)
+        assert loop.next is not None, loop.reason
+        maps[name] = sympy.lambdify(loop.symbols, list(loop.next), "math")
+    # by hand, e = x1 - 1, w = eta - eta_e = x2 - e/5: the law u = 1 + e/2 - x2/2 gives e+ = e/2 and
+    # x2+ = 0.7 x2 - x2^3 + 1.1 e, so w+ = 0.7 (w + e/5) - (w + e/5)^3 + e
+    rng = np.random.default_rng(5)
+    for e, w in rng.uniform(-0.8, 0.8, (6, 2)):
+        expected = [0.5 * e, 0.7 * (w + e / 5) - (w + e / 5) ** 3 + e]
+        for name, fn in maps.items():  # exact rationals, a few terms: rounding only
+            np.testing.assert_allclose(fn(e, w), expected, rtol=0, atol=1e-14, err_msg=name)
+    certified = att.certify_loop(att.tracking_loop(result.case.model, result.form, result.internal.eta, result.tracking.alpha))
+    assert certified.certified

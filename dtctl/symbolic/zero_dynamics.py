@@ -169,9 +169,13 @@ def _jacobian_symbolic(model: SymbolicModel, form: NormalForm, eta) -> sympy.Mat
 def nonlinear_zero_dynamics(model: SymbolicModel, form: NormalForm, eta):
     """q0(eta) (thesis eq 3.38) for small polynomial models, else None.
 
-    Solves Phi(x) = (0, eta) for x and y(k+g) = 0 for u, then substitutes into
-    eta(F(x, u)).  Returns None when the model is not polynomial, too large,
-    or the solution is not unique.
+    About the equilibrium (x_e, u_e): solves Phi(x) = (xi(x_e), eta(x_e) + eta)
+    for x and y(k+g) = y_e for u (the output held at rest, e = 0), then
+    substitutes into eta(F(x, u)) - eta(x_e), so that 0 is the fixed point
+    of the map whatever the equilibrium (before, a rest point with
+    h(x_e) != 0 or eta(x_e) != 0 gave the zero dynamics of y = 0 instead,
+    whose fixed point is elsewhere).  Returns None when the model is not
+    polynomial, too large, or the solution is not unique.
 
     Parameters
     ----------
@@ -189,7 +193,11 @@ def nonlinear_zero_dynamics(model: SymbolicModel, form: NormalForm, eta):
     pieces = (*model.f, model.h, *eta)
     if model.n > SOLVE_MAX_STATES or not all(sympy.sympify(p).is_polynomial(*variables) for p in pieces):  # safe: sympy objects
         return None, eta_symbols
-    equations = [*form.xi, *(e - s for e, s in zip(eta, eta_symbols))]
+    rest = _at_equilibrium(model)
+    rest.update(constant_values(model))
+    xi_rest = [substitute(x, rest) for x in form.xi]
+    eta_rest = [substitute(e, rest) for e in eta]
+    equations = [*(x - r for x, r in zip(form.xi, xi_rest)), *(e - r - s for e, r, s in zip(eta, eta_rest, eta_symbols))]
     try:
         solutions = sympy.solve(equations, list(model.states), dict=True)
     except (NotImplementedError, ValueError):
@@ -197,14 +205,14 @@ def nonlinear_zero_dynamics(model: SymbolicModel, form: NormalForm, eta):
     if len(solutions) != 1 or len(solutions[0]) != model.n:
         return None, eta_symbols
     state_of_eta = solutions[0]
-    y_ahead = substitute(form.y_ahead, state_of_eta)
+    y_ahead = substitute(form.y_ahead, state_of_eta) - xi_rest[0]  # y(k+g) = y_e
     u_solutions = sympy.solve(y_ahead, model.input, dict=True) if model.input in y_ahead.free_symbols else []
     if len(u_solutions) != 1:
         return None, eta_symbols
     full = dict(state_of_eta)
     full[model.input] = u_solutions[0][model.input]
     eta_next = [substitute(e, dict(zip(model.states, model.f))) for e in eta]
-    q0 = tuple(bounded_simplify(sympy.expand(substitute(e, full))) for e in eta_next)
+    q0 = tuple(bounded_simplify(sympy.expand(substitute(e, full) - r)) for e, r in zip(eta_next, eta_rest))
     return q0, eta_symbols
 
 

@@ -2,7 +2,10 @@
 
 Two maps, both in the normal-form coordinates z = (xi, eta) = Phi_theta(x) of
 the true plant (xi = (y(k), ..., y(k+g-1)), eta the case's internal
-coordinates), about the equilibrium, with the reference y_m = 0:
+coordinates), shifted to the equilibrium (x_e, u_e): z = Phi(x) - Phi(x_e),
+with the reference held at rest, y_m = y_e = h(x_e) (so that the tracking
+errors are the shifted xi; for the thesis's cases x_e = 0, y_e = 0 and the
+shift is nothing):
 
 ``tracking`` (the tracking-error loop with frozen estimates)
     The certainty-equivalence law of eqs 2.14/3.6/4.40 with the estimates
@@ -243,18 +246,22 @@ def _build(model, form, eta, alpha, frozen: dict, kind: str, jacobian=None, pole
         truth = _values(model)
         estimate = _values(model, frozen)
         x, u = model.states, model.input
+        rest = {s: exact(v) for s, v in zip(x, model.equilibrium)}
         xi_true = [sympy.sympify(e).xreplace(truth) for e in form.xi]
         eta_true = [sympy.sympify(e).xreplace(truth) for e in eta]
+        # the rest values of the coordinates: the reference y_e and the shift of eta
+        y_rest = xi_true[0].xreplace(rest)
+        eta_rest = [e.xreplace(rest) for e in eta_true]
         xi_hat = [sympy.sympify(e).xreplace(estimate) for e in form.xi]
-        v_hat = -sum(sympy.Rational(repr(float(a))) * xi_hat[g - i] for i, a in enumerate(alpha, start=1))
+        v_hat = y_rest + sum(sympy.Rational(repr(float(a))) * (y_rest - xi_hat[g - i]) for i, a in enumerate(alpha, start=1))
         law = (v_hat - form.A.xreplace(estimate)) / form.B.xreplace(estimate)
         step = dict(zip(x, (fi.xreplace(truth) for fi in model.f)))
-        rows = [*xi_true[1:], form.y_ahead.xreplace(truth)]
-        for e in eta_true:
+        rows = [r - y_rest for r in (*xi_true[1:], form.y_ahead.xreplace(truth))]
+        for e, r in zip(eta_true, eta_rest):
             row = e.xreplace(step)
-            rows.append(row.xreplace({u: 0}) if not _depends_on(row, u) else row)
+            rows.append((row.xreplace({u: 0}) if not _depends_on(row, u) else row) - r)
         rows = [r.xreplace({u: law}) for r in rows]
-        inverse = _inverse(model, [*xi_true, *eta_true], z)
+        inverse = _inverse(model, [*(e - y_rest for e in xi_true), *(e - r for e, r in zip(eta_true, eta_rest))], z)
         if kind == "zero-dynamics":
             on_manifold = {s: sympy.Integer(0) for s in z[:g]}
             inverse = {k: v.xreplace(on_manifold) for k, v in inverse.items()}
