@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import control
 import numpy as np
@@ -264,6 +265,17 @@ def test_example_two_sweep_frontiers_and_loop_radius_column(tmp_path):
     # the simulated frontier lies on the unstable side, within the horizon's reach: the error (seeded at
     # >= 1e-3 by the reference through the mismatch (s - 1) u) reaches the guard 1e6 in 200 steps only
     # when r^200 >= 1e9, i.e. r >= 10^(9/200) = 1.109, so the flip sits where 1 <= |2 - 1.5 s| <= 1.109
+    # a diverged cell keeps its max |e| and max |u| up to the divergence (they were NaN); the plain loop agrees
+    from dtctl.sim.reference import make_reference
+
+    ym = make_reference(load_case(path).spec.reference, 1.0).values(np.arange(202))
+    for row in np.flatnonzero(~np.asarray(table["stable"], dtype=bool)):
+        stop, max_e, max_u = _scalar_until_divergence(s[row], ym, 200)
+        assert stop is not None and math.isnan(table["max_error"][row])
+        assert table["max_error_before_divergence"][row] == pytest.approx(max_e, rel=1e-9)
+        assert table["max_input_before_divergence"][row] == pytest.approx(max_u, rel=1e-9)
+    assert np.isnan(np.asarray(table["max_error_before_divergence"])[np.asarray(table["stable"], dtype=bool)]).all()
+    assert "diverged (value up to the divergence)" in Path(report.files["heatmap"]).read_text()
     reach = 10 ** (9 / 200)
     simulated = sorted(p["estimate"] for p in report.boundary["axes"]["truth.scale"]["simulated"]["points"])
     assert len(simulated) == 2

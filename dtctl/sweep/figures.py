@@ -242,7 +242,11 @@ def _profile(figure, table, axes, metric, boundary, marks):
     diverged = stable < 0.5
     if diverged.any():
         floor = np.nanmin(positive) if np.isfinite(positive).any() else 1.0
-        top.plot(xs[diverged], np.full(diverged.sum(), floor), "x", color="tab:red", label="diverged")
+        reached_key = f"{metric}_before_divergence"  # max |e|, max |u| of a diverged cell up to its divergence
+        reached = column(reached_key)[order] if reached_key in table else np.full(xs.size, np.nan)
+        shown = np.where(np.isfinite(reached) & (reached > 0), reached, floor)
+        label = "diverged (value up to the divergence)" if np.isfinite(reached[diverged]).any() else "diverged"
+        top.plot(xs[diverged], shown[diverged], "x", color="tab:red", label=label)
     top.set_ylabel(metric)
     bottom = figure.add_subplot(2, 1, 2, sharex=top)
     bottom.plot(xs, radius, "-", color="black", lw=1, label="loop at rest: spectral radius" if zero_radius is not None else "zero-dynamics spectral radius")
