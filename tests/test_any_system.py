@@ -13,7 +13,9 @@ Profiles (tests/conftest.py): ``ci`` draws a fixed, derandomized set;
 
 from __future__ import annotations
 
+import functools
 import json
+import math
 import subprocess
 import sys
 
@@ -21,8 +23,7 @@ import numpy as np
 import pytest
 
 hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
+from hypothesis import HealthCheck, Phase, given, settings  # noqa: E402
 
 from dtctl.analysis import analyze  # noqa: E402
 from dtctl.case.loader import load_case  # noqa: E402
@@ -153,13 +154,99 @@ def check_generated_case(case, folder):
 
 
 DEEP = PROFILE.max_examples > 100
-"""The deep profile (DTCTL_HYPOTHESIS=deep): 5 x its examples, n up to 8; ci: 2 x 40 = 80 cases, n up to 6."""
+"""The deep profile (DTCTL_HYPOTHESIS=deep): 5 x its examples (10 000), n up to 8, random; ci: 2 x 40 = 80, n up to 6."""
+
+CI_CASES = 300
+CI_MAX_N = 3
+"""The fixed ci family: 300 derandomized draws with n <= 3, beside the 80 hypothesis draws with n <= 6.
+
+Measured (CPU time, 2 cores shared with other jobs): ~0.02-0.05 s per case for n <= 3,
+0.09 s at n = 4, 0.18 s at n = 5 and 1.4 s at n = 6, but single draws cost far more: an
+n = 5 Euler case with T free spent 135 s in the symbolic analysis (normal_form's factor,
+left for the deep run), and 300 draws of n <= 5 took 550 s.  n = 4..8 are covered by the
+80 draws below (n <= 6), the sample cases (n = 7, 8) and the deep run.
+"""
+
+CI_CHUNKS = 6
+CI_CLI_EVERY = 10
+"""Every 10th ci case also goes through the real CLI (``dtctl analyze --json``, click's runner, in process)."""
+
+BRANCHES = ("discrete", "continuous-euler", "continuous-taylor2", "continuous-mechanics", "n=1", "A=none", "B=const", "B=state",
+            "B=none", "B=vanishing", "input=affine", "input=cubic", "input=tanh", "zero-dynamics", "linear", "nonlinear-output",
+            "unknown=none", "unknown=linear", "unknown=inverse", "unknown=gain", "equilibrium-shifted", "free-design")
+"""The branches of issue 11 item 1 as the families tag them."""
+
+
+@functools.lru_cache(maxsize=1)
+def ci_cases() -> tuple:
+    """The ci family: the first CI_CASES distinct draws of :func:`case_strategy`, derandomized (the same on every machine).
+
+    Hypothesis repeats small examples (a quarter of the draws); twice as many
+    are drawn (~2 s) and the repeats dropped.
+    """
+    drawn = {}
+
+    @settings(derandomize=True, database=None, max_examples=2 * CI_CASES, deadline=None, phases=[Phase.generate],
+              suppress_health_check=list(HealthCheck))
+    @given(case=case_strategy(max_n=CI_MAX_N))
+    def draw(case):
+        drawn.setdefault(case.yaml_text(), case)
+
+    draw()
+    return tuple(drawn.values())[:CI_CASES]
+
+
+def _cli_round_trip(case, folder):
+    """``dtctl analyze CASE --json`` through click (in process): a result, or a refusal with exit 1 or 2."""
+    from click.testing import CliRunner
+
+    from dtctl.cli.main import cli
+
+    path = case.write(folder)
+    done = CliRunner().invoke(cli, ["analyze", path, "--json"], catch_exceptions=False)
+    assert "internal error" not in done.output and "Traceback" not in done.output, done.output
+    if done.exit_code == 0:
+        data = json.loads(done.stdout)
+        assert data["relative_degree"] == case.expected["g_oracle"], (data["relative_degree"], case.expected["g_oracle"])
+        return "analyzed"
+    assert done.exit_code in (1, 2) and ("analysis failed" in done.output or path in done.output), done.output
+    return "refused"
+
+
+@pytest.mark.parametrize("chunk", range(CI_CHUNKS))
+def test_ci_family_ends_in_results_or_clear_refusals_that_agree_with_the_oracles(chunk, tmp_path_factory):
+    # 300 cases in 6 chunks (pytest-xdist spreads them); every 10th also through the CLI
+    cases = ci_cases()
+    for i in range(chunk, len(cases), CI_CHUNKS):
+        case = cases[i]
+        folder = tmp_path_factory.mktemp(f"ci{i}")
+        try:
+            outcome = check_generated_case(case, folder)
+            if i % CI_CLI_EVERY == 0:
+                cli_outcome = _cli_round_trip(case, tmp_path_factory.mktemp(f"cli{i}"))
+                assert cli_outcome == ("refused" if outcome == "refused" else "analyzed"), (outcome, cli_outcome)
+        except Exception as exc:  # name the case: its text reproduces the failure
+            raise AssertionError(f"ci case {i} failed ({type(exc).__name__}: {exc})\n{case.yaml_text()}") from exc
+
+
+def test_ci_family_is_a_few_hundred_distinct_cases_across_every_branch():
+    cases = ci_cases()
+    assert len({case.yaml_text() for case in cases}) == len(cases) == CI_CASES, len(cases)
+    tags = [tag for case in cases for tag in case.tags]
+    missing = [branch for branch in BRANCHES if branch not in tags]
+    assert not missing, missing
+    sizes = {case.n for case in cases}
+    assert set(range(1, CI_MAX_N + 1)) <= sizes <= set(range(1, CI_MAX_N + 2)), sizes  # n = 4: mechanics with 2 dof
+    # at least 10 cases with zero dynamics and 10 without, and relative degrees up to n
+    assert sum(case.n > case.expected["g_oracle"] for case in cases if case.expected["g_oracle"]) >= 10
+    assert sum(case.n == case.expected["g_oracle"] for case in cases) >= 10
 
 
 @settings(PROFILE, max_examples=max(PROFILE.max_examples, 1) * (5 if DEEP else 2))
 @given(case=case_strategy(max_n=8 if DEEP else 6))
 def test_generated_cases_end_in_a_result_or_a_clear_refusal_and_agree_with_the_oracles(case, tmp_path_factory):
-    # ci: 80 derandomized cases, ~1 s of CPU each (n = 7, 8 are in the sample cases below and the deep run)
+    # ci: 80 derandomized cases, n <= 6; deep: 10 000 random cases, n up to 8 (a failure is shrunk and
+    # printed with its @reproduce_failure blob)
     check_generated_case(case, tmp_path_factory.mktemp("gen"))
 
 
@@ -250,3 +337,27 @@ def test_rls_identifies_a_linearly_parametrized_model_from_exciting_data(name, t
     oracles.rls_identification(case, feed)
     error = np.abs(state[0].theta[0] - theta) / (1 + np.abs(theta))
     assert np.max(error) <= oracles.RLS_TOLERANCE, (state[0].theta, theta)
+
+
+# ---------------------------------------------------------------- what the families found (docs/any-system.md)
+
+
+def test_a_sum_too_long_for_pythons_compiler_is_compiled_flat():
+    # the expanded A(x) of a generated n = 6, g = 4 case (rational phi) has ~2000 terms: Python's compiler
+    # gave "maximum recursion depth exceeded during compilation" on the lambdified sum (an internal error
+    # of analyze's compile step); the fallback prints it as one sum() of a flat tuple
+    import sympy
+
+    from dtctl.numeric.compile import lambdify_rows
+
+    x, y = sympy.symbols("x y", real=True)
+    terms = [(1.0 / k * (k % 3 + 1), k % 7, k % 5) for k in range(1, 3000)] + [(float(k), 1, k) for k in range(1, 3000)]
+    expr = sympy.Add(*[sympy.Rational(1, k) * (k % 3 + 1) * x ** (k % 7) * y ** (k % 5) + k * x * y**k for k in range(1, 3000)])
+    assert len(expr.args) > 3000
+    with pytest.raises(RecursionError):
+        sympy.lambdify((x, y), [expr], modules="numpy", cse=True)
+    fn = lambdify_rows((x, y), [expr])
+    xs, ys = np.array([0.3, -0.2]), np.array([0.5, 0.9])
+    expected = [math.fsum(c * a**p * b**q for c, p, q in terms) for a, b in zip(xs, ys)]
+    # the same terms summed in another order (fsum: exactly rounded): 6000 terms of size <= 3000 y**k, |y| < 1
+    np.testing.assert_allclose(fn(xs, ys)[:, 0], expected, rtol=1e-11)

@@ -16,6 +16,39 @@ import numpy as np
 import sympy
 
 
+FLAT_SUM_TERMS = 64
+"""Sums of more terms than this are printed as one ``sum((...))`` call (Python's) when plain printing fails."""
+
+
+def _flat_sum_printer():
+    """A NumPy printer that writes long sums as ``sum((t1, ..., tn))``.
+
+    Python parses ``t1 + t2 + ... + tn`` into a left-deep tree of n binary
+    operations, and its compiler gives up ("maximum recursion depth exceeded
+    during compilation") at a few thousand terms: the expanded y(k+g) of a
+    generated n = 6, g = 4 case with rational terms has ~60 000 operations.
+    A tuple of terms is flat.
+    """
+    from sympy.printing.numpy import NumPyPrinter
+
+    class FlatSumPrinter(NumPyPrinter):
+        def _print_Add(self, expr, order=None):
+            if len(expr.args) <= FLAT_SUM_TERMS:
+                return super()._print_Add(expr, order)
+            return "_builtin_sum((" + ", ".join(self._print(term) for term in expr.args) + ",))"
+
+    return FlatSumPrinter({"fully_qualified_modules": False, "inline": True, "allow_unknown_functions": True, "user_functions": {}})
+
+
+def _lambdify(args, exprs):
+    try:
+        return sympy.lambdify(args, exprs, modules="numpy", cse=True)
+    except RecursionError:  # a very long sum (see _flat_sum_printer)
+        import builtins
+
+        return sympy.lambdify(args, exprs, modules=[{"_builtin_sum": builtins.sum}, "numpy"], cse=True, printer=_flat_sum_printer())
+
+
 def lambdify_rows(args, exprs) -> Callable:
     """Compile a list of expressions into ``fn(*arrays) -> ndarray (B, m)``.
 
@@ -28,7 +61,7 @@ def lambdify_rows(args, exprs) -> Callable:
     arguments = set(args)
     varying = [i for i, e in enumerate(exprs) if e.free_symbols & arguments]
     constant = np.array([float(e) if i not in varying else 0.0 for i, e in enumerate(exprs)])
-    raw = sympy.lambdify(args, [exprs[i] for i in varying], modules="numpy", cse=True) if varying else None
+    raw = _lambdify(args, [exprs[i] for i in varying]) if varying else None
 
     def evaluate(*arrays):
         # constant rows (mostly exact zeros of regressors) are filled, not evaluated

@@ -440,7 +440,8 @@ def chain_case(
             if shifts[i] != 0.0:
                 rows[s] = const(shifts[i]) + rows[s]
     output = var(states[0])
-    if a_kind == "poly" and g == n:
+    nonlinear_output = a_kind == "poly" and g == n
+    if nonlinear_output:
         output = output + const(0.2) * z[0] ** 2
         tags.append("nonlinear-output")
     poles = tracking_poles(g)
@@ -459,7 +460,9 @@ def chain_case(
         "g": g if (not continuous or method == "euler") and refusal is None else None,
         "refusal": refusal,
         "linear_unknowns": unknown in ("linear", "gain"),
-        "affine": input_kind == "affine" or gain == "none",  # without b(z), u enters only the internal rows, linearly
+        # without b(z), u enters only the internal rows, linearly; a quadratic output makes y(k+g) = h(x1(k+g))
+        # quadratic in u, x1(k+g) being affine in it (found by a 40-case draw outside the ci set)
+        "affine": (input_kind == "affine" and not nonlinear_output) or gain == "none",
     }
     return with_oracle_poles(GeneratedCase(
         name=name or f"gen-{kind[0]}{'-' + method if method else ''}-n{n}-g{g}",
