@@ -141,6 +141,16 @@ def test_codegen_refuses_with_a_message(tmp_path):
     assert "cannot generate C" in result.output and "filter: none" in result.output
 
 
+def test_codegen_refuses_a_case_with_several_inputs(tmp_path):
+    from dtctl.cli.main import cli
+
+    out = tmp_path / "arm"
+    result = CliRunner().invoke(cli, ["codegen", str(CASES / "arm2-rigid.yaml"), "--scenario", "nominal", "--out", str(out)])
+    assert result.exit_code == 2, result.output
+    assert "cannot generate C for a case with several inputs" in result.output and "inputs" in result.output
+    assert not out.exists()  # nothing half-written
+
+
 def test_simulate_engine_c_reports_the_code_cost(tmp_path):
     from dtctl.cli.main import cli
 

@@ -45,6 +45,8 @@ def codegen(case, scenario, out, single, prefix, check):
         name = scenario or names[0]
         if name not in loaded.spec.scenarios:
             raise CaseError.single(loaded.file, "scenarios", f"no scenario named '{name}'; the case has: {', '.join(names)}")
+        if loaded.spec.inputs is not None:  # issue 17: the MIMO loop runs on the numpy engine (docs/mimo.md)
+            raise CaseError.single(loaded.file, "inputs", "cannot generate C for a case with several inputs yet (its decoupling law runs on the numpy engine: docs/mimo.md)")
         analysis = analyze(loaded)
         compiled = compile_model(analysis)
         spec = build_run(loaded, analysis, compiled, name, record=False)
