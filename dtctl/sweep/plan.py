@@ -217,6 +217,8 @@ def make_plan(definition: SweepDefinition, prepared=None) -> SweepPlan:
     prepared = prepared or worker.prepared
     case = load_case(definition.case)  # the strict checks (duplicate keys, sizes) on the file itself
     file = case.file
+    if case.spec.inputs is not None:  # issue 17: the MIMO loop is not on the sweep's engines yet
+        raise CaseError.single(file, "inputs", "a sweep runs cases with one input; sweeps of a case with several inputs are not available yet (docs/mimo.md)")
     if definition.scenario not in case.spec.scenarios:
         known = ", ".join(case.spec.scenarios) or "none"
         raise CaseError.single(file, "scenarios", f"no scenario named '{definition.scenario}'; the case has: {known}")
