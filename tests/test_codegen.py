@@ -250,8 +250,12 @@ def _shipped_configurations():
     out = []
     for path in sorted([*CASES.glob("*.yaml"), *CASES.glob("multimode/*.yaml")]):
         data = yaml.safe_load(path.read_text())
+        if data.get("inputs"):  # several inputs: codegen refuses them (tests/test_codegen_sil.py)
+            continue
         seen = set()
         for name, scenario in (data.get("scenarios") or {}).items():
+            if "observer" in scenario:  # the generated controller has no observer: refused, with a message
+                continue
             key = (scenario.get("controller"), scenario.get("plant"), json_key(scenario.get("testbed")), scenario.get("plant_case"))
             if key not in seen:
                 seen.add(key)
