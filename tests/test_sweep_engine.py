@@ -107,7 +107,7 @@ def test_a_dask_worker_gives_the_same_table(plan, serial, tmp_path):
     # worker function (tests/test_sweep_runners.py on the numpy engine; benchmarks/bench_sweep.py compares
     # 2 processes and 2 dask workers with this process bit for bit on the kernel)
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:  # ":0": a free port (None still takes 8787: dask/distributed#8136), so parallel test workers never collide
         with distributed.Client(cluster.scheduler_address, set_as_default=False) as client, DaskRunner(client) as runner:
             assert_tables_identical(run_sweep(plan, tmp_path / "dask", runner=runner).table, serial[0].table)
 

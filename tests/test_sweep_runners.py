@@ -52,7 +52,7 @@ def serial(tmp_path_factory):
 def cluster():
     """A 2-worker dask LocalCluster (worker processes), shared by the dask tests."""
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as local:
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as local:  # ":0": a free port (None still takes 8787: dask/distributed#8136)
         yield local
 
 
