@@ -14,6 +14,7 @@ import sympy
 from conftest import analysis, loaded
 
 from dtctl.case.expr import parse_expression
+from dtctl.testing import assert_same_spectrum
 
 
 def sym(name):
@@ -84,9 +85,7 @@ def test_ch3_relative_degree_and_A_against_independent_composition():
 def test_ch3_zero_dynamics_eigenvalues_and_minimum_phase():
     # eq 3.39: E = diag(0.5, 0.2) at eta = 0
     zd = analysis("ch3-partial").to_dict()["zero_dynamics"]
-    eig = sorted(complex(re, im).real for re, im in zd["eigenvalues"])
-    np.testing.assert_allclose(eig, [0.2, 0.5], atol=1e-12)
-    assert all(abs(im) < 1e-12 for _, im in zd["eigenvalues"])
+    assert_same_spectrum([complex(re, im) for re, im in zd["eigenvalues"]], [0.2, 0.5], atol=1e-12)  # matched as sets, imaginary parts included
     assert zd["minimum_phase"] is True
     np.testing.assert_allclose(zd["spectral_radius"], 0.5, atol=1e-12)
 
@@ -353,8 +352,8 @@ def test_ch5_zero_dynamics_is_minus_w1_over_v1():
     # section 5.6: z21(k+1) = -(w1/v1) z21(k); the y(k-1) state adds an eigenvalue 0 (section 5.2: n-1 zeros)
     result = analysis("ch5-io")
     assert result.degree.g == 1
-    eig = sorted(re for re, _ in result.to_dict()["zero_dynamics"]["eigenvalues"])
-    np.testing.assert_allclose(eig, [-0.5 / 1.0, 0.0], atol=1e-12)
+    eig = [complex(re, im) for re, im in result.to_dict()["zero_dynamics"]["eigenvalues"]]
+    assert_same_spectrum(eig, [-0.5 / 1.0, 0.0], atol=1e-12)
 
     # regressor of eq 5.15: y(k+1) = [y(k) y(k-1) + u(k-1), u(k)] [w1, v1]'
     reg = result.regressor

@@ -107,7 +107,7 @@ def invariant_zeros(modes: int, T: float = 0.01, beta1: float = 1.0, ML: float =
 
 
 def zero_eigenvalues(result) -> np.ndarray:
-    # np.sort_complex made the comparisons machine-dependent (issue 11): a conjugate pair whose real
+    # sorting the complex eigenvalues made the comparisons machine-dependent (issue 11): a conjugate pair whose real
     # parts agree to rounding sorts either way; the sets are matched instead
     return as_complex(result.to_dict()["zero_dynamics"]["eigenvalues"])
 
