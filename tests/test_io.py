@@ -41,13 +41,13 @@ def test_only_dtctl_temporaries_of_dead_or_old_writers_are_removed(tmp_path):
     dead = tmp_path / temporary_name("run.csv", pid=_dead_pid())
     alive_recent = tmp_path / temporary_name("run.json", pid=os.getppid())
     alive_old = tmp_path / temporary_name("other.json", pid=os.getppid())
-    foreign = [tmp_path / ".run.csv.abc123.tmp", tmp_path / "notes.dtctl-tmp", tmp_path / "run.csv"]
-    for path in [dead, alive_recent, alive_old, *foreign]:
+    not_ours = [tmp_path / ".run.csv.abc123.tmp", tmp_path / "notes.dtctl-tmp", tmp_path / "run.csv"]
+    for path in [dead, alive_recent, alive_old, *not_ours]:
         path.write_text("x")
     os.utime(alive_old, (time.time() - 2 * STALE_SECONDS,) * 2)
     atomic_write_text(tmp_path / "final.csv", "k\n0\n")  # the next write into the folder cleans it
     left = sorted(p.name for p in tmp_path.iterdir())
-    assert left == sorted([alive_recent.name, *(p.name for p in foreign), "final.csv"])
+    assert left == sorted([alive_recent.name, *(p.name for p in not_ours), "final.csv"])
 
 
 def test_a_killed_writer_leaves_a_temporary_that_the_next_write_removes(tmp_path):
