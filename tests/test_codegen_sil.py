@@ -254,3 +254,18 @@ def test_testbed_with_computation_delay_bit_for_bit(testbed_case):
     numpy_run = run_batch(spec, compiled, ref)
     _same(numpy_run, c_run)
     assert abs(float(numpy_run.trajectories.theta[1, 0, 0]) + 0.40049) < 5e-5  # the L D L' value of the first update
+
+
+@pytest.mark.parametrize("name", ["fig4.4", "fig4.5", "fig4.14"])
+def test_flexible_link_runs_bit_for_bit(name):
+    # Chapter 4's loop in C against the plants of dtctl: the Euler model (fig4.4), the continuous
+    # model behind the ZOH with RK4 (fig4.5, adaptive), and the PD baseline on the ZOH (fig4.14);
+    # 300 samples each
+    from dtctl.analysis import analyze
+    from dtctl.case.loader import load_case
+    from dtctl.numeric.compile import compile_model
+
+    case = load_case(CASES / "flexlink.yaml")
+    analysis = analyze(case)
+    numpy_run, (hooked,) = _both(case, analysis, compile_model(analysis), name, steps=300)
+    _same(numpy_run, hooked)
