@@ -135,7 +135,7 @@ def simulate(case, scenarios, out, as_json, engine, signal_format):
     def action():
         from dtctl.analysis import analyze as analyze_case
         from dtctl.case.loader import load_case
-        from dtctl.cli.render import progress_bar, render_simulation
+        from dtctl.cli.render import run_scenarios
         from dtctl.numeric.compile import compile_model
         from dtctl.sim.output import write_scenario
         from dtctl.sim.scenario import simulate as simulate_scenario
@@ -156,20 +156,9 @@ def simulate(case, scenarios, out, as_json, engine, signal_format):
         analysis = analyze_case(loaded)
         check_simulable(loaded, analysis, names)
         compiled = compile_model(analysis)
-        results = {}
-        with progress_bar(enabled=not as_json) as bar:
-            for name in names:
-                steps = loaded.spec.scenarios[name].steps if name in loaded.spec.scenarios else 0
-                task = bar.add_task(name, total=steps)
-                result = simulate_scenario(loaded, analysis, name, compiled=compiled, engine=engine, progress=lambda k, task=task: bar.update(task, completed=k))
-                bar.update(task, completed=steps)
-                write_scenario(result, out, loaded.name, signal_format)
-                results[name] = result.run_dict()
-        payload = {"case": loaded.name, "scenarios": results}
-        if as_json:
-            click.echo(json.dumps(payload, indent=2))
-        else:
-            render_simulation(payload, out)
+        run_scenarios(loaded, names, out, as_json,
+                      lambda name, progress: simulate_scenario(loaded, analysis, name, compiled=compiled, engine=engine, progress=progress),
+                      write_scenario, signal_format)
 
     run_guarded(action)
 

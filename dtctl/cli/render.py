@@ -181,6 +181,43 @@ def progress_bar(enabled: bool = True):
         yield progress
 
 
+def run_scenarios(loaded, names, out: str, as_json: bool, run, write, signal_format) -> None:
+    """Run ``names`` one after another behind a progress bar, write each one's files, print the table or the JSON.
+
+    Parameters
+    ----------
+    loaded : Case
+    names : list of str
+    out : str
+        The output folder.
+    as_json : bool
+        Print ``{"case", "scenarios"}`` as JSON (and no progress bar) instead of the table.
+    run : callable
+        ``run(name, progress)`` -> a scenario result (``run_dict()``); ``progress(k)`` reports step k.
+    write : callable
+        ``write(result, out, case_name, signal_format)``: the scenario's files.
+    signal_format : str
+    """
+    import json
+
+    import click
+
+    results = {}
+    with progress_bar(enabled=not as_json) as bar:
+        for name in names:
+            steps = loaded.spec.scenarios[name].steps if name in loaded.spec.scenarios else 0
+            task = bar.add_task(name, total=steps)
+            result = run(name, lambda k, task=task: bar.update(task, completed=k))
+            bar.update(task, completed=steps)
+            write(result, out, loaded.name, signal_format)
+            results[name] = result.run_dict()
+    payload = {"case": loaded.name, "scenarios": results}
+    if as_json:
+        click.echo(json.dumps(payload, indent=2))
+    else:
+        render_simulation(payload, out)
+
+
 def _fmt(value) -> str:
     return "-" if value is None else f"{value:.4g}"
 

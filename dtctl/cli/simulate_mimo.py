@@ -8,10 +8,6 @@ output (docs/mimo.md).
 
 from __future__ import annotations
 
-import json
-
-import click
-
 from dtctl.errors import UsageError
 
 
@@ -38,7 +34,7 @@ def simulate_mimo_case(loaded, names, out, as_json: bool, engine: str, signal_fo
     """
     if engine not in ("auto", "numpy"):
         raise UsageError("--engine", f"{engine}: the loop of several inputs runs on the numpy engine only (docs/mimo.md, 'Left to do')")
-    from dtctl.cli.render import progress_bar, render_simulation
+    from dtctl.cli.render import run_scenarios
     from dtctl.mimo_analysis import analyze_mimo
     from dtctl.sim.mimo_scenario import (
         compile_model_or_refuse,
@@ -55,17 +51,6 @@ def simulate_mimo_case(loaded, names, out, as_json: bool, engine: str, signal_fo
     linearization = zero_dynamics_linearization(analysis)
     for name in names:  # every scenario's refusals before the first run
         scenario_arguments(loaded, analysis, compiled, name)
-    results = {}
-    with progress_bar(enabled=not as_json) as bar:
-        for name in names:
-            steps = loaded.spec.scenarios[name].steps
-            task = bar.add_task(name, total=steps)
-            result = simulate_mimo_scenario(loaded, analysis, name, compiled=compiled, linearization=linearization,
-                                            progress=lambda k, task=task: bar.update(task, completed=k))
-            write_mimo_scenario(result, out, loaded.name, signal_format)
-            results[name] = result.run_dict()
-    payload = {"case": loaded.name, "scenarios": results}
-    if as_json:
-        click.echo(json.dumps(payload, indent=2))
-    else:
-        render_simulation(payload, out)
+    run_scenarios(loaded, names, out, as_json,
+                  lambda name, progress: simulate_mimo_scenario(loaded, analysis, name, compiled=compiled, linearization=linearization, progress=progress),
+                  write_mimo_scenario, signal_format)
