@@ -63,7 +63,8 @@ def simulate(case, scenario: str | None = None, *, analysis=None, engine: str = 
     return run_scenario(case, analysis, scenario, engine=engine, plant=plant)
 
 
-def sweep(case, scenario: str, grid, out, *, steps: int | None = None, duration: float | None = None, plant: str | None = None, refine=(), workers: int | None = None, metric: str = "max_error"):
+def sweep(case, scenario: str, grid, out, *, steps: int | None = None, duration: float | None = None, plant: str | None = None, refine=(), workers: int | None = None, metric: str = "max_error",
+          engine: str = "auto", batch: int | None = None):
     """Run a scenario over a grid of values and write the sweep's files.
 
     Parameters
@@ -89,6 +90,12 @@ def sweep(case, scenario: str, grid, out, *, steps: int | None = None, duration:
         Worker processes (default: this process).
     metric : str
         The metric drawn in the heatmap.
+    engine : {"auto", "numpy", "numba"}
+        Which engine runs the cells (``auto``: the kernel for a grid the numpy
+        engine would take more than a few seconds over; docs/sweeps.md).
+    batch : int, optional
+        Cells per batch (default: from a timed pilot on the kernel, or the
+        numpy engine's rule).
 
     Returns
     -------
@@ -105,5 +112,6 @@ def sweep(case, scenario: str, grid, out, *, steps: int | None = None, duration:
     definition = SweepDefinition(
         str(case), scenario, tuple(parse_grid(text) for text in grid),
         steps=steps, duration=duration, plant=plant, refine=tuple(refine), metric=metric,
+        engine=engine, batch=batch,
     )
     return run_definition(definition, Path(out), workers=workers)
