@@ -85,6 +85,16 @@ def test_adaptive_arm_with_the_projection_estimator_converges_in_the_payload():
     assert run.stable.all()
     error = np.abs(run.theta[:, 0, 0] - 1.0)
     # the regressor is exact on the Euler plant: |theta~| never grows (p = 1: a contraction by |1 - a N/(c+N)|)
-    # until it reaches the rounding of Y (terms J w_next / T of size 1e2 cancel: 1e-13 absolute)
-    assert np.all(np.diff(error) <= 1e-13) and error[-1] < 1e-12 and error[0] == pytest.approx(0.85)
-    assert error[3] < 1e-4 * error[0]  # measured 5.9e-6 / 0.85 after three steps: the excitation is strong
+    # until it reaches the rounding of Y (terms J w_next / T of size 1e2 cancel: a few 1e-13 absolute; with
+    # c = 1e-3 << N ~ 1e2 each step all but replaces theta by that step's Y / Psi, so it wanders at that floor)
+    above = error[:-1] > 1e-12
+    assert np.all(np.diff(error)[above] <= 0) and np.max(error[10:]) < 1e-12 and error[0] == pytest.approx(0.85)
+    assert error[3] < 1e-4 * error[0]  # measured 0 (below 1e-15) after three steps: the excitation is strong
+    # the first step's contraction is c / (c + N) with N = ||Psi(0)||^2 recomputed here from the regressor (p = r = 1
+    # would be eq 5.14 by hand); this checks the offset c reaches the estimator (the loop once passed the
+    # reference layout's offset, sum (g_i + 1) = 6, in its place)
+    cv = compiled.nominal_values.copy()
+    cv[compiled.unknown_index[0]] = 0.15
+    psi = compiled.functions["regressor"](*run.x[0, :, 0], *run.u[0, :, 0], *run.x[1, :, 0], *cv)
+    N = float(np.sum(np.square(psi)))
+    assert error[1] / error[0] == pytest.approx(1e-3 / (1e-3 + N), rel=1e-6)  # rel: error[1] ~ 8e-6 carries the 1e-13 floor

@@ -19,22 +19,17 @@ model, RK4 behind a zero-order hold).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import sympy
 
 from dtctl.numeric.compile import lambdify_rows
 
-DECOUPLING_RCOND = 1e-12
-"""The decoupling law holds u when min pivot(D'D) <= this x max diag(D'D) (dtctl.sim.step.mimo_law).
-To move into dtctl/sim/step/constants.py when the branches are merged."""
+from dtctl.sim.step.constants import DECOUPLING_RCOND, DIVERGENCE_BOUND, RK4_SUBSTEPS, steady_state_start
 
-DIVERGENCE_BOUND = 1e6
-"""|x|, |u| beyond which a run is declared unstable (the value of dtctl.sim.step.constants)."""
-
-RK4_SUBSTEPS = 10
-"""RK4 steps per sampling period of the zoh plant (the value of dtctl.sim.step.constants)."""
+__all__ = ["DECOUPLING_RCOND", "MimoCompiled", "MimoRun", "MimoSetup", "compile_mimo", "mimo_backend", "mimo_result", "prepare_mimo",
+           "reference_table", "simulate_mimo"]
 
 
 @dataclass(frozen=True)
@@ -56,6 +51,8 @@ class MimoCompiled:
         r, the rows of Y.
     period : float
         The sampling period (design default) or 1 for a discrete case.
+    built : dict
+        The compiled kernel once built (``"kernel"``), owned by this object.
     """
 
     n: int
@@ -67,6 +64,8 @@ class MimoCompiled:
     functions: dict
     regressor_rows: int
     period: float
+    built: dict = field(default_factory=dict, repr=False, compare=False)
+    """Objects built from these functions and kept as long as they are (the numba kernel, :mod:`dtctl.sim.mimo_kernel`)."""
 
 
 def compile_mimo(analysis) -> MimoCompiled:
@@ -305,6 +304,89 @@ def simulate_mimo(
     -------
     MimoRun
     """
+    setup = prepare_mimo(compiled, alpha, references, steps, controller=controller, plant=plant, truth=truth, initial=initial, x0=x0,
+                         P0=P0, R=R, kp=kp, kd=kd, substeps=substeps, bound=bound, controller_values=controller_values, period=period,
+                         estimator=estimator, gain=gain, offset=offset)
+    return _numpy_loop(compiled, setup, progress)
+
+
+@dataclass(frozen=True)
+class MimoSetup:
+    """The checked arguments of a MIMO run as arrays (batch-last), shared by the numpy and numba drivers.
+
+    Attributes
+    ----------
+    n, m, p, r, B, steps, total_g : int
+        States, inputs, unknowns, regressor rows, runs, samples, sum of the relative degrees.
+    controller, plant, estimator : str
+    degrees : ndarray of int, shape (m,)
+    unknown : ndarray of int, shape (p,)
+    plant_values, controller_values : ndarray, shape (V, B)
+        The plant's values and the law's (the unknown rows replaced by the estimates at every step).
+    x0 : ndarray, shape (n, B)
+    theta0 : ndarray, shape (p, B)
+    P0 : ndarray, shape (p, p, B)
+    R : ndarray, shape (r, r)
+    alpha : ndarray, shape (sum g,)
+        The tracking coefficients, output by output.
+    table : ndarray, shape (m, steps + max g + 1)
+        y_m,i(k) (:func:`reference_table`).
+    kp, kd : ndarray, shape (m,)
+    period, h, bound, gain, offset : float
+        T, the RK4 step T / substeps, the divergence bound, the projection's a and c.
+    substeps : int
+    """
+
+    n: int
+    m: int
+    p: int
+    r: int
+    B: int
+    steps: int
+    total_g: int
+    controller: str
+    plant: str
+    estimator: str
+    degrees: np.ndarray
+    unknown: np.ndarray
+    plant_values: np.ndarray
+    controller_values: np.ndarray
+    x0: np.ndarray
+    theta0: np.ndarray
+    P0: np.ndarray
+    R: np.ndarray
+    alpha: np.ndarray
+    table: np.ndarray
+    kp: np.ndarray
+    kd: np.ndarray
+    period: float
+    h: float
+    bound: float
+    gain: float
+    offset: float
+    substeps: int
+
+
+def prepare_mimo(compiled: MimoCompiled, alpha, references, steps: int, *, controller="nominal", plant="discrete", truth=None, initial=None,
+                 x0=None, P0=100.0, R=1.0, kp=None, kd=None, substeps=RK4_SUBSTEPS, bound=DIVERGENCE_BOUND, controller_values=None,
+                 period=None, estimator="rls", gain=1.0, offset=1.0) -> MimoSetup:
+    """Check the arguments of :func:`simulate_mimo` and build its arrays.
+
+    Parameters
+    ----------
+    compiled, alpha, references, steps, controller, plant, truth, initial, x0, P0, R, kp, kd, substeps, bound, controller_values, period, estimator, gain, offset
+        As :func:`simulate_mimo`.
+
+    Returns
+    -------
+    MimoSetup
+
+    Raises
+    ------
+    ValueError
+        An unknown controller, plant or estimator, a zoh plant on a discrete case, an adaptive
+        controller without regressor, projection settings outside eq 5.24, PD without gains.
+    """
     if controller not in ("nominal", "adaptive", "pd"):
         raise ValueError(f"controller must be nominal, adaptive or pd, found {controller!r}")
     if plant not in ("discrete", "zoh"):
@@ -319,7 +401,6 @@ def simulate_mimo(
         raise ValueError(f"the projection needs 0 < gain < 2 and offset > 0 (eq 5.24), found {gain}, {offset}")
     if controller == "pd" and (kp is None or kd is None):
         raise ValueError("the pd controller needs kp and kd")
-    be = mimo_backend(compiled)
     n, m, degrees = compiled.n, compiled.m, compiled.degrees
     V = compiled.nominal_values.size
     unknown = compiled.unknown_index
@@ -339,13 +420,27 @@ def simulate_mimo(
     cv = np.broadcast_to(base.reshape(V, 1), (V, B)).copy()
     period = compiled.period if period is None else float(period)
     total_g = int(degrees.sum())
-    flat_alpha = np.concatenate([np.asarray(a, dtype=float) for a in alpha]).reshape(total_g, 1)
-    table = reference_table(references, steps, degrees, period)
+    flat_alpha = np.concatenate([np.asarray(a, dtype=float) for a in alpha])
+    if flat_alpha.shape != (total_g,):
+        raise ValueError(f"alpha must give g_i coefficients per output ({total_g} in all), found {flat_alpha.size}")
     r = compiled.regressor_rows
-    P = np.broadcast_to((float(P0) * np.eye(p)).reshape(p, p, 1), (p, p, B)).copy()
-    Rm = float(R) * np.eye(r) if r else np.zeros((0, 0))
-    kp_a = np.asarray(kp if kp is not None else np.zeros(m), dtype=float)
-    kd_a = np.asarray(kd if kd is not None else np.zeros(m), dtype=float)
+    return MimoSetup(
+        n=n, m=m, p=p, r=r, B=B, steps=int(steps), total_g=total_g, controller=controller, plant=plant, estimator=estimator,
+        degrees=np.asarray(degrees, dtype=np.int64), unknown=np.asarray(unknown, dtype=np.int64), plant_values=plant_values,
+        controller_values=cv, x0=x, theta0=theta, P0=np.broadcast_to((float(P0) * np.eye(p)).reshape(p, p, 1), (p, p, B)).copy(),
+        R=float(R) * np.eye(r) if r else np.zeros((0, 0)), alpha=flat_alpha, table=reference_table(references, steps, degrees, period),
+        kp=np.asarray(kp if kp is not None else np.zeros(m), dtype=float), kd=np.asarray(kd if kd is not None else np.zeros(m), dtype=float),
+        period=period, h=period / substeps, bound=float(bound), gain=float(gain), offset=float(offset), substeps=int(substeps),
+    )
+
+
+def _numpy_loop(compiled: MimoCompiled, setup: MimoSetup, progress=None) -> MimoRun:
+    """The loop over steps on the numpy backend (every run of the batch in each array operation)."""
+    be = mimo_backend(compiled)
+    n, m, p, r, B, steps, total_g = setup.n, setup.m, setup.p, setup.r, setup.B, setup.steps, setup.total_g
+    degrees, unknown, table, controller = setup.degrees, setup.unknown, setup.table, setup.controller
+    plant_values, x, theta, P, cv = setup.plant_values, setup.x0.copy(), setup.theta0.copy(), setup.P0.copy(), setup.controller_values.copy()
+    flat_alpha = setup.alpha.reshape(total_g, 1)
     work = {
         "xi": np.zeros((total_g, B)), "ad": np.zeros((m + m * m, B)), "v": np.zeros((m, B)), "N": np.zeros((m, m, B)),
         "w": np.zeros((m, 1, B)), "held": np.zeros((1, B), dtype=bool), "y": np.zeros((m, B)), "err": np.zeros((m, B)),
@@ -363,7 +458,6 @@ def simulate_mimo(
     helds = np.zeros((steps, B), dtype=bool)
     alive = np.ones(B, dtype=bool)
     unstable_at = np.full(B, -1)
-    h = period / substeps
     with np.errstate(all="ignore"):
         for k in range(steps):
             cv[unknown] = theta
@@ -371,23 +465,23 @@ def simulate_mimo(
             ys[k] = work["y"]
             thetas[k] = theta
             xs[k] = x
-            offset = 0
+            at = 0  # not ``offset``: that is the projection's c
             for i in range(m):
                 g = int(degrees[i])
-                ym_flat[offset : offset + g + 1] = table[i, k : k + g + 1, None]
-                offset += g + 1
+                ym_flat[at : at + g + 1] = table[i, k : k + g + 1, None]
+                at += g + 1
             if controller == "pd":
-                be.joint_pd_input(x, table[:, k, None], cv, work["err"], k == 0, kp_a, kd_a, period, m, work["y"], work["err"], u)
+                be.joint_pd_input(x, table[:, k, None], cv, work["err"], k == 0, setup.kp, setup.kd, setup.period, m, work["y"], work["err"], u)
                 work["held"][0] = False
             else:
                 be.decoupling_input(x, ym_flat, cv, flat_alpha, u_prev, degrees, m, work["xi"], work["ad"], work["v"], work["N"], work["w"], u, work["held"])
-            if plant == "discrete":
+            if setup.plant == "discrete":
                 be.discrete_step(x, u, plant_values, work["xn"])
             else:
-                be.rk4_step(x, u, plant_values, h, substeps, n, work["xn"], work["xs"], work["k1"], work["k2"], work["k3"], work["k4"])
+                be.rk4_step(x, u, plant_values, setup.h, setup.substeps, n, work["xn"], work["xs"], work["k1"], work["k2"], work["k3"], work["k4"])
             ok = np.ones(B, dtype=bool)
             for j in range(m):
-                ok = ok & be.within_bound(work["xn"], n, u[j], bound)
+                ok = ok & be.within_bound(work["xn"], n, u[j], setup.bound)
             newly = alive & ~ok
             unstable_at[newly] = k
             alive = alive & ok
@@ -395,10 +489,10 @@ def simulate_mimo(
                 fn = compiled.functions
                 work["psi"][...] = np.moveaxis(fn["regressor"](*x, *u, *work["xn"], *cv), -1, 0).reshape(r * p, B)
                 work["Y"][...] = np.moveaxis(fn["observation"](*x, *u, *work["xn"], *cv), -1, 0).reshape(r, B)
-                if estimator == "rls":
-                    be.rls_update(theta, P, work["psi"], work["Y"], Rm, p, r, work["P_psi"], work["S"], work["M"], alive)
+                if setup.estimator == "rls":
+                    be.rls_update(theta, P, work["psi"], work["Y"], setup.R, p, r, work["P_psi"], work["S"], work["M"], alive)
                 else:
-                    be.mimo_projection_update(theta, work["psi"], work["Y"], gain, offset, p, r, work["M"][:, 0], alive)
+                    be.mimo_projection_update(theta, work["psi"], work["Y"], setup.gain, setup.offset, p, r, work["M"][:, 0], alive)
             us[k] = np.where(alive, u, np.nan)
             helds[k] = work["held"][0] & alive
             x = np.where(alive, work["xn"], x)
@@ -410,16 +504,40 @@ def simulate_mimo(
         ys[steps] = work["y"]
         thetas[steps] = theta
         xs[steps] = x
-    ym = table[:, : steps + 1].T[:, :, None] * np.ones((1, 1, B))
-    error = np.abs(ys - ym)
-    start = steps - max(1, steps // 10)
-    true_theta = plant_values[unknown]
-    est = np.linalg.norm(thetas[-1] - true_theta, axis=0) if controller == "adaptive" else np.full(B, np.nan)
-    return MimoRun(
-        y=ys, ym=ym, x=xs, u=us, theta=thetas, held=helds, stable=alive, unstable_at=unstable_at,
-        max_error=np.nanmax(error, axis=0), steady_state_error=np.nanmax(error[start:], axis=0),
-        max_input=np.nanmax(np.abs(us), axis=0), estimation_error=est,
-    )
+    return mimo_result(setup, ys, xs, us, thetas, helds, alive, unstable_at)
+
+
+def mimo_result(setup: MimoSetup, ys, xs, us, thetas, helds, alive, unstable_at) -> MimoRun:
+    """The :class:`MimoRun` of recorded trajectories (batch-last) and the runs' fates: the metrics, as both drivers compute them.
+
+    Parameters
+    ----------
+    setup : MimoSetup
+    ys : ndarray, shape (K + 1, m, B)
+    xs : ndarray, shape (K + 1, n, B)
+    us : ndarray, shape (K, m, B)
+        NaN once a run is stopped.
+    thetas : ndarray, shape (K + 1, p, B)
+    helds : ndarray of bool, shape (K, B)
+    alive : ndarray of bool, shape (B,)
+    unstable_at : ndarray of int, shape (B,)
+
+    Returns
+    -------
+    MimoRun
+    """
+    steps, B = setup.steps, setup.B
+    ym = setup.table[:, : steps + 1].T[:, :, None] * np.ones((1, 1, B))
+    with np.errstate(all="ignore"):
+        error = np.abs(ys - ym)
+        start = steady_state_start(steps)
+        true_theta = setup.plant_values[setup.unknown]
+        est = np.linalg.norm(thetas[-1] - true_theta, axis=0) if setup.controller == "adaptive" else np.full(B, np.nan)
+        return MimoRun(
+            y=ys, ym=ym, x=xs, u=us, theta=thetas, held=helds, stable=alive, unstable_at=unstable_at,
+            max_error=np.nanmax(error, axis=0), steady_state_error=np.nanmax(error[start:], axis=0),
+            max_input=np.nanmax(np.abs(us), axis=0), estimation_error=est,
+        )
 
 
 def _output(compiled: MimoCompiled, x, values, out) -> None:

@@ -12,6 +12,9 @@ import numpy as np
 SINGULAR_GAIN = 1e-12
 """|B(x)| at or below this, relative to 1 + |A| + |v|, counts as singular: the previous input is held."""
 
+DECOUPLING_RCOND = 1e-12
+"""The m-input decoupling law holds u when min pivot(D'D) <= this x max diag(D'D) (dtctl.sim.step.mimo_law)."""
+
 NEWTON_ITERATIONS = 30
 """Newton steps of the numerical inversion of y(k+g) = S(x, u) when it is not affine in u."""
 

@@ -26,7 +26,7 @@ output i holding y_m,i(k), ..., y_m,i(k+g_i) (sum (g_i + 1)); ``ad`` as
 from __future__ import annotations
 
 # Names read from the backend namespace (dtctl.sim.step.lang, plus DECOUPLING_RCOND of
-# dtctl.sim.mimo_batch): F, select, either, negate, fabs, isfinite, DECOUPLING_RCOND, spd_solve (dtctl.sim.step.estimators), model_xi,
+# dtctl.sim.step.constants): F, select, either, negate, fabs, isfinite, DECOUPLING_RCOND, spd_solve (dtctl.sim.step.estimators), model_xi,
 # model_law, model_output.
 # ruff: noqa: F821
 
