@@ -125,9 +125,10 @@ def test_pd_per_joint_is_the_written_law(simulated):
     assert run["stable"] and run["outputs"]["y1"]["steady_state_error"] > 10 * payload["scenarios"]["adaptive"]["max_error"]
 
 
-def test_numba_engine_is_refused_for_several_inputs(tmp_path):
-    result = CliRunner().invoke(cli, ["simulate", str(ARM), "--scenario", "nominal", "--engine", "numba", "--out", str(tmp_path)])
-    assert result.exit_code == 2 and "numpy engine only" in result.output
+def test_c_engine_is_refused_for_several_inputs(tmp_path):
+    # the numba engine runs them (tests/test_mimo_kernel.py); the generated C controller is SISO
+    result = CliRunner().invoke(cli, ["simulate", str(ARM), "--scenario", "nominal", "--engine", "c", "--out", str(tmp_path)])
+    assert result.exit_code == 2 and "not C yet" in result.output
     assert not list(tmp_path.iterdir())
 
 

@@ -24,16 +24,16 @@ def simulate_mimo_case(loaded, names, out, as_json: bool, engine: str, signal_fo
     as_json : bool
         Print the metrics as JSON instead of the table.
     engine : str
-        ``auto`` or ``numpy``: the MIMO loop runs on the numpy backend only.
+        ``auto``, ``numpy`` or ``numba`` (:func:`dtctl.sim.mimo_kernel.choose_mimo_engine`); ``c`` is refused.
     signal_format : {"csv", "parquet"}
 
     Raises
     ------
     UsageError
-        For ``--engine numba`` or ``c`` (exit 2).
+        For ``--engine c`` (exit 2), or ``numba`` on a model numba cannot compile.
     """
-    if engine not in ("auto", "numpy"):
-        raise UsageError("--engine", f"{engine}: the loop of several inputs runs on the numpy engine only (docs/mimo.md, 'Left to do')")
+    if engine not in ("auto", "numpy", "numba"):
+        raise UsageError("--engine", f"{engine}: the loop of several inputs runs on the numpy or numba engine, not C yet (docs/mimo.md, 'Left to do')")
     from dtctl.cli.render import run_scenarios
     from dtctl.mimo_analysis import analyze_mimo
     from dtctl.sim.mimo_scenario import (
@@ -51,6 +51,14 @@ def simulate_mimo_case(loaded, names, out, as_json: bool, engine: str, signal_fo
     linearization = zero_dynamics_linearization(analysis)
     for name in names:  # every scenario's refusals before the first run
         scenario_arguments(loaded, analysis, compiled, name)
+    if engine == "numba":  # compiled before the first run: a model numba cannot print is refused with nothing written
+        from dtctl.sim.mimo_kernel import compile_mimo_kernel
+
+        try:
+            compile_mimo_kernel(analysis, compiled)
+        except NotImplementedError as exc:
+            raise UsageError("--engine", f"numba: {exc}") from exc
     run_scenarios(loaded, names, out, as_json,
-                  lambda name, progress: simulate_mimo_scenario(loaded, analysis, name, compiled=compiled, linearization=linearization, progress=progress),
+                  lambda name, progress: simulate_mimo_scenario(loaded, analysis, name, compiled=compiled, linearization=linearization,
+                                                                progress=progress, engine=engine),
                   write_mimo_scenario, signal_format)

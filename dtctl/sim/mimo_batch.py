@@ -28,7 +28,7 @@ from dtctl.numeric.compile import lambdify_rows
 
 from dtctl.sim.step.constants import DECOUPLING_RCOND, DIVERGENCE_BOUND, RK4_SUBSTEPS, steady_state_start
 
-__all__ = ["DECOUPLING_RCOND", "MimoCompiled", "MimoRun", "MimoSetup", "compile_mimo", "mimo_backend", "mimo_result", "prepare_mimo",
+__all__ = ["DECOUPLING_RCOND", "MimoCompiled", "MimoRun", "MimoSetup", "compile_mimo", "mimo_backend", "mimo_result", "mimo_step_functions", "prepare_mimo",
            "reference_table", "simulate_mimo"]
 
 
@@ -153,10 +153,22 @@ def mimo_backend(compiled: MimoCompiled, dtype=np.float64):
     -------
     types.SimpleNamespace
     """
-    from dtctl.sim.step import estimators, metrics, mimo_estimators, mimo_law, plants
     from dtctl.sim.step.lang import bind, numpy_namespace
 
-    functions = (
+    space = {**numpy_namespace(dtype), "DECOUPLING_RCOND": DECOUPLING_RCOND, **_model_functions(compiled.functions)}
+    return bind(mimo_step_functions(), space)
+
+
+def mimo_step_functions() -> tuple:
+    """The components of the MIMO loop (:mod:`dtctl.sim.step`), the one list every backend binds.
+
+    Returns
+    -------
+    tuple of function
+    """
+    from dtctl.sim.step import estimators, metrics, mimo_estimators, mimo_law, plants
+
+    return (
         mimo_law.mimo_external_input,
         mimo_law.decoupling_input,
         mimo_law.joint_pd_input,
@@ -168,8 +180,6 @@ def mimo_backend(compiled: MimoCompiled, dtype=np.float64):
         metrics.running_max,
         metrics.within_bound,
     )
-    space = {**numpy_namespace(dtype), "DECOUPLING_RCOND": DECOUPLING_RCOND, **_model_functions(compiled.functions)}
-    return bind(functions, space)
 
 
 @dataclass(frozen=True)

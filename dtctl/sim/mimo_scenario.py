@@ -3,7 +3,7 @@
 The MIMO counterpart of :mod:`dtctl.sim.scenario` for ``dtctl simulate`` and
 ``dtctl report``: it reads a scenario's keys (controller, plant, steps, truth,
 design, initial, x0, kp/kd per joint, references per output), runs it once
-(B = 1, numpy) and gives the metrics per output in the ``simulate --json``
+(B = 1, on the numpy loop or the numba kernel of :mod:`dtctl.sim.mimo_kernel`) and gives the metrics per output in the ``simulate --json``
 form and the signals as CSV columns (docs/mimo.md).
 """
 
@@ -17,6 +17,8 @@ import sympy
 
 from dtctl.errors import CaseError, ModelError
 from dtctl.sim.mimo_batch import MimoCompiled, MimoRun, compile_mimo, simulate_mimo
+from dtctl.sim.mimo_kernel import choose_mimo_engine, compile_mimo_kernel, simulate_mimo_compiled
+from dtctl.sim.step.constants import RK4_SUBSTEPS
 
 CONTROLLERS = ("nominal", "adaptive", "pd")
 """The controllers a MIMO scenario may ask for."""
@@ -253,8 +255,9 @@ def _zero_radius(analysis, compiled: MimoCompiled, values: np.ndarray, lineariza
     return float(np.max(np.abs(np.linalg.eigvals(matrix)))) if np.all(np.isfinite(matrix)) else float("inf")
 
 
-def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled | None = None, progress=None, linearization=None) -> MimoScenarioResult:
-    """Run scenario ``name`` of a MIMO case once (B = 1, numpy backend), recording every signal.
+def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled | None = None, progress=None, linearization=None,
+                           engine: str = "numpy") -> MimoScenarioResult:
+    """Run scenario ``name`` of a MIMO case once (B = 1, numpy or numba backend), recording every signal.
 
     Parameters
     ----------
@@ -269,6 +272,9 @@ def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled 
         :func:`zero_dynamics_linearization` of the analysis, built once by a
         caller that runs several scenarios (an analysis without the symbolic
         zero-dynamics Jacobian; default: built here when needed).
+    engine : {"numpy", "numba", "auto"}
+        The loop's backend (:func:`dtctl.sim.mimo_kernel.choose_mimo_engine`; ``auto``: the kernel
+        when it is built for ``compiled`` or the numpy loop would be slow).
 
     Returns
     -------
@@ -280,6 +286,8 @@ def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled 
         An unknown scenario or one the MIMO loop cannot run (exit 2).
     ModelError
         No decoupling law to simulate (exit 1).
+    NotImplementedError
+        ``engine="numba"`` for a model numba cannot compile.
     """
     if name not in case.spec.scenarios:
         known = ", ".join(case.spec.scenarios) or "none"
@@ -289,7 +297,18 @@ def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled 
     steps = arguments.pop("steps")
     references = arguments.pop("references")
     alpha = [channel.alpha for channel in analysis.tracking.channels]
-    run = simulate_mimo(compiled, alpha, references, steps, progress=progress, **arguments)
+    chosen = choose_mimo_engine(compiled, arguments["plant"], steps, RK4_SUBSTEPS, engine)
+    if chosen == "numba":
+        try:
+            kernel = compile_mimo_kernel(analysis, compiled)
+        except NotImplementedError:
+            if engine == "numba":
+                raise
+            chosen = "numpy"
+    if chosen == "numba":
+        run = simulate_mimo_compiled(compiled, kernel, alpha, references, steps, progress=progress, **arguments)
+    else:
+        run = simulate_mimo(compiled, alpha, references, steps, progress=progress, **arguments)
     return MimoScenarioResult(
         name=name,
         controller=arguments["controller"],
@@ -302,6 +321,7 @@ def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled 
         state_names=tuple(s.name for s in case.model.states),
         theta_names=tuple(s.name for s in case.model.unknown),
         zero_dynamics_radius=_zero_radius(analysis, compiled, arguments["truth"], linearization),
+        engine=chosen,
         true_unknowns={s.name: float(arguments["truth"][i]) for s, i in zip(case.model.unknown, compiled.unknown_index)},
     )
 

@@ -1,0 +1,382 @@
+"""The MIMO closed loop on the compiled (numba) backend (issue 17; docs/mimo.md).
+
+The same components as :func:`dtctl.sim.mimo_batch.simulate_mimo` - the
+decoupling law and PD per joint of :mod:`dtctl.sim.step.mimo_law`, the
+multi-output RLS and projection, the plant steps and the divergence guard of
+:mod:`dtctl.sim.step` (the list :func:`~dtctl.sim.mimo_batch.mimo_step_functions`)
+- bound to numba scalars (:func:`dtctl.sim.step.lang.numba_namespace`) over the
+case's model functions printed by :func:`dtctl.sim.codegen.scalar_function`
+with the input vector ``u`` (m,) (``_dtu[j]`` where the SISO functions read a
+scalar ``_dtu``).  The loop over runs and steps below only sequences them and
+records the signals; the setup (checks, arrays) and the metrics are
+:func:`~dtctl.sim.mimo_batch.prepare_mimo` and
+:func:`~dtctl.sim.mimo_batch.mimo_result`, shared with the numpy driver.  So
+both engines perform the same IEEE operations in the same order; they differ
+only where numpy's ``sin``/``cos`` (SIMD) and libm's round differently (about
+1 ulp per call).
+
+The loop is disk-cached (:func:`dtctl.sim.jitcache.disk_cached`): a second
+process loads the machine code instead of compiling.  The kernel of a case is
+kept in ``MimoCompiled.built["kernel"]`` (as long as the compiled model lives).
+
+numba is imported when a kernel is built, not with this module.
+
+Engine choice (:func:`choose_mimo_engine`), the rule of :mod:`dtctl.sim.backend`:
+``auto`` takes the kernel when it is already built for the case, or when the
+numpy loop's estimated time exceeds :data:`dtctl.sim.backend.AUTO_SECONDS`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dtctl.sim.mimo_batch import MimoCompiled, MimoRun, MimoSetup, mimo_result, mimo_step_functions, prepare_mimo
+from dtctl.sim.step.constants import DECOUPLING_RCOND
+
+__all__ = ["MIMO_NUMPY_SECONDS_PER_STEP", "MimoKernel", "choose_mimo_engine", "compile_mimo_kernel", "mimo_scalar_functions",
+           "simulate_mimo_compiled"]
+
+_JIT_OPTIONS = {"error_model": "numpy", "nogil": True}  # numpy semantics: x/0 is inf or nan, no exception
+_CONTROLLERS = {"adaptive": 0, "nominal": 1, "pd": 2}
+_PLANTS = {"discrete": 0, "zoh": 1}
+_ESTIMATORS = {"none": 0, "rls": 1, "projection": 2}
+
+MIMO_NUMPY_SECONDS_PER_STEP = {"discrete": 1.0e-3, "zoh": 1.0e-2}
+"""Estimated cost of one step of the numpy MIMO loop at B = 1 (zoh: 10 RK4 substeps), from benchmarks/bench_mimo.py."""
+
+
+def mimo_scalar_functions(analysis, compiled: MimoCompiled) -> dict:
+    """The case's model functions printed as scalar code, ``u`` a vector (m,).
+
+    Parameters
+    ----------
+    analysis : MimoAnalysisResult
+    compiled : MimoCompiled
+        ``compile_mimo(analysis)``: the expressions and the value order.
+
+    Returns
+    -------
+    dict
+        ``map``, ``rhs``, ``xi``, ``law``, ``output``, ``observation``, ``regressor`` ->
+        :class:`dtctl.sim.codegen.ScalarFunction`; one the case lacks (``rhs`` of a discrete
+        case, the regressor without unknowns) writes zeros and is never called.
+
+    Raises
+    ------
+    NotImplementedError
+        When numba cannot compile the printed code (see :func:`dtctl.sim.codegen.scalar_function`).
+    """
+    from dtctl.sim.codegen import scalar_function
+
+    model = analysis.model
+    values = tuple(compiled.value_symbols)
+    states, inputs = tuple(model.states), tuple(model.inputs)
+    nxt = tuple(analysis.regressor.next_symbols) if analysis.regressor is not None else ()
+    where = {s: f"_dtx[{i}]" for i, s in enumerate(states)}
+    where.update({s: f"_dtu[{j}]" for j, s in enumerate(inputs)})
+    where.update({s: f"_dtxn[{i}]" for i, s in enumerate(nxt)})
+    where.update({s: f"_dtv[{i}]" for i, s in enumerate(values)})
+    arguments = {
+        "map": (*states, *inputs, *values), "rhs": (*states, *inputs, *values),
+        "xi": (*states, *values), "law": (*states, *values), "output": (*states, *values),
+        "observation": (*states, *inputs, *nxt, *values), "regressor": (*states, *inputs, *nxt, *values),
+    }
+    rows = {"rhs": compiled.n, "observation": max(compiled.regressor_rows, 1),
+            "regressor": max(compiled.regressor_rows, 1) * max(compiled.unknown_index.size, 1)}
+    out = {}
+    for name, args in arguments.items():
+        if name in compiled.functions:
+            out[name] = scalar_function(name, args, list(compiled.functions[name].expressions), where)
+        else:
+            out[name] = scalar_function(name, (), [0.0] * rows[name], {})
+    return out
+
+
+@dataclass(frozen=True)
+class MimoKernel:
+    """The compiled MIMO loop of one case.
+
+    Attributes
+    ----------
+    loop : numba dispatcher
+        Disk-cached when the cache is usable (``loop.dtctl_cache_path``).
+    sources : dict
+        Name -> the printed Python source of each model function.
+    codegen_seconds : float
+        Printing the functions (sympy cse and printer).
+    jit_seconds : float
+        Compiling the loop, or loading it from the disk cache (a warm-up call).
+    """
+
+    loop: object = field(repr=False)
+    sources: dict = field(repr=False)
+    codegen_seconds: float
+    jit_seconds: float
+
+
+def _make_loop(dispatchers: dict, n: int, m: int, p: int, r: int, total_g: int):
+    """The njit loop over runs and steps, closing over the bound step functions and the case's sizes."""
+    import numba
+
+    from dtctl.sim.step.lang import bind, numba_namespace
+
+    space = {**numba_namespace(np.float64, _JIT_OPTIONS), "DECOUPLING_RCOND": DECOUPLING_RCOND,
+             **{f"model_{name}": dispatcher for name, dispatcher in dispatchers.items()}}
+    step = bind(mimo_step_functions(), space, compile=numba.njit(**_JIT_OPTIONS))
+    decoupling_input, joint_pd_input = step.decoupling_input, step.joint_pd_input
+    rls_update, projection_update = step.rls_update, step.mimo_projection_update
+    discrete_step, rk4_step, within_bound = step.discrete_step, step.rk4_step, step.within_bound
+    f_output, f_obs, f_reg = dispatchers["output"], dispatchers["observation"], dispatchers["regressor"]
+    r_rows = max(r, 1)
+    p_cols = max(p, 1)
+    g_cols = max(total_g, 1)
+
+    def loop(steps, controller, plant, estimator, substeps, h, period, bound, gain, offset, degrees, alpha, table, kp, kd, R, unknown,
+             plant_values, controller_values, x0, theta0, P0, tr_y, tr_x, tr_u, tr_theta, tr_held, alive, unstable_at):  # pragma: no cover - compiled
+        B = x0.shape[0]
+        for b in range(B):  # serial: one run per scenario (a global numba.prange would need the module in the loop's globals)
+            x = x0[b].copy()
+            theta = theta0[b].copy()
+            P = P0[b].copy()
+            pv = plant_values[b]
+            cv = controller_values[b].copy()
+            xn = np.empty(n)
+            xs = np.empty(n)
+            k1 = np.empty(n)
+            k2 = np.empty(n)
+            k3 = np.empty(n)
+            k4 = np.empty(n)
+            xi = np.empty(g_cols)
+            ad = np.empty(m + m * m)
+            v = np.empty(m)
+            N = np.empty((m, m))
+            w = np.empty((m, 1))
+            held = np.zeros(1, dtype=np.bool_)
+            y = np.empty(m)
+            err = np.zeros(m)
+            u = np.zeros(m)
+            u_prev = np.zeros(m)
+            ym_flat = np.empty(total_g + m)
+            ym_now = np.empty(m)
+            psi = np.empty(r_rows * p_cols)
+            Y = np.empty(r_rows)
+            P_psi = np.empty((p_cols, r_rows))
+            S = np.empty((r_rows, r_rows))
+            M = np.empty((r_rows, 1 + p_cols))
+            scaled = np.empty(r_rows)
+            stopped = -1
+            for k in range(steps):
+                for j in range(p):
+                    cv[unknown[j]] = theta[j]
+                f_output(x, u, x, pv, y)
+                for i in range(m):
+                    tr_y[b, k, i] = y[i]
+                for i in range(n):
+                    tr_x[b, k, i] = x[i]
+                for j in range(p):
+                    tr_theta[b, k, j] = theta[j]
+                at = 0
+                for i in range(m):
+                    g = degrees[i]
+                    for s in range(g + 1):
+                        ym_flat[at + s] = table[i, k + s]
+                    at = at + g + 1
+                if controller == 2:
+                    for i in range(m):
+                        ym_now[i] = table[i, k]
+                    joint_pd_input(x, ym_now, cv, err, k == 0, kp, kd, period, m, y, err, u)
+                    held[0] = False
+                else:
+                    decoupling_input(x, ym_flat, cv, alpha, u_prev, degrees, m, xi, ad, v, N, w, u, held)
+                if plant == 0:
+                    discrete_step(x, u, pv, xn)
+                else:
+                    rk4_step(x, u, pv, h, substeps, n, xn, xs, k1, k2, k3, k4)
+                ok = True
+                for j in range(m):
+                    if not within_bound(xn, n, u[j], bound):
+                        ok = False
+                if not ok:  # the run stops: x, theta and y stay as they are, the inputs NaN (as the numpy driver)
+                    stopped = k
+                    break
+                if estimator == 1:
+                    f_reg(x, u, xn, cv, psi)
+                    f_obs(x, u, xn, cv, Y)
+                    rls_update(theta, P, psi, Y, R, p, r, P_psi, S, M, True)
+                elif estimator == 2:
+                    f_reg(x, u, xn, cv, psi)
+                    f_obs(x, u, xn, cv, Y)
+                    projection_update(theta, psi, Y, gain, offset, p, r, scaled, True)
+                for j in range(m):
+                    tr_u[b, k, j] = u[j]
+                    u_prev[j] = u[j]
+                tr_held[b, k] = held[0]
+                for i in range(n):
+                    x[i] = xn[i]
+            if stopped >= 0:
+                alive[b] = False
+                unstable_at[b] = stopped
+                for k in range(stopped + 1, steps + 1):
+                    for i in range(m):
+                        tr_y[b, k, i] = y[i]
+                    for i in range(n):
+                        tr_x[b, k, i] = x[i]
+                    for j in range(p):
+                        tr_theta[b, k, j] = theta[j]
+            else:
+                f_output(x, u, x, pv, y)
+                for i in range(m):
+                    tr_y[b, steps, i] = y[i]
+                for i in range(n):
+                    tr_x[b, steps, i] = x[i]
+                for j in range(p):
+                    tr_theta[b, steps, j] = theta[j]
+
+    from dtctl.sim.jitcache import disk_cached
+
+    return disk_cached(numba.njit(**_JIT_OPTIONS)(loop))
+
+
+def _arguments(setup: MimoSetup) -> tuple:
+    """The loop's arguments (batch-first, C-contiguous, the dtypes the warm-up compiled) and the record arrays."""
+    B, K, n, m, p = setup.B, setup.steps, setup.n, setup.m, setup.p
+    r, pc = max(setup.r, 1), max(p, 1)
+
+    def rows(a):
+        return np.ascontiguousarray(np.moveaxis(a, -1, 0), dtype=np.float64)
+
+    R = np.eye(r) if setup.r == 0 else np.ascontiguousarray(setup.R, dtype=np.float64)
+    P0 = np.broadcast_to(np.eye(pc), (B, pc, pc)).copy() if p == 0 else rows(setup.P0)
+    estimator = _ESTIMATORS[setup.estimator] if setup.controller == "adaptive" else 0
+    fixed = (int(K), _CONTROLLERS[setup.controller], _PLANTS[setup.plant], estimator, int(setup.substeps), float(setup.h),
+             float(setup.period), float(setup.bound), float(setup.gain), float(setup.offset),
+             np.ascontiguousarray(setup.degrees, dtype=np.int64), np.ascontiguousarray(setup.alpha, dtype=np.float64),
+             np.ascontiguousarray(setup.table, dtype=np.float64), np.ascontiguousarray(setup.kp, dtype=np.float64),
+             np.ascontiguousarray(setup.kd, dtype=np.float64), R, np.ascontiguousarray(setup.unknown, dtype=np.int64),
+             rows(setup.plant_values), rows(setup.controller_values), rows(setup.x0), rows(setup.theta0).reshape(B, p), P0)
+    record = (np.full((B, K + 1, m), np.nan), np.full((B, K + 1, n), np.nan), np.full((B, K, m), np.nan),
+              np.full((B, K + 1, p), np.nan), np.zeros((B, K), dtype=np.bool_), np.ones(B, dtype=np.bool_),
+              np.full(B, -1, dtype=np.int64))
+    return fixed, record
+
+
+def compile_mimo_kernel(analysis, compiled: MimoCompiled) -> MimoKernel:
+    """The compiled loop of a MIMO case, built once per :class:`MimoCompiled` (kept in ``compiled.built["kernel"]``).
+
+    Parameters
+    ----------
+    analysis : MimoAnalysisResult
+    compiled : MimoCompiled
+
+    Returns
+    -------
+    MimoKernel
+
+    Raises
+    ------
+    NotImplementedError
+        When numba cannot compile the printed model functions.
+    """
+    import numba
+
+    kernel = compiled.built.get("kernel")
+    if kernel is not None:
+        return kernel
+    start = time.perf_counter()
+    functions = mimo_scalar_functions(analysis, compiled)
+    codegen = time.perf_counter() - start
+    dispatchers = {name: numba.njit(**_JIT_OPTIONS)(f.function) for name, f in functions.items()}
+    start = time.perf_counter()
+    loop = _make_loop(dispatchers, compiled.n, compiled.m, compiled.unknown_index.size, compiled.regressor_rows, int(compiled.degrees.sum()))
+    try:
+        _warm_up(compiled, loop)
+    except Exception:
+        if not hasattr(loop, "dtctl_in_memory"):
+            raise
+        loop = loop.dtctl_in_memory  # the disk cache failed to load: compile in memory
+        _warm_up(compiled, loop)
+    kernel = MimoKernel(loop=loop, sources={name: f.source for name, f in functions.items()}, codegen_seconds=codegen,
+                        jit_seconds=time.perf_counter() - start)
+    compiled.built["kernel"] = kernel
+    return kernel
+
+
+def _warm_up(compiled: MimoCompiled, loop) -> None:
+    """Compile (or load) ``loop`` by a run of no step, with the argument types :func:`simulate_mimo_compiled` passes."""
+    alpha = [np.zeros(int(g)) for g in compiled.degrees]
+    refs = [lambda k: np.zeros(np.shape(k))] * compiled.m
+    fixed, record = _arguments(prepare_mimo(compiled, alpha, refs, 0))
+    loop(*fixed, *record)
+
+
+def simulate_mimo_compiled(compiled: MimoCompiled, kernel: MimoKernel, alpha, references, steps: int, progress=None, **options) -> MimoRun:
+    """:func:`dtctl.sim.mimo_batch.simulate_mimo` on the compiled kernel (same arguments, same result but for libm's last bits).
+
+    Parameters
+    ----------
+    compiled : MimoCompiled
+    kernel : MimoKernel
+        ``compile_mimo_kernel(analysis, compiled)``.
+    alpha, references, steps
+        As :func:`~dtctl.sim.mimo_batch.simulate_mimo`.
+    progress : callable, optional
+        ``progress(steps)`` once, when the runs are done.
+    **options
+        The keyword arguments of :func:`~dtctl.sim.mimo_batch.simulate_mimo` (controller, plant, truth, ...).
+
+    Returns
+    -------
+    MimoRun
+    """
+    setup = prepare_mimo(compiled, alpha, references, steps, **options)
+    fixed, record = _arguments(setup)
+    kernel.loop(*fixed, *record)
+    tr_y, tr_x, tr_u, tr_theta, tr_held, alive, unstable_at = record
+    if progress is not None:
+        progress(setup.steps)
+
+    def last(a):
+        return np.ascontiguousarray(np.moveaxis(a, 0, -1))
+
+    return mimo_result(setup, last(tr_y), last(tr_x), last(tr_u), last(tr_theta), last(tr_held), alive, unstable_at)
+
+
+def estimated_numpy_seconds(plant: str, steps: int, substeps: int, batch: int = 1) -> float:
+    """A rough estimate of the numpy MIMO loop's time (:data:`MIMO_NUMPY_SECONDS_PER_STEP`, growing slowly with B)."""
+    per_step = MIMO_NUMPY_SECONDS_PER_STEP.get(plant, MIMO_NUMPY_SECONDS_PER_STEP["zoh"])
+    if plant == "zoh":
+        per_step *= substeps / 10
+    return steps * per_step * (1.0 + batch / 100.0)
+
+
+def choose_mimo_engine(compiled: MimoCompiled, plant: str, steps: int, substeps: int, engine: str = "auto", batch: int = 1) -> str:
+    """``"numpy"`` or ``"numba"`` for a MIMO run (the rule of :func:`dtctl.sim.backend.choose_engine`).
+
+    Parameters
+    ----------
+    compiled : MimoCompiled
+    plant : str
+    steps, substeps, batch : int
+    engine : {"auto", "numpy", "numba"}
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    ValueError
+        For another engine (``c``: the MIMO controller has no C backend yet).
+    """
+    from dtctl.sim.backend import AUTO_SECONDS
+
+    if engine not in ("auto", "numpy", "numba"):
+        raise ValueError(f"{engine}: the loop of several inputs runs on the numpy or numba engine (no C backend yet; docs/mimo.md)")
+    if engine != "auto":
+        return engine
+    if "kernel" in compiled.built:
+        return "numba"
+    return "numba" if estimated_numpy_seconds(plant, steps, substeps, batch) > AUTO_SECONDS else "numpy"
