@@ -163,8 +163,9 @@ def test_report_has_panels_and_metrics_per_output(tmp_path):
     assert data.run_figures["adaptive"].startswith(("<svg", "<img"))
 
 
-def test_report_of_an_extended_case_shows_the_analysis_without_runs(tmp_path):
-    # the loop of a dynamically extended case is not available: simulate refuses it (exit 1), the report skips the runs
+def test_report_of_an_extended_case_shows_the_analysis_and_its_runs(tmp_path):
+    # the loop of a dynamically extended case runs its extended model (tests/test_mimo_extension_loop.py):
+    # simulate runs it, the report shows the extension and the run (before: refused, exit 1, no runs)
     from test_mimo_analysis import write_case
 
     from dtctl.case.loader import load_case
@@ -174,9 +175,10 @@ def test_report_of_an_extended_case_shows_the_analysis_without_runs(tmp_path):
     path.write_text(path.read_text() + "reference:\n- {type: sines, terms: [{amplitude: 0.1, period: 50}]}\n"
                     "- {type: sines, terms: [{amplitude: 0.1, period: 70}]}\nscenarios:\n  run: {controller: nominal, steps: 20}\n")
     result = CliRunner().invoke(cli, ["simulate", str(path), "--out", str(tmp_path / "out")])
-    assert result.exit_code == 1 and "dynamically extended" in result.output
+    assert result.exit_code == 0, result.output
     data = collect(load_case(path), attraction=False)
-    assert data.runs == {} and data.analysis["dynamic_extension"] is not None
+    assert list(data.runs) == ["run"] and data.runs["run"]["stable"] and data.analysis["dynamic_extension"] is not None
+    assert "z1_u1" in data.signals["run"]
 
 
 def test_sweep_of_a_case_with_several_inputs_is_refused_with_a_message(tmp_path):

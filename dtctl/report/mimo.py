@@ -21,8 +21,8 @@ def is_mimo_case(case) -> bool:
 
 
 def has_loop(analysis) -> bool:
-    """Whether the analysis gives a decoupling law to simulate (a vector relative degree, no dynamic extension)."""
-    return analysis.decoupling is not None and analysis.tracking is not None and analysis.extension is None and analysis.decoupling.affine
+    """Whether the analysis gives a decoupling law to simulate (a vector relative degree; a dynamic extension runs its extended model)."""
+    return analysis.decoupling is not None and analysis.tracking is not None and analysis.decoupling.affine
 
 
 def mimo_run(case, analysis, name: str, compiled=None) -> tuple[dict, dict, str]:

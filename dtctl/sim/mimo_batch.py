@@ -74,7 +74,9 @@ def compile_mimo(analysis) -> MimoCompiled:
     Parameters
     ----------
     analysis : MimoAnalysisResult
-        Of a case whose decoupling matrix is nonsingular without extension and affine in u.
+        Of a case with a vector relative degree and y(k+g) affine in u.  A dynamically extended
+        case compiles its extended model (``analysis.model``: the delayed inputs are the states
+        ``z<i>_<input>``, z(k+1) = the new input, which the law drives): a discrete map.
 
     Returns
     -------
@@ -83,11 +85,9 @@ def compile_mimo(analysis) -> MimoCompiled:
     Raises
     ------
     ValueError
-        When the case was dynamically extended or is not affine in the inputs.
+        When the case is not affine in the inputs.
     """
     model = analysis.model
-    if analysis.extension is not None:
-        raise ValueError("the closed loop of a dynamically extended case is not available yet (docs/mimo.md)")
     if analysis.decoupling is None or not analysis.decoupling.affine:
         raise ValueError("the decoupling law needs y(k+g) affine in the inputs")
     values = (*model.parameters, *model.constants, *model.design)
@@ -421,7 +421,7 @@ def prepare_mimo(compiled: MimoCompiled, alpha, references, steps: int, *, contr
         B = max(B, np.shape(x0)[1])
     if initial is not None and np.ndim(initial) == 2:
         B = max(B, np.shape(initial)[1])
-    plant_values = np.broadcast_to(truth.reshape(V, -1), (V, B)).copy()
+    plant_values = np.broadcast_to(truth.reshape(V, -1) if truth.ndim == 2 else truth.reshape(V, 1), (V, B)).copy()  # V may be 0
     x = np.zeros((n, B)) if x0 is None else np.broadcast_to(np.asarray(x0, dtype=float).reshape(n, -1), (n, B)).copy()
     base = np.asarray(compiled.nominal_values if controller_values is None else controller_values, dtype=float)
     theta = np.broadcast_to(base[unknown].reshape(p, 1), (p, B)).copy()

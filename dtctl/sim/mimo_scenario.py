@@ -164,11 +164,13 @@ def scenario_arguments(case, analysis, compiled: MimoCompiled, name: str) -> dic
     spec = case.spec
     scenario = spec.scenarios[name]
     path = f"scenarios.{name}"
-    model = case.model
+    model = analysis.model  # the extended model when the case was dynamically extended (its delay states z)
     if scenario.controller not in CONTROLLERS:
         raise CaseError.single(case.file, f"{path}.controller", f"a case with several inputs runs {', '.join(CONTROLLERS)}, not {scenario.controller}")
     if scenario.plant not in PLANTS or scenario.plant_case is not None:
         raise CaseError.single(case.file, f"{path}.plant", f"a case with several inputs runs plant {' or '.join(PLANTS)} of its own model (no plant_case, no testbed yet)")
+    if scenario.plant == "zoh" and analysis.extension is not None:
+        raise CaseError.single(case.file, f"{path}.plant", "the dynamically extended model is a discrete map (the delayed inputs are its states): plant discrete")
     if scenario.plant == "zoh" and "rhs" not in compiled.functions:
         raise CaseError.single(case.file, f"{path}.plant", "plant: zoh needs a continuous case (kind: continuous)")
     references = scenario.reference if scenario.reference is not None else spec.reference
@@ -318,7 +320,7 @@ def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled 
         run=run,
         outputs=tuple(str(text) for text in case.spec.output),
         input_names=tuple(s.name for s in case.model.inputs),
-        state_names=tuple(s.name for s in case.model.states),
+        state_names=tuple(s.name for s in analysis.model.states),
         theta_names=tuple(s.name for s in case.model.unknown),
         zero_dynamics_radius=_zero_radius(analysis, compiled, arguments["truth"], linearization),
         engine=chosen,
@@ -341,7 +343,7 @@ def compile_model_or_refuse(case, analysis) -> MimoCompiled:
     Raises
     ------
     ModelError
-        No vector relative degree, a dynamic extension, or y(k+g) not affine in the inputs.
+        No vector relative degree, or y(k+g) not affine in the inputs.
     """
     if analysis.decoupling is None or analysis.tracking is None:
         raise ModelError(case.file, "output", "the vector relative degree is not defined at the equilibrium; there is no decoupling law to simulate")
