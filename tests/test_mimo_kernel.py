@@ -66,6 +66,7 @@ SCENARIOS = {
     "nominal": {"controller": "nominal"},
     "nominal-heavy": {"controller": "nominal", "truth": "heavy"},
     "adaptive-rls": {"controller": "adaptive", "truth": "heavy", "initial": [0.15]},
+    "adaptive-weighted": {"controller": "adaptive", "truth": "heavy", "initial": [0.15], "P0": [[0.01]], "R": [[1.0, 0.0], [0.0, 4.0]]},
     "adaptive-projection": {"controller": "adaptive", "truth": "heavy", "initial": [0.15], "estimator": "projection", "offset": 1e-3},
     "pd": {"controller": "pd", "truth": "heavy", "kp": [20.0, 10.0], "kd": [2.0, 1.0]},
     "adaptive-zoh": {"controller": "adaptive", "plant": "zoh", "truth": "heavy", "initial": [0.15]},
@@ -90,7 +91,7 @@ def test_kernel_runs_the_numpy_loop(arm, key):
     b = simulate_mimo_compiled(compiled, kernel, alpha, case.spec.reference, steps, **kw)
     assert a.stable.all()
     compare(a, b, what=key)
-    if kw["controller"] == "adaptive" and kw.get("plant") != "zoh":  # not a vacuous agreement: the loop did converge
+    if kw["controller"] == "adaptive" and kw.get("plant") != "zoh" and "P0" not in kw:  # not vacuous: the loop did converge (P0 = 0.01 holds it back)
         assert abs(b.theta[-1, 0, 0] - 1.0) < 1e-5
 
 

@@ -256,8 +256,8 @@ def simulate_mimo(
     truth=None,
     initial=None,
     x0=None,
-    P0: float = 100.0,
-    R: float = 1.0,
+    P0=100.0,
+    R=1.0,
     kp=None,
     kd=None,
     substeps: int = RK4_SUBSTEPS,
@@ -287,8 +287,9 @@ def simulate_mimo(
         Initial estimates (adaptive; default: the nominal values).
     x0 : ndarray, shape (n,) or (n, B), optional
         Initial state (default 0).
-    P0, R : float
-        RLS covariance and output weight (times the identity).
+    P0, R : float or array_like
+        RLS initial covariance and output weight: a positive number (times the identity) or an SPD
+        matrix, (p, p) and (r, r) (checked by :func:`dtctl.sim.estimators.rls_init` and ``rls_weight``).
     kp, kd : sequence of float, length m
         PD gains per joint.
     substeps : int
@@ -395,7 +396,8 @@ def prepare_mimo(compiled: MimoCompiled, alpha, references, steps: int, *, contr
     ------
     ValueError
         An unknown controller, plant or estimator, a zoh plant on a discrete case, an adaptive
-        controller without regressor, projection settings outside eq 5.24, PD without gains.
+        controller without regressor, projection settings outside eq 5.24, PD without gains, a P0 or R
+        that is not a positive number or an SPD matrix of the right size.
     """
     if controller not in ("nominal", "adaptive", "pd"):
         raise ValueError(f"controller must be nominal, adaptive or pd, found {controller!r}")
@@ -434,11 +436,17 @@ def prepare_mimo(compiled: MimoCompiled, alpha, references, steps: int, *, contr
     if flat_alpha.shape != (total_g,):
         raise ValueError(f"alpha must give g_i coefficients per output ({total_g} in all), found {flat_alpha.size}")
     r = compiled.regressor_rows
+    P_batch = np.broadcast_to(np.eye(p).reshape(p, p, 1), (p, p, B)).copy()
+    R_matrix = np.eye(r) if r else np.zeros((0, 0))
+    if controller == "adaptive" and estimator == "rls" and p and r:
+        from dtctl.sim.estimators import rls_init, rls_weight
+
+        P_batch = np.ascontiguousarray(np.moveaxis(rls_init(np.zeros(p), P0, B).P, 0, -1))  # a number: P0 I; or an SPD (p, p) matrix
+        R_matrix = rls_weight(R, r).matrix
     return MimoSetup(
         n=n, m=m, p=p, r=r, B=B, steps=int(steps), total_g=total_g, controller=controller, plant=plant, estimator=estimator,
         degrees=np.asarray(degrees, dtype=np.int64), unknown=np.asarray(unknown, dtype=np.int64), plant_values=plant_values,
-        controller_values=cv, x0=x, theta0=theta, P0=np.broadcast_to((float(P0) * np.eye(p)).reshape(p, p, 1), (p, p, B)).copy(),
-        R=float(R) * np.eye(r) if r else np.zeros((0, 0)), alpha=flat_alpha, table=reference_table(references, steps, degrees, period),
+        controller_values=cv, x0=x, theta0=theta, P0=P_batch, R=R_matrix, alpha=flat_alpha, table=reference_table(references, steps, degrees, period),
         kp=np.asarray(kp if kp is not None else np.zeros(m), dtype=float), kd=np.asarray(kd if kd is not None else np.zeros(m), dtype=float),
         period=period, h=period / substeps, bound=float(bound), gain=float(gain), offset=float(offset), substeps=int(substeps),
     )

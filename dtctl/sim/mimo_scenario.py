@@ -204,15 +204,20 @@ def scenario_arguments(case, analysis, compiled: MimoCompiled, name: str) -> dic
             raise CaseError.single(case.file, "estimator.type", f"the adaptive loop of several outputs uses {' or '.join(ESTIMATORS)}, not {estimator.type}")
         if "regressor" not in compiled.functions:
             raise CaseError.single(case.file, path, "an adaptive controller needs unknown parameters that enter linearly (no regressor form)")
-        for key in ("P0", "R") if estimator.type == "rls" else ():
-            if not isinstance(getattr(estimator, key), (int, float)):
-                raise CaseError.single(case.file, f"estimator.{key}", "the loop of several outputs takes a number (times the identity)")
+        if estimator.type == "rls":
+            from dtctl.sim.estimators import rls_init, rls_weight
+
+            for key, check in (("P0", lambda v: rls_init(np.zeros(len(unknown)), v, 1)), ("R", lambda v: rls_weight(v, compiled.regressor_rows))):
+                try:
+                    check(getattr(estimator, key))
+                except ValueError as exc:
+                    raise CaseError.single(case.file, f"estimator.{key}", f"{exc} (P0 is p x p = {len(unknown)}, R r x r = {compiled.regressor_rows})") from exc
         initial = nominal[unknown].copy()
         for key, value in {**estimator.initial, **scenario.initial}.items():
             initial[unknown_names.index(key)] = float(value)
         arguments.update(initial=initial, controller_values=nominal, estimator=estimator.type, gain=float(estimator.gain), offset=float(estimator.offset))
         if estimator.type == "rls":
-            arguments.update(P0=float(estimator.P0), R=float(estimator.R))
+            arguments.update(P0=estimator.P0, R=estimator.R)
     else:
         for key, value in scenario.initial.items():  # nominal: the law's parameter values
             nominal[column[key]] = float(value)
