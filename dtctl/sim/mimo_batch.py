@@ -8,8 +8,10 @@ m-input laws of :mod:`dtctl.sim.step.mimo_law`.  They are bound here to
 numpy (batch-last arrays) over the case's MIMO model functions, whose input
 argument ``u`` is the vector (m,) of inputs instead of a scalar (the step
 functions pass ``u`` through untouched, so the plant steps serve unchanged).
-This module only sequences the calls and keeps the bookkeeping; the numba
-kernel and C backends need the wiring listed in docs/mimo.md.
+This module only sequences the calls and keeps the bookkeeping; the setup
+(:func:`prepare_mimo`) and the metrics (:func:`mimo_result`) serve the numba
+kernel of :mod:`dtctl.sim.mimo_kernel` too.  A dynamically extended case runs
+its extended model (the delayed inputs are states).
 
 Controllers: ``nominal`` (decoupling law with the parameters' values),
 ``adaptive`` (certainty equivalence with RLS estimates), ``pd`` (per joint).
