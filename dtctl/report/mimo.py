@@ -41,7 +41,7 @@ def mimo_run(case, analysis, name: str, compiled=None) -> tuple[dict, dict, str]
     """
     from dtctl.sim.mimo_scenario import simulate_mimo_scenario
 
-    result = simulate_mimo_scenario(case, analysis, name, compiled=compiled)
+    result = simulate_mimo_scenario(case, analysis, name, compiled=compiled, engine="auto")  # numba for a long or ZOH run (dtctl.sim.mimo_kernel)
     metrics = result.run_dict()
     signals = result.signals()
     return metrics, signals, mimo_run_figure(case, name, signals, metrics, result.true_unknowns)
