@@ -219,6 +219,7 @@ def _make_loop(dispatchers: dict, n: int, m: int, p: int, r: int, total_g: int):
             if stopped >= 0:
                 alive[b] = False
                 unstable_at[b] = stopped
+                f_output(x, u, x, pv, y)  # the workspace y may hold the PD law's h(x) at the controller's values
                 for k in range(stopped + 1, steps + 1):
                     for i in range(m):
                         tr_y[b, k, i] = y[i]
