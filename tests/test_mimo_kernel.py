@@ -143,6 +143,15 @@ def test_kernel_is_built_once_and_loaded_from_the_disk_cache(arm):
     assert again.sources["law"].count("_dtu[") == 0 and "_dtu[1]" in again.sources["map"]  # u is a vector in the map, not in A, D
 
 
+def test_every_configuration_runs_on_the_one_compiled_signature(arm):
+    # controller, plant and estimator are integer codes, every array a fresh C-contiguous copy of one dtype:
+    # the warm-up's compilation serves every scenario (another signature would be another 10-30 s of JIT)
+    case, _, compiled, kernel, alpha, _ = arm
+    for key in SCENARIOS:
+        simulate_mimo_compiled(compiled, kernel, alpha, case.spec.reference, 3, **options(arm, key))
+    assert len(kernel.loop.signatures) == 1
+
+
 def test_auto_engine_follows_the_backend_rule(arm):
     case, result, _, _, _, _ = arm
     fresh = compile_mimo(result)

@@ -241,23 +241,27 @@ def _make_loop(dispatchers: dict, n: int, m: int, p: int, r: int, total_g: int):
     return disk_cached(numba.njit(**_JIT_OPTIONS)(loop))
 
 
+def _own(a, dtype=np.float64) -> np.ndarray:
+    """A fresh writable C-contiguous copy: numba compiles one version per array type (a read-only view is another type)."""
+    return np.array(a, dtype=dtype, order="C", copy=True)
+
+
 def _arguments(setup: MimoSetup) -> tuple:
-    """The loop's arguments (batch-first, C-contiguous, the dtypes the warm-up compiled) and the record arrays."""
+    """The loop's arguments (batch-first, the types the warm-up compiled) and the record arrays."""
     B, K, n, m, p = setup.B, setup.steps, setup.n, setup.m, setup.p
     r, pc = max(setup.r, 1), max(p, 1)
 
     def rows(a):
-        return np.ascontiguousarray(np.moveaxis(a, -1, 0), dtype=np.float64)
+        return _own(np.moveaxis(a, -1, 0))
 
-    R = np.eye(r) if setup.r == 0 else np.ascontiguousarray(setup.R, dtype=np.float64)
+    R = np.eye(r) if setup.r == 0 else _own(setup.R)
     P0 = np.broadcast_to(np.eye(pc), (B, pc, pc)).copy() if p == 0 else rows(setup.P0)
     estimator = _ESTIMATORS[setup.estimator] if setup.controller == "adaptive" else 0
     fixed = (int(K), _CONTROLLERS[setup.controller], _PLANTS[setup.plant], estimator, int(setup.substeps), float(setup.h),
              float(setup.period), float(setup.bound), float(setup.gain), float(setup.offset),
-             np.ascontiguousarray(setup.degrees, dtype=np.int64), np.ascontiguousarray(setup.alpha, dtype=np.float64),
-             np.ascontiguousarray(setup.table, dtype=np.float64), np.ascontiguousarray(setup.kp, dtype=np.float64),
-             np.ascontiguousarray(setup.kd, dtype=np.float64), R, np.ascontiguousarray(setup.unknown, dtype=np.int64),
-             rows(setup.plant_values), rows(setup.controller_values), rows(setup.x0), rows(setup.theta0).reshape(B, p), P0)
+             _own(setup.degrees, np.int64), _own(setup.alpha), _own(setup.table), _own(setup.kp), _own(setup.kd), R,
+             _own(setup.unknown, np.int64), rows(setup.plant_values), rows(setup.controller_values), rows(setup.x0),
+             rows(setup.theta0).reshape(B, p), P0)
     record = (np.full((B, K + 1, m), np.nan), np.full((B, K + 1, n), np.nan), np.full((B, K, m), np.nan),
               np.full((B, K + 1, p), np.nan), np.zeros((B, K), dtype=np.bool_), np.ones(B, dtype=np.bool_),
               np.full(B, -1, dtype=np.int64))
