@@ -36,7 +36,7 @@ import numpy as np
 from dtctl.sim.mimo_batch import MimoCompiled, MimoRun, MimoSetup, mimo_result, mimo_step_functions, prepare_mimo
 from dtctl.sim.step.constants import DECOUPLING_RCOND
 
-__all__ = ["MIMO_NUMPY_SECONDS_PER_STEP", "MimoKernel", "choose_mimo_engine", "compile_mimo_kernel", "mimo_scalar_functions",
+__all__ = ["MIMO_NUMPY_SECONDS_PER_STEP", "MimoKernel", "choose_mimo_engine", "compile_mimo_kernel", "estimated_numpy_seconds", "mimo_scalar_functions",
            "simulate_mimo_compiled"]
 
 _JIT_OPTIONS = {"error_model": "numpy", "nogil": True}  # numpy semantics: x/0 is inf or nan, no exception
