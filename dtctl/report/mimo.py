@@ -21,8 +21,8 @@ def is_mimo_case(case) -> bool:
 
 
 def has_loop(analysis) -> bool:
-    """Whether the analysis gives a decoupling law to simulate (a vector relative degree, no dynamic extension)."""
-    return analysis.decoupling is not None and analysis.tracking is not None and analysis.extension is None and analysis.decoupling.affine
+    """Whether the analysis gives a decoupling law to simulate (a vector relative degree; a dynamic extension runs its extended model)."""
+    return analysis.decoupling is not None and analysis.tracking is not None and analysis.decoupling.affine
 
 
 def mimo_run(case, analysis, name: str, compiled=None) -> tuple[dict, dict, str]:
@@ -41,7 +41,7 @@ def mimo_run(case, analysis, name: str, compiled=None) -> tuple[dict, dict, str]
     """
     from dtctl.sim.mimo_scenario import simulate_mimo_scenario
 
-    result = simulate_mimo_scenario(case, analysis, name, compiled=compiled)
+    result = simulate_mimo_scenario(case, analysis, name, compiled=compiled, engine="auto")  # numba for a long or ZOH run (dtctl.sim.mimo_kernel)
     metrics = result.run_dict()
     signals = result.signals()
     return metrics, signals, mimo_run_figure(case, name, signals, metrics, result.true_unknowns)

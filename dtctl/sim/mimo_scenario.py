@@ -3,7 +3,7 @@
 The MIMO counterpart of :mod:`dtctl.sim.scenario` for ``dtctl simulate`` and
 ``dtctl report``: it reads a scenario's keys (controller, plant, steps, truth,
 design, initial, x0, kp/kd per joint, references per output), runs it once
-(B = 1, numpy) and gives the metrics per output in the ``simulate --json``
+(B = 1, on the numpy loop or the numba kernel of :mod:`dtctl.sim.mimo_kernel`) and gives the metrics per output in the ``simulate --json``
 form and the signals as CSV columns (docs/mimo.md).
 """
 
@@ -17,6 +17,8 @@ import sympy
 
 from dtctl.errors import CaseError, ModelError
 from dtctl.sim.mimo_batch import MimoCompiled, MimoRun, compile_mimo, simulate_mimo
+from dtctl.sim.mimo_kernel import choose_mimo_engine, compile_mimo_kernel, simulate_mimo_compiled
+from dtctl.sim.step.constants import RK4_SUBSTEPS
 
 CONTROLLERS = ("nominal", "adaptive", "pd")
 """The controllers a MIMO scenario may ask for."""
@@ -162,11 +164,13 @@ def scenario_arguments(case, analysis, compiled: MimoCompiled, name: str) -> dic
     spec = case.spec
     scenario = spec.scenarios[name]
     path = f"scenarios.{name}"
-    model = case.model
+    model = analysis.model  # the extended model when the case was dynamically extended (its delay states z)
     if scenario.controller not in CONTROLLERS:
         raise CaseError.single(case.file, f"{path}.controller", f"a case with several inputs runs {', '.join(CONTROLLERS)}, not {scenario.controller}")
     if scenario.plant not in PLANTS or scenario.plant_case is not None:
         raise CaseError.single(case.file, f"{path}.plant", f"a case with several inputs runs plant {' or '.join(PLANTS)} of its own model (no plant_case, no testbed yet)")
+    if scenario.plant == "zoh" and analysis.extension is not None:
+        raise CaseError.single(case.file, f"{path}.plant", "the dynamically extended model is a discrete map (the delayed inputs are its states): plant discrete")
     if scenario.plant == "zoh" and "rhs" not in compiled.functions:
         raise CaseError.single(case.file, f"{path}.plant", "plant: zoh needs a continuous case (kind: continuous)")
     references = scenario.reference if scenario.reference is not None else spec.reference
@@ -200,15 +204,20 @@ def scenario_arguments(case, analysis, compiled: MimoCompiled, name: str) -> dic
             raise CaseError.single(case.file, "estimator.type", f"the adaptive loop of several outputs uses {' or '.join(ESTIMATORS)}, not {estimator.type}")
         if "regressor" not in compiled.functions:
             raise CaseError.single(case.file, path, "an adaptive controller needs unknown parameters that enter linearly (no regressor form)")
-        for key in ("P0", "R") if estimator.type == "rls" else ():
-            if not isinstance(getattr(estimator, key), (int, float)):
-                raise CaseError.single(case.file, f"estimator.{key}", "the loop of several outputs takes a number (times the identity)")
+        if estimator.type == "rls":
+            from dtctl.sim.estimators import rls_init, rls_weight
+
+            for key, check in (("P0", lambda v: rls_init(np.zeros(len(unknown)), v, 1)), ("R", lambda v: rls_weight(v, compiled.regressor_rows))):
+                try:
+                    check(getattr(estimator, key))
+                except ValueError as exc:
+                    raise CaseError.single(case.file, f"estimator.{key}", f"{exc} (P0 is p x p = {len(unknown)}, R r x r = {compiled.regressor_rows})") from exc
         initial = nominal[unknown].copy()
         for key, value in {**estimator.initial, **scenario.initial}.items():
             initial[unknown_names.index(key)] = float(value)
         arguments.update(initial=initial, controller_values=nominal, estimator=estimator.type, gain=float(estimator.gain), offset=float(estimator.offset))
         if estimator.type == "rls":
-            arguments.update(P0=float(estimator.P0), R=float(estimator.R))
+            arguments.update(P0=estimator.P0, R=estimator.R)
     else:
         for key, value in scenario.initial.items():  # nominal: the law's parameter values
             nominal[column[key]] = float(value)
@@ -253,8 +262,9 @@ def _zero_radius(analysis, compiled: MimoCompiled, values: np.ndarray, lineariza
     return float(np.max(np.abs(np.linalg.eigvals(matrix)))) if np.all(np.isfinite(matrix)) else float("inf")
 
 
-def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled | None = None, progress=None, linearization=None) -> MimoScenarioResult:
-    """Run scenario ``name`` of a MIMO case once (B = 1, numpy backend), recording every signal.
+def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled | None = None, progress=None, linearization=None,
+                           engine: str = "numpy") -> MimoScenarioResult:
+    """Run scenario ``name`` of a MIMO case once (B = 1, numpy or numba backend), recording every signal.
 
     Parameters
     ----------
@@ -269,6 +279,9 @@ def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled 
         :func:`zero_dynamics_linearization` of the analysis, built once by a
         caller that runs several scenarios (an analysis without the symbolic
         zero-dynamics Jacobian; default: built here when needed).
+    engine : {"numpy", "numba", "auto"}
+        The loop's backend (:func:`dtctl.sim.mimo_kernel.choose_mimo_engine`; ``auto``: the kernel
+        when it is built for ``compiled`` or the numpy loop would be slow).
 
     Returns
     -------
@@ -280,6 +293,8 @@ def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled 
         An unknown scenario or one the MIMO loop cannot run (exit 2).
     ModelError
         No decoupling law to simulate (exit 1).
+    NotImplementedError
+        ``engine="numba"`` for a model numba cannot compile.
     """
     if name not in case.spec.scenarios:
         known = ", ".join(case.spec.scenarios) or "none"
@@ -289,7 +304,18 @@ def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled 
     steps = arguments.pop("steps")
     references = arguments.pop("references")
     alpha = [channel.alpha for channel in analysis.tracking.channels]
-    run = simulate_mimo(compiled, alpha, references, steps, progress=progress, **arguments)
+    chosen = choose_mimo_engine(compiled, arguments["plant"], steps, RK4_SUBSTEPS, engine)
+    if chosen == "numba":
+        try:
+            kernel = compile_mimo_kernel(analysis, compiled)
+        except NotImplementedError:
+            if engine == "numba":
+                raise
+            chosen = "numpy"
+    if chosen == "numba":
+        run = simulate_mimo_compiled(compiled, kernel, alpha, references, steps, progress=progress, **arguments)
+    else:
+        run = simulate_mimo(compiled, alpha, references, steps, progress=progress, **arguments)
     return MimoScenarioResult(
         name=name,
         controller=arguments["controller"],
@@ -299,9 +325,10 @@ def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled 
         run=run,
         outputs=tuple(str(text) for text in case.spec.output),
         input_names=tuple(s.name for s in case.model.inputs),
-        state_names=tuple(s.name for s in case.model.states),
+        state_names=tuple(s.name for s in analysis.model.states),
         theta_names=tuple(s.name for s in case.model.unknown),
         zero_dynamics_radius=_zero_radius(analysis, compiled, arguments["truth"], linearization),
+        engine=chosen,
         true_unknowns={s.name: float(arguments["truth"][i]) for s, i in zip(case.model.unknown, compiled.unknown_index)},
     )
 
@@ -321,7 +348,7 @@ def compile_model_or_refuse(case, analysis) -> MimoCompiled:
     Raises
     ------
     ModelError
-        No vector relative degree, a dynamic extension, or y(k+g) not affine in the inputs.
+        No vector relative degree, or y(k+g) not affine in the inputs.
     """
     if analysis.decoupling is None or analysis.tracking is None:
         raise ModelError(case.file, "output", "the vector relative degree is not defined at the equilibrium; there is no decoupling law to simulate")
