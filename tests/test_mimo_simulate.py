@@ -178,12 +178,4 @@ def test_report_of_an_extended_case_shows_the_analysis_without_runs(tmp_path):
     assert data.runs == {} and data.analysis["dynamic_extension"] is not None
 
 
-def test_sweep_of_a_case_with_several_inputs_is_refused_with_a_message(tmp_path):
-    # sweeps run one-input loops only (docs/mimo.md, "Left to do"): a clear refusal, not an internal error
-    from dtctl.cli.main import cli
-
-    case = CASES / "arm2-rigid.yaml"
-    out = tmp_path / "sweep"
-    result = CliRunner().invoke(cli, ["sweep", str(case), "--scenario", "nominal", "--grid", "ML=0.1:1:3", "--out", str(out)])
-    assert result.exit_code == 2, result.output
-    assert "several inputs" in result.output and "internal error" not in result.output
+# (moved) sweeps of cases with several inputs run now: tests/test_sweep_mimo.py (issue 17)

@@ -235,6 +235,10 @@ def _check_horizon(plan) -> None:
     if plan.duration is None:
         return
     periods = [min(axis.values) for target, axis in zip(plan.targets, plan.axes) if target.name == plan.period_symbol and target.kind == "design"]
+    if not periods and plan.mimo:  # several inputs: the scenario's period (dtctl/sweep/mimo.py)
+        from dtctl.sweep.mimo import base_arguments, prepared_mimo
+
+        periods = [float(base_arguments(prepared_mimo(plan.case_text, plan.case_file), plan)["period"])]
     if not periods:
         from dtctl.case.loader import load_case
         from dtctl.sim.scenario import run_period

@@ -115,6 +115,9 @@ class SweepPlan:
     cell_seconds : float or None
         The measured cost of one cell (:func:`dtctl.sweep.cost.measured_batch`;
         None when the batch was given or the grid is small).
+    mimo : bool
+        A case with several inputs: the cells run in :mod:`dtctl.sweep.mimo`
+        (the case text says so too; not part of the definition).
     """
 
     case_file: str
@@ -134,6 +137,7 @@ class SweepPlan:
     engine: str = "numpy"
     parallel: bool = False
     cell_seconds: float | None = None
+    mimo: bool = False
 
     @property
     def cells(self) -> int:
@@ -217,8 +221,6 @@ def make_plan(definition: SweepDefinition, prepared=None) -> SweepPlan:
     prepared = prepared or worker.prepared
     case = load_case(definition.case)  # the strict checks (duplicate keys, sizes) on the file itself
     file = case.file
-    if case.spec.inputs is not None:  # issue 17: the MIMO loop is not on the sweep's engines yet
-        raise CaseError.single(file, "inputs", "a sweep runs cases with one input; sweeps of a case with several inputs are not available yet (docs/mimo.md)")
     if definition.scenario not in case.spec.scenarios:
         known = ", ".join(case.spec.scenarios) or "none"
         raise CaseError.single(file, "scenarios", f"no scenario named '{definition.scenario}'; the case has: {known}")
@@ -228,6 +230,8 @@ def make_plan(definition: SweepDefinition, prepared=None) -> SweepPlan:
         raise CaseError.single(file, "--steps/--duration", issue)
     scenario = case.spec.scenarios[definition.scenario]
     plant = definition.plant or scenario.plant
+    if case.spec.inputs is not None:  # several inputs (issue 17): dtctl/sweep/mimo.py
+        return _mimo_plan(definition, case, axes)
     if plant not in PLANTS:
         raise CaseError.single(file, f"scenarios.{definition.scenario}.plant", f"a sweep runs the plants {', '.join(PLANTS)}; found '{plant}'")
     targets = resolve_axes(case, definition.scenario, [a.name for a in axes])
@@ -275,6 +279,23 @@ def make_plan(definition: SweepDefinition, prepared=None) -> SweepPlan:
         if missing:
             raise CaseError(file, [CaseIssue(f"scenarios.{plan.scenario}", f"a pd scenario needs {' and '.join(missing)} (in the case or as an axis)")])
     return _engine_and_batch(definition, plan, base, found)
+
+
+def _mimo_plan(definition, case, axes) -> SweepPlan:
+    """The plan of a case with several inputs (:mod:`dtctl.sweep.mimo`): numpy engine, the default batch."""
+    from dtctl.sweep.mimo import mimo_plan_parts
+
+    targets = resolve_axes(case, definition.scenario, [a.name for a in axes])
+    raw = Path(definition.case).read_bytes()
+    text = raw.decode("utf-8")
+    parts = mimo_plan_parts(definition, case, text, targets)
+    return SweepPlan(
+        case_file=case.file, case_text=text, case_sha256=hashlib.sha256(raw).hexdigest(), case_name=case.name,
+        scenario=definition.scenario, axes=axes, targets=targets, steps=definition.steps, duration=definition.duration,
+        plant=definition.plant, batch=definition.batch or default_batch(cell_count(axes)),
+        period_symbol=getattr(case.model.period, "name", None), state_names=tuple(s.name for s in case.model.states),
+        output_names=parts["output_names"], engine=parts["engine"], mimo=True,
+    )
 
 
 def _engine_and_batch(definition, plan, base, found):

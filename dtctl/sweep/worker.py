@@ -203,6 +203,10 @@ def run_points(plan, values, simulate: bool = True) -> dict:
     """
     try:
         with one_blas_thread():
+            if getattr(plan, "mimo", False):  # several inputs (issue 17)
+                from dtctl.sweep.mimo import run_mimo_points
+
+                return run_mimo_points(plan, values, simulate)
             return _run_points(plan, np.asarray(values, dtype=float).reshape(-1, len(plan.axes)), simulate)
     except DtctlError as exc:
         raise SweepWorkerError(str(exc)) from None

@@ -1,0 +1,170 @@
+"""dtctl sweep of cases with several inputs (issue 17; dtctl/sweep/mimo.py, docs/sweeps.md).
+
+* The elbow-flexible arm (``cases/mimo/arm2-flexible.yaml``): the sweep's zero-dynamics
+  verdicts over (T, beta2, M_L) against the closed-form frontier T* = Dm / K2_1 of docs/mimo.md
+  (the held outputs leave the elbow mode M_r e'' + Dm e' + K e = 0 discretized by forward Euler,
+  stable exactly for T < Dm/K whatever beta2 and M_L) and against ``euler_frontier`` (a second
+  construction: the continuous zero dynamics' eigenvalues), and the bisected frontier along T.
+* The rigid arm (``cases/arm2-rigid.yaml``, 1.5 s to prepare): a cell equals the scenario run by
+  ``dtctl simulate`` bit for bit; the tables (with diverging cells, NaN metrics, several
+  batches, a bisected frontier) are identical bit for bit in this process, on 2 processes, on a
+  2-worker dask LocalCluster and after an interrupt and ``--resume``.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from conftest import CASES
+from test_sweep_runners import assert_tables_identical
+
+from dtctl.sweep.api import run_definition
+from dtctl.sweep.execute import SweepInterrupted
+from dtctl.sweep.grid import parse_grid
+from dtctl.sweep.plan import SweepDefinition
+
+ELBOW = CASES / "mimo" / "arm2-flexible.yaml"
+RIGID = CASES / "arm2-rigid.yaml"
+DM, K2 = 0.4, 593.393442  # modal damping and stiffness of the elbow link in the case file (Dm, K2_1)
+
+# kd crosses the PD loop's divergence within 120 samples (kd = 1 stable, 30 and 100 diverge),
+# over two payloads and two periods; batch 3 cuts the 12 cells into 4 batches
+RIGID_PD = SweepDefinition(
+    case=str(RIGID), scenario="pd", axes=(parse_grid("kd=1,30,100"), parse_grid("truth.ML=0.3,1.0"), parse_grid("T=0.005,0.01")),
+    steps=120, batch=3, refine=(("kd", 8.0),),
+)
+
+
+@pytest.fixture(scope="module")
+def elbow_sweep(tmp_path_factory):
+    # T* = 0.67408 ms: the T grid stays >= 2 % away from it, so "at the grid resolution" is every cell
+    definition = SweepDefinition(
+        case=str(ELBOW), scenario="adaptive-inside",
+        axes=(parse_grid("T=0.0002,0.0005,0.00066,0.00069,0.0008,0.002"), parse_grid("beta2=-2,-0.5,1.5"), parse_grid("truth.ML=0,2")),
+        steps=10, refine=(("T", 1e-7),),
+    )
+    return run_definition(definition, tmp_path_factory.mktemp("elbow"))
+
+
+def test_elbow_verdicts_agree_with_the_closed_form_frontier(elbow_sweep):
+    table = elbow_sweep.outcome.table
+    frontier = DM / K2
+    assert np.array_equal(table["zero_dynamics_stable"], table["T"] < frontier)
+    assert table["zero_dynamics_stable"].any() and not table["zero_dynamics_stable"].all()
+    # the radius is |1 + T lambda| of the continuous zero dynamics: within 1e-6 of 1 near T*, so the
+    # verdict is not decided by a margin the numerics could blur (the smallest |radius - 1| is 3e-8
+    # at T = 0.66 ms, 2 % below T*, against rounding of 1e-15 in J = I + N'(...))
+    assert np.all(np.abs(table["zero_dynamics_radius"] - 1) > 1e-9)
+    assert np.array_equal(table["loop_stable"], table["zero_dynamics_stable"]) and np.isnan(table["loop_radius"]).all()
+
+
+def test_elbow_verdicts_agree_with_euler_frontier_per_cell(elbow_sweep):
+    from dtctl.numeric.mimo_region import euler_frontier
+    from dtctl.sweep.mimo import prepared_mimo
+
+    plan = elbow_sweep.outcome.plan
+    lin = prepared_mimo(plan.case_text, plan.case_file).linearization
+    table = elbow_sweep.outcome.table
+    for T, beta2, ML, stable in zip(table["T"], table["beta2"], table["truth.ML"], table["zero_dynamics_stable"]):
+        T_star = euler_frontier(lin, lin.values_with(beta2=beta2, ML=ML))
+        assert T_star == pytest.approx(DM / K2, rel=1e-9)  # the closed form, whatever beta2 and M_L
+        assert stable == (T < T_star)
+
+
+def test_elbow_frontier_bisected_along_T_is_dm_over_k(elbow_sweep):
+    points = elbow_sweep.boundary["axes"]["T"]["zero-dynamics"]["points"]
+    assert len(points) == 3 * 2  # one frontier per (beta2, M_L)
+    for point in points:
+        assert point["stable_below"] and point["lower"] < DM / K2 <= point["upper"]
+        assert point["upper"] - point["lower"] <= 1e-7
+
+
+def test_elbow_runs_have_metrics_per_output(elbow_sweep):
+    table = elbow_sweep.outcome.table
+    assert table["stable"].all()  # 10 samples: no cell diverges, inside or outside
+    for name in ("y1", "y2"):
+        assert np.all(table[f"output.{name}.max_error"] <= table["max_error"])
+    assert np.array_equal(np.maximum(table["output.y1.max_error"], table["output.y2.max_error"]), table["max_error"])
+
+
+def test_a_cell_is_the_scenario_run_by_simulate(tmp_path):
+    from dtctl.case.loader import load_case
+    from dtctl.mimo_analysis import analyze_mimo
+    from dtctl.sim.mimo_scenario import simulate_mimo_scenario
+
+    # the scenario's own truth (M_L = 1.0) is one cell; the other cell rides in the same engine call
+    definition = SweepDefinition(case=str(RIGID), scenario="adaptive", axes=(parse_grid("truth.ML=0.5,1.0"),), steps=None)
+    table = run_definition(definition, tmp_path).outcome.table
+    case = load_case(RIGID)
+    direct = simulate_mimo_scenario(case, analyze_mimo(case, zero_dynamics=False), "adaptive").run_dict()
+    assert table["stable"][1] and direct["stable"]
+    assert table["max_error"][1] == direct["max_error"] and table["steady_state_error"][1] == direct["steady_state_error"]
+    assert table["max_input"][1] == direct["max_input"] and table["estimation_error"][1] == direct["estimation_error"]
+    for name in ("y1", "y2"):
+        assert table[f"output.{name}.max_error"][1] == direct["outputs"][name]["max_error"]
+    assert table["max_error"][0] != table["max_error"][1]  # the axis did reach the plant
+
+
+@pytest.fixture(scope="module")
+def rigid_serial(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rigid")
+    return run_definition(RIGID_PD, out), out
+
+
+def test_the_rigid_grid_exercises_divergence_batches_and_a_frontier(rigid_serial):
+    report, _ = rigid_serial
+    table = report.outcome.table
+    assert report.outcome.plan.chunks == 4
+    assert table["stable"][table["kd"] == 1].all() and not table["stable"][table["kd"] > 1].any()
+    diverged = ~table["stable"]
+    assert np.isnan(table["max_error"][diverged]).all() and np.isfinite(table["max_error_before_divergence"][diverged]).all()
+    assert (table["unstable_at"][diverged] >= 0).all() and (table["unstable_at"][~diverged] == -1).all()
+    assert (table["zero_dynamics_radius"] == 0).all()  # rigid joints, joint-angle outputs: no internal dynamics
+    points = report.boundary["axes"]["kd"]["simulated"]["points"]
+    assert len(points) == 4 and all(1 < p["estimate"] < 30 and p["stable_below"] for p in points)
+
+
+def test_two_processes_give_the_same_mimo_table(rigid_serial, tmp_path):
+    reference, out = rigid_serial
+    report = run_definition(RIGID_PD, tmp_path, workers=2)
+    assert report.outcome.runner == "2 processes"
+    assert_tables_identical(report.outcome.table, reference.outcome.table)
+    assert json.loads((tmp_path / "boundary.json").read_text()) == json.loads((out / "boundary.json").read_text())
+
+
+def test_a_dask_cluster_gives_the_same_mimo_table(rigid_serial, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    reference, _ = rigid_serial
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
+        with distributed.Client(cluster) as client:
+            report = run_definition(RIGID_PD, tmp_path, scheduler=client)
+    assert_tables_identical(report.outcome.table, reference.outcome.table)
+
+
+def test_an_interrupted_mimo_sweep_resumes_to_the_same_table(rigid_serial, tmp_path):
+    reference, _ = rigid_serial
+
+    def stop(chunk):
+        raise KeyboardInterrupt
+
+    with pytest.raises(SweepInterrupted):
+        run_definition(RIGID_PD, tmp_path, on_chunk=stop)
+    report = run_definition(RIGID_PD, tmp_path, resume=True)
+    assert report.outcome.cells_computed < report.outcome.cells_total
+    assert_tables_identical(report.outcome.table, reference.outcome.table)
+
+
+def test_cli_sweeps_a_mimo_case_and_refuses_what_it_cannot_run(tmp_path):
+    from dtctl.cli.main import cli
+
+    result = CliRunner().invoke(cli, ["sweep", str(RIGID), "--scenario", "nominal", "--grid", "ML=0.1:1:3", "--steps", "20", "--out", str(tmp_path / "a"), "--json"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.output)
+    assert summary["cells"] == 3 and summary["stable"] == 3 and summary["engine"] == "numpy"
+    numba = CliRunner().invoke(cli, ["sweep", str(RIGID), "--scenario", "nominal", "--grid", "ML=0.1:1:3", "--engine", "numba", "--out", str(tmp_path / "b")])
+    assert numba.exit_code == 2 and "--engine" in numba.output and "several inputs" in numba.output
+    axis = CliRunner().invoke(cli, ["sweep", str(RIGID), "--scenario", "nominal", "--grid", "beta7=0:1:2", "--out", str(tmp_path / "c")])
+    assert axis.exit_code == 2 and "cannot sweep 'beta7'" in axis.output and "internal error" not in axis.output
