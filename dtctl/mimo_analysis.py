@@ -105,6 +105,10 @@ class MimoAnalysisResult:
     tracking : StackedTracking or None
     regressor : Regressor or None
     jury : JuryAnalysis or None
+    frontiers : dict or None
+        With free symbols: name -> the zero dynamics' stable/unstable crossings along it
+        (:func:`dtctl.numeric.mimo_region.stability_frontiers`, bisected on the numeric
+        Jacobian, robust over the bounded parameters' box), whether or not the default is stable.
     """
 
     case: object
@@ -119,6 +123,7 @@ class MimoAnalysisResult:
     tracking: StackedTracking | None
     regressor: object | None
     jury: object | None
+    frontiers: dict | None = None
 
     form = None
     """No SISO normal form (code written for one input reads it and finds none: no SISO runs)."""
@@ -210,6 +215,8 @@ class MimoAnalysisResult:
                 "note": self.jury.note,
             }
             out["stability_region"] = {name: interval.to_dict() for name, interval in self.jury.regions.items()}
+        if self.frontiers is not None:
+            out["stability_frontiers"] = self.frontiers
         return out
 
     def _zero_dict(self) -> dict:
@@ -293,7 +300,19 @@ def analyze_mimo(case, free=(), tolerances: Tolerances = DEFAULT, attraction: bo
     elif model.internal:
         raise CaseError.single(case.file, "internal", f"the relative degrees add up to n = {model.n}: there are no internal coordinates; remove 'internal'")
     tracking = _tracking(case, degree)
-    return MimoAnalysisResult(case, model, degree, dec, extension, original, internal, jacobian, verdict, tracking, reg, jury)
+    frontiers = None
+    if free_symbols and zero_dynamics and dec.affine and internal is not None and internal.eta:
+        frontiers = _frontiers(model, free_symbols)
+    return MimoAnalysisResult(case, model, degree, dec, extension, original, internal, jacobian, verdict, tracking, reg, jury, frontiers)
+
+
+def _frontiers(model, free_symbols) -> dict:
+    """Name -> :func:`dtctl.numeric.mimo_region.stability_frontiers` along each free symbol (docs/mimo.md)."""
+    from dtctl.numeric.mimo_region import linearize_model, stability_frontiers
+
+    lin = linearize_model(model)
+    bounded = {s.name: tuple(float(b) for b in model.bounds[s]) for s in model.parameters if s in model.bounds}
+    return {s.name: stability_frontiers(lin, s.name, bounded, NUMERIC_BOX_POINTS) for s in free_symbols}
 
 
 SYMBOLIC_MAX_ORDER = 2

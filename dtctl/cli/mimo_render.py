@@ -69,6 +69,19 @@ def render_mimo_analysis(data: dict, console: Console | None = None) -> None:
             upper = "+inf" if interval["upper"] is None else _number(interval["upper"])
             region.add_row(name, lower, upper)
         console.print(region)
+    if data.get("stability_frontiers"):
+        frontier = Table(title="Zero-dynamics frontiers along the free symbols (numeric Jacobian, bisected)")
+        frontier.add_column("symbol")
+        frontier.add_column("frontier", justify="right")
+        frontier.add_column("stable")
+        for name, points in data["stability_frontiers"].items():
+            for point in points or [None]:
+                if point is None:
+                    frontier.add_row(name, "none in the scan", "")
+                    continue
+                note = " (no linearization there)" if point["undefined"] else ""
+                frontier.add_row(name, f"{point['value']:.10g}{note}", "below" if point["stable_below"] else "above")
+        console.print(frontier)
     if data["tracking"] is not None:
         table = Table(title="Tracking-error design per channel (eqs 2.18, 2.25)")
         table.add_column("output")

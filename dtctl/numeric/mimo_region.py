@@ -45,6 +45,8 @@ __all__ = [
     "invariant_zeros",
     "linearize_mechanics",
     "linearize_model",
+    "robust_margin",
+    "stability_frontiers",
     "zero_dynamics_radius",
     "zero_dynamics_sweep",
 ]
@@ -144,6 +146,17 @@ class MapLinearization:
     value_symbols: tuple
     defaults: np.ndarray
     functions: dict
+
+    def index(self, name: str) -> int:
+        """Position of the value named ``name`` in the values vector."""
+        return [s.name for s in self.value_symbols].index(name)
+
+    def values_with(self, **changes) -> np.ndarray:
+        """The defaults with some values replaced by name."""
+        out = self.defaults.copy()
+        for name, value in changes.items():
+            out[self.index(name)] = float(value)
+        return out
 
     def discrete(self, values) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(Phi, Gamma, C) at the values."""
@@ -494,30 +507,123 @@ def stability_regions(lin, free_names, bounded: dict, per_axis: int) -> dict:
     dict
         Name -> :class:`dtctl.numeric.region.Interval`.
     """
-    from dtctl.numeric.region import box_points, stability_interval
+    from dtctl.numeric.region import stability_interval
+
+    regions = {}
+    for name in free_names:
+        margin = robust_margin(lin, name, bounded, per_axis)
+        regions[name] = stability_interval(margin, float(lin.defaults[lin.index(name)]))
+    return regions
+
+
+def robust_margin(lin, name: str, bounded: dict, per_axis: int):
+    """``margin(s) = 1 - max rho(J)`` over the bounded parameters' box, the symbol ``name`` set to each s (the others at their values).
+
+    Parameters
+    ----------
+    lin : MechanicalLinearization or MapLinearization
+    name : str
+    bounded : dict
+        Parameter name -> (lower, upper).
+    per_axis : int
+        Grid points per bounded parameter (:func:`dtctl.numeric.region.box_points`).
+
+    Returns
+    -------
+    callable
+        ``margin(s: ndarray (S,)) -> ndarray (S,)``; -inf where the linearization has no
+        relative degree or a singular D.
+    """
+    from dtctl.numeric.region import box_points
 
     names = list(bounded)
     box = box_points([bounded[n] for n in names], per_axis) if names else np.zeros((1, 0))
     columns = [lin.index(n) for n in names]
-    regions = {}
-    for name in free_names:
-        at = lin.index(name)
+    at = lin.index(name)
 
-        def margin(s, at=at):
-            out = np.empty(len(s))
-            for k, value in enumerate(np.asarray(s, dtype=float)):
-                worst = 0.0
-                for point in box:
-                    values = lin.defaults.copy()
-                    values[columns] = point
-                    values[at] = value
-                    with np.errstate(all="ignore"):
-                        try:
-                            worst = max(worst, zero_dynamics_radius(lin, values))
-                        except (np.linalg.LinAlgError, ValueError):
-                            worst = float("inf")
-                out[k] = 1.0 - worst
-            return out
+    def margin(s):
+        out = np.empty(len(s))
+        for k, value in enumerate(np.asarray(s, dtype=float)):
+            worst = 0.0
+            for point in box:
+                values = lin.defaults.copy()
+                values[columns] = point
+                values[at] = value
+                with np.errstate(all="ignore"):
+                    try:
+                        worst = max(worst, zero_dynamics_radius(lin, values))
+                    except (np.linalg.LinAlgError, ValueError):
+                        worst = float("inf")
+            out[k] = 1.0 - worst
+        return out
 
-        regions[name] = stability_interval(margin, float(lin.defaults[at]))
-    return regions
+    return margin
+
+
+FRONTIER_TOLERANCE = 1e-13
+"""Relative width (times max(|s|, 1e-3 x the scan scale)) at which the bisection of a frontier stops."""
+
+
+def stability_frontiers(lin, name: str, bounded: dict, per_axis: int, *, decades: int = 6, points_per_decade: int = 40) -> list[dict]:
+    """Every stable/unstable crossing of the zero dynamics along the design symbol ``name``, bisected.
+
+    The scan is that of :func:`dtctl.numeric.region.stability_interval` (the
+    default +- scale r, r on a log grid of ``decades`` decades each side, plus 0
+    and the default; scale |default|); every pair of neighbouring scan points
+    with different verdicts (``margin > 0``, robust over the box) is bisected
+    on the verdict until it is :data:`FRONTIER_TOLERANCE` wide.  Unlike the
+    interval, the frontiers are found whether or not the default is stable
+    (the shipped flexible arms' T = 10 ms is not), and all of them, not only
+    those around the default.  A scan point with a radius of exactly 1 is
+    itself the crossing; so is a scan point without a linearization (T = 0,
+    where Gamma = 0 and no relative degree exists) when the bisection ends
+    within 1e-9 x scale of it (``undefined`` True): near it the radius is
+    1 - O(T) and only rounding tips the verdict.  Crossings closer than the
+    scan spacing can be missed.
+
+    Parameters
+    ----------
+    lin : MechanicalLinearization or MapLinearization
+    name : str
+    bounded : dict
+        Parameter name -> (lower, upper) (the verdict holds over the box).
+    per_axis : int
+    decades, points_per_decade : int
+
+    Returns
+    -------
+    list of dict
+        ``{"value", "lower", "upper", "stable_below", "bisection_steps", "undefined"}`` in
+        increasing order; ``value`` is the middle of the final bracket [lower, upper].
+    """
+    margin = robust_margin(lin, name, bounded, per_axis)
+    default = float(lin.defaults[lin.index(name)])
+    scale = abs(default) if default != 0 else 1.0
+    r = scale * np.logspace(-decades, decades, 2 * decades * points_per_decade + 1)
+    scan = np.unique(np.concatenate([default - r, default + r, [0.0, default]]))
+    margins = margin(scan)
+    stable = margins > 0  # NaN and -inf count as unstable
+    floor = 1e-3 * scale
+    out = []
+    for i in np.flatnonzero(stable[1:] != stable[:-1]):
+        lower, upper, below = float(scan[i]), float(scan[i + 1]), bool(stable[i])
+        marginal = [float(scan[j]) for j in (i, i + 1) if margins[j] == 0]
+        if marginal:  # radius exactly 1 on a scan point: that point is the crossing
+            out.append({"value": marginal[0], "lower": marginal[0], "upper": marginal[0], "stable_below": below, "bisection_steps": 0, "undefined": False})
+            continue
+        steps = 0
+        while upper - lower > FRONTIER_TOLERANCE * max(abs(lower), abs(upper), floor) and steps < 200:
+            middle = 0.5 * (lower + upper)
+            if middle in (lower, upper):
+                break
+            if bool(margin(np.array([middle]))[0] > 0) == below:
+                lower = middle
+            else:
+                upper = middle
+            steps += 1
+        value = 0.5 * (lower + upper)
+        undefined = [float(scan[j]) for j in (i, i + 1) if not np.isfinite(margins[j]) and abs(value - scan[j]) <= 1e-9 * scale]
+        if undefined:  # the verdict flips within rounding of a point without a linearization (T = 0: Gamma = 0)
+            value = lower = upper = undefined[0]
+        out.append({"value": value, "lower": lower, "upper": upper, "stable_below": below, "bisection_steps": steps, "undefined": bool(undefined)})
+    return out
