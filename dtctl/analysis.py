@@ -307,7 +307,7 @@ def analyze(
     if getattr(case.model, "inputs", ()):  # several inputs and outputs (issue 17): dtctl/mimo_analysis.py
         from dtctl.mimo_analysis import analyze_mimo
 
-        return analyze_mimo(case, free=free, tolerances=tolerances, attraction=attraction, mu=mu)
+        return analyze_mimo(case, free=free, tolerances=tolerances, attraction=attraction, mu=mu, attraction_map=attraction_map, frozen=frozen)
     model = case.model
     free_symbols = _free_symbols(case, free)
     degree = relative_degree(model, tolerances)

@@ -109,6 +109,11 @@ class MimoAnalysisResult:
         With free symbols: name -> the zero dynamics' stable/unstable crossings along it
         (:func:`dtctl.numeric.mimo_region.stability_frontiers`, bisected on the numeric
         Jacobian, robust over the bounded parameters' box), whether or not the default is stable.
+    attraction : AttractionResult or None
+        ``--attraction --attraction-map tracking``: the certified region of the stacked
+        tracking-error loop (:func:`mimo_attraction`).
+    steady_state : SteadyStateBound or None
+        ``--mu``: beta and the bound of eq 2.40 for the stacked error.
     """
 
     case: object
@@ -124,11 +129,11 @@ class MimoAnalysisResult:
     regressor: object | None
     jury: object | None
     frontiers: dict | None = None
+    attraction: object | None = None
+    steady_state: object | None = None
 
     form = None
     """No SISO normal form (code written for one input reads it and finds none: no SISO runs)."""
-    attraction = None
-    """No certified region of attraction for several inputs yet."""
 
     @property
     def zero(self):
@@ -217,6 +222,17 @@ class MimoAnalysisResult:
             out["stability_region"] = {name: interval.to_dict() for name, interval in self.jury.regions.items()}
         if self.frontiers is not None:
             out["stability_frontiers"] = self.frontiers
+        if self.steady_state is not None and out["lyapunov"] is not None:
+            from dtctl.analysis import STEADY_STATE_ASSUMPTIONS, STEADY_STATE_CONSTANTS
+
+            out["lyapunov"]["steady_state"] = {
+                **self.steady_state.to_dict(),
+                "error": "stacked e = (e_1, ..., e_m), Lambda the stacked design's",
+                "assumptions": STEADY_STATE_ASSUMPTIONS,
+                "constants": {group: dict(items) for group, items in STEADY_STATE_CONSTANTS.items()},
+            }
+        if self.attraction is not None:
+            out["attraction"] = self.attraction.to_dict()
         return out
 
     def _zero_dict(self) -> dict:
@@ -236,7 +252,8 @@ class MimoAnalysisResult:
         }
 
 
-def analyze_mimo(case, free=(), tolerances: Tolerances = DEFAULT, attraction: bool = False, mu=None, zero_dynamics: bool = True, **_ignored) -> MimoAnalysisResult:
+def analyze_mimo(case, free=(), tolerances: Tolerances = DEFAULT, attraction: bool = False, mu=None, zero_dynamics: bool = True,
+                 attraction_map: str = "zero-dynamics", frozen=None, **_ignored) -> MimoAnalysisResult:
     """Analyze a MIMO case (module docstring).
 
     Parameters
@@ -246,8 +263,15 @@ def analyze_mimo(case, free=(), tolerances: Tolerances = DEFAULT, attraction: bo
     free : sequence of str
         Design symbols to leave free (Jury conditions of the zero dynamics, stability intervals).
     tolerances : Tolerances
-    attraction, mu
-        Not available for several inputs yet: asking for them is a usage error.
+    attraction : bool
+        Certify a region of attraction of ``attraction_map`` (:func:`mimo_attraction`:
+        the stacked tracking-error loop of the nominal law when sum g = n; the other
+        maps are refused with what is missing, exit 2).
+    mu : float, optional
+        Adds beta and the steady-state bound of eq 2.40 for the stacked error.
+    attraction_map : {"zero-dynamics", "tracking"}
+    frozen : dict, optional
+        Frozen estimates of the tracking loop (only the true values are available).
     zero_dynamics : bool
         False skips the symbolic zero-dynamics Jacobian (32 s for the
         elbow-flexible arm): enough for the closed loop
@@ -268,8 +292,6 @@ def analyze_mimo(case, free=(), tolerances: Tolerances = DEFAULT, attraction: bo
     """
     from dtctl.analysis import _free_symbols, _jury, _verdict
 
-    if attraction or mu is not None:
-        raise CaseError.single(case.file, "inputs", "--attraction and --mu are not available for cases with several inputs yet (docs/mimo.md)")
     model = case.model
     free_symbols = _free_symbols(case, free)
     degree = vector_relative_degree(model, tolerances)
@@ -303,7 +325,83 @@ def analyze_mimo(case, free=(), tolerances: Tolerances = DEFAULT, attraction: bo
     frontiers = None
     if free_symbols and zero_dynamics and dec.affine and internal is not None and internal.eta:
         frontiers = _frontiers(model, free_symbols)
-    return MimoAnalysisResult(case, model, degree, dec, extension, original, internal, jacobian, verdict, tracking, reg, jury, frontiers)
+    region = mimo_attraction(case, model, dec, extension, internal, tracking, attraction_map, frozen) if attraction else None
+    steady = None
+    if mu is not None:
+        from dtctl.numeric.lyapunov import steady_state_bound
+
+        try:
+            steady = steady_state_bound(tracking, mu)  # the stacked design has Lambda, c2, alpha1, alpha2, Q
+        except ValueError as exc:
+            raise CaseError.single(case.file, "", f"--mu: {exc}") from None
+    return MimoAnalysisResult(case, model, degree, dec, extension, original, internal, jacobian, verdict, tracking, reg, jury, frontiers,
+                              region, steady)
+
+
+def mimo_attraction(case, model, dec, extension, internal, tracking, kind: str, frozen):
+    """The certified region of attraction of a MIMO loop, or a refusal naming what is missing (exit 2).
+
+    Available: ``tracking`` with the true values (the nominal law) and sum g = n.  On the
+    set where D(x) is nonsingular the law makes y_i(k+g_i) = v_i exactly, so with y_m = 0
+    the stacked error e = (y_1(k), ..., y_1(k+g_1-1), ..., y_m(k+g_m-1)) obeys
+    e(k+1) = A e with A the block-diagonal companion matrix: a linear map, certified by
+    :func:`dtctl.numeric.attraction.certify_map` (``linear``: P from A'PA - P = -I, the
+    whole space).  The zero dynamics' map q0 and the loop with frozen estimates other
+    than the true values are nonlinear maps that are not constructed for several inputs.
+
+    Parameters
+    ----------
+    case : Case
+    model : MimoModel
+    dec : Decoupling
+    extension : Extension or None
+    internal : InternalCoordinates or None
+    tracking : StackedTracking
+    kind : {"zero-dynamics", "tracking"}
+    frozen : dict or None
+
+    Returns
+    -------
+    AttractionResult
+
+    Raises
+    ------
+    CaseError
+    """
+    from dataclasses import replace
+
+    import sympy
+
+    from dtctl.numeric.attraction import certify_map
+
+    file = case.file
+    has_eta = internal is not None and bool(internal.eta)
+    if kind not in ("zero-dynamics", "tracking"):
+        raise CaseError.single(file, "--attraction-map", f"{kind}: expected zero-dynamics or tracking")
+    if kind == "zero-dynamics":
+        if not has_eta:
+            raise CaseError.single(file, "--attraction", "there are no zero dynamics (sum g = n): no region to certify; "
+                                   "--attraction --attraction-map tracking certifies the tracking-error loop of the nominal law")
+        raise CaseError.single(file, "--attraction", "the zero-dynamics map q0 of a case with several inputs is not constructed yet (its "
+                               "Jacobian only, docs/mimo.md): no region to certify; --free and dtctl sweep give its stability region")
+    if has_eta:
+        raise CaseError.single(file, "--attraction-map", "tracking: the loop of a case with several inputs and zero dynamics needs the map "
+                               "q0 of eta, which is not constructed yet (docs/mimo.md); only sum g = n is available")
+    if extension is not None or not dec.affine:
+        raise CaseError.single(file, "--attraction-map", "tracking: the decoupling law needs y(k+g) affine in the inputs without a dynamic extension")
+    unknown = {s.name: s for s in model.unknown}
+    for name, value in (frozen or {}).items():
+        if name not in unknown:
+            raise CaseError.single(file, "--frozen", f"{name}: not an unknown parameter; the unknown ones are {sorted(unknown) or 'none'}")
+        if float(value) != float(model.values[unknown[name]]):
+            raise CaseError.single(file, "--frozen", f"{name} = {value:g}: with estimates other than the true values the loop of several "
+                                   "inputs is a nonlinear map that is not constructed yet; only the nominal loop (true values) is available")
+    A = tracking.A
+    e = sympy.symbols(f"e0:{A.shape[0]}", real=True)
+    q0 = [sum((sympy.Float(A[i, j]) * e[j] for j in range(A.shape[1]) if A[i, j] != 0), sympy.Integer(0)) for i in range(A.shape[0])]
+    result = certify_map(q0, e, method="linear")
+    labels = tuple(f"y{i + 1}(k+{s})" for i, row in enumerate(tracking.channels) for s in range(len(row.poles)))
+    return replace(result, map_kind="tracking", coordinates=labels, frozen=dict(frozen or {}))
 
 
 def _frontiers(model, free_symbols) -> dict:

@@ -92,5 +92,12 @@ def render_mimo_analysis(data: dict, console: Console | None = None) -> None:
         console.print(table)
         lyap = data["lyapunov"]
         console.print(f"stacked error: K^2 = {_number(lyap['K2'])}, c^2 = {_number(lyap['c2'])}, residual {lyap['residual']:.2e}")
+        steady = lyap.get("steady_state")
+        if steady:
+            console.print(f"steady state (eq 2.40, stacked error): mu = {_number(steady['mu'])}, beta = {_number(steady['beta'])}, bound {_number(steady['bound'])}")
+    region = data.get("attraction")
+    if region:
+        extent = "the whole space" if region["unbounded"] else f"{{W <= {_number(region['level'])}}}"
+        console.print(f"region of attraction ({region['map']} loop, {region['method']}): certified, {extent}, W = e'Pe over {', '.join(region['coordinates'])}")
     if data["regressor"] is not None:
         console.print(f"regressor ({data['regressor']['source']}): {len(data['regressor']['observation'])} rows, theta = {data['regressor']['theta']}")
