@@ -38,9 +38,6 @@ ENGINES = {"numpy": ("dtctl.sim.mimo_batch", "simulate_mimo")}
 PLANTS = ("discrete", "zoh")
 """The plants of a MIMO sweep (those of :mod:`dtctl.sim.mimo_scenario`)."""
 
-_PREPARED: dict = {}
-"""(sha256 of the case text, file name) -> MimoPrepared, for this process."""
-
 
 class MimoPrepared:
     """A MIMO case loaded, analyzed (no symbolic zero-dynamics Jacobian), compiled and linearized.
@@ -65,7 +62,7 @@ class MimoPrepared:
 
 
 def prepared_mimo(case_text: str, case_file: str) -> MimoPrepared:
-    """The MIMO case of this text prepared once per process (as :func:`dtctl.sweep.worker.prepared_case`).
+    """The MIMO case of this text prepared once per process (in :func:`dtctl.sweep.worker.prepared_case`'s cache, its own key).
 
     Parameters
     ----------
@@ -76,7 +73,9 @@ def prepared_mimo(case_text: str, case_file: str) -> MimoPrepared:
     -------
     MimoPrepared
     """
-    key = (hashlib.sha256(case_text.encode("utf-8")).hexdigest(), case_file)
+    from dtctl.sweep.worker import _PREPARED, PREPARED_CASES  # the sweep worker's one per-process cache (tests/test_layers.py)
+
+    key = ("mimo", hashlib.sha256(case_text.encode("utf-8")).hexdigest(), case_file)
     found = _PREPARED.get(key)
     if found is None:
         import yaml
@@ -85,8 +84,10 @@ def prepared_mimo(case_text: str, case_file: str) -> MimoPrepared:
         from dtctl.case.schema import CaseSpec
 
         case = case_from_spec(CaseSpec.model_validate(yaml.safe_load(case_text)), case_file)
-        _PREPARED.clear()  # one MIMO case per process is the use; they are large
-        found = _PREPARED[key] = MimoPrepared(case)
+        found = MimoPrepared(case)
+        while len(_PREPARED) >= PREPARED_CASES:
+            _PREPARED.pop(next(iter(_PREPARED)))
+        _PREPARED[key] = found
     return found
 
 
