@@ -21,6 +21,7 @@ from click.testing import CliRunner
 from conftest import CASES
 from test_sweep_runners import assert_tables_identical
 
+from dtctl.errors import CaseError
 from dtctl.sweep.api import run_definition
 from dtctl.sweep.execute import SweepInterrupted
 from dtctl.sweep.grid import parse_grid
@@ -168,3 +169,40 @@ def test_cli_sweeps_a_mimo_case_and_refuses_what_it_cannot_run(tmp_path):
     assert numba.exit_code == 2 and "--engine" in numba.output and "several inputs" in numba.output
     axis = CliRunner().invoke(cli, ["sweep", str(RIGID), "--scenario", "nominal", "--grid", "beta7=0:1:2", "--out", str(tmp_path / "c")])
     assert axis.exit_code == 2 and "cannot sweep 'beta7'" in axis.output and "internal error" not in axis.output
+
+
+MAP_CASE = """\
+name: zd-map
+kind: discrete
+states: [x1, x2, x3]
+inputs: [u1, u2]
+parameters:
+  a: {value: 4.0}
+design:
+  T: 0.1
+dynamics:
+  x1: u1 + 0.3*x3
+  x2: u2 + x3
+  x3: x3 + T*(x1 - a*x3)
+output: [x1, x2]
+tracking:
+  poles: [[0.5], [0.5]]
+reference:
+- {type: sines, terms: [{amplitude: 0.1, period: 50}]}
+- {type: sines, terms: [{amplitude: 0.1, period: 70}]}
+scenarios:
+  run: {controller: nominal, steps: 30}
+"""
+
+
+def test_a_map_case_sweeps_on_its_own_jacobians(tmp_path):
+    # no mechanics: the zero dynamics come from the map's Jacobians (MapLinearization); on y = 0 they are
+    # eta(k+1) = (1 - a T) eta with a the plant's value, stable exactly for T < 2/a (0.4, 0.5, 0.667 here)
+    path = tmp_path / "zd-map.yaml"
+    path.write_text(MAP_CASE)
+    definition = SweepDefinition(case=str(path), scenario="run", axes=(parse_grid("T=0.05:0.65:7"), parse_grid("truth.a=3,4,5")))
+    table = run_definition(definition, tmp_path / "out").outcome.table
+    np.testing.assert_allclose(table["zero_dynamics_radius"], np.abs(1 - table["truth.a"] * table["T"]), rtol=1e-12)
+    assert np.array_equal(table["zero_dynamics_stable"], table["T"] < 2 / table["truth.a"])
+    with pytest.raises(CaseError, match="plant: zoh needs a continuous case"):
+        run_definition(SweepDefinition(case=str(path), scenario="run", axes=(parse_grid("T=0.1"),), plant="zoh"), tmp_path / "zoh")

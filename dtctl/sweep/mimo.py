@@ -330,6 +330,8 @@ def mimo_plan_parts(definition, case, text: str, targets) -> dict:
     check_mimo_definition(case, definition, targets)
     found = prepared_mimo(text, case.file)
     base = base_arguments(found, _Probe(definition.scenario, definition.plant))
+    if base["plant"] == "zoh" and "rhs" not in found.compiled.functions:
+        raise CaseError.single(case.file, "--plant", "plant: zoh needs a continuous case (kind: continuous)")
     gains = {t.name for t in targets if t.kind == "gain"}
     missing = [g for g in ("kp", "kd") if base["controller"] == "pd" and base.get(g) is None and g not in gains]
     if missing:
