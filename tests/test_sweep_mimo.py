@@ -59,7 +59,9 @@ def test_elbow_verdicts_agree_with_the_closed_form_frontier(elbow_sweep):
     # verdict is not decided by a margin the numerics could blur (the smallest |radius - 1| is 3e-8
     # at T = 0.66 ms, 2 % below T*, against rounding of 1e-15 in J = I + N'(...))
     assert np.all(np.abs(table["zero_dynamics_radius"] - 1) > 1e-9)
-    assert np.array_equal(table["loop_stable"], table["zero_dynamics_stable"]) and np.isnan(table["loop_radius"]).all()
+    # the loop with the law at the true values has the tracking poles (0.8) and the zero dynamics' eigenvalues
+    # (tests below), so its radius is the zero dynamics' (all near 1 here) to rounding
+    np.testing.assert_allclose(table["loop_radius_true"], table["zero_dynamics_radius"], rtol=1e-12)
 
 
 def test_elbow_verdicts_agree_with_euler_frontier_per_cell(elbow_sweep):
@@ -126,6 +128,12 @@ def test_the_rigid_grid_exercises_divergence_batches_and_a_frontier(rigid_serial
     assert (table["zero_dynamics_radius"] == 0).all()  # rigid joints, joint-angle outputs: no internal dynamics
     points = report.boundary["axes"]["kd"]["simulated"]["points"]
     assert len(points) == 4 and all(1 < p["estimate"] < 30 and p["stable_below"] for p in points)
+    # the PD loop linearized at rest is unstable wherever a run diverged, and its frontier lies at or below the
+    # simulated one (an unstable loop need not reach the 1e6 bound within 120 samples)
+    assert not table["loop_stable"][diverged].any() and table["loop_stable"][table["kd"] == 1].all()
+    analytic = {tuple(p["at"].values()): p for p in report.boundary["axes"]["kd"]["analytic"]["points"]}
+    for p in points:
+        assert analytic[tuple(p["at"].values())]["lower"] <= p["upper"]
 
 
 def test_two_processes_give_the_same_mimo_table(rigid_serial, tmp_path):
@@ -206,3 +214,42 @@ def test_a_map_case_sweeps_on_its_own_jacobians(tmp_path):
     assert np.array_equal(table["zero_dynamics_stable"], table["T"] < 2 / table["truth.a"])
     with pytest.raises(CaseError, match="plant: zoh needs a continuous case"):
         run_definition(SweepDefinition(case=str(path), scenario="run", axes=(parse_grid("T=0.1"),), plant="zoh"), tmp_path / "zoh")
+
+
+@pytest.mark.parametrize("T, beta2, ML", [(0.0005, -0.5, 0.3), (0.01, -0.5, 0.3), (0.00069, -2.0, 0.0)])
+def test_the_loop_at_the_true_values_has_the_tracking_poles_and_the_zero_dynamics(T, beta2, ML):
+    from test_mimo_region import linearization
+
+    from dtctl.numeric.mimo_region import loop_matrix, zero_dynamics_matrix
+    from dtctl.testing import assert_same_spectrum
+
+    lin = linearization("arm2-flexible")
+    values = lin.values_with(T=T, beta2=beta2, ML=ML)
+    alpha = [[-1.6, 0.64], [-1.6, 0.64]]  # (z - 0.8)^2 per joint, the case's poles
+    eigenvalues = np.linalg.eigvals(loop_matrix(lin, values, values, "nominal", alpha=alpha))
+    J, _, _ = zero_dynamics_matrix(*lin.discrete(values), lin.step_matrix(values))
+    zero = np.linalg.eigvals(J)
+    # a double pole per channel (a Jordan block) moves by ~sqrt(eps ||K||) ~ 1e-7; the simple ones to rounding
+    assert_same_spectrum(eigenvalues, [0.8] * 4 + list(zero), atol=1e-6)
+    assert np.max(np.abs(eigenvalues)) == pytest.approx(np.max(np.abs(zero)), rel=1e-12)
+
+
+def test_the_pd_loop_matches_python_control_feedback():
+    import control
+
+    from dtctl.case.loader import load_case
+    from dtctl.numeric.mimo_region import linearize_model, loop_matrix
+    from dtctl.testing import assert_same_spectrum
+
+    case = load_case(RIGID)
+    lin = linearize_model(case.model)
+    T, kp, kd = 0.01, np.array([20.0, 10.0]), np.array([2.0, 1.0])
+    plant_values, law_values = lin.values_with(ML=1.0), lin.values_with(ML=0.3)
+    Phi, Gamma, C = lin.discrete(plant_values)
+    _, _, C_law = lin.discrete(law_values)
+    plant = control.ss(Phi, Gamma, C_law, 0, dt=T)
+    # u = -Kp y - Kd (y - y_prev)/T with the previous output as the controller's state
+    pd = control.ss(np.zeros((2, 2)), np.eye(2), np.diag(kd / T), -np.diag(kp + kd / T), dt=T)
+    closed = control.feedback(plant, pd, sign=1)
+    ours = np.linalg.eigvals(loop_matrix(lin, plant_values, law_values, "pd", kp=kp, kd=kd, period=T))
+    assert_same_spectrum(ours, control.poles(closed), atol=1e-10)

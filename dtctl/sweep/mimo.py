@@ -7,9 +7,8 @@ bisection and figures are the SISO sweep's, unchanged.  Per cell:
 * the analytic columns: ``zero_dynamics_radius`` / ``zero_dynamics_stable``
   from the numeric zero-dynamics Jacobian at the cell's true values
   (:func:`dtctl.numeric.mimo_region.zero_dynamics_radius`; 0 without internal
-  dynamics).  The whole loop's linearization is not computed for several
-  inputs: ``loop_radius`` is NaN and ``loop_stable`` is the zero-dynamics
-  verdict (the convention of the SISO ``plant: testbed`` cells);
+  dynamics), and the whole loop linearized at rest, ``loop_radius`` /
+  ``loop_radius_true`` / ``loop_stable`` (:func:`loop_columns`);
 * the closed-loop runs, on the MIMO engine named by ``plan.engine``
   (:data:`ENGINES`: the numpy loop :func:`dtctl.sim.mimo_batch.simulate_mimo`),
   with the metrics per output (``output.y1.max_error``, ...).
@@ -47,18 +46,20 @@ class MimoPrepared:
     case : Case
     analysis : MimoAnalysisResult
     compiled : MimoCompiled
-    linearization : MechanicalLinearization or MapLinearization or None
-        None when the case has no internal dynamics (radius 0).
+    linearization : MechanicalLinearization or MapLinearization
+        At the equilibrium (:func:`dtctl.numeric.mimo_region.linearize_model`): the
+        zero dynamics' radius (0 without internal dynamics) and the loop's.
     """
 
     def __init__(self, case):
         from dtctl.mimo_analysis import analyze_mimo
-        from dtctl.sim.mimo_scenario import compile_model_or_refuse, zero_dynamics_linearization
+        from dtctl.numeric.mimo_region import linearize_model
+        from dtctl.sim.mimo_scenario import compile_model_or_refuse
 
         self.case = case
         self.analysis = analyze_mimo(case, zero_dynamics=False)
         self.compiled = compile_model_or_refuse(case, self.analysis)
-        self.linearization = zero_dynamics_linearization(self.analysis)
+        self.linearization = linearize_model(self.analysis.model)  # same value order as compile_mimo's
 
 
 def prepared_mimo(case_text: str, case_file: str) -> MimoPrepared:
@@ -192,8 +193,6 @@ def cell_arguments(found: MimoPrepared, plan, values: np.ndarray, base: dict) ->
 
 
 def _radius(found: MimoPrepared, truth_row) -> float:
-    if found.linearization is None:
-        return 0.0
     from dtctl.numeric.mimo_region import zero_dynamics_radius
 
     with np.errstate(all="ignore"):
@@ -201,6 +200,29 @@ def _radius(found: MimoPrepared, truth_row) -> float:
             return zero_dynamics_radius(found.linearization, truth_row)
         except (np.linalg.LinAlgError, ValueError):  # no relative degree / singular D at that point
             return float("inf")
+
+
+def loop_columns(found: MimoPrepared, base: dict, cells: dict) -> dict:
+    """``loop_radius`` (the law at the controller's values; adaptive: the initial estimates), ``loop_radius_true``
+    (the law at the true values) and ``loop_stable`` (both below 1 when estimating) per cell
+    (:func:`dtctl.numeric.mimo_region.loop_radius`, the MIMO counterpart of :mod:`dtctl.numeric.loop`)."""
+    from dtctl.numeric.mimo_region import loop_radius
+
+    controller, lin = base["controller"], found.linearization
+    alpha = [channel.alpha for channel in found.analysis.tracking.channels]
+    unknown = found.compiled.unknown_index
+    count = len(cells["period"])
+    radius, radius_true = np.empty(count), np.empty(count)
+    for i in range(count):
+        law = cells["controller"][i].copy()
+        if controller == "adaptive":
+            law[unknown] = cells["initial"][i]
+        options = {"alpha": alpha, "period": float(cells["period"][i]), "plant": base["plant"],
+                   "kp": None if cells["kp"] is None else cells["kp"][i], "kd": None if cells["kd"] is None else cells["kd"][i]}
+        radius[i] = loop_radius(lin, cells["truth"][i], law, controller, **options)
+        radius_true[i] = loop_radius(lin, cells["truth"][i], cells["truth"][i], controller, **options)
+    stable = (radius < 1.0) & ((radius_true < 1.0) if controller == "adaptive" else True)
+    return {"loop_radius": radius, "loop_radius_true": radius_true, "loop_stable": stable}
 
 
 def engine_function(name: str):
@@ -250,8 +272,7 @@ def run_mimo_points(plan, values, simulate: bool = True) -> dict:
     cells = cell_arguments(found, plan, values, base)
     count = values.shape[0]
     radius = np.array([_radius(found, row) for row in cells["truth"]])
-    out = {"zero_dynamics_radius": radius, "zero_dynamics_stable": radius < 1.0,
-           "loop_radius": np.full(count, np.nan), "loop_radius_true": np.full(count, np.nan), "loop_stable": radius < 1.0}
+    out = {"zero_dynamics_radius": radius, "zero_dynamics_stable": radius < 1.0, **loop_columns(found, base, cells)}
     if not simulate:
         return out
     for name, kind in metric_columns(plan.output_names):
