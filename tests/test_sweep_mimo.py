@@ -220,7 +220,8 @@ def test_a_map_case_sweeps_on_its_own_jacobians(tmp_path):
 def test_the_loop_at_the_true_values_has_the_tracking_poles_and_the_zero_dynamics(T, beta2, ML):
     from test_mimo_region import linearization
 
-    from dtctl.numeric.mimo_region import loop_matrix, zero_dynamics_matrix
+    from dtctl.numeric.mimo_loop import loop_matrix
+    from dtctl.numeric.mimo_region import zero_dynamics_matrix
     from dtctl.testing import assert_same_spectrum
 
     lin = linearization("arm2-flexible")
@@ -238,7 +239,8 @@ def test_the_pd_loop_matches_python_control_feedback():
     import control
 
     from dtctl.case.loader import load_case
-    from dtctl.numeric.mimo_region import linearize_model, loop_matrix
+    from dtctl.numeric.mimo_loop import loop_matrix
+    from dtctl.numeric.mimo_region import linearize_model
     from dtctl.testing import assert_same_spectrum
 
     case = load_case(RIGID)

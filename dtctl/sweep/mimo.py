@@ -205,8 +205,22 @@ def _radius(found: MimoPrepared, truth_row) -> float:
 def loop_columns(found: MimoPrepared, base: dict, cells: dict) -> dict:
     """``loop_radius`` (the law at the controller's values; adaptive: the initial estimates), ``loop_radius_true``
     (the law at the true values) and ``loop_stable`` (both below 1 when estimating) per cell
-    (:func:`dtctl.numeric.mimo_region.loop_radius`, the MIMO counterpart of :mod:`dtctl.numeric.loop`)."""
-    from dtctl.numeric.mimo_region import loop_radius
+    (:func:`dtctl.numeric.mimo_loop.loop_radius`, the MIMO counterpart of :mod:`dtctl.numeric.loop`).
+
+    Parameters
+    ----------
+    found : MimoPrepared
+    base : dict
+        :func:`base_arguments`.
+    cells : dict
+        :func:`cell_arguments`.
+
+    Returns
+    -------
+    dict
+        Column name -> ndarray, shape (C,).
+    """
+    from dtctl.numeric.mimo_loop import loop_radius
 
     controller, lin = base["controller"], found.linearization
     alpha = [channel.alpha for channel in found.analysis.tracking.channels]
