@@ -69,6 +69,19 @@ def render_mimo_analysis(data: dict, console: Console | None = None) -> None:
             upper = "+inf" if interval["upper"] is None else _number(interval["upper"])
             region.add_row(name, lower, upper)
         console.print(region)
+    if data.get("stability_frontiers"):
+        frontier = Table(title="Zero-dynamics frontiers along the free symbols (numeric Jacobian, bisected)")
+        frontier.add_column("symbol")
+        frontier.add_column("frontier", justify="right")
+        frontier.add_column("stable")
+        for name, points in data["stability_frontiers"].items():
+            for point in points or [None]:
+                if point is None:
+                    frontier.add_row(name, "none in the scan", "")
+                    continue
+                note = " (no linearization there)" if point["undefined"] else ""
+                frontier.add_row(name, f"{point['value']:.10g}{note}", "below" if point["stable_below"] else "above")
+        console.print(frontier)
     if data["tracking"] is not None:
         table = Table(title="Tracking-error design per channel (eqs 2.18, 2.25)")
         table.add_column("output")
@@ -79,5 +92,12 @@ def render_mimo_analysis(data: dict, console: Console | None = None) -> None:
         console.print(table)
         lyap = data["lyapunov"]
         console.print(f"stacked error: K^2 = {_number(lyap['K2'])}, c^2 = {_number(lyap['c2'])}, residual {lyap['residual']:.2e}")
+        steady = lyap.get("steady_state")
+        if steady:
+            console.print(f"steady state (eq 2.40, stacked error): mu = {_number(steady['mu'])}, beta = {_number(steady['beta'])}, bound {_number(steady['bound'])}")
+    region = data.get("attraction")
+    if region:
+        extent = "the whole space" if region["unbounded"] else f"{{W <= {_number(region['level'])}}}"
+        console.print(f"region of attraction ({region['map']} loop, {region['method']}): certified, {extent}, W = e'Pe over {', '.join(region['coordinates'])}")
     if data["regressor"] is not None:
         console.print(f"regressor ({data['regressor']['source']}): {len(data['regressor']['observation'])} rows, theta = {data['regressor']['theta']}")
