@@ -8,7 +8,8 @@ estimation options::
 
     observer:
       type: joint-ekf          # filter | ekf | joint-ekf | luenberger
-      measured: [x1, x3]       # default: the test-bed's encoder and camera states, else every state
+      measured: [x1, x3]       # states, or outputs linear in them (y, a name of outputs:); default: the
+                               # test-bed's encoder and camera states, else every state
       model: zoh               # map | zoh (default: zoh for a continuous case)
       Q: [1.0e-12, 1.0e-7, 1.0e-12, 1.0e-7]    # a number (times I), a diagonal or a matrix
       R: [3.3e-10, 5.2e-7]
@@ -16,6 +17,7 @@ estimation options::
       parameter_Q: 0.0         # joint-ekf: random-walk variance of theta per sample
       parameter_P0: 1.0        # joint-ekf: initial variance of theta
       poles: [0.5, 0.5, 0.6, 0.6]   # luenberger: error poles (else the steady-state Kalman gain from Q, R)
+      x0: {x2: 0.1}            # the observer's initial estimate of these states (default: the plant's x(0))
       estimation:              # the case's estimator beside the observer
         type: filtered-rls     # rls | filtered-rls | none (default: none for joint-ekf, else rls)
         source: measured       # measured | observer: the regressor from the measurement or the estimate
@@ -68,6 +70,7 @@ class ObserverSpec(_Block):
     parameter_Q: Annotated[_Number, Field(ge=0)] = 0.0
     parameter_P0: Annotated[_Number, Field(gt=0)] = 1.0
     poles: list[_Number] | None = None
+    x0: dict[_Name, _Number] = Field(default_factory=dict)
     estimation: EstimationSpec = Field(default_factory=EstimationSpec)
 
     @model_validator(mode="after")

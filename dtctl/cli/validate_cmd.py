@@ -34,6 +34,9 @@ def validate_files(paths, deep: bool = False) -> list[dict]:
         try:
             case = load_case(path)
             entry["name"] = case.name
+            observer_issues = check_observers(case)
+            if observer_issues:
+                entry.update(valid=False, status=1, issues=observer_issues)
             if deep:
                 from dtctl.analysis import analyze
                 from dtctl.case.checks import check_simulable
@@ -51,6 +54,44 @@ def validate_files(paths, deep: bool = False) -> list[dict]:
     return results
 
 
+def check_observers(case) -> list[dict]:
+    """The problems of the case's ``observer:`` blocks against its states and outputs (issue 15).
+
+    Each scenario's block over the case's (:func:`dtctl.observe.setup.check_scenario_observer`):
+    ``measured`` names (states, or outputs linear in the states), the sizes of Q, R
+    and P0 and of the poles, ``x0`` names, the model the case can give.  Without an
+    observer block nothing is imported.
+
+    Parameters
+    ----------
+    case : dtctl.case.loader.Case
+
+    Returns
+    -------
+    list of dict
+        ``path`` and ``message`` per problem (one per scenario at most).
+    """
+    from dtctl.errors import CaseError
+
+    spec = case.spec
+    if getattr(spec, "observer", None) is None and not any(getattr(s, "observer", None) is not None for s in spec.scenarios.values()):
+        return []
+    from dtctl.observe.setup import check_scenario_observer
+    from dtctl.sim.scenario import scenario_testbed
+
+    issues, seen = [], set()
+    for name in spec.scenarios:
+        try:
+            testbed, _design = scenario_testbed(case, name)
+            check_scenario_observer(case, name, testbed=testbed)
+        except CaseError as exc:
+            for issue in exc.issues:
+                if (issue.path, issue.message) not in seen:  # a case-level block's problem once, not per scenario
+                    seen.add((issue.path, issue.message))
+                    issues.append({"path": issue.path, "message": issue.message})
+    return issues
+
+
 @click.command("validate")
 @click.argument("cases", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object per file (a list) on stdout.")
@@ -60,7 +101,8 @@ def validate(cases, as_json, deep):
 
     Every problem of a file is listed with its key path.  Exit status 0 when
     every file is valid, 2 when a file is refused, 1 when only model checks
-    (e.g. a singular mass matrix) fail.
+    (e.g. a singular mass matrix, an observer's measured name or covariance
+    size) fail.
     """
     from dtctl.cli.main import run_guarded
 

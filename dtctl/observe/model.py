@@ -56,10 +56,13 @@ class ObserverModel:
     unknown_index : ndarray of int, shape (p,)
         Columns of ``values`` holding theta.
     measured : tuple of int
-        State columns the controller measures (y = x[measured]).
+        State columns the controller measures (y = x[measured]); empty when ``output_rows`` is set.
     functions : dict
         ``all``: the map or continuous right-hand side f and its Jacobians (rows f, then
         df/dx and df/dtheta row-major, one common-subexpression pass); ``f``: f alone.
+    output_rows : ndarray, shape (r, n), optional
+        The measurement y = C x when it names an output linear in the states (the case's
+        ``y`` or one of its ``outputs``; issue 15, obscase); None when only states are measured.
     """
 
     n: int
@@ -69,14 +72,17 @@ class ObserverModel:
     unknown_index: np.ndarray
     measured: tuple
     functions: dict = field(repr=False)
+    output_rows: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def r(self) -> int:
         """Number of measurements."""
-        return len(self.measured)
+        return len(self.measured) if self.output_rows is None else int(self.output_rows.shape[0])
 
     def measurement_matrix(self) -> np.ndarray:
-        """H of y = H x: shape (r, n) (rows of the identity)."""
+        """H of y = H x: shape (r, n) (rows of the identity, or ``output_rows``)."""
+        if self.output_rows is not None:
+            return np.array(self.output_rows, dtype=float)
         return np.eye(self.n)[list(self.measured)]
 
     def _evaluate(self, x, u, values):
@@ -136,7 +142,8 @@ def build_observer_model(analysis, measured, kind: str | None = None, substeps: 
     ----------
     analysis : dtctl.analysis.AnalysisResult
     measured : sequence of str or int
-        The measured states (names or columns).
+        The measured states (names or columns), or outputs linear in the states
+        (``y`` or a name of the case's ``outputs``: :func:`dtctl.observe.spec.output_rows`).
     kind : str, optional
         ``map`` or ``zoh``; default ``zoh`` for a continuous case, else ``map``.
     substeps : int
@@ -149,19 +156,18 @@ def build_observer_model(analysis, measured, kind: str | None = None, substeps: 
     Raises
     ------
     ValueError
-        For a state the case does not have, ``zoh`` on a discrete case, or an unknown kind.
+        For a name that is neither a state nor an output linear in the states,
+        ``zoh`` on a discrete case, or an unknown kind.
     """
+    from dtctl.observe.spec import output_rows
+
     model = analysis.model
     states = list(model.states)
     names = [s.name for s in states]
+    rows_out = output_rows(model, measured)  # None when every measured item is a state
     columns = []
-    for item in measured:
-        if isinstance(item, str):
-            if item not in names:
-                raise ValueError(f"measured: '{item}' is not a state; the states are {', '.join(names)}")
-            columns.append(names.index(item))
-        else:
-            columns.append(int(item))
+    for item in measured if rows_out is None else ():
+        columns.append(names.index(item) if isinstance(item, str) else int(item))
     if kind is None:
         kind = "zoh" if model.continuous_rhs is not None else "map"
     if kind == "zoh":
@@ -189,4 +195,5 @@ def build_observer_model(analysis, measured, kind: str | None = None, substeps: 
         unknown_index=np.array([value_symbols.index(s) for s in unknown], dtype=int),
         measured=tuple(columns),
         functions=functions,
+        output_rows=rows_out,
     )

@@ -17,7 +17,7 @@ import numpy as np
 from dtctl.observe.model import build_observer_model
 from dtctl.observe.spec import EstimatorOptions, ObserverOptions, ObserverSetup
 
-__all__ = ["default_measured", "observer_setup", "options_from_spec", "run_observer_scenario", "scenario_observer"]
+__all__ = ["check_scenario_observer", "default_measured", "observer_setup", "options_from_spec", "run_observer_scenario", "scenario_observer"]
 
 
 def default_measured(state_names, testbed=None) -> tuple:
@@ -91,8 +91,82 @@ def options_from_spec(block) -> tuple[ObserverOptions, EstimatorOptions]:
     observer = ObserverOptions(
         type=block.type, measured=plain(block.measured), model=block.model, Q=plain(block.Q), R=plain(block.R),
         P0=plain(block.P0), parameter_Q=float(block.parameter_Q), parameter_P0=float(block.parameter_P0), poles=plain(block.poles),
+        x0=tuple((name, float(value)) for name, value in block.x0.items()),
     )
     estimation = EstimatorOptions(type=kind, source=est.source, bandwidth=float(est.bandwidth), forgetting=float(est.forgetting), reset_trace=float(est.reset))
+    return observer, estimation
+
+
+def check_scenario_observer(case, name: str, *, testbed=None) -> tuple[ObserverOptions, EstimatorOptions] | None:
+    """The options of scenario ``name``'s observer, checked against the case (no analysis needed).
+
+    ``dtctl validate`` runs this for every scenario; :func:`scenario_observer` too,
+    before it compiles the prediction model.
+
+    Parameters
+    ----------
+    case : dtctl.case.loader.Case
+    name : str
+    testbed : dtctl.sim.testbed.TestbedConfig, optional
+        The scenario's board (its encoder and camera states are the default measurement).
+
+    Returns
+    -------
+    (ObserverOptions, EstimatorOptions) or None
+        None without an ``observer:`` block.
+
+    Raises
+    ------
+    CaseError
+        With the block's path, for a measured name that is neither a state nor an
+        output linear in the states, a covariance or pole list of the wrong size, a
+        model the case cannot give, or options the case's estimator does not take.
+    """
+    from dtctl.case.observer_schema import merge_observer
+    from dtctl.errors import CaseError
+    from dtctl.observe.spec import output_rows
+    from dtctl.sim.observer import covariance_matrix
+
+    scenario = case.spec.scenarios[name]
+    own = getattr(scenario, "observer", None)
+    block = merge_observer(getattr(case.spec, "observer", None), own)
+    if block is None:
+        return None
+    path = f"scenarios.{name}.observer" if own is not None else "observer"
+
+    def fail(key, message):
+        return CaseError.single(case.file, f"{path}.{key}" if key else path, message)
+
+    observer, estimation = options_from_spec(block)
+    states = [s.name for s in case.model.states]
+    n = len(states)
+    estimator = case.spec.estimator
+    if estimation.type != "none" and estimator is not None and estimator.type == "projection" and (estimation.forgetting != 1.0 or estimation.reset_trace > 0):
+        raise fail("estimation", "forgetting and reset are options of RLS; this case's estimator is the projection algorithm")
+    if observer.type == "filter":
+        return observer, estimation
+    try:
+        output_rows(case.model, observer.measured or ())
+    except ValueError as exc:
+        raise fail("measured", str(exc).removeprefix("measured: ")) from exc
+    for state, _value in observer.x0:
+        if state not in states:
+            raise fail(f"x0.{state}", f"'{state}' is not a state; the states are {', '.join(states)}")
+    observer = replace(observer, x0=tuple((states.index(state), value) for state, value in observer.x0))
+    measured = observer.measured or default_measured(states, testbed)
+    if observer.model == "zoh" and case.model.continuous_rhs is None:
+        raise fail("model", "model: zoh needs a continuous case (kind: continuous); use model: map")
+    for key, value, size in (("Q", observer.Q, n), ("R", observer.R, len(measured)), ("P0", observer.P0, n)):
+        try:
+            covariance_matrix(value, size, key)
+        except ValueError as exc:
+            raise fail(key, str(exc)) from exc
+    if observer.poles is not None and len(observer.poles) != n:
+        raise fail("poles", f"a luenberger observer of this case has {n} error poles, got {len(observer.poles)}")
+    if observer.type == "joint-ekf" and not len(case.model.unknown):
+        raise fail("type", "the joint EKF estimates the unknown parameters: this case has none")
+    if observer.type == "joint-ekf" and scenario.controller not in ("adaptive", "direct-adaptive"):
+        raise fail("type", f"the joint EKF's estimates feed an adaptive law; scenario '{name}' runs controller: {scenario.controller}")
     return observer, estimation
 
 
@@ -115,51 +189,16 @@ def scenario_observer(case, analysis, compiled, name: str, *, testbed=None, subs
     Raises
     ------
     CaseError
-        With the block's path, for a measured name that is not a state, a covariance
-        or pole list of the wrong size, a model the case cannot give, or options the
-        case's estimator does not take.
+        From :func:`check_scenario_observer`.
     """
-    from dtctl.case.observer_schema import merge_observer
-    from dtctl.errors import CaseError
-    from dtctl.sim.observer import covariance_matrix
-
-    scenario = case.spec.scenarios[name]
-    own = getattr(scenario, "observer", None)
-    block = merge_observer(getattr(case.spec, "observer", None), own)
-    if block is None:
+    options = check_scenario_observer(case, name, testbed=testbed)
+    if options is None:
         return None
-    path = f"scenarios.{name}.observer" if own is not None else "observer"
-
-    def fail(key, message):
-        return CaseError.single(case.file, f"{path}.{key}" if key else path, message)
-
-    observer, estimation = options_from_spec(block)
-    states = [s.name for s in case.model.states]
-    n = len(states)
-    estimator = case.spec.estimator
-    if estimation.type != "none" and estimator is not None and estimator.type == "projection" and (estimation.forgetting != 1.0 or estimation.reset_trace > 0):
-        raise fail("estimation", "forgetting and reset are options of RLS; this case's estimator is the projection algorithm")
+    observer, estimation = options
     if observer.type == "filter":
         if estimation.type == "rls" and estimation.forgetting == 1.0 and estimation.reset_trace == 0.0:
             return None  # the measurement and the case's RLS as they are: the loop without an observer
         return ObserverSetup(observer, estimation, None)
-    for state in observer.measured or ():
-        if state not in states:
-            raise fail("measured", f"'{state}' is not a state; the states are {', '.join(states)}")
-    measured = observer.measured or default_measured(states, testbed)
-    if observer.model == "zoh" and case.model.continuous_rhs is None:
-        raise fail("model", "model: zoh needs a continuous case (kind: continuous); use model: map")
-    for key, value, size in (("Q", observer.Q, n), ("R", observer.R, len(measured)), ("P0", observer.P0, n)):
-        try:
-            covariance_matrix(value, size, key)
-        except ValueError as exc:
-            raise fail(key, str(exc)) from exc
-    if observer.poles is not None and len(observer.poles) != n:
-        raise fail("poles", f"a luenberger observer of this case has {n} error poles, got {len(observer.poles)}")
-    if observer.type == "joint-ekf" and not len(compiled.unknown_index):
-        raise fail("type", "the joint EKF estimates the unknown parameters: this case has none")
-    if observer.type == "joint-ekf" and scenario.controller not in ("adaptive", "direct-adaptive"):
-        raise fail("type", f"the joint EKF's estimates feed an adaptive law; scenario '{name}' runs controller: {scenario.controller}")
     return observer_setup(analysis, compiled, observer, estimation, testbed=testbed, substeps=substeps)
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["ESTIMATOR_TYPES", "OBSERVER_TYPES", "EstimatorOptions", "ObserverOptions", "ObserverSetup"]
+__all__ = ["ESTIMATOR_TYPES", "OBSERVER_TYPES", "EstimatorOptions", "ObserverOptions", "ObserverSetup", "output_rows"]
 
 OBSERVER_TYPES = ("filter", "ekf", "joint-ekf", "luenberger")
 """The observer kinds (``filter``: the test-bed's derivative filters, today's runs)."""
@@ -42,6 +42,8 @@ class ObserverOptions:
         Joint EKF: random-walk variance of theta per sample and its initial variance.
     poles : tuple of float or None
         Luenberger observer poles (None: the steady-state Kalman gain from Q and R, python-control ``dlqe``).
+    x0 : tuple of (int, float)
+        The observer's initial estimate of these state columns (the others: the plant's x(0)).
     """
 
     type: str = "filter"
@@ -53,6 +55,7 @@ class ObserverOptions:
     parameter_Q: float = 0.0
     parameter_P0: float = 1.0
     poles: tuple | None = None
+    x0: tuple = ()
 
     def __post_init__(self):
         if self.type not in OBSERVER_TYPES:
@@ -122,3 +125,53 @@ class ObserverSetup:
     def __post_init__(self):
         if self.observer.type == "joint-ekf" and self.estimation.type != "none":
             raise ValueError("the joint EKF estimates theta itself: use estimation type 'none' with it")
+
+
+def output_rows(model, measured):
+    """The measurement matrix C of y = C x when ``measured`` names an output (None: states only).
+
+    A measured name is a state, the case's output ``y`` or one of its named
+    ``outputs``; an output must be linear in the states with constant
+    coefficients (evaluated at the case's values), so that the observer's
+    measurement is y = C x with a fixed C (e.g. ``y = x3 + x4`` of
+    cases/ch3-partial.yaml: C = [0, 0, 1, 1]).
+
+    Parameters
+    ----------
+    model : dtctl.symbolic.model.SymbolicModel
+    measured : sequence of str or int
+        State names or columns, ``y``, output names.
+
+    Returns
+    -------
+    ndarray, shape (r, n), or None
+        None when every item is a state (the measurement is x[measured]).
+
+    Raises
+    ------
+    ValueError
+        For a name that is neither a state nor an output, or an output that is
+        not linear in the states.
+    """
+    import numpy as np
+    import sympy
+
+    states = list(model.states)
+    names = [s.name for s in states]
+    outputs = {"y": model.h, **dict(model.outputs)}
+    rows, any_output = [], False
+    for item in measured:
+        if not isinstance(item, str):
+            rows.append(np.eye(len(states))[int(item)])
+        elif item in names:
+            rows.append(np.eye(len(states))[names.index(item)])
+        elif item in outputs:
+            any_output = True
+            gradient = [sympy.diff(outputs[item], s).subs(model.values) for s in states]
+            if any(g.free_symbols for g in gradient):
+                raise ValueError(f"measured: output '{item}' = {outputs[item]} is not linear in the states (an observer measures y = C x)")
+            rows.append(np.array([float(g) for g in gradient]))
+        else:
+            signals = ", ".join(["y", *model.outputs])
+            raise ValueError(f"measured: '{item}' is not a state or an output; the states are {', '.join(names)}, the outputs {signals}")
+    return np.array(rows) if any_output else None

@@ -126,6 +126,7 @@ class ObserverSlot:
         self.model, self.n, self.p, self.r = model, n, p, model.r
         self.na = na = n + p if self.joint else n
         self.measured = np.asarray(model.measured, dtype=np.int64)
+        self.C = None if model.output_rows is None else _tiled(model.output_rows, B, dtype)  # y = C x (an output measured)
         self.period = np.asarray(spec.period, dtype=float)
         Q = np.zeros((na, na))
         Q[:n, :n] = covariance_matrix(options.Q, n, "observer.Q")
@@ -140,6 +141,8 @@ class ObserverSlot:
         self.H, self.Q, self.R = _tiled(H, B, dtype), _tiled(Q, B, dtype), _tiled(R, B, dtype)
         self.z_pred = np.zeros((na, B), dtype)
         self.z_pred[:n] = np.asarray(spec.x0, dtype=float).T
+        for column, value in options.x0:  # the observer's own initial estimate (observer.x0 of the case)
+            self.z_pred[column] = value
         if self.joint:
             self.z_pred[n:] = np.asarray(spec.theta0, dtype=float).T
         self.P_pred = _tiled(P0, B, dtype)
@@ -174,8 +177,12 @@ class ObserverSlot:
         """
         if self.kind == "filter":
             return x_seen
-        y = np.asarray(x_seen[:, self.measured].T, dtype=self.dtype)
-        self.ops.measured_innovation(y, self.z_pred, self.measured, self.innovation, self.r)
+        if self.C is not None:  # the case's output(s), linear in the states: y = C x
+            y = np.asarray((x_seen @ self.model.output_rows.T).T, dtype=self.dtype)
+            self.ops.output_innovation(y, self.z_pred, self.C, self.innovation, self.n, self.r)
+        else:
+            y = np.asarray(x_seen[:, self.measured].T, dtype=self.dtype)
+            self.ops.measured_innovation(y, self.z_pred, self.measured, self.innovation, self.r)
         if self.kind == "luenberger":
             self.ops.luenberger_update(self.z_pred, self.gain, self.innovation, self.z_post, self.n, self.r)
         else:

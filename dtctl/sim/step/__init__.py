@@ -28,6 +28,7 @@ STEP_FUNCTIONS = (
     observers.symmetrize,
     observers.covariance_predict,
     observers.measured_innovation,
+    observers.output_innovation,
     observers.kalman_update,
     observers.luenberger_update,
     observers.regressor_lowpass,

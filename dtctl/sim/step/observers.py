@@ -16,7 +16,8 @@ The equations
 * Covariance prediction: P- = J P J' + Q (J the Jacobian of the discrete model
   in the state, augmented with theta for the joint EKF).
 * Fixed-gain (Luenberger) update in filter form: x+ = x + K (y - C x).
-* The innovation of measured states: nu_i = y_i - x[measured_i].
+* The innovation of measured states: nu_i = y_i - x[measured_i]; of measured
+  outputs linear in the states: nu_i = y_i - sum_j C_ij x_j.
 * The filtered regressor (``filtered-rls``): every entry of Y and Psi' through
   the same unit-gain second-order low-pass (two sections z <- a z + (1 - a) w),
   in place, before the one ``rls_update``.
@@ -29,7 +30,7 @@ from __future__ import annotations
 
 __all__ = [
     "covariance_predict", "kalman_update", "luenberger_update", "matrix_product", "measured_innovation",
-    "regressor_lowpass", "symmetrize",
+    "output_innovation", "regressor_lowpass", "symmetrize",
 ]
 
 
@@ -130,6 +131,33 @@ def measured_innovation(y, x, measured, innovation, r):
     """
     for i in range(r):
         innovation[i] = y[i] - x[measured[i]]
+    return None
+
+
+def output_innovation(y, x, C, innovation, n, r):
+    """innovation_i = y_i - sum_j C_ij x_j: the innovation of outputs linear in the states (y = C x).
+
+    Parameters
+    ----------
+    y : array, shape (r,)
+        The measured outputs.
+    x : array, shape (n,) or longer
+        The predicted (possibly augmented) state; its first n entries are read.
+    C : array, shape (r, n)
+        The measurement matrix.
+    innovation : array, shape (r,)
+        Written.
+    n, r : int
+
+    Returns
+    -------
+    None
+    """
+    for i in range(r):
+        s = y[i]
+        for j in range(n):
+            s = s - C[i, j] * x[j]
+        innovation[i] = s
     return None
 
 
