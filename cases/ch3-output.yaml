@@ -46,7 +46,8 @@ scenarios:
     plant: discrete
     steps: 600
     observer: {type: joint-ekf, measured: [y], model: map, Q: 1.0e-8, R: 1.0e-6, P0: 1.0e-4, parameter_P0: 1.0e-3}
-  # The nominal law on an observer's estimate, the observer started off the plant's state.
+  # The nominal law on exact states, and on an observer's estimate started 0.1 off in every state.
+  nominal:        {controller: nominal, plant: discrete, steps: 600}
   nominal-ekf:
     controller: nominal
     plant: discrete

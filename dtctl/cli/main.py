@@ -102,14 +102,16 @@ def analyze(cases, free, as_json, attraction, attraction_map, frozen, mu):
         for result in results:  # what is absent and what would give it (issue 11), on stderr
             for note in getattr(result, "notes", ()):  # a MIMO result has no notes
                 click.echo(f"note: {result.case.file}: {note}", err=True)
+        from dtctl.observe.analysis import with_observer_loops  # issue 15 (obscase): a case with observers only
+
         if as_json:
-            payload = [r.to_dict() for r in results]
+            payload = [with_observer_loops(r, r.to_dict(), free) for r in results]
             click.echo(json.dumps(payload[0] if len(payload) == 1 else payload, indent=2))
             return
         from dtctl.cli.render import render_analysis
 
         for result in results:
-            render_analysis(result.to_dict())
+            render_analysis(with_observer_loops(result, result.to_dict(), free))
 
     run_guarded(action)
 

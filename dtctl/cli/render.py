@@ -133,6 +133,11 @@ def render_analysis(data: dict, console: Console | None = None) -> None:
             table.add_row(_short(obs), _short(", ".join(row)))
         console.print(table)
 
+    if data.get("observer_loops"):  # issue 15 (obscase): cases with an observer
+        from dtctl.cli.observer_render import render_observer_loops
+
+        render_observer_loops(data["observer_loops"], console)
+
 
 _MAP_TITLES = {
     "zero-dynamics": "the zero dynamics",

@@ -72,12 +72,13 @@ def check_observers(case) -> list[dict]:
         ``path`` and ``message`` per problem (one per scenario at most).
     """
     from dtctl.errors import CaseError
+    from dtctl.observe.setup import check_scenario_observer, has_observer_blocks
+
+    if not has_observer_blocks(case):
+        return []
+    from dtctl.sim.scenario import scenario_testbed
 
     spec = case.spec
-    if getattr(spec, "observer", None) is None and not any(getattr(s, "observer", None) is not None for s in spec.scenarios.values()):
-        return []
-    from dtctl.observe.setup import check_scenario_observer
-    from dtctl.sim.scenario import scenario_testbed
 
     issues, seen = [], set()
     for name in spec.scenarios:
