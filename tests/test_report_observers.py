@@ -62,3 +62,19 @@ def test_no_section_without_observer_scenarios(case):
 
     data = SimpleNamespace(case=case, runs={"fig6.9": _run(4.6e-3)}, signals={"fig6.9": _signals(-0.39)})
     assert observer_section(data) == ""
+
+
+def test_rows_off_the_test_bed_name_the_measured_output():
+    # cases/ch3-output.yaml: the base runs measure every state; the observers see y only
+    from dtctl import load_case
+    from dtctl.report.observers import observer_rows
+
+    case = load_case("cases/ch3-output.yaml")
+    runs = {name: {"stable": True, "max_error": 0.37, "steady_state_error": 1e-6, "max_input": 21.5} for name in ("adaptive", "adaptive-joint", "nominal", "nominal-ekf")}
+    final = {"adaptive": 0.01, "adaptive-joint": 0.0125, "nominal": 0.01, "nominal-ekf": 0.01}
+    signals = {name: {"t": np.arange(3.0), "theta_hat_theta1": np.array([0.008, 0.009, final[name]])} for name in runs}
+    rows = {row["name"]: row for row in observer_rows(SimpleNamespace(case=case, runs=runs, signals=signals))}
+    assert [rows[n]["option"] for n in ("adaptive", "adaptive-joint", "nominal", "nominal-ekf")] == ["exact states + rls", "joint-ekf on y", "exact states", "ekf on y"]
+    assert rows["adaptive-joint"]["group"] == "adaptive" and rows["nominal-ekf"]["group"] == "nominal"
+    # the bias against the case's truth (theta1 = 0.01): 0.0125 is the 25 % the y-only symmetry allows (docs/observers.md)
+    assert rows["adaptive-joint"]["bias"]["theta1"] == pytest.approx(0.0025)

@@ -27,13 +27,19 @@ def _observer_block(case, name: str):
     return merge_observer(getattr(case.spec, "observer", None), getattr(scenario, "observer", None))
 
 
-def _option_text(block) -> str:
-    """``ekf + filtered-rls (measured)``, ``joint-ekf``, ``rls``: what a scenario runs."""
+def _option_text(block, scenario=None) -> str:
+    """``ekf + filtered-rls (measured)``, ``joint-ekf``, ``rls``: what a scenario runs.
+
+    A scenario without an observer: ``filter + rls`` on the test-bed (its derivative
+    filters), else ``exact states`` (+ ``rls`` for an estimating law).
+    """
     if block is None:
-        return "filter + rls"
+        if scenario is None or scenario.plant == "testbed":
+            return "filter + rls"
+        return "exact states" + (" + rls" if scenario.controller in ("adaptive", "direct-adaptive") else "")
     est = block.estimation
     kind = est.type if est.type is not None else ("none" if block.type == "joint-ekf" else "rls")
-    parts = [block.type]
+    parts = [block.type + (f" on {', '.join(block.measured)}" if block.measured and scenario is not None and scenario.plant != "testbed" else "")]
     if kind != "none":
         extra = [] if kind == "rls" else [f"{format_number(est.bandwidth, 3)} rad/s"]
         if block.type != "filter":
@@ -116,7 +122,7 @@ def observer_rows(data) -> list[dict]:
         loop = (observer_ops or {}).get("loop_at_rest") or {}
         block = _observer_block(case, name) if _uses_observer(case, name) else None
         rows.append({
-            "name": name, "group": _base_name(case, name) if block is not None else name, "option": _option_text(block),
+            "name": name, "group": _base_name(case, name) if block is not None else name, "option": _option_text(block, case.spec.scenarios[name]),
             "stable": bool(run["stable"]), "final": final, "bias": bias, "relative_bias": relative,
             "max_error": run["max_error"], "steady_error": run["steady_state_error"],
             "output_errors": {o: v.get("max_error") for o, v in run.get("outputs", {}).items()},
