@@ -116,14 +116,15 @@ def test_separation_interval_of_a_design_symbol_matches_jury_on_the_error_matrix
     (entry,) = _analyze_json(path, "--free", "a")["observer_loops"]
     check = entry["intervals"]["a"]["start"]
     assert check["plain"]["lower"] is None and check["plain"]["upper"] is None and check["plain"]["contains_default"]
-    assert check["observer"]["lower"] == pytest.approx(-0.475, abs=1e-5)
-    assert check["observer"]["upper"] == pytest.approx(1.575, abs=1e-5)
-    assert check["intact"] is False
+    for interval in (check["observer_error"], check["observer"]):  # the loop's by separation (nominal law, true values)
+        assert interval["lower"] == pytest.approx(-0.475, abs=1e-5)
+        assert interval["upper"] == pytest.approx(1.575, abs=1e-5)
+    assert check["intact"] is False  # the observer poles cut the exact-state loop's (unbounded) interval
     assert entry["intervals"]["a"]["true"] == check  # nominal law at the case's values: one loop
     assert_same_spectrum(_complex(entry["loop"]["eigenvalues"]["loop"]), np.array([0.2, 0.3, 0.1, 0.25]), atol=1e-7)
     text = CliRunner().invoke(cli, ["analyze", str(path), "--free", "a"])
     assert text.exit_code == 0, text.output
-    assert "Observer loop at rest" in text.stdout and "with the observer (gain fixed): changed" in text.stdout
+    assert "Observer loop at rest" in text.stdout and "not intact" in text.stdout
 
 
 def test_cases_without_observers_keep_their_analyze_json():

@@ -144,3 +144,18 @@ def test_validate_checks_observer_names_and_covariance_sizes(tmp_path):
     assert any(line.startswith("  scenarios.nominal-luenberger.observer.x0.x9: 'x9' is not a state") for line in lines)
     good = CliRunner().invoke(cli, ["validate", str(CASES / "ch3-output.yaml"), str(CASES / "flexlink-testbed.yaml")])
     assert good.exit_code == 0 and good.output.count(": ok (") == 2
+
+
+def test_the_output_feedback_case_is_ch3_partial_with_observers():
+    # cases/ch3-output.yaml restates ch3-partial's system, reference and estimator (a case file has no
+    # include): they must not drift apart, and its full-state scenarios are ch3-partial's own
+    import yaml
+
+    partial = yaml.safe_load((CASES / "ch3-partial.yaml").read_text())
+    output = yaml.safe_load((CASES / "ch3-output.yaml").read_text())
+    shared = set(partial) - {"name", "title", "published", "scenarios"}
+    assert set(output) - {"name", "title", "scenarios"} == shared
+    assert {key: output[key] for key in shared} == {key: partial[key] for key in shared}
+    for name in ("adaptive", "nominal"):
+        assert output["scenarios"][name] == partial["scenarios"][name]
+    assert all("observer" in s for n, s in output["scenarios"].items() if n not in ("adaptive", "nominal"))

@@ -46,6 +46,7 @@ def render_observer_loops(entries: list, console: Console) -> None:
     for entry in entries:
         for symbol, checks in (entry.get("intervals") or {}).items():
             for where, check in checks.items():
-                verdict = "intact" if check["intact"] else "[bold red]changed[/]"
+                verdict = "intact" if check["intact"] else "[bold red]not intact[/]"
                 console.print(f"{entry['scenario']} ({'theta-hat(0)' if where == 'start' else 'true values'}): {symbol} stable in "
-                              f"{_interval(check['plain'])} with exact states, {_interval(check['observer'])} with the observer (gain fixed): {verdict}")
+                              f"{_interval(check['plain'])} with exact states; observer error (gain fixed) stable in {_interval(check['observer_error'])}: "
+                              f"{verdict}; the observer loop in {_interval(check['observer'])}")

@@ -34,6 +34,7 @@ FD_STEP = 1e-6
 """Relative central-difference step: h_j = FD_STEP (1 + |z_j|)."""
 
 
+
 @dataclass(frozen=True)
 class ObserverLoop:
     """The linearized observer loop at rest.
@@ -247,15 +248,21 @@ def case_observer_loops(case, analysis, compiled=None, *, free=()) -> list[dict]
     analysed with its parameters frozen (their p eigenvalues at 1 at rest are
     neutral: ``parameter_eigenvalues_at_one``).
 
-    With ``free`` design symbols, the separation check over each: the interval
-    of the symbol around its value where the exact-state loop is stable and
-    where the observer loop is (the gain kept at the run's, designed at the
-    case's value; the symbol set in the plant's and the law's values, and as
-    the period when it is the case's period), by
-    :func:`dtctl.numeric.region.stability_interval`'s scan and refinement
-    (tolerance 1e-6), at theta-hat(0) (``start``) and at the true values
-    (``true``); ``intact`` when the two intervals agree (ends within 1e-5
-    relative).
+    With ``free`` design symbols, the separation check over each: the
+    intervals of the symbol around its value where the exact-state loop is
+    stable (``plain``), where the observer error eig(A - K C A) is
+    (``observer_error``; the gain kept at the run's, designed at the case's
+    value) and where the whole observer loop is (``observer``), the symbol set
+    in the plant's and the law's values (and as the period when it is the
+    case's period), by :func:`dtctl.numeric.region.stability_interval`'s scan
+    and refinement (tolerance 1e-6), at theta-hat(0) (``start``) and at the
+    true values (``true``).  ``intact``: the observer poles leave the
+    exact-state loop's interval intact (the error's interval contains it; by
+    separation the observer loop's interval is then the plain one at the true
+    values).  The ``observer`` interval shows the coupling at theta-hat(0);
+    near a frontier where the law's gain 1/S_u grows its central differences
+    lose digits (the test-bed link at beta1 = 1.749: 3.7e-3 mismatch at the
+    true values), hence the verdict on the error's interval.
 
     Parameters
     ----------
@@ -324,7 +331,7 @@ def case_observer_loops(case, analysis, compiled=None, *, free=()) -> list[dict]
 
 
 def _separation_interval(compiled, spec, setup, K, values, x_rest, period, symbols, symbol, model, memo) -> dict:
-    """The stability interval of ``symbol`` for the exact-state loop and the observer loop (fixed gain K)."""
+    """The stability intervals of ``symbol``: the exact-state loop's, the observer error's (fixed gain K), the observer loop's."""
     from dtctl.numeric.region import stability_interval
 
     key = (symbol, id(setup.model), K.tobytes(), values.tobytes(), spec.plant_values[0].tobytes(), float(period), x_rest.tobytes())
@@ -351,22 +358,31 @@ def _separation_interval(compiled, spec, setup, K, values, x_rest, period, symbo
             out = []
             for s in np.atleast_1d(points):
                 loop = loop_at(float(s))
-                out.append(-np.inf if loop is None else 1.0 - (loop.plain_radius if kind == "plain" else loop.radius))
+                radius = None if loop is None else {"plain": loop.plain_radius, "error": loop.observer_radius, "observer": loop.radius}[kind]
+                out.append(-np.inf if radius is None else 1.0 - radius)
             return np.array(out)
         return f
 
     default = float(values[column])
     scan = dict(decades=2, points_per_decade=8, tol=1e-6)  # a few dozen loops per symbol: the verdict's resolution, not the last digit
     plain = stability_interval(margin("plain"), default, **scan).to_dict()
+    error = stability_interval(margin("error"), default, **scan).to_dict()
     observer = stability_interval(margin("observer"), default, **scan).to_dict()
 
-    def close(a, b):
-        return (a is None and b is None) or (a is not None and b is not None and abs(a - b) <= 1e-5 * max(1.0, abs(a)))
+    def covers(outer, inner):
+        # the observer error's interval contains the exact-state loop's (to the refinement's tolerance)
+        if not inner["contains_default"]:
+            return True
+        if not outer["contains_default"]:
+            return False
+        slack = 2.0 * scan["tol"] * max(1.0, abs(default))
+        lower = outer["lower"] is None or (inner["lower"] is not None and outer["lower"] <= inner["lower"] + slack)
+        upper = outer["upper"] is None or (inner["upper"] is not None and outer["upper"] >= inner["upper"] - slack)
+        return lower and upper
 
-    intact = plain["contains_default"] == observer["contains_default"] and close(plain["lower"], observer["lower"]) and close(plain["upper"], observer["upper"])
-    memo[key] = {"plain": plain, "observer": observer, "intact": bool(intact)}
+    intact = covers(error, plain)
+    memo[key] = {"plain": plain, "observer_error": error, "observer": observer, "intact": bool(intact)}
     return memo[key]
-
 
 
 def with_observer_loops(result, data: dict, free=()) -> dict:
