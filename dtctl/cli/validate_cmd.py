@@ -31,25 +31,29 @@ def validate_files(paths, deep: bool = False) -> list[dict]:
     results = []
     for path in paths:
         entry = {"file": str(path), "valid": True, "status": 0, "issues": []}
+
+        def fail(status, issues, entry=entry):  # added to what was found before (the observer blocks' problems)
+            entry.update(valid=False, status=max(entry["status"], status), issues=entry["issues"] + issues)
+
         try:
             case = load_case(path)
             entry["name"] = case.name
             observer_issues = check_observers(case)
             if observer_issues:
-                entry.update(valid=False, status=1, issues=observer_issues)
+                fail(1, observer_issues)
             if deep:
                 from dtctl.analysis import analyze
                 from dtctl.case.checks import check_simulable
 
                 check_simulable(case, analyze(case), list(case.spec.scenarios))
         except CaseError as exc:
-            entry.update(valid=False, status=2, issues=[{"path": i.path, "message": i.message} for i in exc.issues])
+            fail(2, [{"path": i.path, "message": i.message} for i in exc.issues])
         except ModelError as exc:
-            entry.update(valid=False, status=1, issues=[{"path": exc.path, "message": exc.message}])
+            fail(1, [{"path": exc.path, "message": exc.message}])
         except AnalysisError as exc:
-            entry.update(valid=False, status=1, issues=[{"path": "", "message": f"analysis failed: {exc}"}])
+            fail(1, [{"path": "", "message": f"analysis failed: {exc}"}])
         except DtctlError as exc:
-            entry.update(valid=False, status=1, issues=[{"path": "", "message": str(exc)}])
+            fail(1, [{"path": "", "message": str(exc)}])
         results.append(entry)
     return results
 
