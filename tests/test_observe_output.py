@@ -56,6 +56,25 @@ def test_the_measured_output_is_its_row_of_the_measurement_matrix(ch3):
         output_rows(curved, ["tip"])
 
 
+def test_output_innovation_is_y_minus_c_x_and_the_measured_states_special_case():
+    # the step function on batch-last arrays (numpy binding) against numpy's y - C x, and against
+    # measured_innovation where C holds rows of the identity (the same subtractions, 0 * x terms exact)
+    from dtctl.sim.step import numpy_backend
+
+    ops = numpy_backend(None)
+    rng = np.random.default_rng(11)
+    n, r, B = 5, 2, 7
+    x, y, C = rng.normal(size=(n + 1, B)), rng.normal(size=(r, B)), rng.normal(size=(r, n))
+    out = np.zeros((r, B))
+    ops.output_innovation(y, x, np.repeat(C[:, :, None], B, axis=2), out, n, r)
+    np.testing.assert_allclose(out, y - C @ x[:n], rtol=0, atol=1e-14)  # 5 products of O(1) numbers
+    measured = np.array([3, 0])
+    direct = np.zeros((r, B))
+    ops.measured_innovation(y, x, measured, direct, r)
+    ops.output_innovation(y, x, np.repeat(np.eye(n)[measured][:, :, None], B, axis=2), out, n, r)
+    np.testing.assert_array_equal(out, direct)
+
+
 def test_the_scaling_of_x1_leaves_the_input_output_map_unchanged(ch3):
     # Why y alone cannot give theta: with x1' = c x1, eq 3.30 becomes
     #   x1'+ = x1' + (c theta1)(1 + x2) u,  x2+ = 0.2 x2 + (theta2/c) x1' x3,  x4+ = x4 + (theta4/c) x1',

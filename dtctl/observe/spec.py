@@ -29,7 +29,8 @@ class ObserverOptions:
     type : str
         One of :data:`OBSERVER_TYPES`.
     measured : tuple of str or None
-        The measured states (None: the test-bed's encoder and camera states, or every state).
+        The measured states, or outputs linear in the states (``y``, a name of the case's
+        ``outputs``: :func:`output_rows`); None: the test-bed's encoder and camera states, or every state.
     model : str or None
         ``map`` or ``zoh`` (None: ``zoh`` for a continuous case).
     Q : float or tuple
