@@ -103,6 +103,8 @@ def test_joint_ekf_at_its_initial_estimate_couples_the_blocks(ch3_loops):
     assert entry["plain_verdict"]["loop_radius"] == pytest.approx(0.875, abs=1e-9)
     assert entry["loop"]["separation_mismatch"] > 1e-2
     assert entry["loop"]["radius"] < 1.0 and entry["parameter_eigenvalues_at_one"] == 4
+    # d f/d theta at x = 0, u = 0 is (1 + x2) u, x1 x3, x4^2, x1 = 0: freezing theta is exact there
+    assert entry["parameter_jacobian_at_rest"] == 0.0
 
 
 def test_separation_interval_of_a_design_symbol_matches_jury_on_the_error_matrix(tmp_path):

@@ -246,7 +246,9 @@ def case_observer_loops(case, analysis, compiled=None, *, free=()) -> list[dict]
     the test-bed); and the verdict ``stable`` (the loop at theta-hat(0), and at
     the truth when the law estimates, as the plain verdict).  The joint EKF is
     analysed with its parameters frozen (their p eigenvalues at 1 at rest are
-    neutral: ``parameter_eigenvalues_at_one``).
+    neutral: ``parameter_eigenvalues_at_one``); ``parameter_jacobian_at_rest``,
+    max |d f/d theta| there, says whether that is exact (0: the augmented
+    linearization is block triangular, theta unobservable and unmoved at rest).
 
     With ``free`` design symbols, the separation check over each: the
     intervals of the symbol around its value where the exact-state loop is
@@ -320,6 +322,9 @@ def case_observer_loops(case, analysis, compiled=None, *, free=()) -> list[dict]
             "stable": bool(stable),
             "parameter_eigenvalues_at_one": len(compiled.unknown_index) if setup.observer.type == "joint-ekf" else 0,
         }
+        if setup.observer.type == "joint-ekf":  # freezing theta is exact when d f/d theta vanishes at rest (no excitation)
+            _, _, Jt = setup.model.predict(x_rest[None, :], np.zeros(1), start[None, :], np.array([period]))
+            entry["parameter_jacobian_at_rest"] = float(np.max(np.abs(Jt))) if Jt.size else 0.0
         if free:
             entry["intervals"] = {}
             for symbol in free:
