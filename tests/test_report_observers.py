@@ -78,3 +78,16 @@ def test_rows_off_the_test_bed_name_the_measured_output():
     assert rows["adaptive-joint"]["group"] == "adaptive" and rows["nominal-ekf"]["group"] == "nominal"
     # the bias against the case's truth (theta1 = 0.01): 0.0125 is the 25 % the y-only symmetry allows (docs/observers.md)
     assert rows["adaptive-joint"]["bias"]["theta1"] == pytest.approx(0.0025)
+
+
+def test_off_board_loops_are_the_analysis_loops():
+    # ch3-output's state-observer scenarios get their loop at rest from dtctl analyze's computation
+    # (docs/observers.md: nominal radius 0.905921, adaptive-joint 0.9609 at theta-hat(0))
+    from dtctl import load_case
+    from dtctl.report.observers import off_board_loops
+
+    loops = off_board_loops(load_case("cases/ch3-output.yaml"))
+    assert set(loops) == {"adaptive-joint", "nominal-ekf", "nominal-luenberger"}
+    assert loops["nominal-ekf"]["radius"] == pytest.approx(0.905921, abs=1e-6)
+    assert loops["adaptive-joint"]["radius"] == pytest.approx(0.9609, abs=1e-4)
+    assert off_board_loops(load_case("cases/flexlink-testbed.yaml")) == {}  # the runs carry theirs

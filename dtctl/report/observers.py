@@ -17,7 +17,7 @@ import html
 
 from dtctl.report.numbers import format_number
 
-__all__ = ["observer_rows", "observer_section"]
+__all__ = ["off_board_loops", "observer_rows", "observer_section"]
 
 
 def _observer_block(case, name: str):
@@ -79,12 +79,43 @@ def _base_name(case, name: str) -> str | None:
     return max(candidates, key=len) if candidates else None
 
 
-def observer_rows(data) -> list[dict]:
+def off_board_loops(case) -> dict:
+    """The observer loop at rest of the state-observer scenarios off the test-bed, by name.
+
+    On the test-bed the run's own summary carries it (``testbed.observer.loop_at_rest``);
+    elsewhere it comes from ``dtctl analyze``'s computation
+    (:func:`dtctl.observe.analysis.case_observer_loops`, at the case's equilibrium
+    with theta-hat(0)): the case is analysed here, once, only when it has such a scenario.
+
+    Parameters
+    ----------
+    case : dtctl.case.loader.Case
+
+    Returns
+    -------
+    dict
+        Scenario name -> ``{"radius", "separation_mismatch"}``.
+    """
+    from dtctl.observe.analysis import STATE_OBSERVERS
+
+    wanted = [name for name, scenario in case.spec.scenarios.items()
+              if scenario.plant != "testbed" and _uses_observer(case, name) and _observer_block(case, name).type in STATE_OBSERVERS]
+    if not wanted:
+        return {}
+    from dtctl.analysis import analyze
+    from dtctl.observe.analysis import case_observer_loops
+
+    return {entry["scenario"]: entry["loop"] for entry in case_observer_loops(case, analyze(case)) if entry["scenario"] in wanted}
+
+
+def observer_rows(data, loops=None) -> list[dict]:
     """One row per scenario with an observer, and each one's base scenario first.
 
     Parameters
     ----------
     data : dtctl.report.collect.ReportData
+    loops : dict, optional
+        :func:`off_board_loops` (the loop at rest of the runs off the test-bed).
 
     Returns
     -------
@@ -119,7 +150,7 @@ def observer_rows(data) -> list[dict]:
         observer_ops = board.get("observer")
         operations = observer_ops["total"] if observer_ops else board.get("operations_per_sample")
         utilization = observer_ops["utilization"] if observer_ops else board.get("utilization")
-        loop = (observer_ops or {}).get("loop_at_rest") or {}
+        loop = (observer_ops or {}).get("loop_at_rest") or (loops or {}).get(name) or {}
         block = _observer_block(case, name) if _uses_observer(case, name) else None
         rows.append({
             "name": name, "group": _base_name(case, name) if block is not None else name, "option": _option_text(block, case.spec.scenarios[name]),
@@ -181,7 +212,7 @@ def observer_section(data) -> str:
     -------
     str
     """
-    rows = observer_rows(data)
+    rows = observer_rows(data, off_board_loops(data.case) if any(_uses_observer(data.case, n) for n in data.runs) else None)
     if not any(row["group"] != row["name"] for row in rows):
         return ""
     outputs = sorted({o for row in rows for o in row["output_errors"]})
@@ -210,8 +241,8 @@ def observer_section(data) -> str:
         "observer's state estimate, the estimator the measurement or the estimate. Bias: final estimate minus the "
         "truth. Operations per sample: law, sensors, observer and estimator, counted on their one definition, "
         "against the board's budget. Loop radius at rest: the spectral radius of law + observer + plant linearized "
-        "at the initial state (the observer's model as the plant, its gain or the EKF's steady-state gain, the "
-        "law's theta-hat(0)); separation mismatch: how far its eigenvalues are from those of the exact-state loop "
+        "at the initial state (off the test-bed: at the case's equilibrium, as dtctl analyze) (the observer's model as "
+        "the plant, its gain or the EKF's steady-state gain, the law's theta-hat(0)); separation mismatch: how far its eigenvalues are from those of the exact-state loop "
         "and the observer error's (0: they separate).</p>\n"
         f"<table><tr><th>scenario</th><th>option</th>{head}</tr>\n" + "\n".join(lines) + "</table>\n"
         + (f'<div class="figure wide">{figure}</div>\n' if figure else "")
