@@ -102,7 +102,7 @@ def analyze(cases, free, as_json, attraction, attraction_map, frozen, mu):
         for result in results:  # what is absent and what would give it (issue 11), on stderr
             for note in getattr(result, "notes", ()):  # a MIMO result has no notes
                 click.echo(f"note: {result.case.file}: {note}", err=True)
-        from dtctl.observe.analysis import with_observer_loops  # issue 15 (obscase): a case with observers only
+        from dtctl.observe.case_loops import with_observer_loops  # issue 15 (obscase): a case with observers only
 
         if as_json:
             payload = [with_observer_loops(r, r.to_dict(), free) for r in results]

@@ -24,7 +24,7 @@ def render_observer_loops(entries: list, console: Console) -> None:
     Parameters
     ----------
     entries : list of dict
-        ``observer_loops`` of ``dtctl analyze --json`` (:func:`dtctl.observe.analysis.case_observer_loops`).
+        ``observer_loops`` of ``dtctl analyze --json`` (:func:`dtctl.observe.case_loops.case_observer_loops`).
     console : rich.console.Console
     """
     table = Table(title="Observer loop at rest (law + observer + plant, linearized; theta-hat(0) / true values)", show_lines=True)

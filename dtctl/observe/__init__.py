@@ -11,6 +11,7 @@ what is built around them, once per case:
 * :mod:`dtctl.observe.design`: fixed observer gains (python-control ``dlqe`` / ``place``);
 * :mod:`dtctl.observe.setup`: the setup of a run, and scenarios run with an observer;
 * :mod:`dtctl.observe.analysis`: the observer loop at rest and the separation check;
+* :mod:`dtctl.observe.case_loops`: those loops for every observer scenario of a case (``dtctl analyze``);
 * :mod:`dtctl.observe.ops`: operations per sample, counted on the one definition;
 * :mod:`dtctl.observe.options`: the options compared on the test-bed.
 """

@@ -84,7 +84,7 @@ def off_board_loops(case) -> dict:
 
     On the test-bed the run's own summary carries it (``testbed.observer.loop_at_rest``);
     elsewhere it comes from ``dtctl analyze``'s computation
-    (:func:`dtctl.observe.analysis.case_observer_loops`, at the case's equilibrium
+    (:func:`dtctl.observe.case_loops.case_observer_loops`, at the case's equilibrium
     with theta-hat(0)): the case is analysed here, once, only when it has such a scenario.
 
     Parameters
@@ -96,14 +96,14 @@ def off_board_loops(case) -> dict:
     dict
         Scenario name -> ``{"radius", "separation_mismatch"}``.
     """
-    from dtctl.observe.analysis import STATE_OBSERVERS
+    from dtctl.observe.case_loops import STATE_OBSERVERS
 
     wanted = [name for name, scenario in case.spec.scenarios.items()
               if scenario.plant != "testbed" and _uses_observer(case, name) and _observer_block(case, name).type in STATE_OBSERVERS]
     if not wanted:
         return {}
     from dtctl.analysis import analyze
-    from dtctl.observe.analysis import case_observer_loops
+    from dtctl.observe.case_loops import case_observer_loops
 
     return {entry["scenario"]: entry["loop"] for entry in case_observer_loops(case, analyze(case)) if entry["scenario"] in wanted}
 
