@@ -55,8 +55,9 @@ class ObserverModel:
         RK4 steps per period (``zoh``).
     unknown_index : ndarray of int, shape (p,)
         Columns of ``values`` holding theta.
-    measured : tuple of int
-        State columns the controller measures (y = x[measured]); empty when ``output_rows`` is set.
+    measured : tuple of int or None
+        State columns the controller measures (y = x[measured]); None when ``output_rows`` is
+        set (so that code reading only ``measured`` fails loudly instead of measuring nothing).
     functions : dict
         ``all``: the map or continuous right-hand side f and its Jacobians (rows f, then
         df/dx and df/dtheta row-major, one common-subexpression pass); ``f``: f alone.
@@ -70,7 +71,7 @@ class ObserverModel:
     kind: str
     substeps: int
     unknown_index: np.ndarray
-    measured: tuple
+    measured: tuple | None
     functions: dict = field(repr=False)
     output_rows: np.ndarray | None = field(default=None, repr=False)
 
@@ -193,7 +194,7 @@ def build_observer_model(analysis, measured, kind: str | None = None, substeps: 
         kind=kind,
         substeps=int(substeps),
         unknown_index=np.array([value_symbols.index(s) for s in unknown], dtype=int),
-        measured=tuple(columns),
+        measured=tuple(columns) if rows_out is None else None,
         functions=functions,
         output_rows=rows_out,
     )

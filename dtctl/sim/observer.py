@@ -125,7 +125,7 @@ class ObserverSlot:
         p = len(compiled.unknown_index)
         self.model, self.n, self.p, self.r = model, n, p, model.r
         self.na = na = n + p if self.joint else n
-        self.measured = np.asarray(model.measured, dtype=np.int64)
+        self.measured = None if model.measured is None else np.asarray(model.measured, dtype=np.int64)
         self.C = None if model.output_rows is None else _tiled(model.output_rows, B, dtype)  # y = C x (an output measured)
         self.period = np.asarray(spec.period, dtype=float)
         Q = np.zeros((na, na))
