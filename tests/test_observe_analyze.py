@@ -138,3 +138,21 @@ def test_cases_without_observers_keep_their_analyze_json():
         assert result.exit_code == 0
         assert result.stdout == json.dumps(analyze(load_case(CASES / f"{name}.yaml")).to_dict(), indent=2) + "\n"
         assert "observer_loops" not in result.stdout
+
+
+def test_a_loop_that_is_not_finite_is_null_in_json_and_said_in_the_table():
+    # a singular law at rest gives a non-finite Jacobian: JSON has no Infinity/NaN, the table says so
+    from rich.console import Console
+
+    from dtctl.cli.observer_render import render_observer_loops
+    from dtctl.observe.analysis import ObserverLoop
+    from dtctl.observe.case_loops import _loop_entry
+
+    nan = np.full(2, np.nan + 0j)
+    entry = _loop_entry(ObserverLoop(np.zeros((4, 4)), np.inf, np.inf, np.inf, np.inf, np.concatenate([nan, nan]), nan, nan))
+    assert entry["radius"] is None and entry["eigenvalues"]["observer_error"] == [None, None] and entry["stable"] is False
+    json.dumps(entry, allow_nan=False)
+    console = Console(width=160, record=True)
+    row = {"scenario": "s", "observer": "ekf", "measured": None, "gain": "dlqe", "loop": entry, "loop_true": entry, "stable": False, "parameter_eigenvalues_at_one": 0}
+    render_observer_loops([row], console)
+    assert "not finite" in console.export_text() and "unstable" in console.export_text()

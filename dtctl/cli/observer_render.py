@@ -7,7 +7,11 @@ from rich.table import Table
 
 
 def _eigenvalues(pairs: list) -> str:
-    return ", ".join(f"{re:.4g}{im:+.3g}j" if abs(im) > 1e-6 else f"{re:.4g}" for re, im in pairs)
+    return ", ".join("not finite" if pair is None else (f"{pair[0]:.4g}{pair[1]:+.3g}j" if abs(pair[1]) > 1e-6 else f"{pair[0]:.4g}") for pair in pairs)
+
+
+def _value(number, spec: str) -> str:
+    return "not finite" if number is None else format(number, spec)
 
 
 def _interval(interval: dict) -> str:
@@ -36,10 +40,10 @@ def render_observer_loops(entries: list, console: Console) -> None:
         table.add_row(
             entry["scenario"],
             f"{entry['observer']}, {entry['gain']}" + (f"\nmeasured {', '.join(entry['measured'])}" if entry["measured"] else "") + extra,
-            f"{start['radius']:.6g} / {true['radius']:.6g}",
+            f"{_value(start['radius'], '.6g')} / {_value(true['radius'], '.6g')}",
             _eigenvalues(start["eigenvalues"]["exact_state"]),
             _eigenvalues(start["eigenvalues"]["observer_error"]),
-            f"{start['separation_mismatch']:.2e} / {true['separation_mismatch']:.2e}",
+            f"{_value(start['separation_mismatch'], '.2e')} / {_value(true['separation_mismatch'], '.2e')}",
             "stable" if entry["stable"] else "[bold red]unstable[/]",
         )
     console.print(table)

@@ -20,11 +20,12 @@ STATE_OBSERVERS = ("ekf", "joint-ekf", "luenberger")
 
 
 def _pairs(values) -> list:
-    return [[float(z.real), float(z.imag)] for z in values]
+    return [[float(z.real), float(z.imag)] if np.isfinite(z) else None for z in values]
 
 
 def _loop_entry(loop: ObserverLoop) -> dict:
-    return {**loop.to_dict(), "eigenvalues": {
+    plain = {key: (None if isinstance(value, float) and not np.isfinite(value) else value) for key, value in loop.to_dict().items()}  # JSON: no inf
+    return {**plain, "eigenvalues": {
         "loop": _pairs(loop.eigenvalues), "exact_state": _pairs(loop.plain_eigenvalues), "observer_error": _pairs(loop.observer_eigenvalues),
     }}
 
@@ -33,7 +34,7 @@ def case_observer_loops(case, analysis, compiled=None, *, free=()) -> list[dict]
     """The observer loop at rest of every scenario with a state observer: ``dtctl analyze``'s ``observer_loops``.
 
     Per scenario (``ekf``, ``joint-ekf``, ``luenberger``; ``filter`` has no
-    observer state): the gain at rest (:func:`scenario_observer_loop`'s), the
+    observer state): the gain at rest (as :func:`dtctl.observe.analysis.scenario_observer_loop`), the
     linearized law + observer + plant loop at the case's equilibrium with the
     law's values as the run starts (theta-hat(0)) and at the true values
     (``loop``, ``loop_true``), each with its spectral radius, its eigenvalues
