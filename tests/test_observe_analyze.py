@@ -155,4 +155,5 @@ def test_a_loop_that_is_not_finite_is_null_in_json_and_said_in_the_table():
     console = Console(width=160, record=True)
     row = {"scenario": "s", "observer": "ekf", "measured": None, "gain": "dlqe", "loop": entry, "loop_true": entry, "stable": False, "parameter_eigenvalues_at_one": 0}
     render_observer_loops([row], console)
-    assert "not finite" in console.export_text() and "unstable" in console.export_text()
+    text = console.export_text()
+    assert "not finite" in text and "unstable" in text
