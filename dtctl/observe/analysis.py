@@ -28,12 +28,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dtctl.sim.controllers import LinearizingLaw
-
-__all__ = ["ObserverLoop", "observer_loop"]
+__all__ = ["ObserverLoop", "observer_gain_at_rest", "observer_loop", "scenario_observer_loop", "start_values"]
 
 FD_STEP = 1e-6
 """Relative central-difference step: h_j = FD_STEP (1 + |z_j|)."""
+
 
 
 @dataclass(frozen=True)
@@ -53,6 +52,9 @@ class ObserverLoop:
     separation_mismatch : float
         Largest distance between the loop's eigenvalues and the union of the
         plain loop's and the observer's, matched one to one.
+    eigenvalues, plain_eigenvalues, observer_eigenvalues : ndarray of complex
+        The loop's (2n), the exact-state loop's (n) and the observer error's,
+        eig(A - K C A) (n).
     """
 
     jacobian: np.ndarray
@@ -60,6 +62,9 @@ class ObserverLoop:
     plain_radius: float
     observer_radius: float
     separation_mismatch: float
+    eigenvalues: np.ndarray = None
+    plain_eigenvalues: np.ndarray = None
+    observer_eigenvalues: np.ndarray = None
 
     def to_dict(self) -> dict:
         """Plain numbers for --json and reports."""
@@ -105,6 +110,8 @@ def observer_loop(compiled, model, alpha, gain, plant_values, controller_values,
     """
     from scipy.optimize import linear_sum_assignment
 
+    from dtctl.sim.controllers import LinearizingLaw
+
     n = compiled.n
     law = LinearizingLaw(compiled, np.asarray(alpha, dtype=float))
     plant_row = np.asarray(plant_values, dtype=float)[None, :]
@@ -135,16 +142,23 @@ def observer_loop(compiled, model, alpha, gain, plant_values, controller_values,
     u_rest = control(x_rest)
     A = model.predict(x_rest[None, :], u_rest, ctrl_row, T)[1][0]
     E = A - K @ C @ A
+    if not (np.all(np.isfinite(J)) and np.all(np.isfinite(J_plain)) and np.all(np.isfinite(E))):
+        nan = np.full(n, np.nan + 0j)
+        return ObserverLoop(J, np.inf, np.inf, np.inf, np.inf, np.concatenate([nan, nan]), nan, nan)
     loop_eigs = np.linalg.eigvals(J)
-    union = np.concatenate([np.linalg.eigvals(J_plain), np.linalg.eigvals(E)])
+    plain_eigs, observer_eigs = np.linalg.eigvals(J_plain), np.linalg.eigvals(E)
+    union = np.concatenate([plain_eigs, observer_eigs])
     cost = np.abs(loop_eigs[:, None] - union[None, :])
     rows, cols = linear_sum_assignment(cost)
     return ObserverLoop(
         jacobian=J,
         radius=float(np.max(np.abs(loop_eigs))),
-        plain_radius=float(np.max(np.abs(np.linalg.eigvals(J_plain)))),
-        observer_radius=float(np.max(np.abs(np.linalg.eigvals(E)))),
+        plain_radius=float(np.max(np.abs(plain_eigs))),
+        observer_radius=float(np.max(np.abs(observer_eigs))),
         separation_mismatch=float(np.max(cost[rows, cols])),
+        eigenvalues=loop_eigs,
+        plain_eigenvalues=plain_eigs,
+        observer_eigenvalues=observer_eigs,
     )
 
 
@@ -169,24 +183,61 @@ def scenario_observer_loop(spec, compiled) -> dict | None:
         a state observer (``filter``, ``joint-ekf``: its parameter adds a neutral
         eigenvalue at 1 at rest; not analysed here).
     """
-    from dtctl.observe.design import kalman_filter_gain, luenberger_gain
-    from dtctl.sim.observer import covariance_matrix
-
     setup = getattr(spec, "observer", None)
     if setup is None or setup.observer.type not in ("ekf", "luenberger"):
         return None
-    options, model = setup.observer, setup.model
-    n = compiled.n
     x_rest = np.asarray(spec.x0[0], dtype=float)
+    values = start_values(spec, compiled)
+    K, kind = observer_gain_at_rest(setup, compiled.n, x_rest, values, float(spec.period[0]))
+    loop = observer_loop(compiled, setup.model, spec.alpha, K, spec.plant_values[0], values, x_rest, float(spec.period[0]))
+    return {**loop.to_dict(), "gain": kind}
+
+
+def start_values(spec, compiled) -> np.ndarray:
+    """The law's values as the run starts: the controller's, theta-hat(0) in the unknowns' columns when estimating.
+
+    Parameters
+    ----------
+    spec : dtctl.sim.engine.RunSpec
+    compiled : dtctl.numeric.compile.CompiledModel
+
+    Returns
+    -------
+    ndarray, shape (V,)
+        Of run 0.
+    """
     values = spec.controller_values[0].copy()
     if spec.controller != "nominal":
         values[compiled.unknown_index] = spec.theta0[0]
-    T = np.array([float(spec.period[0])])
-    A = model.predict(x_rest[None, :], np.zeros(1), values[None, :], T)[1][0]
+    return values
+
+
+def observer_gain_at_rest(setup, n, x_rest, values, period) -> tuple[np.ndarray, str]:
+    """The run's filter-form gain at rest: ``luenberger`` placed (or dlqe), the EKFs' steady-state dlqe gain.
+
+    The joint EKF's gain is its state block's: at rest its parameter block is
+    neutral (no excitation), as the plain loop's verdict freezes the estimates.
+
+    Parameters
+    ----------
+    setup : dtctl.observe.spec.ObserverSetup
+    n : int
+    x_rest : ndarray, shape (n,)
+    values : ndarray, shape (V,)
+        The observer's model's values (the law's).
+    period : float
+
+    Returns
+    -------
+    (ndarray of shape (n, r), str)
+        The filter-form gain and how it was made (``placed``, ``dlqe``).
+    """
+    from dtctl.observe.design import kalman_filter_gain, luenberger_gain
+    from dtctl.sim.observer import covariance_matrix
+
+    options, model = setup.observer, setup.model
+    A = model.predict(np.asarray(x_rest, dtype=float)[None, :], np.zeros(1), values[None, :], np.array([float(period)]))[1][0]
     Q, R = covariance_matrix(options.Q, n), covariance_matrix(options.R, model.r)
     if options.type == "luenberger" and options.poles is not None:
-        K, kind = luenberger_gain(A, model.measurement_matrix(), poles=options.poles), "placed"
-    else:
-        K, kind = kalman_filter_gain(A, model.measurement_matrix(), Q, R)[0], "dlqe"
-    loop = observer_loop(compiled, model, spec.alpha, K, spec.plant_values[0], values, x_rest, float(T[0]))
-    return {**loop.to_dict(), "gain": kind}
+        return luenberger_gain(A, model.measurement_matrix(), poles=options.poles), "placed"
+    return kalman_filter_gain(A, model.measurement_matrix(), Q, R)[0], "dlqe"
