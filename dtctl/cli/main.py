@@ -230,8 +230,27 @@ case.add_command(__import__("dtctl.cli.arm_cmd", fromlist=["case_arm"]).case_arm
 
 
 def main():
-    """Console-script entry point."""
-    cli(prog_name="dtctl")
+    """Console-script entry point (the command, then :func:`_skip_final_collection`)."""
+    try:
+        cli(prog_name="dtctl")
+    finally:
+        _skip_final_collection()
+
+
+def _skip_final_collection() -> None:
+    """Let the interpreter's shutdown skip the garbage collector's passes over every live object.
+
+    At exit CPython runs full collections over every object the collector tracks (the
+    modules of sympy, numpy, scipy, pydantic: about 0.3 s of CPU after ``dtctl analyze``
+    of a one-state case, a fifth of the command; docs/speed.md).  :func:`gc.freeze`
+    moves them to the permanent generation, which those passes skip.  Nothing else
+    changes: ``atexit`` handlers and ``weakref.finalize`` callbacks (temporary folders,
+    worker pools) still run, and the memory goes back to the system with the process.
+    Only the console entry point does this, never a library call.
+    """
+    import gc
+
+    gc.freeze()
 
 
 if __name__ == "__main__":
