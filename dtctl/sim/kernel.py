@@ -623,18 +623,40 @@ def run_batch_compiled(spec: RunSpec, kernel: Kernel, reference_values, progress
     return _result(spec, kernel, state, record, ym, ym_row, estimator != _NO_ESTIMATOR)
 
 
-def _reference_table(reference_values, B: int, length: int):
+REFERENCE_CHUNK = 1 << 16  # samples per call of reference_values in _reference_table (4 MB of temporaries)
+
+
+def _reference_table(reference_values, B: int, length: int, chunk: int | None = None):
     """y_m(0), ..., y_m(length - 1) of every run as (table (R, length), row of each run (B,)).
 
     A reference shared by every run (``reference_function`` broadcasts it when the runs share a
     period) is kept once: R = 1 instead of B copies (80 MB for B = 1000 and 10,000 steps).
+
+    The table is filled ``chunk`` samples at a time, so the temporaries of the evaluation
+    (about 64 bytes a sample for the quintic reference) are bounded: at 10,000,000 steps the
+    table is 80 MB and the evaluation adds 4 MB, where one call over every sample added
+    610 MB (docs/speed.md, "Long runs in bounded memory").  The values are those of one
+    call over ``k = 0, ..., length - 1`` bit for bit (elementwise arithmetic;
+    tests/test_reference_table.py).  ``chunk`` defaults to ``REFERENCE_CHUNK``.
     """
-    values = np.asarray(reference_values(np.arange(length)), dtype=np.float64)
-    if values.shape != (B, length):
-        raise ValueError(f"reference_values must return shape ({B}, {length}), got {values.shape}")
-    if B > 1 and values.strides[0] == 0:
-        return np.array(values[:1], order="C", copy=True), np.zeros(B, dtype=np.int64)
-    return np.array(values, order="C", copy=True), np.arange(B, dtype=np.int64)
+    chunk = REFERENCE_CHUNK if chunk is None else int(chunk)
+    if chunk < 1:
+        raise ValueError(f"chunk must be >= 1, got {chunk}")
+    table = None
+    shared = False
+    for start in range(0, length, chunk):
+        stop = min(start + chunk, length)
+        values = np.asarray(reference_values(np.arange(start, stop)), dtype=np.float64)
+        if values.shape != (B, stop - start):
+            raise ValueError(f"reference_values must return shape ({B}, {stop - start}) for samples {start}..{stop - 1}, got {values.shape}")
+        broadcast = B > 1 and values.strides[0] == 0
+        if table is None:
+            shared = broadcast
+            table = np.empty((1 if shared else B, length))
+        elif shared and not broadcast:  # a later chunk with a row per run: keep B rows from here on
+            table, shared = np.array(np.broadcast_to(table, (B, length)), order="C"), False
+        table[:, start:stop] = values[:1] if shared else values
+    return table, (np.zeros(B, dtype=np.int64) if shared else np.arange(B, dtype=np.int64))
 
 
 def _as_array(value, shape, name):

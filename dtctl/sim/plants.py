@@ -14,7 +14,6 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-import scipy.integrate
 
 from dtctl.numeric.compile import CompiledModel
 from dtctl.sim.step import numpy_backend
@@ -168,6 +167,8 @@ class ReferenceZohPlant(PlantInterface):
 
     def step(self, x: np.ndarray, u: np.ndarray, values: np.ndarray) -> np.ndarray:
         """Integrate one period for every run: shape (B, n)."""
+        import scipy.integrate  # here: the other plants (and the kernel's runs) do not load it (issue 13)
+
         out = np.empty_like(x)
         for b in range(x.shape[0]):
             def rhs(_t, state, b=b):
