@@ -34,6 +34,7 @@ scipy.optimize); a listed package that is imported is a FAIL line.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
 import subprocess
@@ -166,9 +167,57 @@ def output_rows() -> None:
     print(f"| write 200,000 x 16 signals, Parquet (new) vs former CSV | {old:.2f} | {pq:.2f} | {old / pq:.1f}x |")
 
 
+SIMULATE_VS_WRITE = r"""
+import json, sys, tempfile, time
+from pathlib import Path
+from dtctl.case.loader import load_case
+from dtctl.sim.prepared import PreparedCase
+from dtctl.sim.scenario import simulate
+from dtctl.sim.output import write_scenario
+
+text = Path(sys.argv[1]).read_text().replace("adaptive:     {controller: adaptive, plant: discrete, steps: 600}",
+                                             "adaptive:     {controller: adaptive, plant: discrete, steps: %d}" % int(sys.argv[2]))
+folder = Path(tempfile.mkdtemp())
+(folder / "long.yaml").write_text(text)
+prepared = PreparedCase.from_case(load_case(folder / "long.yaml"))
+simulate(prepared.case, prepared.analysis, "adaptive", compiled=prepared.compiled, engine="numba")  # JIT or disk-cache load, writers' imports
+write_scenario(simulate(prepared.case, prepared.analysis, "nominal", compiled=prepared.compiled, engine="numba"), folder, "warm", "parquet")
+out = {}
+start = time.process_time()
+result = simulate(prepared.case, prepared.analysis, "adaptive", compiled=prepared.compiled, engine="numba")
+out["simulate"] = time.process_time() - start
+for fmt in ("parquet", "csv"):  # Parquet first: it does not reuse the memory the CSV's text freed
+    start = time.process_time()
+    path, _ = write_scenario(result, folder, "long", fmt)
+    out[fmt] = time.process_time() - start
+    out[fmt + "_bytes"] = path.stat().st_size
+out["rows"] = int(result.batch.trajectories.y.shape[0])
+out["columns"] = int(len(open(folder / "long-adaptive.csv").readline().split(",")))
+print(json.dumps(out))
+"""
+
+
+def simulate_vs_write(steps: int = 200_000) -> None:
+    """``simulate`` of ch3-partial ``adaptive`` for ``steps`` samples on the kernel, then writing its signals (CPU s)."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    done = subprocess.run([sys.executable, "-c", SIMULATE_VS_WRITE, str(ROOT / "cases" / "ch3-partial.yaml"), str(steps)], env=env,
+                          cwd=tempfile.gettempdir(), capture_output=True, text=True)
+    if done.returncode != 0:
+        print(f"  (simulate vs write failed: {done.stderr.strip().splitlines()[-1:]})")
+        return
+    row = json.loads(done.stdout.strip().splitlines()[-1])
+    print(f"\n`simulate` (scenario.simulate on the kernel, warm) of {row['rows']:,} samples x {row['columns']} signals against writing them, CPU s:")
+    print("| step | CPU s | / simulate |\n| --- | --: | --: |")
+    print(f"| simulate (run, recording, metrics, loop verdict) | {row['simulate']:.2f} | 1.0 |")
+    for fmt in ("csv", "parquet"):
+        print(f"| write {fmt} ({row[fmt + '_bytes'] / 1e6:.1f} MB) | {row[fmt]:.2f} | {row[fmt] / row['simulate']:.2f} |")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--old", type=Path, default=Path("/work/main"), help="tree of the old code (PYTHONPATH)")
+    parser.add_argument("--before", type=Path, default=None,
+                        help="an older tree for the start-up rows, e.g. the issue's 'now' (/work/wt/old, e36341c): its own column and ratio")
     parser.add_argument("--repeat", type=int, default=3, help="runs per short row (best kept)")
     parser.add_argument("--timeout", type=float, default=300.0, help="seconds before an old command counts as '>'")
     parser.add_argument("--quick", action="store_true", help="start-up rows only")
@@ -186,8 +235,16 @@ def main(argv=None) -> int:
             ("dtctl analyze one-state", _dtctl("analyze", str(one))),
             ("dtctl analyze cases/ch2-full.yaml", _dtctl("analyze", str(ROOT / "cases" / "ch2-full.yaml"))),
         ]
+        if args.before is not None:
+            print(f"(start-up rows of --before {args.before}: its CPU s / this tree's)")
         for label, command in short:
-            _row(label, _best(command, args.old, args.repeat, args.timeout), _best(command, new_tree, args.repeat, args.timeout), args.timeout)
+            new = _best(command, new_tree, args.repeat, args.timeout)
+            _row(label, _best(command, args.old, args.repeat, args.timeout), new, args.timeout)
+            if args.before is not None:
+                _row(f"{label} (--before)", _best(command, args.before, args.repeat, args.timeout), new, args.timeout)
+        floor = _best([sys.executable, "-c", "import numpy, sympy, scipy.linalg, pydantic, rich.console, rich.table, yaml, click"],
+                      new_tree, args.repeat, args.timeout)
+        print(f"| floor: import numpy, sympy, scipy.linalg, pydantic, rich, yaml, click (what analyze uses) | | {_fmt(floor, 0)} | |")
         if not args.quick:
             long = [
                 (f"analyze --free T --free beta1 {m}", _dtctl("analyze", str(multimode / f"{m}.yaml"), "--free", "T", "--free", "beta1"))
@@ -199,6 +256,7 @@ def main(argv=None) -> int:
                 old = _cpu_of(command, args.old, args.timeout)
                 _row(label, old, new, args.timeout)
             output_rows()
+            simulate_vs_write()
         help_cpu = _best(_dtctl("--help"), new_tree, args.repeat, args.timeout)
         print(f"\n`dtctl --help` budget {HELP_BUDGET_S} s: {'ok' if help_cpu is not None and help_cpu < HELP_BUDGET_S else 'FAIL'} ({_fmt(help_cpu, 0)} s CPU)")
         import_budget(new_tree, one)

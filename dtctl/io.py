@@ -232,6 +232,32 @@ def atomic_write_chunks(path: str | Path, chunks) -> None:
     ------
     OutputError
     """
+
+    def write(stream):
+        for chunk in chunks:
+            stream.write(chunk)
+
+    atomic_write_with(path, write)
+
+
+def atomic_write_with(path: str | Path, write) -> None:
+    """Call ``write(stream)`` on a binary file that becomes ``path`` only once complete (fsync, rename).
+
+    For writers that stream into a file themselves (pyarrow's Parquet writer), so that no
+    copy of the whole content is held in memory.  The temporary-file rules are those of
+    :func:`atomic_write_bytes`; when ``write`` raises, the temporary is removed and
+    ``path`` is untouched.
+
+    Parameters
+    ----------
+    path : str or Path
+    write : callable
+        ``write(stream)`` with ``stream`` a binary file object open for writing.
+
+    Raises
+    ------
+    OutputError
+    """
     path = Path(path)
     _check_name_lengths(path, str(path.parent))
     try:
@@ -246,8 +272,7 @@ def atomic_write_chunks(path: str | Path, chunks) -> None:
         raise OutputError(str(path.parent), f"cannot write {_short(path)}: {_describe_os_error(exc)}") from None
     try:
         with os.fdopen(fd, "wb") as stream:
-            for chunk in chunks:
-                stream.write(chunk)
+            write(stream)
             stream.flush()
             os.fsync(stream.fileno())
         umask = os.umask(0)

@@ -80,3 +80,60 @@ def test_simulate_parquet_has_the_csv_columns_and_values(tmp_path):
         np.testing.assert_array_equal(from_parquet, from_csv)
     assert json.loads((tmp_path / "pq" / "ch3-partial-adaptive.json").read_text())["scenario"] == "adaptive"
     assert not list((tmp_path / "pq").glob(".*.tmp"))
+
+
+def test_parquet_streamed_into_the_file_reads_back_as_the_table(tmp_path):
+    """write_parquet into the atomic file (no in-memory copy) holds what parquet_bytes holds: the same values."""
+    pq = pytest.importorskip("pyarrow.parquet")
+    from dtctl.io import atomic_write_with
+    from dtctl.sim.output import parquet_bytes, write_parquet
+
+    table = _awkward_table()
+    header = ["k", "a", "b", "c", "d", "e"]
+    target = tmp_path / "signals.parquet"
+    atomic_write_with(target, lambda stream: write_parquet(stream, header, np.asfortranarray(table)))
+    streamed = pq.read_table(target)
+    in_memory = pq.read_table(io.BytesIO(parquet_bytes(header, table)))
+    assert streamed.equals(in_memory)
+    assert streamed.column("k").to_pylist() == list(range(500))  # int64, not float
+    for j, name in enumerate(header[1:], start=1):
+        values = streamed.column(name).to_numpy(zero_copy_only=False)  # nulls come back as NaN
+        finite = np.isfinite(table[:, j])
+        assert np.array_equal(np.isnan(values), ~finite)  # null exactly where the CSV cell is empty
+        assert np.array_equal(values[finite].view(np.int64), table[finite, j].view(np.int64))  # bit for bit (-0.0 too)
+
+
+def test_a_failing_stream_writer_leaves_the_old_file_and_no_temporary(tmp_path):
+    from dtctl.io import atomic_write_with
+
+    target = tmp_path / "signals.parquet"
+    target.write_bytes(b"old")
+
+    def failing(stream):
+        stream.write(b"PAR1 half")
+        raise RuntimeError("encoder failed")
+
+    with pytest.raises(RuntimeError, match="encoder failed"):
+        atomic_write_with(target, failing)
+    assert target.read_bytes() == b"old" and [p.name for p in tmp_path.iterdir()] == ["signals.parquet"]
+
+
+def test_signal_table_columns_are_views_in_the_csv_column_order():
+    """signal_table is column-major (the writers take columns without copying) and keeps csv_columns' order."""
+    from types import SimpleNamespace
+
+    from dtctl.sim.output import csv_columns, signal_table
+
+    K, rng = 9, np.random.default_rng(5)
+    tr = SimpleNamespace(y=rng.standard_normal((K, 1)), y_m=rng.standard_normal((K, 1)), u=rng.standard_normal((K, 1)),
+                         x=rng.standard_normal((K, 1, 2)), theta=rng.standard_normal((K, 1, 1)), outputs=rng.standard_normal((K, 1, 1)))
+    result = SimpleNamespace(batch=SimpleNamespace(trajectories=tr), spec=SimpleNamespace(period=np.array([0.25])),
+                             state_names=("x1", "x2"), theta_names=("b",), output_names=("z",), eta_trajectory=None)
+    table = signal_table(result)
+    header = csv_columns(result)
+    assert header == ["k", "t", "y", "y_m", "e", "u", "x1", "x2", "theta_hat_b", "z", "e_z"]
+    assert table.shape == (K, len(header)) and table.flags.f_contiguous
+    column = dict(zip(header, table.T))
+    assert np.array_equal(column["k"], np.arange(K)) and np.array_equal(column["t"], 0.25 * np.arange(K))
+    assert np.array_equal(column["e"], tr.y[:, 0] - tr.y_m[:, 0]) and np.array_equal(column["x2"], tr.x[:, 0, 1])
+    assert np.array_equal(column["e_z"], tr.outputs[:, 0, 0] - tr.y_m[:, 0])

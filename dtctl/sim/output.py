@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dtctl.io import atomic_write_bytes, atomic_write_chunks, atomic_write_text  # noqa: F401 - the writers live in dtctl.io
+from dtctl.io import atomic_write_bytes, atomic_write_chunks, atomic_write_text, atomic_write_with  # noqa: F401 - the writers live in dtctl.io
 
 
 def csv_columns(result) -> list[str]:
@@ -25,7 +25,11 @@ def csv_columns(result) -> list[str]:
 
 
 def signal_table(result, run: int = 0) -> np.ndarray:
-    """Every signal of one run as a (K+1, columns) array, in the order of :func:`csv_columns`."""
+    """Every signal of one run as a (K+1, columns) array, in the order of :func:`csv_columns`.
+
+    The array is column-major (Fortran order): the writers read it column by column, and a
+    column is then a view, not a copy (a 200,000-step run has 16 columns of 1.6 MB each).
+    """
     tr = result.batch.trajectories
     K = tr.y.shape[0]
     k = np.arange(K, dtype=float)
@@ -38,7 +42,10 @@ def signal_table(result, run: int = 0) -> np.ndarray:
         parts += [result.eta_trajectory[:, run, i] for i in range(result.eta_trajectory.shape[2])]
     if getattr(tr, "x_hat", None) is not None:
         parts += [tr.x_hat[:, run, i] for i in range(tr.x_hat.shape[2])]
-    return np.column_stack(parts)
+    table = np.empty((K, len(parts)), order="F")
+    for j, part in enumerate(parts):
+        table[:, j] = part
+    return table
 
 
 CHUNK_ROWS = 16384
@@ -111,6 +118,8 @@ def csv_chunks(header: list[str], table: np.ndarray, rows: int = CHUNK_ROWS):
 def parquet_bytes(header: list[str], table: np.ndarray) -> bytes:
     """The signals as a Parquet file (pyarrow): ``k`` int64, the others float64, null where not finite.
 
+    The bytes of what :func:`write_parquet` writes into a file.
+
     Parameters
     ----------
     header : list of str
@@ -119,6 +128,28 @@ def parquet_bytes(header: list[str], table: np.ndarray) -> bytes:
     Returns
     -------
     bytes
+
+    Raises
+    ------
+    ImportError
+        When pyarrow is not installed.
+    """
+    import pyarrow as pa
+
+    sink = pa.BufferOutputStream()
+    write_parquet(sink, header, table)
+    return sink.getvalue().to_pybytes()
+
+
+def write_parquet(stream, header: list[str], table: np.ndarray) -> None:
+    """Write the signals into ``stream`` as Parquet: ``k`` int64, the others float64, null where not finite.
+
+    Parameters
+    ----------
+    stream : binary file object or pyarrow output stream
+        Written directly (no copy of the file in memory).
+    header : list of str
+    table : ndarray, shape (K, len(header))
 
     Raises
     ------
@@ -135,10 +166,11 @@ def parquet_bytes(header: list[str], table: np.ndarray) -> bytes:
             arrays.append(pa.array(column.astype(np.int64)))
         else:
             arrays.append(pa.array(column, mask=~np.isfinite(column)))
-    sink = pa.BufferOutputStream()
-    # no dictionary pages: float signals rarely repeat, and trying costs more than the write
-    pq.write_table(pa.Table.from_arrays(arrays, names=list(header)), sink, use_dictionary=False)
-    return sink.getvalue().to_pybytes()
+    # no dictionary pages: float signals rarely repeat, and trying costs more than the write; no compression
+    # and no statistics: the signals of a 200,000-step run are 16 % smaller with snappy, but the write
+    # takes 2-3x the CPU, more than the kernel's run itself (docs/speed.md, "Output")
+    pq.write_table(pa.Table.from_arrays(arrays, names=list(header)), stream, use_dictionary=False, compression="none",
+                   write_statistics=False)
 
 
 def write_scenario(result, directory: Path, case_name: str, signal_format: str = "csv") -> tuple[Path, Path]:
@@ -192,7 +224,7 @@ def write_signals_and_metrics(directory: Path, case_name: str, scenario: str, he
     signals_path = directory / f"{stem}.{signal_format}"
     json_path = directory / f"{stem}.json"
     if signal_format == "parquet":
-        atomic_write_bytes(signals_path, parquet_bytes(header, table))
+        atomic_write_with(signals_path, lambda stream: write_parquet(stream, header, table))
     else:
         atomic_write_chunks(signals_path, csv_chunks(header, table))
     atomic_write_text(json_path, json.dumps({"case": case_name, "scenario": scenario, **metrics}, indent=2) + "\n")
