@@ -123,8 +123,14 @@ def analyze(cases, free, as_json, attraction, attraction_map, frozen, mu):
               help="numpy engine, compiled numba kernel (2-25 s of JIT on the first run of a case, then loaded from the disk cache, see `dtctl cache`; 40-500x faster), auto by estimated cost, or c (the generated C controller in the loop).")
 @click.option("--format", "signal_format", type=click.Choice(["csv", "parquet"]), default="csv", show_default=True,
               help="File format of the signals (parquet needs pyarrow: same columns, nulls where the CSV is empty).")
-def simulate(case, scenarios, out, as_json, engine, signal_format):
+@click.option("--steps", type=click.IntRange(1, 10_000_000), default=None, metavar="N",
+              help="Run N samples instead of each scenario's steps (at most 10,000,000).")
+@click.option("--record-every", "record_every", type=click.IntRange(min=1), default=1, show_default=True, metavar="N",
+              help="Write the signals at k = 0, N, 2N, ... only: memory and files independent of the horizon (metrics still use every sample).")
+def simulate(case, scenarios, out, as_json, engine, signal_format, steps, record_every):
     """Run the closed-loop scenarios of CASE; write a CSV and a metrics JSON per scenario."""
+    if record_every > 1 and engine == "c":
+        raise click.UsageError("--record-every needs --engine numpy, numba or auto (the C engine records every sample)")
 
     if signal_format == "parquet":
         try:
@@ -152,13 +158,17 @@ def simulate(case, scenarios, out, as_json, engine, signal_format):
         if loaded.spec.inputs is not None:  # several inputs (issue 17): dtctl/cli/simulate_mimo.py
             from dtctl.cli.simulate_mimo import simulate_mimo_case
 
+            if steps is not None or record_every != 1:
+                raise UsageError("--steps and --record-every are for cases with one input (this case has several)")
+
             return simulate_mimo_case(loaded, names, out, as_json, engine, signal_format)
         analysis = analyze_case(loaded)
         check_simulable(loaded, analysis, names)
         compiled = compile_model(analysis)
         run_scenarios(loaded, names, out, as_json,
-                      lambda name, progress: simulate_scenario(loaded, analysis, name, compiled=compiled, engine=engine, progress=progress),
-                      write_scenario, signal_format)
+                      lambda name, progress: simulate_scenario(loaded, analysis, name, compiled=compiled, engine=engine, progress=progress,
+                                                               steps=steps, record_every=record_every),
+                      write_scenario, signal_format, steps=steps)
 
     run_guarded(action)
 

@@ -181,7 +181,7 @@ def progress_bar(enabled: bool = True):
         yield progress
 
 
-def run_scenarios(loaded, names, out: str, as_json: bool, run, write, signal_format) -> None:
+def run_scenarios(loaded, names, out: str, as_json: bool, run, write, signal_format, steps: int | None = None) -> None:
     """Run ``names`` one after another behind a progress bar, write each one's files, print the table or the JSON.
 
     Parameters
@@ -197,6 +197,8 @@ def run_scenarios(loaded, names, out: str, as_json: bool, run, write, signal_for
     write : callable
         ``write(result, out, case_name, signal_format)``: the scenario's files.
     signal_format : str
+    steps : int, optional
+        The samples of every run when ``simulate --steps`` overrides the scenarios' (the bars' length).
     """
     import json
 
@@ -205,10 +207,10 @@ def run_scenarios(loaded, names, out: str, as_json: bool, run, write, signal_for
     results = {}
     with progress_bar(enabled=not as_json) as bar:
         for name in names:
-            steps = loaded.spec.scenarios[name].steps if name in loaded.spec.scenarios else 0
-            task = bar.add_task(name, total=steps)
+            total = steps or (loaded.spec.scenarios[name].steps if name in loaded.spec.scenarios else 0)
+            task = bar.add_task(name, total=total)
             result = run(name, lambda k, task=task: bar.update(task, completed=k))
-            bar.update(task, completed=steps)
+            bar.update(task, completed=total)
             write(result, out, loaded.name, signal_format)
             results[name] = result.run_dict()
     payload = {"case": loaded.name, "scenarios": results}

@@ -32,7 +32,8 @@ def signal_table(result, run: int = 0) -> np.ndarray:
     """
     tr = result.batch.trajectories
     K = tr.y.shape[0]
-    k = np.arange(K, dtype=float)
+    every = max(int(getattr(result.spec, "record", 1)), 1)  # decimated recording: the rows are k = 0, N, 2N, ...
+    k = np.arange(K, dtype=float) * every
     parts = [k, k * result.spec.period[run], tr.y[:, run], tr.y_m[:, run], tr.y[:, run] - tr.y_m[:, run], tr.u[:, run]]
     parts += [tr.x[:, run, i] for i in range(tr.x.shape[2])]
     parts += [tr.theta[:, run, i] for i in range(tr.theta.shape[2])]

@@ -311,7 +311,7 @@ class ScenarioResult:
             "estimation_error": number(res.estimation_error),
             "held_steps": int(res.held_steps[b]),
             **(self.loop.run_dict(b) if self.loop is not None else {}),
-            **_until_divergence(res, b),
+            **_until_divergence(res, b, int(self.spec.record)),
             "outputs": outputs,
             **({"testbed": self._testbed_dict(b)} if self.testbed is not None else {}),
         }
@@ -346,8 +346,9 @@ class ScenarioResult:
         return to_response(self, run, case)
 
 
-def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None = None, plant: str | None = None, progress=None, engine: str = "auto") -> ScenarioResult:
-    """Run scenario ``name`` of ``case`` once (B = 1), recording every signal.
+def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None = None, plant: str | None = None, progress=None, engine: str = "auto",
+             steps: int | None = None, record_every: int = 1) -> ScenarioResult:
+    """Run scenario ``name`` of ``case`` once (B = 1), recording every signal (or every ``record_every``-th sample).
 
     Parameters
     ----------
@@ -362,6 +363,11 @@ def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None 
         ``progress(step)``.
     engine : {"auto", "numpy", "numba"}
         Which engine runs it (:mod:`dtctl.sim.backend`; same results either way).
+    steps : int, optional
+        Run this many samples instead of the scenario's ``steps`` (``dtctl simulate --steps``).
+    record_every : int, optional
+        Record the signals at k = 0, N, 2N, ... only (``--record-every N``; default 1, every
+        sample); the metrics are computed online over every sample either way.
 
     Returns
     -------
@@ -371,7 +377,9 @@ def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None 
         known = ", ".join(case.spec.scenarios) or "none"
         raise CaseError.single(case.file, "scenarios", f"no scenario named '{name}'; the case has: {known}")
     compiled = compiled or compile_model(analysis)
-    spec = build_run(case, analysis, compiled, name)
+    spec = build_run(case, analysis, compiled, name, record=True if int(record_every) == 1 else int(record_every))
+    if steps is not None:
+        spec = replace(spec, steps=int(steps))
     if plant is not None:
         spec = replace(spec, plant=plant)
     if spec.plant_model is not None and spec.plant not in ("discrete", "zoh"):
@@ -416,7 +424,7 @@ def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None 
     )
 
 
-def _until_divergence(res, b: int) -> dict:
+def _until_divergence(res, b: int, every: int = 1) -> dict:
     """max |e| and max |u| of a diverged run up to its divergence (issue 11; from the recorded trajectories).
 
     The samples before ``unstable_at`` (its input included: the step that
@@ -424,6 +432,10 @@ def _until_divergence(res, b: int) -> dict:
     """
     if res.stable[b] or res.trajectories is None:
         return {}
+    if every > 1 and res.max_error_before_divergence is not None:  # rows every N samples: the engines' online maxima
+        finite_or_none = lambda a: float(a[b]) if np.isfinite(a[b]) else None  # noqa: E731
+        return {"max_error_before_divergence": finite_or_none(res.max_error_before_divergence),
+                "max_input_before_divergence": finite_or_none(res.max_input_before_divergence)}
     tr = res.trajectories
     k = int(res.unstable_at[b])
     error = np.abs(tr.y[: k + 1, b] - tr.y_m[: k + 1, b])
