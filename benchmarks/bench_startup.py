@@ -197,20 +197,29 @@ print(json.dumps(out))
 """
 
 
-def simulate_vs_write(steps: int = 200_000) -> None:
-    """``simulate`` of ch3-partial ``adaptive`` for ``steps`` samples on the kernel, then writing its signals (CPU s)."""
+def simulate_vs_write(steps: int = 200_000, repeat: int = 3) -> None:
+    """``simulate`` of ch3-partial ``adaptive`` for ``steps`` samples on the kernel, then writing its signals (CPU s).
+
+    Each of ``repeat`` fresh processes times the three steps once; the best of each is kept
+    (the first large write of a process pays its page faults, which other jobs make noisy).
+    """
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    done = subprocess.run([sys.executable, "-c", SIMULATE_VS_WRITE, str(ROOT / "cases" / "ch3-partial.yaml"), str(steps)], env=env,
-                          cwd=tempfile.gettempdir(), capture_output=True, text=True)
-    if done.returncode != 0:
-        print(f"  (simulate vs write failed: {done.stderr.strip().splitlines()[-1:]})")
-        return
-    row = json.loads(done.stdout.strip().splitlines()[-1])
-    print(f"\n`simulate` (scenario.simulate on the kernel, warm) of {row['rows']:,} samples x {row['columns']} signals against writing them, CPU s:")
+    rows = []
+    for _ in range(repeat):
+        done = subprocess.run([sys.executable, "-c", SIMULATE_VS_WRITE, str(ROOT / "cases" / "ch3-partial.yaml"), str(steps)], env=env,
+                              cwd=tempfile.gettempdir(), capture_output=True, text=True)
+        if done.returncode != 0:
+            print(f"  (simulate vs write failed: {done.stderr.strip().splitlines()[-1:]})")
+            return
+        rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
+    row = {key: min(r[key] for r in rows) for key in ("simulate", "csv", "parquet")}
+    row.update({key: rows[0][key] for key in ("rows", "columns", "csv_bytes", "parquet_bytes")})
+    print(f"\n`simulate` (scenario.simulate on the kernel, warm) of {row['rows']:,} samples x {row['columns']} signals against writing them,"
+          f" CPU s, best of {repeat} processes:")
     print("| step | CPU s | / simulate |\n| --- | --: | --: |")
-    print(f"| simulate (run, recording, metrics, loop verdict) | {row['simulate']:.2f} | 1.0 |")
-    for fmt in ("csv", "parquet"):
-        print(f"| write {fmt} ({row[fmt + '_bytes'] / 1e6:.1f} MB) | {row[fmt]:.2f} | {row[fmt] / row['simulate']:.2f} |")
+    print(f"| simulate (run, recording, metrics, loop verdict) | {row['simulate']:.3f} | 1.0 |")
+    for fmt in ("parquet", "csv"):
+        print(f"| write {fmt} ({row[fmt + '_bytes'] / 1e6:.1f} MB) | {row[fmt]:.3f} | {row[fmt] / row['simulate']:.2f} |")
 
 
 def main(argv=None) -> int:

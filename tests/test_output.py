@@ -95,6 +95,12 @@ def test_parquet_streamed_into_the_file_reads_back_as_the_table(tmp_path):
     streamed = pq.read_table(target)
     in_memory = pq.read_table(io.BytesIO(parquet_bytes(header, table)))
     assert streamed.equals(in_memory)
+    import pyarrow as pa
+
+    pa_buffer = pa.BufferOutputStream()
+    write_parquet(pa_buffer, header, [table[:, j] for j in range(table.shape[1])])  # the columns, no table (write_scenario)
+    as_columns = pq.read_table(io.BytesIO(pa_buffer.getvalue().to_pybytes()))
+    assert as_columns.equals(in_memory)
     assert streamed.column("k").to_pylist() == list(range(500))  # int64, not float
     for j, name in enumerate(header[1:], start=1):
         values = streamed.column(name).to_numpy(zero_copy_only=False)  # nulls come back as NaN

@@ -24,11 +24,11 @@ def csv_columns(result) -> list[str]:
     return columns
 
 
-def signal_table(result, run: int = 0) -> np.ndarray:
-    """Every signal of one run as a (K+1, columns) array, in the order of :func:`csv_columns`.
+def signal_columns(result, run: int = 0) -> list[np.ndarray]:
+    """Every signal of one run as a list of 1-D arrays (length K+1), in the order of :func:`csv_columns`.
 
-    The array is column-major (Fortran order): the writers read it column by column, and a
-    column is then a view, not a copy (a 200,000-step run has 16 columns of 1.6 MB each).
+    Views of the trajectories where they are one already (``y``, ``u``, ...), new arrays for
+    ``k``, ``t`` and the errors: what the Parquet writer takes without building a table.
     """
     tr = result.batch.trajectories
     K = tr.y.shape[0]
@@ -43,9 +43,23 @@ def signal_table(result, run: int = 0) -> np.ndarray:
         parts += [result.eta_trajectory[:, run, i] for i in range(result.eta_trajectory.shape[2])]
     if getattr(tr, "x_hat", None) is not None:
         parts += [tr.x_hat[:, run, i] for i in range(tr.x_hat.shape[2])]
-    table = np.empty((K, len(parts)), order="F")
-    for j, part in enumerate(parts):
-        table[:, j] = part
+    return parts
+
+
+def signal_table(result, run: int = 0) -> np.ndarray:
+    """Every signal of one run as a (K+1, columns) array, in the order of :func:`csv_columns`.
+
+    The array is column-major (Fortran order): the writers read it column by column, and a
+    column is then a view, not a copy (a 200,000-step run has 16 columns of 1.6 MB each).
+    """
+    return _column_major(signal_columns(result, run))
+
+
+def _column_major(columns: list[np.ndarray]) -> np.ndarray:
+    """The (K, len(columns)) Fortran-ordered float array of equal-length 1-D columns."""
+    table = np.empty((len(columns[0]) if columns else 0, len(columns)), order="F")
+    for j, column in enumerate(columns):
+        table[:, j] = column
     return table
 
 
@@ -142,7 +156,7 @@ def parquet_bytes(header: list[str], table: np.ndarray) -> bytes:
     return sink.getvalue().to_pybytes()
 
 
-def write_parquet(stream, header: list[str], table: np.ndarray) -> None:
+def write_parquet(stream, header: list[str], table) -> None:
     """Write the signals into ``stream`` as Parquet: ``k`` int64, the others float64, null where not finite.
 
     Parameters
@@ -150,7 +164,8 @@ def write_parquet(stream, header: list[str], table: np.ndarray) -> None:
     stream : binary file object or pyarrow output stream
         Written directly (no copy of the file in memory).
     header : list of str
-    table : ndarray, shape (K, len(header))
+    table : ndarray, shape (K, len(header)), or list of len(header) arrays of shape (K,)
+        The signals, as a table or as its columns (:func:`signal_columns`: no table built).
 
     Raises
     ------
@@ -160,13 +175,15 @@ def write_parquet(stream, header: list[str], table: np.ndarray) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
+    columns = table if isinstance(table, list) else [table[:, j] for j in range(table.shape[1])]
     arrays = []
-    for j, name in enumerate(header):
-        column = np.ascontiguousarray(table[:, j], dtype=float)
+    for name, values in zip(header, columns, strict=True):
+        column = np.ascontiguousarray(values, dtype=float)  # a view when it is one already
         if name == "k":
             arrays.append(pa.array(column.astype(np.int64)))
-        else:
-            arrays.append(pa.array(column, mask=~np.isfinite(column)))
+            continue
+        finite = np.isfinite(column)
+        arrays.append(pa.array(column) if finite.all() else pa.array(column, mask=~finite))  # no bitmap without a null
     # no dictionary pages: float signals rarely repeat, and trying costs more than the write; no compression
     # and no statistics: the signals of a 200,000-step run are 16 % smaller with snappy, but the write
     # takes 2-3x the CPU, more than the kernel's run itself (docs/speed.md, "Output")
@@ -194,7 +211,9 @@ def write_scenario(result, directory: Path, case_name: str, signal_format: str =
     -------
     signals_path, json_path : Path
     """
-    return write_signals_and_metrics(directory, case_name, result.name, csv_columns(result), signal_table(result), result.run_dict(), signal_format)
+    columns = signal_columns(result)
+    signals = columns if signal_format == "parquet" else _column_major(columns)  # Parquet takes the columns as they are
+    return write_signals_and_metrics(directory, case_name, result.name, csv_columns(result), signals, result.run_dict(), signal_format)
 
 
 def write_signals_and_metrics(directory: Path, case_name: str, scenario: str, header: list, table: np.ndarray, metrics: dict,
@@ -209,7 +228,7 @@ def write_signals_and_metrics(directory: Path, case_name: str, scenario: str, he
     directory : Path
     case_name, scenario : str
     header : list of str
-    table : ndarray, shape (K, len(header))
+    table : ndarray, shape (K, len(header)), or list of len(header) columns (Parquet only)
     metrics : dict
         The run's ``simulate --json`` entry.
     signal_format : {"csv", "parquet"}
