@@ -24,6 +24,11 @@ The long run is measured twice: with the kernel in the disk cache (``~/.cache/dt
 ``$DTCTL_CACHE_DIR``, filled by the first row if it was not), and with an empty private cache
 (``--cold``: the kernel is compiled in the child, LLVM's passes included).
 
+``--cli`` adds the command line itself: ``dtctl simulate cases/ch3-partial.yaml --scenario adaptive
+--steps N --record-every M --engine numba --json`` in a child, its maximum resident set from
+``getrusage(RUSAGE_CHILDREN)`` of a wrapper process that runs nothing else.
+Sizes are MiB (``/proc`` kB / 1024), printed as MB.
+
 The acceptance: the long run's peak under 300 MB.  Since session 5 the kernel's reference table is
 filled in chunks of ``REFERENCE_CHUNK`` samples (``dtctl/sim/kernel.py``); before, one evaluation
 over the horizon took about 64 bytes a sample of temporaries (610 MB at 10,000,000 steps).
@@ -83,11 +88,30 @@ def measure(steps: int, every: int, cache: str | None = None) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+CLI_WRAPPER = r"""
+import resource, subprocess, sys
+done = subprocess.run(sys.argv[1:], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+if done.returncode != 0:
+    raise SystemExit(done.stderr)
+print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024)
+"""
+
+
+def measure_cli(steps: int, every: int, folder: str) -> float:
+    """Maximum resident set (MiB) of ``dtctl simulate --steps --record-every`` on the kernel."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    command = [sys.executable, "-m", "dtctl", "simulate", str(ROOT / "cases" / "ch3-partial.yaml"), "--scenario", "adaptive",
+               "--steps", str(steps), "--record-every", str(every), "--engine", "numba", "--json", "--out", folder]
+    out = subprocess.run([sys.executable, "-c", CLI_WRAPPER, *command], capture_output=True, text=True, env=env, check=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
 def main(argv=None) -> int:
     """Print both rows; 0 when the long run stays under the limit."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=10_000_000)
     parser.add_argument("--every", type=int, default=1000)
+    parser.add_argument("--cli", action="store_true", help="also measure the command line (dtctl simulate --steps --record-every)")
     parser.add_argument("--cold", action="store_true", help="also run the long row on an empty private kernel cache (adds a JIT, ~10 s)")
     args = parser.parse_args(argv)
     setup = measure(10, args.every)
@@ -101,6 +125,11 @@ def main(argv=None) -> int:
     for label, row, steps in rows:
         print(f"| {label} | {steps:,} | {row['rows']:,} | {row['imports_mb']:.0f} MB | {row['analysis_mb']:.0f} MB | {row['before_mb']:.0f} MB "
               f"| {row['run_peak_mb']:.0f} MB | {row['jit_peak_mb']:.0f} MB | {row['jit_s']:.1f} s | {row['cpu_s']:.1f} s |")
+    if args.cli:
+        with tempfile.TemporaryDirectory() as folder:
+            peak = measure_cli(args.steps, args.every, folder)
+        print(f"| `dtctl simulate --steps {args.steps} --record-every {args.every} --engine numba` (warm cache) | {args.steps:,} | "
+              f"{args.steps // args.every + 1:,} | | | | {peak:.0f} MB (max resident, whole command) | | | |")
     ok = long["run_peak_mb"] < LIMIT_MB
     print(f"the horizon costs {long['run_peak_mb'] - long['before_mb']:.0f} MB at its peak; limit {LIMIT_MB} MB for the run: {'ok' if ok else 'EXCEEDED'}")
     return 0 if ok else 1
