@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dtctl.io import atomic_write_bytes, atomic_write_chunks, atomic_write_text  # noqa: F401 - the writers live in dtctl.io
+from dtctl.io import atomic_write_bytes, atomic_write_chunks, atomic_write_text, atomic_write_with  # noqa: F401 - the writers live in dtctl.io
 
 
 def csv_columns(result) -> list[str]:
@@ -24,11 +24,16 @@ def csv_columns(result) -> list[str]:
     return columns
 
 
-def signal_table(result, run: int = 0) -> np.ndarray:
-    """Every signal of one run as a (K+1, columns) array, in the order of :func:`csv_columns`."""
+def signal_columns(result, run: int = 0) -> list[np.ndarray]:
+    """Every signal of one run as a list of 1-D arrays (length K+1), in the order of :func:`csv_columns`.
+
+    Views of the trajectories where they are one already (``y``, ``u``, ...), new arrays for
+    ``k``, ``t`` and the errors: what the Parquet writer takes without building a table.
+    """
     tr = result.batch.trajectories
     K = tr.y.shape[0]
-    k = np.arange(K, dtype=float)
+    every = max(int(getattr(result.spec, "record", 1)), 1)  # decimated recording: the rows are k = 0, N, 2N, ...
+    k = np.arange(K, dtype=float) * every
     parts = [k, k * result.spec.period[run], tr.y[:, run], tr.y_m[:, run], tr.y[:, run] - tr.y_m[:, run], tr.u[:, run]]
     parts += [tr.x[:, run, i] for i in range(tr.x.shape[2])]
     parts += [tr.theta[:, run, i] for i in range(tr.theta.shape[2])]
@@ -38,7 +43,24 @@ def signal_table(result, run: int = 0) -> np.ndarray:
         parts += [result.eta_trajectory[:, run, i] for i in range(result.eta_trajectory.shape[2])]
     if getattr(tr, "x_hat", None) is not None:
         parts += [tr.x_hat[:, run, i] for i in range(tr.x_hat.shape[2])]
-    return np.column_stack(parts)
+    return parts
+
+
+def signal_table(result, run: int = 0) -> np.ndarray:
+    """Every signal of one run as a (K+1, columns) array, in the order of :func:`csv_columns`.
+
+    The array is column-major (Fortran order): the writers read it column by column, and a
+    column is then a view, not a copy (a 200,000-step run has 16 columns of 1.6 MB each).
+    """
+    return _column_major(signal_columns(result, run))
+
+
+def _column_major(columns: list[np.ndarray]) -> np.ndarray:
+    """The (K, len(columns)) Fortran-ordered float array of equal-length 1-D columns."""
+    table = np.empty((len(columns[0]) if columns else 0, len(columns)), order="F")
+    for j, column in enumerate(columns):
+        table[:, j] = column
+    return table
 
 
 CHUNK_ROWS = 16384
@@ -111,6 +133,8 @@ def csv_chunks(header: list[str], table: np.ndarray, rows: int = CHUNK_ROWS):
 def parquet_bytes(header: list[str], table: np.ndarray) -> bytes:
     """The signals as a Parquet file (pyarrow): ``k`` int64, the others float64, null where not finite.
 
+    The bytes of what :func:`write_parquet` writes into a file.
+
     Parameters
     ----------
     header : list of str
@@ -126,19 +150,45 @@ def parquet_bytes(header: list[str], table: np.ndarray) -> bytes:
         When pyarrow is not installed.
     """
     import pyarrow as pa
+
+    sink = pa.BufferOutputStream()
+    write_parquet(sink, header, table)
+    return sink.getvalue().to_pybytes()
+
+
+def write_parquet(stream, header: list[str], table) -> None:
+    """Write the signals into ``stream`` as Parquet: ``k`` int64, the others float64, null where not finite.
+
+    Parameters
+    ----------
+    stream : binary file object or pyarrow output stream
+        Written directly (no copy of the file in memory).
+    header : list of str
+    table : ndarray, shape (K, len(header)), or list of len(header) arrays of shape (K,)
+        The signals, as a table or as its columns (:func:`signal_columns`: no table built).
+
+    Raises
+    ------
+    ImportError
+        When pyarrow is not installed.
+    """
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
+    columns = table if isinstance(table, list) else [table[:, j] for j in range(table.shape[1])]
     arrays = []
-    for j, name in enumerate(header):
-        column = np.ascontiguousarray(table[:, j], dtype=float)
+    for name, values in zip(header, columns, strict=True):
+        column = np.ascontiguousarray(values, dtype=float)  # a view when it is one already
         if name == "k":
             arrays.append(pa.array(column.astype(np.int64)))
-        else:
-            arrays.append(pa.array(column, mask=~np.isfinite(column)))
-    sink = pa.BufferOutputStream()
-    # no dictionary pages: float signals rarely repeat, and trying costs more than the write
-    pq.write_table(pa.Table.from_arrays(arrays, names=list(header)), sink, use_dictionary=False)
-    return sink.getvalue().to_pybytes()
+            continue
+        finite = np.isfinite(column)
+        arrays.append(pa.array(column) if finite.all() else pa.array(column, mask=~finite))  # no bitmap without a null
+    # no dictionary pages: float signals rarely repeat, and trying costs more than the write; no compression
+    # and no statistics: the signals of a 200,000-step run are 16 % smaller with snappy, but the write
+    # takes 2-3x the CPU, more than the kernel's run itself (docs/speed.md, "Output")
+    pq.write_table(pa.Table.from_arrays(arrays, names=list(header)), stream, use_dictionary=False, compression="none",
+                   write_statistics=False)
 
 
 def write_scenario(result, directory: Path, case_name: str, signal_format: str = "csv") -> tuple[Path, Path]:
@@ -161,7 +211,9 @@ def write_scenario(result, directory: Path, case_name: str, signal_format: str =
     -------
     signals_path, json_path : Path
     """
-    return write_signals_and_metrics(directory, case_name, result.name, csv_columns(result), signal_table(result), result.run_dict(), signal_format)
+    columns = signal_columns(result)
+    signals = columns if signal_format == "parquet" else _column_major(columns)  # Parquet takes the columns as they are
+    return write_signals_and_metrics(directory, case_name, result.name, csv_columns(result), signals, result.run_dict(), signal_format)
 
 
 def write_signals_and_metrics(directory: Path, case_name: str, scenario: str, header: list, table: np.ndarray, metrics: dict,
@@ -176,7 +228,7 @@ def write_signals_and_metrics(directory: Path, case_name: str, scenario: str, he
     directory : Path
     case_name, scenario : str
     header : list of str
-    table : ndarray, shape (K, len(header))
+    table : ndarray, shape (K, len(header)), or list of len(header) columns (Parquet only)
     metrics : dict
         The run's ``simulate --json`` entry.
     signal_format : {"csv", "parquet"}
@@ -192,7 +244,7 @@ def write_signals_and_metrics(directory: Path, case_name: str, scenario: str, he
     signals_path = directory / f"{stem}.{signal_format}"
     json_path = directory / f"{stem}.json"
     if signal_format == "parquet":
-        atomic_write_bytes(signals_path, parquet_bytes(header, table))
+        atomic_write_with(signals_path, lambda stream: write_parquet(stream, header, table))
     else:
         atomic_write_chunks(signals_path, csv_chunks(header, table))
     atomic_write_text(json_path, json.dumps({"case": case_name, "scenario": scenario, **metrics}, indent=2) + "\n")
