@@ -41,7 +41,7 @@ from dtctl.sim.estimators import check_projection, rls_init, rls_weight
 from dtctl.sim.observer import ObserverSlot
 from dtctl.sim.plant_model import ModelPlant
 from dtctl.sim.plants import DiscretePlant, ReferenceZohPlant, ZohPlant
-from dtctl.sim.step import numpy_backend
+from dtctl.sim.step import numpy_backend, traced_numpy_backend
 from dtctl.sim.step.constants import DIVERGENCE_BOUND, PROGRESS_EVERY, RK4_SUBSTEPS, steady_state_start
 from dtctl.sim.testbed import make_testbed_plant
 
@@ -259,7 +259,8 @@ def _run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progres
     plant = _plant(spec, compiled)
     dtype = _controller_dtype(spec)
     F = np.dtype(dtype).type
-    ctl = numpy_backend(compiled.functions, dtype)  # the controller's and the estimator's arithmetic
+    # the controller's and the estimator's arithmetic; the estimators as traced programs kept with the model
+    ctl = traced_numpy_backend(compiled.functions, dtype, compiled.built.setdefault("numpy_programs", {}))
     metrics = numpy_backend(compiled.functions)
     alpha = np.asarray(spec.alpha, dtype=float).astype(dtype)
     pd = spec.controller == "pd"
@@ -328,6 +329,14 @@ def _run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progres
     bound = spec.divergence_bound
     running_max = metrics.running_max
 
+    specialized = {}  # the estimators' traced programs for this run's signature, taken once
+
+    def estimator_step(name, *args):
+        function = specialized.get(name)
+        if function is None:
+            function = specialized[name] = getattr(ctl, name).specialize(*args)
+        return function(*args)
+
     x_seen_prev = None
     for k in range(spec.steps + 1):
         x_seen = plant.measure(xp, k)
@@ -348,13 +357,13 @@ def _run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progres
             usable = alive & np.all(np.isfinite(obs), axis=0) & np.all(np.isfinite(psi), axis=0)
             if filtered:  # both sides of Y = Psi' theta through the same low-pass (a stopped run's zeros)
                 obs[:, ~usable], psi[:, ~usable] = 0.0, 0.0
-                ctl.regressor_lowpass(obs, psi, first, second, pole, r, r * p)
+                estimator_step("regressor_lowpass", obs, psi, first, second, pole, r, r * p)
             if spec.estimator == "rls":
-                ctl.rls_update(theta_c, P_c, psi, obs, weight, p, r, P_psi, S, M, usable)
+                estimator_step("rls_update", theta_c, P_c, psi, obs, weight, p, r, P_psi, S, M, usable)
                 if rls_options:
-                    ctl.rls_options(P_c, P_reset, forgetting, reset_trace, p, usable)
+                    estimator_step("rls_options", P_c, P_reset, forgetting, reset_trace, p, usable)
             else:
-                ctl.projection_update(theta_c, psi, obs[0], gain, offset, p, usable)
+                estimator_step("projection_update", theta_c, psi, obs[0], gain, offset, p, usable)
             theta = theta_c.T.astype(float)
         y_m_ahead = reference_values(k + lookahead)
         y, named = plant.outputs(xp, spec.plant_values)

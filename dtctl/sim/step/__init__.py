@@ -13,7 +13,7 @@ import numpy as np
 from dtctl.sim.step import estimators, law, metrics, observers, plants, sensors
 from dtctl.sim.step.lang import MODEL_NAMES, bind, numba_namespace, numpy_namespace
 
-__all__ = ["STEP_FUNCTIONS", "numba_backend", "numpy_backend", "numpy_model_functions"]
+__all__ = ["STEP_FUNCTIONS", "TRACED_FUNCTIONS", "numba_backend", "numpy_backend", "numpy_model_functions", "traced_numpy_backend"]
 
 STEP_FUNCTIONS = (
     law.external_input,
@@ -123,6 +123,40 @@ def numpy_backend(functions: dict | None, dtype=np.float64, overrides: dict | No
     bound = bind(STEP_FUNCTIONS, {**numpy_namespace(dtype), **models, **(overrides or {})})
     for name, function in models.items():
         setattr(bound, name, function)
+    return bound
+
+
+TRACED_FUNCTIONS = ("rls_update", "rls_options", "projection_update", "spd_solve", "regressor_lowpass")
+"""The step functions the traced numpy backend runs as grouped numpy programs (:mod:`dtctl.sim.step.trace`)."""
+
+
+def traced_numpy_backend(functions: dict | None, dtype=np.float64, programs: dict | None = None, names=TRACED_FUNCTIONS):
+    """:func:`numpy_backend` with ``names`` called through their traced programs (bit for bit the same results).
+
+    Parameters
+    ----------
+    functions : dict or None
+        ``CompiledModel.functions``.
+    dtype : numpy float type
+    programs : dict, optional
+        Where the programs are kept, ``(name, dtype) -> {signature: program}``
+        (a ``CompiledModel.built`` entry: one trace per case and call signature);
+        None: a new dict (kept by the returned backend only).
+    names : tuple of str
+        The step functions to trace.
+
+    Returns
+    -------
+    types.SimpleNamespace
+    """
+    from dtctl.sim.step.trace import TracedFunction
+
+    bound = numpy_backend(functions, dtype)
+    programs = {} if programs is None else programs
+    by_name = {f.__name__: f for f in STEP_FUNCTIONS}
+    for name in names:
+        store = programs.setdefault((name, np.dtype(dtype).name), {})
+        setattr(bound, name, TracedFunction(getattr(bound, name), by_name[name], STEP_FUNCTIONS, dtype, store))
     return bound
 
 
