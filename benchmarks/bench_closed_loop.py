@@ -947,6 +947,9 @@ def main(argv=None):
     report()
     report(f"Machine: {environment()}")
     report()
+    report("The tree before the one definition against this one, row by row: `benchmarks/results_vs_old.md` "
+           "(`benchmarks/bench_vs_old.py`).")
+    report()
     report("```")
     results = []
     for label, file, scenario, equations in LOOPS:

@@ -75,21 +75,65 @@ def lambdify_rows(args, exprs) -> Callable:
                 out[..., i] = row
         return out
 
-    def into(out, *arrays):
-        # batch-last: row i of ``out`` (m, ...) receives expression i (the step functions' layout)
-        for i in range(len(exprs)):
-            if i not in varying_set:
-                out[i] = constant[i]
+    def into_unguarded(out, *arrays):
+        # batch-last: row i of ``out`` (m, ...) receives expression i (the step functions' layout);
+        # for a caller already inside np.errstate(all="ignore") (the engine's loop)
+        if constant_index.size:
+            if out.ndim == 2:
+                out[constant_index] = constant_column  # one assignment (the same cast as row by row)
+            else:
+                for i in constant_index:
+                    out[i] = constant[i]
         if raw is not None:
-            with np.errstate(all="ignore"):
-                rows = raw(*arrays)
-            for i, row in zip(varying, rows):
+            for i, row in zip(varying, raw(*arrays)):
                 out[i] = row
 
+    def into(out, *arrays):
+        with np.errstate(all="ignore"):
+            into_unguarded(out, *arrays)
+
     varying_set = frozenset(varying)
+    constant_index = np.array([i for i in range(len(exprs)) if i not in varying_set], dtype=np.intp)
+    constant_column = constant[constant_index][:, None]
     evaluate.expressions = exprs
     evaluate.into = into
+    evaluate.into_unguarded = into_unguarded
     return evaluate
+
+
+class _Unguarded:
+    """A lambdified-rows function whose ``into`` does not enter ``np.errstate`` (see :func:`unguarded`)."""
+
+    __slots__ = ("evaluate", "into")
+
+    def __init__(self, evaluate):
+        self.evaluate = evaluate
+        self.into = getattr(evaluate, "into_unguarded", evaluate.into)
+
+    def __call__(self, *arrays):
+        return self.evaluate(*arrays)
+
+    def __getattr__(self, name):
+        return getattr(self.evaluate, name)
+
+
+def unguarded(functions: dict) -> dict:
+    """``functions`` with ``into`` not entering ``np.errstate``, for a caller already inside ``errstate(all="ignore")``.
+
+    The engine's loop runs in one errstate; entering it again per model call is
+    most of ``into``'s cost at B = 1.
+
+    Parameters
+    ----------
+    functions : dict
+        Name -> function of :func:`lambdify_rows` (``CompiledModel.functions``).
+
+    Returns
+    -------
+    dict
+        Name -> the same function, ``into`` unguarded.
+    """
+    return {name: _Unguarded(function) for name, function in functions.items()}
 
 
 @dataclass(frozen=True)

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dtctl.numeric.compile import CompiledModel
+from dtctl.numeric.compile import CompiledModel, unguarded
 from dtctl.sim import registry
 from dtctl.sim.estimators import check_projection, rls_init, rls_weight
 from dtctl.sim.observer import ObserverSlot
@@ -220,6 +220,30 @@ def recording_interval(record) -> int:
     return every
 
 
+class _ReferenceBlocks:
+    """y_m(k), ..., y_m(k + g) of every run, evaluated for ``BLOCK`` steps at a time (one call, not one per step).
+
+    The reference is elementwise in k, so a block's columns are the values a
+    per-step call would give.  Blocks bound the memory (B x (BLOCK + g) values).
+    """
+
+    BLOCK = 256
+
+    def __init__(self, reference_values, steps: int, g: int):
+        self.values, self.steps, self.g = reference_values, steps, g
+        self.start, self.table = None, None
+
+    def __call__(self, k: int) -> np.ndarray:
+        """Shape (B, g + 1): a view of the current block."""
+        start = k - k % self.BLOCK
+        if start != self.start:
+            stop = min(start + self.BLOCK, self.steps + 1)
+            self.table = np.asarray(self.values(np.arange(start, stop + self.g)))
+            self.start = start
+        offset = k - start
+        return self.table[:, offset:offset + self.g + 1]
+
+
 def _controller_dtype(spec: RunSpec):
     """float32 for a test-bed whose board computes in single precision, else float64."""
     board = spec.testbed if spec.plant == "testbed" else None
@@ -259,9 +283,12 @@ def _run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progres
     plant = _plant(spec, compiled)
     dtype = _controller_dtype(spec)
     F = np.dtype(dtype).type
-    # the controller's and the estimator's arithmetic; the estimators as traced programs kept with the model
-    ctl = traced_numpy_backend(compiled.functions, dtype, compiled.built.setdefault("numpy_programs", {}))
-    metrics = numpy_backend(compiled.functions)
+    # the controller's and the estimator's arithmetic: the model functions without their own errstate
+    # (run_batch holds one), the estimators and the guard as traced programs kept with the model
+    programs = compiled.built.setdefault("numpy_programs", {})
+    models = unguarded(compiled.functions)
+    ctl = traced_numpy_backend(models, dtype, programs, base=numpy_backend(models, dtype))
+    metrics = traced_numpy_backend(models, np.float64, programs, names=("within_bound",), base=numpy_backend(models))
     alpha = np.asarray(spec.alpha, dtype=float).astype(dtype)
     pd = spec.controller == "pd"
     if pd:
@@ -325,17 +352,21 @@ def _run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progres
         tr_theta = np.full((rows, B, p), np.nan)
         tr_out = np.full((rows, B, q), np.nan)
         tr_xhat = np.full((rows, B, n), np.nan) if slot is not None else None
-    lookahead = np.arange(g + 1)
     bound = spec.divergence_bound
     running_max = metrics.running_max
 
-    specialized = {}  # the estimators' traced programs for this run's signature, taken once
+    specialized = {}  # the traced programs for this run's call signatures, taken once
 
-    def estimator_step(name, *args):
+    def traced_step(backend, name, *args):
         function = specialized.get(name)
         if function is None:
-            function = specialized[name] = getattr(ctl, name).specialize(*args)
+            function = specialized[name] = getattr(backend, name).specialize(*args)
         return function(*args)
+
+    def estimator_step(name, *args):
+        return traced_step(ctl, name, *args)
+
+    reference = _ReferenceBlocks(reference_values, spec.steps, g)
 
     x_seen_prev = None
     for k in range(spec.steps + 1):
@@ -365,7 +396,7 @@ def _run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progres
             else:
                 estimator_step("projection_update", theta_c, psi, obs[0], gain, offset, p, usable)
             theta = theta_c.T.astype(float)
-        y_m_ahead = reference_values(k + lookahead)
+        y_m_ahead = reference(k)
         y, named = plant.outputs(xp, spec.plant_values)
         error = y - y_m_ahead[:, 0]
         named_error = np.abs(named - y_m_ahead[:, :1]) if q else named
@@ -412,7 +443,7 @@ def _run_batch(spec: RunSpec, compiled: CompiledModel, reference_values, progres
             u_applied, pending = pending, u_applied
         x_next = plant.step(xp, u_applied, spec.plant_values)
         checked = plant.guarded(x_next)
-        within = metrics.within_bound(checked.T, checked.shape[1], u, bound)
+        within = traced_step(metrics, "within_bound", checked.T, checked.shape[1], u, bound)
         newly_dead = alive & ~within
         unstable_at[newly_dead] = k
         alive = alive & within

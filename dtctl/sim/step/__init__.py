@@ -127,10 +127,10 @@ def numpy_backend(functions: dict | None, dtype=np.float64, overrides: dict | No
 
 
 TRACED_FUNCTIONS = ("rls_update", "rls_options", "projection_update", "spd_solve", "regressor_lowpass")
-"""The step functions the traced numpy backend runs as grouped numpy programs (:mod:`dtctl.sim.step.trace`)."""
+"""The step functions the engine runs as traced numpy programs (:mod:`dtctl.sim.step.trace`)."""
 
 
-def traced_numpy_backend(functions: dict | None, dtype=np.float64, programs: dict | None = None, names=TRACED_FUNCTIONS):
+def traced_numpy_backend(functions: dict | None, dtype=np.float64, programs: dict | None = None, names=TRACED_FUNCTIONS, base=None):
     """:func:`numpy_backend` with ``names`` called through their traced programs (bit for bit the same results).
 
     Parameters
@@ -144,6 +144,9 @@ def traced_numpy_backend(functions: dict | None, dtype=np.float64, programs: dic
         None: a new dict (kept by the returned backend only).
     names : tuple of str
         The step functions to trace.
+    base : types.SimpleNamespace, optional
+        The plain backend to wrap (default ``numpy_backend(functions, dtype)``):
+        its functions are the fallbacks, and the untraced names are its.
 
     Returns
     -------
@@ -151,7 +154,7 @@ def traced_numpy_backend(functions: dict | None, dtype=np.float64, programs: dic
     """
     from dtctl.sim.step.trace import TracedFunction
 
-    bound = numpy_backend(functions, dtype)
+    bound = numpy_backend(functions, dtype) if base is None else base
     programs = {} if programs is None else programs
     by_name = {f.__name__: f for f in STEP_FUNCTIONS}
     for name in names:
