@@ -51,10 +51,12 @@ def child(args) -> None:
 
     rows = {}
     for label, file, scenario in LOOPS:
+        if args.loops and not any(label.startswith(prefix) for prefix in args.loops.split(",")):
+            continue
         case = load_case(ROOT / file)
         analysis = analyze(case)
         compiled = compile_model(analysis)
-        kernel = compile_kernel(analysis, compiled)
+        kernel = compile_kernel(analysis, compiled) if "numba" in args.engines.split(",") else None
 
         def spec_of(batch, steps):
             spec = dataclasses.replace(build_run(case, analysis, compiled, scenario, batch=batch, record=False), steps=steps)
@@ -70,6 +72,8 @@ def child(args) -> None:
             "numba": lambda spec: run_batch_compiled(spec, kernel, reference_function(case, spec)),
         }
         for engine, run in engines.items():
+            if engine not in args.engines.split(","):
+                continue
             run(spec_of(1, 2))  # warm-up (JIT, traces)
             for batch in (1, args.batch):
                 spec = spec_of(batch, args.steps)
@@ -87,7 +91,7 @@ def child(args) -> None:
 def run_child(tree: Path, args) -> dict:
     env = {**os.environ, "PYTHONPATH": str(tree)}
     command = [sys.executable, str(Path(__file__).resolve()), "--child", "--steps", str(args.steps),
-               "--batch", str(args.batch), "--repeat", str(args.repeat)]
+               "--batch", str(args.batch), "--repeat", str(args.repeat), "--loops", args.loops, "--engines", args.engines]
     done = subprocess.run(command, env=env, cwd=tree, capture_output=True, text=True, check=True)
     return json.loads(done.stdout.strip().splitlines()[-1])
 
@@ -99,6 +103,8 @@ def main(argv=None) -> int:
     parser.add_argument("--batch", type=int, default=200)
     parser.add_argument("--repeat", type=int, default=3, help="timings per row in a child (the best is kept)")
     parser.add_argument("--rounds", type=int, default=1, help="old/new child pairs (the best over rounds is kept)")
+    parser.add_argument("--loops", default="", help="comma-separated label prefixes (ch3, flexlink; default: both)")
+    parser.add_argument("--engines", default="numpy,numba", help="comma-separated: numpy, numba")
     parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--output", type=Path, default=ROOT / "benchmarks" / "results_vs_old.md")
     args = parser.parse_args(argv)

@@ -318,7 +318,7 @@ class _Emitter:
     Every value lives in a row of a buffer (one per kind and dtype, shape (rows, B),
     or (rows,) when B = 1: numpy's 1-D fast paths), allocated once per program;
     the operands and outputs of the emitted calls are views of the buffers made
-    once (no slicing per call); other stacks are gathered by one flat fancy index.
+    once (no slicing per call); other stacks are gathered by one index array.
     """
 
     def __init__(self, batch):
@@ -361,11 +361,10 @@ class _Emitter:
         step = rows[1] - rows[0]
         if step > 0 and all(b - a == step for a, b in zip(rows, rows[1:])):
             return self.view(buffer, f"{rows[0]}:{rows[-1] + 1}:{step}")
-        if self.flat:
-            return f"{buffer}[{self.constant(np.array(rows, dtype=np.intp), 'i')}]"
-        width = self.buffers[buffer][1]
-        index = (np.array(rows, dtype=np.intp)[:, None] * width + np.arange(width)).ravel()
-        return f"{self.view(buffer, 'flat')}[{self.constant(index, 'i')}].reshape({len(rows)}, {width})"
+        index = self.constant(np.array(rows, dtype=np.intp), "i")
+        if self.flat:  # 1-D: numpy's fast path of a fancy index
+            return f"{buffer}[{index}]"
+        return f"{buffer}.take({index}, axis=0)"  # whole rows (a fancy index of (G, B) is several times slower)
 
     def operand(self, members, slot):
         first = members[0].operands[slot]
@@ -477,7 +476,10 @@ def _emit(name, graph, arrays, args, returned, live):
                 body.append(f"    {target}[...] = a{a.position}")
                 continue
             columns = ", ".join(em.constant(np.array(col, dtype=np.intp), "i") for col in zip(*indices))
-            if kind == "b":
+            if kind == "b" and not em.flat:  # whole rows of the (elements, B) reshape (a copy if not contiguous)
+                rows = em.constant(np.ravel_multi_index(tuple(np.array(col) for col in zip(*indices)), a.shape[:-1]).astype(np.intp), "i")
+                body.append(f"    np.take(a{a.position}.reshape(-1, {em.batch}), {rows}, axis=0, out={target}, mode=\"clip\")")
+            elif kind == "b":
                 body.append(f"    {target}[...] = a{a.position}[{columns}{last}]")
             else:
                 body.append(f"    {target}[{'...' if em.flat else ':, 0'}] = a{a.position}[{columns}]")
