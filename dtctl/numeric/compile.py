@@ -131,9 +131,9 @@ def unguarded(functions: dict) -> dict:
     Returns
     -------
     dict
-        Name -> the same function, ``into`` unguarded.
+        Name -> the same function, ``into`` unguarded (entries without ``into`` as they are).
     """
-    return {name: _Unguarded(function) for name, function in functions.items()}
+    return {name: _Unguarded(function) if hasattr(function, "into") else function for name, function in functions.items()}
 
 
 @dataclass(frozen=True)
