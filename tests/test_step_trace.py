@@ -210,3 +210,15 @@ def test_programs_are_kept_per_signature_in_the_callers_dict():
     assert len(store) == 2  # B = 1 and B = 4: one trace each, the repeat reused
     again = traced_numpy_backend(None, np.float64, programs, names=("rls_update",))
     assert again.rls_update.programs is store
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_regressor_lowpass_traced_equals_binding(dtype):
+    rng = np.random.default_rng(11)
+    r, p, batch = 2, 3, 4
+    Y, psi = rng.normal(size=(r, batch)).astype(dtype), rng.normal(size=(r * p, batch)).astype(dtype)
+    first, second = (rng.normal(size=(r + r * p, batch)).astype(dtype) for _ in range(2))
+    args = [Y, psi, first, second, np.dtype(dtype).type(np.exp(-0.3)), r, r * p]
+    a, b, _, _, _ = _compare("regressor_lowpass", args, dtype)
+    assert all(_same_bits(x, y) for x, y in zip(a[:4], b[:4]))
+    assert not _same_bits(b[0], Y)  # it did filter
