@@ -208,6 +208,12 @@ def test_programs_are_kept_per_signature_in_the_callers_dict():
         backend.rls_update(*args)
     store = programs[("rls_update", "float64")]
     assert len(store) == 2  # B = 1 and B = 4: one trace each, the repeat reused
+    import threading
+
+    worker = threading.Thread(target=backend.rls_update, args=_rls_args(2, 2, 4, np.float64, seed=4))
+    worker.start()
+    worker.join()
+    assert len(store) == 3  # another thread gets its own program (its own buffers)
     again = traced_numpy_backend(None, np.float64, programs, names=("rls_update",))
     assert again.rls_update.programs is store
 

@@ -31,6 +31,8 @@ the plain binding for a signature that is not traceable.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from dtctl.sim.step import lang
@@ -562,7 +564,7 @@ class TracedFunction:
         The step functions for the trace's binding.
     dtype : numpy float type
     programs : dict, optional
-        Signature -> program (or None: not traceable); owned by the caller
+        (thread, signature) -> program (or None: not traceable); owned by the caller
         (e.g. ``CompiledModel.built``) so that runs of one case share it.
     """
 
@@ -577,6 +579,7 @@ class TracedFunction:
         key = _signature(args)
         if key is None:
             return None
+        key = (threading.get_ident(), key)  # a program's buffers are its own: one per thread
         if key not in self.programs:
             try:
                 self.programs[key] = trace(self.function, self.functions, args, self.dtype)[0]
