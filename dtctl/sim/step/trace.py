@@ -15,18 +15,19 @@ faster numpy function *from the same definition* (docs/architecture.md):
    the same operation on operands of the same kind (batch vector, shared
    scalar, constant) and dtype form one group.
 3. **Emit.**  One Python function of numpy calls: per group one ufunc on
-   stacked (G, B) operands, gathered from a value buffer by slices where the
-   rows are evenly spaced and by precomputed index arrays otherwise, written
-   into the buffer with ``out=``.  The arguments' elements are loaded by one
-   fancy index per argument and the written elements stored back the same way.
+   stacked (G, B) operands, views of persistent value buffers where the rows
+   are evenly spaced and gathers by precomputed index arrays otherwise, written
+   into the buffers with ``out=``.  The arguments' elements are loaded by one
+   gather per argument and the written elements stored back by one fancy
+   assignment per argument.
 
 Every node is the same IEEE operation on the same operands as in the numpy
 binding (same ufunc, same operand dtypes, same constants, a cast where the
 binding's assignment into an array casts), so the results are bit for bit the
 binding's; tests/test_step_trace.py checks it and that a perturbed emitted
-operation is caught.  :class:`TracedFunction` keeps one program per call
-signature (static ints, shapes, dtypes) in a dict it owns, and falls back to
-the plain binding for a signature that is not traceable.
+operation is caught.  :class:`TracedFunction` keeps one program per thread and
+call signature (static ints, shapes, dtypes) in a dict its caller owns, and
+falls back to the plain binding for a signature that is not traceable.
 """
 
 from __future__ import annotations
