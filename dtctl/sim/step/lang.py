@@ -163,7 +163,7 @@ def bind(functions, namespace: dict, compile=None) -> types.SimpleNamespace:
     space = dict(namespace)
     bound = {}
     for function in functions:
-        if function.__name__ in namespace:  # the backend supplies its own (e.g. numpy float32's spd_solve)
+        if function.__name__ in namespace:  # the namespace supplies its own (a test's perturbed backend)
             bound[function.__name__] = namespace[function.__name__]
             continue
         copy = types.FunctionType(function.__code__, space, function.__name__, function.__defaults__, function.__closure__)
