@@ -350,7 +350,24 @@ def simulate_mimo_compiled(compiled: MimoCompiled, kernel: MimoKernel, alpha, re
 
 
 def estimated_numpy_seconds(plant: str, steps: int, substeps: int, batch: int = 1) -> float:
-    """A rough estimate of the numpy MIMO loop's time (:data:`MIMO_NUMPY_SECONDS_PER_STEP`, growing slowly with B)."""
+    """A rough estimate of the numpy MIMO loop's time (:data:`MIMO_NUMPY_SECONDS_PER_STEP`, growing slowly with B).
+
+    Parameters
+    ----------
+    plant : {"discrete", "zoh"}
+        The plant (a ZOH step costs ``substeps`` RK4 steps).
+    steps : int
+        Horizon in samples.
+    substeps : int
+        RK4 substeps per sample (``zoh``; the table's figure is for 10).
+    batch : int
+        Runs simulated together.
+
+    Returns
+    -------
+    float
+        Seconds.
+    """
     per_step = MIMO_NUMPY_SECONDS_PER_STEP.get(plant, MIMO_NUMPY_SECONDS_PER_STEP["zoh"])
     if plant == "zoh":
         per_step *= substeps / 10
