@@ -43,7 +43,9 @@ def test_json_contract(name):
     model = loaded(name).model
     names = {s.name: s for s in (*model.states, model.input, *model.parameters, *model.constants, *model.design)}
     for text in data["xi"] + data["internal"] + [t for t in (data["A"], data["B"]) if t]:
-        assert isinstance(parse_expression(text, names), sympy.Expr)
+        # the case-file limit of 10,000 characters guards what users write; printed results may be longer
+        # (flexlink-m3's xi2 is about 34,000 characters since the multi-mode cases are in cases/)
+        assert isinstance(parse_expression(text, names, max_length=max(10_000, len(text))), sympy.Expr)
 
 
 def test_free_adds_jury_and_region():

@@ -248,7 +248,7 @@ def _shipped_configurations():
     import yaml
 
     out = []
-    for path in sorted([*CASES.glob("*.yaml"), *CASES.glob("multimode/*.yaml")]):
+    for path in sorted(CASES.glob("*.yaml")):
         data = yaml.safe_load(path.read_text())
         if data.get("inputs"):  # several inputs: codegen refuses them (tests/test_codegen_sil.py)
             continue

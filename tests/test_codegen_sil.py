@@ -172,7 +172,7 @@ def test_plant_case_run_bit_for_bit():
     from dtctl.case.loader import load_case
     from dtctl.numeric.compile import compile_model
 
-    case = load_case(CASES / "multimode" / "flexlink-m1.yaml")
+    case = load_case(CASES / "flexlink-m1.yaml")
     analysis = analyze(case)
     numpy_run, (hooked,) = _both(case, analysis, compile_model(analysis), "table4.1-m2", steps=60)
     _same(numpy_run, hooked)

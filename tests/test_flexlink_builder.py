@@ -17,7 +17,7 @@ import sympy
 import yaml
 from conftest import CASES
 
-MULTIMODE = CASES / "multimode"  # kept out of cases/*.yaml: analyze --free is slow for m >= 2 (see README)
+MULTIMODE = CASES  # the multi-mode cases live in cases/ (moved from cases/multimode/, issue 13)
 from scipy.integrate import quad
 
 from dtctl.analysis import analyze

@@ -22,7 +22,7 @@ from dtctl.symbolic.normal_form import normal_form
 from dtctl.symbolic.relative_degree import probe_center, relative_degree
 from dtctl.tolerances import DEFAULT
 
-MULTIMODE = CASES / "multimode"
+MULTIMODE = CASES  # the multi-mode cases live in cases/ (moved from cases/multimode/, issue 13)
 
 x, y, a, b = sympy.symbols("x y a b", real=True)
 

@@ -68,7 +68,7 @@ def test_a_two_mode_plant_differs_and_keeps_its_own_constants(tmp_path):
             "one": {"controller": "adaptive", "plant": "zoh", "steps": steps},
             "two": {"controller": "adaptive", "plant": "zoh", "steps": steps, "plant_case": "multimode/flexlink-m2.yaml"},
         },
-        extra_files=[("cases/multimode/flexlink-m2.yaml", "multimode/flexlink-m2.yaml")],
+        extra_files=[("cases/flexlink-m2.yaml", "multimode/flexlink-m2.yaml")],
     )
     one, two = _run(path, "one"), _run(path, "two")
     assert two.spec.plant_model is not None and two.spec.plant_model.n == 6

@@ -40,7 +40,7 @@ from dtctl.sim.controllers import LinearizingLaw
 from dtctl.sim.scenario import simulate
 from dtctl.testing.spectra import assert_same_spectrum
 
-MULTIMODE = CASES / "multimode"
+MULTIMODE = CASES  # the multi-mode cases live in cases/ (moved from cases/multimode/, issue 13)
 ML = 0.5
 
 

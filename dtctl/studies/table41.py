@@ -2,7 +2,7 @@
 
 The tools of ``docs/table4.1.md`` and ``tests/test_table41.py``:
 
-* :func:`controller_case_yaml` - ``cases/multimode/flexlink-m1.yaml``: the
+* :func:`controller_case_yaml` - ``cases/flexlink-m1.yaml``: the
   builder's one-mode case with the table's runs (its plants are the
   builder's ``flexlink-m2.yaml`` and ``flexlink-m3.yaml``, by ``plant_case``);
 * :func:`table_metrics` - the rows of the table from one recorded run;
@@ -578,7 +578,7 @@ def controller_case_yaml() -> str:
     Returns
     -------
     str
-        YAML text of ``cases/multimode/flexlink-m1.yaml`` (deterministic).
+        YAML text of ``cases/flexlink-m1.yaml`` (deterministic).
     """
     from dtctl.models.flexlink import flexlink_case_yaml
 
