@@ -224,8 +224,9 @@ def collect(case: Case, scenarios=None, command: str = "", attraction: bool = Tr
         runs, signals, drawn = mimo_runs(case, result, names)
     elif names and refusal is None:
         prepared = PreparedCase(case, result, compile_model(result))  # owned here, for this case's runs
+        engines = _engines(prepared, names)
         for name in names:
-            runs[name], signals[name], drawn[name] = _run_entry(prepared, name)
+            runs[name], signals[name], drawn[name] = _run_entry(prepared, name, engines[name])
     return _finish(case, full, runs, signals, command, checks, drawn, refusal)
 
 
@@ -233,10 +234,52 @@ def collect(case: Case, scenarios=None, command: str = "", attraction: bool = Tr
 # several cases, the runs spread over worker processes
 # ----------------------------------------------------------------------------------
 
-def _run_entry(prepared: PreparedCase, name: str) -> tuple[dict, dict, str]:
+KERNEL_TASK_SECONDS = 4.0
+"""A task's scenarios that one compiled loop covers go to that loop when the numpy engine would take
+longer than this over all of them together (``engine="auto"`` applies the same bound per run:
+:data:`dtctl.sim.backend.AUTO_SECONDS`); the loop is then loaded from the disk cache (under 1 s) or
+compiled once for the task."""
+
+
+def _loop_key(spec) -> tuple:
+    """Which compiled loop runs ``spec``: the case's kernel, a ``plant_case`` plant's loop, or a test-bed board's."""
+    plant_model = getattr(spec, "plant_model", None)
+    board = bool(spec.testbed.float32) if getattr(spec, "testbed", None) is not None else None
+    return (spec.plant == "testbed", board, None if plant_model is None else plant_model.file)
+
+
+def _engines(prepared: PreparedCase, names) -> dict:
+    """Scenario name -> engine for one task: ``"numba"`` for the scenarios of a loop worth compiling, else ``"auto"``.
+
+    ``dtctl simulate``'s ``auto`` judges each run alone against a cold JIT, so
+    short test-bed and ``plant_case`` runs stay on numpy even when a report
+    runs a dozen of them; here the runs one compiled loop covers are judged
+    together (:data:`KERNEL_TASK_SECONDS`).  Observers and the plants the
+    kernel does not cover keep ``auto`` (numpy).  The two engines agree to
+    rounding (docs/speed.md, engines near a frontier).
+    """
+    from dtctl.sim.backend import estimated_numpy_seconds, kernel_supports
+    from dtctl.sim.scenario import build_run
+
+    if prepared.compiled is None:
+        return {name: "auto" for name in names}
+    groups: dict = {}
+    for name in names:
+        spec = build_run(prepared.case, prepared.analysis, prepared.compiled, name, record=False)
+        if kernel_supports(spec):
+            groups.setdefault(_loop_key(spec), []).append((name, estimated_numpy_seconds(spec)))
+    engines = {name: "auto" for name in names}
+    for members in groups.values():
+        if sum(seconds for _, seconds in members) > KERNEL_TASK_SECONDS:
+            engines.update((name, "numba") for name, _ in members)
+    return engines
+
+
+def _run_entry(prepared: PreparedCase, name: str, engine: str = "auto") -> tuple[dict, dict, str]:
     """(metrics, signal table, SVG of the run's panels) of one scenario of a prepared case.
 
-    The metrics are ``simulate --json``'s entry; a test-bed run's ``testbed``
+    ``engine`` is :func:`_engines`' choice for the task.  The metrics are
+    ``simulate --json``'s entry; a test-bed run's ``testbed``
     entry gets ``c_code`` (the generated controller's cost on the target) as
     ``simulate --engine c`` gives it.
     """
@@ -245,7 +288,7 @@ def _run_entry(prepared: PreparedCase, name: str) -> tuple[dict, dict, str]:
 
     from dtctl.report.runs import target_cost
 
-    run = prepared.simulate(name)
+    run = prepared.simulate(name, engine=engine)
     table = _table(run)
     metrics = run.run_dict()
     if "testbed" in metrics and "c_code" not in metrics["testbed"]:  # the C controller's cost on the board (issue 16 item 3)
@@ -282,7 +325,8 @@ def _worker_runs(shared, path: str, sha256: str, names: tuple) -> tuple[str, dic
         prepared = PreparedCase.from_case(case)
         if _refusal(case, prepared.analysis, names) is not None:  # the parent reports why, from its own analysis
             return path, {"runs": {}}
-        return path, {"runs": {name: _run_entry(prepared, name) for name in names}}
+        engines = _engines(prepared, names)
+        return path, {"runs": {name: _run_entry(prepared, name, engines[name]) for name in names}}
     except CaseError as exc:
         return path, {"case_error": (exc.file, [(i.path, i.message) for i in exc.issues])}
 
@@ -299,16 +343,46 @@ def _cost(case: Case, name: str) -> float:
     return scenario.steps * (ZOH_COST if scenario.plant != "discrete" else 1.0)
 
 
+def _loop_group(case: Case, name: str):
+    """The ``plant_case`` a scenario runs on (one more compiled loop per plant), or None for the case's own model."""
+    return case.spec.scenarios[name].plant_case
+
+
+GROUPED_IMBALANCE = 1.5
+"""Runs are kept together by ``plant_case`` only while the heaviest part stays within this factor of the heaviest part
+of the run-by-run split."""
+
+
+def _balanced(case: Case, units, count: int) -> list:
+    """[cost, names] parts: ``units`` (lists of names) longest first onto the lightest part."""
+    parts = [[0.0, []] for _ in range(count)]
+    for unit in sorted(units, key=lambda unit: -sum(_cost(case, name) for name in unit)):
+        part = min(parts, key=lambda p: p[0])
+        part[0] += sum(_cost(case, name) for name in unit)
+        part[1].extend(unit)
+    return parts
+
+
 def _tasks(cases, scenarios, jobs: int) -> list[tuple[float, Case, tuple]]:
-    """(cost, case, scenario names) per task, longest first: each case's runs in at most ``jobs`` balanced parts."""
+    """(cost, case, scenario names) per task, longest first: each case's runs in at most ``jobs`` balanced parts.
+
+    When a case's runs use at least as many ``plant_case`` plants as there are
+    parts, the runs of a plant stay in one part (each plant's compiled loop is
+    then compiled, or loaded from the disk cache, by one worker only), unless
+    that unbalances the parts by more than :data:`GROUPED_IMBALANCE`.
+    """
     tasks = []
     for case in cases:
         names = sorted(_wanted(case, scenarios), key=lambda name: -_cost(case, name))
-        parts = [[0.0, []] for _ in range(min(jobs, len(names)))]
-        for name in names:  # longest first onto the lightest part
-            part = min(parts, key=lambda p: p[0])
-            part[0] += _cost(case, name)
-            part[1].append(name)
+        count = min(jobs, len(names))
+        parts = _balanced(case, [[name] for name in names], count)
+        groups: dict = {}
+        for name in names:
+            groups.setdefault(_loop_group(case, name), []).append(name)
+        if count > 1 and len(groups) >= count:
+            grouped = _balanced(case, list(groups.values()), count)
+            if max(p[0] for p in grouped) <= GROUPED_IMBALANCE * max(p[0] for p in parts):
+                parts = grouped
         tasks.extend((cost, case, tuple(part_names)) for cost, part_names in parts)
     return sorted(tasks, key=lambda task: -task[0])
 
