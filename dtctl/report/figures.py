@@ -20,10 +20,21 @@ from dtctl.report.numbers import format_number
 plt.rcParams.update({"svg.fonttype": "none", "font.size": 9, "axes.grid": True, "grid.alpha": 0.3})
 
 
+def tight_bbox(figure, pad: float | None = None):
+    """The figure's tight bounding box (inches, padded by ``pad``, default ``savefig.pad_inches``), laid out on the Agg canvas.
+
+    ``savefig(bbox_inches="tight")`` draws the whole figure twice (once to find
+    the box, once to write it); passing the box measured here draws it once,
+    about a quarter less CPU per run figure (issue 13 item 7).
+    """
+    box = figure.get_tightbbox(figure.canvas.get_renderer())
+    return box.padded(plt.rcParams["savefig.pad_inches"] if pad is None else pad)
+
+
 def to_svg(figure) -> str:
     """Serialize a figure to an inline ``<svg>`` string and close it."""
     buffer = io.StringIO()
-    figure.savefig(buffer, format="svg", bbox_inches="tight", dpi=150)  # dpi: the rasterized scatters only
+    figure.savefig(buffer, format="svg", bbox_inches=tight_bbox(figure), dpi=150)  # dpi: the rasterized scatters only
     plt.close(figure)
     text = buffer.getvalue()
     return text[text.index("<svg"):]
@@ -294,7 +305,7 @@ def to_png_img(figure, alt: str) -> str:
     import html
 
     buffer = io.BytesIO()
-    figure.savefig(buffer, format="png", bbox_inches="tight", dpi=110)
+    figure.savefig(buffer, format="png", bbox_inches=tight_bbox(figure), dpi=110)
     plt.close(figure)
     data = base64.b64encode(buffer.getvalue()).decode("ascii")
     return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{data}">'
