@@ -119,3 +119,41 @@ def test_m1_report_has_the_table_4_1_checks_and_its_plant_case_run(reports):
     assert checks["table4.1-m2: stable"]["holds"] is None  # not run in this report
     html = (reports / "flexlink-m1.html").read_text()
     assert "m2-T0.02: stable" in html and "a bounded oscillation from T = 0.006" in html
+
+
+def test_each_plant_case_plant_is_run_by_one_task():
+    """flexlink-m1 on 2 workers: the runs of each plant (own model, m = 2, m = 3) stay in one task."""
+    from dtctl.report.collect import GROUPED_IMBALANCE, _cost, _tasks
+
+    case = load_case(CASES / "flexlink-m1.yaml")
+    tasks = _tasks([case], None, 2)
+    assert len(tasks) == 2
+    plants = [{case.spec.scenarios[name].plant_case for name in names} for _, _, names in tasks]
+    assert sum(len(p) for p in plants) == 3 and set().union(*plants) == {None, "flexlink-m2.yaml", "flexlink-m3.yaml"}
+    assert sorted(n for _, _, names in tasks for n in names) == sorted(case.spec.scenarios)  # each run once
+    # the heaviest part: {own, m2}, 2 x (2000 + 2000 + 500 + 6000) steps x 8 (ZOH); run by run it would be
+    # at least half of the total 256,000, so the grouping stays within GROUPED_IMBALANCE of it
+    assert max(cost for cost, _, _ in tasks) == 168000.0
+    total = sum(_cost(case, n) for n in case.spec.scenarios)
+    assert total == 256000.0 and 168000.0 <= GROUPED_IMBALANCE * total / 2
+
+
+def test_test_bed_runs_share_the_kernel_and_observers_stay_on_numpy():
+    from dtctl.report.collect import KERNEL_TASK_SECONDS, _engines
+    from dtctl.sim.backend import estimated_numpy_seconds
+    from dtctl.sim.prepared import PreparedCase
+    from dtctl.sim.scenario import build_run
+
+    prepared = PreparedCase.from_case(load_case(CASES / "flexlink-testbed.yaml"))
+    names = list(prepared.case.spec.scenarios)
+    engines = _engines(prepared, names)
+    for name in names:
+        spec = build_run(prepared.case, prepared.analysis, prepared.compiled, name, record=False)
+        if spec.observer is not None:
+            assert engines[name] == "auto", name  # observers run on numpy only (issue 15)
+        elif spec.plant == "testbed":
+            # alone, each test-bed run is below auto's bound (numpy); together they are above the task's
+            assert estimated_numpy_seconds(spec) < KERNEL_TASK_SECONDS and engines[name] == "numba", name
+    # a task with a single short test-bed run keeps auto's choice (compiling would cost more than it saves)
+    short = next(n for n in names if engines[n] == "numba")
+    assert _engines(prepared, [short]) == {short: "auto"}
