@@ -1,6 +1,6 @@
 """Thesis Table 4.1: the one-mode adaptive design (T = 0.005, beta1 = 1, ZOH) on plants with 1, 2, 3 modes.
 
-The controller case is the builder's m = 1 case (cases/multimode/flexlink-m1.yaml); the plants
+The controller case is the builder's m = 1 case (cases/flexlink-m1.yaml); the plants
 are the builder's m = 1, 2, 3 models, so every plant shares the controller's constants and
 normalization and differs only by the modes the design ignores (docs/table4.1.md).
 
