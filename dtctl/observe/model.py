@@ -11,10 +11,13 @@ Two discrete models (``model`` option of an observer):
 The Jacobians d f/dx and d f/dtheta (theta: the case's unknown parameters)
 are sympy derivatives of the map or of the continuous right-hand side,
 lambdified once with common-subexpression elimination
-(:func:`dtctl.numeric.compile.lambdify_rows`).  The model layer is
-batch-first, like :class:`dtctl.numeric.compile.CompiledModel`; the step
-functions of :mod:`dtctl.sim.step.observers` are batch-last
-(:func:`to_batch_last`).
+(:func:`dtctl.numeric.compile.lambdify_rows`): the model function
+``model_tangent`` that every backend binds.  The prediction itself (the map, or
+RK4 with its tangent recursion) is written once, in
+:mod:`dtctl.sim.step.observers` (``map_tangent_step``, ``rk4_tangent_step``);
+:meth:`ObserverModel.predict` is those bound to numpy, batch-first in and out
+(like :class:`dtctl.numeric.compile.CompiledModel`), the kernels bind them to
+numba with :meth:`ObserverModel.scalar_tangent`.
 """
 
 from __future__ import annotations
@@ -58,8 +61,12 @@ class ObserverModel:
     measured : tuple of int
         State columns the controller measures (y = x[measured]).
     functions : dict
-        ``all``: the map or continuous right-hand side f and its Jacobians (rows f, then
-        df/dx and df/dtheta row-major, one common-subexpression pass); ``f``: f alone.
+        ``tangent``: the map or continuous right-hand side f and its Jacobians (rows f, then
+        df/dx and df/dtheta row-major, one common-subexpression pass: the model function
+        ``model_tangent`` of :mod:`dtctl.sim.step.observers`); ``f``: f alone.
+    symbols : tuple
+        (states, input, value symbols): the sympy arguments, for printing ``model_tangent``
+        per backend (:meth:`scalar_tangent`).
     """
 
     n: int
@@ -69,6 +76,8 @@ class ObserverModel:
     unknown_index: np.ndarray
     measured: tuple
     functions: dict = field(repr=False)
+    symbols: tuple = field(default=(), repr=False, compare=False)
+    _bound: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def r(self) -> int:
@@ -79,14 +88,20 @@ class ObserverModel:
         """H of y = H x: shape (r, n) (rows of the identity)."""
         return np.eye(self.n)[list(self.measured)]
 
-    def _evaluate(self, x, u, values):
-        columns = [x[:, i] for i in range(self.n)] + [u] + [values[:, j] for j in range(values.shape[1])]
-        B, n, p = x.shape[0], self.n, self.p
-        rows = self.functions["all"](*columns)  # f, df/dx, df/dtheta with one common-subexpression pass
-        return rows[:, :n], rows[:, n:n + n * n].reshape(B, n, n), rows[:, n + n * n:].reshape(B, n, p)
+    def backend(self):
+        """The step functions bound to numpy in float64 over this model's ``model_tangent`` (built once)."""
+        if "numpy" not in self._bound:
+            from dtctl.sim.step import numpy_backend
+
+            self._bound["numpy"] = numpy_backend({"tangent": self.functions["tangent"]})
+        return self._bound["numpy"]
 
     def predict(self, x, u, values, period):
         """x(k+1) and its Jacobians in x(k) and theta.
+
+        The one definition (:func:`dtctl.sim.step.observers.map_tangent_step`,
+        :func:`~dtctl.sim.step.observers.rk4_tangent_step`) bound to numpy in float64,
+        on batch-last views; the kernels bind the same functions to numba.
 
         Parameters
         ----------
@@ -107,26 +122,40 @@ class ObserverModel:
             return self._predict(x, u, values, period)
 
     def _predict(self, x, u, values, period):
+        ops = self.backend()
+        n, p = self.n, self.p
+        xb = np.ascontiguousarray(np.asarray(x, dtype=float).T)
+        B = xb.shape[1]
+        ub = np.broadcast_to(np.asarray(u, dtype=float), (B,))
+        vb = np.ascontiguousarray(np.asarray(values, dtype=float).T)
+        xn, phi, gamma = np.empty((n, B)), np.empty((n, n, B)), np.empty((n, p, B))
+        rows = np.empty((n + n * n + n * p, B))
         if self.kind == "map":
-            return self._evaluate(x, u, values)
-        h = (np.asarray(period, dtype=float) / self.substeps)[:, None]
-        hh = h[:, :, None]
-        B = x.shape[0]
-        phi = np.broadcast_to(np.eye(self.n), (B, self.n, self.n)).copy()
-        gamma = np.zeros((B, self.n, self.p))
-        for _ in range(self.substeps):
-            k1, a1, b1 = self._evaluate(x, u, values)
-            d1, e1 = a1 @ phi, a1 @ gamma + b1
-            k2, a2, b2 = self._evaluate(x + 0.5 * h * k1, u, values)
-            d2, e2 = a2 @ (phi + 0.5 * hh * d1), a2 @ (gamma + 0.5 * hh * e1) + b2
-            k3, a3, b3 = self._evaluate(x + 0.5 * h * k2, u, values)
-            d3, e3 = a3 @ (phi + 0.5 * hh * d2), a3 @ (gamma + 0.5 * hh * e2) + b3
-            k4, a4, b4 = self._evaluate(x + h * k3, u, values)
-            d4, e4 = a4 @ (phi + hh * d3), a4 @ (gamma + hh * e3) + b4
-            x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-            phi = phi + hh / 6.0 * (d1 + 2.0 * d2 + 2.0 * d3 + d4)
-            gamma = gamma + hh / 6.0 * (e1 + 2.0 * e2 + 2.0 * e3 + e4)
-        return x, phi, gamma
+            ops.map_tangent_step(xb, ub, vb, n, p, xn, phi, gamma, rows)
+        else:
+            h = np.asarray(period, dtype=float) / self.substeps
+            work = [np.empty(shape + (B,)) for shape in ((n,), (n,), (n,), (n, n), (n, n), (n, n), (n, p), (n, p), (n, p))]
+            ops.rk4_tangent_step(xb, ub, vb, h, self.substeps, n, p, xn, phi, gamma, *work, rows)
+        return to_batch_first(xn), to_batch_first(phi), to_batch_first(gamma)
+
+    def scalar_tangent(self, dtype=np.float64):
+        """``model_tangent`` printed as a scalar function (:func:`dtctl.sim.codegen.scalar_function`) for the kernels.
+
+        Parameters
+        ----------
+        dtype : numpy float type
+
+        Returns
+        -------
+        dtctl.sim.codegen.ScalarFunction
+        """
+        from dtctl.sim.codegen import scalar_function
+
+        states, u, value_symbols = self.symbols
+        where = {s: f"_dtx[{i}]" for i, s in enumerate(states)}
+        where[u] = "_dtu"
+        where.update({s: f"_dtv[{i}]" for i, s in enumerate(value_symbols)})
+        return scalar_function("tangent", (*states, u, *value_symbols), list(self.functions["tangent"].expressions), where, dtype)
 
 
 def build_observer_model(analysis, measured, kind: str | None = None, substeps: int = 5) -> ObserverModel:
@@ -178,7 +207,7 @@ def build_observer_model(analysis, measured, kind: str | None = None, substeps: 
     jac_x = rows.jacobian(states)
     jac_t = rows.jacobian(unknown) if unknown else sympy.zeros(len(states), 0)
     functions = {
-        "all": lambdify_rows(args, list(rows) + list(jac_x) + list(jac_t)),
+        "tangent": lambdify_rows(args, list(rows) + list(jac_x) + list(jac_t)),
         "f": lambdify_rows(args, list(rows)),
     }
     return ObserverModel(
@@ -189,4 +218,5 @@ def build_observer_model(analysis, measured, kind: str | None = None, substeps: 
         unknown_index=np.array([value_symbols.index(s) for s in unknown], dtype=int),
         measured=tuple(columns),
         functions=functions,
+        symbols=(tuple(states), model.input, value_symbols),
     )

@@ -31,6 +31,9 @@ STEP_FUNCTIONS = (
     observers.kalman_update,
     observers.luenberger_update,
     observers.regressor_lowpass,
+    observers.map_tangent_step,
+    observers.tangent_stage,
+    observers.rk4_tangent_step,
     plants.discrete_step,
     plants.rk4_step,
     metrics.running_max,
@@ -62,6 +65,7 @@ _ARGUMENTS = {
     "model_law": "state",
     "model_observation": "transition",
     "model_regressor": "transition",
+    "model_tangent": "with_input",
 }
 
 

@@ -33,9 +33,10 @@ MATH_NAMES = (
 
 MODEL_NAMES = (
     "model_map", "model_rhs", "model_output", "model_outputs", "model_xi", "model_law",
-    "model_y_ahead", "model_observation", "model_regressor",
+    "model_y_ahead", "model_observation", "model_regressor", "model_tangent",
 )
-"""The case's functions, each ``fn(x, u, x_next, values, out)`` writing ``out``."""
+"""The case's functions, each ``fn(x, u, x_next, values, out)`` writing ``out`` (``model_tangent``: an
+observer model's rows f, df/dx, df/dtheta, :mod:`dtctl.observe.model`; issue 15)."""
 
 CONSTANT_NAMES = ("SINGULAR_GAIN", "NEWTON_ITERATIONS", "NEWTON_TOLERANCE")
 """Constants a step function reads from its namespace (from :mod:`dtctl.sim.step.constants`)."""

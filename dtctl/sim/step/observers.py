@@ -20,16 +20,25 @@ The equations
 * The filtered regressor (``filtered-rls``): every entry of Y and Psi' through
   the same unit-gain second-order low-pass (two sections z <- a z + (1 - a) w),
   in place, before the one ``rls_update``.
+* The prediction model and its Jacobians (the EKF's J): ``map_tangent_step``
+  (x+ = f(x, u, theta), Phi = df/dx, Gamma = df/dtheta, one model function
+  ``model_tangent`` with the rows f, df/dx, df/dtheta row-major) and
+  ``rk4_tangent_step`` (the continuous model behind the zero-order hold, RK4
+  with its tangent (variational) recursion: each stage's Phi and Gamma are
+  propagated by the Jacobians of the right-hand side at that stage,
+  dPhi/dt = A Phi, dGamma/dt = A Gamma + B; ``model_tangent`` then has the rows
+  of the right-hand side and its Jacobians).
 """
 
 from __future__ import annotations
 
-# Names read from the backend namespace: F, spd_solve (dtctl.sim.step.estimators or the backend's).
+# Names read from the backend namespace: F, spd_solve (dtctl.sim.step.estimators or the backend's),
+# model_tangent (the observer model's rows f, df/dx, df/dtheta: dtctl.observe.model).
 # ruff: noqa: F821
 
 __all__ = [
-    "covariance_predict", "kalman_update", "luenberger_update", "matrix_product", "measured_innovation",
-    "regressor_lowpass", "symmetrize",
+    "covariance_predict", "kalman_update", "luenberger_update", "map_tangent_step", "matrix_product", "measured_innovation",
+    "regressor_lowpass", "rk4_tangent_step", "symmetrize", "tangent_stage",
 ]
 
 
@@ -267,4 +276,152 @@ def regressor_lowpass(Y, psi, first, second, pole, r, rp):
         first[r + j] = a
         second[r + j] = b
         psi[j] = b
+    return None
+
+
+def map_tangent_step(x, u, v, n, p, xn, phi, gamma, rows):
+    """xn = f(x, u), phi = df/dx, gamma = df/dtheta: the discrete prediction model and its Jacobians.
+
+    Parameters
+    ----------
+    x : array, shape (n,)
+    u : scalar
+    v : array, shape (V,)
+        Every valued symbol (theta-hat in the unknowns' entries).
+    n, p : int
+        States, unknown parameters.
+    xn : array, shape (n,)
+        Written: the prediction.
+    phi : array, shape (n, n)
+        Written: df/dx.
+    gamma : array, shape (n, p)
+        Written: df/dtheta.
+    rows : array, shape (n + n n + n p,)
+        Workspace: the model function's rows.
+
+    Returns
+    -------
+    None
+    """
+    model_tangent(x, u, x, v, rows)
+    for i in range(n):
+        xn[i] = rows[i]
+        for j in range(n):
+            phi[i, j] = rows[n + i * n + j]
+        for j in range(p):
+            gamma[i, j] = rows[n + n * n + i * p + j]
+    return None
+
+
+def tangent_stage(xs, u, v, ps, gs, kx, D, E, rows, n, p):
+    """One RK4 stage of the tangent recursion: kx = F(xs), D = A ps, E = A gs + B (A, B the Jacobians at xs).
+
+    Parameters
+    ----------
+    xs : array, shape (n,)
+        The stage's state.
+    u : scalar
+    v : array, shape (V,)
+    ps, gs : arrays, shapes (n, n), (n, p)
+        The stage's Phi and Gamma.
+    kx, D, E : arrays, shapes (n,), (n, n), (n, p)
+        Written: the derivatives of x, Phi, Gamma.
+    rows : array, shape (n + n n + n p,)
+        Workspace.
+    n, p : int
+
+    Returns
+    -------
+    None
+    """
+    model_tangent(xs, u, xs, v, rows)
+    for i in range(n):
+        kx[i] = rows[i]
+        for j in range(n):
+            s = rows[n + i * n] * ps[0, j]
+            for k in range(1, n):
+                s = s + rows[n + i * n + k] * ps[k, j]
+            D[i, j] = s
+        for j in range(p):
+            s = rows[n + i * n] * gs[0, j]
+            for k in range(1, n):
+                s = s + rows[n + i * n + k] * gs[k, j]
+            E[i, j] = s + rows[n + n * n + i * p + j]
+    return None
+
+
+def rk4_tangent_step(x, u, v, h, substeps, n, p, xn, phi, gamma, xs, kx, ax, ps, D, AD, gs, E, AE, rows):
+    """One period of the held input by RK4 (``rk4_step``'s stages) with the tangent recursion of Phi = dxn/dx, Gamma = dxn/dtheta.
+
+    Parameters
+    ----------
+    x : array, shape (n,)
+    u : scalar
+        The held input.
+    v : array, shape (V,)
+    h : scalar
+        T / substeps.
+    substeps, n, p : int
+    xn, phi, gamma : arrays, shapes (n,), (n, n), (n, p)
+        Written: the state one period later and its Jacobians in x and theta.
+    xs, kx, ax : arrays, shape (n,)
+        Workspaces (stage state, stage derivative, weighted sum).
+    ps, D, AD : arrays, shape (n, n)
+        Workspaces (Phi's).
+    gs, E, AE : arrays, shape (n, p)
+        Workspaces (Gamma's).
+    rows : array, shape (n + n n + n p,)
+        Workspace.
+
+    Returns
+    -------
+    None
+    """
+    for i in range(n):
+        xn[i] = x[i]
+        for j in range(n):
+            phi[i, j] = F(0.0)
+        phi[i, i] = F(1.0)
+        for j in range(p):
+            gamma[i, j] = F(0.0)
+    for _ in range(substeps):
+        for i in range(n):
+            xs[i] = xn[i]
+            for j in range(n):
+                ps[i, j] = phi[i, j]
+            for j in range(p):
+                gs[i, j] = gamma[i, j]
+        tangent_stage(xs, u, v, ps, gs, kx, D, E, rows, n, p)
+        for i in range(n):
+            ax[i] = kx[i]
+            for j in range(n):
+                AD[i, j] = D[i, j]
+            for j in range(p):
+                AE[i, j] = E[i, j]
+        for stage in range(3):  # stages 2, 3 at half a step, 4 at a full step; weights 2, 2, 1
+            if stage == 2:
+                c = F(1.0)
+                w = F(1.0)
+            else:
+                c = F(0.5)
+                w = F(2.0)
+            for i in range(n):
+                xs[i] = xn[i] + c * h * kx[i]
+                for j in range(n):
+                    ps[i, j] = phi[i, j] + c * h * D[i, j]
+                for j in range(p):
+                    gs[i, j] = gamma[i, j] + c * h * E[i, j]
+            tangent_stage(xs, u, v, ps, gs, kx, D, E, rows, n, p)
+            for i in range(n):
+                ax[i] = ax[i] + w * kx[i]
+                for j in range(n):
+                    AD[i, j] = AD[i, j] + w * D[i, j]
+                for j in range(p):
+                    AE[i, j] = AE[i, j] + w * E[i, j]
+        for i in range(n):
+            xn[i] = xn[i] + h / F(6.0) * ax[i]
+            for j in range(n):
+                phi[i, j] = phi[i, j] + h / F(6.0) * AD[i, j]
+            for j in range(p):
+                gamma[i, j] = gamma[i, j] + h / F(6.0) * AE[i, j]
     return None
