@@ -36,12 +36,27 @@ def kernel_supports(spec: RunSpec) -> bool:
         engines = engines_for(spec.controller, spec.plant, spec.estimator, getattr(spec, "plant_model", None) is not None)
     except ValueError:
         return False
-    return "numba" in engines and getattr(spec, "observer", None) is None  # issue 15: observers run on numpy
+    # issue 15: the test-bed kernel sequences the observers; the plain kernel not yet
+    return "numba" in engines and (getattr(spec, "observer", None) is None or spec.plant == "testbed")
 
 
-def _testbed_kernel_key(spec: RunSpec) -> str:
+def _testbed_kernel_key(spec: RunSpec):
     """The ``compiled.built`` key of the test-bed kernel this spec runs on (:func:`dtctl.sim.testbed_kernel.compile_testbed_kernel`)."""
-    return f"testbed-kernel-{'float32' if spec.testbed is not None and spec.testbed.float32 else 'float64'}"
+    from dtctl.sim.testbed_kernel import kernel_key
+
+    return kernel_key(_board_dtype(spec), _observer_model(spec))
+
+
+def _board_dtype(spec: RunSpec):
+    import numpy as np
+
+    return np.float32 if spec.testbed is not None and spec.testbed.float32 else np.float64
+
+
+def _observer_model(spec: RunSpec):
+    """The observer's prediction model (None: no observer, or ``filter``)."""
+    observer = getattr(spec, "observer", None)
+    return observer.model if observer is not None else None
 
 
 def estimated_numpy_seconds(spec: RunSpec) -> float:
@@ -80,7 +95,7 @@ def choose_engine(spec: RunSpec, compiled, engine: str = "auto") -> str:
         return engine
     if not kernel_supports(spec):
         if engine == "numba" and getattr(spec, "observer", None) is not None:
-            raise ValueError("an observer runs on the numpy engine only (this release); use --engine numpy")
+            raise ValueError("an observer runs on the numpy engine and the test-bed's kernel only (this release); use --engine numpy")
         if engine == "numba":
             raise ValueError(f"the numba engine covers the discrete, zoh and testbed plants (the case's own model or a plant_case), not plant: {spec.plant}; use --engine numpy")
         return "numpy"
@@ -121,17 +136,15 @@ def run(spec: RunSpec, analysis, compiled, reference_values, *, engine: str = "a
 
         return run_c(spec, analysis, compiled, reference_values, progress=progress), "c"
     if chosen == "numba" and spec.plant == "testbed":
-        import numpy as np
-
         from dtctl.sim.testbed_kernel import compile_testbed_kernel, run_testbed_compiled
 
         try:
-            kernel = compile_testbed_kernel(analysis, compiled, np.float32 if spec.testbed.float32 else np.float64)
+            kernel = compile_testbed_kernel(analysis, compiled, _board_dtype(spec), _observer_model(spec))
         except NotImplementedError:
             if engine == "numba":
                 raise
             return run_batch(spec, compiled, reference_values, progress=progress), "numpy"
-        return run_testbed_compiled(spec, kernel, reference_values, progress=progress), "numba"
+        return run_testbed_compiled(spec, kernel, reference_values, progress=progress, compiled=compiled), "numba"
     if chosen == "numba":
         from dtctl.sim.kernel import compile_kernel, run_batch_compiled
 

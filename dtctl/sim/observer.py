@@ -24,7 +24,10 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["ObserverSlot", "covariance_matrix", "kalman_workspace"]
+__all__ = ["KERNEL_KINDS", "ObserverSlot", "covariance_matrix", "kalman_workspace", "kernel_observer"]
+
+KERNEL_KINDS = {"filter": 0, "ekf": 1, "joint-ekf": 2, "luenberger": 3}
+"""Observer type -> the integer the compiled kernels read (:data:`dtctl.sim.registry.OBSERVERS` codes)."""
 
 
 def kalman_workspace(n: int, r: int, batch: int, dtype=np.float64) -> tuple:
@@ -225,3 +228,61 @@ class ObserverSlot:
         if keep.any():
             self.J[:, :, keep] = np.eye(self.na)[:, :, None]
         self.ops.covariance_predict(self.J, self.P_post, self.Q, self.P_pred, self.JP, self.na)
+
+
+def _batch_first(array: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(np.moveaxis(array, -1, 0))
+
+
+def kernel_observer(spec, compiled, dtype) -> dict:
+    """What the compiled kernels need of a spec's observer: flags, per-run batch-first arrays, constants.
+
+    The same initial state, covariances, measurement matrix and fixed gain as
+    :class:`ObserverSlot` (built by it), laid out batch-first (run b's arrays are
+    ``a[b]``) for the kernels' loop over runs; with no observer (``spec.observer``
+    None) the kind is 0 and the arrays are placeholders of the right rank.
+
+    Parameters
+    ----------
+    spec : dtctl.sim.engine.RunSpec
+    compiled : dtctl.numeric.compile.CompiledModel or None
+        (None: only with no observer.)
+    dtype : numpy float type
+        The controller's arithmetic.
+
+    Returns
+    -------
+    dict
+        ``kind`` (:data:`KERNEL_KINDS`), ``zoh``, ``substeps``, ``source_measured``,
+        ``record``, ``filtered``, ``pole``, ``options`` (forgetting or resetting),
+        ``forgetting``, ``reset_trace``, ``estimates`` (whether RLS / projection
+        runs beside the observer), ``measured`` (r,), ``H`` (r, na), ``Q`` (na, na),
+        ``R`` (r, r), ``gain`` (n, r), and per run ``z`` (B, na), ``P`` (B, na, na).
+    """
+    F = np.dtype(dtype).type
+    B = spec.batch
+    n = np.asarray(spec.x0).reshape(B, -1).shape[1]
+    setup = spec.observer
+    out = {"kind": 0, "zoh": False, "substeps": 1, "source_measured": True, "record": setup is not None, "filtered": False,
+           "pole": F(0.0), "options": False, "forgetting": F(1.0), "reset_trace": F(0.0), "estimates": True,
+           "measured": np.zeros(1, np.int64), "H": np.zeros((1, n), dtype), "Q": np.zeros((n, n), dtype), "R": np.zeros((1, 1), dtype),
+           "gain": np.zeros((n, 1), dtype), "z": np.zeros((B, n), dtype), "P": np.zeros((B, n, n), dtype)}
+    if setup is None:
+        return out
+    estimation = setup.estimation
+    out["estimates"] = estimation.type != "none" and setup.observer.type != "joint-ekf"
+    out["filtered"] = estimation.type == "filtered-rls"
+    out["pole"] = F(np.exp(-estimation.bandwidth * float(np.asarray(spec.period, dtype=float).reshape(-1)[0])))
+    out["options"] = estimation.forgetting != 1.0 or estimation.reset_trace > 0
+    out["forgetting"], out["reset_trace"] = F(estimation.forgetting), F(estimation.reset_trace)
+    slot = ObserverSlot(spec, compiled, None, dtype)
+    out["source_measured"] = slot.source_measured
+    out["kind"] = KERNEL_KINDS[slot.kind]
+    if slot.kind == "filter":
+        return out
+    out.update(zoh=slot.model.kind == "zoh", substeps=int(slot.model.substeps), measured=np.ascontiguousarray(slot.measured),
+               H=np.ascontiguousarray(slot.H[..., 0]), Q=np.ascontiguousarray(slot.Q[..., 0]), R=np.ascontiguousarray(slot.R[..., 0]),
+               z=_batch_first(slot.z_pred), P=_batch_first(slot.P_pred))
+    if slot.kind == "luenberger":
+        out["gain"] = np.ascontiguousarray(slot.gain[..., 0])
+    return out

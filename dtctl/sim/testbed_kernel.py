@@ -26,10 +26,11 @@ import numba
 import numpy as np
 
 from dtctl.sim import registry
-from dtctl.sim.codegen import generate_functions
+from dtctl.sim.codegen import _filler, generate_functions
 from dtctl.sim.engine import BatchResult, RunSpec, Trajectories, recording_interval
 from dtctl.sim.estimators import check_projection, rls_init, rls_weight
 from dtctl.sim.jitcache import disk_cached
+from dtctl.sim.observer import kernel_observer
 from dtctl.sim.step import numba_backend
 from dtctl.sim.step.constants import PROGRESS_EVERY, STEADY_STATE_FRACTION
 from dtctl.sim.sensors import HARDWARE
@@ -50,7 +51,10 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
     ctl = numba_backend(ctl_fns, _JIT_OPTIONS, dtype)
     hw = numba_backend(plant_fns, _JIT_OPTIONS)
     linearizing_input, pd_input = ctl.linearizing_input, ctl.pd_input
-    rls_update, projection_update = ctl.rls_update, ctl.projection_update
+    rls_update, projection_update, rls_options = ctl.rls_update, ctl.projection_update, ctl.rls_options
+    measured_innovation, kalman_update, luenberger_update = ctl.measured_innovation, ctl.kalman_update, ctl.luenberger_update
+    covariance_predict, regressor_lowpass = ctl.covariance_predict, ctl.regressor_lowpass
+    rk4_tangent_step, map_tangent_step, discrete_step = hw.rk4_tangent_step, hw.map_tangent_step, hw.discrete_step
     scaled_reading, velocity_filter = ctl.scaled_reading, ctl.velocity_filter
     f_obs, f_reg = ctl_fns["observation"], ctl_fns["regressor"]
     rk4_step, running_max, within_bound = hw.rk4_step, hw.running_max, hw.within_bound
@@ -63,9 +67,11 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
     def loop(k_start, k_stop, steps, controller, estimator, substeps, bound, gain, offset, kp, kd, period, period_c,
              plant_values, nominal_c, unknown, ym, ym_row, alpha, R, record, delay, noise, hw_c, enc_res, cam_res,
              fgain, fpole, hub, mode, tip, vel_cols, pos_is_hub, filtered,
+             obs_kind, obs_zoh, obs_substeps, source_measured, record_xhat, lowpass, pole, rls_opts, forgetting, reset_trace,
+             measured, H, Q, Ro, obs_gain, nominal_f64, P_reset_state,
              x_state, seen_prev_state, theta_state, theta_seen_state, P_state, u_prev_state, applied_prev_state, pending_state, error_prev_state,
-             sensor_state, fprev_state, fout_state, alive, unstable_at, held_steps, dac_count, camera_count,
-             max_error, steady_error, max_input, out_max, out_steady, tr_x, tr_y, tr_u, tr_theta, tr_out):  # pragma: no cover - compiled
+             sensor_state, fprev_state, fout_state, z_state, Pz_state, lp_state, alive, unstable_at, held_steps, dac_count, camera_count,
+             max_error, steady_error, max_input, out_max, out_steady, tr_x, tr_y, tr_u, tr_theta, tr_out, tr_xhat):  # pragma: no cover - compiled
         B = x_state.shape[0]
         mv = vel_cols.shape[0]
         steady_from = steps - max(1, steps // fraction)
@@ -73,6 +79,9 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
         camera_args = hw_c[4:12]
         camera_range, nmpv, dac_lsb, dac_low, dac_high = hw_c[12], hw_c[13], hw_c[14], hw_c[15], hw_c[16]
         amp_gain, amp_limit, gear_kt = hw_c[17], hw_c[18], hw_c[19]
+        na, ro = z_state.shape[1], measured.shape[0]
+        joint = obs_kind == 2
+        kalman = obs_kind == 1 or obs_kind == 2
         for b in range(B):
             if not alive[b]:
                 continue
@@ -102,6 +111,27 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
             S = np.empty((r_rows, r_rows), dtype=F)
             M = np.empty((r_rows, 1 + p_cols), dtype=F)
             ym_c = np.empty(g + 1, dtype=F)
+            # the observer (dtctl.sim.observer.ObserverSlot's arrays, one run): update in the board's float type,
+            # prediction with the model in float64 (the numpy engine's model_ops)
+            xl = np.empty(n, dtype=F)
+            z_pred = z_state[b].copy()
+            P_pred = Pz_state[b].copy()
+            z_post = z_pred.copy()
+            P_post = np.zeros((na, na), dtype=F)
+            y_o = np.empty(ro, dtype=F)
+            innovation = np.empty(ro, dtype=F)
+            HP, So, Kt = np.empty((ro, na), dtype=F), np.empty((ro, ro), dtype=F), np.empty((ro, na), dtype=F)
+            IKH, Aw, KR = np.empty((na, na), dtype=F), np.empty((na, na), dtype=F), np.empty((na, ro), dtype=F)
+            JP = np.empty((na, na), dtype=F)
+            J = np.eye(na).astype(F)
+            xo, xo_next, xo_s, xo_k, xo_a = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+            phi, ps, Dw, ADw = np.empty((n, n)), np.empty((n, n)), np.empty((n, n)), np.empty((n, n))
+            gam, gs, Ew, AEw = np.empty((n, p)), np.empty((n, p)), np.empty((n, p)), np.empty((n, p))
+            rows = np.empty(n + n * n + n * p)
+            vals = nominal_f64[b].copy()
+            lp_first = lp_state[b, 0].copy()
+            lp_second = lp_state[b, 1].copy()
+            P_reset = P_reset_state[b]
             theta = theta_state[b].copy()
             theta_seen = theta_seen_state[b].copy()  # what the numpy engine shows: theta0 as given until the first update
             P = P_state[b].copy()
@@ -142,6 +172,26 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
                     seen[vel_cols[j]] = value
                     positions[j] = now
                     values_now[j] = value
+                for i in range(n):
+                    xl[i] = seen[i]
+
+                # --- the observer's measurement update (dtctl.sim.step.observers) ------------
+                if obs_kind != 0:
+                    for i in range(ro):
+                        y_o[i] = seen[measured[i]]
+                    measured_innovation(y_o, z_pred, measured, innovation, ro)
+                    if kalman:
+                        kalman_update(z_pred, P_pred, H, innovation, Ro, z_post, P_post, HP, So, Kt, IKH, Aw, KR, na, ro)
+                    else:
+                        luenberger_update(z_pred, obs_gain, innovation, z_post, n, ro)
+                    for i in range(n):
+                        xl[i] = z_post[i]
+                        if not source_measured:
+                            seen[i] = z_post[i]
+                    if joint:
+                        for j in range(p):
+                            theta[j] = z_post[n + j]
+                            theta_seen[j] = np.float64(z_post[n + j])
 
                 # --- the estimator on the last transition, as the board measured it ----------
                 if estimator != 0 and k > 0:
@@ -155,9 +205,16 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
                     for i in range(r_rows * p_cols):
                         if not np.isfinite(psi[i]):
                             usable = False
+                    if lowpass:  # the filtered regressor: a skipped sample enters the filters as zeros
+                        if not usable:
+                            obs[:] = F(0.0)
+                            psi[:] = F(0.0)
+                        regressor_lowpass(obs, psi, lp_first, lp_second, pole, r_rows, r_rows * p)
                     if usable:
                         if estimator == 1:
                             rls_update(theta, P, psi, obs, R, p_cols, r_rows, P_psi, S, M, True)
+                            if rls_opts:
+                                rls_options(P, P_reset, forgetting, reset_trace, p_cols, True)
                         else:
                             projection_update(theta, psi, obs[0], gain, offset, p_cols, True)
                     for j in range(p):
@@ -188,6 +245,9 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
                         tr_theta[at, b, j] = theta_seen[j]
                     for i in range(q):
                         tr_out[at, b, i] = named[i]
+                    if record_xhat:
+                        for i in range(n):
+                            tr_xhat[at, b, i] = np.float64(xl[i])
                 if k == steps:
                     if recording:
                         tr_u[at, b] = u_prev
@@ -197,13 +257,13 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
                 for i in range(g + 1):
                     ym_c[i] = F(ym[row, k + i])
                 if controller == 2:
-                    u_c = pd_input(seen, ym_c[0], nominal, error_prev, first, kp[b], kd[b], period_c[b], ytmp_c, etmp)
+                    u_c = pd_input(xl, ym_c[0], nominal, error_prev, first, kp[b], kd[b], period_c[b], ytmp_c, etmp)
                     error_prev = etmp[0]
                 else:
                     if controller != 1:
                         for j in range(p):
                             cv[unknown[j]] = theta[j]
-                    u_c = linearizing_input(seen, ym_c, cv, alpha, F(u_prev), g, affine, xi, ab, held_flag)
+                    u_c = linearizing_input(xl, ym_c, cv, alpha, F(u_prev), g, affine, xi, ab, held_flag)
                     if held_flag[0]:
                         run_held += 1
                 u = np.float64(u_c)
@@ -223,6 +283,45 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
                     run_alive = False
                     break
                 run_max_input = running_max(run_max_input, abs(u))
+
+                # --- the observer's prediction under the applied input, with the law's values ---
+                if obs_kind != 0:
+                    if controller != 1:
+                        for j in range(p):
+                            vals[unknown[j]] = theta_seen[j]
+                    for i in range(n):
+                        xo[i] = np.float64(z_post[i])
+                    if obs_kind == 3:
+                        if obs_zoh:
+                            rk4_step(xo, applied, vals, period[b] / obs_substeps, obs_substeps, n, xo_next, xo_s, k1, k2, k3, k4)
+                        else:
+                            discrete_step(xo, applied, vals, xo_next)
+                    elif obs_zoh:
+                        rk4_tangent_step(xo, applied, vals, period[b] / obs_substeps, obs_substeps, n, p, xo_next, phi, gam,
+                                         xo_s, xo_k, xo_a, ps, Dw, ADw, gs, Ew, AEw, rows)
+                    else:
+                        map_tangent_step(xo, applied, vals, n, p, xo_next, phi, gam, rows)
+                    ok = True
+                    for i in range(n):
+                        if not np.isfinite(xo_next[i]):
+                            ok = False
+                    for i in range(na):
+                        z_pred[i] = z_post[i]
+                    if ok:
+                        for i in range(n):
+                            z_pred[i] = F(xo_next[i])
+                    if kalman:
+                        for i in range(na):
+                            for j in range(na):
+                                J[i, j] = F(1.0) if i == j else F(0.0)
+                        if ok:
+                            for i in range(n):
+                                for j in range(n):
+                                    J[i, j] = F(phi[i, j])
+                                if joint:
+                                    for j in range(p):
+                                        J[i, n + j] = F(gam[i, j])
+                        covariance_predict(J, P_post, Q, P_pred, JP, na)
                 if dac_at_limit(applied, nmpv, dac_lsb, dac_low, dac_high, amp_gain, amp_limit):
                     run_dac += 1
                 if camera_beyond_range(deflection, camera_range):
@@ -250,6 +349,10 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
             sensor_state[b, 1] = total
             fprev_state[b] = fprev
             fout_state[b] = fout
+            z_state[b] = z_pred
+            Pz_state[b] = P_pred
+            lp_state[b, 0] = lp_first
+            lp_state[b, 1] = lp_second
             alive[b] = run_alive
             max_error[b], steady_error[b], max_input[b] = run_max_error, run_steady, run_max_input
             held_steps[b], dac_count[b], camera_count[b] = run_held, run_dac, run_camera
@@ -270,6 +373,8 @@ class TestbedKernel:
         The board's arithmetic.
     codegen_seconds : float
         Printing the functions.
+    observer_key : tuple or None
+        (kind, measured, substeps) of the observer model whose ``model_tangent`` is bound (None: none).
     timings : dict
         ``"jit_seconds"``: numba compilation, or loading it from the disk cache
         (:mod:`dtctl.sim.jitcache`), measured by a call with no step before the first
@@ -287,6 +392,7 @@ class TestbedKernel:
     affine: bool
     dtype: object
     codegen_seconds: float = 0.0
+    observer_key: tuple | None = None
     timings: dict = field(default_factory=dict, compare=False)
     _loop: list = field(default_factory=list, repr=False, compare=False)
     _functions: dict = field(default_factory=dict, repr=False, compare=False)
@@ -297,11 +403,20 @@ class TestbedKernel:
             jit = numba.njit(**_JIT_OPTIONS)
             ctl = {name: jit(f.function) for name, f in self._functions["board"].items()}
             plant = ctl if np.dtype(self.dtype) == np.float64 else {name: jit(f.function) for name, f in self._functions["link"].items()}
+            plant = {**plant, "tangent": jit(self._functions["tangent"].function)}  # the observer's model (float64, as numpy's)
             self._loop.append(_make_loop(ctl, plant, self.n, self.g, self.p, self.r, self.q, self.affine, self.dtype))
         return self._loop[0]
 
 
-def compile_testbed_kernel(analysis, compiled, dtype=np.float32) -> TestbedKernel:
+def kernel_key(dtype, observer_model=None):
+    """The ``compiled.built`` key of the test-bed kernel of a board precision and an observer's prediction model (or none)."""
+    key = f"testbed-kernel-{np.dtype(dtype).name}"
+    if observer_model is None:
+        return key
+    return (key, observer_model.kind, tuple(observer_model.measured), int(observer_model.substeps))
+
+
+def compile_testbed_kernel(analysis, compiled, dtype=np.float32, observer_model=None) -> TestbedKernel:
     """The test-bed kernel of an analyzed case in a board precision, built once per CompiledModel (``compiled.built``).
 
     Parameters
@@ -310,6 +425,9 @@ def compile_testbed_kernel(analysis, compiled, dtype=np.float32) -> TestbedKerne
     compiled : dtctl.numeric.compile.CompiledModel
     dtype : numpy float type
         The board's arithmetic (the test-bed's ``float32`` key).
+    observer_model : dtctl.observe.model.ObserverModel, optional
+        The prediction model of the scenario's observer (``spec.observer.model``): its
+        ``model_tangent`` is printed and bound in the kernel (one kernel per model).
 
     Returns
     -------
@@ -320,7 +438,7 @@ def compile_testbed_kernel(analysis, compiled, dtype=np.float32) -> TestbedKerne
     NotImplementedError
         When the model's code cannot be compiled by numba.
     """
-    key = f"testbed-kernel-{np.dtype(dtype).name}"
+    key = kernel_key(dtype, observer_model)
     kernel = compiled.built.get(key)
     if kernel is None:
         start = time.perf_counter()
@@ -330,8 +448,14 @@ def compile_testbed_kernel(analysis, compiled, dtype=np.float32) -> TestbedKerne
             n=compiled.n, g=compiled.g, p=len(compiled.unknown_index), r=compiled.regressor_rows, q=len(compiled.output_names),
             unknown_index=np.array(compiled.unknown_index, dtype=np.int64), affine=bool(compiled.affine), dtype=np.dtype(dtype),
             codegen_seconds=time.perf_counter() - start,
+            observer_key=None if observer_model is None else key[1:],
         )
-        kernel._functions.update(board=board, link=link)
+        if observer_model is not None:
+            tangent = observer_model.scalar_tangent(np.float64)
+        else:
+            n, p = compiled.n, len(compiled.unknown_index)
+            tangent = _filler("tangent", n + n * n + n * p)
+        kernel._functions.update(board=board, link=link, tangent=tangent)
         compiled.built[key] = kernel
     return kernel
 
@@ -364,7 +488,7 @@ def _f64(a, shape=None):
     return array if shape is None else array.reshape(shape)
 
 
-def run_testbed_compiled(spec: RunSpec, kernel: TestbedKernel, reference_values, progress=None) -> BatchResult:
+def run_testbed_compiled(spec: RunSpec, kernel: TestbedKernel, reference_values, progress=None, compiled=None) -> BatchResult:
     """Run a test-bed batch on the compiled kernel (what :func:`dtctl.sim.engine.run_batch` computes).
 
     Parameters
@@ -377,6 +501,10 @@ def run_testbed_compiled(spec: RunSpec, kernel: TestbedKernel, reference_values,
         As for ``run_batch``.
     progress : callable, optional
         ``progress(step)`` every 250 steps.
+    compiled : dtctl.numeric.compile.CompiledModel, optional
+        Needed with an observer (``spec.observer``): its initial arrays and fixed gain are
+        :class:`dtctl.sim.observer.ObserverSlot`'s (:func:`dtctl.sim.observer.kernel_observer`);
+        the kernel must be built for the observer's model.
 
     Returns
     -------
@@ -401,7 +529,13 @@ def run_testbed_compiled(spec: RunSpec, kernel: TestbedKernel, reference_values,
     steps = int(spec.steps)
     period = _f64(spec.period, (B,))
     c = sensor_constants(board, period)
-    estimating = registry.CONTROLLERS[spec.controller].estimates and spec.estimator is not None and p > 0
+    if spec.observer is not None and compiled is None:
+        raise ValueError("run_testbed_compiled needs the CompiledModel (compiled=) for a spec with an observer")
+    model = spec.observer.model if spec.observer is not None else None
+    if model is not None and kernel.observer_key != kernel_key(kernel.dtype, model)[1:]:  # a run without one: any kernel
+        raise ValueError("this test-bed kernel was built for another observer model: compile_testbed_kernel(..., observer_model=spec.observer.model)")
+    obs = kernel_observer(spec, compiled, F)  # placeholders without an observer
+    estimating = registry.CONTROLLERS[spec.controller].estimates and spec.estimator is not None and p > 0 and obs["estimates"]
     estimator, P0, R = 0, np.broadcast_to(np.eye(max(p, 1)), (B, max(p, 1), max(p, 1))), np.eye(r)
     if estimating and spec.estimator == "rls":
         state = rls_init(np.asarray(spec.theta0, dtype=float), spec.P0, B)
@@ -427,13 +561,15 @@ def run_testbed_compiled(spec: RunSpec, kernel: TestbedKernel, reference_values,
         "P": np.array(P0, dtype=F, order="C"), "u_prev": np.zeros(B), "applied_prev": np.zeros(B), "pending": np.zeros(B),
         "error_prev": np.zeros(B, F), "sensor": np.ascontiguousarray(np.stack([HARDWARE.wrap(count0, c["modulus"]), count0], axis=1)),
         "fprev": np.zeros((B, max(mv, 1)), F), "fout": np.zeros((B, max(mv, 1)), F),
+        "z": obs["z"], "Pz": obs["P"], "lowpass": np.zeros((B, 2, r + r * p), F),
         "alive": np.ones(B, dtype=np.bool_), "unstable_at": np.full(B, -1, dtype=np.int64), "held": np.zeros(B, dtype=np.int64),
         "dac": np.zeros(B, dtype=np.int64), "camera": np.zeros(B, dtype=np.int64),
         "max_error": np.zeros(B), "steady": np.zeros(B), "max_input": np.zeros(B), "out_max": np.zeros((B, q)), "out_steady": np.zeros((B, q)),
     }
     every = recording_interval(spec.record)
     rows, RB = (steps // max(every, 1) + 1, B) if every else (1, 1)
-    rec = [np.full((rows, RB, n), np.nan), np.full((rows, RB), np.nan), np.full((rows, RB), np.nan), np.full((rows, RB, p), np.nan), np.full((rows, RB, q), np.nan)]
+    rec = [np.full((rows, RB, n), np.nan), np.full((rows, RB), np.nan), np.full((rows, RB), np.nan), np.full((rows, RB, p), np.nan), np.full((rows, RB, q), np.nan),
+           np.full((rows, RB, n), np.nan)]
     fgain = np.array(np.broadcast_to(np.asarray(c["filter_gain"], dtype=float), (B,))).astype(F)
     fpole = np.array(np.broadcast_to(np.asarray(c["filter_pole"], dtype=float), (B,))).astype(F)
     fixed = (steps, registry.CONTROLLERS[spec.controller].code, estimator, int(board.substeps), float(spec.divergence_bound),
@@ -443,7 +579,11 @@ def run_testbed_compiled(spec: RunSpec, kernel: TestbedKernel, reference_values,
              np.array([c[name] for name in _HARDWARE], dtype=np.float64), F(c["encoder_resolution"]), F(c["camera_resolution"]),
              fgain, fpole, int(board.hub), int(board.mode), float(board.tip_factor),
              np.array([v for v, _ in board.velocities], dtype=np.int64), np.array([pos == board.hub for _, pos in board.velocities], dtype=np.bool_),
-             board.filter_type != "none")
+             board.filter_type != "none",
+             obs["kind"], obs["zoh"], obs["substeps"], obs["source_measured"], obs["record"] and every > 0, obs["filtered"] and estimating,
+             obs["pole"], obs["options"] and estimating and estimator == registry.ESTIMATORS["rls"].code, obs["forgetting"], obs["reset_trace"],
+             obs["measured"], obs["H"], obs["Q"], obs["R"], obs["gain"], _f64(spec.controller_values),
+             np.array(np.broadcast_to(P0, (B, max(p, 1), max(p, 1))), dtype=F, order="C"))
     state = tuple(arrays.values())
     loop = _compiled_loop(kernel, fixed, state, rec)
     start = time.perf_counter()
@@ -459,11 +599,12 @@ def run_testbed_compiled(spec: RunSpec, kernel: TestbedKernel, reference_values,
     alive = arrays["alive"].copy()
     theta = arrays["theta_seen"][:, :p]
     theta_true = np.asarray(spec.plant_values, dtype=float)[:, kernel.unknown_index]
-    estimation_error = np.where(alive, np.linalg.norm(theta - theta_true, axis=1), np.nan) if estimating else None
+    estimates = estimating or obs["kind"] == 2  # the joint EKF estimates theta itself
+    estimation_error = np.where(alive, np.linalg.norm(theta - theta_true, axis=1), np.nan) if estimates else None
     trajectories = None
     if every:
         y_m = np.ascontiguousarray(ym[ym_row, : steps + 1 : every].T)
-        trajectories = Trajectories(rec[0], rec[1], y_m, rec[2], rec[3], rec[4])
+        trajectories = Trajectories(rec[0], rec[1], y_m, rec[2], rec[3], rec[4], rec[5] if spec.observer is not None else None)
     dead = lambda a: np.where(alive, a, np.nan)  # noqa: E731
     return BatchResult(
         stable=alive, unstable_at=arrays["unstable_at"], max_error=dead(arrays["max_error"]), steady_state_error=dead(arrays["steady"]),
