@@ -184,8 +184,9 @@ def test_observer_registry_equals_the_case_schema_choices():
     assert set(typing.get_args(ObserverSpec.model_fields["type"].annotation)) == set(registry.OBSERVERS) == set(OBSERVER_TYPES)
     kinds = {a for arg in typing.get_args(EstimationSpec.model_fields["type"].annotation) for a in typing.get_args(arg)}
     assert kinds == set(registry.ESTIMATION_OPTIONS) == set(ESTIMATOR_TYPES)
-    # observers run on the numpy engine only (this release): the engine choice never gives them to the kernel
-    assert all(part.engines == {"numpy"} for part in registry.OBSERVERS.values())
+    # every observer and estimation option runs on the numpy engine and the numba kernels (issue 15;
+    # tests/test_observer_kernel.py), not in the generated C (refused there)
+    assert all(part.engines == {"numpy", "numba"} for part in (*registry.OBSERVERS.values(), *registry.ESTIMATION_OPTIONS.values()))
 
 
 def test_case_errors_name_the_observer_key(tmp_path):

@@ -6,8 +6,10 @@ namespace of counting scalars; every arithmetic operation, comparison,
 select and square root counts one); the model functions' from
 sympy ``count_ops`` after common-subexpression elimination (as
 :func:`dtctl.sim.testbed.operation_count` counts the law; a call such as
-tanh counts one).  The RK4 tangent recursion of a ``zoh`` model is counted
-by formula (see :func:`model_operations`).
+tanh counts one).  The prediction with its Jacobians (``map_tangent_step``,
+``rk4_tangent_step``: the RK4 tangent recursion of a ``zoh`` model) is counted
+on its one definition too, each call of the model function ``model_tangent``
+costing its CSE count (:func:`model_operations`).
 """
 
 from __future__ import annotations
@@ -58,7 +60,7 @@ def _counting_scalar(tally: list):
     return Counted
 
 
-def count_operations(function_name: str, *shapes_and_scalars, structural=()) -> int:
+def count_operations(function_name: str, *shapes_and_scalars, structural=(), model_costs=None) -> int:
     """Operations of one call of a step function of :mod:`dtctl.sim.step`, counted on its one definition.
 
     Parameters
@@ -72,6 +74,9 @@ def count_operations(function_name: str, *shapes_and_scalars, structural=()) -> 
         bool or an int array (``measured``) is passed as is.
     structural : tuple of int
         The trailing structural arguments (n, r, p, ...).
+    model_costs : dict, optional
+        Model function name (``model_tangent``, ...) -> operations per call (its CSE count);
+        a call writes counting scalars (0.1) into its output.
 
     Returns
     -------
@@ -104,6 +109,15 @@ def count_operations(function_name: str, *shapes_and_scalars, structural=()) -> 
         "sqrt": counted(lambda a: Counted(math.sqrt(max(a.value, 0.0)))),
         "fabs": counted(lambda a: Counted(abs(a.value))),
     }
+    def model(cost):
+        def call(x, u, x_next, values, out):
+            tally[0] += cost
+            for index in np.ndindex(*out.shape):
+                out[index] = Counted(0.1)
+
+        return call
+
+    space.update({name: model(int(cost)) for name, cost in (model_costs or {}).items()})
     bound = bind(STEP_FUNCTIONS, space)
     arguments = []
     for item in shapes_and_scalars:
@@ -126,13 +140,12 @@ def _cse_operations(expressions) -> int:
 
 
 def model_operations(model) -> dict:
-    """Operations of one prediction with its Jacobians.
+    """Operations of one prediction with its Jacobians, counted on the one definition.
 
-    ``map``: f, df/dx, df/dtheta once.  ``zoh``: per RK4 substep, 4 stages
-    of (f, df/dx, df/dtheta) evaluated together, the tangent products
-    A Phi (n^2 (2n - 1)) and A Gamma + B (n p 2n), the stage arguments
-    (2 (n + n^2 + n p) each for stages 2-4) and the combination
-    (7 (n + n^2 + n p)).
+    ``map``: ``map_tangent_step`` (f, df/dx, df/dtheta once).  ``zoh``:
+    ``rk4_tangent_step`` (per RK4 substep, 4 stages of (f, df/dx, df/dtheta)
+    evaluated together, the tangent products A Phi and A Gamma + B, the stage
+    arguments and the weighted sums), the model function costing its CSE count.
 
     Parameters
     ----------
@@ -143,15 +156,16 @@ def model_operations(model) -> dict:
     dict
         ``evaluation`` (f and Jacobians once), ``total``.
     """
-    f = model.functions
-    evaluation = _cse_operations(list(f["all"].expressions))
-    if model.kind == "map":
-        return {"evaluation": evaluation, "total": evaluation}
+    evaluation = _cse_operations(list(model.functions["tangent"].expressions))
     n, p = model.n, model.p
     width = n + n * n + n * p
-    stage = evaluation + n * n * (2 * n - 1) + n * p * 2 * n
-    per_substep = 4 * stage + 3 * 2 * width + 7 * width
-    return {"evaluation": evaluation, "total": model.substeps * per_substep}
+    costs = {"model_tangent": evaluation}
+    if model.kind == "map":
+        total = count_operations("map_tangent_step", (n,), 0.5, (1,), n, p, (n,), (n, n), (n, p), (width,), model_costs=costs)
+        return {"evaluation": evaluation, "total": total}
+    shapes = ((n,), (n, n), (n, p), (n,), (n,), (n,), (n, n), (n, n), (n, n), (n, p), (n, p), (n, p), (width,))
+    total = count_operations("rk4_tangent_step", (n,), 0.5, (1,), 0.001, int(model.substeps), n, p, *shapes, model_costs=costs)
+    return {"evaluation": evaluation, "total": total}
 
 
 def kalman_operations(na: int, r: int) -> int:

@@ -76,21 +76,22 @@ ESTIMATORS = {
 OBSERVERS = {
     part.name: part
     for part in (
-        Part("filter", 0, _NUMPY, description="the measurement as is (the test-bed's derivative filters): today's runs"),
-        Part("ekf", 1, _NUMPY, description="extended Kalman filter on the discrete model (map or RK4 ZOH), theta-hat in its model"),
-        Part("joint-ekf", 2, _NUMPY, True, "the EKF on (x, theta): estimates the unknown parameters itself (replaces RLS)"),
-        Part("luenberger", 3, _NUMPY, description="fixed filter-form gain: pole placement or the steady-state Kalman gain (control.place / dlqe)"),
+        Part("filter", 0, _BOTH, description="the measurement as is (the test-bed's derivative filters): today's runs"),
+        Part("ekf", 1, _BOTH, description="extended Kalman filter on the discrete model (map or RK4 ZOH), theta-hat in its model"),
+        Part("joint-ekf", 2, _BOTH, True, "the EKF on (x, theta): estimates the unknown parameters itself (replaces RLS)"),
+        Part("luenberger", 3, _BOTH, description="fixed filter-form gain: pole placement or the steady-state Kalman gain (control.place / dlqe)"),
     )
 }
 """Observer name -> Part (``observer:`` block, issue 15; ``estimates``: it supplies theta-hat).
-The step functions (dtctl/sim/step/observers.py) bind to numba; the kernel does not sequence them yet."""
+numba: the test-bed kernel (``dtctl.sim.testbed_kernel``) and the plain kernel sequence them
+(the step functions of dtctl/sim/step/observers.py); the generated C controller does not."""
 
 ESTIMATION_OPTIONS = {
     part.name: part
     for part in (
-        Part("rls", 1, _NUMPY, description="the case's estimator (eqs 2.8-2.9), with forgetting and covariance resetting"),
-        Part("filtered-rls", 2, _NUMPY, description="Y and Psi' through the same second-order low-pass, then RLS"),
-        Part("none", 0, _NUMPY, description="no estimation beside the observer (the joint EKF's own)"),
+        Part("rls", 1, _BOTH, description="the case's estimator (eqs 2.8-2.9), with forgetting and covariance resetting"),
+        Part("filtered-rls", 2, _BOTH, description="Y and Psi' through the same second-order low-pass, then RLS"),
+        Part("none", 0, _BOTH, description="no estimation beside the observer (the joint EKF's own)"),
     )
 }
 """``observer.estimation.type`` -> Part."""
