@@ -25,6 +25,7 @@ compiled once per machine (disk cache), and 150-sample numpy runs (about 1 s eac
 
 from __future__ import annotations
 
+import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -173,3 +174,123 @@ def test_engine_choice_runs_observers_on_the_testbed_kernel(shipped):
     assert engine == "numba" and result.trajectories.x_hat is not None
     with pytest.raises(ValueError, match="observer"):
         choose_engine(spec, compiled, "c")
+
+
+# --- the plain kernel (dtctl.sim.kernel: discrete and zoh plants) --------------------------------
+
+DISCRETE_CASE = """\
+name: lin2nl
+title: a nonlinear discrete second-order case, x1 measured (observer kernel tests)
+kind: discrete
+states: [x1, x2]
+input: u
+parameters:
+  b: {value: 0.5, unknown: true}
+dynamics:
+  x1: x2
+  x2: -0.3*x1 + 0.9*x2 - 0.05*x1**2*x2 + b*u
+output: x1
+tracking:
+  poles: [0.2, 0.3]
+estimator: {type: rls, P0: 10, R: 1}
+reference:
+  type: sines
+  terms:
+    - {amplitude: 0.5, period: 12}
+observer:
+  type: ekf
+  measured: [x1]
+  model: map
+  Q: [[1.0e-3, 0.0], [0.0, 4.0e-3]]
+  R: 0.05
+  P0: [0.5, 0.2]
+  estimation: {type: filtered-rls, bandwidth: 0.5}
+scenarios:
+  ekf: {controller: adaptive, steps: 120, initial: {b: 0.3}, x0: {x1: 0.2, x2: -0.1}}
+  joint: {controller: adaptive, steps: 120, initial: {b: 0.3}, x0: {x1: 0.2, x2: -0.1}, observer: {type: joint-ekf, estimation: {type: none}, parameter_Q: 1.0e-6}}
+  luenberger-source: {controller: adaptive, steps: 120, initial: {b: 0.3}, x0: {x1: 0.2, x2: -0.1}, observer: {type: luenberger, poles: [0.3, 0.4], estimation: {type: rls, source: observer}}}
+  ekf-forgetting: {controller: adaptive, steps: 120, initial: {b: 0.3}, x0: {x1: 0.2, x2: -0.1}, observer: {type: ekf, estimation: {type: rls, forgetting: 0.98, reset: 0.5}}}
+  filtered: {controller: adaptive, steps: 120, initial: {b: 0.3}, x0: {x1: 0.2, x2: -0.1}, observer: {type: filter, estimation: {type: filtered-rls}}}
+  nominal-ekf: {controller: nominal, steps: 120, initial: {b: 0.4}, x0: {x1: 0.2, x2: -0.1}, observer: {type: ekf, estimation: {type: none}}}
+"""
+
+
+@pytest.fixture(scope="module")
+def discrete(tmp_path_factory):
+    from dtctl import analyze, load_case
+    from dtctl.numeric.compile import compile_model
+    from dtctl.sim.kernel import compile_kernel
+
+    path = tmp_path_factory.mktemp("case") / "lin2nl.yaml"
+    path.write_text(DISCRETE_CASE)
+    case = load_case(path)
+    analysis = analyze(case)
+    compiled = compile_model(analysis)
+    return case, analysis, compiled, compile_kernel(analysis, compiled)
+
+
+def _plain_pair(bed, spec):
+    from dtctl.sim.engine import run_batch
+    from dtctl.sim.kernel import run_batch_compiled
+    from dtctl.sim.scenario import reference_function
+
+    case, _analysis, compiled, kernel = bed
+    reference = reference_function(case, spec)
+    return run_batch(spec, compiled, reference), run_batch_compiled(spec, kernel, reference, compiled=compiled)
+
+
+@pytest.mark.parametrize("name", ["ekf", "joint", "luenberger-source", "ekf-forgetting", "filtered", "nominal-ekf"])
+def test_every_option_on_the_plain_kernel_is_bit_for_bit(discrete, name):
+    # float64 throughout, no tanh, x1**2 printed as numpy's square: the same operations in the same order
+    from dtctl.sim.scenario import build_run
+
+    case, analysis, compiled, _kernel = discrete
+    numpy_run, kernel_run = _plain_pair(discrete, build_run(case, analysis, compiled, name))
+    assert numpy_run.stable.all()
+    _identical(numpy_run, kernel_run, name)
+    if name in ("ekf", "joint"):  # the observer-based adaptive loop does estimate b = 0.5
+        assert numpy_run.trajectories.theta[-1, 0, 0] == pytest.approx(0.5, abs=0.01)
+
+
+def test_the_estimate_as_regressor_source_reads_the_last_estimate_not_the_current_one(discrete):
+    # Regression (found by the kernel comparison): in float64 the numpy engine's estimate was a view of
+    # the observer's posterior, so with source: observer the estimator's "previous" state was
+    # overwritten by the next update, the regressor read (x_hat(k), u(k-1), x_hat(k)) and the loop
+    # diverged at k = 7.  The transition it must read is (x_hat(k-1), u(k-1), x_hat(k)).
+    from dtctl.sim.scenario import build_run
+
+    case, analysis, compiled, _kernel = discrete
+    run, _ = _plain_pair(discrete, build_run(case, analysis, compiled, "luenberger-source"))
+    assert run.stable.all() and run.unstable_at[0] == -1
+    x_hat = run.trajectories.x_hat[:, 0]
+    assert not np.array_equal(x_hat[1:], x_hat[:-1])
+
+
+@pytest.mark.skipif(os.environ.get("DTCTL_OBSERVER_KERNEL_ALL") != "1",
+                    reason="two more JITs of the flexlink kernel (about 2 min cold on the shared CI machine): DTCTL_OBSERVER_KERNEL_ALL=1 runs it")
+def test_joint_ekf_with_positions_only_on_the_plain_zoh_kernel():
+    # cases/flexlink.yaml, Figure 4.5 behind the ZOH (test_observe_loop's run, 60 samples): the joint
+    # EKF with the RK4 tangent recursion on the plain kernel.  The friction's tanh differs by an ulp
+    # between numba and numpy (float64).  Measured: metrics within 1.2e-13 relative, the estimation
+    # error within 1.5e-10 relative (|theta - 0.5| is small: theta itself moves by 4e-15), x_hat
+    # 2e-14 and u 9e-14 of their scales; bounds 1e-9 (rtol 1e-9 on the estimation error: 6x).
+    from dtctl import analyze, load_case
+    from dtctl.numeric.compile import compile_model
+    from dtctl.observe.setup import observer_setup
+    from dtctl.observe.spec import EstimatorOptions, ObserverOptions
+    from dtctl.sim.kernel import compile_kernel
+    from dtctl.sim.scenario import build_run
+
+    case = load_case(CASE.parent / "flexlink.yaml")
+    analysis = analyze(case)
+    compiled = compile_model(analysis)
+    spec = replace(build_run(case, analysis, compiled, "fig4.5"), steps=60)
+    observer = ObserverOptions(type="joint-ekf", measured=("x1", "x3"), model="zoh", Q=(1e-14, 1e-9, 1e-14, 1e-9), R=(1e-12, 1e-12), P0=1e-10, parameter_P0=1.0)
+    spec = replace(spec, observer=observer_setup(analysis, compiled, observer, EstimatorOptions(type="none"), substeps=spec.substeps))
+    numpy_run, kernel_run = _plain_pair((case, analysis, compiled, compile_kernel(analysis, compiled)), spec)
+    for field in METRICS:
+        np.testing.assert_allclose(getattr(kernel_run, field), getattr(numpy_run, field), rtol=1e-9, err_msg=field)
+    a, b = numpy_run.trajectories, kernel_run.trajectories
+    np.testing.assert_allclose(b.theta, a.theta, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(b.x_hat, a.x_hat, rtol=0, atol=1e-9 * np.abs(a.x_hat).max())
+    np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-9 * np.abs(a.u).max())

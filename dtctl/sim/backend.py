@@ -36,8 +36,8 @@ def kernel_supports(spec: RunSpec) -> bool:
         engines = engines_for(spec.controller, spec.plant, spec.estimator, getattr(spec, "plant_model", None) is not None)
     except ValueError:
         return False
-    # issue 15: the test-bed kernel sequences the observers; the plain kernel not yet
-    return "numba" in engines and (getattr(spec, "observer", None) is None or spec.plant == "testbed")
+    # issue 15: both kernels sequence the observers (not with a plant_case plant)
+    return "numba" in engines and (getattr(spec, "observer", None) is None or getattr(spec, "plant_model", None) is None)
 
 
 def _testbed_kernel_key(spec: RunSpec):
@@ -95,7 +95,7 @@ def choose_engine(spec: RunSpec, compiled, engine: str = "auto") -> str:
         return engine
     if not kernel_supports(spec):
         if engine == "numba" and getattr(spec, "observer", None) is not None:
-            raise ValueError("an observer runs on the numpy engine and the test-bed's kernel only (this release); use --engine numpy")
+            raise ValueError("an observer with a plant_case plant runs on the numpy engine only (this release); use --engine numpy")
         if engine == "numba":
             raise ValueError(f"the numba engine covers the discrete, zoh and testbed plants (the case's own model or a plant_case), not plant: {spec.plant}; use --engine numpy")
         return "numpy"
@@ -154,5 +154,5 @@ def run(spec: RunSpec, analysis, compiled, reference_values, *, engine: str = "a
             if engine == "numba":
                 raise
             return run_batch(spec, compiled, reference_values, progress=progress), "numpy"
-        return run_batch_compiled(spec, kernel, reference_values, progress=progress), "numba"
+        return run_batch_compiled(spec, kernel, reference_values, progress=progress, compiled=compiled), "numba"
     return run_batch(spec, compiled, reference_values, progress=progress), "numpy"

@@ -36,6 +36,14 @@ Both engines perform the same operations in the same order (the same step
 functions); they differ only where numpy and libm round an elementary
 function differently (``tanh``: about 1 ulp per evaluation, issue 13 item 8).
 
+An observer (``RunSpec.observer``, issue 15) runs as in the numpy engine's
+:class:`~dtctl.sim.observer.ObserverSlot`: the measurement update before the
+estimator and the law (which read the estimate), the prediction after the plant's
+step (``rk4_tangent_step`` / ``map_tangent_step`` over the observer model's printed
+``model_tangent``: one more loop per observer model); the estimator runs at the
+start of sample k on the transition k-1 -> k as measured, with the filtered
+regressor and forgetting / resetting when asked (not with a ``plant_case``).
+
 A plant from another case file (``plant_case``) runs on the kernel with one
 more loop per plant (its functions printed the same way; the controller sees
 the plant's states through ``view_index``).
@@ -66,11 +74,12 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from dtctl.sim.codegen import generate_functions, generate_plant_functions
+from dtctl.sim.codegen import _filler, generate_functions, generate_plant_functions
 from dtctl.sim.engine import BatchResult, RunSpec, Trajectories, recording_interval
 from dtctl.sim.estimators import check_projection, rls_init, rls_weight
 from dtctl.sim import registry
 from dtctl.sim.jitcache import disk_cached
+from dtctl.sim.observer import KERNEL_KINDS, kernel_observer
 from dtctl.sim.step import numba_backend
 from dtctl.sim.step.constants import DIVERGENCE_BOUND, PROGRESS_EVERY, STEADY_STATE_FRACTION
 
@@ -119,8 +128,11 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
     m = n if n_plant is None else n_plant
     f_output, f_named, f_obs, f_reg = plant_fns["output"], plant_fns["outputs"], fns["observation"], fns["regressor"]
     linearizing_input, pd_input = step.linearizing_input, step.pd_input
-    rls_update, projection_update = step.rls_update, step.projection_update
+    rls_update, projection_update, rls_options = step.rls_update, step.projection_update, step.rls_options
     discrete_step, rk4_step = plant_step.discrete_step, plant_step.rk4_step
+    measured_innovation, kalman_update, luenberger_update = step.measured_innovation, step.kalman_update, step.luenberger_update
+    covariance_predict, regressor_lowpass = step.covariance_predict, step.regressor_lowpass
+    rk4_tangent_step, map_tangent_step, model_step, model_rk4 = step.rk4_tangent_step, step.map_tangent_step, step.discrete_step, step.rk4_step
     running_max, within_bound = step.running_max, step.within_bound
     r_rows = max(r, 1)
     p_cols = max(p, 1)
@@ -129,11 +141,16 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
 
     def loop(k_start, k_stop, steps, controller, plant, estimator, substeps, bound, gain, offset, kp, kd,
              plant_values, controller_values, unknown, ym, ym_row, period, alpha, R, record, view,
+             obs_kind, obs_zoh, obs_substeps, source_measured, record_xhat, lowpass, pole, rls_opts, forgetting, reset_trace,
+             measured, H, Q, Ro, obs_gain, P_reset_state,
              x_state, theta_state, P_state, u_prev_state, error_prev_state, alive, unstable_at, held_steps,
-             max_error, steady_error, max_input, out_max, out_steady,
-             tr_x, tr_y, tr_u, tr_theta, tr_out):  # pragma: no cover - compiled
+             max_error, steady_error, max_input, out_max, out_steady, seen_prev_state, z_state, Pz_state, lp_state,
+             tr_x, tr_y, tr_u, tr_theta, tr_out, tr_xhat):  # pragma: no cover - compiled
         B = x_state.shape[0]
         steady_from = steps - max(1, steps // fraction)
+        na, ro = z_state.shape[1], measured.shape[0]
+        joint = obs_kind == 2
+        kalman = obs_kind == 1 or obs_kind == 2
         for b in numba.prange(B):
             if not alive[b]:
                 continue
@@ -173,7 +190,73 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
             run_max_input = max_input[b]
             run_held = held_steps[b]
             row = ym_row[b]
+            # what the estimator and the law read (dtctl.sim.observer.ObserverSlot's arrays, one run)
+            seen = np.empty(n)
+            seen_prev = seen_prev_state[b].copy()
+            xl = np.empty(n)
+            z_pred = z_state[b].copy()
+            P_pred = Pz_state[b].copy()
+            z_post = z_pred.copy()
+            P_post = np.zeros((na, na))
+            y_o = np.empty(ro)
+            innovation = np.empty(ro)
+            HP, So, Kt = np.empty((ro, na)), np.empty((ro, ro)), np.empty((ro, na))
+            IKH, Aw, KR = np.empty((na, na)), np.empty((na, na)), np.empty((na, ro))
+            JP = np.empty((na, na))
+            J = np.eye(na)
+            xo_next, xo_s, xo_k, xo_a = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+            w1, w2, w3, w4 = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+            phi, ps, Dw, ADw = np.empty((n, n)), np.empty((n, n)), np.empty((n, n)), np.empty((n, n))
+            gam, gs, Ew, AEw = np.empty((n, p)), np.empty((n, p)), np.empty((n, p)), np.empty((n, p))
+            rows = np.empty(n + n * n + n * p)
+            lp_first = lp_state[b, 0].copy()
+            lp_second = lp_state[b, 1].copy()
+            P_reset = P_reset_state[b]
             for k in range(k_start, k_stop):
+                # --- the measurement, the observer's update (dtctl.sim.step.observers) -------
+                for i in range(n):
+                    seen[i] = x[i]
+                    xl[i] = x[i]
+                if obs_kind != 0:
+                    for i in range(ro):
+                        y_o[i] = x[measured[i]]
+                    measured_innovation(y_o, z_pred, measured, innovation, ro)
+                    if kalman:
+                        kalman_update(z_pred, P_pred, H, innovation, Ro, z_post, P_post, HP, So, Kt, IKH, Aw, KR, na, ro)
+                    else:
+                        luenberger_update(z_pred, obs_gain, innovation, z_post, n, ro)
+                    for i in range(n):
+                        xl[i] = z_post[i]
+                        if not source_measured:
+                            seen[i] = z_post[i]
+                    if joint:
+                        for j in range(p):
+                            theta[j] = z_post[n + j]
+
+                # --- the estimator on the last transition, as measured (dtctl.sim.step.estimators)
+                if estimator != 0 and k > 0:
+                    f_obs(seen_prev, u_prev, seen, nominal, obs)
+                    f_reg(seen_prev, u_prev, seen, nominal, psi_flat)
+                    usable = True
+                    for i in range(r_rows):
+                        if not np.isfinite(obs[i]):
+                            usable = False
+                    for i in range(r_rows * p_cols):
+                        if not np.isfinite(psi_flat[i]):
+                            usable = False
+                    if lowpass:  # the filtered regressor: a skipped sample enters the filters as zeros
+                        if not usable:
+                            obs[:] = 0.0
+                            psi_flat[:] = 0.0
+                        regressor_lowpass(obs, psi_flat, lp_first, lp_second, pole, r_rows, r_rows * p)
+                    if usable:
+                        if estimator == 1:
+                            rls_update(theta, P, psi_flat, obs, R, p_cols, r_rows, P_psi, S, M, True)
+                            if rls_opts:
+                                rls_options(P, P_reset, forgetting, reset_trace, p_cols, True)
+                        else:  # projection on the first row
+                            projection_update(theta, psi_flat, obs[0], gain, offset, p_cols, True)
+
                 y_m = ym[row, k]
                 f_output(xp, 0.0, xp, pv, ytmp)
                 y = ytmp[0]
@@ -199,6 +282,9 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
                         tr_theta[at, b, j] = theta[j]
                     for i in range(q):
                         tr_out[at, b, i] = named[i]
+                    if record_xhat:
+                        for i in range(n):
+                            tr_xhat[at, b, i] = xl[i]
                 if k == steps:
                     if recording:
                         tr_u[at, b] = u_prev
@@ -206,13 +292,13 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
 
                 # --- the input (dtctl.sim.step.law) ------------------------------------------
                 if controller == 2:
-                    u = pd_input(x, y_m, nominal, error_prev, k == 0, kp[b], kd[b], period[b], ytmp, etmp)
+                    u = pd_input(xl, y_m, nominal, error_prev, k == 0, kp[b], kd[b], period[b], ytmp, etmp)
                     error_prev = etmp[0]
                 else:
                     if controller != 1:  # the estimates in the unknown columns
                         for j in range(p):
                             cv[unknown[j]] = theta[j]
-                    u = linearizing_input(x, ym[row, k:k + g + 1], cv, alpha, u_prev, g, affine, xi, ab, held_flag)
+                    u = linearizing_input(xl, ym[row, k:k + g + 1], cv, alpha, u_prev, g, affine, xi, ab, held_flag)
                     if held_flag[0]:
                         run_held += 1
 
@@ -234,22 +320,44 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
                     break
                 run_max_input = running_max(run_max_input, abs(u))
 
-                # --- the estimator (dtctl.sim.step.estimators) -------------------------------
-                if estimator != 0:
-                    f_obs(x, u, xn, nominal, obs)
-                    f_reg(x, u, xn, nominal, psi_flat)
-                    usable = True
-                    for i in range(r_rows):
-                        if not np.isfinite(obs[i]):
-                            usable = False
-                    for i in range(r_rows * p_cols):
-                        if not np.isfinite(psi_flat[i]):
-                            usable = False
-                    if usable:
-                        if estimator == 1:
-                            rls_update(theta, P, psi_flat, obs, R, p_cols, r_rows, P_psi, S, M, True)
-                        else:  # projection on the first row
-                            projection_update(theta, psi_flat, obs[0], gain, offset, p_cols, True)
+                # --- the observer's prediction under the input, with the law's values ---------
+                if obs_kind != 0:
+                    if controller != 1:
+                        for j in range(p):
+                            cv[unknown[j]] = theta[j]
+                    if obs_kind == 3:
+                        if obs_zoh:
+                            model_rk4(z_post, u, cv, period[b] / obs_substeps, obs_substeps, n, xo_next, w1, w2, w3, w4, xo_s)
+                        else:
+                            model_step(z_post, u, cv, xo_next)
+                    elif obs_zoh:
+                        rk4_tangent_step(z_post, u, cv, period[b] / obs_substeps, obs_substeps, n, p, xo_next, phi, gam,
+                                         xo_s, xo_k, xo_a, ps, Dw, ADw, gs, Ew, AEw, rows)
+                    else:
+                        map_tangent_step(z_post, u, cv, n, p, xo_next, phi, gam, rows)
+                    ok = True
+                    for i in range(n):
+                        if not np.isfinite(xo_next[i]):
+                            ok = False
+                    for i in range(na):
+                        z_pred[i] = z_post[i]
+                    if ok:
+                        for i in range(n):
+                            z_pred[i] = xo_next[i]
+                    if kalman:
+                        for i in range(na):
+                            for j in range(na):
+                                J[i, j] = 1.0 if i == j else 0.0
+                        if ok:
+                            for i in range(n):
+                                for j in range(n):
+                                    J[i, j] = phi[i, j]
+                                if joint:
+                                    for j in range(p):
+                                        J[i, n + j] = gam[i, j]
+                        covariance_predict(J, P_post, Q, P_pred, JP, na)
+                for i in range(n):
+                    seen_prev[i] = seen[i]
                 for i in range(m):
                     xp[i] = xpn[i]
                 for i in range(n):
@@ -266,6 +374,11 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
             steady_error[b] = run_steady
             max_input[b] = run_max_input
             held_steps[b] = run_held
+            seen_prev_state[b] = seen_prev
+            z_state[b] = z_pred
+            Pz_state[b] = P_pred
+            lp_state[b, 0] = lp_first
+            lp_state[b, 1] = lp_second
 
     return disk_cached(numba.njit(parallel=parallel, **_JIT_OPTIONS)(loop))
 
@@ -312,7 +425,7 @@ class Kernel:
     _loops: dict = field(default_factory=dict, repr=False, compare=False)
     _dispatchers: dict = field(default_factory=dict, repr=False, compare=False)
 
-    def loop(self, parallel: bool = False, plant_model=None):
+    def loop(self, parallel: bool = False, plant_model=None, observer_model=None):
         """The compiled loop (serial, or with ``prange`` over the runs), compiled on first use.
 
         Parameters
@@ -320,6 +433,8 @@ class Kernel:
         parallel : bool
         plant_model : dtctl.sim.plant_model.PlantModel, optional
             A plant from another case file: one more loop, over its printed functions.
+        observer_model : dtctl.observe.model.ObserverModel, optional
+            An observer's prediction model: one more loop, with its ``model_tangent`` printed.
 
         Returns
         -------
@@ -328,13 +443,18 @@ class Kernel:
         key = "parallel" if parallel else "serial"
         if plant_model is not None:
             key = (key, plant_model.file, tuple(plant_model.view_index), plant_model.state_names)
+        if observer_model is not None:
+            key = (key, "observer", observer_model.kind, tuple(observer_model.measured), int(observer_model.substeps))
         if key not in self._loops:
             start = time.perf_counter()
             plant_fns, m = None, self.n
             if plant_model is not None:
                 plant_fns = {name: numba.njit(**_JIT_OPTIONS)(f.function) for name, f in generate_plant_functions(plant_model).items()}
                 m = plant_model.n
-            compiled_loop = _make_loop(self._dispatchers, self.n, self.g, self.p, self.r, self.q, self.affine, parallel, plant_fns, m)
+            n, p = self.n, self.p
+            tangent = observer_model.scalar_tangent() if observer_model is not None else _filler("tangent", n + n * n + n * p)
+            fns = {**self._dispatchers, "tangent": numba.njit(**_JIT_OPTIONS)(tangent.function)}
+            compiled_loop = _make_loop(fns, self.n, self.g, self.p, self.r, self.q, self.affine, parallel, plant_fns, m)
             plant_values = len(plant_model.nominal_values) if plant_model is not None else None
             try:
                 _warm_up(self, compiled_loop, m, plant_values)
@@ -343,7 +463,7 @@ class Kernel:
                     raise
                 compiled_loop = compiled_loop.dtctl_in_memory  # the disk cache failed to load: compile in memory
                 _warm_up(self, compiled_loop, m, plant_values)
-            self.jit_seconds[key if isinstance(key, str) else f"{key[0]} {plant_model.file}"] = time.perf_counter() - start
+            self.jit_seconds[key if isinstance(key, str) else " ".join(str(part) for part in key)] = time.perf_counter() - start
             self._loops[key] = compiled_loop
         return self._loops[key]
 
@@ -418,10 +538,30 @@ def _warm_up(kernel: Kernel, loop, m: int | None = None, plant_values: int | Non
     Vp = V if plant_values is None else plant_values
     state = _State.initial(1, m, max(p, 1), q, np.zeros((1, m)), np.zeros((1, max(p, 1))), np.eye(max(p, 1))[None])
     arrays = _Record.empty(0, 1, 1, n, p, q)
+    fixed, carried = _observer_arguments(_no_observer(1, n), 1, n, p, r, np.zeros((1, max(p, 1), max(p, 1))), False, False)
     loop(0, 0, 1, 1, 0, 0, 1, DIVERGENCE_BOUND, 1.0, 1.0, np.zeros(1), np.zeros(1),
          np.zeros((1, Vp)), np.zeros((1, V)), kernel.unknown_index, np.zeros((1, g + 2)), np.zeros(1, dtype=np.int64),
          np.ones(1), np.zeros(g),
-         np.eye(r), 0, np.zeros(n, dtype=np.int64), *state.arrays(), *arrays.arrays())
+         np.eye(r), 0, np.zeros(n, dtype=np.int64), *fixed, *state.arrays(), *carried, *arrays.arrays())
+
+
+def _no_observer(B: int, n: int) -> dict:
+    """:func:`dtctl.sim.observer.kernel_observer`'s placeholders (no observer), for the warm-up call."""
+    from types import SimpleNamespace
+
+    from dtctl.sim.observer import kernel_observer
+
+    return kernel_observer(SimpleNamespace(batch=B, x0=np.zeros((B, n)), observer=None), None, np.float64)
+
+
+def _observer_arguments(obs: dict, B: int, n: int, p: int, r: int, P0, estimating: bool, rls: bool, record: bool = False):
+    """The loop's observer arguments: (the fixed ones, the per-run state carried between chunks)."""
+    fixed = (obs["kind"], obs["zoh"], obs["substeps"], obs["source_measured"], obs["record"] and record, obs["filtered"] and estimating,
+             float(obs["pole"]), obs["options"] and estimating and rls, float(obs["forgetting"]), float(obs["reset_trace"]),
+             obs["measured"], obs["H"], obs["Q"], obs["R"], obs["gain"],
+             np.array(np.broadcast_to(P0, (B, max(p, 1), max(p, 1))), dtype=np.float64, order="C"))
+    carried = (np.zeros((B, n)), obs["z"], obs["P"], np.zeros((B, 2, r + r * p)))
+    return fixed, carried
 
 
 # ---------------------------------------------------------------------------
@@ -481,6 +621,7 @@ class _Record:
     u: np.ndarray
     theta: np.ndarray
     outputs: np.ndarray
+    x_hat: np.ndarray
 
     @classmethod
     def empty(cls, record, rows, B, n, p, q):
@@ -492,11 +633,12 @@ class _Record:
             u=np.full((rows, B), np.nan),
             theta=np.full((rows, B, p), np.nan),
             outputs=np.full((rows, B, q), np.nan),
+            x_hat=np.full((rows, B, n), np.nan),
         )
 
     def arrays(self):
         """The arrays in the loop's argument order."""
-        return self.x, self.y, self.u, self.theta, self.outputs
+        return self.x, self.y, self.u, self.theta, self.outputs, self.x_hat
 
 
 def _gains(value, B: int, name: str) -> np.ndarray:
@@ -528,7 +670,7 @@ def _estimator_setup(spec: RunSpec, kernel: Kernel):
     raise ValueError(f"unknown estimator {spec.estimator!r}; expected rls or projection")
 
 
-def run_batch_compiled(spec: RunSpec, kernel: Kernel, reference_values, progress=None, *, parallel: bool = False) -> BatchResult:
+def run_batch_compiled(spec: RunSpec, kernel: Kernel, reference_values, progress=None, *, parallel: bool = False, compiled=None) -> BatchResult:
     """Run B closed loops for ``spec.steps`` samples with the compiled kernel (same result as ``run_batch``).
 
     Parameters
@@ -546,6 +688,10 @@ def run_batch_compiled(spec: RunSpec, kernel: Kernel, reference_values, progress
         Spread the runs over numba's threads (``prange``).  Each run is
         computed by one thread with the same operations, so the result does
         not depend on the number of threads.
+    compiled : dtctl.numeric.compile.CompiledModel, optional
+        Needed with an observer (``spec.observer``, issue 15): its initial arrays and
+        fixed gain are :class:`dtctl.sim.observer.ObserverSlot`'s
+        (:func:`dtctl.sim.observer.kernel_observer`).
 
     Returns
     -------
@@ -589,7 +735,15 @@ def run_batch_compiled(spec: RunSpec, kernel: Kernel, reference_values, progress
     controller_values = _as_array(spec.controller_values, plant_values.shape, "controller_values")
     period = _as_array(spec.period, (B,), "period")
     alpha = _as_array(spec.alpha, (g,), "alpha")
+    observer = getattr(spec, "observer", None)
+    if observer is not None and plant_model is not None:
+        raise NotImplementedError("an observer with a plant_case plant is not compiled; use run_batch")
+    if observer is not None and compiled is None:
+        raise ValueError("run_batch_compiled needs the CompiledModel (compiled=) for a spec with an observer")
+    obs = kernel_observer(spec, compiled, np.float64)  # placeholders without an observer
     estimator, P0, R = _estimator_setup(spec, kernel)
+    if not obs["estimates"]:  # the joint EKF estimates theta itself; estimation: none
+        estimator = _NO_ESTIMATOR
     ym, ym_row = _reference_table(reference_values, B, steps + g + 1)
 
     view = np.arange(n, dtype=np.int64)
@@ -605,22 +759,24 @@ def run_batch_compiled(spec: RunSpec, kernel: Kernel, reference_values, progress
     state = _State.initial(B, xp0.shape[1], max(p, 1), q, xp0, theta0 if p else np.zeros((B, 1)), P0)
     every = recording_interval(spec.record)
     record = _Record.empty(every, steps // max(every, 1) + 1, B, n, p, q)
-    loop = kernel.loop(parallel=parallel, plant_model=plant_model)
+    loop = kernel.loop(parallel=parallel, plant_model=plant_model, observer_model=observer.model if observer is not None else None)
+    obs_fixed, obs_carried = _observer_arguments(obs, B, n, p, max(kernel.r, 1), P0, estimator != _NO_ESTIMATOR, estimator == _RLS, every > 0)
     fixed = (steps, CONTROLLERS[spec.controller], _PLANTS[spec.plant], estimator, int(spec.substeps),
              float(spec.divergence_bound), float(spec.gain), float(spec.offset),
              _gains(spec.kp if pd else 0.0, B, "kp"), _gains(spec.kd if pd else 0.0, B, "kd"),
              plant_values, controller_values, kernel.unknown_index, ym, ym_row, period, alpha,
-             np.ascontiguousarray(R, dtype=np.float64), every, view)
+             np.ascontiguousarray(R, dtype=np.float64), every, view, *obs_fixed)
+    carried = (*state.arrays(), *obs_carried)
     if progress is None:
-        loop(0, steps + 1, *fixed, *state.arrays(), *record.arrays())
+        loop(0, steps + 1, *fixed, *carried, *record.arrays())
     else:
         # the engine reports after steps 0, 250, 500, ...: chunks [0, 1), [1, 251), ...
         bounds = [0, *range(1, steps + 1, PROGRESS_EVERY), steps + 1]
         for start, stop in itertools.pairwise(bounds):
-            loop(start, stop, *fixed, *state.arrays(), *record.arrays())
+            loop(start, stop, *fixed, *carried, *record.arrays())
             if stop - 1 < steps and (stop - 1) % PROGRESS_EVERY == 0:
                 progress(stop - 1)
-    return _result(spec, kernel, state, record, ym, ym_row, estimator != _NO_ESTIMATOR)
+    return _result(spec, kernel, state, record, ym, ym_row, estimator != _NO_ESTIMATOR or obs["kind"] == KERNEL_KINDS["joint-ekf"])
 
 
 def _reference_table(reference_values, B: int, length: int):
@@ -667,7 +823,8 @@ def _result(spec, kernel, state, record, ym, ym_row, estimating) -> BatchResult:
     if every:
         K = spec.steps
         y_m = np.ascontiguousarray(ym[ym_row, : K + 1 : every].T)
-        trajectories = Trajectories(record.x, record.y, y_m, record.u, record.theta, record.outputs)
+        x_hat = record.x_hat if getattr(spec, "observer", None) is not None else None
+        trajectories = Trajectories(record.x, record.y, y_m, record.u, record.theta, record.outputs, x_hat)
     return BatchResult(
         stable=alive,
         unstable_at=state.unstable_at,

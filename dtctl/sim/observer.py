@@ -183,7 +183,7 @@ class ObserverSlot:
             self.ops.luenberger_update(self.z_pred, self.gain, self.innovation, self.z_post, self.n, self.r)
         else:
             self.ops.kalman_update(self.z_pred, self.P_pred, self.H, self.innovation, self.R, self.z_post, self.P_post, *self.work, self.na, self.r)
-        return np.asarray(self.z_post[: self.n].T, dtype=float)
+        return np.array(self.z_post[: self.n].T, dtype=float)  # a copy: the next update writes z_post in place (a float64 view would alias x_seen_prev)
 
     def theta(self, alive: np.ndarray, theta: np.ndarray) -> np.ndarray:
         """The joint EKF's parameter estimate (B, p) where ``alive``, ``theta`` elsewhere."""
