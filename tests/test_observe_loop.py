@@ -157,15 +157,16 @@ def test_the_case_file_scenarios_build_their_observers(testbed):
     assert scenario_observer_loop(build_run(case, analysis, compiled, "fig6.9-joint"), compiled) is None
 
 
-def test_compiled_engines_refuse_an_observer_with_exit_2(tmp_path):
-    # the kernel and the generated C controller do not sequence the observer (yet): a clear error
-    # naming it, not a run without the observer
+def test_the_generated_c_refuses_an_observer_with_exit_2(tmp_path):
+    # the generated C controller does not sequence the observer (yet): a clear error naming it, not a
+    # run without the observer.  (The numba kernels run every observer since session 5:
+    # tests/test_observer_kernel.py.)
     from click.testing import CliRunner
 
     from dtctl.cli.main import cli
 
     case = "cases/flexlink-testbed.yaml"
-    result = CliRunner().invoke(cli, ["simulate", case, "--scenario", "fig6.9-joint", "--engine", "numba", "--out", str(tmp_path)])
+    result = CliRunner().invoke(cli, ["simulate", case, "--scenario", "fig6.9-joint", "--engine", "c", "--out", str(tmp_path)])
     assert result.exit_code == 2 and "observer runs on the numpy engine" in result.output
     result = CliRunner().invoke(cli, ["codegen", case, "--scenario", "fig6.9-joint", "--out", str(tmp_path)])
     assert result.exit_code == 2 and "scenarios.fig6.9-joint.observer" in result.output

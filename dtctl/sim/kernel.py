@@ -126,13 +126,12 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
     plant_step = step if plant_fns is None else numba_backend({**fns, **plant_fns}, _JIT_OPTIONS)
     plant_fns = fns if plant_fns is None else plant_fns
     m = n if n_plant is None else n_plant
-    f_output, f_named, f_obs, f_reg = plant_fns["output"], plant_fns["outputs"], fns["observation"], fns["regressor"]
+    f_output, f_named = plant_fns["output"], plant_fns["outputs"]
     linearizing_input, pd_input = step.linearizing_input, step.pd_input
-    rls_update, projection_update, rls_options = step.rls_update, step.projection_update, step.rls_options
+    estimator_step = step.estimator_step
     discrete_step, rk4_step = plant_step.discrete_step, plant_step.rk4_step
-    measured_innovation, kalman_update, luenberger_update = step.measured_innovation, step.kalman_update, step.luenberger_update
-    covariance_predict, regressor_lowpass = step.covariance_predict, step.regressor_lowpass
-    rk4_tangent_step, map_tangent_step, model_step, model_rk4 = step.rk4_tangent_step, step.map_tangent_step, step.discrete_step, step.rk4_step
+    observer_update, observer_predict = step.observer_update, step.observer_predict
+    covariance_predict = step.covariance_predict
     running_max, within_bound = step.running_max, step.within_bound
     r_rows = max(r, 1)
     p_cols = max(p, 1)
@@ -204,7 +203,7 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
             IKH, Aw, KR = np.empty((na, na)), np.empty((na, na)), np.empty((na, ro))
             JP = np.empty((na, na))
             J = np.eye(na)
-            xo_next, xo_s, xo_k, xo_a = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+            xo, xo_next, xo_s, xo_k, xo_a = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
             w1, w2, w3, w4 = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
             phi, ps, Dw, ADw = np.empty((n, n)), np.empty((n, n)), np.empty((n, n)), np.empty((n, n))
             gam, gs, Ew, AEw = np.empty((n, p)), np.empty((n, p)), np.empty((n, p)), np.empty((n, p))
@@ -218,13 +217,8 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
                     seen[i] = x[i]
                     xl[i] = x[i]
                 if obs_kind != 0:
-                    for i in range(ro):
-                        y_o[i] = x[measured[i]]
-                    measured_innovation(y_o, z_pred, measured, innovation, ro)
-                    if kalman:
-                        kalman_update(z_pred, P_pred, H, innovation, Ro, z_post, P_post, HP, So, Kt, IKH, Aw, KR, na, ro)
-                    else:
-                        luenberger_update(z_pred, obs_gain, innovation, z_post, n, ro)
+                    observer_update(obs_kind, x, z_pred, P_pred, H, Ro, obs_gain, measured, y_o, innovation, z_post, P_post,
+                                    HP, So, Kt, IKH, Aw, KR, n, na, ro)
                     for i in range(n):
                         xl[i] = z_post[i]
                         if not source_measured:
@@ -235,27 +229,8 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
 
                 # --- the estimator on the last transition, as measured (dtctl.sim.step.estimators)
                 if estimator != 0 and k > 0:
-                    f_obs(seen_prev, u_prev, seen, nominal, obs)
-                    f_reg(seen_prev, u_prev, seen, nominal, psi_flat)
-                    usable = True
-                    for i in range(r_rows):
-                        if not np.isfinite(obs[i]):
-                            usable = False
-                    for i in range(r_rows * p_cols):
-                        if not np.isfinite(psi_flat[i]):
-                            usable = False
-                    if lowpass:  # the filtered regressor: a skipped sample enters the filters as zeros
-                        if not usable:
-                            obs[:] = 0.0
-                            psi_flat[:] = 0.0
-                        regressor_lowpass(obs, psi_flat, lp_first, lp_second, pole, r_rows, r_rows * p)
-                    if usable:
-                        if estimator == 1:
-                            rls_update(theta, P, psi_flat, obs, R, p_cols, r_rows, P_psi, S, M, True)
-                            if rls_opts:
-                                rls_options(P, P_reset, forgetting, reset_trace, p_cols, True)
-                        else:  # projection on the first row
-                            projection_update(theta, psi_flat, obs[0], gain, offset, p_cols, True)
+                    estimator_step(estimator, lowpass, rls_opts, seen_prev, u_prev, seen, nominal, obs, psi_flat, theta, P, R, P_psi, S, M,
+                                   P_reset, forgetting, reset_trace, lp_first, lp_second, pole, gain, offset, p_cols, r_rows)
 
                 y_m = ym[row, k]
                 f_output(xp, 0.0, xp, pv, ytmp)
@@ -325,36 +300,9 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
                     if controller != 1:
                         for j in range(p):
                             cv[unknown[j]] = theta[j]
-                    if obs_kind == 3:
-                        if obs_zoh:
-                            model_rk4(z_post, u, cv, period[b] / obs_substeps, obs_substeps, n, xo_next, w1, w2, w3, w4, xo_s)
-                        else:
-                            model_step(z_post, u, cv, xo_next)
-                    elif obs_zoh:
-                        rk4_tangent_step(z_post, u, cv, period[b] / obs_substeps, obs_substeps, n, p, xo_next, phi, gam,
-                                         xo_s, xo_k, xo_a, ps, Dw, ADw, gs, Ew, AEw, rows)
-                    else:
-                        map_tangent_step(z_post, u, cv, n, p, xo_next, phi, gam, rows)
-                    ok = True
-                    for i in range(n):
-                        if not np.isfinite(xo_next[i]):
-                            ok = False
-                    for i in range(na):
-                        z_pred[i] = z_post[i]
-                    if ok:
-                        for i in range(n):
-                            z_pred[i] = xo_next[i]
+                    observer_predict(obs_kind, obs_zoh, z_post, u, cv, period[b] / obs_substeps, obs_substeps, n, p, na, xo, xo_next,
+                                     phi, gam, xo_s, xo_k, xo_a, ps, Dw, ADw, gs, Ew, AEw, rows, w1, w2, w3, w4, z_pred, J)
                     if kalman:
-                        for i in range(na):
-                            for j in range(na):
-                                J[i, j] = 1.0 if i == j else 0.0
-                        if ok:
-                            for i in range(n):
-                                for j in range(n):
-                                    J[i, j] = phi[i, j]
-                                if joint:
-                                    for j in range(p):
-                                        J[i, n + j] = gam[i, j]
                         covariance_predict(J, P_post, Q, P_pred, JP, na)
                 for i in range(n):
                     seen_prev[i] = seen[i]

@@ -155,6 +155,15 @@ class ObserverSlot:
         if self.joint:
             for i in range(p):
                 self.J[n + i, n + i] = 1.0
+        self.gain = np.zeros((n, self.r, B), dtype)
+        from dtctl.sim.step import numpy_backend
+
+        # the prediction's arithmetic: float64 numpy over the case's functions and the model's model_tangent
+        self.predictor = numpy_backend({**compiled.functions, "tangent": model.functions["tangent"]})
+        self.x_post, self.x_next = np.zeros((n, B)), np.zeros((n, B))
+        self.phi, self.gamma = np.zeros((n, n, B)), np.zeros((n, p, B))
+        self.predict_work = [np.zeros(shape + (B,)) for shape in ((n,), (n,), (n,), (n, n), (n, n), (n, n), (n, p), (n, p), (n, p), (n + n * n + n * p,),
+                                                                  (n,), (n,), (n,), (n,))]
         if self.kind == "luenberger":
             from dtctl.observe.design import luenberger_gain  # python-control: place / dlqe
 
@@ -177,12 +186,10 @@ class ObserverSlot:
         """
         if self.kind == "filter":
             return x_seen
-        y = np.asarray(x_seen[:, self.measured].T, dtype=self.dtype)
-        self.ops.measured_innovation(y, self.z_pred, self.measured, self.innovation, self.r)
-        if self.kind == "luenberger":
-            self.ops.luenberger_update(self.z_pred, self.gain, self.innovation, self.z_post, self.n, self.r)
-        else:
-            self.ops.kalman_update(self.z_pred, self.P_pred, self.H, self.innovation, self.R, self.z_post, self.P_post, *self.work, self.na, self.r)
+        x_meas = np.asarray(x_seen.T, dtype=self.dtype)
+        y = np.empty((self.r, x_meas.shape[1]), self.dtype)
+        self.ops.observer_update(KERNEL_KINDS[self.kind], x_meas, self.z_pred, self.P_pred, self.H, self.R, self.gain, self.measured, y,
+                                 self.innovation, self.z_post, self.P_post, *self.work, self.n, self.na, self.r)
         return np.array(self.z_post[: self.n].T, dtype=float)  # a copy: the next update writes z_post in place (a float64 view would alias x_seen_prev)
 
     def theta(self, alive: np.ndarray, theta: np.ndarray) -> np.ndarray:
@@ -199,34 +206,17 @@ class ObserverSlot:
             The values the law used (the controller's, with theta-hat in the unknown
             parameters' columns for an estimating controller).
         alive : ndarray of bool, shape (B,)
-            Runs still going (a stopped run keeps its estimate).
+            Runs still going (unused: a stopped run goes on predicting, and the engine masks its estimate).
         """
         if self.kind == "filter":
             return
-        n = self.n
-        x_post = np.asarray(self.z_post[:n].T, dtype=float)
-        u = np.asarray(u_applied, dtype=float)
-        if self.kind == "luenberger":  # no Jacobian: the one definition's plant step on the model
-            from dtctl.sim.plants import map_step, zoh_step
-
-            with np.errstate(all="ignore"):
-                if self.model.kind == "zoh":
-                    x_next = zoh_step(self.model_ops, x_post, u, values, self.period, self.model.substeps)
-                else:
-                    x_next = map_step(self.model_ops, x_post, u, values)
-        else:
-            x_next, Jx, Jt = self.model.predict(x_post, u, values, self.period)
-        ok = alive & np.all(np.isfinite(x_next), axis=1)
-        self.z_pred[:] = self.z_post
-        self.z_pred[:n] = np.where(ok[:, None], x_next, x_post).T
+        period = self.period / self.model.substeps
+        w = self.predict_work
+        self.predictor.observer_predict(KERNEL_KINDS[self.kind], self.model.kind == "zoh", self.z_post, np.asarray(u_applied, dtype=float),
+                                        np.ascontiguousarray(np.asarray(values, dtype=float).T), period, int(self.model.substeps),
+                                        self.n, self.p, self.na, self.x_post, self.x_next, self.phi, self.gamma, *w, self.z_pred, self.J)
         if self.kind == "luenberger":
             return
-        self.J[:n, :n] = np.moveaxis(Jx, 0, -1)
-        if self.joint:
-            self.J[:n, n:] = np.moveaxis(Jt, 0, -1)
-        keep = ~ok
-        if keep.any():
-            self.J[:, :, keep] = np.eye(self.na)[:, :, None]
         self.ops.covariance_predict(self.J, self.P_post, self.Q, self.P_pred, self.JP, self.na)
 
 

@@ -51,12 +51,10 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
     ctl = numba_backend(ctl_fns, _JIT_OPTIONS, dtype)
     hw = numba_backend(plant_fns, _JIT_OPTIONS)
     linearizing_input, pd_input = ctl.linearizing_input, ctl.pd_input
-    rls_update, projection_update, rls_options = ctl.rls_update, ctl.projection_update, ctl.rls_options
-    measured_innovation, kalman_update, luenberger_update = ctl.measured_innovation, ctl.kalman_update, ctl.luenberger_update
-    covariance_predict, regressor_lowpass = ctl.covariance_predict, ctl.regressor_lowpass
-    rk4_tangent_step, map_tangent_step, discrete_step = hw.rk4_tangent_step, hw.map_tangent_step, hw.discrete_step
+    estimator_step = ctl.estimator_step
+    observer_update, covariance_predict = ctl.observer_update, ctl.covariance_predict
+    observer_predict = hw.observer_predict  # the observer's model in float64, as the numpy engine's
     scaled_reading, velocity_filter = ctl.scaled_reading, ctl.velocity_filter
-    f_obs, f_reg = ctl_fns["observation"], ctl_fns["regressor"]
     rk4_step, running_max, within_bound = hw.rk4_step, hw.running_max, hw.within_bound
     encoder_register, encoder_unwrap, camera_code = hw.encoder_register, hw.encoder_unwrap, hw.camera_code
     dac_code, dac_torque, dac_at_limit, camera_beyond_range = hw.dac_code, hw.dac_torque, hw.dac_at_limit, hw.camera_beyond_range
@@ -177,13 +175,8 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
 
                 # --- the observer's measurement update (dtctl.sim.step.observers) ------------
                 if obs_kind != 0:
-                    for i in range(ro):
-                        y_o[i] = seen[measured[i]]
-                    measured_innovation(y_o, z_pred, measured, innovation, ro)
-                    if kalman:
-                        kalman_update(z_pred, P_pred, H, innovation, Ro, z_post, P_post, HP, So, Kt, IKH, Aw, KR, na, ro)
-                    else:
-                        luenberger_update(z_pred, obs_gain, innovation, z_post, n, ro)
+                    observer_update(obs_kind, seen, z_pred, P_pred, H, Ro, obs_gain, measured, y_o, innovation, z_post, P_post,
+                                    HP, So, Kt, IKH, Aw, KR, n, na, ro)
                     for i in range(n):
                         xl[i] = z_post[i]
                         if not source_measured:
@@ -195,28 +188,8 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
 
                 # --- the estimator on the last transition, as the board measured it ----------
                 if estimator != 0 and k > 0:
-                    applied_c = F(applied_prev)
-                    f_obs(seen_prev, applied_c, seen, nominal, obs)
-                    f_reg(seen_prev, applied_c, seen, nominal, psi)
-                    usable = True
-                    for i in range(r_rows):
-                        if not np.isfinite(obs[i]):
-                            usable = False
-                    for i in range(r_rows * p_cols):
-                        if not np.isfinite(psi[i]):
-                            usable = False
-                    if lowpass:  # the filtered regressor: a skipped sample enters the filters as zeros
-                        if not usable:
-                            obs[:] = F(0.0)
-                            psi[:] = F(0.0)
-                        regressor_lowpass(obs, psi, lp_first, lp_second, pole, r_rows, r_rows * p)
-                    if usable:
-                        if estimator == 1:
-                            rls_update(theta, P, psi, obs, R, p_cols, r_rows, P_psi, S, M, True)
-                            if rls_opts:
-                                rls_options(P, P_reset, forgetting, reset_trace, p_cols, True)
-                        else:
-                            projection_update(theta, psi, obs[0], gain, offset, p_cols, True)
+                    estimator_step(estimator, lowpass, rls_opts, seen_prev, F(applied_prev), seen, nominal, obs, psi, theta, P, R, P_psi, S, M,
+                                   P_reset, forgetting, reset_trace, lp_first, lp_second, pole, gain, offset, p_cols, r_rows)
                     for j in range(p):
                         theta_seen[j] = np.float64(theta[j])
 
@@ -289,38 +262,9 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
                     if controller != 1:
                         for j in range(p):
                             vals[unknown[j]] = theta_seen[j]
-                    for i in range(n):
-                        xo[i] = np.float64(z_post[i])
-                    if obs_kind == 3:
-                        if obs_zoh:
-                            rk4_step(xo, applied, vals, period[b] / obs_substeps, obs_substeps, n, xo_next, xo_s, k1, k2, k3, k4)
-                        else:
-                            discrete_step(xo, applied, vals, xo_next)
-                    elif obs_zoh:
-                        rk4_tangent_step(xo, applied, vals, period[b] / obs_substeps, obs_substeps, n, p, xo_next, phi, gam,
-                                         xo_s, xo_k, xo_a, ps, Dw, ADw, gs, Ew, AEw, rows)
-                    else:
-                        map_tangent_step(xo, applied, vals, n, p, xo_next, phi, gam, rows)
-                    ok = True
-                    for i in range(n):
-                        if not np.isfinite(xo_next[i]):
-                            ok = False
-                    for i in range(na):
-                        z_pred[i] = z_post[i]
-                    if ok:
-                        for i in range(n):
-                            z_pred[i] = F(xo_next[i])
+                    observer_predict(obs_kind, obs_zoh, z_post, applied, vals, period[b] / obs_substeps, obs_substeps, n, p, na, xo, xo_next,
+                                     phi, gam, xo_s, xo_k, xo_a, ps, Dw, ADw, gs, Ew, AEw, rows, k1, k2, k3, k4, z_pred, J)
                     if kalman:
-                        for i in range(na):
-                            for j in range(na):
-                                J[i, j] = F(1.0) if i == j else F(0.0)
-                        if ok:
-                            for i in range(n):
-                                for j in range(n):
-                                    J[i, j] = F(phi[i, j])
-                                if joint:
-                                    for j in range(p):
-                                        J[i, n + j] = F(gam[i, j])
                         covariance_predict(J, P_post, Q, P_pred, JP, na)
                 if dac_at_limit(applied, nmpv, dac_lsb, dac_low, dac_high, amp_gain, amp_limit):
                     run_dac += 1

@@ -17,11 +17,12 @@ where trace P < a threshold); with lambda = 1 and no threshold it is skipped.
 
 from __future__ import annotations
 
-# Names read from the backend namespace: F, select (and spd_solve: this module's, or the
+# Names read from the backend namespace: F, select, both, isfinite, model_observation, model_regressor,
+# regressor_lowpass (dtctl.sim.step.observers) (and spd_solve: this module's, or the
 # numpy float32 backend's LAPACK solve, see dtctl.sim.step.lang.numpy_namespace).
 # ruff: noqa: F821
 
-__all__ = ["projection_update", "rls_options", "rls_update", "spd_solve"]
+__all__ = ["estimator_step", "projection_update", "rls_options", "rls_update", "spd_solve"]
 
 
 def rls_update(theta, P, psi, Y, R, p, r, P_psi, S, M, active):
@@ -192,4 +193,64 @@ def spd_solve(S, M, r, c):
             for k in range(i + 1, r):
                 s = s - S[k, i] * M[k, col]
             M[i, col] = s
+    return None
+
+
+def estimator_step(code, lowpass, options, x_prev, u, x, values, obs, psi, theta, P, R, P_psi, S, M, P0, forgetting, reset_trace,
+                   first, second, pole, gain, offset, p, r):
+    """One estimator update on the transition (x_prev, u) -> x: the observation and regressor, the
+    filtered regressor when asked, RLS (with its options) or the projection; skipped on non-finite data.
+
+    The compiled kernels' sequence (the numpy engine makes the same calls on a batch).
+
+    Parameters
+    ----------
+    code : int
+        1 RLS, 2 the projection (:data:`dtctl.sim.registry.ESTIMATORS`).
+    lowpass, options : bool
+        The filtered regressor (``regressor_lowpass``); forgetting / resetting (``rls_options``).
+    x_prev, x : arrays, shape (n,)
+        The measured (or estimated) states at the transition's ends.
+    u : scalar
+        The input the plant received over it.
+    values : array, shape (V,)
+        The controller's nominal values.
+    obs, psi : arrays, shapes (r,), (r p,)
+        Workspaces (written: the observation and Psi' row-major, filtered when asked).
+    theta, P : arrays, shapes (p,), (p, p)
+        Updated.
+    R, P_psi, S, M : arrays
+        ``rls_update``'s weight and workspaces.
+    P0 : array, shape (p, p)
+        The covariance resetting's matrix.
+    forgetting, reset_trace : scalars
+    first, second : arrays, shape (r + r p,)
+        The low-pass sections' states.
+    pole, gain, offset : scalars
+        The low-pass pole; the projection's a and c.
+    p, r : int
+
+    Returns
+    -------
+    None
+    """
+    model_observation(x_prev, u, x, values, obs)
+    model_regressor(x_prev, u, x, values, psi)
+    usable = isfinite(obs[0])
+    for i in range(1, r):
+        usable = both(usable, isfinite(obs[i]))
+    for i in range(r * p):
+        usable = both(usable, isfinite(psi[i]))
+    if lowpass:  # a skipped sample enters the filters as zeros
+        for i in range(r):
+            obs[i] = select(usable, obs[i], F(0.0))
+        for i in range(r * p):
+            psi[i] = select(usable, psi[i], F(0.0))
+        regressor_lowpass(obs, psi, first, second, pole, r, r * p)
+    if code == 1:
+        rls_update(theta, P, psi, obs, R, p, r, P_psi, S, M, usable)
+        if options:
+            rls_options(P, P0, forgetting, reset_trace, p, usable)
+    else:
+        projection_update(theta, psi, obs[0], gain, offset, p, usable)
     return None

@@ -32,13 +32,14 @@ The equations
 
 from __future__ import annotations
 
-# Names read from the backend namespace: F, spd_solve (dtctl.sim.step.estimators or the backend's),
+# Names read from the backend namespace: F, select, both, isfinite, spd_solve (dtctl.sim.step.estimators
+# or the backend's), discrete_step, rk4_step (dtctl.sim.step.plants),
 # model_tangent (the observer model's rows f, df/dx, df/dtheta: dtctl.observe.model).
 # ruff: noqa: F821
 
 __all__ = [
     "covariance_predict", "kalman_update", "luenberger_update", "map_tangent_step", "matrix_product", "measured_innovation",
-    "regressor_lowpass", "rk4_tangent_step", "symmetrize", "tangent_stage",
+    "observer_predict", "observer_update", "regressor_lowpass", "rk4_tangent_step", "symmetrize", "tangent_stage",
 ]
 
 
@@ -424,4 +425,117 @@ def rk4_tangent_step(x, u, v, h, substeps, n, p, xn, phi, gamma, xs, kx, ax, ps,
                 phi[i, j] = phi[i, j] + h / F(6.0) * AD[i, j]
             for j in range(p):
                 gamma[i, j] = gamma[i, j] + h / F(6.0) * AE[i, j]
+    return None
+
+
+def observer_update(kind, x_meas, z_pred, P_pred, H, R, gain, measured, y, innovation, z_post, P_post, HP, S, Kt, IKH, A, KR, n, na, r):
+    """The observer's measurement update at a sample: z_post, P_post from the prediction and the measurement.
+
+    ``kind`` (a structural int, :data:`dtctl.sim.observer.KERNEL_KINDS`): 3 the fixed gain
+    (``luenberger_update``), else the (joint) EKF (``kalman_update``, Joseph form).
+
+    Parameters
+    ----------
+    kind : int
+    x_meas : array, shape (n,)
+        What the sensors give (the measured states are read).
+    z_pred, P_pred : arrays, shapes (na,), (na, na)
+        The prediction.
+    H, R : arrays, shapes (r, na), (r, r)
+    gain : array, shape (n, r)
+        The fixed gain (``kind`` 3).
+    measured : int array, shape (r,)
+    y, innovation : arrays, shape (r,)
+        Written: the measured values and y - z_pred[measured].
+    z_post, P_post : arrays, shapes (na,), (na, na)
+        Written (P_post not with ``kind`` 3).
+    HP, S, Kt, IKH, A, KR : arrays
+        ``kalman_update``'s workspaces.
+    n, na, r : int
+
+    Returns
+    -------
+    None
+    """
+    for i in range(r):
+        y[i] = x_meas[measured[i]]
+    measured_innovation(y, z_pred, measured, innovation, r)
+    if kind == 3:
+        luenberger_update(z_pred, gain, innovation, z_post, n, r)
+    else:
+        kalman_update(z_pred, P_pred, H, innovation, R, z_post, P_post, HP, S, Kt, IKH, A, KR, na, r)
+    return None
+
+
+def observer_predict(kind, zoh, z_post, u, v, h, substeps, n, p, na, x_post, x_next, phi, gamma, xs, kx, ax, ps, D, AD, gs, E, AE, rows,
+                     w1, w2, w3, w4, z_pred, J):
+    """The observer's prediction to the next sample under the applied input, and the EKF's Jacobian J.
+
+    The model in this binding's float type (float64 in every engine, also beside a float32
+    board): the fixed gain (``kind`` 3) predicts with the plant's own ``rk4_step`` /
+    ``discrete_step`` (no Jacobian), the EKFs with ``rk4_tangent_step`` / ``map_tangent_step``.
+    A non-finite prediction keeps the estimate (z_pred = z_post) and J = I.  The rows n..na-1
+    of J (the joint EKF's random-walk parameters) are the identity's, set once by the caller;
+    ``covariance_predict`` then runs in the controller's float type.
+
+    Parameters
+    ----------
+    kind : int
+        :data:`dtctl.sim.observer.KERNEL_KINDS` (not 0).
+    zoh : bool
+        RK4 behind the hold (else the map).
+    z_post : array, shape (na,)
+        The filtered estimate.
+    u : scalar
+        The input the plant received.
+    v : array, shape (V,)
+        The law's values (theta-hat in the unknowns' entries).
+    h : scalar
+        T / substeps.
+    substeps, n, p, na : int
+    x_post, x_next : arrays, shape (n,)
+        Workspace (z_post[:n] in this float type), the prediction.
+    phi, gamma : arrays, shapes (n, n), (n, p)
+        The Jacobians (written with the EKFs).
+    xs, kx, ax, ps, D, AD, gs, E, AE, rows : arrays
+        ``rk4_tangent_step``'s workspaces.
+    w1, w2, w3, w4 : arrays, shape (n,)
+        ``rk4_step``'s workspaces.
+    z_pred : array, shape (na,)
+        Written: the prediction (the parameters of a joint EKF carried over).
+    J : array, shape (na, na)
+        Written (rows 0..n-1) with the EKFs.
+
+    Returns
+    -------
+    None
+    """
+    for i in range(n):
+        x_post[i] = z_post[i]
+    if kind == 3:
+        if zoh:
+            rk4_step(x_post, u, v, h, substeps, n, x_next, w1, w2, w3, w4, xs)
+        else:
+            discrete_step(x_post, u, v, x_next)
+    elif zoh:
+        rk4_tangent_step(x_post, u, v, h, substeps, n, p, x_next, phi, gamma, xs, kx, ax, ps, D, AD, gs, E, AE, rows)
+    else:
+        map_tangent_step(x_post, u, v, n, p, x_next, phi, gamma, rows)
+    ok = isfinite(x_next[0])
+    for i in range(1, n):
+        ok = both(ok, isfinite(x_next[i]))
+    for i in range(na):
+        z_pred[i] = z_post[i]
+    for i in range(n):
+        z_pred[i] = select(ok, x_next[i], x_post[i])
+    if kind != 3:
+        for i in range(n):
+            for j in range(n):
+                if i == j:
+                    e = F(1.0)
+                else:
+                    e = F(0.0)
+                J[i, j] = select(ok, phi[i, j], e)
+            for j in range(n, na):
+                J[i, j] = select(ok, gamma[i, j - n], F(0.0))
     return None
