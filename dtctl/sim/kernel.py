@@ -126,13 +126,13 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
     plant_step = step if plant_fns is None else numba_backend({**fns, **plant_fns}, _JIT_OPTIONS)
     plant_fns = fns if plant_fns is None else plant_fns
     m = n if n_plant is None else n_plant
-    f_output, f_named = plant_fns["output"], plant_fns["outputs"]
     linearizing_input, pd_input = step.linearizing_input, step.pd_input
     estimator_step = step.estimator_step
     discrete_step, rk4_step = plant_step.discrete_step, plant_step.rk4_step
     observer_update, observer_predict = step.observer_update, step.observer_predict
     covariance_predict = step.covariance_predict
     running_max, within_bound = step.running_max, step.within_bound
+    output_metrics, record_sample = plant_step.output_metrics, step.record_sample
     r_rows = max(r, 1)
     p_cols = max(p, 1)
     q_cols = max(q, 1)
@@ -184,8 +184,9 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
             u_prev = u_prev_state[b]
             error_prev = error_prev_state[b]
             run_alive = True
-            run_max_error = max_error[b]
-            run_steady = steady_error[b]
+            errors = np.empty(2)
+            errors[0] = max_error[b]
+            errors[1] = steady_error[b]
             run_max_input = max_input[b]
             run_held = held_steps[b]
             row = ym_row[b]
@@ -232,34 +233,13 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
                     estimator_step(estimator, lowpass, rls_opts, seen_prev, u_prev, seen, nominal, obs, psi_flat, theta, P, R, P_psi, S, M,
                                    P_reset, forgetting, reset_trace, lp_first, lp_second, pole, gain, offset, p_cols, r_rows)
 
+                # --- metrics and recording (dtctl.sim.step.metrics) --------------------------
                 y_m = ym[row, k]
-                f_output(xp, 0.0, xp, pv, ytmp)
-                y = ytmp[0]
-                error = y - y_m
-                abs_error = abs(error)
-                run_max_error = running_max(run_max_error, abs_error)
-                if k >= steady_from:
-                    run_steady = running_max(run_steady, abs_error)
-                if q > 0:
-                    f_named(xp, 0.0, xp, pv, named)
-                    for i in range(q):
-                        d = abs(named[i] - y_m)
-                        out_max[b, i] = running_max(out_max[b, i], d)
-                        if k >= steady_from:
-                            out_steady[b, i] = running_max(out_steady[b, i], d)
+                output_metrics(xp, pv, y_m, k >= steady_from, q, ytmp, named, errors, out_max[b], out_steady[b])
                 recording = record > 0 and k % max(record, 1) == 0
                 at = k // max(record, 1)
                 if recording:
-                    for i in range(n):
-                        tr_x[at, b, i] = x[i]
-                    tr_y[at, b] = y
-                    for j in range(p):
-                        tr_theta[at, b, j] = theta[j]
-                    for i in range(q):
-                        tr_out[at, b, i] = named[i]
-                    if record_xhat:
-                        for i in range(n):
-                            tr_xhat[at, b, i] = xl[i]
+                    record_sample(b, x, n, ytmp[0], theta, p, named, q, xl, record_xhat, tr_x[at, b], tr_y[at], tr_theta[at, b], tr_out[at, b], tr_xhat[at, b])
                 if k == steps:
                     if recording:
                         tr_u[at, b] = u_prev
@@ -318,8 +298,8 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
             u_prev_state[b] = u_prev
             error_prev_state[b] = error_prev
             alive[b] = run_alive
-            max_error[b] = run_max_error
-            steady_error[b] = run_steady
+            max_error[b] = errors[0]
+            steady_error[b] = errors[1]
             max_input[b] = run_max_input
             held_steps[b] = run_held
             seen_prev_state[b] = seen_prev

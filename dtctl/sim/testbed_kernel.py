@@ -56,9 +56,9 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
     observer_predict = hw.observer_predict  # the observer's model in float64, as the numpy engine's
     scaled_reading, velocity_filter = ctl.scaled_reading, ctl.velocity_filter
     rk4_step, running_max, within_bound = hw.rk4_step, hw.running_max, hw.within_bound
+    output_metrics, record_sample = hw.output_metrics, hw.record_sample
     encoder_register, encoder_unwrap, camera_code = hw.encoder_register, hw.encoder_unwrap, hw.camera_code
     dac_code, dac_torque, dac_at_limit, camera_beyond_range = hw.dac_code, hw.dac_torque, hw.dac_at_limit, hw.camera_beyond_range
-    f_output, f_named = plant_fns["output"], plant_fns["outputs"]
     r_rows, p_cols, q_cols = max(r, 1), max(p, 1), max(q, 1)
     fraction = STEADY_STATE_FRACTION
 
@@ -143,7 +143,10 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
             error_prev = error_prev_state[b]
             reading, total = sensor_state[b, 0], sensor_state[b, 1]
             run_alive = True
-            run_max_error, run_steady, run_max_input = max_error[b], steady_error[b], max_input[b]
+            run_max_input = max_input[b]
+            errors = np.empty(2)
+            errors[0] = max_error[b]
+            errors[1] = steady_error[b]
             run_held, run_dac, run_camera = held_steps[b], dac_count[b], camera_count[b]
             row = ym_row[b]
             for k in range(k_start, k_stop):
@@ -195,32 +198,12 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
 
                 # --- metrics and recording (the true link, float64) --------------------------
                 y_m = ym[row, k]
-                f_output(x, 0.0, x, pv, ytmp)
-                y = ytmp[0]
-                abs_error = abs(y - y_m)
-                run_max_error = running_max(run_max_error, abs_error)
-                if k >= steady_from:
-                    run_steady = running_max(run_steady, abs_error)
-                if q > 0:
-                    f_named(x, 0.0, x, pv, named)
-                    for i in range(q):
-                        d = abs(named[i] - y_m)
-                        out_max[b, i] = running_max(out_max[b, i], d)
-                        if k >= steady_from:
-                            out_steady[b, i] = running_max(out_steady[b, i], d)
+                output_metrics(x, pv, y_m, k >= steady_from, q, ytmp, named, errors, out_max[b], out_steady[b])
                 recording = record > 0 and k % max(record, 1) == 0
                 at = k // max(record, 1)
                 if recording:
-                    for i in range(n):
-                        tr_x[at, b, i] = x[i]
-                    tr_y[at, b] = y
-                    for j in range(p):
-                        tr_theta[at, b, j] = theta_seen[j]
-                    for i in range(q):
-                        tr_out[at, b, i] = named[i]
-                    if record_xhat:
-                        for i in range(n):
-                            tr_xhat[at, b, i] = np.float64(xl[i])
+                    record_sample(b, x, n, ytmp[0], theta_seen, p, named, q, xl, record_xhat, tr_x[at, b], tr_y[at], tr_theta[at, b], tr_out[at, b],
+                                  tr_xhat[at, b])
                 if k == steps:
                     if recording:
                         tr_u[at, b] = u_prev
@@ -298,7 +281,7 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
             lp_state[b, 0] = lp_first
             lp_state[b, 1] = lp_second
             alive[b] = run_alive
-            max_error[b], steady_error[b], max_input[b] = run_max_error, run_steady, run_max_input
+            max_error[b], steady_error[b], max_input[b] = errors[0], errors[1], run_max_input
             held_steps[b], dac_count[b], camera_count[b] = run_held, run_dac, run_camera
 
     return disk_cached(numba.njit(**_JIT_OPTIONS)(loop))

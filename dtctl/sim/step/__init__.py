@@ -41,6 +41,8 @@ STEP_FUNCTIONS = (
     plants.rk4_step,
     metrics.running_max,
     metrics.within_bound,
+    metrics.output_metrics,
+    metrics.record_sample,
     sensors.clip,
     sensors.wrap,
     sensors.quantize,
