@@ -178,3 +178,18 @@ def test_the_output_feedback_case_is_ch3_partial_with_observers():
     for name in ("adaptive", "nominal"):
         assert output["scenarios"][name] == partial["scenarios"][name]
     assert all("observer" in s for n, s in output["scenarios"].items() if n not in ("adaptive", "nominal"))
+
+
+def test_an_observer_measuring_an_output_runs_on_numpy_and_numba_is_refused_with_the_reason(ch3):
+    """The kernels sequence state measurements only (observer_update): y = C x goes to numpy under auto."""
+    from dtctl.sim.backend import choose_engine, kernel_supports
+    from dtctl.sim.scenario import build_run
+
+    case, analysis, compiled = ch3
+    spec = build_run(case, analysis, compiled, "nominal-ekf")
+    assert spec.observer.model.output_rows is not None and not kernel_supports(spec)
+    assert choose_engine(spec, compiled, "auto") == "numpy"
+    with pytest.raises(ValueError, match="measuring an output"):
+        choose_engine(spec, compiled, "numba")
+    full = build_run(case, analysis, compiled, "adaptive")  # no observer: the kernel covers it
+    assert kernel_supports(full)

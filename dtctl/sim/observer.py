@@ -24,7 +24,10 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["ObserverSlot", "covariance_matrix", "kalman_workspace"]
+__all__ = ["KERNEL_KINDS", "ObserverSlot", "covariance_matrix", "kalman_workspace", "kernel_observer"]
+
+KERNEL_KINDS = {"filter": 0, "ekf": 1, "joint-ekf": 2, "luenberger": 3}
+"""Observer type -> the integer the compiled kernels read (:data:`dtctl.sim.registry.OBSERVERS` codes)."""
 
 
 def kalman_workspace(n: int, r: int, batch: int, dtype=np.float64) -> tuple:
@@ -155,6 +158,15 @@ class ObserverSlot:
         if self.joint:
             for i in range(p):
                 self.J[n + i, n + i] = 1.0
+        self.gain = np.zeros((n, self.r, B), dtype)
+        from dtctl.sim.step import numpy_backend
+
+        # the prediction's arithmetic: float64 numpy over the case's functions and the model's model_tangent
+        self.predictor = numpy_backend({**compiled.functions, "tangent": model.functions["tangent"]})
+        self.x_post, self.x_next = np.zeros((n, B)), np.zeros((n, B))
+        self.phi, self.gamma = np.zeros((n, n, B)), np.zeros((n, p, B))
+        self.predict_work = [np.zeros(shape + (B,)) for shape in ((n,), (n,), (n,), (n, n), (n, n), (n, n), (n, p), (n, p), (n, p), (n + n * n + n * p,),
+                                                                  (n,), (n,), (n,), (n,))]
         if self.kind == "luenberger":
             from dtctl.observe.design import luenberger_gain  # python-control: place / dlqe
 
@@ -177,17 +189,19 @@ class ObserverSlot:
         """
         if self.kind == "filter":
             return x_seen
-        if self.C is not None:  # the case's output(s), linear in the states: y = C x
+        if self.C is not None:  # the case's output(s), linear in the states: y = C x (numpy engine only, sim/backend.py)
             y = np.asarray((x_seen @ self.model.output_rows.T).T, dtype=self.dtype)
             self.ops.output_innovation(y, self.z_pred, self.C, self.innovation, self.n, self.r)
-        else:
-            y = np.asarray(x_seen[:, self.measured].T, dtype=self.dtype)
-            self.ops.measured_innovation(y, self.z_pred, self.measured, self.innovation, self.r)
-        if self.kind == "luenberger":
-            self.ops.luenberger_update(self.z_pred, self.gain, self.innovation, self.z_post, self.n, self.r)
-        else:
-            self.ops.kalman_update(self.z_pred, self.P_pred, self.H, self.innovation, self.R, self.z_post, self.P_post, *self.work, self.na, self.r)
-        return np.asarray(self.z_post[: self.n].T, dtype=float)
+            if self.kind == "luenberger":
+                self.ops.luenberger_update(self.z_pred, self.gain, self.innovation, self.z_post, self.n, self.r)
+            else:
+                self.ops.kalman_update(self.z_pred, self.P_pred, self.H, self.innovation, self.R, self.z_post, self.P_post, *self.work, self.na, self.r)
+            return np.array(self.z_post[: self.n].T, dtype=float)  # a copy (see below)
+        x_meas = np.asarray(x_seen.T, dtype=self.dtype)
+        y = np.empty((self.r, x_meas.shape[1]), self.dtype)
+        self.ops.observer_update(KERNEL_KINDS[self.kind], x_meas, self.z_pred, self.P_pred, self.H, self.R, self.gain, self.measured, y,
+                                 self.innovation, self.z_post, self.P_post, *self.work, self.n, self.na, self.r)
+        return np.array(self.z_post[: self.n].T, dtype=float)  # a copy: the next update writes z_post in place (a float64 view would alias x_seen_prev)
 
     def theta(self, alive: np.ndarray, theta: np.ndarray) -> np.ndarray:
         """The joint EKF's parameter estimate (B, p) where ``alive``, ``theta`` elsewhere."""
@@ -203,32 +217,73 @@ class ObserverSlot:
             The values the law used (the controller's, with theta-hat in the unknown
             parameters' columns for an estimating controller).
         alive : ndarray of bool, shape (B,)
-            Runs still going (a stopped run keeps its estimate).
+            Runs still going (unused: a stopped run goes on predicting, and the engine masks its estimate).
         """
         if self.kind == "filter":
             return
-        n = self.n
-        x_post = np.asarray(self.z_post[:n].T, dtype=float)
-        u = np.asarray(u_applied, dtype=float)
-        if self.kind == "luenberger":  # no Jacobian: the one definition's plant step on the model
-            from dtctl.sim.plants import map_step, zoh_step
-
-            with np.errstate(all="ignore"):
-                if self.model.kind == "zoh":
-                    x_next = zoh_step(self.model_ops, x_post, u, values, self.period, self.model.substeps)
-                else:
-                    x_next = map_step(self.model_ops, x_post, u, values)
-        else:
-            x_next, Jx, Jt = self.model.predict(x_post, u, values, self.period)
-        ok = alive & np.all(np.isfinite(x_next), axis=1)
-        self.z_pred[:] = self.z_post
-        self.z_pred[:n] = np.where(ok[:, None], x_next, x_post).T
+        period = self.period / self.model.substeps
+        w = self.predict_work
+        self.predictor.observer_predict(KERNEL_KINDS[self.kind], self.model.kind == "zoh", self.z_post, np.asarray(u_applied, dtype=float),
+                                        np.ascontiguousarray(np.asarray(values, dtype=float).T), period, int(self.model.substeps),
+                                        self.n, self.p, self.na, self.x_post, self.x_next, self.phi, self.gamma, *w, self.z_pred, self.J)
         if self.kind == "luenberger":
             return
-        self.J[:n, :n] = np.moveaxis(Jx, 0, -1)
-        if self.joint:
-            self.J[:n, n:] = np.moveaxis(Jt, 0, -1)
-        keep = ~ok
-        if keep.any():
-            self.J[:, :, keep] = np.eye(self.na)[:, :, None]
         self.ops.covariance_predict(self.J, self.P_post, self.Q, self.P_pred, self.JP, self.na)
+
+
+def _batch_first(array: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(np.moveaxis(array, -1, 0))
+
+
+def kernel_observer(spec, compiled, dtype) -> dict:
+    """What the compiled kernels need of a spec's observer: flags, per-run batch-first arrays, constants.
+
+    The same initial state, covariances, measurement matrix and fixed gain as
+    :class:`ObserverSlot` (built by it), laid out batch-first (run b's arrays are
+    ``a[b]``) for the kernels' loop over runs; with no observer (``spec.observer``
+    None) the kind is 0 and the arrays are placeholders of the right rank.
+
+    Parameters
+    ----------
+    spec : dtctl.sim.engine.RunSpec
+    compiled : dtctl.numeric.compile.CompiledModel or None
+        (None: only with no observer.)
+    dtype : numpy float type
+        The controller's arithmetic.
+
+    Returns
+    -------
+    dict
+        ``kind`` (:data:`KERNEL_KINDS`), ``zoh``, ``substeps``, ``source_measured``,
+        ``record``, ``filtered``, ``pole``, ``options`` (forgetting or resetting),
+        ``forgetting``, ``reset_trace``, ``estimates`` (whether RLS / projection
+        runs beside the observer), ``measured`` (r,), ``H`` (r, na), ``Q`` (na, na),
+        ``R`` (r, r), ``gain`` (n, r), and per run ``z`` (B, na), ``P`` (B, na, na).
+    """
+    F = np.dtype(dtype).type
+    B = spec.batch
+    n = np.asarray(spec.x0).reshape(B, -1).shape[1]
+    setup = spec.observer
+    out = {"kind": 0, "zoh": False, "substeps": 1, "source_measured": True, "record": setup is not None, "filtered": False,
+           "pole": F(0.0), "options": False, "forgetting": F(1.0), "reset_trace": F(0.0), "estimates": True,
+           "measured": np.zeros(1, np.int64), "H": np.zeros((1, n), dtype), "Q": np.zeros((n, n), dtype), "R": np.zeros((1, 1), dtype),
+           "gain": np.zeros((n, 1), dtype), "z": np.zeros((B, n), dtype), "P": np.zeros((B, n, n), dtype)}
+    if setup is None:
+        return out
+    estimation = setup.estimation
+    out["estimates"] = estimation.type != "none" and setup.observer.type != "joint-ekf"
+    out["filtered"] = estimation.type == "filtered-rls"
+    out["pole"] = F(np.exp(-estimation.bandwidth * float(np.asarray(spec.period, dtype=float).reshape(-1)[0])))
+    out["options"] = estimation.forgetting != 1.0 or estimation.reset_trace > 0
+    out["forgetting"], out["reset_trace"] = F(estimation.forgetting), F(estimation.reset_trace)
+    slot = ObserverSlot(spec, compiled, None, dtype)
+    out["source_measured"] = slot.source_measured
+    out["kind"] = KERNEL_KINDS[slot.kind]
+    if slot.kind == "filter":
+        return out
+    out.update(zoh=slot.model.kind == "zoh", substeps=int(slot.model.substeps), measured=np.ascontiguousarray(slot.measured),
+               H=np.ascontiguousarray(slot.H[..., 0]), Q=np.ascontiguousarray(slot.Q[..., 0]), R=np.ascontiguousarray(slot.R[..., 0]),
+               z=_batch_first(slot.z_pred), P=_batch_first(slot.P_pred))
+    if slot.kind == "luenberger":
+        out["gain"] = np.ascontiguousarray(slot.gain[..., 0])
+    return out

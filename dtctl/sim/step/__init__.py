@@ -24,6 +24,7 @@ STEP_FUNCTIONS = (
     estimators.spd_solve,
     estimators.projection_update,
     estimators.rls_options,
+    estimators.estimator_step,
     observers.matrix_product,
     observers.symmetrize,
     observers.covariance_predict,
@@ -32,10 +33,17 @@ STEP_FUNCTIONS = (
     observers.kalman_update,
     observers.luenberger_update,
     observers.regressor_lowpass,
+    observers.map_tangent_step,
+    observers.tangent_stage,
+    observers.rk4_tangent_step,
+    observers.observer_update,
+    observers.observer_predict,
     plants.discrete_step,
     plants.rk4_step,
     metrics.running_max,
     metrics.within_bound,
+    metrics.output_metrics,
+    metrics.record_sample,
     sensors.clip,
     sensors.wrap,
     sensors.quantize,
@@ -63,6 +71,7 @@ _ARGUMENTS = {
     "model_law": "state",
     "model_observation": "transition",
     "model_regressor": "transition",
+    "model_tangent": "with_input",
 }
 
 
