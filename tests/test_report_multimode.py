@@ -150,7 +150,7 @@ def test_test_bed_runs_share_the_kernel_and_observers_stay_on_numpy():
     for name in names:
         spec = build_run(prepared.case, prepared.analysis, prepared.compiled, name, record=False)
         if spec.observer is not None:
-            assert engines[name] == "auto", name  # observers run on numpy only (issue 15)
+            assert engines[name] == "auto", name  # an observer compiles a kernel of its own: auto decides per run
         elif spec.plant == "testbed":
             # alone, each test-bed run is below auto's bound (numpy); together they are above the task's
             assert estimated_numpy_seconds(spec) < KERNEL_TASK_SECONDS and engines[name] == "numba", name

@@ -254,8 +254,8 @@ def _engines(prepared: PreparedCase, names) -> dict:
     ``dtctl simulate``'s ``auto`` judges each run alone against a cold JIT, so
     short test-bed and ``plant_case`` runs stay on numpy even when a report
     runs a dozen of them; here the runs one compiled loop covers are judged
-    together (:data:`KERNEL_TASK_SECONDS`).  Observers and the plants the
-    kernel does not cover keep ``auto`` (numpy).  The two engines agree to
+    together (:data:`KERNEL_TASK_SECONDS`).  Observers (each its own
+    kernel) and the plants the kernel does not cover keep ``auto``.  The two engines agree to
     rounding (docs/speed.md, engines near a frontier).
     """
     from dtctl.sim.backend import estimated_numpy_seconds, kernel_supports
@@ -266,7 +266,9 @@ def _engines(prepared: PreparedCase, names) -> dict:
     groups: dict = {}
     for name in names:
         spec = build_run(prepared.case, prepared.analysis, prepared.compiled, name, record=False)
-        if kernel_supports(spec):
+        # an observer's run compiles a loop of its own (one per observer model, a cold JIT of about
+        # 30 s against 2-6 s of numpy per run): it keeps auto's per-run choice
+        if kernel_supports(spec) and getattr(spec, "observer", None) is None:
             groups.setdefault(_loop_key(spec), []).append((name, estimated_numpy_seconds(spec)))
     engines = {name: "auto" for name in names}
     for members in groups.values():

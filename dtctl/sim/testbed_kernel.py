@@ -30,6 +30,7 @@ from dtctl.sim.codegen import _filler, generate_functions
 from dtctl.sim.engine import BatchResult, RunSpec, Trajectories, recording_interval
 from dtctl.sim.estimators import check_projection, rls_init, rls_weight
 from dtctl.sim.jitcache import disk_cached
+from dtctl.sim.kernel import _reference_table
 from dtctl.sim.observer import kernel_observer
 from dtctl.sim.step import numba_backend
 from dtctl.sim.step.constants import PROGRESS_EVERY, STEADY_STATE_FRACTION
@@ -473,10 +474,7 @@ def run_testbed_compiled(spec: RunSpec, kernel: TestbedKernel, reference_values,
     pd = spec.controller == "pd"
     gains = [np.array(np.broadcast_to(np.asarray(v if pd else 0.0, dtype=float), (B,))).astype(F) for v in (spec.kp, spec.kd)]
     length = steps + g + 1
-    ym_all = np.asarray(reference_values(np.arange(length)), dtype=np.float64)
-    if ym_all.shape != (B, length):
-        raise ValueError(f"reference_values must return shape ({B}, {length}), got {ym_all.shape}")
-    ym, ym_row = np.ascontiguousarray(ym_all), np.arange(B, dtype=np.int64)
+    ym, ym_row = _reference_table(reference_values, B, length)  # in chunks; one row when the runs share it (as the kernel)
     noise = testbed_noise(board, steps)
     x0 = _f64(spec.x0, (B, n))
     count0 = HARDWARE.encoder_count(x0[:, board.hub], c["per_turn"], c["two_pi"])
