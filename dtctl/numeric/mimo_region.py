@@ -58,8 +58,23 @@ MAX_DEGREE = 8
 """Relative degrees searched up to this (a mechanical output has g_i = 2 on the Euler model)."""
 
 
+class _NamedValues:
+    """The values vector by name (``value_symbols``, ``defaults``): shared by the two linearizations."""
+
+    def index(self, name: str) -> int:
+        """Position of the value named ``name`` in the values vector."""
+        return [s.name for s in self.value_symbols].index(name)
+
+    def values_with(self, **changes) -> np.ndarray:
+        """The defaults with some values replaced by name."""
+        out = self.defaults.copy()
+        for name, value in changes.items():
+            out[self.index(name)] = float(value)
+        return out
+
+
 @dataclass(frozen=True)
-class MechanicalLinearization:
+class MechanicalLinearization(_NamedValues):
     """The compiled linearization of a mechanical MIMO case at its equilibrium.
 
     Attributes
@@ -84,17 +99,6 @@ class MechanicalLinearization:
     defaults: np.ndarray
     functions: dict
     period_symbol: object
-
-    def index(self, name: str) -> int:
-        """Position of the value named ``name`` in the values vector."""
-        return [s.name for s in self.value_symbols].index(name)
-
-    def values_with(self, **changes) -> np.ndarray:
-        """The defaults with some values replaced by name."""
-        out = self.defaults.copy()
-        for name, value in changes.items():
-            out[self.index(name)] = float(value)
-        return out
 
     def continuous(self, values) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(A_c, B_c, C) at the values (module docstring)."""
@@ -129,7 +133,7 @@ class MechanicalLinearization:
 
 
 @dataclass(frozen=True)
-class MapLinearization:
+class MapLinearization(_NamedValues):
     """The compiled Jacobians of a discrete map at its equilibrium (any MIMO model; no mechanics needed).
 
     Attributes
@@ -146,17 +150,6 @@ class MapLinearization:
     value_symbols: tuple
     defaults: np.ndarray
     functions: dict
-
-    def index(self, name: str) -> int:
-        """Position of the value named ``name`` in the values vector."""
-        return [s.name for s in self.value_symbols].index(name)
-
-    def values_with(self, **changes) -> np.ndarray:
-        """The defaults with some values replaced by name."""
-        out = self.defaults.copy()
-        for name, value in changes.items():
-            out[self.index(name)] = float(value)
-        return out
 
     def discrete(self, values) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(Phi, Gamma, C) at the values."""

@@ -129,7 +129,7 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
     linearizing_input, pd_input = step.linearizing_input, step.pd_input
     estimator_step = step.estimator_step
     discrete_step, rk4_step = plant_step.discrete_step, plant_step.rk4_step
-    observer_update, observer_predict = step.observer_update, step.observer_predict
+    observer_sample, observer_predict = step.observer_sample, step.observer_predict
     covariance_predict = step.covariance_predict
     running_max, within_bound = step.running_max, step.within_bound
     output_metrics, record_sample = plant_step.output_metrics, step.record_sample
@@ -217,16 +217,8 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
                 for i in range(n):
                     seen[i] = x[i]
                     xl[i] = x[i]
-                if obs_kind != 0:
-                    observer_update(obs_kind, x, z_pred, P_pred, H, Ro, obs_gain, measured, y_o, innovation, z_post, P_post,
-                                    HP, So, Kt, IKH, Aw, KR, n, na, ro)
-                    for i in range(n):
-                        xl[i] = z_post[i]
-                        if not source_measured:
-                            seen[i] = z_post[i]
-                    if joint:
-                        for j in range(p):
-                            theta[j] = z_post[n + j]
+                observer_sample(obs_kind, x, z_pred, P_pred, H, Ro, obs_gain, measured, y_o, innovation, z_post, P_post,
+                                HP, So, Kt, IKH, Aw, KR, n, na, ro, xl, seen, theta, source_measured, joint, p)
 
                 # --- the estimator on the last transition, as measured (dtctl.sim.step.estimators)
                 if estimator != 0 and k > 0:

@@ -53,7 +53,7 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
     hw = numba_backend(plant_fns, _JIT_OPTIONS)
     linearizing_input, pd_input = ctl.linearizing_input, ctl.pd_input
     estimator_step = ctl.estimator_step
-    observer_update, covariance_predict = ctl.observer_update, ctl.covariance_predict
+    observer_sample, covariance_predict = ctl.observer_sample, ctl.covariance_predict
     observer_predict = hw.observer_predict  # the observer's model in float64, as the numpy engine's
     scaled_reading, velocity_filter = ctl.scaled_reading, ctl.velocity_filter
     rk4_step, running_max, within_bound = hw.rk4_step, hw.running_max, hw.within_bound
@@ -178,17 +178,11 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
                     xl[i] = seen[i]
 
                 # --- the observer's measurement update (dtctl.sim.step.observers) ------------
-                if obs_kind != 0:
-                    observer_update(obs_kind, seen, z_pred, P_pred, H, Ro, obs_gain, measured, y_o, innovation, z_post, P_post,
-                                    HP, So, Kt, IKH, Aw, KR, n, na, ro)
-                    for i in range(n):
-                        xl[i] = z_post[i]
-                        if not source_measured:
-                            seen[i] = z_post[i]
-                    if joint:
-                        for j in range(p):
-                            theta[j] = z_post[n + j]
-                            theta_seen[j] = np.float64(z_post[n + j])
+                observer_sample(obs_kind, seen, z_pred, P_pred, H, Ro, obs_gain, measured, y_o, innovation, z_post, P_post,
+                                HP, So, Kt, IKH, Aw, KR, n, na, ro, xl, seen, theta, source_measured, joint, p)
+                if obs_kind != 0 and joint:
+                    for j in range(p):
+                        theta_seen[j] = np.float64(z_post[n + j])
 
                 # --- the estimator on the last transition, as the board measured it ----------
                 if estimator != 0 and k > 0:

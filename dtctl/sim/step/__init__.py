@@ -37,6 +37,7 @@ STEP_FUNCTIONS = (
     observers.tangent_stage,
     observers.rk4_tangent_step,
     observers.observer_update,
+    observers.observer_sample,
     observers.observer_predict,
     plants.discrete_step,
     plants.rk4_step,

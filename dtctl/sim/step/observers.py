@@ -40,7 +40,7 @@ from __future__ import annotations
 
 __all__ = [
     "covariance_predict", "kalman_update", "luenberger_update", "map_tangent_step", "matrix_product", "measured_innovation",
-    "observer_predict", "observer_update", "output_innovation", "regressor_lowpass", "rk4_tangent_step", "symmetrize", "tangent_stage",
+    "observer_predict", "observer_sample", "observer_update", "output_innovation", "regressor_lowpass", "rk4_tangent_step", "symmetrize", "tangent_stage",
 ]
 
 
@@ -492,6 +492,43 @@ def observer_update(kind, x_meas, z_pred, P_pred, H, R, gain, measured, y, innov
         luenberger_update(z_pred, gain, innovation, z_post, n, r)
     else:
         kalman_update(z_pred, P_pred, H, innovation, R, z_post, P_post, HP, S, Kt, IKH, A, KR, na, r)
+    return None
+
+
+def observer_sample(kind, x_meas, z_pred, P_pred, H, R, gain, measured, y, innovation, z_post, P_post, HP, S, Kt, IKH, A, KR,
+                    n, na, r, xl, seen, theta, source_measured, joint, p):
+    """A kernel's sample of the observer: :func:`observer_update`, then what the law and the estimator read.
+
+    With an observer (``kind`` != 0) the law reads the estimate (``xl``), the
+    estimator too unless its source is the measurement, and the joint EKF's
+    parameter states replace theta.  Without one, nothing is written.
+
+    Parameters
+    ----------
+    kind, x_meas, z_pred, P_pred, H, R, gain, measured, y, innovation, z_post, P_post, HP, S, Kt, IKH, A, KR, n, na, r
+        As :func:`observer_update`.
+    xl : array, shape (n,)
+        The state the law reads (written).
+    seen : array, shape (n,)
+        The state the estimator reads (written unless ``source_measured``).
+    theta : array, shape (p,)
+        The estimates (written by the joint EKF).
+    source_measured, joint : bool
+    p : int
+
+    Returns
+    -------
+    None
+    """
+    if kind != 0:
+        observer_update(kind, x_meas, z_pred, P_pred, H, R, gain, measured, y, innovation, z_post, P_post, HP, S, Kt, IKH, A, KR, n, na, r)
+        for i in range(n):
+            xl[i] = z_post[i]
+            if not source_measured:
+                seen[i] = z_post[i]
+        if joint:
+            for j in range(p):
+                theta[j] = z_post[n + j]
     return None
 
 
