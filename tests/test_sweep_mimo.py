@@ -25,7 +25,7 @@ from dtctl.errors import CaseError
 from dtctl.sweep.api import run_definition
 from dtctl.sweep.execute import SweepInterrupted
 from dtctl.sweep.grid import parse_grid
-from dtctl.sweep.plan import SweepDefinition
+from dtctl.sweep.plan import SweepDefinition, make_plan
 
 ELBOW = CASES / "mimo" / "arm2-flexible.yaml"
 RIGID = CASES / "arm2-rigid.yaml"
@@ -173,8 +173,8 @@ def test_cli_sweeps_a_mimo_case_and_refuses_what_it_cannot_run(tmp_path):
     assert result.exit_code == 0, result.output
     summary = json.loads(result.output)
     assert summary["cells"] == 3 and summary["stable"] == 3 and summary["engine"] == "numpy"
-    numba = CliRunner().invoke(cli, ["sweep", str(RIGID), "--scenario", "nominal", "--grid", "ML=0.1:1:3", "--engine", "numba", "--out", str(tmp_path / "b")])
-    assert numba.exit_code == 2 and "--engine" in numba.output and "several inputs" in numba.output
+    with pytest.raises(CaseError, match="several inputs runs on numpy or numba"):  # the library's SweepDefinition takes any name
+        make_plan(SweepDefinition(str(RIGID), "nominal", (parse_grid("ML=0.1:1:3"),), steps=20, engine="c"))
     axis = CliRunner().invoke(cli, ["sweep", str(RIGID), "--scenario", "nominal", "--grid", "beta7=0:1:2", "--out", str(tmp_path / "c")])
     assert axis.exit_code == 2 and "cannot sweep 'beta7'" in axis.output and "internal error" not in axis.output
 
@@ -255,3 +255,29 @@ def test_the_pd_loop_matches_python_control_feedback():
     closed = control.feedback(plant, pd, sign=1)
     ours = np.linalg.eigvals(loop_matrix(lin, plant_values, law_values, "pd", kp=kp, kd=kd, period=T))
     assert_same_spectrum(ours, control.poles(closed), atol=1e-10)
+
+
+def test_a_mimo_sweep_on_the_kernel_makes_the_numpy_table(tmp_path):
+    """``engine: numba``: the MIMO kernel (dtctl.sim.mimo_kernel) runs every cell; the plan and summary say so.
+
+    The kernel performs the numpy loop's IEEE operations in the same order (the rigid arm's model
+    calls sin/cos only, the C library's in both engines here), so the tables agree to 1e-11 of
+    each column's size: the tolerance of tests/test_mimo_kernel.py, measured bit for bit on this
+    machine.
+    """
+    tables = {}
+    for engine in ("numpy", "numba"):
+        definition = SweepDefinition(str(RIGID), "adaptive", (parse_grid("ML=0.2:1.4:4"),), steps=200, engine=engine)
+        report = run_definition(definition, tmp_path / engine)
+        assert report.to_dict()["engine"] == engine
+        tables[engine] = report.outcome.table
+    numpy_table, numba_table = tables["numpy"], tables["numba"]
+    assert list(numpy_table) == list(numba_table)
+    assert np.all(numpy_table["stable"]) and np.array_equal(numba_table["stable"], numpy_table["stable"])
+    for name in numpy_table:
+        a, b = np.asarray(numpy_table[name]), np.asarray(numba_table[name])
+        if a.dtype.kind == "f":
+            scale = max(1.0, float(np.nanmax(np.abs(a)))) if np.isfinite(a).any() else 1.0
+            assert np.allclose(a, b, rtol=0.0, atol=1e-11 * scale, equal_nan=True), name
+        else:
+            assert np.array_equal(a, b), name

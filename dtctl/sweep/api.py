@@ -215,7 +215,7 @@ def use_threads(plan, runner) -> bool:
     Processes and dask workers run one thread each (they are the parallelism;
     numba's default threading layer must not be entered from two threads).
     """
-    if plan.engine != "numba" or not isinstance(runner, SerialRunner):
+    if plan.engine != "numba" or not isinstance(runner, SerialRunner) or plan.mimo:  # the MIMO kernel is serial
         return False
     import numba
 

@@ -31,8 +31,9 @@ import sympy
 
 from dtctl.errors import CaseError
 
-ENGINES = {"numpy": ("dtctl.sim.mimo_batch", "simulate_mimo")}
-"""Engine name -> (module, function) of a MIMO closed-loop engine with the signature of ``simulate_mimo``."""
+ENGINES = {"numpy": ("dtctl.sim.mimo_batch", "simulate_mimo"), "numba": ("dtctl.sim.mimo_kernel", "simulate_mimo_compiled")}
+"""Engine name -> (module, function) of a MIMO closed-loop engine: ``simulate_mimo``'s signature, or
+``simulate_mimo_compiled``'s (the compiled kernel after the model: :func:`engine_function` binds it)."""
 
 PLANTS = ("discrete", "zoh")
 """The plants of a MIMO sweep (those of :mod:`dtctl.sim.mimo_scenario`)."""
@@ -113,8 +114,8 @@ def check_mimo_definition(case, definition, targets) -> None:
     CaseError
     """
     file = case.file
-    if definition.engine not in ("auto", "numpy"):
-        raise CaseError.single(file, "--engine", f"{definition.engine}: the loop of several inputs runs on the numpy engine only (docs/mimo.md)")
+    if definition.engine not in ("auto", *ENGINES):
+        raise CaseError.single(file, "--engine", f"{definition.engine}: a sweep of several inputs runs on {' or '.join(ENGINES)} (docs/mimo.md)")
     plant = definition.plant or case.spec.scenarios[definition.scenario].plant
     if plant not in PLANTS:
         raise CaseError.single(file, "--plant", f"a case with several inputs is swept with plant {' or '.join(PLANTS)}, not {plant}")
@@ -239,12 +240,35 @@ def loop_columns(found: MimoPrepared, base: dict, cells: dict) -> dict:
     return {"loop_radius": radius, "loop_radius_true": radius_true, "loop_stable": stable}
 
 
-def engine_function(name: str):
-    """The MIMO engine called ``name`` (:data:`ENGINES`)."""
+def engine_function(name: str, found: MimoPrepared | None = None):
+    """The MIMO engine called ``name`` (:data:`ENGINES`), as a function of ``simulate_mimo``'s signature.
+
+    Parameters
+    ----------
+    name : {"numpy", "numba"}
+    found : MimoPrepared, optional
+        The prepared case (needed by ``numba``: its kernel is compiled, or loaded from the disk
+        cache, once per prepared case and kept in ``found.compiled.built``).
+
+    Returns
+    -------
+    callable
+    """
+    import functools
     import importlib
 
     module, function = ENGINES[name]
-    return getattr(importlib.import_module(module), function)
+    engine = getattr(importlib.import_module(module), function)
+    if name != "numba":
+        return engine
+    from dtctl.sim.mimo_kernel import compile_mimo_kernel
+
+    return functools.partial(_on_kernel, engine, compile_mimo_kernel(found.analysis, found.compiled))
+
+
+def _on_kernel(engine, kernel, compiled, alpha, references, steps, **options):
+    """``simulate_mimo_compiled`` called as ``simulate_mimo`` is."""
+    return engine(compiled, kernel, alpha, references, steps, **options)
 
 
 def _steps(plan, scenario_steps: int, period: np.ndarray) -> np.ndarray:
@@ -294,7 +318,7 @@ def run_mimo_points(plan, values, simulate: bool = True) -> dict:
             out[name] = np.zeros(count, dtype={"int": np.int64, "bool": bool, "float": float}[kind])
     steps = _steps(plan, int(base["steps"]), cells["period"])
     out["steps"][:] = steps
-    engine = engine_function(plan.engine)
+    engine = engine_function(plan.engine, found)
     alpha = [channel.alpha for channel in found.analysis.tracking.channels]
     fixed = {k: base[k] for k in ("controller", "plant", "P0", "R", "estimator", "gain", "offset") if k in base}
     for rows in _groups(cells, steps):
@@ -371,7 +395,7 @@ def mimo_plan_parts(definition, case, text: str, targets) -> dict:
     missing = [g for g in ("kp", "kd") if base["controller"] == "pd" and base.get(g) is None and g not in gains]
     if missing:
         raise CaseError.single(case.file, f"scenarios.{definition.scenario}", f"a pd scenario needs {' and '.join(missing)} (in the case or as an axis)")
-    return {"output_names": output_names(found.case.model.m), "engine": "numpy"}
+    return {"output_names": output_names(found.case.model.m), "engine": "numba" if definition.engine == "numba" else "numpy"}
 
 
 class _Probe:
