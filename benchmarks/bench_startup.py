@@ -44,24 +44,13 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))  # dtctl.testing of this tree (the timed children get their tree by PYTHONPATH)
+from dtctl.testing.small_cases import ONE_STATE_CASE  # noqa: E402
+
 HELP_BUDGET_S = 0.3
 FORBIDDEN_AT_ANALYZE = ("control", "cvxpy", "numba", "matplotlib", "dask", "scipy.signal", "scipy.optimize")
 
-ONE_STATE = """name: one-state
-kind: discrete
-states: [x]
-input: u
-parameters:
-  a: {value: 0.5}
-  b: {value: 2.0, unknown: true}
-dynamics:
-  x: a*x + b*u
-output: x
-tracking:
-  poles: [0.2]
-lyapunov:
-  Q: 1
-"""
+ONE_STATE = ONE_STATE_CASE
 
 
 def _cpu_of(command: list[str], tree: Path, timeout: float) -> float | None:

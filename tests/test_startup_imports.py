@@ -18,6 +18,8 @@ from pathlib import Path
 
 import pytest
 
+from dtctl.testing.small_cases import ONE_STATE_CASE
+
 ROOT = Path(__file__).resolve().parents[1]
 
 # never needed by analyze of a small case or by a kernel/numpy simulation (docs/speed.md, "Start-up")
@@ -38,21 +40,7 @@ PROBE = textwrap.dedent(
 )
 WATCHED = HEAVY + ("numpy", "sympy", "scipy.linalg", "pydantic", "rich")
 
-ONE_STATE = """name: one-state
-kind: discrete
-states: [x]
-input: u
-parameters:
-  a: {value: 0.5}
-  b: {value: 2.0, unknown: true}
-dynamics:
-  x: a*x + b*u
-output: x
-tracking:
-  poles: [0.2]
-lyapunov:
-  Q: 1
-"""
+ONE_STATE = ONE_STATE_CASE
 
 
 def _loaded(tmp_path, *args) -> tuple[set[str], str]:
