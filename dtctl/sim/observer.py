@@ -192,10 +192,8 @@ class ObserverSlot:
         if self.C is not None:  # the case's output(s), linear in the states: y = C x (numpy engine only, sim/backend.py)
             y = np.asarray((x_seen @ self.model.output_rows.T).T, dtype=self.dtype)
             self.ops.output_innovation(y, self.z_pred, self.C, self.innovation, self.n, self.r)
-            if self.kind == "luenberger":
-                self.ops.luenberger_update(self.z_pred, self.gain, self.innovation, self.z_post, self.n, self.r)
-            else:
-                self.ops.kalman_update(self.z_pred, self.P_pred, self.H, self.innovation, self.R, self.z_post, self.P_post, *self.work, self.na, self.r)
+            self.ops.observer_correct(KERNEL_KINDS[self.kind], self.z_pred, self.P_pred, self.H, self.R, self.gain, self.innovation,
+                                      self.z_post, self.P_post, *self.work, self.n, self.na, self.r)
             return np.array(self.z_post[: self.n].T, dtype=float)  # a copy (see below)
         x_meas = np.asarray(x_seen.T, dtype=self.dtype)
         y = np.empty((self.r, x_meas.shape[1]), self.dtype)

@@ -36,6 +36,7 @@ STEP_FUNCTIONS = (
     observers.map_tangent_step,
     observers.tangent_stage,
     observers.rk4_tangent_step,
+    observers.observer_correct,
     observers.observer_update,
     observers.observer_sample,
     observers.observer_predict,

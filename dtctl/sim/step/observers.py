@@ -40,7 +40,7 @@ from __future__ import annotations
 
 __all__ = [
     "covariance_predict", "kalman_update", "luenberger_update", "map_tangent_step", "matrix_product", "measured_innovation",
-    "observer_predict", "observer_sample", "observer_update", "output_innovation", "regressor_lowpass", "rk4_tangent_step", "symmetrize", "tangent_stage",
+    "observer_correct", "observer_predict", "observer_sample", "observer_update", "output_innovation", "regressor_lowpass", "rk4_tangent_step", "symmetrize", "tangent_stage",
 ]
 
 
@@ -488,6 +488,33 @@ def observer_update(kind, x_meas, z_pred, P_pred, H, R, gain, measured, y, innov
     for i in range(r):
         y[i] = x_meas[measured[i]]
     measured_innovation(y, z_pred, measured, innovation, r)
+    observer_correct(kind, z_pred, P_pred, H, R, gain, innovation, z_post, P_post, HP, S, Kt, IKH, A, KR, n, na, r)
+    return None
+
+
+def observer_correct(kind, z_pred, P_pred, H, R, gain, innovation, z_post, P_post, HP, S, Kt, IKH, A, KR, n, na, r):
+    """The observer's correction from an innovation: the fixed gain (``kind`` 3) or the (joint) EKF's Joseph form.
+
+    Parameters
+    ----------
+    kind : int
+    z_pred, P_pred : arrays, shapes (na,), (na, na)
+        The prediction.
+    H, R : arrays, shapes (r, na), (r, r)
+    gain : array, shape (n, r)
+        The fixed gain (``kind`` 3).
+    innovation : array, shape (r,)
+        y - the predicted measurement (:func:`measured_innovation` or :func:`output_innovation`).
+    z_post, P_post : arrays, shapes (na,), (na, na)
+        Written (P_post not with ``kind`` 3).
+    HP, S, Kt, IKH, A, KR : arrays
+        ``kalman_update``'s workspaces.
+    n, na, r : int
+
+    Returns
+    -------
+    None
+    """
     if kind == 3:
         luenberger_update(z_pred, gain, innovation, z_post, n, r)
     else:
