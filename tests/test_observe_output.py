@@ -180,16 +180,154 @@ def test_the_output_feedback_case_is_ch3_partial_with_observers():
     assert all("observer" in s for n, s in output["scenarios"].items() if n not in ("adaptive", "nominal"))
 
 
-def test_an_observer_measuring_an_output_runs_on_numpy_and_numba_is_refused_with_the_reason(ch3):
-    """The kernels sequence state measurements only (observer_update): y = C x goes to numpy under auto."""
+METRICS = ("max_error", "steady_state_error", "max_input", "estimation_error", "held_steps", "unstable_at", "stable")
+TRACES = ("x", "y", "y_m", "u", "theta", "x_hat")
+OBSERVED = ("adaptive-joint", "nominal-ekf", "nominal-luenberger")
+"""The scenarios whose observer measures y = x3 + x4 only."""
+
+
+@pytest.fixture(scope="module")
+def kernel(ch3):
+    pytest.importorskip("numba")
+    from dtctl.sim.kernel import compile_kernel
+
+    _case, analysis, compiled = ch3
+    return compile_kernel(analysis, compiled)
+
+
+def _kernel_run(ch3, kernel, name):
+    from dtctl.sim.kernel import run_batch_compiled
+    from dtctl.sim.scenario import build_run, reference_function
+
+    case, analysis, compiled = ch3
+    spec = build_run(case, analysis, compiled, name)
+    return run_batch_compiled(spec, kernel, reference_function(case, spec), compiled=compiled)
+
+
+def _differences(a, b) -> list:
+    """The BatchResult fields (metrics, trajectories) whose bytes differ."""
+    out = []
+    for field in METRICS:
+        x, y = getattr(a, field), getattr(b, field)
+        if (x is None) != (y is None) or (x is not None and not np.array_equal(x, y, equal_nan=True)):
+            out.append(field)
+    for field in TRACES:
+        x, y = getattr(a.trajectories, field), getattr(b.trajectories, field)
+        if (x is None) != (y is None) or (x is not None and not np.array_equal(x, y, equal_nan=True)):
+            out.append("trajectories." + field)
+    return out
+
+
+def test_an_observer_measuring_an_output_is_sequenced_by_the_kernel(ch3):
+    """y = C x is observer_update's structural ``outputs`` path on every engine: auto and numba may take the kernel."""
     from dtctl.sim.backend import choose_engine, kernel_supports
+    from dtctl.sim.observer import kernel_observer
     from dtctl.sim.scenario import build_run
 
     case, analysis, compiled = ch3
-    spec = build_run(case, analysis, compiled, "nominal-ekf")
-    assert spec.observer.model.output_rows is not None and not kernel_supports(spec)
-    assert choose_engine(spec, compiled, "auto") == "numpy"
-    with pytest.raises(ValueError, match="measuring an output"):
-        choose_engine(spec, compiled, "numba")
-    full = build_run(case, analysis, compiled, "adaptive")  # no observer: the kernel covers it
+    for name in OBSERVED:
+        spec = build_run(case, analysis, compiled, name)
+        assert spec.observer.model.output_rows is not None and kernel_supports(spec)
+        assert choose_engine(spec, compiled, "numba") == "numba"
+        obs = kernel_observer(spec, compiled, np.float64)
+        assert obs["outputs"]  # C = H[:, :n] = [0, 0, 1, 1], the joint EKF's parameter columns zero
+        np.testing.assert_array_equal(obs["H"][:, :4], [[0.0, 0.0, 1.0, 1.0]])
+        assert not obs["H"][:, 4:].any()
+    full = build_run(case, analysis, compiled, "adaptive")  # no observer
     assert kernel_supports(full)
+
+
+@pytest.mark.parametrize("name", OBSERVED)
+def test_an_observer_measuring_an_output_is_bit_for_bit_on_the_kernel(ch3, runs, kernel, name):
+    # float64 on both engines and no elementary function in eq 3.30's map or its Jacobians (x4**2 is
+    # x4*x4 in both printers): y = C x, the innovation, the Joseph-form / fixed-gain update and the
+    # prediction are the same IEEE operations in the same order, so every byte agrees
+    numpy_run = runs[name]
+    kernel_run = _kernel_run(ch3, kernel, name)
+    assert numpy_run.stable[0]
+    assert _differences(numpy_run, kernel_run) == []
+
+
+def test_the_kernel_comparison_sees_the_measurement(ch3, runs, kernel, monkeypatch):
+    """The kernel told to measure the state x1 (measured[0] = 0) instead of y = C x: the runs differ."""
+    import dtctl.sim.kernel as module
+
+    original = module.kernel_observer
+
+    def states(spec, compiled, dtype):
+        return {**original(spec, compiled, dtype), "outputs": False}
+
+    monkeypatch.setattr(module, "kernel_observer", states)
+    changed = _kernel_run(ch3, kernel, "nominal-ekf")
+    assert "trajectories.x_hat" in _differences(runs["nominal-ekf"], changed)
+
+
+def _update_case(seed=5, n=4, p=2, r=2, B=6):
+    """Random batch-last arrays for observer_update: a joint-EKF-sized prediction (na = n + p), C (r, n), H = [C, 0]."""
+    rng = np.random.default_rng(seed)
+    na = n + p
+    C = rng.normal(size=(r, n))
+    H = np.zeros((r, na))
+    H[:, :n] = C
+    root = rng.normal(size=(na, na))
+    P = root @ root.T + na * np.eye(na)  # well conditioned: cond < 10
+    R = np.diag(rng.uniform(0.5, 1.5, r))
+    gain = rng.normal(size=(n, r))
+    z = rng.normal(size=(na, B))
+    x_meas = rng.normal(size=(n, B))
+
+    def tile(a):
+        return np.ascontiguousarray(np.repeat(a[..., None], B, axis=-1))
+
+    return SimpleNamespace(n=n, na=na, r=r, B=B, C=C, H=H, P=P, R=R, gain=gain, z=z, x_meas=x_meas, tile=tile)
+
+
+def _observer_update(ops, c, kind, outputs, H, measured):
+    from dtctl.sim.observer import kalman_workspace
+
+    y, innovation = np.zeros((c.r, c.B)), np.zeros((c.r, c.B))
+    z_post, P_post = np.zeros((c.na, c.B)), np.zeros((c.na, c.na, c.B))
+    ops.observer_update(kind, outputs, c.x_meas, c.z, c.tile(c.P), c.tile(H), c.tile(c.R), c.tile(c.gain), measured, y, innovation,
+                        z_post, P_post, *kalman_workspace(c.na, c.r, c.B), c.n, c.na, c.r)
+    return y, innovation, z_post, P_post
+
+
+def test_the_output_measurement_update_against_the_kalman_equations():
+    # observer_update with ``outputs`` (y = C x_meas, C = H[:, :n]) on the numpy binding against numpy's
+    # matrices: y, the innovation y - H z, the fixed-gain update z + K nu and the EKF's
+    # K = P H' (H P H' + R)^-1, x+ = x + K nu, P+ = (I - K H) P (I - K H)' + K R K'.  O(1) numbers, a
+    # 2x2 solve of condition < 10: the two orders of summation agree to a few 1e-15; 1e-12 leaves 100x
+    from dtctl.sim.step import numpy_backend
+
+    ops = numpy_backend(None)
+    c = _update_case()
+    unused = np.zeros(c.r, np.int64)
+    y, innovation, z_post, _ = _observer_update(ops, c, 3, True, c.H, unused)
+    np.testing.assert_allclose(y, c.C @ c.x_meas, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(innovation, c.C @ c.x_meas - c.H @ c.z, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(z_post[: c.n], c.z[: c.n] + c.gain @ innovation, rtol=0, atol=1e-12)
+    y, innovation, z_post, P_post = _observer_update(ops, c, 2, True, c.H, unused)
+    K = np.linalg.solve(c.H @ c.P @ c.H.T + c.R, c.H @ c.P).T
+    IKH = np.eye(c.na) - K @ c.H
+    np.testing.assert_allclose(z_post, c.z + K @ (c.C @ c.x_meas - c.H @ c.z), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(P_post, np.repeat((IKH @ c.P @ IKH.T + K @ c.R @ K.T)[..., None], c.B, axis=-1), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(P_post[:, :, 0], P_post[:, :, 0].T)
+
+
+def test_outputs_that_are_states_give_the_measured_states_update_bit_for_bit():
+    # C with rows of the identity: y_i = 0 x_0 + ... + 1 x_m + ... is x_m exactly (products by 0 and 1 are
+    # exact, adding +-0 to a nonzero number changes nothing), so both structural paths give the same bytes
+    from dtctl.sim.step import numpy_backend
+
+    ops = numpy_backend(None)
+    c = _update_case(seed=8)
+    measured = np.array([2, 0])
+    H = np.zeros((c.r, c.na))
+    H[:, : c.n] = np.eye(c.n)[measured]
+    for kind in (1, 2, 3):
+        by_rows = _observer_update(ops, c, kind, True, H, measured)
+        by_index = _observer_update(ops, c, kind, False, H, measured)
+        for a, b in zip(by_rows, by_index):
+            np.testing.assert_array_equal(a, b)
+    # and the comparison can fail: a C that is not rows of the identity gives another update
+    assert not np.array_equal(_observer_update(ops, c, 1, True, c.H, measured)[2], _observer_update(ops, c, 1, False, H, measured)[2])

@@ -89,6 +89,15 @@ class ObserverModel:
         """Number of measurements."""
         return len(self.measured) if self.output_rows is None else int(self.output_rows.shape[0])
 
+    @property
+    def key(self) -> tuple:
+        """(kind, what is measured, substeps): the compiled loops' key of this model.
+
+        What is measured: the state columns, or ``("C", rows)`` for outputs y = C x.
+        """
+        measured = tuple(self.measured) if self.output_rows is None else ("C", tuple(map(tuple, np.asarray(self.output_rows, dtype=float).tolist())))
+        return (self.kind, measured, int(self.substeps))
+
     def measurement_matrix(self) -> np.ndarray:
         """H of y = H x: shape (r, n) (rows of the identity, or ``output_rows``)."""
         if self.output_rows is not None:

@@ -36,16 +36,10 @@ def kernel_supports(spec: RunSpec) -> bool:
         engines = engines_for(spec.controller, spec.plant, spec.estimator, getattr(spec, "plant_model", None) is not None)
     except ValueError:
         return False
-    # issue 15: both kernels sequence the observers (not with a plant_case plant, not measuring an output y = C x)
-    if getattr(spec, "observer", None) is not None and (getattr(spec, "plant_model", None) is not None or _measures_outputs(spec)):
+    # issue 15: both kernels sequence the observers, measuring states or outputs y = C x (not with a plant_case plant)
+    if getattr(spec, "observer", None) is not None and getattr(spec, "plant_model", None) is not None:
         return False
     return "numba" in engines
-
-
-def _measures_outputs(spec: RunSpec) -> bool:
-    """Whether the observer measures outputs linear in the states (y = C x: the numpy engine's ``output_innovation``)."""
-    model = _observer_model(spec)
-    return model is not None and getattr(model, "output_rows", None) is not None
 
 
 def _testbed_kernel_key(spec: RunSpec):
@@ -103,8 +97,7 @@ def choose_engine(spec: RunSpec, compiled, engine: str = "auto") -> str:
         return engine
     if not kernel_supports(spec):
         if engine == "numba" and getattr(spec, "observer", None) is not None:
-            what = "an observer measuring an output (y = C x)" if _measures_outputs(spec) else "an observer with a plant_case plant"
-            raise ValueError(f"{what} runs on the numpy engine only (this release); use --engine numpy")
+            raise ValueError("an observer with a plant_case plant runs on the numpy engine only (this release); use --engine numpy")
         if engine == "numba":
             raise ValueError(f"the numba engine covers the discrete, zoh and testbed plants (the case's own model or a plant_case), not plant: {spec.plant}; use --engine numpy")
         return "numpy"

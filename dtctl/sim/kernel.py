@@ -140,7 +140,7 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
 
     def loop(k_start, k_stop, steps, controller, plant, estimator, substeps, bound, gain, offset, kp, kd,
              plant_values, controller_values, unknown, ym, ym_row, period, alpha, R, record, view,
-             obs_kind, obs_zoh, obs_substeps, source_measured, record_xhat, lowpass, pole, rls_opts, forgetting, reset_trace,
+             obs_kind, obs_outputs, obs_zoh, obs_substeps, source_measured, record_xhat, lowpass, pole, rls_opts, forgetting, reset_trace,
              measured, H, Q, Ro, obs_gain, P_reset_state,
              x_state, theta_state, P_state, u_prev_state, error_prev_state, alive, unstable_at, held_steps,
              max_error, steady_error, max_input, out_max, out_steady, seen_prev_state, z_state, Pz_state, lp_state,
@@ -217,7 +217,7 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
                 for i in range(n):
                     seen[i] = x[i]
                     xl[i] = x[i]
-                observer_sample(obs_kind, x, z_pred, P_pred, H, Ro, obs_gain, measured, y_o, innovation, z_post, P_post,
+                observer_sample(obs_kind, obs_outputs, x, z_pred, P_pred, H, Ro, obs_gain, measured, y_o, innovation, z_post, P_post,
                                 HP, So, Kt, IKH, Aw, KR, n, na, ro, xl, seen, theta, source_measured, joint, p)
 
                 # --- the estimator on the last transition, as measured (dtctl.sim.step.estimators)
@@ -364,7 +364,7 @@ class Kernel:
         if plant_model is not None:
             key = (key, plant_model.file, tuple(plant_model.view_index), plant_model.state_names)
         if observer_model is not None:
-            key = (key, "observer", observer_model.kind, tuple(observer_model.measured), int(observer_model.substeps))
+            key = (key, "observer", *observer_model.key)
         if key not in self._loops:
             start = time.perf_counter()
             plant_fns, m = None, self.n
@@ -476,7 +476,7 @@ def _no_observer(B: int, n: int) -> dict:
 
 def _observer_arguments(obs: dict, B: int, n: int, p: int, r: int, P0, estimating: bool, rls: bool, record: bool = False):
     """The loop's observer arguments: (the fixed ones, the per-run state carried between chunks)."""
-    fixed = (obs["kind"], obs["zoh"], obs["substeps"], obs["source_measured"], obs["record"] and record, obs["filtered"] and estimating,
+    fixed = (obs["kind"], obs["outputs"], obs["zoh"], obs["substeps"], obs["source_measured"], obs["record"] and record, obs["filtered"] and estimating,
              float(obs["pole"]), obs["options"] and estimating and rls, float(obs["forgetting"]), float(obs["reset_trace"]),
              obs["measured"], obs["H"], obs["Q"], obs["R"], obs["gain"],
              np.array(np.broadcast_to(P0, (B, max(p, 1), max(p, 1))), dtype=np.float64, order="C"))

@@ -128,8 +128,9 @@ class ObserverSlot:
         p = len(compiled.unknown_index)
         self.model, self.n, self.p, self.r = model, n, p, model.r
         self.na = na = n + p if self.joint else n
-        self.measured = None if model.measured is None else np.asarray(model.measured, dtype=np.int64)
-        self.C = None if model.output_rows is None else _tiled(model.output_rows, B, dtype)  # y = C x (an output measured)
+        # what is measured: the states x[measured], or outputs y = C x (C = H[:, :n], observer_update's ``outputs``)
+        self.outputs = model.output_rows is not None
+        self.measured = np.zeros(self.r, np.int64) if self.outputs else np.asarray(model.measured, dtype=np.int64)
         self.period = np.asarray(spec.period, dtype=float)
         Q = np.zeros((na, na))
         Q[:n, :n] = covariance_matrix(options.Q, n, "observer.Q")
@@ -181,7 +182,8 @@ class ObserverSlot:
         Parameters
         ----------
         x_seen : ndarray, shape (B, n)
-            The plant's measurement (the measured states' columns are read).
+            The plant's measurement (the measured states' columns are read, every column
+            when an output y = C x is measured).
 
         Returns
         -------
@@ -189,15 +191,9 @@ class ObserverSlot:
         """
         if self.kind == "filter":
             return x_seen
-        if self.C is not None:  # the case's output(s), linear in the states: y = C x (numpy engine only, sim/backend.py)
-            y = np.asarray((x_seen @ self.model.output_rows.T).T, dtype=self.dtype)
-            self.ops.output_innovation(y, self.z_pred, self.C, self.innovation, self.n, self.r)
-            self.ops.observer_correct(KERNEL_KINDS[self.kind], self.z_pred, self.P_pred, self.H, self.R, self.gain, self.innovation,
-                                      self.z_post, self.P_post, *self.work, self.n, self.na, self.r)
-            return np.array(self.z_post[: self.n].T, dtype=float)  # a copy (see below)
         x_meas = np.asarray(x_seen.T, dtype=self.dtype)
         y = np.empty((self.r, x_meas.shape[1]), self.dtype)
-        self.ops.observer_update(KERNEL_KINDS[self.kind], x_meas, self.z_pred, self.P_pred, self.H, self.R, self.gain, self.measured, y,
+        self.ops.observer_update(KERNEL_KINDS[self.kind], self.outputs, x_meas, self.z_pred, self.P_pred, self.H, self.R, self.gain, self.measured, y,
                                  self.innovation, self.z_post, self.P_post, *self.work, self.n, self.na, self.r)
         return np.array(self.z_post[: self.n].T, dtype=float)  # a copy: the next update writes z_post in place (a float64 view would alias x_seen_prev)
 
@@ -255,14 +251,15 @@ def kernel_observer(spec, compiled, dtype) -> dict:
         ``kind`` (:data:`KERNEL_KINDS`), ``zoh``, ``substeps``, ``source_measured``,
         ``record``, ``filtered``, ``pole``, ``options`` (forgetting or resetting),
         ``forgetting``, ``reset_trace``, ``estimates`` (whether RLS / projection
-        runs beside the observer), ``measured`` (r,), ``H`` (r, na), ``Q`` (na, na),
+        runs beside the observer), ``outputs`` (outputs y = C x measured, C = H[:, :n],
+        else the states ``measured``), ``measured`` (r,), ``H`` (r, na), ``Q`` (na, na),
         ``R`` (r, r), ``gain`` (n, r), and per run ``z`` (B, na), ``P`` (B, na, na).
     """
     F = np.dtype(dtype).type
     B = spec.batch
     n = np.asarray(spec.x0).reshape(B, -1).shape[1]
     setup = spec.observer
-    out = {"kind": 0, "zoh": False, "substeps": 1, "source_measured": True, "record": setup is not None, "filtered": False,
+    out = {"kind": 0, "outputs": False, "zoh": False, "substeps": 1, "source_measured": True, "record": setup is not None, "filtered": False,
            "pole": F(0.0), "options": False, "forgetting": F(1.0), "reset_trace": F(0.0), "estimates": True,
            "measured": np.zeros(1, np.int64), "H": np.zeros((1, n), dtype), "Q": np.zeros((n, n), dtype), "R": np.zeros((1, 1), dtype),
            "gain": np.zeros((n, 1), dtype), "z": np.zeros((B, n), dtype), "P": np.zeros((B, n, n), dtype)}
@@ -279,7 +276,7 @@ def kernel_observer(spec, compiled, dtype) -> dict:
     out["kind"] = KERNEL_KINDS[slot.kind]
     if slot.kind == "filter":
         return out
-    out.update(zoh=slot.model.kind == "zoh", substeps=int(slot.model.substeps), measured=np.ascontiguousarray(slot.measured),
+    out.update(outputs=slot.outputs, zoh=slot.model.kind == "zoh", substeps=int(slot.model.substeps), measured=np.ascontiguousarray(slot.measured),
                H=np.ascontiguousarray(slot.H[..., 0]), Q=np.ascontiguousarray(slot.Q[..., 0]), R=np.ascontiguousarray(slot.R[..., 0]),
                z=_batch_first(slot.z_pred), P=_batch_first(slot.P_pred))
     if slot.kind == "luenberger":

@@ -66,7 +66,7 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
     def loop(k_start, k_stop, steps, controller, estimator, substeps, bound, gain, offset, kp, kd, period, period_c,
              plant_values, nominal_c, unknown, ym, ym_row, alpha, R, record, delay, noise, hw_c, enc_res, cam_res,
              fgain, fpole, hub, mode, tip, vel_cols, pos_is_hub, filtered,
-             obs_kind, obs_zoh, obs_substeps, source_measured, record_xhat, lowpass, pole, rls_opts, forgetting, reset_trace,
+             obs_kind, obs_outputs, obs_zoh, obs_substeps, source_measured, record_xhat, lowpass, pole, rls_opts, forgetting, reset_trace,
              measured, H, Q, Ro, obs_gain, nominal_f64, P_reset_state,
              x_state, seen_prev_state, theta_state, theta_seen_state, P_state, u_prev_state, applied_prev_state, pending_state, error_prev_state,
              sensor_state, fprev_state, fout_state, z_state, Pz_state, lp_state, alive, unstable_at, held_steps, dac_count, camera_count,
@@ -178,7 +178,7 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
                     xl[i] = seen[i]
 
                 # --- the observer's measurement update (dtctl.sim.step.observers) ------------
-                observer_sample(obs_kind, seen, z_pred, P_pred, H, Ro, obs_gain, measured, y_o, innovation, z_post, P_post,
+                observer_sample(obs_kind, obs_outputs, seen, z_pred, P_pred, H, Ro, obs_gain, measured, y_o, innovation, z_post, P_post,
                                 HP, So, Kt, IKH, Aw, KR, n, na, ro, xl, seen, theta, source_measured, joint, p)
                 if obs_kind != 0 and joint:
                     for j in range(p):
@@ -296,7 +296,7 @@ class TestbedKernel:
     codegen_seconds : float
         Printing the functions.
     observer_key : tuple or None
-        (kind, measured, substeps) of the observer model whose ``model_tangent`` is bound (None: none).
+        :attr:`dtctl.observe.model.ObserverModel.key` of the observer model whose ``model_tangent`` is bound (None: none).
     timings : dict
         ``"jit_seconds"``: numba compilation, or loading it from the disk cache
         (:mod:`dtctl.sim.jitcache`), measured by a call with no step before the first
@@ -335,7 +335,7 @@ def kernel_key(dtype, observer_model=None):
     key = f"testbed-kernel-{np.dtype(dtype).name}"
     if observer_model is None:
         return key
-    return (key, observer_model.kind, tuple(observer_model.measured), int(observer_model.substeps))
+    return (key, *observer_model.key)
 
 
 def compile_testbed_kernel(analysis, compiled, dtype=np.float32, observer_model=None) -> TestbedKernel:
@@ -499,7 +499,7 @@ def run_testbed_compiled(spec: RunSpec, kernel: TestbedKernel, reference_values,
              fgain, fpole, int(board.hub), int(board.mode), float(board.tip_factor),
              np.array([v for v, _ in board.velocities], dtype=np.int64), np.array([pos == board.hub for _, pos in board.velocities], dtype=np.bool_),
              board.filter_type != "none",
-             obs["kind"], obs["zoh"], obs["substeps"], obs["source_measured"], obs["record"] and every > 0, obs["filtered"] and estimating,
+             obs["kind"], obs["outputs"], obs["zoh"], obs["substeps"], obs["source_measured"], obs["record"] and every > 0, obs["filtered"] and estimating,
              obs["pole"], obs["options"] and estimating and estimator == registry.ESTIMATORS["rls"].code, obs["forgetting"], obs["reset_trace"],
              obs["measured"], obs["H"], obs["Q"], obs["R"], obs["gain"], _f64(spec.controller_values),
              np.array(np.broadcast_to(P0, (B, max(p, 1), max(p, 1))), dtype=F, order="C"))

@@ -153,8 +153,9 @@ def output_innovation(y, x, C, innovation, n, r):
         The measured outputs.
     x : array, shape (n,) or longer
         The predicted (possibly augmented) state; its first n entries are read.
-    C : array, shape (r, n)
-        The measurement matrix.
+    C : array, shape (r, n) or wider
+        The measurement matrix (its first n columns are read: ``observer_update`` passes H,
+        shape (r, na), whose parameter columns are zero for the joint EKF).
     innovation : array, shape (r,)
         Written.
     n, r : int
@@ -456,25 +457,34 @@ def rk4_tangent_step(x, u, v, h, substeps, n, p, xn, phi, gamma, xs, kx, ax, ps,
     return None
 
 
-def observer_update(kind, x_meas, z_pred, P_pred, H, R, gain, measured, y, innovation, z_post, P_post, HP, S, Kt, IKH, A, KR, n, na, r):
+def observer_update(kind, outputs, x_meas, z_pred, P_pred, H, R, gain, measured, y, innovation, z_post, P_post, HP, S, Kt, IKH, A, KR, n, na, r):
     """The observer's measurement update at a sample: z_post, P_post from the prediction and the measurement.
 
     ``kind`` (a structural int, :data:`dtctl.sim.observer.KERNEL_KINDS`): 3 the fixed gain
     (``luenberger_update``), else the (joint) EKF (``kalman_update``, Joseph form).
+    ``outputs`` (a structural flag) says what is measured: False, the states
+    ``measured`` (y_i = x_meas[measured_i], :func:`measured_innovation`); True, outputs
+    linear in the states, y = C x_meas with C = H[:, :n] (the measurement matrix: the
+    observer model's ``output_rows``; the joint EKF's parameter columns of H are zero),
+    formed in the controller's float type from the sensors' state, then
+    :func:`output_innovation`.
 
     Parameters
     ----------
     kind : int
+    outputs : bool
     x_meas : array, shape (n,)
-        What the sensors give (the measured states are read).
+        What the sensors give (the measured states are read; every state when ``outputs``).
     z_pred, P_pred : arrays, shapes (na,), (na, na)
         The prediction.
     H, R : arrays, shapes (r, na), (r, r)
+        H: the measurement matrix, C in its first n columns.
     gain : array, shape (n, r)
         The fixed gain (``kind`` 3).
     measured : int array, shape (r,)
+        The measured states' indices (not read when ``outputs``).
     y, innovation : arrays, shape (r,)
-        Written: the measured values and y - z_pred[measured].
+        Written: the measured values and y - H z_pred.
     z_post, P_post : arrays, shapes (na,), (na, na)
         Written (P_post not with ``kind`` 3).
     HP, S, Kt, IKH, A, KR : arrays
@@ -485,9 +495,17 @@ def observer_update(kind, x_meas, z_pred, P_pred, H, R, gain, measured, y, innov
     -------
     None
     """
-    for i in range(r):
-        y[i] = x_meas[measured[i]]
-    measured_innovation(y, z_pred, measured, innovation, r)
+    if outputs:
+        for i in range(r):
+            s = H[i, 0] * x_meas[0]
+            for j in range(1, n):
+                s = s + H[i, j] * x_meas[j]
+            y[i] = s
+        output_innovation(y, z_pred, H, innovation, n, r)
+    else:
+        for i in range(r):
+            y[i] = x_meas[measured[i]]
+        measured_innovation(y, z_pred, measured, innovation, r)
     observer_correct(kind, z_pred, P_pred, H, R, gain, innovation, z_post, P_post, HP, S, Kt, IKH, A, KR, n, na, r)
     return None
 
@@ -522,7 +540,7 @@ def observer_correct(kind, z_pred, P_pred, H, R, gain, innovation, z_post, P_pos
     return None
 
 
-def observer_sample(kind, x_meas, z_pred, P_pred, H, R, gain, measured, y, innovation, z_post, P_post, HP, S, Kt, IKH, A, KR,
+def observer_sample(kind, outputs, x_meas, z_pred, P_pred, H, R, gain, measured, y, innovation, z_post, P_post, HP, S, Kt, IKH, A, KR,
                     n, na, r, xl, seen, theta, source_measured, joint, p):
     """A kernel's sample of the observer: :func:`observer_update`, then what the law and the estimator read.
 
@@ -532,7 +550,7 @@ def observer_sample(kind, x_meas, z_pred, P_pred, H, R, gain, measured, y, innov
 
     Parameters
     ----------
-    kind, x_meas, z_pred, P_pred, H, R, gain, measured, y, innovation, z_post, P_post, HP, S, Kt, IKH, A, KR, n, na, r
+    kind, outputs, x_meas, z_pred, P_pred, H, R, gain, measured, y, innovation, z_post, P_post, HP, S, Kt, IKH, A, KR, n, na, r
         As :func:`observer_update`.
     xl : array, shape (n,)
         The state the law reads (written).
@@ -548,7 +566,7 @@ def observer_sample(kind, x_meas, z_pred, P_pred, H, R, gain, measured, y, innov
     None
     """
     if kind != 0:
-        observer_update(kind, x_meas, z_pred, P_pred, H, R, gain, measured, y, innovation, z_post, P_post, HP, S, Kt, IKH, A, KR, n, na, r)
+        observer_update(kind, outputs, x_meas, z_pred, P_pred, H, R, gain, measured, y, innovation, z_post, P_post, HP, S, Kt, IKH, A, KR, n, na, r)
         for i in range(n):
             xl[i] = z_post[i]
             if not source_measured:
