@@ -4,12 +4,15 @@ Run from the repository root, on demand (never part of the test suite)::
 
     python benchmarks/bench_observer_kernel.py               # ~1 min CPU on 2 cores
     python benchmarks/bench_observer_kernel.py --steps 300   # shorter runs
+    python benchmarks/bench_observer_kernel.py --only output # ch3-output only (y = x3 + x4 measured)
 
 For each option (``fig6.9-ekf``, ``-joint``, ``-luenberger``, ``-filtered-rls`` and ``fig6.9``
 without an observer) the CPU time (``time.process_time``) of one run on each engine, in this
 process, the kernel's compile (or disk-cache load) excluded (a warm-up run first), and the
 ratio numpy / kernel; the metrics' largest relative difference is printed beside them (the
-kernel's tanh is numba's: docs/observers.md).
+kernel's tanh is numba's: docs/observers.md).  Then the same for the observers of
+cases/ch3-output.yaml, which measure the output y = x3 + x4 only, on the plain kernel
+(``sim/kernel.py``; the case's 600 samples).
 """
 
 from __future__ import annotations
@@ -23,12 +26,55 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 OPTIONS = ("fig6.9", "fig6.9-filtered-rls", "fig6.9-luenberger", "fig6.9-ekf", "fig6.9-joint")
+OUTPUT_OPTIONS = ("adaptive", "nominal-luenberger", "nominal-ekf", "adaptive-joint")
+"""cases/ch3-output.yaml: full state (no observer), then the observers on y."""
+
+
+def _row(name, numpy_seconds, kernel_seconds, numpy_run, kernel_run) -> str:
+    diff = max(
+        float(np.max(np.abs(getattr(kernel_run, f) - getattr(numpy_run, f)) / np.maximum(np.abs(getattr(numpy_run, f)), 1e-300)))
+        for f in ("max_error", "steady_state_error", "max_input", "estimation_error") if getattr(numpy_run, f) is not None
+    )
+    return f"{name:22s} {numpy_seconds:9.3f} {kernel_seconds:9.4f} {numpy_seconds / max(kernel_seconds, 1e-9):8.0f} {diff:18.1e}"
+
+
+def _timed(function, *args, **kwargs):
+    start = time.process_time()
+    result = function(*args, **kwargs)
+    return result, time.process_time() - start
+
+
+def output_feedback() -> None:
+    """cases/ch3-output.yaml's scenarios on numpy and the plain kernel (every observer measures y = C x)."""
+    from dtctl import analyze, load_case
+    from dtctl.numeric.compile import compile_model
+    from dtctl.sim.engine import run_batch
+    from dtctl.sim.kernel import compile_kernel, run_batch_compiled
+    from dtctl.sim.scenario import build_run, reference_function
+
+    case = load_case(ROOT / "cases" / "ch3-output.yaml")
+    analysis = analyze(case)
+    compiled = compile_model(analysis)
+    kernel = compile_kernel(analysis, compiled)
+    print(f"{'ch3-output':22s} {'numpy s':>9s} {'kernel s':>9s} {'ratio':>8s} {'metrics rel. diff':>18s}")
+    for name in OUTPUT_OPTIONS:
+        spec = build_run(case, analysis, compiled, name)
+        reference = reference_function(case, spec)
+        run_batch_compiled(replace(spec, steps=1), kernel, reference, compiled=compiled)  # compile or load
+        numpy_run, numpy_seconds = _timed(run_batch, spec, compiled, reference)
+        kernel_run, kernel_seconds = _timed(run_batch_compiled, spec, kernel, reference, compiled=compiled)
+        print(_row(name, numpy_seconds, kernel_seconds, numpy_run, kernel_run))
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=700)
+    parser.add_argument("--only", choices=("all", "testbed", "output"), default="all")
     args = parser.parse_args()
+    if args.only != "testbed":
+        output_feedback()
+    if args.only == "output":
+        return
 
     from dtctl import analyze, load_case
     from dtctl.numeric.compile import compile_model
@@ -45,18 +91,9 @@ def main() -> None:
         reference = reference_function(case, spec)
         kernel = compile_testbed_kernel(analysis, compiled, np.float32, spec.observer.model if spec.observer is not None else None)
         run_testbed_compiled(replace(spec, steps=1), kernel, reference, compiled=compiled)  # compile or load
-        start = time.process_time()
-        numpy_run = run_batch(spec, compiled, reference)
-        numpy_seconds = time.process_time() - start
-        start = time.process_time()
-        kernel_run = run_testbed_compiled(spec, kernel, reference, compiled=compiled)
-        kernel_seconds = time.process_time() - start
-        diff = max(
-            float(np.max(np.abs(getattr(kernel_run, f) - getattr(numpy_run, f)) / np.abs(getattr(numpy_run, f))))
-            for f in ("max_error", "steady_state_error", "max_input", "estimation_error") if getattr(numpy_run, f) is not None
-        )
-        print(f"{name:22s} {numpy_seconds:9.3f} {kernel_seconds:9.4f} {numpy_seconds / max(kernel_seconds, 1e-9):8.0f} {diff:18.1e}")
-
+        numpy_run, numpy_seconds = _timed(run_batch, spec, compiled, reference)
+        kernel_run, kernel_seconds = _timed(run_testbed_compiled, spec, kernel, reference, compiled=compiled)
+        print(_row(name, numpy_seconds, kernel_seconds, numpy_run, kernel_run))
 
 if __name__ == "__main__":
     main()

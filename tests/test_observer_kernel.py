@@ -176,6 +176,31 @@ def test_engine_choice_runs_observers_on_the_testbed_kernel(shipped):
         choose_engine(spec, compiled, "c")
 
 
+def test_an_observer_measuring_the_output_is_bit_for_bit_on_the_testbed_kernel(smooth):
+    # measured: [y], y = x1 + beta1 x3 (C = [1, 0, 0.4167, 0]: a product that rounds in float32), formed on
+    # the board in float32 from the encoder and camera readings by observer_update's ``outputs`` path,
+    # the same operations on numpy and the kernel: every option bit for bit (tanh-free variant, 100 samples)
+    from dtctl.observe.setup import observer_setup
+    from dtctl.sim.engine import run_batch
+    from dtctl.sim.scenario import build_run, reference_function
+    from dtctl.sim.testbed_kernel import compile_testbed_kernel, run_testbed_compiled
+
+    case, analysis, compiled, _kernel = smooth
+    for name in ("fig6.9-ekf", "fig6.9-luenberger", "fig6.9-joint"):
+        spec = replace(build_run(case, analysis, compiled, name), steps=SMOOTH_STEPS)
+        setup = spec.observer
+        options = replace(setup.observer, measured=("y",), R=5.21e-7)  # the camera's variance for the one output
+        spec = replace(spec, observer=observer_setup(analysis, compiled, options, setup.estimation, testbed=spec.testbed, substeps=setup.model.substeps))
+        rows = spec.observer.model.output_rows
+        assert rows.shape == (1, 4) and rows[0, 0] == 1.0 and rows[0, 2] != np.float32(rows[0, 2])
+        reference = reference_function(case, spec)
+        numpy_run = run_batch(spec, compiled, reference)
+        kernel = compile_testbed_kernel(analysis, compiled, np.float32, spec.observer.model)
+        kernel_run = run_testbed_compiled(spec, kernel, reference, compiled=compiled)
+        assert numpy_run.stable.all()
+        _identical(numpy_run, kernel_run, name)
+
+
 # --- the plain kernel (dtctl.sim.kernel: discrete and zoh plants) --------------------------------
 
 DISCRETE_CASE = """\
