@@ -255,4 +255,10 @@ def render_simulation(payload: dict, out: str, console: Console | None = None) -
         row += [_fmt(run["outputs"].get(n, {}).get("max_error")) for n in extra]
         table.add_row(*row)
     console.print(table)
+    for name, run in payload["scenarios"].items():  # the closed-loop verdict, in the report's words (dtctl.report.runs)
+        if "loop_stable" in run and "inputs" in run:  # runs of several inputs (issue 17, mimoloop); SISO's table unchanged
+            from dtctl.report.runs import loop_verdict
+
+            verdict = loop_verdict(run)
+            console.print(f"{name}: loop at rest {verdict['loop']}: {verdict['label']}")
     console.print(f"signals and metrics written to {out}/")

@@ -292,14 +292,15 @@ def simulate_mimo(
     P0, R : float or array_like
         RLS initial covariance and output weight: a positive number (times the identity) or an SPD
         matrix, (p, p) and (r, r) (checked by :func:`dtctl.sim.estimators.rls_init` and ``rls_weight``).
-    kp, kd : sequence of float, length m
-        PD gains per joint.
+    kp, kd : array_like, shape (m,) or (m, B)
+        PD gains per joint (one column per run: a sweep over gains in one call).
     substeps : int
         RK4 steps per period for ``plant="zoh"``.
     bound : float
         Divergence bound on |x| and |u|.
-    controller_values : ndarray, shape (V,), optional
-        The values the law uses (default: the nominal values); the adaptive
+    controller_values : ndarray, shape (V,) or (V, B), optional
+        The values the law uses (default: the nominal values), one set for every run or one column
+        per run (a sweep over design symbols in one call); the adaptive
         controller replaces the unknown ones by its estimates.
     period : float, optional
         The sampling period of the references and the zoh plant (default
@@ -344,7 +345,8 @@ class MimoSetup:
         The tracking coefficients, output by output.
     table : ndarray, shape (m, steps + max g + 1)
         y_m,i(k) (:func:`reference_table`).
-    kp, kd : ndarray, shape (m,)
+    kp, kd : ndarray, shape (m, B)
+        PD gains per joint and run.
     period, h, bound, gain, offset : float
         T, the RK4 step T / substeps, the divergence bound, the projection's a and c.
     substeps : int
@@ -425,13 +427,16 @@ def prepare_mimo(compiled: MimoCompiled, alpha, references, steps: int, *, contr
         B = max(B, np.shape(x0)[1])
     if initial is not None and np.ndim(initial) == 2:
         B = max(B, np.shape(initial)[1])
+    for per_run in (controller_values, kp, kd):  # one set per run (a sweep over design symbols or gains: one call per batch)
+        if per_run is not None and np.ndim(per_run) == 2:
+            B = max(B, np.shape(per_run)[1])
     plant_values = np.broadcast_to(truth.reshape(V, -1) if truth.ndim == 2 else truth.reshape(V, 1), (V, B)).copy()  # V may be 0
     x = np.zeros((n, B)) if x0 is None else np.broadcast_to(np.asarray(x0, dtype=float).reshape(n, -1), (n, B)).copy()
     base = np.asarray(compiled.nominal_values if controller_values is None else controller_values, dtype=float)
-    theta = np.broadcast_to(base[unknown].reshape(p, 1), (p, B)).copy()
+    cv = np.broadcast_to(base if base.ndim == 2 else base.reshape(V, 1), (V, B)).copy()  # V may be 0
+    theta = cv[unknown].copy()
     if initial is not None and controller == "adaptive":
         theta = np.broadcast_to(np.asarray(initial, dtype=float).reshape(p, -1), (p, B)).copy()
-    cv = np.broadcast_to(base.reshape(V, 1), (V, B)).copy()
     period = compiled.period if period is None else float(period)
     total_g = int(degrees.sum())
     flat_alpha = np.concatenate([np.asarray(a, dtype=float) for a in alpha])
@@ -449,9 +454,15 @@ def prepare_mimo(compiled: MimoCompiled, alpha, references, steps: int, *, contr
         n=n, m=m, p=p, r=r, B=B, steps=int(steps), total_g=total_g, controller=controller, plant=plant, estimator=estimator,
         degrees=np.asarray(degrees, dtype=np.int64), unknown=np.asarray(unknown, dtype=np.int64), plant_values=plant_values,
         controller_values=cv, x0=x, theta0=theta, P0=P_batch, R=R_matrix, alpha=flat_alpha, table=reference_table(references, steps, degrees, period),
-        kp=np.asarray(kp if kp is not None else np.zeros(m), dtype=float), kd=np.asarray(kd if kd is not None else np.zeros(m), dtype=float),
+        kp=_per_run(kp, m, B), kd=_per_run(kd, m, B),
         period=period, h=period / substeps, bound=float(bound), gain=float(gain), offset=float(offset), substeps=int(substeps),
     )
+
+
+def _per_run(gains, m: int, B: int) -> np.ndarray:
+    """PD gains as (m, B): one vector for every run, or one column per run (zeros when not given)."""
+    array = np.zeros(m) if gains is None else np.asarray(gains, dtype=float)
+    return np.broadcast_to(array if array.ndim == 2 else array.reshape(m, 1), (m, B)).copy()
 
 
 def _numpy_loop(compiled: MimoCompiled, setup: MimoSetup, progress=None) -> MimoRun:

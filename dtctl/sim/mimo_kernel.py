@@ -143,6 +143,8 @@ def _make_loop(dispatchers: dict, n: int, m: int, p: int, r: int, total_g: int):
             P = P0[b].copy()
             pv = plant_values[b]
             cv = controller_values[b].copy()
+            kp_b = kp[b]
+            kd_b = kd[b]
             xn = np.empty(n)
             xs = np.empty(n)
             k1 = np.empty(n)
@@ -187,7 +189,7 @@ def _make_loop(dispatchers: dict, n: int, m: int, p: int, r: int, total_g: int):
                 if controller == 2:
                     for i in range(m):
                         ym_now[i] = table[i, k]
-                    joint_pd_input(x, ym_now, cv, err, k == 0, kp, kd, period, m, y, err, u)
+                    joint_pd_input(x, ym_now, cv, err, k == 0, kp_b, kd_b, period, m, y, err, u)
                     held[0] = False
                 else:
                     decoupling_input(x, ym_flat, cv, alpha, u_prev, degrees, m, xi, ad, v, N, w, u, held)
@@ -259,7 +261,7 @@ def _arguments(setup: MimoSetup) -> tuple:
     estimator = _ESTIMATORS[setup.estimator] if setup.controller == "adaptive" else 0
     fixed = (int(K), _CONTROLLERS[setup.controller], _PLANTS[setup.plant], estimator, int(setup.substeps), float(setup.h),
              float(setup.period), float(setup.bound), float(setup.gain), float(setup.offset),
-             _own(setup.degrees, np.int64), _own(setup.alpha), _own(setup.table), _own(setup.kp), _own(setup.kd), R,
+             _own(setup.degrees, np.int64), _own(setup.alpha), _own(setup.table), rows(setup.kp), rows(setup.kd), R,
              _own(setup.unknown, np.int64), rows(setup.plant_values), rows(setup.controller_values), rows(setup.x0),
              rows(setup.theta0).reshape(B, p), P0)
     record = (np.full((B, K + 1, m), np.nan), np.full((B, K + 1, n), np.nan), np.full((B, K, m), np.nan),

@@ -54,6 +54,9 @@ class MimoScenarioResult:
         (0 without internal dynamics).
     true_unknowns : dict
         Unknown parameter name -> the plant's value (for the estimate panel).
+    loop : LoopVerdict or None
+        The whole loop linearized at rest (``loop_radius``, ``loop_radius_true``, ``loop_stable``
+        in :meth:`run_dict`, the SISO keys).
     """
 
     name: str
@@ -69,6 +72,8 @@ class MimoScenarioResult:
     zero_dynamics_radius: float = 0.0
     engine: str = field(default="numpy")
     true_unknowns: dict = field(default_factory=dict)
+    loop: object | None = None
+    """The closed-loop verdict (:class:`dtctl.numeric.loop.LoopVerdict` of B = 1, :func:`mimo_loop_verdict`)."""
 
     def run_dict(self) -> dict:
         """The ``dtctl simulate --json`` entry: the SISO keys (maxima over the outputs) plus ``outputs`` and ``inputs`` per channel."""
@@ -95,6 +100,7 @@ class MimoScenarioResult:
                 "max_input": top(r.max_input),
                 "estimation_error": number(r.estimation_error[0]),
                 "held_steps": int(r.held[:, 0].sum()),
+                **(self.loop.run_dict(0) if self.loop is not None else {}),
                 "final_estimates": {name: number(r.theta[-1, i, 0]) for i, name in enumerate(self.theta_names)},
                 "outputs": outputs,
                 "inputs": inputs,
@@ -262,6 +268,89 @@ def _zero_radius(analysis, compiled: MimoCompiled, values: np.ndarray, lineariza
     return float(np.max(np.abs(np.linalg.eigvals(matrix)))) if np.all(np.isfinite(matrix)) else float("inf")
 
 
+def loop_linearization(analysis, compiled: MimoCompiled):
+    """The model linearized at its equilibrium for the loop verdict, built once per compiled model.
+
+    Parameters
+    ----------
+    analysis : MimoAnalysisResult
+    compiled : MimoCompiled
+        Keeps it in ``compiled.built["linearization"]``.
+
+    Returns
+    -------
+    MechanicalLinearization or MapLinearization
+        :func:`dtctl.numeric.mimo_region.linearize_model` of ``analysis.model`` (the extended model
+        when the case was dynamically extended), in ``compiled.value_symbols`` order.
+    """
+    found = compiled.built.get("linearization")
+    if found is None:
+        from dtctl.numeric.mimo_region import linearize_model
+
+        found = compiled.built["linearization"] = linearize_model(analysis.model)
+    return found
+
+
+def mimo_loop_verdict(lin, controller: str, plant: str, truth, law, *, alpha, unknown, period, initial=None, kp=None, kd=None,
+                      zero_dynamics_radius=None):
+    """The closed-loop verdict of C MIMO runs: the whole loop linearized at rest (:mod:`dtctl.numeric.mimo_loop`).
+
+    The MIMO counterpart of :func:`dtctl.numeric.loop.loop_verdict`, in its
+    :class:`~dtctl.numeric.loop.LoopVerdict` (so ``simulate --json`` has the
+    SISO keys and a sweep the SISO columns): ``radius`` with the law at the
+    controller's values (adaptive: the unknowns at the initial estimates
+    theta_hat(0)), ``radius_true`` with the law at the run's true values,
+    ``stable`` both below 1 for the adaptive controller.  Not computed (NaN,
+    ``reason``) for a ``zoh`` plant of a model without the continuous
+    mechanical linearization; inf where the law is singular at rest.
+
+    Parameters
+    ----------
+    lin : MechanicalLinearization or MapLinearization
+        :func:`loop_linearization`.
+    controller : {"nominal", "adaptive", "pd"}
+    plant : {"discrete", "zoh"}
+    truth, law : ndarray, shape (C, V)
+        The plant's values and the law's (before the initial estimates replace the unknowns).
+    alpha : sequence of sequence of float
+        Tracking coefficients per output.
+    unknown : ndarray of int, shape (p,)
+        The unknowns' rows in the values.
+    period : float or ndarray, shape (C,)
+    initial : ndarray, shape (C, p), optional
+        The adaptive law's initial estimates.
+    kp, kd : ndarray, shape (C, m), optional
+        PD gains per joint.
+    zero_dynamics_radius : ndarray, shape (C,), optional
+        Kept in the verdict (its fallback where the loop is not computed; default 0).
+
+    Returns
+    -------
+    dtctl.numeric.loop.LoopVerdict
+    """
+    from dtctl.numeric.loop import LoopVerdict
+    from dtctl.numeric.mimo_loop import loop_radius
+
+    truth, law = np.atleast_2d(np.asarray(truth, dtype=float)), np.atleast_2d(np.asarray(law, dtype=float))
+    count = truth.shape[0]
+    period = np.broadcast_to(np.asarray(period, dtype=float), (count,))
+    zero = np.zeros(count) if zero_dynamics_radius is None else np.asarray(zero_dynamics_radius, dtype=float).reshape(count)
+    estimating = controller == "adaptive"
+    if plant == "zoh" and not hasattr(lin, "continuous"):
+        nan = np.full(count, np.nan)
+        return LoopVerdict(nan, nan.copy(), zero, estimating, "not computed: plant zoh of a model without a mechanical linearization")
+    radius, radius_true = np.empty(count), np.empty(count)
+    for i in range(count):
+        start = law[i].copy()
+        if estimating and initial is not None:
+            start[unknown] = initial[i]
+        options = {"alpha": alpha, "period": float(period[i]), "plant": plant,
+                   "kp": None if kp is None else kp[i], "kd": None if kd is None else kd[i]}
+        radius[i] = loop_radius(lin, truth[i], start, controller, **options)
+        radius_true[i] = loop_radius(lin, truth[i], truth[i], controller, **options)
+    return LoopVerdict(radius, radius_true, zero, estimating)
+
+
 def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled | None = None, progress=None, linearization=None,
                            engine: str = "numpy") -> MimoScenarioResult:
     """Run scenario ``name`` of a MIMO case once (B = 1, numpy or numba backend), recording every signal.
@@ -316,6 +405,14 @@ def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled 
         run = simulate_mimo_compiled(compiled, kernel, alpha, references, steps, progress=progress, **arguments)
     else:
         run = simulate_mimo(compiled, alpha, references, steps, progress=progress, **arguments)
+    truth = arguments["truth"]
+    zero_radius = _zero_radius(analysis, compiled, truth, linearization)
+    initial = arguments.get("initial")
+    gains = {key: None if arguments.get(key) is None else np.asarray(arguments[key], dtype=float).reshape(1, -1) for key in ("kp", "kd")}
+    loop = mimo_loop_verdict(loop_linearization(analysis, compiled), arguments["controller"], arguments["plant"], truth, arguments["controller_values"],
+                             alpha=alpha, unknown=compiled.unknown_index, period=arguments["period"],
+                             initial=None if initial is None else np.asarray(initial, dtype=float).reshape(1, -1),
+                             zero_dynamics_radius=[zero_radius], **gains)
     return MimoScenarioResult(
         name=name,
         controller=arguments["controller"],
@@ -327,9 +424,10 @@ def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled 
         input_names=tuple(s.name for s in case.model.inputs),
         state_names=tuple(s.name for s in analysis.model.states),
         theta_names=tuple(s.name for s in case.model.unknown),
-        zero_dynamics_radius=_zero_radius(analysis, compiled, arguments["truth"], linearization),
+        zero_dynamics_radius=zero_radius,
         engine=chosen,
-        true_unknowns={s.name: float(arguments["truth"][i]) for s, i in zip(case.model.unknown, compiled.unknown_index)},
+        true_unknowns={s.name: float(truth[i]) for s, i in zip(case.model.unknown, compiled.unknown_index)},
+        loop=loop,
     )
 
 

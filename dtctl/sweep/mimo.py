@@ -13,10 +13,10 @@ bisection and figures are the SISO sweep's, unchanged.  Per cell:
   (:data:`ENGINES`: the numpy loop :func:`dtctl.sim.mimo_batch.simulate_mimo`),
   with the metrics per output (``output.y1.max_error``, ...).
 
-The MIMO engine takes one set of controller values, one period, one reference
-and one pair of PD gain vectors per call, so the cells of a batch are run in
-groups that share them (cells differing only in truths, initial estimates or
-initial states run together).  The groups depend on the batch's cells only,
+The MIMO engine takes one period, one horizon and one reference per call, and
+per run the truths, initial estimates, initial states, controller values and
+PD gains, so the cells of a batch are run in groups that share the former
+(a batch over design symbols other than the period, or over gains, is one call).  The groups depend on the batch's cells only,
 and each run's arithmetic does not depend on the others of its call (the step
 functions are elementwise over the batch), so the table is the same whichever
 runner ran the batches.
@@ -203,10 +203,11 @@ def _radius(found: MimoPrepared, truth_row) -> float:
             return float("inf")
 
 
-def loop_columns(found: MimoPrepared, base: dict, cells: dict) -> dict:
+def loop_columns(found: MimoPrepared, base: dict, cells: dict, zero_radius=None) -> dict:
     """``loop_radius`` (the law at the controller's values; adaptive: the initial estimates), ``loop_radius_true``
-    (the law at the true values) and ``loop_stable`` (both below 1 when estimating) per cell
-    (:func:`dtctl.numeric.mimo_loop.loop_radius`, the MIMO counterpart of :mod:`dtctl.numeric.loop`).
+    (the law at the true values) and ``loop_stable`` (both below 1 when estimating) per cell: the verdict
+    ``dtctl simulate`` reports (:func:`dtctl.sim.mimo_scenario.mimo_loop_verdict`, on
+    :func:`dtctl.numeric.mimo_loop.loop_radius`, the MIMO counterpart of :mod:`dtctl.numeric.loop`).
 
     Parameters
     ----------
@@ -215,29 +216,22 @@ def loop_columns(found: MimoPrepared, base: dict, cells: dict) -> dict:
         :func:`base_arguments`.
     cells : dict
         :func:`cell_arguments`.
+    zero_radius : ndarray, shape (C,), optional
+        The cells' zero-dynamics radii: ``loop_stable`` where the loop is not computed (a ``zoh``
+        plant of a model without a mechanical linearization), as the SISO column.
 
     Returns
     -------
     dict
         Column name -> ndarray, shape (C,).
     """
-    from dtctl.numeric.mimo_loop import loop_radius
+    from dtctl.sim.mimo_scenario import mimo_loop_verdict
 
-    controller, lin = base["controller"], found.linearization
     alpha = [channel.alpha for channel in found.analysis.tracking.channels]
-    unknown = found.compiled.unknown_index
-    count = len(cells["period"])
-    radius, radius_true = np.empty(count), np.empty(count)
-    for i in range(count):
-        law = cells["controller"][i].copy()
-        if controller == "adaptive":
-            law[unknown] = cells["initial"][i]
-        options = {"alpha": alpha, "period": float(cells["period"][i]), "plant": base["plant"],
-                   "kp": None if cells["kp"] is None else cells["kp"][i], "kd": None if cells["kd"] is None else cells["kd"][i]}
-        radius[i] = loop_radius(lin, cells["truth"][i], law, controller, **options)
-        radius_true[i] = loop_radius(lin, cells["truth"][i], cells["truth"][i], controller, **options)
-    stable = (radius < 1.0) & ((radius_true < 1.0) if controller == "adaptive" else True)
-    return {"loop_radius": radius, "loop_radius_true": radius_true, "loop_stable": stable}
+    verdict = mimo_loop_verdict(found.linearization, base["controller"], base["plant"], cells["truth"], cells["controller"], alpha=alpha,
+                                unknown=found.compiled.unknown_index, period=cells["period"], initial=cells["initial"], kp=cells["kp"],
+                                kd=cells["kd"], zero_dynamics_radius=zero_radius)
+    return {"loop_radius": verdict.radius, "loop_radius_true": verdict.radius_true, "loop_stable": verdict.column()}
 
 
 def engine_function(name: str, found: MimoPrepared | None = None):
@@ -310,7 +304,7 @@ def run_mimo_points(plan, values, simulate: bool = True) -> dict:
     cells = cell_arguments(found, plan, values, base)
     count = values.shape[0]
     radius = np.array([_radius(found, row) for row in cells["truth"]])
-    out = {"zero_dynamics_radius": radius, "zero_dynamics_stable": radius < 1.0, **loop_columns(found, base, cells)}
+    out = {"zero_dynamics_radius": radius, "zero_dynamics_stable": radius < 1.0, **loop_columns(found, base, cells, radius)}
     if not simulate:
         return out
     for name, kind in metric_columns(plan.output_names):
@@ -323,24 +317,27 @@ def run_mimo_points(plan, values, simulate: bool = True) -> dict:
     fixed = {k: base[k] for k in ("controller", "plant", "P0", "R", "estimator", "gain", "offset") if k in base}
     for rows in _groups(cells, steps):
         i = rows[0]
-        gains = {k: None if cells[k] is None else cells[k][i] for k in ("kp", "kd")}
+        gains = {k: None if cells[k] is None else cells[k][rows].T for k in ("kp", "kd")}
         with np.errstate(all="ignore"):
             run = engine(
                 found.compiled, alpha, _scaled(base["references"], float(cells["scale"][i]), float(cells["period"][i])), int(steps[i]),
                 truth=cells["truth"][rows].T, x0=cells["x0"][rows].T,
                 initial=None if cells["initial"] is None else cells["initial"][rows].T,
-                controller_values=cells["controller"][i], period=float(cells["period"][i]), **gains, **fixed,
+                controller_values=cells["controller"][rows].T, period=float(cells["period"][i]), **gains, **fixed,
             )
         _store(out, rows, run, plan.output_names)
     return out
 
 
 def _groups(cells: dict, steps: np.ndarray) -> list[np.ndarray]:
-    """Rows that share what one engine call takes once (controller values, period, horizon, reference scale, gains), in first-seen order."""
+    """Rows that share what one engine call takes once (period, horizon, reference scale), in first-seen order.
+
+    The controller values and PD gains are per run (one column per cell), so a batch over design
+    symbols other than the period, or over gains, is one call.
+    """
     keys: dict = {}
     for i in range(len(steps)):
-        key = (cells["controller"][i].tobytes(), cells["period"][i].tobytes(), int(steps[i]), cells["scale"][i].tobytes(),
-               None if cells["kp"] is None else cells["kp"][i].tobytes(), None if cells["kd"] is None else cells["kd"][i].tobytes())
+        key = (cells["period"][i].tobytes(), int(steps[i]), cells["scale"][i].tobytes())
         keys.setdefault(key, []).append(i)
     return [np.array(rows, dtype=np.int64) for rows in keys.values()]
 
