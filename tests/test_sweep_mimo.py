@@ -281,3 +281,60 @@ def test_a_mimo_sweep_on_the_kernel_makes_the_numpy_table(tmp_path):
             assert np.allclose(a, b, rtol=0.0, atol=1e-11 * scale, equal_nan=True), name
         else:
             assert np.array_equal(a, b), name
+
+
+def grouped_and_per_cell(definition, monkeypatch):
+    """The sweep's columns of every cell run in one call (run_mimo_points on all cells) and one cell per call, and the calls made."""
+    import dtctl.sweep.mimo as sweep_mimo
+
+    made = sweep_mimo.engine_function
+    calls = []
+
+    def counting(name, found=None):
+        engine = made(name, found)
+
+        def run(*arguments, **options):
+            calls.append(np.shape(options["truth"])[-1])  # the runs of this call
+            return engine(*arguments, **options)
+
+        return run
+
+    monkeypatch.setattr(sweep_mimo, "engine_function", counting)
+    plan = make_plan(definition)
+    values = np.vstack([plan.chunk_values(c) for c in range(plan.chunks)])
+    grouped = sweep_mimo.run_mimo_points(plan, values)
+    grouped_calls = list(calls)
+    rows = [sweep_mimo.run_mimo_points(plan, values[i : i + 1]) for i in range(len(values))]
+    return grouped, {name: np.concatenate([r[name] for r in rows]) for name in rows[0]}, grouped_calls
+
+
+def assert_bitwise_equal(a: dict, b: dict) -> None:
+    assert list(a) == list(b)
+    for name in a:
+        x, y = np.asarray(a[name]), np.asarray(b[name])
+        assert np.array_equal(x.view(np.int64), y.view(np.int64)) if x.dtype.kind == "f" else np.array_equal(x, y), name
+
+
+@pytest.mark.parametrize("engine", ["numpy", "numba"])
+def test_gains_and_truths_of_a_batch_run_in_one_call_bit_for_bit(engine, monkeypatch):
+    # kd x kp x M_L: PD gains per run (issue 17: before, one engine call per gain pair), with diverging cells;
+    # the numba kernel is the rigid arm's of test_a_mimo_sweep_on_the_kernel_makes_the_numpy_table (disk cache)
+    definition = SweepDefinition(str(RIGID), "pd", (parse_grid("kd=1,30,100"), parse_grid("kp=5,20"), parse_grid("truth.ML=0.3,1.0")),
+                                 steps=120, engine=engine)
+    grouped, per_cell, calls = grouped_and_per_cell(definition, monkeypatch)
+    assert calls == [12]  # one call for the 12 cells
+    assert grouped["stable"].any() and not grouped["stable"].all()
+    assert_bitwise_equal(grouped, per_cell)
+
+
+def test_design_symbols_other_than_the_period_run_in_one_call_bit_for_bit(monkeypatch):
+    # beta2 x M_L on the elbow arm (adaptive, RLS): beta2 is a design symbol (the law's values and the plant's
+    # output y2 = q2 + beta2 e2_1) - one call of the 6 cells; T in the grid would split them by period
+    definition = SweepDefinition(str(ELBOW), "adaptive-inside", (parse_grid("beta2=-2,-0.5,1.5"), parse_grid("truth.ML=0,2")), steps=10)
+    grouped, per_cell, calls = grouped_and_per_cell(definition, monkeypatch)
+    assert calls == [6]
+    assert len(set(grouped["max_error"])) == 6  # every cell its own run
+    assert_bitwise_equal(grouped, per_cell)
+    with_period = SweepDefinition(str(ELBOW), "adaptive-inside", (parse_grid("T=0.0002,0.0005"), parse_grid("beta2=-2,1.5")), steps=10)
+    _, _, calls = grouped_and_per_cell(with_period, monkeypatch)
+    assert calls == [2, 2]  # one call per period
