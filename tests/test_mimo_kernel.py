@@ -155,8 +155,8 @@ def test_every_configuration_runs_on_the_one_compiled_signature(arm):
 def test_auto_engine_follows_the_backend_rule(arm):
     case, result, _, _, _, _ = arm
     fresh = compile_mimo(result)
-    assert choose_mimo_engine(fresh, "discrete", 2000, 10) == "numpy"  # about 2 s estimated: no JIT
-    assert choose_mimo_engine(fresh, "zoh", 2000, 10) == "numba"  # about 20 s estimated
+    assert choose_mimo_engine(fresh, "discrete", 2000, 10) == "numpy"  # about 0.9 s estimated (the cost model): no JIT
+    assert choose_mimo_engine(fresh, "zoh", 2000, 10) == "numba"  # about 6 s estimated
     assert choose_mimo_engine(fresh, "discrete", 2000, 10, engine="numba") == "numba"
     compile_mimo_kernel(result, fresh)
     assert choose_mimo_engine(fresh, "discrete", 10, 10) == "numba"  # built: used

@@ -96,6 +96,7 @@ def lambdify_rows(args, exprs) -> Callable:
     constant_index = np.array([i for i in range(len(exprs)) if i not in varying_set], dtype=np.intp)
     constant_column = constant[constant_index][:, None]
     evaluate.expressions = exprs
+    evaluate.generated = raw  # the lambdified function or None; its source is the cse'd code (dtctl.sim.mimo_kernel counts its operations)
     evaluate.into = into
     evaluate.into_unguarded = into_unguarded
     return evaluate

@@ -23,7 +23,9 @@ numba is imported when a kernel is built, not with this module.
 
 Engine choice (:func:`choose_mimo_engine`), the rule of :mod:`dtctl.sim.backend`:
 ``auto`` takes the kernel when it is already built for the case, or when the
-numpy loop's estimated time exceeds :data:`dtctl.sim.backend.AUTO_SECONDS`.
+numpy loop's estimated time (:func:`numpy_seconds_per_step`, a cost model in the
+case's states, inputs, unknowns and model-function operations) exceeds
+:data:`dtctl.sim.backend.AUTO_SECONDS`.
 """
 
 from __future__ import annotations
@@ -36,16 +38,129 @@ import numpy as np
 from dtctl.sim.mimo_batch import MimoCompiled, MimoRun, MimoSetup, mimo_result, mimo_step_functions, prepare_mimo
 from dtctl.sim.step.constants import DECOUPLING_RCOND
 
-__all__ = ["MIMO_NUMPY_SECONDS_PER_STEP", "MimoKernel", "choose_mimo_engine", "compile_mimo_kernel", "estimated_numpy_seconds", "mimo_scalar_functions",
-           "simulate_mimo_compiled"]
+__all__ = ["MIMO_NUMPY_COST", "MimoKernel", "MimoLoopSize", "choose_mimo_engine", "compile_mimo_kernel", "estimated_numpy_seconds", "generated_operations",
+           "loop_size", "mimo_scalar_functions", "numpy_seconds_per_step", "simulate_mimo_compiled"]
 
 _JIT_OPTIONS = {"error_model": "numpy", "nogil": True}  # numpy semantics: x/0 is inf or nan, no exception
 _CONTROLLERS = {"adaptive": 0, "nominal": 1, "pd": 2}
 _PLANTS = {"discrete": 0, "zoh": 1}
 _ESTIMATORS = {"none": 0, "rls": 1, "projection": 2}
 
-MIMO_NUMPY_SECONDS_PER_STEP = {"discrete": 1.0e-3, "zoh": 1.0e-2}
-"""Estimated cost of one step of the numpy MIMO loop at B = 1 (zoh: 10 RK4 substeps), from benchmarks/bench_mimo.py."""
+MIMO_NUMPY_COST = {
+    "operation": 0.53e-6,
+    "law": 98e-6,
+    "law_per_input_cubed": 2.8e-6,
+    "rls": 22e-6,
+    "rls_per_flop": 4.2e-6,
+    "pd_per_input": 25e-6,
+}
+"""The numpy MIMO loop's cost model at B = 1, in seconds (:func:`numpy_seconds_per_step`; docs/mimo.md).
+
+Fitted (relative least squares, non-negative) to the CPU time per step of 24 runs of
+benchmarks/bench_mimo_cost.py: generated chains (m = 2..6 inputs, n = 2..12 states, p = 1..4
+unknowns) and the three arms (n = 4, 6, 8), nominal, adaptive and PD, Euler and ZOH plants; every
+run within 0.80-1.11 of the model.  ``operation``: one numpy operation of a model function
+(:func:`loop_size`); ``law``, ``law_per_input_cubed``: the decoupling law's bookkeeping and its
+m x m normal equations; ``rls``, ``rls_per_flop``: the multi-output RLS step, per
+p r^2 + r^3/3 + p^2 r; ``pd_per_input``: the PD law per joint."""
+
+
+@dataclass(frozen=True)
+class MimoLoopSize:
+    """What the numpy MIMO loop's cost depends on (:func:`numpy_seconds_per_step`).
+
+    Attributes
+    ----------
+    n, m, p, r : int
+        States, inputs, unknowns, regressor rows.
+    operations : dict
+        Model function name (``map``, ``rhs``, ``xi``, ``law``, ``output``, ``observation``,
+        ``regressor``) -> the numpy operations of one evaluation (0 for a missing one).
+    """
+
+    n: int
+    m: int
+    p: int
+    r: int
+    operations: dict
+
+
+def generated_operations(function) -> int:
+    """The operations one evaluation of a compiled model function performs: the arithmetic operators
+    and calls of its generated (common-subexpression-eliminated) source.
+
+    Parameters
+    ----------
+    function : callable
+        From :func:`dtctl.numeric.compile.lambdify_rows` (its ``generated`` function; None when
+        every row is constant).
+
+    Returns
+    -------
+    int
+    """
+    import ast
+    import inspect
+
+    generated = getattr(function, "generated", None)
+    if generated is None:
+        return 0
+    tree = ast.parse(inspect.getsource(generated))
+    return sum(isinstance(node, (ast.BinOp, ast.UnaryOp, ast.Call)) for node in ast.walk(tree))
+
+
+def loop_size(compiled: MimoCompiled) -> MimoLoopSize:
+    """The sizes of a compiled MIMO case for the cost model, counted once (kept in ``compiled.built["size"]``).
+
+    Parameters
+    ----------
+    compiled : MimoCompiled
+
+    Returns
+    -------
+    MimoLoopSize
+    """
+    size = compiled.built.get("size")
+    if size is None:
+        names = ("map", "rhs", "xi", "law", "output", "observation", "regressor")
+        operations = {name: generated_operations(compiled.functions[name]) if name in compiled.functions else 0 for name in names}
+        size = compiled.built["size"] = MimoLoopSize(compiled.n, compiled.m, int(compiled.unknown_index.size), compiled.regressor_rows, operations)
+    return size
+
+
+def numpy_seconds_per_step(size: MimoLoopSize, controller: str, plant: str, substeps: int) -> float:
+    """The numpy MIMO loop's time per step at B = 1 (:data:`MIMO_NUMPY_COST`).
+
+    The model functions a step evaluates (the output, the plant: ``map`` or 4 ``substeps`` ``rhs``
+    behind the ZOH; the decoupling law's ``xi`` and ``law``, the estimator's ``regressor`` and
+    ``observation``; PD: the output twice), at ``operation`` each, plus the loop's own bookkeeping:
+    ``law + law_per_input_cubed m^3`` for the decoupling law, ``pd_per_input m`` for PD, and for the
+    adaptive controller ``rls + rls_per_flop (p r^2 + r^3/3 + p^2 r)``.
+
+    Parameters
+    ----------
+    size : MimoLoopSize
+    controller : {"nominal", "adaptive", "pd"}
+    plant : {"discrete", "zoh"}
+    substeps : int
+        RK4 substeps per sample (``zoh``).
+
+    Returns
+    -------
+    float
+        Seconds.
+    """
+    ops, cost = size.operations, MIMO_NUMPY_COST
+    plant_ops = ops["map"] if plant == "discrete" else 4 * int(substeps) * ops["rhs"]
+    if controller == "pd":
+        return cost["operation"] * (2 * ops["output"] + plant_ops) + cost["pd_per_input"] * size.m
+    model_ops = ops["output"] + ops["xi"] + ops["law"] + plant_ops
+    seconds = cost["law"] + cost["law_per_input_cubed"] * size.m ** 3
+    if controller == "adaptive":
+        p, r = size.p, size.r
+        model_ops += ops["regressor"] + ops["observation"]
+        seconds += cost["rls"] + cost["rls_per_flop"] * (p * r * r + r ** 3 / 3 + p * p * r)
+    return seconds + cost["operation"] * model_ops
 
 
 def mimo_scalar_functions(analysis, compiled: MimoCompiled) -> dict:
@@ -351,32 +466,32 @@ def simulate_mimo_compiled(compiled: MimoCompiled, kernel: MimoKernel, alpha, re
     return mimo_result(setup, last(tr_y), last(tr_x), last(tr_u), last(tr_theta), last(tr_held), alive, unstable_at)
 
 
-def estimated_numpy_seconds(plant: str, steps: int, substeps: int, batch: int = 1) -> float:
-    """A rough estimate of the numpy MIMO loop's time (:data:`MIMO_NUMPY_SECONDS_PER_STEP`, growing slowly with B).
+def estimated_numpy_seconds(plant: str, steps: int, substeps: int, batch: int = 1, *, size: MimoLoopSize, controller: str = "adaptive") -> float:
+    """The numpy MIMO loop's estimated time: :func:`numpy_seconds_per_step` times the horizon, growing slowly with B.
 
     Parameters
     ----------
     plant : {"discrete", "zoh"}
-        The plant (a ZOH step costs ``substeps`` RK4 steps).
     steps : int
         Horizon in samples.
     substeps : int
-        RK4 substeps per sample (``zoh``; the table's figure is for 10).
+        RK4 substeps per sample (``zoh``).
     batch : int
-        Runs simulated together.
+        Runs simulated together (the numpy operations are over the batch: 1 + B/100).
+    size : MimoLoopSize
+        :func:`loop_size` of the case.
+    controller : {"nominal", "adaptive", "pd"}
 
     Returns
     -------
     float
         Seconds.
     """
-    per_step = MIMO_NUMPY_SECONDS_PER_STEP.get(plant, MIMO_NUMPY_SECONDS_PER_STEP["zoh"])
-    if plant == "zoh":
-        per_step *= substeps / 10
-    return steps * per_step * (1.0 + batch / 100.0)
+    return steps * numpy_seconds_per_step(size, controller, plant, substeps) * (1.0 + batch / 100.0)
 
 
-def choose_mimo_engine(compiled: MimoCompiled, plant: str, steps: int, substeps: int, engine: str = "auto", batch: int = 1) -> str:
+def choose_mimo_engine(compiled: MimoCompiled, plant: str, steps: int, substeps: int, engine: str = "auto", batch: int = 1,
+                       controller: str = "adaptive") -> str:
     """``"numpy"`` or ``"numba"`` for a MIMO run (the rule of :func:`dtctl.sim.backend.choose_engine`).
 
     Parameters
@@ -385,6 +500,8 @@ def choose_mimo_engine(compiled: MimoCompiled, plant: str, steps: int, substeps:
     plant : str
     steps, substeps, batch : int
     engine : {"auto", "numpy", "numba"}
+    controller : {"nominal", "adaptive", "pd"}
+        The run's controller (:func:`estimated_numpy_seconds`).
 
     Returns
     -------
@@ -403,4 +520,5 @@ def choose_mimo_engine(compiled: MimoCompiled, plant: str, steps: int, substeps:
         return engine
     if "kernel" in compiled.built:
         return "numba"
-    return "numba" if estimated_numpy_seconds(plant, steps, substeps, batch) > AUTO_SECONDS else "numpy"
+    seconds = estimated_numpy_seconds(plant, steps, substeps, batch, size=loop_size(compiled), controller=controller)
+    return "numba" if seconds > AUTO_SECONDS else "numpy"

@@ -393,7 +393,7 @@ def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled 
     steps = arguments.pop("steps")
     references = arguments.pop("references")
     alpha = [channel.alpha for channel in analysis.tracking.channels]
-    chosen = choose_mimo_engine(compiled, arguments["plant"], steps, RK4_SUBSTEPS, engine)
+    chosen = choose_mimo_engine(compiled, arguments["plant"], steps, RK4_SUBSTEPS, engine, controller=arguments["controller"])
     if chosen == "numba":
         try:
             kernel = compile_mimo_kernel(analysis, compiled)
