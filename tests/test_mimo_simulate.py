@@ -160,6 +160,8 @@ def test_report_has_panels_and_metrics_per_output(tmp_path):
     assert {"y1", "y1_m", "e_y2", "tau2"} <= set(data.signals["adaptive"])
     page = render_case(data)
     assert "Metrics per output and input" in page and "xi2,1 = y2(k+1)" in page and "1/1 runs stable" in page
+    # the closed-loop verdict of simulate --json (tests/test_mimo_simulate_verdict.py), in the runs table
+    assert data.runs["adaptive"]["loop_stable"] is True and "at the initial estimates" in page and "stable; loop at rest stable" in page
     assert data.run_figures["adaptive"].startswith(("<svg", "<img"))
 
 

@@ -4,7 +4,8 @@ The MIMO counterpart of :mod:`dtctl.sim.scenario` for ``dtctl simulate`` and
 ``dtctl report``: it reads a scenario's keys (controller, plant, steps, truth,
 design, initial, x0, kp/kd per joint, references per output), runs it once
 (B = 1, on the numpy loop or the numba kernel of :mod:`dtctl.sim.mimo_kernel`) and gives the metrics per output in the ``simulate --json``
-form and the signals as CSV columns (docs/mimo.md).
+form, the closed-loop verdict of the loop linearized at rest (:func:`mimo_loop_verdict`, the SISO
+keys ``loop_radius``, ``loop_radius_true``, ``loop_stable``) and the signals as CSV columns (docs/mimo.md).
 """
 
 from __future__ import annotations
