@@ -147,3 +147,16 @@ def test_elbow_nominal_loop_radius_is_the_poles_and_the_zero_dynamics(elbow):
     # adaptive: theta_hat(0) = 0.15 against the true 1 kg is another loop, stable at T = 0.5 ms
     assert runs["adaptive-inside"]["loop_radius"] != runs["adaptive-inside"]["loop_radius_true"]
     assert runs["adaptive-inside"]["loop_stable"] is True
+
+
+def test_a_dynamically_extended_loop_has_the_tracking_poles(tmp_path):
+    # y1(k+1) = u1 + x3, y2(k+1) = u1: D singular, u1 delayed (tests/test_mimo_extension_loop.py); the extended
+    # map has n = 4 = g1 + g2, so the loop at rest is the two channels' (z - 0.5)^2 and nothing else.  The
+    # model is linear: the loop matrix is exact, the double poles' Jordan blocks move by sqrt(eps) at most
+    from test_mimo_analysis import write_case
+
+    path = write_case(tmp_path, "singular-ext", "x1: u1 + x3\nx2: u1\nx3: u2", poles="[[0.5, 0.5], [0.5, 0.5]]")
+    path.write_text(path.read_text() + "reference:\n- {type: sines, terms: [{amplitude: 0.1, period: 50}]}\n"
+                    "- {type: sines, terms: [{amplitude: 0.1, period: 70}]}\nscenarios:\n  run: {controller: nominal, steps: 20}\n")
+    run = json.loads(simulate(str(path), tmp_path / "out", "--json").stdout)["scenarios"]["run"]
+    assert run["loop_radius"] == pytest.approx(0.5, abs=1e-7) and run["loop_stable"] is True and run["stable"] is True
