@@ -96,9 +96,10 @@ def test_the_loop_at_the_initial_estimate_is_the_engines_one_step_map():
     jacobian = (run.x[1, :, :n] - run.x[1, :, n:]) / (2 * h)
     fd_radius = np.max(np.abs(np.linalg.eigvals(jacobian)))
     verdict = simulate_mimo_scenario(case, analysis, "adaptive", compiled=compiled).run_dict()
-    # truncation O(h^2 F''') ~ 1e-12 and rounding eps |u| / h with |u| ~ 1e-2 (the law's 1/T^2 gain on
-    # x ~ 1e-6), both far below 1e-6; the eigenvalues at theta_hat(0) are simple (the mismatch splits them)
-    assert verdict["loop_radius"] == pytest.approx(fd_radius, abs=1e-6)
+    # the dominant pair is simple (|z| = 0.9356, moved off the double pole 0.8 by the mismatch): truncation
+    # O(h^2 F''') (measured 7.6e-12 at h = 1e-4, so ~1e-15 here) and rounding ~eps |x(1)| / h ~ 1e-16 per
+    # entry (|u| = 4.5e-4 for |x0| = 1e-6); measured 1.6e-15 apart, so 1e-9 is a generous bound
+    assert verdict["loop_radius"] == pytest.approx(fd_radius, abs=1e-9)
 
 
 def test_a_loop_chosen_unstable_is_reported_so_and_diverges(rigid, tmp_path):
