@@ -15,11 +15,12 @@ bisection and figures are the SISO sweep's, unchanged.  Per cell:
 
 The MIMO engine takes one period, one horizon and one reference per call, and
 per run the truths, initial estimates, initial states, controller values and
-PD gains, so the cells of a batch are run in groups that share the former
-(a batch over design symbols other than the period, or over gains, is one call).  The groups depend on the batch's cells only,
-and each run's arithmetic does not depend on the others of its call (the step
-functions are elementwise over the batch), so the table is the same whichever
-runner ran the batches.
+PD gains, so the cells of a batch are run in groups that share the former (a
+batch over design symbols other than the period, or over gains, is one call).
+The groups depend on the batch's cells only, and each run's arithmetic does
+not depend on the others of its call (the step functions are elementwise over
+the batch), so the table is the same whichever runner ran the batches, and the
+same as one call per cell (tests/test_sweep_mimo.py).
 """
 
 from __future__ import annotations
