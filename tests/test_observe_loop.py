@@ -155,18 +155,3 @@ def test_the_case_file_scenarios_build_their_observers(testbed):
     assert loop["radius"] == pytest.approx(0.999621, abs=2e-6) and loop["plain_radius"] == pytest.approx(0.999646, abs=2e-6)
     assert loop["observer_radius"] == pytest.approx(0.967, abs=1e-3) and loop["separation_mismatch"] > 1e-2
     assert scenario_observer_loop(build_run(case, analysis, compiled, "fig6.9-joint"), compiled) is None
-
-
-def test_the_generated_c_refuses_an_observer_with_exit_2(tmp_path):
-    # the generated C controller does not sequence the observer (yet): a clear error naming it, not a
-    # run without the observer.  (The numba kernels run every observer since session 5:
-    # tests/test_observer_kernel.py.)
-    from click.testing import CliRunner
-
-    from dtctl.cli.main import cli
-
-    case = "cases/flexlink-testbed.yaml"
-    result = CliRunner().invoke(cli, ["simulate", case, "--scenario", "fig6.9-joint", "--engine", "c", "--out", str(tmp_path)])
-    assert result.exit_code == 2 and "observer runs on the numpy engine" in result.output
-    result = CliRunner().invoke(cli, ["codegen", case, "--scenario", "fig6.9-joint", "--out", str(tmp_path)])
-    assert result.exit_code == 2 and "scenarios.fig6.9-joint.observer" in result.output

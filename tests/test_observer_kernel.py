@@ -172,8 +172,7 @@ def test_engine_choice_runs_observers_on_the_testbed_kernel(shipped):
     assert choose_engine(spec, compiled, "auto") == "numba"  # the fixture built this observer model's kernel
     result, engine = run(spec, analysis, compiled, reference_function(case, spec), engine="numba")
     assert engine == "numba" and result.trajectories.x_hat is not None
-    with pytest.raises(ValueError, match="observer"):
-        choose_engine(spec, compiled, "c")
+    assert choose_engine(spec, compiled, "c") == "c"  # the generated C runs the observers too (tests/test_codegen_observer.py)
 
 
 # --- the plain kernel (dtctl.sim.kernel: discrete and zoh plants) --------------------------------

@@ -50,8 +50,6 @@ def codegen(case, scenario, out, single, prefix, check):
         analysis = analyze(loaded)
         compiled = compile_model(analysis)
         spec = build_run(loaded, analysis, compiled, name, record=False)
-        if spec.observer is not None:  # issue 15: the generated controller has no observer yet (docs/observers.md)
-            raise CaseError.single(loaded.file, f"scenarios.{name}.observer", "cannot generate C: the generated controller has no observer yet (the observer runs on the numpy engine)")
         dtype = None if single is None else (np.float32 if single else np.float64)
         try:
             generated = generate_controller(loaded, analysis, compiled, spec, dtype=dtype, prefix=prefix)
@@ -68,7 +66,7 @@ def codegen(case, scenario, out, single, prefix, check):
             atomic_write_text(folder / file_name, text)
             click.echo(str(folder / file_name))
         ops = generated.operations
-        click.echo(f"{name}: {sum(v for k, v in ops.items() if k != 'compare')} operations per sample ({', '.join(f'{k} {v}' for k, v in ops.items())}); "
+        click.echo(f"{name}: {sum(v for k, v in ops.items() if k not in ('compare', 'select'))} operations per sample ({', '.join(f'{k} {v}' for k, v in ops.items())}); "
                    f"state {generated.state_bytes} B, constants {generated.static_bytes} B", err=True)
 
     run_guarded(action)

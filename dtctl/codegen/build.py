@@ -115,7 +115,7 @@ _KEEP = []  # ctypes callbacks must outlive the library that calls them
 
 
 def install_numpy_hooks(lib: ctypes.CDLL, dtype) -> None:
-    """Point the library's ``dt_hook_<fn>`` pointers at numpy's ufuncs on one scalar of ``dtype``.
+    """Point the library's ``dt_hook_<fn>`` pointers at numpy's ufuncs on one scalar of ``dtype`` (``dt_hook64_<fn>``: of float64).
 
     Parameters
     ----------
@@ -124,17 +124,17 @@ def install_numpy_hooks(lib: ctypes.CDLL, dtype) -> None:
     dtype : numpy dtype
         float32 or float64 (``dt_real``).
     """
-    dtype = np.dtype(dtype)
-    ctype = ctypes.c_float if dtype == np.float32 else ctypes.c_double
-    one = ctypes.CFUNCTYPE(ctype, ctype)
-    two = ctypes.CFUNCTYPE(ctype, ctype, ctype)
-    cast = dtype.type
-    for name in HOOKED:
-        ufunc = {"pow": np.power}.get(name, getattr(np, name))
-        if name == "pow":
-            callback = two(lambda a, b, f=ufunc: float(f(np.array([cast(a)]), cast(b))[0]))
-        else:
-            callback = one(lambda a, f=ufunc: float(f(np.array([cast(a)]))[0]))
-        _KEEP.append(callback)
-        pointer = ctypes.c_void_p.in_dll(lib, f"dt_hook_{name}")
-        pointer.value = ctypes.cast(callback, ctypes.c_void_p).value
+    for prefix, kind in (("dt_hook", np.dtype(dtype)), ("dt_hook64", np.dtype(np.float64))):  # dt_real's, and double's (DD_)
+        ctype = ctypes.c_float if kind == np.float32 else ctypes.c_double
+        one = ctypes.CFUNCTYPE(ctype, ctype)
+        two = ctypes.CFUNCTYPE(ctype, ctype, ctype)
+        cast = kind.type
+        for name in HOOKED:
+            ufunc = {"pow": np.power}.get(name, getattr(np, name))
+            if name == "pow":
+                callback = two(lambda a, b, f=ufunc, c=cast: float(f(np.array([c(a)]), c(b))[0]))
+            else:
+                callback = one(lambda a, f=ufunc, c=cast: float(f(np.array([c(a)]))[0]))
+            _KEEP.append(callback)
+            pointer = ctypes.c_void_p.in_dll(lib, f"{prefix}_{name}")
+            pointer.value = ctypes.cast(callback, ctypes.c_void_p).value

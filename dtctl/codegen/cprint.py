@@ -30,7 +30,7 @@ from sympy.printing.precedence import precedence
 
 from dtctl.codegen.transpile import c_literal
 
-__all__ = ["CPrinter", "ModelFunction", "UnsupportedModel", "count_operations", "model_functions"]
+__all__ = ["CPrinter", "ModelFunction", "UnsupportedModel", "count_operations", "double_model_functions", "model_functions"]
 
 _FUNCTIONS = {"sin", "cos", "tan", "exp", "log", "sqrt", "tanh", "sinh", "cosh", "Abs"}
 """sympy functions printed as <math.h> calls (Abs as fabs)."""
@@ -51,10 +51,11 @@ class CPrinter(C99CodePrinter):
         Symbol -> C name (locals of the generated function).
     """
 
-    def __init__(self, dtype=np.float64, names=None):
+    def __init__(self, dtype=np.float64, names=None, macro="DT_"):
         super().__init__()
         self.dtype = np.dtype(dtype)
         self.names = dict(names or {})
+        self.macro = macro  # DT_ (dt_real's <math.h>) or DD_ (double's, the float64 part of a float32 controller)
 
     def _number(self, value) -> str:
         return c_literal(float(value), "real", self.dtype)
@@ -99,17 +100,17 @@ class CPrinter(C99CodePrinter):
         if exponent == -1:
             return f"({self._number(1)}/{base})"
         if exponent == sympy.Rational(1, 2):
-            return f"DT_SQRT({self._print(expr.base)})"
+            return f"{self.macro}SQRT({self._print(expr.base)})"
         if exponent == sympy.Rational(-1, 2):
-            return f"({self._number(1)}/DT_SQRT({self._print(expr.base)}))"
-        return f"DT_POW({self._print(expr.base)}, {self._number(float(exponent))})"
+            return f"({self._number(1)}/{self.macro}SQRT({self._print(expr.base)}))"
+        return f"{self.macro}POW({self._print(expr.base)}, {self._number(float(exponent))})"
 
     def _print_Function(self, expr):
         name = type(expr).__name__
         if name not in _FUNCTIONS:
             raise UnsupportedModel(f"{name} has no C translation here (supported: {', '.join(sorted(_FUNCTIONS))})")
         macro = "FABS" if name == "Abs" else name.upper()
-        return f"DT_{macro}({', '.join(self._print(a) for a in expr.args)})"
+        return f"{self.macro}{macro}({', '.join(self._print(a) for a in expr.args)})"
 
     _print_Abs = _print_Function
     _print_tanh = _print_Function
@@ -122,7 +123,7 @@ class CPrinter(C99CodePrinter):
     _print_cosh = _print_Function
 
     def _print_sqrt(self, expr):
-        return f"DT_SQRT({self._print(expr.args[0])})"
+        return f"{self.macro}SQRT({self._print(expr.args[0])})"
 
     def _print_Piecewise(self, expr):
         raise UnsupportedModel("a Piecewise expression has no C translation here")
@@ -217,7 +218,7 @@ class ModelFunction:
     operations: Counter = field(compare=False)
 
 
-def _c_function(name, args, exprs, locations, dtype) -> ModelFunction:
+def _c_function(name, args, exprs, locations, dtype, ctype="dt_real", macro="DT_", c_name=None) -> ModelFunction:
     exprs = [sympy.sympify(e) for e in exprs]  # safe: sympy objects built by dtctl
     arguments = set(args)
     varying = [i for i, e in enumerate(exprs) if e.free_symbols & arguments]
@@ -235,11 +236,11 @@ def _c_function(name, args, exprs, locations, dtype) -> ModelFunction:
             if symbol not in locations:
                 raise UnsupportedModel(f"{name}: symbol {symbol.name!r} is not an argument of the function")
             names[symbol] = f"m_{symbol.name}" if symbol.name.isidentifier() else f"m_{len(names)}"
-            lines.append(f"    const dt_real {names[symbol]} = {locations[symbol]};")
+            lines.append(f"    const {ctype} {names[symbol]} = {locations[symbol]};")
             used_args.add(locations[symbol].split("[")[0])
-        printer = CPrinter(dtype, names)
+        printer = CPrinter(dtype, names, macro)
         for symbol, sub in cses:
-            lines.append(f"    const dt_real {names[symbol]} = {printer.doprint(sub)};")
+            lines.append(f"    const {ctype} {names[symbol]} = {printer.doprint(sub)};")
         for i, e in zip(varying, reduced):
             lines.append(f"    out[{i}] = {printer.doprint(e)};")
         operations = count_operations([sub for _, sub in cses] + list(reduced))
@@ -248,7 +249,8 @@ def _c_function(name, args, exprs, locations, dtype) -> ModelFunction:
             value = float(e) if e.is_number else float("nan")
             lines.append(f"    out[{i}] = {c_literal(value, 'real', dtype)};")
     unused = [a for a in ("x", "u", "xn", "v") if a not in used_args]
-    head = f"static void dt_model_{name}(const dt_real *x, dt_real u, const dt_real *xn, const dt_real *v, dt_real *out)"
+    c_name = c_name or f"dt_model_{name}"
+    head = f"static void {c_name}(const {ctype} *x, {ctype} u, const {ctype} *xn, const {ctype} *v, {ctype} *out)"
     body = [f"    (void){a};" for a in unused] + lines
     if not exprs:
         body.append("    (void)out;")
@@ -309,4 +311,44 @@ def model_functions(analysis, compiled, dtype=np.float64, names=("map", "rhs", "
         if name in table:
             args, exprs = table[name]()
             out[name] = _c_function(name, args, exprs, where, dtype)
+    return out
+
+
+def double_model_functions(analysis, compiled, observer_model) -> dict:
+    """The observer's prediction model in double, as the engines evaluate it (float64 beside a float32 board).
+
+    ``tangent`` (the observer model's rows f, df/dx, df/dtheta: ``model_tangent`` of
+    :mod:`dtctl.sim.step.observers`), ``rhs`` and ``map`` (``rk4_step`` / ``discrete_step``
+    of the fixed-gain observer), each ``static void dt_model64_<name>(const double *x, double u,
+    const double *xn, const double *v, double *out)`` calling <math.h> in double (the ``DD_``
+    macros).
+
+    Parameters
+    ----------
+    analysis : dtctl.analysis.AnalysisResult
+    compiled : dtctl.numeric.compile.CompiledModel
+    observer_model : dtctl.observe.model.ObserverModel
+
+    Returns
+    -------
+    dict
+        Name -> :class:`ModelFunction`.
+    """
+    model = analysis.model
+    states, u = list(model.states), model.input
+    values = tuple(compiled.value_symbols)
+    where = {s: f"x[{i}]" for i, s in enumerate(states)}
+    where[u] = "u"
+    where.update({s: f"v[{i}]" for i, s in enumerate(values)})
+    args = (*states, u, *values)
+    table = {"map": list(model.f)}
+    if model.continuous_rhs is not None:
+        table["rhs"] = list(model.continuous_rhs)
+    out = {name: _c_function(name, args, exprs, where, np.float64, "double", "DD_", f"dt_model64_{name}") for name, exprs in table.items()}
+    t_states, t_input, t_values = observer_model.symbols  # the observer model's own argument order
+    t_where = {s: f"x[{i}]" for i, s in enumerate(t_states)}
+    t_where[t_input] = "u"
+    t_where.update({s: f"v[{i}]" for i, s in enumerate(t_values)})
+    out["tangent"] = _c_function("tangent", (*t_states, t_input, *t_values), list(observer_model.functions["tangent"].expressions), t_where,
+                                 np.float64, "double", "DD_", "dt_model64_tangent")
     return out

@@ -14,7 +14,10 @@ from dtctl.codegen.build import compile_shared
 from dtctl.codegen.generate import generate_controller
 from dtctl.codegen.sil import load_controller, run_batch_c
 
-__all__ = ["controller_cost", "run_c", "stack_bytes"]
+__all__ = ["NOT_ARITHMETIC", "controller_cost", "run_c", "stack_bytes"]
+
+NOT_ARITHMETIC = ("compare", "select")
+"""Operation types counted apart from ``operations_per_sample``: comparisons and the selects (conditional moves) of the guards."""
 
 BOARD_MFLOPS = 33.3
 """The TMS320C30's peak, the default budget (thesis Chapter 6)."""
@@ -87,12 +90,12 @@ def controller_cost(spec, analysis, compiled, *, case=None, mflops: float = BOAR
     dict
         ``precision``, ``operations`` (by type), ``operations_per_sample``
         (every arithmetic operation and function call counted once; compares
-        apart), ``stack_bytes``, ``static_bytes``, ``state_bytes``,
+        and selects apart), ``stack_bytes``, ``static_bytes``, ``state_bytes``,
         ``budget_mflops``, ``period``, ``utilization``.
     """
     generated = generate_controller(case, analysis, compiled, spec)
     operations = dict(generated.operations)
-    total = sum(v for k, v in operations.items() if k != "compare")
+    total = sum(v for k, v in operations.items() if k not in NOT_ARITHMETIC)
     period = float(np.asarray(spec.period)[0])
     return {
         "precision": "float32" if generated.dtype == np.float32 else "float64",

@@ -21,13 +21,14 @@ models with Piecewise, Min/Max or functions beyond <math.h>'s.
 from __future__ import annotations
 
 import math
+import re
 from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from dtctl.codegen import steps
-from dtctl.codegen.cprint import UnsupportedModel, model_functions
+from dtctl.codegen.cprint import UnsupportedModel, double_model_functions, model_functions
 from dtctl.codegen.transpile import MATH_FUNCTIONS, Scope, TranspileError, c_literal, transpile_function
 from dtctl.sim.controllers import NEWTON_ITERATIONS, SINGULAR_GAIN
 
@@ -57,10 +58,56 @@ COMPONENTS = {
     "rls_update": {"theta": "real[P]", "P": "real[P,P]", "psi": "real[R*P]", "Y": "real[R]", "R": "real[R,R]", "p": "long", "r": "long",
                    "P_psi": "real[P,R]", "S": "real[R,R]", "M": "real[R,C1]", "active": "long"},
     "projection_update": {"theta": "real[P]", "psi": "real[R*P]", "y": "real", "a": "real", "c": "real", "p": "long", "active": "long"},
+    "rls_options": {"P": "real[P,P]", "P0": "real[P,P]", "forgetting": "real", "reset_trace": "real", "p": "long", "active": "long"},
+    "regressor_lowpass": {"Y": "real[R]", "psi": "real[R*P]", "first": "real[R+R*P]", "second": "real[R+R*P]", "pole": "real", "r": "long", "rp": "long"},
+    "estimator_step": {"code": "long", "lowpass": "long", "options": "long", "x_prev": "real[N]", "u": "real", "x": "real[N]", "values": "real[V]",
+                       "obs": "real[R]", "psi": "real[R*P]", "theta": "real[P]", "P": "real[P,P]", "R": "real[R,R]", "P_psi": "real[P,R]", "S": "real[R,R]",
+                       "M": "real[R,C1]", "P0": "real[P,P]", "forgetting": "real", "reset_trace": "real", "first": "real[R+R*P]", "second": "real[R+R*P]",
+                       "pole": "real", "gain": "real", "offset": "real", "p": "long", "r": "long"},
 }
 """The closed-loop components the generated step calls, with the C types of their parameters (callees first)."""
 
-_DRIVER = ("init", "measure_testbed", "estimate", "step")
+_KALMAN = {"x": "real[NA]", "P": "real[NA,NA]", "H": "real[RO,NA]", "innovation": "real[RO]", "R": "real[RO,RO]", "x_out": "real[NA]",
+           "P_out": "real[NA,NA]", "HP": "real[RO,NA]", "S": "real[RO,RO]", "Kt": "real[RO,NA]", "IKH": "real[NA,NA]", "A": "real[NA,NA]",
+           "KR": "real[NA,RO]", "n": "long", "r": "long"}
+_CORRECT = {"kind": "long", "z_pred": "real[NA]", "P_pred": "real[NA,NA]", "H": "real[RO,NA]", "R": "real[RO,RO]", "gain": "real[N,RO]",
+            "innovation": "real[RO]", "z_post": "real[NA]", "P_post": "real[NA,NA]", **{k: _KALMAN[k] for k in ("HP", "S", "Kt", "IKH", "A", "KR")},
+            "n": "long", "na": "long", "r": "long"}
+_UPDATE = {**_CORRECT, "x_meas": "real[N]", "measured": "long[RO]", "y": "real[RO]"}
+_TANGENT = {"xn": "double[N]", "phi": "double[N,N]", "gamma": "double[N,P]", "xs": "double[N]", "kx": "double[N]", "ax": "double[N]",
+            "ps": "double[N,N]", "D": "double[N,N]", "AD": "double[N,N]", "gs": "double[N,P]", "E": "double[N,P]", "AE": "double[N,P]",
+            "rows": "double[W]", "x": "double[N]", "u": "double", "v": "double[V]", "h": "double", "substeps": "long", "n": "long", "p": "long"}
+
+OBSERVER_COMPONENTS = (
+    # (name, signature, literal kind): dtctl.sim.step.observers (and spd_solve for the Kalman gain's shapes), callees first.
+    # The measurement update and the covariance in dt_real (the board's float type), the prediction model in double
+    # (ObserverSlot's float64 predictor, the kernels' too).
+    ("spd_solve", {"S": "real[RO,RO]", "M": "real[RO,NA]", "r": "long", "c": "long"}, "real"),
+    ("matrix_product", {"a": "real[NA,NA]", "b": "real[NA,NA]", "out": "real[NA,NA]", "n": "long", "m": "long", "l": "long"}, "real"),
+    ("symmetrize", {"P": "real[NA,NA]", "n": "long"}, "real"),
+    ("covariance_predict", {"J": "real[NA,NA]", "P": "real[NA,NA]", "Q": "real[NA,NA]", "out": "real[NA,NA]", "JP": "real[NA,NA]", "n": "long"}, "real"),
+    ("measured_innovation", {"y": "real[RO]", "x": "real[NA]", "measured": "long[RO]", "innovation": "real[RO]", "r": "long"}, "real"),
+    ("kalman_update", _KALMAN, "real"),
+    ("luenberger_update", {"x": "real[NA]", "K": "real[N,RO]", "innovation": "real[RO]", "x_out": "real[NA]", "n": "long", "r": "long"}, "real"),
+    ("observer_correct", _CORRECT, "real"),
+    ("observer_update", _UPDATE, "real"),
+    ("observer_sample", {**_UPDATE, "xl": "real[N]", "seen": "real[N]", "theta": "real[P]", "source_measured": "long", "joint": "long", "p": "long"}, "real"),
+    ("discrete_step", {"x": "double[N]", "u": "double", "v": "double[V]", "xn": "double[N]"}, "double"),
+    ("rk4_step", {"x": "double[N]", "u": "double", "v": "double[V]", "h": "double", "substeps": "long", "n": "long", "xn": "double[N]",
+                  "xs": "double[N]", "k1": "double[N]", "k2": "double[N]", "k3": "double[N]", "k4": "double[N]"}, "double"),
+    ("map_tangent_step", {k: _TANGENT[k] for k in ("x", "u", "v", "n", "p", "xn", "phi", "gamma", "rows")}, "double"),
+    ("tangent_stage", {"xs": "double[N]", "u": "double", "v": "double[V]", "ps": "double[N,N]", "gs": "double[N,P]", "kx": "double[N]",
+                       "D": "double[N,N]", "E": "double[N,P]", "rows": "double[W]", "n": "long", "p": "long"}, "double"),
+    ("rk4_tangent_step", _TANGENT, "double"),
+    ("observer_predict", {**_TANGENT, "kind": "long", "zoh": "long", "z_post": "real[NA]", "na": "long", "x_post": "double[N]", "x_next": "double[N]",
+                          "w1": "double[N]", "w2": "double[N]", "w3": "double[N]", "w4": "double[N]", "z_pred": "real[NA]", "J": "real[NA,NA]"}, "double"),
+)
+"""The observer's components (:mod:`dtctl.sim.step.observers`, the one definition), with their C types."""
+
+_DOUBLE_MODELS = ("map", "rhs", "tangent")
+"""The model functions the observer's float64 prediction calls (``dt_model64_<name>``)."""
+
+_DRIVER = ("init", "measure_testbed", "estimate", "observe", "predict", "step")
 
 
 def component_source():
@@ -71,11 +118,14 @@ def component_source():
     (str, dict)
         The label ``"dtctl.sim.step"`` and name -> function.
     """
-    from dtctl.sim.step import estimators, law, sensors
+    from dtctl.sim.step import estimators, law, observers, plants, sensors
 
-    modules = {"spd_solve": estimators, "rls_update": estimators, "projection_update": estimators}
+    modules = {name: estimators for name in estimators.__all__}
     modules.update({name: sensors for name in sensors.__all__})
-    return "dtctl.sim.step", {name: getattr(modules.get(name, law), name) for name in COMPONENTS}
+    modules.update({name: observers for name in observers.__all__})
+    modules.update({name: plants for name in plants.__all__})
+    names = [*COMPONENTS, *(name for name, _sig, _kind in OBSERVER_COMPONENTS)]
+    return "dtctl.sim.step", {name: getattr(modules.get(name, law), name) for name in names}
 
 
 class Unsupported(ValueError):
@@ -123,8 +173,12 @@ class GeneratedController:
         return {f"{self.prefix}.h": self.header, f"{self.prefix}.c": self.source, "example_main.c": self.example, "Makefile": self.makefile}
 
 
-def _fields(n, g, p, m, testbed, angle="rad"):
-    """The struct fields: name -> (kind, length or None, unit, description)."""
+def _fields(n, g, p, m, testbed, angle="rad", na=0, lowpass=0):
+    """The struct fields: name -> (kind, length or None, unit, description).
+
+    ``na``: the observer's state (n, or n + p for the joint EKF; 0 without an observer);
+    ``lowpass``: the filtered regressor's section length (r + r p; 0 without it).
+    """
     state = {
         "k": ("long", None, "samples", "sample index of the next step"),
         "x_prev": ("real", n, "state units", "state the controller saw at the previous sample"),
@@ -141,6 +195,16 @@ def _fields(n, g, p, m, testbed, angle="rad"):
         "pending_code": ("double", None, "D/A codes", "computation delay: code written at the next sample"),
         "held_steps": ("long", None, "samples", "samples whose input was held (singular gain)"),
     }
+    if lowpass:
+        state["lp_first"] = ("real", lowpass, "observation and regressor units", "filtered regressor: first low-pass sections (Y, then Psi')")
+        state["lp_second"] = ("real", lowpass, "observation and regressor units", "filtered regressor: second low-pass sections")
+    if na:
+        state["z_pred"] = ("real", na, "state units (then parameter units)", "observer: predicted estimate of this sample")
+        state["z_post"] = ("real", na, "state units (then parameter units)", "observer: filtered estimate")
+        state["P_pred"] = ("real", na * na, "squared state units", "observer: predicted covariance, row-major")
+        state["P_post"] = ("real", na * na, "squared state units", "observer: filtered covariance, row-major")
+        state["J"] = ("real", na * na, "state units per state unit", "observer: Jacobian of the prediction, row-major")
+        state["theta_d"] = ("double", max(p, 1), "parameter units", "observer: the estimates in double, the prediction model's values")
     inputs = {"y_m": ("double", g + 1, "output units", "reference y_m(k), ..., y_m(k+g)")}
     unused = "" if testbed else " (unused: not a test-bed scenario)"
     inputs["encoder_register"] = ("long", None, "counts", "encoder counter chip reading, 0 .. 2^bits - 1" + unused)
@@ -152,7 +216,7 @@ def _fields(n, g, p, m, testbed, angle="rad"):
         "theta": ("double", max(p, 1), "parameter units", "estimates after this sample's update"),
         "dac_code": ("double", None, "D/A codes", "code written to the D/A this sample (test-bed; 0 otherwise)"),
         "torque": ("double", None, "N m (test-bed) or input units", "input the plant receives this sample"),
-        "x_seen": ("double", n, "state units", "the state the controller computed with"),
+        "x_seen": ("double", n, "state units", "the state the law computed with (the observer's estimate with an observer)"),
     }
     return state, inputs, outputs
 
@@ -179,6 +243,9 @@ def _constants(spec, compiled, analysis, testbed, dtype, b: int = 0):
     r = max(compiled.regressor_rows, 1)
     single = np.dtype(dtype) == np.float32
     estimator = spec.estimator if spec.controller in ("adaptive", "direct-adaptive") and p > 0 else None
+    setup = getattr(spec, "observer", None)
+    if setup is not None and (setup.estimation.type == "none" or setup.observer.type == "joint-ekf"):
+        estimator = None  # the joint EKF estimates theta itself (the numpy engine's rule)
     c = {
         "N": ("long", n), "G": ("long", g), "P": ("long", max(p, 1)), "R": ("long", r), "C1": ("long", 1 + max(p, 1)),
         "V": ("long", len(compiled.value_symbols)),
@@ -206,6 +273,7 @@ def _constants(spec, compiled, analysis, testbed, dtype, b: int = 0):
         c["P0"] = ("real", np.eye(max(p, 1)).reshape(-1))
         c["RW"] = ("real", np.eye(r).reshape(-1))
     c["THETA0"] = ("real", np.asarray(spec.theta0[b], dtype=float) if p else np.zeros(1))
+    c.update(_observer_constants(spec, compiled, dtype, b, estimator))
     m = 0
     if testbed is not None:
         if testbed.filter_type == "none":
@@ -246,6 +314,45 @@ def _constants(spec, compiled, analysis, testbed, dtype, b: int = 0):
     return c, estimator, m
 
 
+def _observer_constants(spec, compiled, dtype, b, estimator) -> dict:
+    """cfg constants of the observer and the estimation options of run ``b``: name -> (kind, value).
+
+    The arrays are :func:`dtctl.sim.observer.kernel_observer`'s (the numpy engine's
+    ObserverSlot built them): initial estimate and covariance, H, Q, R, the fixed gain.
+    """
+    from dtctl.sim.observer import kernel_observer
+
+    setup = getattr(spec, "observer", None)
+    if setup is not None and setup.model is not None and setup.model.output_rows is not None:
+        raise Unsupported("an observer measuring an output (y = C x) is not generated yet: measure states (docs/codegen.md)")
+    obs = kernel_observer(spec, compiled, dtype)
+    n, p = compiled.n, len(compiled.unknown_index)
+    kind = int(obs["kind"])
+    na = int(obs["z"].shape[1]) if kind else n
+    ro = int(obs["measured"].shape[0])
+    rls = estimator == "rls"
+    c = {
+        "OBSERVER": ("long", kind), "JOINT": ("long", int(kind == 2)), "SOURCE_MEASURED": ("long", int(bool(obs["source_measured"]))),
+        "NA": ("long", na), "RO": ("long", ro), "PA": ("long", p), "W": ("long", n + n * n + n * p),
+        "LOWPASS": ("long", int(bool(obs["filtered"]) and estimator is not None)), "POLE": ("real", float(obs["pole"])),
+        "RLS_OPTIONS": ("long", int(bool(obs["options"]) and rls)),
+        "FORGETTING": ("real", float(obs["forgetting"])), "RESET_TRACE": ("real", float(obs["reset_trace"])),
+    }
+    if kind:
+        model = setup.model
+        c.update({
+            "OBS_ZOH": ("long", int(bool(obs["zoh"]))), "OBS_SUBSTEPS": ("long", int(obs["substeps"])),
+            "OBS_STEP": ("double", float(np.asarray(spec.period, dtype=float).reshape(-1)[b]) / int(model.substeps)),
+            "MEASURED": ("long", np.asarray(obs["measured"], dtype=int)),
+            "OBS_H": ("real", np.asarray(obs["H"], dtype=float).reshape(-1)), "OBS_Q": ("real", np.asarray(obs["Q"], dtype=float).reshape(-1)),
+            "OBS_R": ("real", np.asarray(obs["R"], dtype=float).reshape(-1)), "OBS_GAIN": ("real", np.asarray(obs["gain"], dtype=float).reshape(-1)),
+            "Z0": ("real", np.asarray(obs["z"][b], dtype=float)), "PZ0": ("real", np.asarray(obs["P"][b], dtype=float).reshape(-1)),
+            "NOMINAL64": ("double", np.asarray(spec.controller_values[b], dtype=float)),
+            "THETA64": ("double", np.asarray(spec.theta0[b], dtype=float) if p else np.zeros(1)),
+        })
+    return c
+
+
 _PRELUDE = """\
 #include <math.h>
 
@@ -267,6 +374,9 @@ _MACROS = """\
 #define DT_RINT DT_MATH(rint)
 #define DT_FMIN DT_MATH(fmin)
 #define DT_FMAX DT_MATH(fmax)
+/* the same in double (DD_): the observer's prediction model runs in float64 beside a float32 board */
+#define DD_SQRT sqrt
+#define DD_FABS fabs
 #ifdef DT_SIL_HOOKS
 {hooks}
 #else
@@ -283,7 +393,9 @@ def _math_block(dtype_name):
         args = "dt_real, dt_real" if name == "pow" else "dt_real"
         hooks.append(f"dt_real (*dt_hook_{name})({args}) = 0;")
         hooks.append(f"#define DT_{name.upper()} dt_hook_{name}")
-    plain = [f"#define DT_{name.upper()} DT_MATH({name})" for name in HOOKED]
+        hooks.append(f"double (*dt_hook64_{name})({args.replace('dt_real', 'double')}) = 0;")
+        hooks.append(f"#define DD_{name.upper()} dt_hook64_{name}")
+    plain = [f"#define DT_{name.upper()} DT_MATH({name})" for name in HOOKED] + [f"#define DD_{name.upper()} {name}" for name in HOOKED]
     return _MACROS.format(hooks="\n".join(hooks), plain="\n".join(plain))
 
 
@@ -301,14 +413,25 @@ def _define(name, kind, value, dtype):
 
 
 def _reachable(functions, root_names):
+    """The C names reachable from ``root_names`` in ``functions`` (C name -> CFunction)."""
     seen, stack = set(), list(root_names)
     while stack:
         name = stack.pop()
         if name in seen or name not in functions:
             continue
         seen.add(name)
-        stack.extend(functions[name].calls)
+        stack.extend(functions[name].c_calls)
     return seen
+
+
+def _nan_model(c_name, ctype, rows_out, dtype):
+    """A model function the case lacks, named by a branch the compiler removes: NaN rows."""
+    from dtctl.codegen.cprint import ModelFunction
+
+    kind = "real" if ctype == "dt_real" else "double"
+    lines = ["    (void)x; (void)u; (void)xn; (void)v;"] + [f"    out[{i}] = {c_literal(math.nan, kind, dtype)};" for i in range(rows_out)]
+    head = f"static void {c_name}(const {ctype} *x, {ctype} u, const {ctype} *xn, const {ctype} *v, {ctype} *out)"
+    return ModelFunction(c_name, rows_out, head + "\n{\n" + "\n".join(lines) + "\n}\n", Counter())
 
 
 def generate_controller(case, analysis, compiled, spec, *, dtype=None, prefix: str = "dtctl_controller", run: int = 0) -> GeneratedController:
@@ -356,7 +479,9 @@ def generate_controller(case, analysis, compiled, spec, *, dtype=None, prefix: s
         models = model_functions(analysis, compiled, dtype)
     except UnsupportedModel as exc:
         raise Unsupported(str(exc)) from None
-    state_f, input_f, output_f = _fields(n, g, p, m, testbed is not None)
+    observing = constants["OBSERVER"][1] != 0
+    lowpass = r + r * p if constants["LOWPASS"][1] else 0
+    state_f, input_f, output_f = _fields(n, g, p, m, testbed is not None, na=constants["NA"][1] if observing else 0, lowpass=lowpass)
     structs = {
         "s": {k: (kind, length) for k, (kind, length, _u, _t) in state_f.items()},
         "inp": {k: (kind, length) for k, (kind, length, _u, _t) in input_f.items()},
@@ -369,28 +494,50 @@ def generate_controller(case, analysis, compiled, spec, *, dtype=None, prefix: s
             "params": [("x", "real", (n,), True), ("u", "real", None, True), ("xn", "real", (n,), True), ("v", "real", (V,), True), ("out", "real", (count,), False)],
             "returns": None, "c_name": f"dt_model_{name}",
         }
-    transpiled = {}
+    transpiled = {}  # C name -> CFunction
     origin, components = component_source()
+    models64, rows64 = {}, {}
     try:
         for name, signature in COMPONENTS.items():
-            transpiled[name] = transpile_function(components[name], scope, signature=signature, c_name=f"dt_{name}")
+            transpiled[f"dt_{name}"] = transpile_function(components[name], scope, signature=signature, c_name=f"dt_{name}")
+        if observing:
+            try:
+                models64 = double_model_functions(analysis, compiled, spec.observer.model)
+            except UnsupportedModel as exc:
+                raise Unsupported(str(exc)) from None
+            rows64 = {"map": n, "rhs": n, "tangent": n + n * n + n * len(compiled.unknown_index)}
+            for name in _DOUBLE_MODELS:  # the prediction's model functions: double, dt_model64_<name>
+                scope.functions[f"model_{name}"] = {
+                    "params": [("x", "double", (n,), True), ("u", "double", None, True), ("xn", "double", (n,), True), ("v", "double", (V,), True),
+                               ("out", "double", (rows64[name],), False)],
+                    "returns": None, "c_name": f"dt_model64_{name}",
+                }
+            for name, signature, kind in OBSERVER_COMPONENTS:
+                c_name = "dt_spd_solve_observer" if name == "spd_solve" else f"dt_{name}"  # the Kalman gain's shapes
+                transpiled[c_name] = transpile_function(components[name], scope, signature=signature, c_name=c_name, literal_kind=kind)
         for name in _DRIVER:
-            transpiled[name] = transpile_function(getattr(steps, name), scope, c_name=f"dt_{name}")
+            if name in ("observe", "predict") and not observing:
+                continue
+            transpiled[f"dt_{name}"] = transpile_function(getattr(steps, name), scope, c_name=f"dt_{name}")
     except TranspileError as exc:
         raise Unsupported(f"step function outside the step language: {exc}") from None
-    order = [*COMPONENTS, *_DRIVER]
-    needed_models = {name[len("model_"):] for fn in transpiled.values() for name in fn.calls if name.startswith("model_")}
+    used = _reachable(transpiled, ["dt_init", "dt_step"])
+    called = {c for name in used for c in transpiled[name].c_calls}
+    needed_models = sorted(c[len("dt_model_"):] for c in called if c.startswith("dt_model_"))
+    needed64 = sorted(c[len("dt_model64_"):] for c in called if c.startswith("dt_model64_"))
     # the structural branches the compiler removes still name their model functions: provide them all
-    missing = sorted(name for name in needed_models if name not in models)
-    for name in missing:
-        rows_out = rows[name]
-        lines = ["    (void)x; (void)u; (void)xn; (void)v;"] + [f"    out[{i}] = {c_literal(math.nan, 'real', dtype)};" for i in range(rows_out)]
-        from dtctl.codegen.cprint import ModelFunction
-
-        models[name] = ModelFunction(name, rows_out, f"static void dt_model_{name}(const dt_real *x, dt_real u, const dt_real *xn, const dt_real *v, dt_real *out)\n{{\n" + "\n".join(lines) + "\n}\n", Counter())
-    used = _reachable(transpiled, ["init", "step"])
+    for name in needed_models:
+        if name not in models:
+            models[name] = _nan_model(f"dt_model_{name}", "dt_real", rows[name], dtype)
+    for name in needed64:
+        if name not in models64:
+            models64[name] = _nan_model(f"dt_model64_{name}", "double", rows64[name], np.float64)
     defines, static_bytes = [], 0
+    functions_text = "\n".join([*(models[name].source for name in needed_models), *(models64[name].source for name in needed64),
+                                 *(fn.source for c_name, fn in transpiled.items() if c_name in used)])
     for name, (kind, value) in constants.items():
+        if np.ndim(value) and not re.search(rf"\bDT_{name}\b", functions_text):
+            continue  # a table of a branch not generated (an unused static const is a warning under -Werror); every #define stays
         text, nbytes = _define(name, kind, value, dtype)
         defines.append(text)
         static_bytes += nbytes
@@ -419,13 +566,23 @@ def generate_controller(case, analysis, compiled, spec, *, dtype=None, prefix: s
     ])
     del api
     body = [f"/* {prefix}.c: generated by dtctl codegen from case '{getattr(case, 'name', 'case')}'. */", f'#include "{prefix}.h"', "", _math_block(precision), *defines, ""]
-    body += [models[name].source for name in sorted(needed_models)]  # the plant's own (map, rhs, outputs) stay out
+    body += [models[name].source for name in needed_models]  # the plant's own (map, rhs, outputs) stay out
+    if needed64:
+        body.append("/* the observer's prediction model, in double */")
+        body += [models64[name].source for name in needed64]
     body.append(f"/* components: {origin} */")
-    body += [transpiled[name].source for name in order if name in used]
+    body += [fn.source for c_name, fn in transpiled.items() if c_name in used]
     body += [f"void {prefix}_init(dt_state *s)\n{{\n    dt_init(s);\n}}\n",
              f"void {prefix}_step(dt_state *s, const dt_inputs *inp, dt_outputs *out)\n{{\n    dt_step(s, inp, out);\n}}\n"]
     source = "\n".join(body)
     operations = _operation_count(models, constants, estimator, testbed, spec.controller)
+    if observing:  # the observer's path, counted on its step functions with the printed double model's costs
+        from dtctl.codegen.opcount import observer_operations
+
+        model = spec.observer.model
+        parts = observer_operations(constants["OBSERVER"][1], model.kind == "zoh", model.substeps, n, len(compiled.unknown_index), model.r,
+                                    {f"model_{name}": fn.operations for name, fn in models64.items()})
+        operations = dict(sorted((Counter(operations) + parts["update"] + parts["prediction"] + parts["covariance"]).items()))
     sizes = {"N": n, "G": g, "P": p, "R": r, "V": V, "M": m}
     return GeneratedController(
         prefix=prefix, dtype=dtype, header=header, source=source, example=_example(prefix, testbed is not None, g, n),
@@ -462,6 +619,12 @@ def _operation_count(models, constants, estimator, testbed, controller) -> dict:
             total.update(rls_operations(p, r))
         else:
             total.update({"mul": 3 * p + 1, "add": 3 * p, "div": 1})
+        from dtctl.codegen.opcount import typed_operations
+
+        if constants["LOWPASS"][1]:  # the filtered regressor's two sections per entry (regressor_lowpass)
+            total += typed_operations("regressor_lowpass", (r,), (r * p,), (r + r * p,), (r + r * p,), 0.9, structural=(r, r * p))
+        if constants["RLS_OPTIONS"][1]:  # forgetting / covariance resetting (rls_options)
+            total += typed_operations("rls_options", (p, p), (p, p), 1.0, 0.0, p, True)
     if testbed is not None:
         m = constants["M"][1]
         # dtctl.sim.step.sensors on the board: encoder_unwrap (5 add, 1 mul, 1 div, 1 floor), two scaled_reading

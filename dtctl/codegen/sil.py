@@ -153,6 +153,10 @@ def run_batch_c(spec: RunSpec, compiled, reference_values, controller: CControll
     plant = _plant(spec, compiled)
     board = spec.testbed if spec.plant == "testbed" else None
     estimating = spec.controller in ("adaptive", "direct-adaptive") and spec.estimator is not None and p > 0
+    setup = getattr(spec, "observer", None)
+    joint = estimating and setup is not None and setup.observer.type == "joint-ekf"  # theta from the observer, from k = 0
+    if setup is not None and (setup.estimation.type == "none" or joint):
+        estimating = False
     values = spec.plant_values
     state, inputs, outputs = controller.new()
     step = controller.step
@@ -167,6 +171,7 @@ def run_batch_c(spec: RunSpec, compiled, reference_values, controller: CControll
         tr_u = np.full((K + 1, 1), np.nan)
         tr_theta = np.full((K + 1, 1, p), np.nan)
         tr_out = np.full((K + 1, 1, q), np.nan)
+        tr_xhat = np.full((K + 1, 1, n), np.nan) if setup is not None else None
     alive, unstable_at, held_steps = True, -1, 0
     max_error = steady_error = max_input = 0.0
     out_max = np.zeros((1, q))
@@ -191,7 +196,7 @@ def run_batch_c(spec: RunSpec, compiled, reference_values, controller: CControll
             for i in range(n):
                 inputs.x[i] = float(seen[0, i])
         step(*refs)
-        if estimating and k > 0:  # the engine shows theta0 as given until the first update
+        if (estimating and k > 0) or joint:  # the engine shows theta0 as given until the first update
             theta = np.array([[outputs.theta[j] for j in range(p)]])
         y, named = plant.outputs(xp, values)
         error = abs(float(y[0] - y_m_ahead[0, 0]))
@@ -210,6 +215,8 @@ def run_batch_c(spec: RunSpec, compiled, reference_values, controller: CControll
             tr_theta[k] = theta
             if q:
                 tr_out[k] = named
+            if tr_xhat is not None:  # the state the law read (the observer's estimate)
+                tr_xhat[k] = [outputs.x_seen[i] for i in range(n)]
         if k == K:
             if record:
                 tr_u[k] = u_prev
@@ -234,14 +241,14 @@ def run_batch_c(spec: RunSpec, compiled, reference_values, controller: CControll
         if progress is not None and k % 250 == 0:
             progress(k)
     theta_true = values[:, compiled.unknown_index]
-    estimation_error = np.linalg.norm(theta - theta_true, axis=1) if estimating else None
+    estimation_error = np.linalg.norm(theta - theta_true, axis=1) if estimating or joint else None
     nan = np.nan
     if estimation_error is not None and not alive:
         estimation_error = np.array([nan])
     dead = lambda a: np.array([a if alive else nan])  # noqa: E731
     if record:  # the engine records y_m at every sample, also after a run stopped
         tr_ym = np.asarray(reference_values(np.arange(K + 1)), dtype=float).T.copy()
-    trajectories = Trajectories(tr_x, tr_y, tr_ym, tr_u, tr_theta, tr_out) if record else None
+    trajectories = Trajectories(tr_x, tr_y, tr_ym, tr_u, tr_theta, tr_out, tr_xhat) if record else None
     return BatchResult(
         stable=np.array([alive]),
         unstable_at=np.array([unstable_at]),

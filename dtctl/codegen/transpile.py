@@ -137,6 +137,8 @@ class CFunction:
     params : list
         (name, kind, length or None, const) of each parameter.
     returns : str or None
+    c_calls : set of str
+        The C names of the step functions it calls.
     """
 
     name: str
@@ -146,6 +148,7 @@ class CFunction:
     calls: set
     params: list
     returns: str | None
+    c_calls: set = field(default_factory=set)
 
 
 def _parse_annotation(text, scope: Scope):
@@ -176,12 +179,14 @@ def _join(a: str, b: str) -> str:
 class _Emitter(ast.NodeVisitor):
     """Translates one function body; collects locals, calls and stores."""
 
-    def __init__(self, name: str, scope: Scope, params: dict):
+    def __init__(self, name: str, scope: Scope, params: dict, literal_kind: str = "real"):
         self.name = name
+        self.literal_kind = literal_kind  # what F() and empty() make: dt_real, or double in a float64 part of a float32 controller
         self.scope = scope
         self.params = params  # name -> (kind, shape or None)
         self.locals: dict = {}  # name -> (kind, shape or None)
         self.calls: set = set()
+        self.c_calls: set = set()  # the C names called (a Python function transpiled twice has two)
         self.stored: set = set()  # array parameters written or passed on as writable
         self.lines: list = []
         self.declarations: list = []  # every local is declared at the top (C scopes are blocks, Python's the function)
@@ -373,7 +378,7 @@ class _Emitter(ast.NodeVisitor):
         if name in ("F", "D", "R"):
             if len(args) != 1:
                 self.fail(node, f"{name}() takes one argument")
-            target = {"F": "real", "D": "double", "R": "real"}[name]
+            target = {"F": self.literal_kind, "D": "double", "R": "real"}[name]
             if isinstance(args[0], ast.Constant) or (isinstance(args[0], ast.UnaryOp) and isinstance(args[0].operand, ast.Constant)):
                 try:
                     value = float(ast.literal_eval(args[0]))
@@ -427,6 +432,7 @@ class _Emitter(ast.NodeVisitor):
             else:
                 texts.append(self.expr(arg)[0])
         self.calls.add(name)
+        self.c_calls.add(info["c_name"])
         return f"{info['c_name']}({', '.join(texts)})", info["returns"] or "int"
 
     # -- statements -------------------------------------------------------------------------
@@ -516,7 +522,7 @@ class _Emitter(ast.NodeVisitor):
             size = 1
             for arg in value.args:
                 size *= self.scope.size(ast.unparse(arg).replace("cfg.", ""))
-            kind = {"empty": "real", "empty_double": "double", "empty_long": "long"}[value.func.id]
+            kind = {"empty": self.literal_kind, "empty_double": "double", "empty_long": "long"}[value.func.id]
             self.locals[target.id] = (kind, (size,))  # flat, row-major: index it as a[i * cols + j]
             self.declarations.append(f"    {_C_TYPES[kind]} {target.id}[{max(size, 1)}];")
             return
@@ -586,7 +592,38 @@ class _Emitter(ast.NodeVisitor):
         if not declared:
             del self.locals[var]  # scoped to the loop, as in C
 
+    def static_test(self, node):
+        """The value of a test on compile-time constants only (``cfg.NAME == 1``...), else None."""
+        if isinstance(node, ast.Constant) and isinstance(node.value, (bool, int)):
+            return int(node.value)
+        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "cfg":
+            entry = self.scope.constants.get(node.attr)
+            if entry is not None and entry[0] == "long" and np.ndim(entry[1]) == 0:
+                return int(entry[1])
+            return None
+        if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.Not):
+            value = self.static_test(node.operand)
+            return None if value is None else int(not value)
+        if isinstance(node, ast.BoolOp):
+            values = [self.static_test(v) for v in node.values]
+            if any(v is None for v in values):
+                return None
+            return int(all(values) if isinstance(node.op, ast.And) else any(values))
+        if isinstance(node, ast.Compare) and len(node.ops) == 1:
+            left, right = self.static_test(node.left), self.static_test(node.comparators[0])
+            operators = {ast.Eq: lambda a, b: a == b, ast.NotEq: lambda a, b: a != b, ast.Lt: lambda a, b: a < b,
+                         ast.LtE: lambda a, b: a <= b, ast.Gt: lambda a, b: a > b, ast.GtE: lambda a, b: a >= b}
+            compare = operators.get(type(node.ops[0]))
+            if left is None or right is None or compare is None:
+                return None
+            return int(compare(left, right))
+        return None
+
     def s_If(self, node):
+        static = self.static_test(node.test)
+        if static is not None:  # a structural branch (cfg constants only): resolved here, the other side not emitted
+            self.body(node.body if static else node.orelse)
+            return
         cond, _ = self.expr(node.test)
         self.emit(f"if ({cond}) {{")
         self.depth += 1
@@ -609,7 +646,8 @@ def _function_node(function):
     return node
 
 
-def transpile_function(function, scope: Scope, *, signature: dict | None = None, c_name: str | None = None, returns: str | None = None) -> CFunction:
+def transpile_function(function, scope: Scope, *, signature: dict | None = None, c_name: str | None = None, returns: str | None = None,
+                       literal_kind: str = "real", name: str | None = None) -> CFunction:
     """Transpile one step-style Python function to a C99 function.
 
     Parameters
@@ -624,6 +662,12 @@ def transpile_function(function, scope: Scope, *, signature: dict | None = None,
         Default ``dt_<name>``.
     returns : str, optional
         The return kind when it cannot be inferred (``"real"``...).
+    literal_kind : {"real", "double"}
+        What ``F(0.5)`` and ``empty(n)`` make: ``dt_real`` (default) or double (a function
+        of the float64 part of a float32 controller, the observer's prediction).
+    name : str, optional
+        The name callers use (default: the Python name); one Python function may be
+        transpiled twice, for two shapes of its arrays, under two names.
 
     Returns
     -------
@@ -635,13 +679,13 @@ def transpile_function(function, scope: Scope, *, signature: dict | None = None,
     TranspileError
     """
     node = function if isinstance(function, ast.FunctionDef) else _function_node(function)
-    name = node.name
+    name = name or node.name
     c_name = c_name or f"dt_{name.lstrip('_')}"
     signature = dict(signature or {})
     params = {}
     order = []
     for arg in node.args.args:
-        if arg.arg in scope.structs:
+        if arg.arg in scope.structs and arg.arg not in signature:  # a typed parameter may share a struct's name (``out``)
             params[arg.arg] = ("struct", None)
             order.append(arg.arg)
             continue
@@ -652,7 +696,7 @@ def transpile_function(function, scope: Scope, *, signature: dict | None = None,
             raise TranspileError(f"{name}: parameter {arg.arg!r} has no type (annotate it or pass signature=)")
         params[arg.arg] = _parse_annotation(text, scope)
         order.append(arg.arg)
-    emitter = _Emitter(name, scope, {k: v for k, v in params.items() if v[0] != "struct"})
+    emitter = _Emitter(name, scope, {k: v for k, v in params.items() if v[0] != "struct"}, literal_kind)
     emitter.body(node.body)
     kind = returns or emitter.returns
     header_params = []
@@ -681,7 +725,8 @@ def transpile_function(function, scope: Scope, *, signature: dict | None = None,
     source = prototype + "\n{\n" + "\n".join(body) + "\n}\n"
     info = {"params": records, "returns": kind, "c_name": c_name}
     scope.functions[name] = info
-    return CFunction(name=name, c_name=c_name, source=source, prototype=prototype, calls=set(emitter.calls), params=records, returns=kind)
+    return CFunction(name=name, c_name=c_name, source=source, prototype=prototype, calls=set(emitter.calls), params=records, returns=kind,
+                     c_calls=set(emitter.c_calls))
 
 
 def _identifiers(line: str) -> set:
