@@ -4,6 +4,7 @@ Run from the repository root, on demand (never part of the test suite)::
 
     PYTHONPATH=. python benchmarks/bench_c.py               # about 1 min of CPU
     PYTHONPATH=. python benchmarks/bench_c.py --steps 500   # a quick look
+    PYTHONPATH=. python benchmarks/bench_c.py --observers --steps 300 --native-steps 20000   # issue 15's observers
 
 Loops (``--steps`` samples each, B = 1):
 
@@ -49,6 +50,8 @@ from dtctl.sim.engine import run_batch  # noqa: E402
 from dtctl.sim.scenario import build_run, reference_function  # noqa: E402
 
 LOOPS = (("ch3-partial", "adaptive"), ("flexlink", "fig4.5"), ("flexlink-testbed", "fig6.9"))
+OBSERVER_LOOPS = (("flexlink-testbed", "fig6.9-luenberger"), ("flexlink-testbed", "fig6.9-ekf"), ("flexlink-testbed", "fig6.9-joint"))
+"""``--observers``: the test-bed's observer options (issue 15), written to ``results_c_observers.md``."""
 
 _NATIVE = r"""
 #define _POSIX_C_SOURCE 199309L
@@ -110,9 +113,10 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--native-steps", type=int, default=200000)
+    parser.add_argument("--observers", action="store_true", help="the test-bed's observer options instead (results_c_observers.md)")
     args = parser.parse_args(argv)
     rows = []
-    for file, name in LOOPS:
+    for file, name in OBSERVER_LOOPS if args.observers else LOOPS:
         case = load_case(ROOT / "cases" / f"{file}.yaml")
         analysis = analyze(case)
         compiled = compile_model(analysis)
@@ -133,11 +137,11 @@ def main(argv=None) -> int:
 
             kernel = compile_kernel(analysis, compiled)
             numba_ns = best_of(lambda: run_batch_compiled(spec, kernel, ref)) / args.steps * 1e9
-        rows.append((f"{file}/{name}", generated.sizes, sum(v for k, v in generated.operations.items() if k != "compare"), native, ctypes_ns, sil, numba_ns, numpy_ns))
+        rows.append((f"{file}/{name}", generated.sizes, sum(v for k, v in generated.operations.items() if k not in ("compare", "select")), native, ctypes_ns, sil, numba_ns, numpy_ns))
         print(rows[-1], flush=True)
     lines = [
-        "# Generated C controller: time per step (B = 1)", "",
-        f"`PYTHONPATH=. python benchmarks/bench_c.py --steps {args.steps}`; ns per sample, best of 3 (loops: one run).", "",
+        "# Generated C controller: time per step (B = 1)" + (", observers" if args.observers else ""), "",
+        f"`PYTHONPATH=. python benchmarks/bench_c.py --steps {args.steps}{' --observers' if args.observers else ''}`; ns per sample, best of 3 (loops: one run).", "",
         "| loop | ops/sample | C step native | C step ctypes | SIL loop | numba kernel | numpy engine | numpy / C native |",
         "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
@@ -146,7 +150,7 @@ def main(argv=None) -> int:
     lines += ["", "C native and ctypes: the controller alone; SIL, numba and numpy: controller and plant per sample."]
     text = "\n".join(lines) + "\n"
     print(text)
-    (ROOT / "benchmarks" / "results_c.md").write_text(text)
+    (ROOT / "benchmarks" / ("results_c_observers.md" if args.observers else "results_c.md")).write_text(text)
     return 0
 
 

@@ -254,8 +254,6 @@ def _shipped_configurations():
             continue
         seen = set()
         for name, scenario in (data.get("scenarios") or {}).items():
-            if "y" in ((scenario.get("observer") or {}).get("measured") or ()):  # an output measured: refused (test_codegen_observer.py)
-                continue
             key = (scenario.get("controller"), scenario.get("plant"), json_key(scenario.get("testbed")), scenario.get("plant_case"), json_key(scenario.get("observer")))
             if key not in seen:
                 seen.add(key)

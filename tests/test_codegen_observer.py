@@ -195,7 +195,7 @@ def test_operation_count_includes_the_observer_as_counted_on_its_one_definition(
         # the typed count's totals are the one definition's counts (the same model costs)
         flat = {k: sum(v.values()) for k, v in printed.items()}
         assert sum(parts["update"].values()) == ops.count_operations(
-            "observer_update", kind, (n,), (na,), (na, na), (r, na), (r, r), (n, r), np.arange(r), (r,), (r,), (na,), (na, na),
+            "observer_update", kind, False, (n,), (na,), (na, na), (r, na), (r, r), (n, r), np.arange(r), (r,), (r,), (na,), (na, na),
             (r, na), (r, r), (r, na), (na, na), (na, na), (na, r), structural=(n, na, r))
         if kind != 3:
             assert sum(parts["update"].values()) + sum(parts["covariance"].values()) == ops.kalman_operations(na, r)
@@ -244,17 +244,41 @@ def test_the_c_engine_and_codegen_run_an_observer_scenario(tmp_path):
     cost = entry["testbed"]["c_code"]
     assert entry["engine"] == "c" and cost["operations"]["select"] > 0 and cost["operations_per_sample"] > 9000
     assert cost["utilization"] == pytest.approx(cost["operations_per_sample"] / 166500.0)
+    # the observer's state on top of fig6.9's 104 bytes: z_pred, z_post (na = 5) and P_pred, P_post, J
+    # (5 x 5) in float32, theta_d (p = 1) in double; no filtered regressor (the joint EKF runs no RLS)
+    assert cost["state_bytes"] == 104 + 4 * (2 * 5 + 3 * 25) + 8
+    assert cost["stack_bytes"] > 192 and cost["static_bytes"] > 160  # fig6.9's: the observer's frames and tables on top
 
 
-def test_an_observer_measuring_an_output_is_refused_with_exit_2(tmp_path):
-    # ch3-output's observers measure y = x3 + x4 (output_innovation): not in the generated C yet.
-    # A message naming the problem, exit 2, nothing written.
-    from dtctl.cli.main import cli
+@pytest.fixture(scope="module")
+def ch3_output():
+    return _prepared(CASES / "ch3-output.yaml")
 
-    case = str(CASES / "ch3-output.yaml")
-    result = CliRunner().invoke(cli, ["simulate", case, "--scenario", "nominal-ekf", "--engine", "c", "--out", str(tmp_path / "r")])
-    assert result.exit_code == 2 and "measuring an output" in result.output
-    out = tmp_path / "c"
-    result = CliRunner().invoke(cli, ["codegen", case, "--scenario", "nominal-ekf", "--out", str(out)])
-    assert result.exit_code == 2 and "scenarios.nominal-ekf" in result.output and "measuring an output" in result.output
-    assert not out.exists()
+
+@pytest.mark.parametrize("name", ["adaptive-joint", "nominal-ekf", "nominal-luenberger"])
+def test_observers_measuring_an_output_bit_for_bit(ch3_output, name):
+    # cases/ch3-output.yaml: only y = x3 + x4 measured (observer_update's outputs flag: y = C x_meas,
+    # C = H[:, :n], then output_innovation), float64, the map as the model: 200 of the 600 samples
+    # (measured over all 600 too: bit for bit)
+    numpy_run, (c_run,) = _runs(ch3_output, name, steps=200)
+    assert numpy_run.stable.all()
+    _identical(numpy_run, c_run)
+    # the estimate converges to the state: the observer is doing its work (docs/observers.md's table)
+    x, x_hat = c_run.trajectories.x[-1, 0], c_run.trajectories.x_hat[-1, 0]
+    assert np.max(np.abs(x_hat - x)) < 1e-6 * max(1.0, np.max(np.abs(x))) or name == "adaptive-joint"
+
+
+def test_output_measurement_operations_are_the_one_definitions():
+    # observer_update with outputs (y = C x_meas, output_innovation): the typed count's total is ops's
+    from dtctl.codegen.opcount import typed_operations
+    from dtctl.observe import ops
+
+    n, na, r = 4, 4, 1
+    shapes = ((n,), (na,), (na, na), (r, na), (r, r), (n, r), np.zeros(r, dtype=np.int64), (r,), (r,), (na,), (na, na),
+              (r, na), (r, r), (r, na), (na, na), (na, na), (na, r))
+    typed = typed_operations("observer_update", 1, True, *shapes, structural=(n, na, r))
+    assert sum(typed.values()) == ops.count_operations("observer_update", 1, True, *shapes, structural=(n, na, r))
+    # y = C x (r (n products, n - 1 sums)) and the innovation y - C z (r n products and subtractions)
+    # in place of the state-measured innovation's r subtractions
+    states = typed_operations("observer_update", 1, False, *shapes[:6], np.arange(r), *shapes[7:], structural=(n, na, r))
+    assert sum(typed.values()) - sum(states.values()) == r * (2 * n - 1) + 2 * r * n - r

@@ -22,8 +22,10 @@ def codegen(case, scenario, out, single, prefix, check):
     Supported: the adaptive, nominal, pd and direct-adaptive controllers (affine
     law or Newton inversion), their guards, RLS and projection, and on a
     test-bed the board's sensor processing (encoder wrap-around, camera
-    scaling, velocity filters, D/A code, computation delay).  The reference
-    is fed by the caller (y_m(k..k+g) in the inputs).
+    scaling, velocity filters, D/A code, computation delay), and the
+    scenario's observer (EKF, joint EKF, fixed gain; the filtered regressor,
+    forgetting, resetting).  The reference is fed by the caller (y_m(k..k+g)
+    in the inputs).
     """
     from dtctl.cli.main import run_guarded
 

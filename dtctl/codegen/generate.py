@@ -16,6 +16,11 @@ is fine (the controller is the case's), but the ``zoh-reference`` plant is
 only a plant; a test-bed with ``filter: none`` (the emulation reads the true
 velocities, which a board cannot) or with a state no sensor or filter gives;
 models with Piecewise, Min/Max or functions beyond <math.h>'s.
+
+With an observer (issue 15) its components are transpiled too
+(:data:`OBSERVER_COMPONENTS`): the measurement update and covariance in
+``dt_real``, the prediction model in double (``dt_model64_<name>``), as the
+numpy engine's ObserverSlot computes them.
 """
 
 from __future__ import annotations
@@ -73,7 +78,7 @@ _KALMAN = {"x": "real[NA]", "P": "real[NA,NA]", "H": "real[RO,NA]", "innovation"
 _CORRECT = {"kind": "long", "z_pred": "real[NA]", "P_pred": "real[NA,NA]", "H": "real[RO,NA]", "R": "real[RO,RO]", "gain": "real[N,RO]",
             "innovation": "real[RO]", "z_post": "real[NA]", "P_post": "real[NA,NA]", **{k: _KALMAN[k] for k in ("HP", "S", "Kt", "IKH", "A", "KR")},
             "n": "long", "na": "long", "r": "long"}
-_UPDATE = {**_CORRECT, "x_meas": "real[N]", "measured": "long[RO]", "y": "real[RO]"}
+_UPDATE = {**_CORRECT, "outputs": "long", "x_meas": "real[N]", "measured": "long[RO]", "y": "real[RO]"}
 _TANGENT = {"xn": "double[N]", "phi": "double[N,N]", "gamma": "double[N,P]", "xs": "double[N]", "kx": "double[N]", "ax": "double[N]",
             "ps": "double[N,N]", "D": "double[N,N]", "AD": "double[N,N]", "gs": "double[N,P]", "E": "double[N,P]", "AE": "double[N,P]",
             "rows": "double[W]", "x": "double[N]", "u": "double", "v": "double[V]", "h": "double", "substeps": "long", "n": "long", "p": "long"}
@@ -87,6 +92,7 @@ OBSERVER_COMPONENTS = (
     ("symmetrize", {"P": "real[NA,NA]", "n": "long"}, "real"),
     ("covariance_predict", {"J": "real[NA,NA]", "P": "real[NA,NA]", "Q": "real[NA,NA]", "out": "real[NA,NA]", "JP": "real[NA,NA]", "n": "long"}, "real"),
     ("measured_innovation", {"y": "real[RO]", "x": "real[NA]", "measured": "long[RO]", "innovation": "real[RO]", "r": "long"}, "real"),
+    ("output_innovation", {"y": "real[RO]", "x": "real[NA]", "C": "real[RO,NA]", "innovation": "real[RO]", "n": "long", "r": "long"}, "real"),
     ("kalman_update", _KALMAN, "real"),
     ("luenberger_update", {"x": "real[NA]", "K": "real[N,RO]", "innovation": "real[RO]", "x_out": "real[NA]", "n": "long", "r": "long"}, "real"),
     ("observer_correct", _CORRECT, "real"),
@@ -323,8 +329,6 @@ def _observer_constants(spec, compiled, dtype, b, estimator) -> dict:
     from dtctl.sim.observer import kernel_observer
 
     setup = getattr(spec, "observer", None)
-    if setup is not None and setup.model is not None and setup.model.output_rows is not None:
-        raise Unsupported("an observer measuring an output (y = C x) is not generated yet: measure states (docs/codegen.md)")
     obs = kernel_observer(spec, compiled, dtype)
     n, p = compiled.n, len(compiled.unknown_index)
     kind = int(obs["kind"])
@@ -332,7 +336,7 @@ def _observer_constants(spec, compiled, dtype, b, estimator) -> dict:
     ro = int(obs["measured"].shape[0])
     rls = estimator == "rls"
     c = {
-        "OBSERVER": ("long", kind), "JOINT": ("long", int(kind == 2)), "SOURCE_MEASURED": ("long", int(bool(obs["source_measured"]))),
+        "OBSERVER": ("long", kind), "OBS_OUTPUTS": ("long", int(bool(obs["outputs"]))), "JOINT": ("long", int(kind == 2)), "SOURCE_MEASURED": ("long", int(bool(obs["source_measured"]))),
         "NA": ("long", na), "RO": ("long", ro), "PA": ("long", p), "W": ("long", n + n * n + n * p),
         "LOWPASS": ("long", int(bool(obs["filtered"]) and estimator is not None)), "POLE": ("real", float(obs["pole"])),
         "RLS_OPTIONS": ("long", int(bool(obs["options"]) and rls)),
@@ -581,7 +585,7 @@ def generate_controller(case, analysis, compiled, spec, *, dtype=None, prefix: s
 
         model = spec.observer.model
         parts = observer_operations(constants["OBSERVER"][1], model.kind == "zoh", model.substeps, n, len(compiled.unknown_index), model.r,
-                                    {f"model_{name}": fn.operations for name, fn in models64.items()})
+                                    {f"model_{name}": fn.operations for name, fn in models64.items()}, outputs=bool(constants["OBS_OUTPUTS"][1]))
         operations = dict(sorted((Counter(operations) + parts["update"] + parts["prediction"] + parts["covariance"]).items()))
     sizes = {"N": n, "G": g, "P": p, "R": r, "V": V, "M": m}
     return GeneratedController(

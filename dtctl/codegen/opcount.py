@@ -128,7 +128,7 @@ def typed_operations(function_name: str, *shapes_and_scalars, structural=(), mod
     return tally
 
 
-def observer_operations(kind: int, zoh: bool, substeps: int, n: int, p: int, r: int, model_costs: dict) -> dict:
+def observer_operations(kind: int, zoh: bool, substeps: int, n: int, p: int, r: int, model_costs: dict, outputs: bool = False) -> dict:
     """The observer's operations per sample by part, as the generated ``step`` executes them.
 
     Parameters
@@ -142,6 +142,8 @@ def observer_operations(kind: int, zoh: bool, substeps: int, n: int, p: int, r: 
     model_costs : dict
         ``model_tangent``, ``model_rhs``, ``model_map`` -> Counter of one call
         (the printed double functions' operations).
+    outputs : bool
+        Outputs y = C x measured (else states).
 
     Returns
     -------
@@ -153,7 +155,7 @@ def observer_operations(kind: int, zoh: bool, substeps: int, n: int, p: int, r: 
     P = max(p, 1)
     width = n + n * n + n * p
     kalman = ((r, na), (r, r), (r, na), (na, na), (na, na), (na, r))
-    update = typed_operations("observer_update", int(kind), (n,), (na,), (na, na), (r, na), (r, r), (n, r), np.arange(r), (r,), (r,), (na,), (na, na),
+    update = typed_operations("observer_update", int(kind), bool(outputs), (n,), (na,), (na, na), (r, na), (r, r), (n, r), np.arange(r), (r,), (r,), (na,), (na, na),
                               *kalman, structural=(n, na, r))
     tangent = ((n, n), (n, P), (n,), (n,), (n,), (n, n), (n, n), (n, n), (n, P), (n, P), (n, P), (width,), (n,), (n,), (n,), (n,))
     prediction = typed_operations("observer_predict", int(kind), bool(zoh), (na,), 0.5, (1,), 0.001, int(substeps), n, p, na, (n,), (n,), *tangent,

@@ -131,7 +131,7 @@ def observe(s, xs: "real[N]", xl: "real[N]", seen: "real[N]"):
     IKH = empty(cfg.NA, cfg.NA)
     A = empty(cfg.NA, cfg.NA)
     KR = empty(cfg.NA, cfg.RO)
-    observer_sample(cfg.OBSERVER, xs, s.z_pred, s.P_pred, cfg.OBS_H, cfg.OBS_R, cfg.OBS_GAIN, cfg.MEASURED, y, innovation, s.z_post, s.P_post,
+    observer_sample(cfg.OBSERVER, cfg.OBS_OUTPUTS, xs, s.z_pred, s.P_pred, cfg.OBS_H, cfg.OBS_R, cfg.OBS_GAIN, cfg.MEASURED, y, innovation, s.z_post, s.P_post,
                     HP, S, Kt, IKH, A, KR, cfg.N, cfg.NA, cfg.RO, xl, seen, s.theta, cfg.SOURCE_MEASURED, cfg.JOINT, cfg.PA)
     if cfg.JOINT == 1:
         for j in range(cfg.PA):

@@ -91,8 +91,6 @@ def choose_engine(spec: RunSpec, compiled, engine: str = "auto") -> str:
     """
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; expected one of {', '.join(ENGINES)}")
-    if engine == "c" and _measures_outputs(spec):  # the generated C's observer measures states (docs/codegen.md)
-        raise ValueError("an observer measuring an output (y = C x) is not in the generated C controller yet; use --engine numpy")
     if engine in ("numpy", "c"):  # c: the generated C controller in the loop (dtctl/codegen, issue 16)
         return engine
     if not kernel_supports(spec):
