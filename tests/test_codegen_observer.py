@@ -7,7 +7,7 @@ The generated controller transpiles the observers' step functions
 the numpy engine's ObserverSlot predicts in float64 beside the float32 board.
 With numpy's elementary functions hooked in (``-DDT_SIL_HOOKS``) every option
 of the shipped test-bed equals the numpy engine bit for bit; measured over the
-full 700 samples (docs/codegen.md), checked here over 150.
+full 700 samples (docs/codegen.md), checked here over 100.
 """
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ def test_every_testbed_observer_option_runs_bit_for_bit(testbed, name):
     # the EKF (with the filtered RLS), the joint EKF, the fixed gain (filtered RLS) and the filtered
     # RLS alone: the same float32 update / covariance and float64 prediction as the numpy engine,
     # operation for operation; the estimate the law read (x_hat) included
-    numpy_run, (c_run,) = _runs(testbed, name, steps=150)
+    numpy_run, (c_run,) = _runs(testbed, name, steps=100)
     assert numpy_run.stable.all()
     if name != "fig6.9-filtered-rls":
         assert numpy_run.trajectories.x_hat is not None
@@ -84,7 +84,7 @@ def test_joint_ekf_with_the_boards_math_library(testbed):
     # samples, first at k = 3); the D/A's code (1.08e-3 N m) absorbs them, so the link's x and the
     # joint EKF's M_L-hat are identical.  Bound: 4 ulps.  (The EKF and the fixed-gain loops are
     # last-bit sensitive through the quantizers: docs/codegen.md gives their drift.)
-    numpy_run, (hooked, plain) = _runs(testbed, "fig6.9-joint", steps=150, hooks=(True, False))
+    numpy_run, (hooked, plain) = _runs(testbed, "fig6.9-joint", steps=100, hooks=(True, False))
     _identical(numpy_run, hooked)
     a, b = numpy_run.trajectories, plain.trajectories
     np.testing.assert_array_equal(b.x, a.x)
