@@ -282,3 +282,30 @@ def test_output_measurement_operations_are_the_one_definitions():
     # in place of the state-measured innovation's r subtractions
     states = typed_operations("observer_update", 1, False, *shapes[:6], np.arange(r), *shapes[7:], structural=(n, na, r))
     assert sum(typed.values()) - sum(states.values()) == r * (2 * n - 1) + 2 * r * n - r
+
+
+def _structural(x: "real[2]", out: "real[2]"):
+    if cfg.FLAG == 1:  # noqa: F821 - the step language's cfg
+        out[0] = x[0] + F(0.1)  # noqa: F821
+    else:
+        out[0] = x[1] * undefined_in_this_branch  # noqa: F821 - never transpiled when FLAG is 1
+    out[1] = F(0.1)  # noqa: F821
+
+
+@pytest.mark.parametrize("flag", [0, 1])
+def test_structural_branches_and_double_literals_in_the_transpiler(flag):
+    # a test on compile-time constants only is resolved when transpiling: the other side is not
+    # emitted (with FLAG = 1 the else branch names an unknown variable and still transpiles);
+    # literal_kind="double" makes F(0.1) the double 0.1, not float32(0.1) (the float64 prediction
+    # beside a float32 board), which differ: 0x1.999999999999ap-4 against 0x1.99999ap-4
+    from dtctl.codegen.transpile import Scope, TranspileError, transpile_function
+
+    scope = Scope(constants={"FLAG": ("long", flag)}, dtype=np.float32)
+    if flag == 0:
+        with pytest.raises(TranspileError, match="undefined_in_this_branch"):
+            transpile_function(_structural, scope)
+        return
+    single = transpile_function(_structural, scope).source
+    double = transpile_function(_structural, scope, literal_kind="double").source
+    assert "undefined_in_this_branch" not in single and "DT_FLAG" not in single and "if (" not in single
+    assert "0x1.99999a0000000p-4f" in single and "0x1.999999999999ap-4" in double and "p-4f" not in double
