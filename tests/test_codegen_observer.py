@@ -169,7 +169,8 @@ def test_operation_count_includes_the_observer_as_counted_on_its_one_definition(
     # dtctl.observe.ops's one-definition counts when the model function costs the same.  The two
     # differ in one convention only, the cost of one model_tangent call: ops counts sympy's
     # count_ops after CSE (193 for the flexible link), the C the operations of the printed
-    # expressions (183: count_ops counts a subtraction a - b as two, a negation and an add);
+    # expressions (183: count_ops counts 10 negations, which the printed C folds into its
+    # subtractions and products: 26 ADD + 34 SUB = the C's 60 adds);
     # RK4 calls model_tangent 4 times per substep, 5 substeps: 20 calls.
     from collections import Counter
 
