@@ -82,14 +82,18 @@ def test_joint_ekf_with_the_boards_math_library(testbed):
     # <math.h>'s tanhf/tanh (the code a board runs) in place of numpy's: they differ in the last bit for
     # some arguments, so u(k) moves by float32 ulps (measured: 1.8 ulps of |u| <= 154 N m over 700
     # samples, first at k = 3); the D/A's code (1.08e-3 N m) absorbs them, so the link's x and the
-    # joint EKF's M_L-hat are identical.  Bound: 4 ulps.  (The EKF and the fixed-gain loops are
-    # last-bit sensitive through the quantizers: docs/codegen.md gives their drift.)
+    # joint EKF's M_L-hat are identical here.  Bounds: u 4 ulps; M_L-hat 1e-6 kg and the metrics
+    # 1e-6 relative, room for another libm flipping a D/A code once (1.08e-3 N m for 5 ms moves
+    # the link by far less).  (The EKF and the fixed-gain loops are last-bit sensitive through the
+    # quantizers: docs/codegen.md gives their drift.)
     numpy_run, (hooked, plain) = _runs(testbed, "fig6.9-joint", steps=100, hooks=(True, False))
     _identical(numpy_run, hooked)
     a, b = numpy_run.trajectories, plain.trajectories
-    np.testing.assert_array_equal(b.x, a.x)
-    np.testing.assert_array_equal(b.theta, a.theta)
     assert np.nanmax(np.abs(b.u - a.u)) <= 4 * np.spacing(np.float32(160.0))
+    np.testing.assert_allclose(b.theta, a.theta, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(plain.estimation_error, numpy_run.estimation_error, rtol=0, atol=1e-6)  # |M_L-hat - 0.55|
+    for field in ("max_error", "steady_state_error", "max_input"):
+        np.testing.assert_allclose(getattr(plain, field), getattr(numpy_run, field), rtol=1e-6, err_msg=field)
 
 
 DISCRETE_CASE = """\
