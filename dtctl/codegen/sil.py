@@ -11,6 +11,11 @@ counter register, the camera's A/D code) and returns the code it writes to
 the D/A; the plant side turns that code into the hub torque with the
 actuator's own arithmetic.
 
+With an observer (issue 15) the C runs it too (measurement update, prediction,
+covariance); ``out.x_seen`` is the estimate the law read, recorded as
+``x_hat``, and the joint EKF's theta is read from the first sample on, as the
+numpy engine shows it.
+
 With ``hooks=True`` (the default of :func:`run_batch_c`) the library is
 built with ``-DDT_SIL_HOOKS`` and its transcendental calls use numpy's
 ufuncs (:func:`dtctl.codegen.build.install_numpy_hooks`): the trajectories
