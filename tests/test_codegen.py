@@ -254,9 +254,7 @@ def _shipped_configurations():
             continue
         seen = set()
         for name, scenario in (data.get("scenarios") or {}).items():
-            if "observer" in scenario:  # the generated controller has no observer: refused, with a message
-                continue
-            key = (scenario.get("controller"), scenario.get("plant"), json_key(scenario.get("testbed")), scenario.get("plant_case"))
+            key = (scenario.get("controller"), scenario.get("plant"), json_key(scenario.get("testbed")), scenario.get("plant_case"), json_key(scenario.get("observer")))
             if key not in seen:
                 seen.add(key)
                 out.append((path, name))
