@@ -90,7 +90,7 @@ class RunSpec:
         The scenario's own reference (None: the case's).
     observer : dtctl.observe.spec.ObserverSetup, optional
         An observer between the measurement and the law, with the estimator's
-        options (numpy engine only; None: the law reads the measurement).
+        options (every engine; None: the law reads the measurement).
     """
 
     controller: str
