@@ -309,9 +309,13 @@ def analyze_mimo(case, free=(), tolerances: Tolerances = DEFAULT, attraction: bo
     if degree.total > model.n:
         raise CaseError.single(case.file, "output", f"the relative degrees {list(degree.degrees)} add up to more than n = {model.n}")
     internal = jacobian = verdict = jury = None
+    tracking = _tracking(case, degree)
     if degree.total < model.n:
         internal = mimo_internal_coordinates(model, degree.flat_xi, tolerances)
         _check_internal(case, model, internal, degree.total)
+        if attraction:  # the refusals by name and the cheap linear verdict, before the symbolic zero dynamics
+            _attraction_refusals(case, model, dec, extension, True, attraction_map, frozen)
+            _attraction_precheck(case, model, tracking, attraction_map)
         if dec.affine and zero_dynamics and len(internal.eta) > SYMBOLIC_MAX_ORDER:
             verdict, jury = _numeric_zero_dynamics(model, internal.eta, free_symbols)
         elif dec.affine and zero_dynamics:
@@ -321,11 +325,10 @@ def analyze_mimo(case, free=(), tolerances: Tolerances = DEFAULT, attraction: bo
                 jury = _jury(model, jacobian, free_symbols)
     elif model.internal:
         raise CaseError.single(case.file, "internal", f"the relative degrees add up to n = {model.n}: there are no internal coordinates; remove 'internal'")
-    tracking = _tracking(case, degree)
     frontiers = None
     if free_symbols and zero_dynamics and dec.affine and internal is not None and internal.eta:
         frontiers = _frontiers(model, free_symbols)
-    region = mimo_attraction(case, model, dec, extension, internal, tracking, attraction_map, frozen) if attraction else None
+    region = mimo_attraction(case, model, degree, dec, extension, internal, tracking, attraction_map, frozen) if attraction else None
     steady = None
     if mu is not None:
         from dtctl.numeric.lyapunov import steady_state_bound
@@ -338,21 +341,26 @@ def analyze_mimo(case, free=(), tolerances: Tolerances = DEFAULT, attraction: bo
                               region, steady)
 
 
-def mimo_attraction(case, model, dec, extension, internal, tracking, kind: str, frozen):
+def mimo_attraction(case, model, degree, dec, extension, internal, tracking, kind: str, frozen):
     """The certified region of attraction of a MIMO loop, or a refusal naming what is missing (exit 2).
 
-    Available: ``tracking`` with the true values (the nominal law) and sum g = n.  On the
-    set where D(x) is nonsingular the law makes y_i(k+g_i) = v_i exactly, so with y_m = 0
-    the stacked error e = (y_1(k), ..., y_1(k+g_1-1), ..., y_m(k+g_m-1)) obeys
-    e(k+1) = A e with A the block-diagonal companion matrix: a linear map, certified by
-    :func:`dtctl.numeric.attraction.certify_map` (``linear``: P from A'PA - P = -I, the
-    whole space).  The zero dynamics' map q0 and the loop with frozen estimates other
-    than the true values are nonlinear maps that are not constructed for several inputs.
+    Available with the true values (the nominal decoupling law) and the reference at rest:
+
+    * sum g = n, ``tracking``: the law makes y_i(k+g_i) = v_i exactly wherever D(x) is
+      nonsingular, so the stacked error e = (y_1(k), ..., y_m(k+g_m-1)) obeys e(k+1) = A e
+      with A the block-diagonal companion matrix: a linear map, certified by
+      :func:`dtctl.numeric.attraction.certify_map` (``linear``: the whole space).
+    * sum g < n (zero dynamics), ``tracking`` (the loop in (e, eta)) or ``zero-dynamics`` (its
+      restriction to e = 0): the map of :func:`dtctl.numeric.attraction.mimo_loop.mimo_loop_map`,
+      certified by :func:`dtctl.numeric.attraction.mimo_loop.certify_mimo_loop` (docs/mimo.md).
+
+    The loop with frozen estimates other than the true values is refused.
 
     Parameters
     ----------
     case : Case
     model : MimoModel
+    degree : VectorRelativeDegree
     dec : Decoupling
     extension : Extension or None
     internal : InternalCoordinates or None
@@ -374,34 +382,64 @@ def mimo_attraction(case, model, dec, extension, internal, tracking, kind: str, 
 
     from dtctl.numeric.attraction import certify_map
 
-    file = case.file
     has_eta = internal is not None and bool(internal.eta)
-    if kind not in ("zero-dynamics", "tracking"):
-        raise CaseError.single(file, "--attraction-map", f"{kind}: expected zero-dynamics or tracking")
-    if kind == "zero-dynamics":
-        if not has_eta:
-            raise CaseError.single(file, "--attraction", "there are no zero dynamics (sum g = n): no region to certify; "
-                                   "--attraction --attraction-map tracking certifies the tracking-error loop of the nominal law")
-        raise CaseError.single(file, "--attraction", "the zero-dynamics map q0 of a case with several inputs is not constructed yet (its "
-                               "Jacobian only, docs/mimo.md): no region to certify; --free and dtctl sweep give its stability region")
+    _attraction_refusals(case, model, dec, extension, has_eta, kind, frozen)
     if has_eta:
-        raise CaseError.single(file, "--attraction-map", "tracking: the loop of a case with several inputs and zero dynamics needs the map "
-                               "q0 of eta, which is not constructed yet (docs/mimo.md); only sum g = n is available")
-    if extension is not None or not dec.affine:
-        raise CaseError.single(file, "--attraction-map", "tracking: the decoupling law needs y(k+g) affine in the inputs without a dynamic extension")
-    unknown = {s.name: s for s in model.unknown}
-    for name, value in (frozen or {}).items():
-        if name not in unknown:
-            raise CaseError.single(file, "--frozen", f"{name}: not an unknown parameter; the unknown ones are {sorted(unknown) or 'none'}")
-        if float(value) != float(model.values[unknown[name]]):
-            raise CaseError.single(file, "--frozen", f"{name} = {value:g}: with estimates other than the true values the loop of several "
-                                   "inputs is a nonlinear map that is not constructed yet; only the nominal loop (true values) is available")
+        from dtctl.numeric.attraction.mimo_loop import certify_mimo_loop, mimo_loop_map
+
+        try:
+            loop = mimo_loop_map(model, degree, dec, internal.eta, tracking, kind)
+        except ValueError as exc:
+            raise CaseError.single(case.file, "--attraction", f"the loop map in (e, eta) could not be built: {exc}") from None
+        return replace(certify_mimo_loop(loop), frozen=dict(frozen or {}) if kind == "tracking" else None)
     A = tracking.A
     e = sympy.symbols(f"e0:{A.shape[0]}", real=True)
     q0 = [sum((sympy.Float(A[i, j]) * e[j] for j in range(A.shape[1]) if A[i, j] != 0), sympy.Integer(0)) for i in range(A.shape[0])]
     result = certify_map(q0, e, method="linear")
     labels = tuple(f"y{i + 1}(k+{s})" for i, row in enumerate(tracking.channels) for s in range(len(row.poles)))
     return replace(result, map_kind="tracking", coordinates=labels, frozen=dict(frozen or {}))
+
+
+def _attraction_refusals(case, model, dec, extension, has_eta: bool, kind: str, frozen) -> None:
+    """What ``--attraction`` of a MIMO case cannot do, refused by name (CaseError, exit 2)."""
+    file = case.file
+    if kind not in ("zero-dynamics", "tracking"):
+        raise CaseError.single(file, "--attraction-map", f"{kind}: expected zero-dynamics or tracking")
+    if kind == "zero-dynamics" and not has_eta:
+        raise CaseError.single(file, "--attraction", "there are no zero dynamics (sum g = n): no region to certify; "
+                               "--attraction --attraction-map tracking certifies the tracking-error loop of the nominal law")
+    if frozen and kind != "tracking":
+        raise CaseError.single(file, "--frozen", "--frozen sets the estimates of the tracking loop: use it with --attraction-map tracking")
+    if extension is not None or not dec.affine:
+        raise CaseError.single(file, "--attraction-map", f"{kind}: the decoupling law needs y(k+g) affine in the inputs without a dynamic extension")
+    unknown = {s.name: s for s in model.unknown}
+    for name, value in (frozen or {}).items():
+        if name not in unknown:
+            raise CaseError.single(file, "--frozen", f"{name}: not an unknown parameter; the unknown ones are {sorted(unknown) or 'none'}")
+        if float(value) != float(model.values[unknown[name]]):
+            raise CaseError.single(file, "--frozen", f"{name} = {value:g}: with estimates other than the true values the loop of several "
+                                   "inputs is not constructed yet; only the nominal loop (true values) is available")
+
+
+def _attraction_precheck(case, model, tracking, kind: str) -> None:
+    """Refuse (exit 2) when the loop's linearization at the equilibrium is not stable: the spectral radius of
+    :func:`dtctl.numeric.mimo_loop.loop_matrix` (``tracking``: the tracking poles and the zero dynamics') or of
+    the zero dynamics (:func:`dtctl.numeric.mimo_region.zero_dynamics_radius`), from the compiled numeric
+    linearization, before anything symbolic is built."""
+    from dtctl.numeric.mimo_loop import loop_radius
+    from dtctl.numeric.mimo_region import linearize_model, zero_dynamics_radius
+
+    lin = linearize_model(model)
+    values = lin.defaults
+    if kind == "tracking":
+        radius = loop_radius(lin, values, values, "nominal", alpha=[c.alpha for c in tracking.channels])
+        what = "the nominal tracking loop (tracking poles and zero dynamics)"
+    else:
+        radius = zero_dynamics_radius(lin, values)
+        what = "the zero dynamics"
+    if not radius < 1.0:
+        raise CaseError.single(case.file, "--attraction", f"the linearization of {what} at the equilibrium is not stable (spectral radius "
+                               f"{radius:.6g} >= 1): there is no region of attraction to certify")
 
 
 def _frontiers(model, free_symbols) -> dict:

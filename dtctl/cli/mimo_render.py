@@ -6,7 +6,7 @@ from rich.console import Console
 from rich.panel import Panel
 from rich.table import Table
 
-from dtctl.cli.render import _number, _short
+from dtctl.cli.render import _number, _render_attraction, _short
 
 
 def render_mimo_analysis(data: dict, console: Console | None = None) -> None:
@@ -95,9 +95,7 @@ def render_mimo_analysis(data: dict, console: Console | None = None) -> None:
         steady = lyap.get("steady_state")
         if steady:
             console.print(f"steady state (eq 2.40, stacked error): mu = {_number(steady['mu'])}, beta = {_number(steady['beta'])}, bound {_number(steady['bound'])}")
-    region = data.get("attraction")
-    if region:
-        extent = "the whole space" if region["unbounded"] else f"{{W <= {_number(region['level'])}}}"
-        console.print(f"region of attraction ({region['map']} loop, {region['method']}): certified, {extent}, W = e'Pe over {', '.join(region['coordinates'])}")
+    if data.get("attraction"):
+        _render_attraction(data["attraction"], console)  # the SISO table: level, extent per coordinate, ball radius, validation
     if data["regressor"] is not None:
         console.print(f"regressor ({data['regressor']['source']}): {len(data['regressor']['observation'])} rows, theta = {data['regressor']['theta']}")

@@ -57,6 +57,10 @@ class Hessian:
     entries: tuple
     subdivisions: int
 
+    def bound(self, half_widths: np.ndarray, ulps: int) -> float:
+        """:func:`hessian_bound` of this Hessian over the box prod [-w_i, w_i]."""
+        return hessian_bound(self, half_widths, ulps)
+
 
 def hessian(exprs, eta) -> Hessian:
     """The symbolic second derivatives of a map.
@@ -87,7 +91,8 @@ def hessian_bound(hess: Hessian, half_widths: np.ndarray, ulps: int) -> float:
     """L with |q0(eta) - E eta| <= (L/2) |eta|^2 on the box prod [-w_i, w_i].
 
     L = sqrt(sum_i ||H_i||_2^2) with (H_i)_jk the interval bound of
-    |d^2 q_i / d eta_j d eta_k| over the box (maximum over sub-boxes).
+    |d^2 q_i / d eta_j d eta_k| over the box (maximum over sub-boxes,
+    :func:`hessian_entry_bounds`).
 
     Parameters
     ----------
@@ -100,20 +105,46 @@ def hessian_bound(hess: Hessian, half_widths: np.ndarray, ulps: int) -> float:
     float
         inf when an enclosure is unbounded.
     """
-    n = len(hess.eta)
-    m = 1 + max((i for i, _, _, _ in hess.entries), default=0)
-    edges = [np.linspace(-w, w, hess.subdivisions + 1) for w in half_widths]
-    cells = np.stack([a.ravel() for a in np.meshgrid(*[np.arange(hess.subdivisions)] * n, indexing="ij")], axis=1)
-    env = {e: (edges[d][cells[:, d]], edges[d][cells[:, d] + 1]) for d, e in enumerate(hess.eta)}
-    bound = np.zeros((m, n, n))
-    memo: dict = {}
-    for i, j, k, expr in hess.entries:
-        lo, hi = interval(expr, env, ulps, memo)
-        value = float(np.max(np.maximum(np.abs(lo), np.abs(hi))))
-        bound[i, j, k] = bound[i, k, j] = value if math.isfinite(value) else math.inf
+    bound = hessian_entry_bounds(hess, half_widths, ulps)
     if not np.all(np.isfinite(bound)):
         return math.inf
     return float(np.sqrt(sum(np.linalg.norm(b, 2) ** 2 for b in bound))) * (1 + 1e-12)
+
+
+def hessian_entry_bounds(hess: Hessian, half_widths: np.ndarray, ulps: int) -> np.ndarray:
+    """H with H[i, j, k] >= |d^2 q_i / d eta_j d eta_k| on the box prod [-w_i, w_i] (outward-rounded intervals).
+
+    Parameters
+    ----------
+    hess : Hessian
+    half_widths : ndarray, shape (m,) or (K, m)
+        One box, or K boxes enclosed in one pass over the expressions (their sub-boxes side by side).
+    ulps : int
+
+    Returns
+    -------
+    ndarray, shape (r, m, m) or (K, r, m, m)
+        r = 1 + the last row with a non-zero second derivative; inf where an enclosure is unbounded.
+    """
+    n = len(hess.eta)
+    m = 1 + max((i for i, _, _, _ in hess.entries), default=0)
+    boxes = np.atleast_2d(np.asarray(half_widths, dtype=float))
+    cells = np.stack([a.ravel() for a in np.meshgrid(*[np.arange(hess.subdivisions)] * n, indexing="ij")], axis=1)
+    lows, highs = [], []
+    for widths in boxes:
+        edges = [np.linspace(-w, w, hess.subdivisions + 1) for w in widths]
+        lows.append(np.stack([edges[d][cells[:, d]] for d in range(n)]))
+        highs.append(np.stack([edges[d][cells[:, d] + 1] for d in range(n)]))
+    low, high = np.concatenate(lows, axis=1), np.concatenate(highs, axis=1)
+    env = {e: (low[d], high[d]) for d, e in enumerate(hess.eta)}
+    bound = np.zeros((len(boxes), m, n, n))
+    memo: dict = {}
+    for i, j, k, expr in hess.entries:
+        lo, hi = interval(expr, env, ulps, memo)
+        per_box = np.max(np.maximum(np.abs(lo), np.abs(hi)).reshape(len(boxes), len(cells)), axis=1)
+        per_box = np.where(np.isfinite(per_box), per_box, np.inf)
+        bound[:, i, j, k] = bound[:, i, k, j] = per_box
+    return bound if np.ndim(half_widths) == 2 else bound[0]
 
 
 def robust_matrix(E, P, lam, gamma) -> np.ndarray:
@@ -173,7 +204,7 @@ def _sector_gamma(hess, P, level, tol) -> tuple:
     inflate = 1 + 1e-9
     half_widths = np.sqrt(level * np.diag(np.linalg.inv(P))) * inflate
     rho = math.sqrt(level / np.linalg.eigvalsh(P).min()) * inflate
-    L = hessian_bound(hess, half_widths, tol.rounding_ulps)
+    L = hess.bound(half_widths, tol.rounding_ulps)
     return L * rho / 2, L, rho
 
 
@@ -236,7 +267,7 @@ def _largest_gamma(E, tol, how) -> tuple:
     return lo, status
 
 
-def certify_sector(exprs, eta, E, tol: AttractionTolerances, how: SolveOptions) -> AttractionResult:
+def certify_sector(exprs, eta, E, tol: AttractionTolerances, how: SolveOptions, hess=None) -> AttractionResult:
     """Sector certificate: interval Hessian bound + robust LMI, the largest level kept.
 
     Parameters
@@ -248,12 +279,16 @@ def certify_sector(exprs, eta, E, tol: AttractionTolerances, how: SolveOptions) 
         Its linearization at 0.
     tol : AttractionTolerances
     how : SolveOptions
+    hess : object, optional
+        Anything with ``bound(half_widths, ulps) -> L`` (a rigorous bound over that box); default
+        the :class:`Hessian` of ``exprs`` (the MIMO loop passes a cached ladder of boxes,
+        :mod:`dtctl.numeric.attraction.mimo_loop`).
 
     Returns
     -------
     AttractionResult
     """
-    hess = hessian(exprs, eta)
+    hess = hessian(exprs, eta) if hess is None else hess
     gamma_max, status = _largest_gamma(E, tol, how)
     if gamma_max <= 0:
         return refusal("sector", f"robust LMI infeasible for every gamma > 0: {status}")
