@@ -302,7 +302,8 @@ def scaling(E: np.ndarray, split: int = 0) -> np.ndarray:
     E = [[A, 0], [C, Z]] of the tracking loop (the first ``split`` coordinates e, the rest eta):
     X from the Sylvester equation X A - Z X = C (scipy) makes eta - X e obey eta'(k+1) = Z eta'
     (exactly, linearly), and S = diag(P_A^(1/2), P_Z^(1/2)) [[I, 0], [-X, I]] with each block's
-    own Lyapunov solution.  One Lyapunov equation for the whole E would weight the slow zero
+    own Lyapunov solution; when A and Z share an eigenvalue (no X; its residual is checked) the
+    single Lyapunov equation of E.  One Lyapunov equation for the whole E would weight the slow zero
     dynamics against the coupling C (entries of 700 for the flexible arm: P0 of condition 1e11,
     whose decrease 1/lambda_max(P0) = 3e-12 is below the rounding of S E S^-1).
 
@@ -326,18 +327,26 @@ def scaling(E: np.ndarray, split: int = 0) -> np.ndarray:
     if not 0 < split < d:
         return root(E)
     A, C, Z = E[:split, :split], E[split:, :split], E[split:, split:]
-    X = scipy.linalg.solve_sylvester(-Z, A, C)
+    with np.errstate(all="ignore"):
+        X = scipy.linalg.solve_sylvester(-Z, A, C)
+    residual = np.abs(X @ A - Z @ X - C).max() if np.all(np.isfinite(X)) else math.inf
+    if not residual <= SYLVESTER_RTOL * max(np.abs(C).max(), 1e-300):
+        return root(E)  # A and Z share an eigenvalue (no X): one Lyapunov equation for the whole E
     shear = np.eye(d)
     shear[split:, :split] = -X
     return scipy.linalg.block_diag(root(A), root(Z)) @ shear
 
 
-def certify_mimo_loop(loop: MimoLoopMap, *, validate: bool = True, seed: int = 0, solver: str | None = None) -> AttractionResult:
+def certify_mimo_loop(loop: MimoLoopMap, *, method: str = "auto", validate: bool = True, seed: int = 0, solver: str | None = None) -> AttractionResult:
     """Certified region {z' P z <= c} of a MIMO loop map (module docstring).
 
     Parameters
     ----------
     loop : MimoLoopMap
+    method : {"auto", "sector"}
+        ``auto``: :func:`dtctl.numeric.attraction.certify_map` for rows of at most
+        ``SYMBOLIC_CERTIFY_OPS`` operations, else :func:`lyapunov_sector`; ``sector``: always
+        :func:`lyapunov_sector` (and :func:`simulate_inside`).
     validate : bool
         Simulate from inside the set (on ``loop.evaluate``) and over a box around it.
     seed : int
@@ -355,7 +364,9 @@ def certify_mimo_loop(loop: MimoLoopMap, *, validate: bool = True, seed: int = 0
 
     tags = {"map_kind": loop.kind, "coordinates": loop.coordinates, "frozen": {} if loop.kind == "tracking" else None}
     ops = sum(sympy.count_ops(r) for r in loop.rows)
-    if ops <= SYMBOLIC_CERTIFY_OPS:
+    if method not in ("auto", "sector"):
+        raise ValueError(f"method must be auto or sector, got {method!r}")
+    if method == "auto" and ops <= SYMBOLIC_CERTIFY_OPS:
         result = certify_map(loop.rows, loop.symbols, validate=validate, seed=seed, solver=solver)
         return replace(result, **tags)
     tol = DEFAULT_TOLERANCES if len(loop.symbols) <= 2 else LARGE_MAP_TOLERANCES
@@ -414,7 +425,7 @@ def simulate_inside(result: AttractionResult, evaluate, *, samples: int = VALIDA
             for _ in range(steps):
                 Z = evaluate(Z)
                 W_next = np.einsum("ij,jk,ik->i", Z, P, Z)
-                decreasing &= W_next < W
+                decreasing &= (W_next < W) | (W_next == 0)  # 0: reached the origin (underflow of fast loops)
                 W = W_next
         return decreasing, W / W0
 
@@ -425,6 +436,10 @@ def simulate_inside(result: AttractionResult, evaluate, *, samples: int = VALIDA
             "inside_W_ratio": float(np.max(ratio[0])), "steps": int(steps), "basin_ratio": None,
             "outside_decreasing": {f"{factor:g}": float(np.mean(row)) for factor, row in zip(outside, decreasing[1:])}}
 
+
+SYLVESTER_RTOL = 1e-9
+"""Residual of X A - Z X = C, relative to max |C|, below which :func:`scaling` uses the cascade form
+(solve_sylvester returns a huge X, not an error, when A and Z share an eigenvalue)."""
 
 LINEARIZATION_ERROR = 1e-13
 """Relative error allowed for S E S^-1 as computed (rounding of E's evalf and of the products, ~1e-16)."""
