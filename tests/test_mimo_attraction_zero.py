@@ -82,9 +82,9 @@ def test_poly_zero_dynamics_region_lies_in_the_closed_form_basin(poly, method):
     half = result.extent[0]
     assert half < BASIN[1]  # a certified set must converge: no point beyond the fixed point 1.25
     # how conservative: SOS reaches the fixed point to 1e-3 (measured 1.24993); the Lyapunov/sector route
-    # bounds the remainder 0.4 eta^2 by (L/2) eta^2 with L = 0.8 and needs 0.5 + 0.4 rho < 1: rho < 1.25 too,
-    # up to its 5 % radius grid
-    assert half > (1.2 if method == "auto" else 1.1)
+    # (E = 0.5, delta = 1 - 0.25, remainder (L/2) eta^2 with L = 0.8) needs 0.75 - 2 (0.5) (0.4 rho) - (0.4 rho)^2 > 0,
+    # i.e. rho < 1.25 as well, found on a radius grid of ratio 10^(1/48) = 1.049: rho > 1.25 / 1.049 = 1.19 (measured 1.2116)
+    assert half > (1.2 if method == "auto" else 1.19)
     assert result.validation["inside_diverged"] == 0
 
 

@@ -97,5 +97,11 @@ def render_mimo_analysis(data: dict, console: Console | None = None) -> None:
             console.print(f"steady state (eq 2.40, stacked error): mu = {_number(steady['mu'])}, beta = {_number(steady['beta'])}, bound {_number(steady['bound'])}")
     if data.get("attraction"):
         _render_attraction(data["attraction"], console)  # the SISO table: level, extent per coordinate, ball radius, validation
+        validation = data["attraction"].get("validation") or {}
+        if "inside_W_ratio" in validation:  # the slow loops' validation (dtctl.numeric.attraction.mimo_loop.simulate_inside)
+            outside = ", ".join(f"x{k}: {v:.0%}" for k, v in validation["outside_decreasing"].items())
+            console.print(f"W decreased at every step from all but {validation['inside_diverged']} of {validation['inside']} starts inside "
+                          f"(largest W(k)/W(0) = {validation['inside_W_ratio']:.4g} after {validation['steps']} steps); "
+                          f"from the boundary scaled by {outside}")
     if data["regressor"] is not None:
         console.print(f"regressor ({data['regressor']['source']}): {len(data['regressor']['observation'])} rows, theta = {data['regressor']['theta']}")
