@@ -27,7 +27,7 @@ Two forms of the same map, built independently:
 
 Certificate (:func:`certify_mimo_loop`): small maps go to
 :func:`dtctl.numeric.attraction.certify_map` unchanged (``sos`` for
-polynomial maps); larger ones (the flexible arm: a row of ~1800 operations
+polynomial maps); larger ones (the flexible arm: a row of 1946 operations
 with M(q)^-1 and D(x)^-1 inside) to the ``sector`` method with the Hessian
 bound evaluated on a ladder of balls in one pass (:class:`LadderHessian`), the
 dense sampled decrease check and
@@ -110,6 +110,9 @@ class MimoLoopMap:
     states : tuple of sympy.Symbol
     state_matrix : ndarray, shape (n, d), or None
         M with x - x_e = M z when the coordinate change is linear (None otherwise).
+    derivatives : (str, tuple)
+        ``("states", d state_rows / dx)`` or ``("coordinates", d rows / dz)``: the first
+        derivatives behind ``jacobian``, reused by :func:`loop_hessian`.
     """
 
     kind: str
@@ -124,6 +127,7 @@ class MimoLoopMap:
     state_rows: tuple = ()
     states: tuple = ()
     state_matrix: np.ndarray | None = field(default=None, repr=False)
+    derivatives: tuple = field(default=("coordinates", ()), repr=False)
 
     @property
     def radius(self) -> float:
@@ -183,7 +187,6 @@ def mimo_loop_map(model, degree, decoupling, eta, tracking, kind: str = "trackin
         symbols, labels = z[total:], labels[total:]
     else:
         rows, symbols = tuple(e_rows + eta_rows), z
-    jacobian = np.array(sympy.Matrix(rows).jacobian(symbols).xreplace({s: sympy.Integer(0) for s in symbols}).evalf().tolist(), dtype=float)
     evaluate, to_state, from_state = _numeric_loop(model, degree, decoupling, tracking, phi, phi_rest, inverse, z, total, kind)
     state_matrix = None
     inverse_rows = [sympy.expand(inverse[s] - rest[s]) for s in x]
@@ -191,8 +194,48 @@ def mimo_loop_map(model, degree, decoupling, eta, tracking, kind: str = "trackin
         M = sympy.Matrix(inverse_rows).jacobian(list(z))
         state_matrix = np.array(M.evalf().tolist(), dtype=float)[:, (total if kind == "zero-dynamics" else 0):]
     split = 0 if kind == "zero-dynamics" else total
+    state_rows = (sympy.Integer(0),) * split + tuple(eta_rows_x)
+    if state_matrix is not None and kind == "tracking":
+        # first derivatives in x once (fewer operations than in z): the Jacobian J_z = (dR/dx at x_e) M, the
+        # e rows exactly A; the certificate's Hessian differentiates them once more
+        first = _first_derivatives(state_rows, x)
+        at_rest = np.array([[float(sympy.sympify(f).xreplace(rest).evalf()) for f in row] for row in first])
+        jacobian = at_rest @ state_matrix
+        jacobian[:split, :split] = np.asarray(tracking.A, dtype=float)  # the e rows' state_rows are 0: only A
+        derivatives = ("states", first)
+    else:
+        first = _first_derivatives(rows, symbols)
+        zero = {s: sympy.Integer(0) for s in symbols}
+        jacobian = np.array([[float(sympy.sympify(f).xreplace(zero).evalf()) for f in row] for row in first])
+        derivatives = ("coordinates", first)
     return MimoLoopMap(kind, labels, tuple(symbols), rows, evaluate, to_state, from_state, jacobian, split,
-                       (sympy.Integer(0),) * split + tuple(eta_rows_x), x, state_matrix)
+                       state_rows, x, state_matrix, derivatives)
+
+
+def _first_derivatives(rows, variables) -> tuple:
+    """d row_i / d v_j, as a tuple of tuples of sympy expressions."""
+    return tuple(tuple(sympy.diff(r, v) if v in r.free_symbols else sympy.Integer(0) for v in variables) for r in rows)
+
+
+def loop_hessian(loop: MimoLoopMap, subdivisions: int):
+    """:class:`dtctl.numeric.attraction.sector.Hessian` of the loop from its stored first derivatives.
+
+    In the plant states when the map is the tracking loop with a linear coordinate change
+    (``derivatives[0] == "states"``), else in the coordinates.
+    """
+    from dtctl.numeric.attraction.sector import Hessian
+
+    where, first = loop.derivatives
+    variables = loop.states if where == "states" else loop.symbols
+    entries = []
+    for i, row in enumerate(first):
+        for j, d1 in enumerate(row):
+            for k in range(j, len(variables)):
+                if variables[k] in getattr(d1, "free_symbols", ()):
+                    second = sympy.diff(d1, variables[k])
+                    if second != 0:
+                        entries.append((i, j, k, second))
+    return Hessian(tuple(variables), tuple(entries), subdivisions)
 
 
 def _symbolic_law(model, degree, decoupling, xi, tracking, truth, rest) -> list:
@@ -475,8 +518,6 @@ def lyapunov_sector(loop: MimoLoopMap, tol) -> AttractionResult:
     AttractionResult
         Method ``sector``, P = S'S / lambda_max(S'S); a refusal when no rho in the range works.
     """
-    from dtctl.numeric.attraction.sector import hessian
-
     E = loop.jacobian
     d = E.shape[0]
     S = scaling(E, loop.split)
@@ -486,11 +527,9 @@ def lyapunov_sector(loop: MimoLoopMap, tol) -> AttractionResult:
     delta = float(np.min(np.linalg.eigvalsh(np.eye(d) - E_w.T @ E_w)))
     if not delta > 0:
         return refusal("sector", f"the scaled linearization is not a contraction (delta = {delta:.3g})")
-    if loop.state_matrix is not None and d == len(loop.states):
-        hess, N = hessian(loop.state_rows, loop.states), loop.state_matrix @ S_inv  # fewer operations in x
-    else:
-        hess, N = hessian(loop.rows, loop.symbols), S_inv
-    ladder = LadderHessian(replace(hess, subdivisions=LADDER_SUBDIVISIONS), S, N)
+    hess = loop_hessian(loop, LADDER_SUBDIVISIONS)
+    N = loop.state_matrix @ S_inv if loop.derivatives[0] == "states" else S_inv
+    ladder = LadderHessian(hess, S, N)
 
     def brackets(rhos):
         L = ladder.bounds(rhos, tol.rounding_ulps)
