@@ -13,6 +13,7 @@ error, and the multi-output regressor.  ``to_dict`` is what
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -294,6 +295,8 @@ def analyze_mimo(case, free=(), tolerances: Tolerances = DEFAULT, attraction: bo
 
     model = case.model
     free_symbols = _free_symbols(case, free)
+    if attraction:  # the cheap linear verdict first, before anything symbolic (exit 2 with the radius)
+        _attraction_precheck(case, model, attraction_map)
     degree = vector_relative_degree(model, tolerances)
     reg = mimo_regressor(model, tolerances)
     if not degree.defined:
@@ -313,9 +316,8 @@ def analyze_mimo(case, free=(), tolerances: Tolerances = DEFAULT, attraction: bo
     if degree.total < model.n:
         internal = mimo_internal_coordinates(model, degree.flat_xi, tolerances)
         _check_internal(case, model, internal, degree.total)
-        if attraction:  # the refusals by name and the cheap linear verdict, before the symbolic zero dynamics
+        if attraction:  # the refusals by name, before the symbolic zero dynamics
             _attraction_refusals(case, model, dec, extension, True, attraction_map, frozen)
-            _attraction_precheck(case, model, tracking, attraction_map)
         if dec.affine and zero_dynamics and len(internal.eta) > SYMBOLIC_MAX_ORDER:
             verdict, jury = _numeric_zero_dynamics(model, internal.eta, free_symbols)
         elif dec.affine and zero_dynamics:
@@ -391,6 +393,9 @@ def mimo_attraction(case, model, degree, dec, extension, internal, tracking, kin
             loop = mimo_loop_map(model, degree, dec, internal.eta, tracking, kind)
         except ValueError as exc:
             raise CaseError.single(case.file, "--attraction", f"the loop map in (e, eta) could not be built: {exc}") from None
+        if not loop.radius < 1.0:
+            raise CaseError.single(case.file, "--attraction", f"the linearization of the {kind} map at the equilibrium is not stable "
+                                   f"(spectral radius {loop.radius:.6g} >= 1): there is no region of attraction to certify")
         return replace(certify_mimo_loop(loop), frozen=dict(frozen or {}) if kind == "tracking" else None)
     A = tracking.A
     e = sympy.symbols(f"e0:{A.shape[0]}", real=True)
@@ -421,23 +426,38 @@ def _attraction_refusals(case, model, dec, extension, has_eta: bool, kind: str, 
                                    "inputs is not constructed yet; only the nominal loop (true values) is available")
 
 
-def _attraction_precheck(case, model, tracking, kind: str) -> None:
-    """Refuse (exit 2) when the loop's linearization at the equilibrium is not stable: the spectral radius of
-    :func:`dtctl.numeric.mimo_loop.loop_matrix` (``tracking``: the tracking poles and the zero dynamics') or of
-    the zero dynamics (:func:`dtctl.numeric.mimo_region.zero_dynamics_radius`), from the compiled numeric
-    linearization, before anything symbolic is built."""
+def _attraction_precheck(case, model, kind: str) -> None:
+    """Refuse (exit 2) when the loop's linearization at the equilibrium is not stable, from the compiled numeric
+    linearization only (:func:`dtctl.numeric.mimo_region.linearize_model`, no symbolic relative degree): the
+    spectral radius of :func:`dtctl.numeric.mimo_loop.loop_matrix` for ``tracking`` (the tracking poles and the
+    zero dynamics') or of :func:`dtctl.numeric.mimo_region.zero_dynamics_radius`.  Silent where the numeric
+    route does not apply (no relative degree, a singular D at rest, poles that do not match the degrees): the
+    symbolic analysis then reports what it finds, and :func:`mimo_attraction` checks the map's radius again."""
     from dtctl.numeric.mimo_loop import loop_radius
-    from dtctl.numeric.mimo_region import linearize_model, zero_dynamics_radius
+    from dtctl.numeric.mimo_region import linearize_model, vector_degrees, zero_dynamics_radius
 
-    lin = linearize_model(model)
-    values = lin.defaults
+    if kind not in ("zero-dynamics", "tracking"):
+        return
+    try:
+        lin = linearize_model(model)
+        values = lin.defaults
+        degrees = vector_degrees(*lin.discrete(values), lin.step_matrix(values))
+    except (ValueError, TypeError, ZeroDivisionError, np.linalg.LinAlgError):
+        return
+    poles = case.spec.tracking.poles
+    if len(poles) != len(degrees) or any(len(row) != g for row, g in zip(poles, degrees)):
+        return
     if kind == "tracking":
-        radius = loop_radius(lin, values, values, "nominal", alpha=[c.alpha for c in tracking.channels])
+        try:
+            alpha = [design_tracking(row, 1.0).alpha for row in poles]  # alpha does not depend on Q
+        except ValueError:
+            return
+        radius = loop_radius(lin, values, values, "nominal", alpha=alpha)
         what = "the nominal tracking loop (tracking poles and zero dynamics)"
     else:
         radius = zero_dynamics_radius(lin, values)
         what = "the zero dynamics"
-    if not radius < 1.0:
+    if math.isfinite(radius) and radius >= 1.0:
         raise CaseError.single(case.file, "--attraction", f"the linearization of {what} at the equilibrium is not stable (spectral radius "
                                f"{radius:.6g} >= 1): there is no region of attraction to certify")
 
