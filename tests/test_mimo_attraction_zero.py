@@ -196,3 +196,33 @@ def test_cli_json_of_the_poly_case(poly, tmp_path):
     assert {"level", "P", "semi_axes", "extent", "ball_radius", "validation"} <= set(region)
     text = CliRunner().invoke(cli, ["analyze", str(path), "--attraction"])
     assert text.exit_code == 0 and "Certified region of attraction of the zero dynamics" in text.output
+
+
+def test_arm_zero_dynamics_certificate_holds_on_the_simulated_map(arm):
+    from dtctl.numeric.attraction.mimo_loop import scaling
+
+    analysis, _ = arm
+    loop = _loop(analysis, "zero-dynamics")
+    result = certify_mimo_loop(loop)
+    assert result.certified and result.method == "sector" and result.coordinates == ("eta1", "eta2")
+    recheck, validation = result.validation["recheck"], result.validation
+    # W decreased at every one of the steps from every start on the inside of the boundary (any other is a bug);
+    # slowly: the zero dynamics lose 6e-6 of their size a step (radius 0.999994)
+    assert validation["inside_diverged"] == 0 and 0.9 < validation["inside_W_ratio"] < 1.0
+    P, c = np.array(result.P), result.level
+    # independently of the interval arithmetic: the remainder of the one-definition step in w = S z obeys the
+    # bound the certificate used, |G(w) - E_w w| <= (L/2) |w|^2 on the sphere |w| = rho (random directions)
+    S = scaling(loop.jacobian)
+    np.testing.assert_allclose(S.T @ S / np.max(np.linalg.eigvalsh(S.T @ S)), P, rtol=0, atol=1e-12)
+    rho, L = recheck["rho"], recheck["hessian_bound"]
+    rng = np.random.default_rng(11)
+    directions = rng.normal(size=(200, 2))
+    W_dirs = rho * directions / np.linalg.norm(directions, axis=1, keepdims=True)
+    Z = W_dirs @ np.linalg.inv(S).T
+    remainder = (loop.evaluate(Z) - Z @ loop.jacobian.T) @ S.T
+    assert np.max(np.linalg.norm(remainder, axis=1)) <= L / 2 * rho**2
+    # and W decreases at random points of the set (not the certificate's own sample), in the original coordinates
+    inside = Z * rng.uniform(0.05, 1.0, (200, 1))
+    assert np.all(np.einsum("ij,jk,ik->i", inside, P, inside) <= c * (1 + 1e-9))
+    after = loop.evaluate(inside)
+    assert np.all(np.einsum("ij,jk,ik->i", after, P, after) < np.einsum("ij,jk,ik->i", inside, P, inside))
