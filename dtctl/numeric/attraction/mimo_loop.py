@@ -77,7 +77,7 @@ VALIDATION_SAMPLES = 64
 VALIDATION_STEPS = 2000
 """Steps of that validation (about 3 s for the flexible arm's maps)."""
 
-OUTSIDE_FACTORS = (10.0, 100.0, 1000.0, 10000.0)
+OUTSIDE_FACTORS = (10.0, 100.0, 1000.0, 1e4, 1e5, 1e6)
 """Scalings of the boundary (outside the set) also simulated, to show how conservative the set is."""
 
 
