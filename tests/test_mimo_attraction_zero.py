@@ -226,3 +226,23 @@ def test_arm_zero_dynamics_certificate_holds_on_the_simulated_map(arm):
     assert np.all(np.einsum("ij,jk,ik->i", inside, P, inside) <= c * (1 + 1e-9))
     after = loop.evaluate(inside)
     assert np.all(np.einsum("ij,jk,ik->i", after, P, after) < np.einsum("ij,jk,ik->i", inside, P, inside))
+
+
+def test_arm_tracking_scaling_decouples_the_cascade(arm):
+    # the tracking loop's E = [[A, 0], [C, Z]] with C up to 7e2 and Z's radius 0.999994: one Lyapunov equation
+    # has condition ~1e11 and a decrease 1/lambda_max below rounding; the cascade form S = diag(P_A^1/2, P_Z^1/2)
+    # [[I, 0], [-X, I]] (X A - Z X = C) must give a contraction whose coupling block vanishes
+    import scipy.linalg
+
+    from dtctl.numeric.attraction.mimo_loop import scaling
+
+    _, loop = arm
+    E, split = loop.jacobian, loop.split
+    S = scaling(E, split)
+    E_w = S @ E @ np.linalg.inv(S)
+    assert np.abs(E_w[split:, :split]).max() < 1e-9 * np.abs(E).max()  # decoupled to rounding
+    delta = np.min(np.linalg.eigvalsh(np.eye(6) - E_w.T @ E_w))
+    # I - E_w'E_w = diag(P_A^-1, P_Z^-1): delta is 1/lambda_max of the zero dynamics' own Lyapunov solution
+    P_Z = scipy.linalg.solve_discrete_lyapunov(E[split:, split:].T, np.eye(6 - split))
+    assert delta == pytest.approx(1 / np.max(np.linalg.eigvalsh(P_Z)), rel=1e-6)
+    assert np.linalg.norm(E_w, 2) < 1.0
