@@ -33,7 +33,8 @@ def main() -> None:
     from dtctl.case.loader import load_case
     from dtctl.errors import CaseError
     from dtctl.mimo_analysis import analyze_mimo
-    from dtctl.numeric.attraction.mimo_loop import certify_mimo_loop, mimo_loop_map
+    from dtctl.numeric.attraction.mimo_certify import certify_mimo_loop
+    from dtctl.numeric.attraction.mimo_loop import mimo_loop_map
 
     case = load_case(CASE)
     _, baseline = _timed(lambda: analyze_mimo(case))

@@ -354,7 +354,7 @@ def mimo_attraction(case, model, degree, dec, extension, internal, tracking, kin
       :func:`dtctl.numeric.attraction.certify_map` (``linear``: the whole space).
     * sum g < n (zero dynamics), ``tracking`` (the loop in (e, eta)) or ``zero-dynamics`` (its
       restriction to e = 0): the map of :func:`dtctl.numeric.attraction.mimo_loop.mimo_loop_map`,
-      certified by :func:`dtctl.numeric.attraction.mimo_loop.certify_mimo_loop` (docs/mimo.md).
+      certified by :func:`dtctl.numeric.attraction.mimo_certify.certify_mimo_loop` (docs/mimo.md).
 
     The loop with frozen estimates other than the true values is refused.
 
@@ -387,7 +387,8 @@ def mimo_attraction(case, model, degree, dec, extension, internal, tracking, kin
     has_eta = internal is not None and bool(internal.eta)
     _attraction_refusals(case, model, dec, extension, has_eta, kind, frozen)
     if has_eta:
-        from dtctl.numeric.attraction.mimo_loop import certify_mimo_loop, mimo_loop_map
+        from dtctl.numeric.attraction.mimo_certify import certify_mimo_loop
+        from dtctl.numeric.attraction.mimo_loop import mimo_loop_map
 
         try:
             loop = mimo_loop_map(model, degree, dec, internal.eta, tracking, kind)

@@ -32,7 +32,8 @@ from dtctl.cli.main import cli
 from dtctl.errors import CaseError
 from dtctl.mimo_analysis import analyze_mimo
 from dtctl.numeric.attraction.maps import compile_map
-from dtctl.numeric.attraction.mimo_loop import certify_mimo_loop, mimo_loop_map
+from dtctl.numeric.attraction.mimo_certify import certify_mimo_loop
+from dtctl.numeric.attraction.mimo_loop import mimo_loop_map
 from dtctl.testing import assert_same_spectrum
 
 FLEXIBLE = CASES / "mimo" / "arm2-flexible.yaml"
@@ -199,7 +200,7 @@ def test_cli_json_of_the_poly_case(poly, tmp_path):
 
 
 def test_arm_zero_dynamics_certificate_holds_on_the_simulated_map(arm):
-    from dtctl.numeric.attraction.mimo_loop import scaling
+    from dtctl.numeric.attraction.mimo_certify import scaling
 
     analysis, _ = arm
     loop = _loop(analysis, "zero-dynamics")
@@ -234,7 +235,7 @@ def test_arm_tracking_scaling_decouples_the_cascade(arm):
     # [[I, 0], [-X, I]] (X A - Z X = C) must give a contraction whose coupling block vanishes
     import scipy.linalg
 
-    from dtctl.numeric.attraction.mimo_loop import scaling
+    from dtctl.numeric.attraction.mimo_certify import scaling
 
     _, loop = arm
     E, split = loop.jacobian, loop.split

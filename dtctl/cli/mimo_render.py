@@ -98,7 +98,7 @@ def render_mimo_analysis(data: dict, console: Console | None = None) -> None:
     if data.get("attraction"):
         _render_attraction(data["attraction"], console)  # the SISO table: level, extent per coordinate, ball radius, validation
         validation = data["attraction"].get("validation") or {}
-        if "inside_W_ratio" in validation:  # the slow loops' validation (dtctl.numeric.attraction.mimo_loop.simulate_inside)
+        if "inside_W_ratio" in validation:  # the slow loops' validation (dtctl.numeric.attraction.mimo_certify.simulate_inside)
             outside = ", ".join(f"x{k}: {v:.0%}" for k, v in validation["outside_decreasing"].items())
             console.print(f"W decreased at every step from all but {validation['inside_diverged']} of {validation['inside']} starts inside "
                           f"(largest W(k)/W(0) = {validation['inside_W_ratio']:.4g} after {validation['steps']} steps); "

@@ -57,10 +57,6 @@ class Hessian:
     entries: tuple
     subdivisions: int
 
-    def bound(self, half_widths: np.ndarray, ulps: int) -> float:
-        """:func:`hessian_bound` of this Hessian over the box prod [-w_i, w_i]."""
-        return hessian_bound(self, half_widths, ulps)
-
 
 def hessian(exprs, eta) -> Hessian:
     """The symbolic second derivatives of a map.
@@ -204,7 +200,7 @@ def _sector_gamma(hess, P, level, tol) -> tuple:
     inflate = 1 + 1e-9
     half_widths = np.sqrt(level * np.diag(np.linalg.inv(P))) * inflate
     rho = math.sqrt(level / np.linalg.eigvalsh(P).min()) * inflate
-    L = hess.bound(half_widths, tol.rounding_ulps)
+    L = hessian_bound(hess, half_widths, tol.rounding_ulps)
     return L * rho / 2, L, rho
 
 
@@ -267,7 +263,7 @@ def _largest_gamma(E, tol, how) -> tuple:
     return lo, status
 
 
-def certify_sector(exprs, eta, E, tol: AttractionTolerances, how: SolveOptions, hess=None) -> AttractionResult:
+def certify_sector(exprs, eta, E, tol: AttractionTolerances, how: SolveOptions) -> AttractionResult:
     """Sector certificate: interval Hessian bound + robust LMI, the largest level kept.
 
     Parameters
@@ -279,16 +275,12 @@ def certify_sector(exprs, eta, E, tol: AttractionTolerances, how: SolveOptions, 
         Its linearization at 0.
     tol : AttractionTolerances
     how : SolveOptions
-    hess : object, optional
-        Anything with ``bound(half_widths, ulps) -> L`` (a rigorous bound over that box); default
-        the :class:`Hessian` of ``exprs`` (the MIMO loop passes a cached ladder of boxes,
-        :mod:`dtctl.numeric.attraction.mimo_loop`).
 
     Returns
     -------
     AttractionResult
     """
-    hess = hessian(exprs, eta) if hess is None else hess
+    hess = hessian(exprs, eta)
     gamma_max, status = _largest_gamma(E, tol, how)
     if gamma_max <= 0:
         return refusal("sector", f"robust LMI infeasible for every gamma > 0: {status}")
