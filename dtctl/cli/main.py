@@ -85,11 +85,31 @@ def _finite_option(ctx, param, value):
 @click.option("--frozen", "frozen", multiple=True, metavar="NAME=VALUE", callback=_frozen_estimates,
               help="Frozen estimate of an unknown parameter for --attraction-map tracking (repeatable; default: the true values).")
 @click.option("--mu", type=click.FloatRange(min=0.0, min_open=True), default=None, callback=_finite_option, metavar="MU", help="mu of V2 = ln(1 + mu e'Le): adds beta of eq 2.40 and the steady-state error bound.")
-def analyze(cases, free, as_json, attraction, attraction_map, frozen, mu):
-    """Relative degree, normal form, zero dynamics, Jury, Lyapunov and regressor of CASES."""
+@click.option("--no-cache", "no_cache", is_flag=True,
+              help="Analyze even when the output of the same case, options and dtctl is stored (the result cache; see `dtctl cache`).")
+@click.pass_context
+def analyze(ctx, cases, free, as_json, attraction, attraction_map, frozen, mu, no_cache):
+    """Relative degree, normal form, zero dynamics, Jury, Lyapunov and regressor of CASES.
+
+    The console command stores what it prints and prints it again for the same case files
+    (same bytes), options, terminal and dtctl/library versions, without importing sympy,
+    scipy or pydantic (docs/speed.md, "The analysis-result cache"); --no-cache skips it.
+    """
 
     if (attraction_map != "zero-dynamics" or frozen) and not attraction:
         raise click.UsageError("--attraction-map and --frozen choose what --attraction certifies: add --attraction")
+    key = None
+    if not no_cache and (ctx.obj or {}).get(RESULT_CACHE):
+        from dtctl.cli import analysis_cache
+
+        if analysis_cache.cache_enabled():
+            options = {"free": list(free), "attraction": attraction, "attraction_map": attraction_map, "frozen": list(frozen.items()),
+                       "mu": None if mu is None else repr(mu)}
+            key = analysis_cache.analysis_key(cases, options, as_json)
+            stored = None if key is None else analysis_cache.load(key)
+            if stored is not None:
+                analysis_cache.replay(stored)
+                return
 
     def action():
         from dtctl.analysis import analyze as analyze_case
@@ -113,7 +133,14 @@ def analyze(cases, free, as_json, attraction, attraction_map, frozen, mu):
         for result in results:
             render_analysis(with_observer_loops(result, result.to_dict(), free))
 
-    run_guarded(action)
+    if key is None:
+        run_guarded(action)
+        return
+    from dtctl.cli import analysis_cache
+
+    with analysis_cache.recording() as printed:
+        run_guarded(action)  # an error exits here (SystemExit): nothing is stored
+    analysis_cache.store(key, printed)
 
 
 @cli.command()
@@ -241,10 +268,44 @@ case.add_command(__import__("dtctl.cli.case_new_cmd", fromlist=["case_new"]).cas
 case.add_command(__import__("dtctl.cli.arm_cmd", fromlist=["case_arm"]).case_arm)  # dtctl case arm (dtctl/cli/arm_cmd.py)
 
 
+RESULT_CACHE = "result_cache"
+"""Key of click's context object that turns the analysis-result cache on (set by :func:`main` only)."""
+
+THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+"""The BLAS/OpenMP thread-count variables :func:`main` sets to 1 when the user has not set them."""
+
+
+def single_threaded_blas_default(environ=None) -> dict:
+    """Set each of :data:`THREAD_VARIABLES` to ``"1"`` in ``environ`` (default ``os.environ``) unless already set.
+
+    dtctl's matrices are tiny (a few states): OpenBLAS's thread pool costs more than it
+    gives (starting it is half of ``import numpy``, 0.08 of 0.17 CPU s; on 5 x 5 matrices its
+    threads cost several times the CPU of one), and the simulation kernels are numba
+    (their threads, if any, follow ``NUMBA_NUM_THREADS``).  It must run before numpy is
+    imported; the user's own value always wins.  Child processes (sweep and report
+    workers) inherit the setting.
+
+    Returns
+    -------
+    dict
+        The variables set here (name -> value).
+    """
+    environ = os.environ if environ is None else environ
+    added = {name: "1" for name in THREAD_VARIABLES if name not in environ}
+    environ.update(added)
+    return added
+
+
 def main():
-    """Console-script entry point (the command, then :func:`_skip_final_collection`)."""
+    """Console-script entry point: one BLAS thread by default, the command (with the result cache), then :func:`_skip_final_collection`.
+
+    Only this entry point (the ``dtctl`` script, ``python -m dtctl``) changes the
+    environment (:func:`single_threaded_blas_default`) and uses the analysis-result cache;
+    ``import dtctl`` and a call of :data:`cli` do neither.
+    """
+    single_threaded_blas_default()
     try:
-        cli(prog_name="dtctl")
+        cli(prog_name="dtctl", obj={RESULT_CACHE: True})
     finally:
         _skip_final_collection()
 

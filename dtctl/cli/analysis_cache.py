@@ -1,0 +1,279 @@
+"""The analysis-result cache of ``dtctl analyze``: an unchanged case with unchanged options prints its stored output.
+
+``dtctl analyze`` spends nearly all of its time importing sympy, scipy and pydantic
+(docs/speed.md, "Start-up"); the analysis of a small case itself takes milliseconds.
+So the console command stores what it printed (stdout and stderr, in order, as text)
+and prints it again on the next call whose key is the same, without importing any of them.
+
+The key is the SHA-256 of everything the printed text can depend on:
+
+* each case file: the path as given, its absolute path, the SHA-256 of its bytes;
+* every option of the command (``--free`` in order, ``--attraction``, ``--attraction-map``,
+  ``--frozen``, ``--mu``) and the output mode (``--json`` or the tables);
+* for the tables, what rich decides from the terminal: width, colour system, ``NO_COLOR``,
+  whether stdout is a terminal, its encoding;
+* dtctl's version and the SHA-256 of every file of the dtctl package that is imported
+  (its ``*.py`` files: an edit of the source invalidates every entry);
+* the Python version, the machine, and the name of every installed distribution with its
+  version (the ``*.dist-info`` folders of the site-packages on ``sys.path``: an upgrade of
+  sympy, numpy, scipy, pydantic, rich, cvxpy ... invalidates every entry);
+* every ``DTCTL_*`` environment variable (the symbolic budgets, ``DTCTL_ALLOW_OUTSIDE``).
+
+A case that names another file (``plant_case``) is never cached: the analysis checks
+that file too, and the key does not cover it.  A failed command (any exit status
+but 0) is never stored.
+
+The entries are JSON files ``<cache>/analysis/<key>.json``, with ``<cache>`` the
+directory of the kernel cache (:func:`dtctl.sim.jitcache.cache_dir`: ``$DTCTL_CACHE_DIR``,
+else ``$XDG_CACHE_HOME/dtctl``, else ``~/.cache/dtctl``), written atomically
+(:func:`dtctl.io.atomic_write_text`; two processes storing the same key write the
+same bytes, the last rename wins).  An entry that cannot be read, does not parse, has
+another key or fails its checksum is ignored, and the fresh output replaces it: the cache
+never makes a run fail.  ``dtctl analyze --no-cache`` skips it, ``DTCTL_NO_DISK_CACHE=1``
+turns it off with the kernel cache, ``dtctl cache info|clear`` show and clear it.
+
+Only the console entry point (:func:`dtctl.cli.main.main`, ``python -m dtctl``) uses the
+cache; a call of :data:`dtctl.cli.main.cli` from Python (click's test runner) and the
+library (:func:`dtctl.analyze`) always compute.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import sys
+from pathlib import Path
+
+FORMAT = 1
+"""Version of the entry layout and of the key's contents (part of the key)."""
+
+FOLDER = "analysis"
+"""Sub-folder of the dtctl cache directory that holds the entries."""
+
+MAX_ENTRY_CHARS = 20_000_000
+"""Outputs longer than this are not stored (a huge symbolic print is cheaper to recompute than to keep)."""
+
+_SOURCE_HASH: str | None = None
+
+
+def cache_root() -> Path:
+    """The folder of the analysis entries: ``<dtctl cache directory>/analysis``."""
+    from dtctl.sim.jitcache import cache_dir
+
+    return cache_dir() / FOLDER
+
+
+def cache_enabled() -> bool:
+    """False when ``DTCTL_NO_DISK_CACHE`` is set to a true value (the switch of the kernel cache, too)."""
+    from dtctl.sim.jitcache import disk_cache_enabled
+
+    return disk_cache_enabled()
+
+
+def source_hash() -> str:
+    """SHA-256 of the relative paths and bytes of every ``*.py`` file of the imported dtctl package (computed once per process)."""
+    global _SOURCE_HASH
+    if _SOURCE_HASH is None:
+        import dtctl
+
+        package = Path(dtctl.__file__).resolve().parent
+        h = hashlib.sha256()
+        for path in sorted(package.rglob("*.py")):
+            if "__pycache__" in path.parts:
+                continue
+            h.update(str(path.relative_to(package)).encode() + b"\0")
+            h.update(path.read_bytes() + b"\0")
+        _SOURCE_HASH = h.hexdigest()
+    return _SOURCE_HASH
+
+
+def installed_distributions() -> list[str]:
+    """Sorted names of the ``*.dist-info`` / ``*.egg-info`` entries (name and version) of the site-packages on ``sys.path``."""
+    names = set()
+    for entry in sys.path:
+        if os.path.basename(entry) not in ("site-packages", "dist-packages"):
+            continue
+        with contextlib.suppress(OSError):
+            names.update(f"{entry}:{name}" for name in os.listdir(entry) if name.endswith((".dist-info", ".egg-info")))
+    return sorted(names)
+
+
+def terminal_traits() -> dict:
+    """What rich decides from the environment for a default ``Console()`` on stdout (the tables' width, colours, encoding)."""
+    from rich.console import Console
+
+    console = Console()
+    return {
+        "width": console.width,
+        "color_system": console.color_system,
+        "no_color": console.no_color,
+        "is_terminal": console.is_terminal,
+        "is_dumb_terminal": console.is_dumb_terminal,
+        "encoding": console.encoding,
+        "legacy_windows": console.legacy_windows,
+        "is_jupyter": console.is_jupyter,
+    }
+
+
+def analysis_key(cases, options: dict, as_json: bool) -> str | None:
+    """The cache key of ``dtctl analyze CASES <options>``, or None when the command must not be cached.
+
+    Parameters
+    ----------
+    cases : sequence of str
+        The case paths as given on the command line.
+    options : dict
+        Every option of the command but ``--json`` (JSON-serializable values).
+    as_json : bool
+        ``--json``: no terminal traits in the key.
+
+    Returns
+    -------
+    str or None
+        A hex SHA-256; None when a case cannot be read (the fresh run reports it) or
+        names another file (``plant_case``).
+    """
+    from dtctl import __version__
+
+    files = []
+    for given in cases:
+        try:
+            data = Path(given).read_bytes()
+        except OSError:
+            return None
+        if b"plant_case" in data:
+            return None
+        files.append([str(given), os.path.abspath(given), hashlib.sha256(data).hexdigest()])
+    stdout_encoding = getattr(sys.stdout, "encoding", None)
+    stderr_encoding = getattr(sys.stderr, "encoding", None)
+    content = {
+        "format": FORMAT,
+        "command": "analyze",
+        "cases": files,
+        "options": options,
+        "mode": "json" if as_json else {"tables": terminal_traits()},
+        "streams": [stdout_encoding, stderr_encoding],
+        "dtctl": [__version__, source_hash()],
+        "python": [sys.version, sys.implementation.cache_tag, os.uname().machine if hasattr(os, "uname") else sys.platform],
+        "distributions": installed_distributions(),
+        "environment": sorted((k, v) for k, v in os.environ.items() if k.startswith("DTCTL_")),
+    }
+    return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()
+
+
+def _entry_path(key: str) -> Path:
+    return cache_root() / f"{key}.json"
+
+
+def _checksum(chunks) -> str:
+    return hashlib.sha256(json.dumps(chunks).encode()).hexdigest()
+
+
+def load(key: str) -> list[tuple[str, str]] | None:
+    """The stored chunks ``[(stream, text), ...]`` of ``key`` (stream "out" or "err"), or None when absent or unusable."""
+    try:
+        entry = json.loads(_entry_path(key).read_text(encoding="utf-8"))
+        chunks = entry["chunks"]
+        ok = (entry.get("format") == FORMAT and entry.get("key") == key and isinstance(chunks, list)
+              and all(isinstance(c, list) and len(c) == 2 and c[0] in ("out", "err") and isinstance(c[1], str) for c in chunks)
+              and entry.get("sha256") == _checksum(chunks))
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+    return [(stream, text) for stream, text in chunks] if ok else None
+
+
+def store(key: str, chunks) -> bool:
+    """Store the chunks of ``key`` atomically; False (nothing written) when too large or the folder is not writable."""
+    chunks = [[stream, text] for stream, text in chunks]
+    if sum(len(text) for _, text in chunks) > MAX_ENTRY_CHARS:
+        return False
+    from dtctl.errors import DtctlError
+    from dtctl.io import atomic_write_text
+
+    entry = {"format": FORMAT, "key": key, "chunks": chunks, "sha256": _checksum(chunks)}
+    try:
+        atomic_write_text(_entry_path(key), json.dumps(entry))
+    except (OSError, DtctlError):
+        return False
+    return True
+
+
+def replay(chunks) -> None:
+    """Write the stored chunks to stdout and stderr, in their order."""
+    for stream, text in chunks:
+        target = sys.stdout if stream == "out" else sys.stderr
+        target.write(text)
+        target.flush()
+
+
+class _Tee:
+    """A text stream that writes through to ``stream`` and records what it wrote (every other attribute is ``stream``'s)."""
+
+    def __init__(self, stream, name: str, record: list):
+        self._stream = stream
+        self._name = name
+        self._record = record
+
+    def write(self, text):
+        written = self._stream.write(text)
+        self._record.append((self._name, text))
+        return written
+
+    def writelines(self, lines):
+        for line in lines:
+            self.write(line)
+
+    def __getattr__(self, attribute):
+        return getattr(self._stream, attribute)
+
+
+@contextlib.contextmanager
+def recording():
+    """Within the block, ``sys.stdout`` and ``sys.stderr`` also record what is written; yields the list of ``(stream, text)``.
+
+    Consecutive writes to the same stream are merged when the block ends.
+    """
+    record: list = []
+    saved = sys.stdout, sys.stderr
+    sys.stdout, sys.stderr = _Tee(saved[0], "out", record), _Tee(saved[1], "err", record)
+    try:
+        yield record
+    finally:
+        sys.stdout, sys.stderr = saved
+        merged: list = []
+        for stream, text in record:
+            if merged and merged[-1][0] == stream:
+                merged[-1] = (stream, merged[-1][1] + text)
+            else:
+                merged.append((stream, text))
+        record[:] = merged
+
+
+def entries_info() -> dict:
+    """``path``, ``entries`` and ``size_bytes`` of the analysis cache (nothing is created)."""
+    root = cache_root()
+    entries = size = 0
+    if root.is_dir():
+        for path in root.glob("*.json"):
+            with contextlib.suppress(OSError):
+                size += path.stat().st_size
+                entries += 1
+    return {"path": str(root), "entries": entries, "size_bytes": size}
+
+
+def clear() -> int:
+    """Remove every analysis entry (and stray temporaries); the number of entries removed."""
+    root = cache_root()
+    if not root.is_dir():
+        return 0
+    removed = 0
+    for path in root.iterdir():
+        with contextlib.suppress(OSError):
+            if path.is_file():
+                path.unlink()
+                removed += path.suffix == ".json"
+    with contextlib.suppress(OSError):
+        root.rmdir()
+    return removed
