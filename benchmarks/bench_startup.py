@@ -19,7 +19,11 @@ Rows:
 
 * ``import dtctl.cli.main``, ``dtctl --help``: the issue asks for ``--help`` under 0.3 s;
 * ``dtctl analyze`` of a one-state linear case (written to a temporary folder) and of
-  ``cases/ch2-full.yaml``: the issue asks for 4x less CPU;
+  ``cases/ch2-full.yaml``: the issue asks for 4x less CPU.  Two rows each for this tree:
+  *cold* (``DTCTL_NO_DISK_CACHE=1``: the analysis-result cache off, every module imported,
+  the analysis computed) and *cached* (the second call of the same command on a private
+  ``DTCTL_CACHE_DIR``: the stored output printed without sympy, scipy or pydantic,
+  docs/speed.md), both against the same measurement of the old tree (which has no such cache);
 * ``analyze --free T --free beta1`` on ``flexlink-m2`` / ``flexlink-m3``: under 30 s each;
 * ``analyze --attraction`` on ``flexlink-m3``: finishes or refuses in under a minute;
 * writing the signals of a 200,000-step table (16 columns) as CSV and Parquet, against
@@ -53,9 +57,9 @@ FORBIDDEN_AT_ANALYZE = ("control", "cvxpy", "numba", "matplotlib", "dask", "scip
 ONE_STATE = ONE_STATE_CASE
 
 
-def _cpu_of(command: list[str], tree: Path, timeout: float) -> float | None:
-    """CPU seconds (user + sys) of ``command`` with ``PYTHONPATH=tree``; None on failure or timeout."""
-    env = {**os.environ, "PYTHONPATH": str(tree)}
+def _cpu_of(command: list[str], tree: Path, timeout: float, env_extra: dict | None = None) -> float | None:
+    """CPU seconds (user + sys) of ``command`` with ``PYTHONPATH=tree`` (and ``env_extra``); None on failure or timeout."""
+    env = {**os.environ, "PYTHONPATH": str(tree), **(env_extra or {})}
     check = subprocess.run([sys.executable, "-c", "import dtctl; print(dtctl.__file__)"], env=env, cwd=tempfile.gettempdir(),
                            capture_output=True, text=True)
     if not check.stdout.startswith(str(tree)):
@@ -74,8 +78,8 @@ def _cpu_of(command: list[str], tree: Path, timeout: float) -> float | None:
     return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
-def _best(command, tree, repeat, timeout):
-    times = [_cpu_of(command, tree, timeout) for _ in range(repeat)]
+def _best(command, tree, repeat, timeout, env_extra=None):
+    times = [_cpu_of(command, tree, timeout, env_extra) for _ in range(repeat)]
     ok = [t for t in times if t is not None]
     return min(ok) if ok else None
 
@@ -227,22 +231,31 @@ def main(argv=None) -> int:
         one = Path(folder) / "one-state.yaml"
         one.write_text(ONE_STATE)
         print("\n| CPU seconds | old | new | old / new |\n| --- | --- | --- | --- |")
+        cold = {"DTCTL_NO_DISK_CACHE": "1"}  # this tree's analysis-result cache off (the old trees have none)
+        cached = {"DTCTL_CACHE_DIR": str(Path(folder) / "cache")}  # a private cache, filled by a first call
         short = [
-            ("import dtctl.cli.main", [sys.executable, "-c", "import dtctl.cli.main"]),
-            ("dtctl --help", _dtctl("--help")),
-            ("dtctl analyze one-state", _dtctl("analyze", str(one))),
-            ("dtctl analyze cases/ch2-full.yaml", _dtctl("analyze", str(ROOT / "cases" / "ch2-full.yaml"))),
+            ("import dtctl.cli.main", [sys.executable, "-c", "import dtctl.cli.main"], False),
+            ("dtctl --help", _dtctl("--help"), False),
+            ("dtctl analyze one-state", _dtctl("analyze", str(one)), True),
+            ("dtctl analyze cases/ch2-full.yaml", _dtctl("analyze", str(ROOT / "cases" / "ch2-full.yaml")), True),
         ]
         if args.before is not None:
             print(f"(start-up rows of --before {args.before}: its CPU s / this tree's)")
-        for label, command in short:
-            new = _best(command, new_tree, args.repeat, args.timeout)
-            _row(label, _best(command, args.old, args.repeat, args.timeout), new, args.timeout)
+        for label, command, analyze in short:
+            olds = [(label, _best(command, args.old, args.repeat, args.timeout))]
             if args.before is not None:
-                _row(f"{label} (--before)", _best(command, args.before, args.repeat, args.timeout), new, args.timeout)
+                olds.append((f"{label} (--before)", _best(command, args.before, args.repeat, args.timeout)))
+            new = _best(command, new_tree, args.repeat, args.timeout, cold)
+            for old_label, old in olds:
+                _row(f"{old_label}{', cold (no result cache)' if analyze else ''}", old, new, args.timeout)
+            if analyze:
+                _cpu_of(command, new_tree, args.timeout, cached)  # the first call computes and stores
+                again = _best(command, new_tree, args.repeat, args.timeout, cached)
+                for old_label, old in olds:
+                    _row(f"{old_label}, cached (same command again)", old, again, args.timeout)
         floor = _best([sys.executable, "-c", "import numpy, sympy, scipy.linalg, pydantic, rich.console, rich.table, yaml, click"],
-                      new_tree, args.repeat, args.timeout)
-        print(f"| floor: import numpy, sympy, scipy.linalg, pydantic, rich, yaml, click (what analyze uses) | | {_fmt(floor, 0)} | |")
+                      new_tree, args.repeat, args.timeout, {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"})
+        print(f"| floor: import numpy, sympy, scipy.linalg, pydantic, rich, yaml, click (what cold analyze uses; one BLAS thread) | | {_fmt(floor, 0)} | |")
         if not args.quick:
             long = [
                 (f"analyze --free T --free beta1 {m}", _dtctl("analyze", str(multimode / f"{m}.yaml"), "--free", "T", "--free", "beta1"))
@@ -250,7 +263,7 @@ def main(argv=None) -> int:
             ]
             long.append(("analyze --attraction flexlink-m3", _dtctl("analyze", str(multimode / "flexlink-m3.yaml"), "--attraction")))
             for label, command in long:
-                new = _cpu_of(command, new_tree, args.timeout)
+                new = _cpu_of(command, new_tree, args.timeout, cold)
                 old = _cpu_of(command, args.old, args.timeout)
                 _row(label, old, new, args.timeout)
             output_rows()

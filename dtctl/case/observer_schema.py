@@ -45,7 +45,7 @@ _Covariance = Union[_Number, list[_Number], list[list[_Number]]]
 class _Block(BaseModel):
     """Base of the observer blocks: unknown keys are errors, blocks are frozen."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, defer_build=True)  # built on first use (start-up, docs/speed.md)
 
 
 class EstimationSpec(_Block):

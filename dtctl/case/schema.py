@@ -56,7 +56,7 @@ ScalarOrMatrix = Union[Number, Matrix]
 class _Strict(BaseModel):
     """Base of every schema model: unknown keys are errors, models are frozen."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, defer_build=True)  # validators built on first use: only CaseSpec's on a load (docs/speed.md)
 
 
 class ParameterSpec(_Strict):

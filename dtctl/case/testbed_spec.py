@@ -55,7 +55,7 @@ _Bits = Annotated[StrictInt, Field(ge=2, le=32)]
 class _Block(BaseModel):
     """Base of the test-bed blocks: unknown keys are errors, blocks are frozen."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, defer_build=True)  # built on first use (start-up, docs/speed.md)
 
 
 class DacSpec(_Block):

@@ -7,7 +7,6 @@ import sys
 
 from rich.console import Console
 from rich.panel import Panel
-from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 MAX_EXPRESSION_CHARS = 600
@@ -178,6 +177,8 @@ def _render_attraction(att: dict, console: Console) -> None:
 @contextlib.contextmanager
 def progress_bar(enabled: bool = True):
     """A rich progress bar on stderr (a silent stand-in when disabled)."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn  # simulate's bar only (analyze never loads it)
+
     progress = Progress(
         TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
         TimeRemainingColumn(), console=Console(stderr=True), transient=True, disable=not enabled,
