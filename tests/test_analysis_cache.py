@@ -205,3 +205,31 @@ def test_concurrent_writers_never_leave_a_partial_entry(tmp_path, monkeypatch):
     assert analysis_cache.load("c" * 64) == chunks
     assert all(found is None or found == chunks for found in seen)  # absent before the first rename, else whole
     assert [p.name for p in (tmp_path / "cache" / analysis_cache.FOLDER).iterdir()] == ["c" * 64 + ".json"]  # no temporary left
+
+
+def test_run_cached_replays_and_does_not_store_a_case_edited_during_the_run(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("DTCTL_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.delenv("DTCTL_NO_DISK_CACHE", raising=False)
+    case = tmp_path / "one.yaml"
+    case.write_text(ONE_STATE_CASE)
+    options = {"free": [], "attraction": False, "attraction_map": "zero-dynamics", "frozen": [], "mu": None}
+    calls = []
+
+    def run():
+        calls.append(1)
+        print("computed", len(calls))
+        print("a note", file=sys.stderr)
+
+    analysis_cache.run_cached([str(case)], options, True, run)
+    analysis_cache.run_cached([str(case)], options, True, run)  # served: run is not called again
+    assert calls == [1]
+    captured = capsys.readouterr()
+    assert captured.out == "computed 1\n" * 2 and captured.err == "a note\n" * 2
+
+    def edit_during_run():
+        case.write_text(ONE_STATE_CASE + "# edited while analyzed\n")
+        print("from the old text")
+
+    case.write_text(ONE_STATE_CASE.replace("a: {value: 0.5}", "a: {value: 0.25}"))
+    analysis_cache.run_cached([str(case)], options, True, edit_during_run)
+    assert len(_entries(tmp_path)) == 1  # only the first entry: the edited run was not stored under either key

@@ -251,6 +251,31 @@ def recording():
         record[:] = merged
 
 
+def run_cached(cases, options: dict, as_json: bool, run) -> None:
+    """Print the stored output of ``dtctl analyze CASES <options>``, or call ``run()`` and store what it printed.
+
+    Parameters
+    ----------
+    cases, options, as_json
+        As for :func:`analysis_key`.
+    run : callable
+        The command itself (printing to ``sys.stdout`` / ``sys.stderr``); a failure
+        leaves by ``SystemExit`` and stores nothing.
+    """
+    key = analysis_key(cases, options, as_json) if cache_enabled() else None
+    if key is None:
+        run()
+        return
+    stored = load(key)
+    if stored is not None:
+        replay(stored)
+        return
+    with recording() as printed:
+        run()
+    if analysis_key(cases, options, as_json) == key:  # a case edited during the run is not stored under the old key
+        store(key, printed)
+
+
 def entries_info() -> dict:
     """``path``, ``entries`` and ``size_bytes`` of the analysis cache (nothing is created)."""
     root = cache_root()

@@ -93,23 +93,11 @@ def analyze(ctx, cases, free, as_json, attraction, attraction_map, frozen, mu, n
 
     The console command stores what it prints and prints it again for the same case files
     (same bytes), options, terminal and dtctl/library versions, without importing sympy,
-    scipy or pydantic (docs/speed.md, "The analysis-result cache"); --no-cache skips it.
+    scipy or pydantic (dtctl/cli/analysis_cache.py, docs/speed.md); --no-cache skips it.
     """
 
     if (attraction_map != "zero-dynamics" or frozen) and not attraction:
         raise click.UsageError("--attraction-map and --frozen choose what --attraction certifies: add --attraction")
-    key = None
-    if not no_cache and (ctx.obj or {}).get(RESULT_CACHE):
-        from dtctl.cli import analysis_cache
-
-        if analysis_cache.cache_enabled():
-            options = {"free": list(free), "attraction": attraction, "attraction_map": attraction_map, "frozen": list(frozen.items()),
-                       "mu": None if mu is None else repr(mu)}
-            key = analysis_cache.analysis_key(cases, options, as_json)
-            stored = None if key is None else analysis_cache.load(key)
-            if stored is not None:
-                analysis_cache.replay(stored)
-                return
 
     def action():
         from dtctl.analysis import analyze as analyze_case
@@ -133,14 +121,14 @@ def analyze(ctx, cases, free, as_json, attraction, attraction_map, frozen, mu, n
         for result in results:
             render_analysis(with_observer_loops(result, result.to_dict(), free))
 
-    if key is None:
+    if no_cache or not (ctx.obj or {}).get(RESULT_CACHE):
         run_guarded(action)
         return
-    from dtctl.cli import analysis_cache
+    from dtctl.cli.analysis_cache import run_cached
 
-    with analysis_cache.recording() as printed:
-        run_guarded(action)  # an error exits here (SystemExit): nothing is stored
-    analysis_cache.store(key, printed)
+    options = {"free": list(free), "attraction": attraction, "attraction_map": attraction_map, "frozen": list(frozen.items()),
+               "mu": None if mu is None else repr(mu)}
+    run_cached(cases, options, as_json, lambda: run_guarded(action))
 
 
 @cli.command()
