@@ -11,7 +11,8 @@ Every figure is the CPU time (user + system) of a child process, from
 the wall time but much less the CPU time; the best of ``--repeat`` runs is kept.
 A command still running after ``--timeout`` seconds of wall time is killed and
 shown as "not done" (no ratio: its CPU time is not known).
-The old and the new code run in the same session: ``PYTHONPATH=<old>`` against
+The start-up rows interleave the trees' runs (old, new, ... repeated), so that a change of
+the load falls on all of them alike.  The old and the new code run in the same session: ``PYTHONPATH=<old>`` against
 ``PYTHONPATH=<this tree>`` with the same interpreter and packages (each command
 runs in a temporary folder, so that neither tree is on ``sys.path`` by accident).
 
@@ -242,17 +243,24 @@ def main(argv=None) -> int:
         if args.before is not None:
             print(f"(start-up rows of --before {args.before}: its CPU s / this tree's)")
         for label, command, analyze in short:
-            olds = [(label, _best(command, args.old, args.repeat, args.timeout))]
-            if args.before is not None:
-                olds.append((f"{label} (--before)", _best(command, args.before, args.repeat, args.timeout)))
-            new = _best(command, new_tree, args.repeat, args.timeout, cold)
-            for old_label, old in olds:
-                _row(f"{old_label}{', cold (no result cache)' if analyze else ''}", old, new, args.timeout)
+            # interleaved (old, new cold, new cached, --before) x repeat, so that a change of the
+            # machine's load falls on every column alike; the best of each column is kept
+            runs = [("old", args.old, None), ("cold", new_tree, cold)]
             if analyze:
                 _cpu_of(command, new_tree, args.timeout, cached)  # the first call computes and stores
-                again = _best(command, new_tree, args.repeat, args.timeout, cached)
-                for old_label, old in olds:
-                    _row(f"{old_label}, cached (same command again)", old, again, args.timeout)
+                runs.append(("cached", new_tree, cached))
+            if args.before is not None:
+                runs.append(("before", args.before, None))
+            times = {name: [] for name, _, _ in runs}
+            for _ in range(args.repeat):
+                for name, tree, extra in runs:
+                    times[name].append(_cpu_of(command, tree, args.timeout, extra))
+            best = {name: min((t for t in found if t is not None), default=None) for name, found in times.items()}
+            olds = [(label, best["old"])] + ([(f"{label} (--before)", best["before"])] if args.before is not None else [])
+            for old_label, old in olds:
+                _row(f"{old_label}{', cold (no result cache)' if analyze else ''}", old, best["cold"], args.timeout)
+            for old_label, old in olds if analyze else ():
+                _row(f"{old_label}, cached (same command again)", old, best["cached"], args.timeout)
         floor = _best([sys.executable, "-c", "import numpy, sympy, scipy.linalg, pydantic, rich.console, rich.table, yaml, click"],
                       new_tree, args.repeat, args.timeout, {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"})
         print(f"| floor: import numpy, sympy, scipy.linalg, pydantic, rich, yaml, click (what cold analyze uses; one BLAS thread) | | {_fmt(floor, 0)} | |")
