@@ -251,9 +251,13 @@ def main(argv=None) -> int:
                 runs.append(("cached", new_tree, cached))
             if args.before is not None:
                 runs.append(("before", args.before, None))
+            if analyze:
+                runs.append(("first", new_tree, "fresh"))  # an empty cache each time: computes, then stores
             times = {name: [] for name, _, _ in runs}
-            for _ in range(args.repeat):
+            for repeat in range(args.repeat):
                 for name, tree, extra in runs:
+                    if extra == "fresh":
+                        extra = {"DTCTL_CACHE_DIR": str(Path(folder) / f"first-{label.split()[-1]}-{repeat}")}
                     times[name].append(_cpu_of(command, tree, args.timeout, extra))
             best = {name: min((t for t in found if t is not None), default=None) for name, found in times.items()}
             olds = [(label, best["old"])] + ([(f"{label} (--before)", best["before"])] if args.before is not None else [])
@@ -261,6 +265,8 @@ def main(argv=None) -> int:
                 _row(f"{old_label}{', cold (no result cache)' if analyze else ''}", old, best["cold"], args.timeout)
             for old_label, old in olds if analyze else ():
                 _row(f"{old_label}, cached (same command again)", old, best["cached"], args.timeout)
+            if analyze:
+                _row(f"{label}: first call on an empty cache (computes and stores) against cold", best["cold"], best["first"], args.timeout)
         floor = _best([sys.executable, "-c", "import numpy, sympy, scipy.linalg, pydantic, rich.console, rich.table, yaml, click"],
                       new_tree, args.repeat, args.timeout, {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"})
         print(f"| floor: import numpy, sympy, scipy.linalg, pydantic, rich, yaml, click (what cold analyze uses; one BLAS thread) | | {_fmt(floor, 0)} | |")
