@@ -233,3 +233,20 @@ def test_run_cached_replays_and_does_not_store_a_case_edited_during_the_run(tmp_
     case.write_text(ONE_STATE_CASE.replace("a: {value: 0.5}", "a: {value: 0.25}"))
     analysis_cache.run_cached([str(case)], options, True, edit_during_run)
     assert len(_entries(tmp_path)) == 1  # only the first entry: the edited run was not stored under either key
+
+
+def test_bytes_written_below_the_text_layer_are_not_stored(tmp_path, monkeypatch, capsysbinary):
+    monkeypatch.setenv("DTCTL_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.delenv("DTCTL_NO_DISK_CACHE", raising=False)
+    case = tmp_path / "one.yaml"
+    case.write_text(ONE_STATE_CASE)
+    options = {"free": [], "attraction": False, "attraction_map": "zero-dynamics", "frozen": [], "mu": None}
+
+    def run():
+        print("text")
+        sys.stdout.flush()
+        sys.stdout.buffer.write(b"bytes\n")  # not seen by the record: the output must not be stored
+
+    analysis_cache.run_cached([str(case)], options, True, run)
+    assert capsysbinary.readouterr().out == b"text\nbytes\n"
+    assert _entries(tmp_path) == []

@@ -21,7 +21,8 @@ The key is the SHA-256 of everything the printed text can depend on:
 
 A case that names another file (``plant_case``) is never cached: the analysis checks
 that file too, and the key does not cover it.  A failed command (any exit status
-but 0) is never stored.
+but 0) is never stored, nor one that wrote to a stream's binary buffer.  What a C library
+would print straight to the file descriptors is not recorded (dtctl's solvers run quiet).
 
 The entries are JSON files ``<cache>/analysis/<key>.json``, with ``<cache>`` the
 directory of the kernel cache (:func:`dtctl.sim.jitcache.cache_dir`: ``$DTCTL_CACHE_DIR``,
@@ -209,9 +210,13 @@ def replay(chunks) -> None:
 
 
 class _Tee:
-    """A text stream that writes through to ``stream`` and records what it wrote (every other attribute is ``stream``'s)."""
+    """A text stream that writes through to ``stream`` and records what it wrote (every other attribute is ``stream``'s).
 
-    def __init__(self, stream, name: str, record: list):
+    Asking for the binary ``buffer`` (bytes written below the text layer are not
+    recorded) marks the record incomplete: :func:`run_cached` then stores nothing.
+    """
+
+    def __init__(self, stream, name: str, record: "_Record"):
         self._stream = stream
         self._name = name
         self._record = record
@@ -226,16 +231,25 @@ class _Tee:
             self.write(line)
 
     def __getattr__(self, attribute):
+        if attribute == "buffer":
+            self._record.complete = False
         return getattr(self._stream, attribute)
+
+
+class _Record(list):
+    """The ``(stream, text)`` chunks written, and whether they are all of it (``complete``)."""
+
+    complete = True
 
 
 @contextlib.contextmanager
 def recording():
-    """Within the block, ``sys.stdout`` and ``sys.stderr`` also record what is written; yields the list of ``(stream, text)``.
+    """Within the block, ``sys.stdout`` and ``sys.stderr`` also record what is written; yields the list of ``(stream, text)``
+    (a :class:`_Record`: ``complete`` is False when something asked for a stream's binary buffer).
 
     Consecutive writes to the same stream are merged when the block ends.
     """
-    record: list = []
+    record = _Record()
     saved = sys.stdout, sys.stderr
     sys.stdout, sys.stderr = _Tee(saved[0], "out", record), _Tee(saved[1], "err", record)
     try:
@@ -272,7 +286,7 @@ def run_cached(cases, options: dict, as_json: bool, run) -> None:
         return
     with recording() as printed:
         run()
-    if analysis_key(cases, options, as_json) == key:  # a case edited during the run is not stored under the old key
+    if printed.complete and analysis_key(cases, options, as_json) == key:  # a case edited during the run is not stored under the old key
         store(key, printed)
 
 
