@@ -1,10 +1,12 @@
-"""One BLAS thread by default for the console command, the user's setting kept, the library untouched (docs/speed.md).
+"""Process-wide start-up settings of the console command only (docs/speed.md): one BLAS thread, the collector around imports.
 
 :func:`dtctl.cli.main.main` sets ``OPENBLAS_NUM_THREADS``, ``OMP_NUM_THREADS`` and
 ``MKL_NUM_THREADS`` to 1 when they are not set, before numpy is imported.  The probes run
 the entry point in a fresh process and look, at exit, at the environment and at the thread
-count OpenBLAS actually runs with (threadpoolctl, a dependency of the sweeps).  Nothing is
-timed here: the CPU it saves is in benchmarks/bench_startup.py.
+count OpenBLAS actually runs with (threadpoolctl, a dependency of the sweeps).  ``dtctl
+analyze`` imports its modules with the garbage collector off, then freezes their objects and
+turns it back on (the last two tests).  Nothing is timed here: the CPU it saves is in
+benchmarks/bench_startup.py.
 """
 
 from __future__ import annotations
@@ -75,3 +77,47 @@ def test_single_threaded_blas_default_sets_only_what_is_missing():
     added = single_threaded_blas_default(environ)
     assert added == {"OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     assert environ == {"OMP_NUM_THREADS": "4", "OTHER": "x", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+# the collector around the imports of `dtctl analyze`: frozen objects and on again before the analysis, console only
+GC_PROBE = (
+    "import atexit, gc, json, sys\n"
+    "probe = sys.argv.pop(1)\n"
+    "sys.argv[0] = 'dtctl'\n"
+    "import dtctl.cli.main as m\n"
+    "import dtctl.analysis as a\n"
+    "seen = {}\n"
+    "original = a.analyze\n"
+    "def analyze(*args, **kwargs):\n"
+    "    seen.update(frozen=gc.get_freeze_count(), enabled=gc.isenabled())\n"
+    "    return original(*args, **kwargs)\n"
+    "a.analyze = analyze\n"
+    "atexit.register(lambda: open(probe, 'w').write(json.dumps(seen)))\n"
+    "m.main()\n"
+)
+
+
+def test_console_analyze_imports_without_collections_then_collects(tmp_path):
+    (tmp_path / "one.yaml").write_text(ONE_STATE_CASE)
+    probe = tmp_path / "gc.json"
+    environ = {**os.environ, "PYTHONPATH": str(ROOT), "DTCTL_NO_DISK_CACHE": "1"}
+    done = subprocess.run([sys.executable, "-c", GC_PROBE, str(probe), "analyze", "one.yaml"], cwd=tmp_path, env=environ,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    seen = json.loads(probe.read_text())
+    assert seen["enabled"] is True  # the analysis itself runs with the collector on
+    assert seen["frozen"] > 10_000  # the imported modules' objects were frozen before it (numpy + sympy alone: ~60,000)
+
+
+def test_analyze_from_python_leaves_the_collector_alone(tmp_path):
+    import gc
+
+    from click.testing import CliRunner
+
+    from dtctl.cli.main import cli
+
+    (tmp_path / "one.yaml").write_text(ONE_STATE_CASE)
+    before = gc.get_freeze_count()
+    done = CliRunner().invoke(cli, ["analyze", str(tmp_path / "one.yaml"), "--json"])
+    assert done.exit_code == 0, done.output
+    assert gc.get_freeze_count() == before and gc.isenabled()

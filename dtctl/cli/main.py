@@ -7,6 +7,7 @@ diagnostics to stderr.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -100,8 +101,9 @@ def analyze(ctx, cases, free, as_json, attraction, attraction_map, frozen, mu, n
         raise click.UsageError("--attraction-map and --frozen choose what --attraction certifies: add --attraction")
 
     def action():
-        from dtctl.analysis import analyze as analyze_case
-        from dtctl.case.loader import load_case
+        with _imports_without_collections(console=(ctx.obj or {}).get(CONSOLE, False)):
+            from dtctl.analysis import analyze as analyze_case
+            from dtctl.case.loader import load_case
 
         results = [
             analyze_case(load_case(path), free=free, attraction=attraction, mu=mu, attraction_map=attraction_map, frozen=frozen or None)
@@ -259,6 +261,38 @@ case.add_command(__import__("dtctl.cli.arm_cmd", fromlist=["case_arm"]).case_arm
 RESULT_CACHE = "result_cache"
 """Key of click's context object that turns the analysis-result cache on (set by :func:`main` only)."""
 
+CONSOLE = "console"
+"""Key of click's context object: the command runs in its own process, from :func:`main` (process-wide settings are allowed)."""
+
+
+@contextlib.contextmanager
+def _imports_without_collections(console: bool):
+    """In the console process: no garbage collection during the block's imports, then their objects frozen.
+
+    Importing sympy, numpy and pydantic allocates objects by the hundred thousand, and the
+    collector's passes over the growing heap during the imports cost about a tenth of a cold
+    ``dtctl analyze`` (0.1 s; docs/speed.md).  Module objects are not garbage, so the block
+    turns the collector off, and at its end moves every tracked object into the permanent
+    generation (:func:`gc.freeze`: later passes skip them; what the imports left as cyclic
+    garbage stays, a bounded one-time amount) and turns the collector back on for the
+    command's own work.  Outside the console process (a call of :data:`cli` from Python,
+    click's test runner) it does nothing: freezing another program's objects is not ours to do.
+    """
+    if not console:
+        yield
+        return
+    import gc
+
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.freeze()
+        if was_enabled:
+            gc.enable()
+
+
 THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 """The BLAS/OpenMP thread-count variables :func:`main` sets to 1 when the user has not set them."""
 
@@ -293,7 +327,7 @@ def main():
     """
     single_threaded_blas_default()
     try:
-        cli(prog_name="dtctl", obj={RESULT_CACHE: True})
+        cli(prog_name="dtctl", obj={RESULT_CACHE: True, CONSOLE: True})
     finally:
         _skip_final_collection()
 
