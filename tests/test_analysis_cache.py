@@ -177,7 +177,13 @@ def test_entry_checks_and_key_contents(tmp_path, monkeypatch):
     monkeypatch.setattr(analysis_cache, "_SOURCE_HASH", "0" * 64)
     assert analysis_cache.analysis_key([str(case)], options, True) != base  # dtctl's source
     monkeypatch.setattr(analysis_cache, "installed_distributions", lambda: ["site-packages:sympy-0.0.dist-info"])
-    assert analysis_cache.analysis_key([str(case)], options, True) != base  # an upgraded library
+    changed = analysis_cache.analysis_key([str(case)], options, True)
+    assert changed != base  # an upgraded library
+    libraries = analysis_cache.library_files()
+    assert [row[0] for row in libraries if row[1]][:4] == ["sympy", "mpmath", "numpy", "scipy"]  # all four are installed here
+    assert libraries[0][1].endswith("__init__.py")
+    monkeypatch.setattr(analysis_cache, "library_files", lambda: [["sympy", "/elsewhere/sympy/__init__.py", 1, 2]])
+    assert analysis_cache.analysis_key([str(case)], options, True) != changed  # another sympy on the path
 
 
 def test_concurrent_writers_never_leave_a_partial_entry(tmp_path, monkeypatch):

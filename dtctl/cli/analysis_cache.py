@@ -16,7 +16,9 @@ The key is the SHA-256 of everything the printed text can depend on:
   (its ``*.py`` files: an edit of the source invalidates every entry);
 * the Python version, the machine, and the name of every installed distribution with its
   version (the ``*.dist-info`` folders of the site-packages on ``sys.path``: an upgrade of
-  sympy, numpy, scipy, pydantic, rich, cvxpy ... invalidates every entry);
+  sympy, numpy, scipy, pydantic, rich, cvxpy ... invalidates every entry), and the path, time
+  and size of the ``__init__`` of each package the output depends on (:data:`LIBRARIES`,
+  found without importing them: a copy on ``PYTHONPATH`` or replaced in place counts too);
 * every ``DTCTL_*`` environment variable (the symbolic budgets, ``DTCTL_ALLOW_OUTSIDE``).
 
 A case that names another file (``plant_case``) is never cached: the analysis checks
@@ -101,6 +103,30 @@ def installed_distributions() -> list[str]:
     return sorted(names)
 
 
+LIBRARIES = ("sympy", "mpmath", "numpy", "scipy", "pydantic", "pydantic_core", "yaml", "rich", "click", "cvxpy", "control")
+"""The packages ``analyze``'s output depends on, located without importing them for :func:`library_files`."""
+
+
+def library_files() -> list:
+    """``[name, path of its __init__, mtime_ns, size]`` of each of :data:`LIBRARIES` that is found (``importlib.util.find_spec``, no import).
+
+    Beside the distribution names of :func:`installed_distributions`, this covers a package
+    found outside the site-packages (``PYTHONPATH``) or replaced in place.
+    """
+    import importlib.util
+
+    found = []
+    for name in LIBRARIES:
+        try:
+            spec = importlib.util.find_spec(name)
+            stat = os.stat(spec.origin) if spec is not None and spec.origin else None
+        except (ImportError, ValueError, OSError):
+            spec = stat = None
+        found.append([name, None if stat is None else spec.origin, None if stat is None else stat.st_mtime_ns,
+                      None if stat is None else stat.st_size])
+    return found
+
+
 def terminal_traits() -> dict:
     """What rich decides from the environment for a default ``Console()`` on stdout (the tables' width, colours, encoding)."""
     from rich.console import Console
@@ -159,6 +185,7 @@ def analysis_key(cases, options: dict, as_json: bool) -> str | None:
         "dtctl": [__version__, source_hash()],
         "python": [sys.version, sys.implementation.cache_tag, os.uname().machine if hasattr(os, "uname") else sys.platform],
         "distributions": installed_distributions(),
+        "libraries": library_files(),
         "environment": sorted((k, v) for k, v in os.environ.items() if k.startswith("DTCTL_")),
     }
     return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()
