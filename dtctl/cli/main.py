@@ -146,7 +146,8 @@ def analyze(ctx, cases, free, as_json, attraction, attraction_map, frozen, mu, n
               help="Run N samples instead of each scenario's steps (at most 10,000,000).")
 @click.option("--record-every", "record_every", type=click.IntRange(min=1), default=1, show_default=True, metavar="N",
               help="Write the signals at k = 0, N, 2N, ... only: memory and files independent of the horizon (metrics still use every sample).")
-def simulate(case, scenarios, out, as_json, engine, signal_format, steps, record_every):
+@click.pass_context
+def simulate(ctx, case, scenarios, out, as_json, engine, signal_format, steps, record_every):
     """Run the closed-loop scenarios of CASE; write a CSV and a metrics JSON per scenario."""
     if record_every > 1 and engine == "c":
         raise click.UsageError("--record-every needs --engine numpy, numba or auto (the C engine records every sample)")
@@ -158,15 +159,16 @@ def simulate(case, scenarios, out, as_json, engine, signal_format, steps, record
             raise click.UsageError("--format parquet needs pyarrow (pip install pyarrow)") from None
 
     def action():
-        from dtctl.analysis import analyze as analyze_case
-        from dtctl.case.loader import load_case
-        from dtctl.cli.render import run_scenarios
-        from dtctl.numeric.compile import compile_model
-        from dtctl.sim.output import write_scenario
-        from dtctl.sim.scenario import simulate as simulate_scenario
+        with _imports_without_collections(console=(ctx.obj or {}).get(CONSOLE, False)):
+            from dtctl.analysis import analyze as analyze_case
+            from dtctl.case.loader import load_case
+            from dtctl.cli.render import run_scenarios
+            from dtctl.numeric.compile import compile_model
+            from dtctl.sim.output import write_scenario
+            from dtctl.sim.scenario import simulate as simulate_scenario
 
-        from dtctl.case.checks import check_scenario_names, check_simulable
-        from dtctl.io import prepare_output_folder
+            from dtctl.case.checks import check_scenario_names, check_simulable
+            from dtctl.io import prepare_output_folder
 
         loaded = load_case(case)
         names = list(scenarios) or list(loaded.spec.scenarios)
