@@ -17,7 +17,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from dtctl.cli.main import THREAD_VARIABLES, single_threaded_blas_default
+from dtctl.cli.process import THREAD_VARIABLES, single_threaded_blas_default
 from dtctl.testing.small_cases import ONE_STATE_CASE
 
 ROOT = Path(__file__).resolve().parents[1]

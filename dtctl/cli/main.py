@@ -7,7 +7,6 @@ diagnostics to stderr.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import os
@@ -16,6 +15,7 @@ import sys
 import click
 
 from dtctl import __version__
+from dtctl.cli.process import imports_without_collections, single_threaded_blas_default
 from dtctl.errors import AnalysisError, CaseError, DtctlError, UsageError
 from dtctl.sim.registry import ENGINES
 
@@ -101,7 +101,7 @@ def analyze(ctx, cases, free, as_json, attraction, attraction_map, frozen, mu, n
         raise click.UsageError("--attraction-map and --frozen choose what --attraction certifies: add --attraction")
 
     def action():
-        with _imports_without_collections(console=(ctx.obj or {}).get(CONSOLE, False)):
+        with imports_without_collections(console=(ctx.obj or {}).get(CONSOLE, False)):
             from dtctl.analysis import analyze as analyze_case
             from dtctl.case.loader import load_case
 
@@ -159,7 +159,7 @@ def simulate(ctx, case, scenarios, out, as_json, engine, signal_format, steps, r
             raise click.UsageError("--format parquet needs pyarrow (pip install pyarrow)") from None
 
     def action():
-        with _imports_without_collections(console=(ctx.obj or {}).get(CONSOLE, False)):
+        with imports_without_collections(console=(ctx.obj or {}).get(CONSOLE, False)):
             from dtctl.analysis import analyze as analyze_case
             from dtctl.case.loader import load_case
             from dtctl.cli.render import run_scenarios
@@ -267,65 +267,14 @@ CONSOLE = "console"
 """Key of click's context object: the command runs in its own process, from :func:`main` (process-wide settings are allowed)."""
 
 
-@contextlib.contextmanager
-def _imports_without_collections(console: bool):
-    """In the console process: no garbage collection during the block's imports, then their objects frozen.
-
-    Importing sympy, numpy and pydantic allocates objects by the hundred thousand, and the
-    collector's passes over the growing heap during the imports cost about a tenth of a cold
-    ``dtctl analyze`` (0.1 s; docs/speed.md).  Module objects are not garbage, so the block
-    turns the collector off, and at its end moves every tracked object into the permanent
-    generation (:func:`gc.freeze`: later passes skip them; what the imports left as cyclic
-    garbage stays, a bounded one-time amount) and turns the collector back on for the
-    command's own work.  Outside the console process (a call of :data:`cli` from Python,
-    click's test runner) it does nothing: freezing another program's objects is not ours to do.
-    """
-    if not console:
-        yield
-        return
-    import gc
-
-    was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        gc.freeze()
-        if was_enabled:
-            gc.enable()
-
-
-THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-"""The BLAS/OpenMP thread-count variables :func:`main` sets to 1 when the user has not set them."""
-
-
-def single_threaded_blas_default(environ=None) -> dict:
-    """Set each of :data:`THREAD_VARIABLES` to ``"1"`` in ``environ`` (default ``os.environ``) unless already set.
-
-    dtctl's matrices are tiny (a few states): OpenBLAS's thread pool costs more than it
-    gives (starting it is half of ``import numpy``, 0.08 of 0.17 CPU s; on 5 x 5 matrices its
-    threads cost several times the CPU of one), and the simulation kernels are numba
-    (their threads, if any, follow ``NUMBA_NUM_THREADS``).  It must run before numpy is
-    imported; the user's own value always wins.  Child processes (sweep and report
-    workers) inherit the setting.
-
-    Returns
-    -------
-    dict
-        The variables set here (name -> value).
-    """
-    environ = os.environ if environ is None else environ
-    added = {name: "1" for name in THREAD_VARIABLES if name not in environ}
-    environ.update(added)
-    return added
-
-
 def main():
-    """Console-script entry point: one BLAS thread by default, the command (with the result cache), then :func:`_skip_final_collection`.
+    """Console-script entry point: one BLAS thread by default, the command, then :func:`_skip_final_collection`.
 
     Only this entry point (the ``dtctl`` script, ``python -m dtctl``) changes the
-    environment (:func:`single_threaded_blas_default`) and uses the analysis-result cache;
-    ``import dtctl`` and a call of :data:`cli` do neither.
+    environment (:func:`dtctl.cli.process.single_threaded_blas_default`), imports a
+    command's modules without garbage collections (:func:`dtctl.cli.process.imports_without_collections`)
+    and uses the analysis-result cache (:mod:`dtctl.cli.analysis_cache`); ``import dtctl``
+    and a call of :data:`cli` do none of these.
     """
     single_threaded_blas_default()
     try:
