@@ -15,6 +15,7 @@ import sys
 import click
 
 from dtctl import __version__
+from dtctl.cli.process import imports_without_collections, single_threaded_blas_default
 from dtctl.errors import AnalysisError, CaseError, DtctlError, UsageError
 from dtctl.sim.registry import ENGINES
 
@@ -85,15 +86,24 @@ def _finite_option(ctx, param, value):
 @click.option("--frozen", "frozen", multiple=True, metavar="NAME=VALUE", callback=_frozen_estimates,
               help="Frozen estimate of an unknown parameter for --attraction-map tracking (repeatable; default: the true values).")
 @click.option("--mu", type=click.FloatRange(min=0.0, min_open=True), default=None, callback=_finite_option, metavar="MU", help="mu of V2 = ln(1 + mu e'Le): adds beta of eq 2.40 and the steady-state error bound.")
-def analyze(cases, free, as_json, attraction, attraction_map, frozen, mu):
-    """Relative degree, normal form, zero dynamics, Jury, Lyapunov and regressor of CASES."""
+@click.option("--no-cache", "no_cache", is_flag=True,
+              help="Analyze even when the output of the same case, options and dtctl is stored (the result cache; see `dtctl cache`).")
+@click.pass_context
+def analyze(ctx, cases, free, as_json, attraction, attraction_map, frozen, mu, no_cache):
+    """Relative degree, normal form, zero dynamics, Jury, Lyapunov and regressor of CASES.
+
+    The console command stores what it prints and prints it again for the same case files
+    (same bytes), options, terminal and dtctl/library versions, without importing sympy,
+    scipy or pydantic (dtctl/cli/analysis_cache.py, docs/speed.md); --no-cache skips it.
+    """
 
     if (attraction_map != "zero-dynamics" or frozen) and not attraction:
         raise click.UsageError("--attraction-map and --frozen choose what --attraction certifies: add --attraction")
 
     def action():
-        from dtctl.analysis import analyze as analyze_case
-        from dtctl.case.loader import load_case
+        with imports_without_collections(console=(ctx.obj or {}).get(CONSOLE, False)):
+            from dtctl.analysis import analyze as analyze_case
+            from dtctl.case.loader import load_case
 
         results = [
             analyze_case(load_case(path), free=free, attraction=attraction, mu=mu, attraction_map=attraction_map, frozen=frozen or None)
@@ -113,7 +123,14 @@ def analyze(cases, free, as_json, attraction, attraction_map, frozen, mu):
         for result in results:
             render_analysis(with_observer_loops(result, result.to_dict(), free))
 
-    run_guarded(action)
+    if no_cache or not (ctx.obj or {}).get(RESULT_CACHE):
+        run_guarded(action)
+        return
+    from dtctl.cli.analysis_cache import run_cached
+
+    options = {"free": list(free), "attraction": attraction, "attraction_map": attraction_map, "frozen": list(frozen.items()),
+               "mu": None if mu is None else repr(mu)}
+    run_cached(cases, options, as_json, lambda: run_guarded(action))
 
 
 @cli.command()
@@ -129,7 +146,8 @@ def analyze(cases, free, as_json, attraction, attraction_map, frozen, mu):
               help="Run N samples instead of each scenario's steps (at most 10,000,000).")
 @click.option("--record-every", "record_every", type=click.IntRange(min=1), default=1, show_default=True, metavar="N",
               help="Write the signals at k = 0, N, 2N, ... only: memory and files independent of the horizon (metrics still use every sample).")
-def simulate(case, scenarios, out, as_json, engine, signal_format, steps, record_every):
+@click.pass_context
+def simulate(ctx, case, scenarios, out, as_json, engine, signal_format, steps, record_every):
     """Run the closed-loop scenarios of CASE; write a CSV and a metrics JSON per scenario."""
     if record_every > 1 and engine == "c":
         raise click.UsageError("--record-every needs --engine numpy, numba or auto (the C engine records every sample)")
@@ -141,15 +159,16 @@ def simulate(case, scenarios, out, as_json, engine, signal_format, steps, record
             raise click.UsageError("--format parquet needs pyarrow (pip install pyarrow)") from None
 
     def action():
-        from dtctl.analysis import analyze as analyze_case
-        from dtctl.case.loader import load_case
-        from dtctl.cli.render import run_scenarios
-        from dtctl.numeric.compile import compile_model
-        from dtctl.sim.output import write_scenario
-        from dtctl.sim.scenario import simulate as simulate_scenario
+        with imports_without_collections(console=(ctx.obj or {}).get(CONSOLE, False)):
+            from dtctl.analysis import analyze as analyze_case
+            from dtctl.case.loader import load_case
+            from dtctl.cli.render import run_scenarios
+            from dtctl.numeric.compile import compile_model
+            from dtctl.sim.output import write_scenario
+            from dtctl.sim.scenario import simulate as simulate_scenario
 
-        from dtctl.case.checks import check_scenario_names, check_simulable
-        from dtctl.io import prepare_output_folder
+            from dtctl.case.checks import check_scenario_names, check_simulable
+            from dtctl.io import prepare_output_folder
 
         loaded = load_case(case)
         names = list(scenarios) or list(loaded.spec.scenarios)
@@ -241,10 +260,25 @@ case.add_command(__import__("dtctl.cli.case_new_cmd", fromlist=["case_new"]).cas
 case.add_command(__import__("dtctl.cli.arm_cmd", fromlist=["case_arm"]).case_arm)  # dtctl case arm (dtctl/cli/arm_cmd.py)
 
 
+RESULT_CACHE = "result_cache"
+"""Key of click's context object that turns the analysis-result cache on (set by :func:`main` only)."""
+
+CONSOLE = "console"
+"""Key of click's context object: the command runs in its own process, from :func:`main` (process-wide settings are allowed)."""
+
+
 def main():
-    """Console-script entry point (the command, then :func:`_skip_final_collection`)."""
+    """Console-script entry point: one BLAS thread by default, the command, then :func:`_skip_final_collection`.
+
+    Only this entry point (the ``dtctl`` script, ``python -m dtctl``) changes the
+    environment (:func:`dtctl.cli.process.single_threaded_blas_default`), imports a
+    command's modules without garbage collections (:func:`dtctl.cli.process.imports_without_collections`)
+    and uses the analysis-result cache (:mod:`dtctl.cli.analysis_cache`); ``import dtctl``
+    and a call of :data:`cli` do none of these.
+    """
+    single_threaded_blas_default()
     try:
-        cli(prog_name="dtctl")
+        cli(prog_name="dtctl", obj={RESULT_CACHE: True, CONSOLE: True})
     finally:
         _skip_final_collection()
 
