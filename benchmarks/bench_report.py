@@ -18,11 +18,23 @@ the number of HTML reports written; the load average is printed with each row,
 since the wall time on a shared machine depends on it and the CPU time much
 less.  The runs alternate between the trees (old cold, new cold, old warm, new
 warm) so that a change of load hits both.
+
+``--cold`` makes the cold rows only (a private empty cache folder per tree:
+what CI and a newcomer see).  For a tree whose
+:func:`dtctl.report.collect.collect_many` takes ``timings`` (this one), the
+child process runs the same ``dtctl report`` command through a small driver
+that collects the CPU seconds per task and per phase (imports, preparing the
+case, the first run on each compiled loop: its JIT or cache load, the other
+runs, the figures, the analyses and the rendering in the calling process) and
+prints them as a second table::
+
+    python benchmarks/bench_report.py --no-old --cold      # one cold report of this tree, with its phases
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
 import subprocess
@@ -42,17 +54,50 @@ def case_files(tree: Path) -> list[str]:
     return [str(path) for path in files]
 
 
-def run_report(tree: Path, cache: Path, jobs: int, timeout: float) -> dict:
-    """Wall and CPU seconds of one ``dtctl report`` of ``tree``'s cases into a temporary folder."""
+DRIVER = """
+import json, sys, time
+from dtctl.report import collect, html
+from dtctl.report.timing import PhaseClock
+timings, clock = [], PhaseClock()
+many, write = collect.collect_many, html.write_reports
+def collect_many(*args, **options):
+    return many(*args, timings=timings, **options)
+def write_reports(*args, **options):
+    with clock.phase("render and write the reports"):
+        return write(*args, **options)
+collect.collect_many, html.write_reports = collect_many, write_reports
+clock.add("imports and start", time.process_time())
+target, sys.argv = sys.argv[1], ["dtctl", *sys.argv[2:]]
+try:
+    from dtctl.cli.main import main
+    main()
+finally:
+    timings.append({"task": "calling process: imports, rendering", "phases": clock.as_dict()})
+    open(target, "w").write(json.dumps(timings))
+"""
+"""The child process of a timed tree: ``dtctl report`` as the command runs it, with the phases written to a file."""
+
+
+def supports_timings(tree: Path, env: dict) -> bool:
+    """Whether ``tree``'s ``collect_many`` takes ``timings`` (the phases can be measured)."""
+    probe = "import inspect; from dtctl.report.collect import collect_many; print('timings' in inspect.signature(collect_many).parameters)"
+    done = subprocess.run([sys.executable, "-c", probe], env=env, cwd=tempfile.gettempdir(), capture_output=True, text=True)
+    return done.stdout.strip() == "True"
+
+
+def run_report(tree: Path, cache: Path, jobs: int, timeout: float, phases: bool = False) -> dict:
+    """Wall and CPU seconds of one ``dtctl report`` of ``tree``'s cases into a temporary folder (and its phases when asked and possible)."""
     env = {**os.environ, "PYTHONPATH": str(tree), "DTCTL_CACHE_DIR": str(cache)}
     env.pop("DTCTL_NO_DISK_CACHE", None)
     check = subprocess.run([sys.executable, "-c", "import dtctl; print(dtctl.__file__)"], env=env, cwd=tempfile.gettempdir(),
                            capture_output=True, text=True)
     if not check.stdout.startswith(str(tree)):
         raise SystemExit(f"PYTHONPATH={tree} imports dtctl from {check.stdout.strip()}: cannot compare trees")
+    phases = phases and supports_timings(tree, env)
     with tempfile.TemporaryDirectory(prefix="dtctl-bench-report-") as out:
-        command = [sys.executable, "-c", "from dtctl.cli.main import main; main()", "report", *case_files(tree), "--jobs", str(jobs),
-                   "--out", out]
+        timing_file = Path(out) / "timings.json"
+        head = [sys.executable, "-c", DRIVER, str(timing_file)] if phases else [sys.executable, "-c", "from dtctl.cli.main import main; main()"]
+        command = [*head, "report", *case_files(tree), "--jobs", str(jobs), "--out", str(Path(out) / "reports")]
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         start = time.perf_counter()
         try:
@@ -63,10 +108,28 @@ def run_report(tree: Path, cache: Path, jobs: int, timeout: float) -> dict:
             status = None
         wall = time.perf_counter() - start
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
-        reports = len([p for p in Path(out).glob("*.html") if p.name != "index.html"])
+        reports = len([p for p in (Path(out) / "reports").glob("*.html") if p.name != "index.html"])
+        timings = json.loads(timing_file.read_text()) if phases and timing_file.is_file() else None
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return {"wall": wall, "cpu": cpu, "status": status, "reports": reports, "cases": len(case_files(tree)),
-            "load": os.getloadavg()[0]}
+            "load": os.getloadavg()[0], "timings": timings}
+
+
+def phase_tables(timings: list) -> str:
+    """Markdown: CPU seconds per phase over all tasks, then per task (largest first)."""
+    totals: dict = {}
+    for task in timings:
+        for name, value in task["phases"].items():
+            key = name.split(":")[0] if name.startswith("analyses:") else name
+            totals[key] = totals.get(key, 0.0) + value["cpu"]
+    lines = ["| phase (all tasks) | CPU s |", "| --- | --: |"]
+    lines += [f"| {name} | {cpu:.1f} |" for name, cpu in sorted(totals.items(), key=lambda item: -item[1])]
+    lines += ["", f"total measured: {sum(totals.values()):.1f} CPU s", "", "| task | CPU s | largest phases |", "| --- | --: | --- |"]
+    for task in sorted(timings, key=lambda t: -sum(v["cpu"] for v in t["phases"].values())):
+        phases = sorted(task["phases"].items(), key=lambda item: -item[1]["cpu"])
+        parts = ", ".join(f"{name} {value['cpu']:.1f}" for name, value in phases[:4])
+        lines.append(f"| {task['task'][:70]} | {sum(v['cpu'] for v in task['phases'].values()):.1f} | {parts} |")
+    return "\n".join(lines)
 
 
 def _row(label: str, cache: str, result: dict) -> str:
@@ -81,25 +144,32 @@ def main(argv=None) -> int:
     parser.add_argument("--no-old", action="store_true", help="measure this tree only")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--timeout", type=float, default=900.0, help="wall seconds before a run is stopped")
+    parser.add_argument("--cold", action="store_true", help="cold rows only (a private empty kernel cache per tree), with the phases")
     args = parser.parse_args(argv)
+    modes = ("cold",) if args.cold else ("cold", "warm")
     trees = [("new (this tree)", ROOT)] if args.no_old else [("old", args.old.resolve()), ("new (this tree)", ROOT)]
     print(f"dtctl report of every shipped case, --jobs {args.jobs}, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}\n")
     print("| tree | kernel cache | cases | wall s | CPU s | exit | reports | load |")
     print("| --- | --- | --: | --: | --: | --: | --: | --: |")
     results: dict = {}
     with tempfile.TemporaryDirectory(prefix="dtctl-bench-cache-") as caches:
-        for cache in ("cold", "warm"):
+        for cache in modes:
             for label, tree in trees:
                 folder = Path(caches) / label.split()[0]  # one cache folder per tree: warm means warmed by that tree's cold run
-                results[label, cache] = run_report(tree, folder, args.jobs, args.timeout)
+                results[label, cache] = run_report(tree, folder, args.jobs, args.timeout, phases=label.startswith("new"))
                 print(_row(label, cache, results[label, cache]), flush=True)
+    for cache in modes:
+        timings = results["new (this tree)", cache]["timings"]
+        if timings:
+            print(f"\nCPU per phase, this tree, {cache} kernel cache:\n")
+            print(phase_tables(timings))
     if not args.no_old:
         print()
-        for cache in ("cold", "warm"):
+        for cache in modes:
             old, new = results["old", cache], results["new (this tree)", cache]
             if old["status"] is not None and new["cpu"] > 0:
                 print(f"{cache}: old / new CPU {old['cpu'] / new['cpu']:.2f}x, wall {old['wall'] / new['wall']:.2f}x")
-    for cache in ("cold", "warm"):
+    for cache in modes:
         new = results["new (this tree)", cache]
         verdict = "within" if new["status"] == 0 and new["wall"] < BUDGET_WALL_S else "OVER"
         print(f"budget {BUDGET_WALL_S:.0f} s wall on 2 cores, {cache} cache: {new['wall']:.1f} s, {verdict} (load {new['load']:.1f})")

@@ -10,9 +10,11 @@ kept between tasks) and runs its share of the scenarios, exactly as
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import os
 import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,6 +28,7 @@ from dtctl.case.checks import check_simulable
 from dtctl.errors import CaseError, CaseIssue, ModelError
 from dtctl.numeric.compile import compile_model
 from dtctl.report.checks import CheckOutcome, evaluate_all
+from dtctl.report.timing import PhaseClock
 from dtctl.sim.output import csv_columns, signal_table
 from dtctl.sim.prepared import PreparedCase
 
@@ -224,9 +227,12 @@ def collect(case: Case, scenarios=None, command: str = "", attraction: bool = Tr
         runs, signals, drawn = mimo_runs(case, result, names)
     elif names and refusal is None:
         prepared = PreparedCase(case, result, compile_model(result))  # owned here, for this case's runs
+        from dtctl.report.figures import FigurePool
+
         engines = _engines(prepared, names)
-        for name in names:
-            runs[name], signals[name], drawn[name] = _run_entry(prepared, name, engines[name])
+        with FigurePool() as pool:
+            for name in names:
+                runs[name], signals[name], drawn[name] = _run_entry(prepared, name, engines[name], pool=pool)
     return _finish(case, full, runs, signals, command, checks, drawn, refusal)
 
 
@@ -258,11 +264,23 @@ def _engines(prepared: PreparedCase, names) -> dict:
     kernel) and the plants the kernel does not cover keep ``auto``.  The two engines agree to
     rounding (docs/speed.md, engines near a frontier).
     """
+    return _plan(prepared, names)[0]
+
+
+def _plan(prepared: PreparedCase, names) -> tuple[dict, dict]:
+    """(:func:`_engines`' choice, scenario name -> :func:`_loop_key` or None) for one task.
+
+    The loop key is given for the runs that go to a compiled loop (engine
+    ``"numba"``), so that the task can tell the first run of each loop (the one
+    that compiles it, or loads it from the disk cache) from the others.
+    """
     from dtctl.sim.backend import estimated_numpy_seconds, kernel_supports
     from dtctl.sim.scenario import build_run
 
+    engines = {name: "auto" for name in names}
+    loops = {name: None for name in names}
     if prepared.compiled is None:
-        return {name: "auto" for name in names}
+        return engines, loops
     groups: dict = {}
     for name in names:
         spec = build_run(prepared.case, prepared.analysis, prepared.compiled, name, record=False)
@@ -270,32 +288,40 @@ def _engines(prepared: PreparedCase, names) -> dict:
         # 30 s against 2-6 s of numpy per run): it keeps auto's per-run choice
         if kernel_supports(spec) and getattr(spec, "observer", None) is None:
             groups.setdefault(_loop_key(spec), []).append((name, estimated_numpy_seconds(spec)))
-    engines = {name: "auto" for name in names}
-    for members in groups.values():
+    for key, members in groups.items():
         if sum(seconds for _, seconds in members) > KERNEL_TASK_SECONDS:
             engines.update((name, "numba") for name, _ in members)
-    return engines
+            loops.update((name, key) for name, _ in members)
+    return engines, loops
 
 
-def _run_entry(prepared: PreparedCase, name: str, engine: str = "auto") -> tuple[dict, dict, str]:
+def _run_entry(prepared: PreparedCase, name: str, engine: str = "auto", clock: PhaseClock | None = None,
+               run_phase: str = "runs", pool=None) -> tuple[dict, dict, str]:
     """(metrics, signal table, SVG of the run's panels) of one scenario of a prepared case.
 
     ``engine`` is :func:`_engines`' choice for the task.  The metrics are
     ``simulate --json``'s entry; a test-bed run's ``testbed``
     entry gets ``c_code`` (the generated controller's cost on the target) as
-    ``simulate --engine c`` gives it.
+    ``simulate --engine c`` gives it.  ``clock`` (optional) counts the CPU of
+    the run in ``run_phase``, of the controller's cost and of the figure;
+    ``pool`` (a :class:`dtctl.report.figures.FigurePool`) lends the figure.
     """
     from dtctl.report.figures import run_figure
     from dtctl.results import true_values
 
     from dtctl.report.runs import target_cost
 
-    run = prepared.simulate(name, engine=engine)
-    table = _table(run)
-    metrics = run.run_dict()
+    clock = clock or PhaseClock()
+    with clock.phase(run_phase):
+        run = prepared.simulate(name, engine=engine)
+        table = _table(run)
+        metrics = run.run_dict()
     if "testbed" in metrics and "c_code" not in metrics["testbed"]:  # the C controller's cost on the board (issue 16 item 3)
-        metrics["testbed"]["c_code"] = target_cost(prepared, run.spec)
-    return metrics, table, run_figure(prepared.case, name, table, metrics, true_values(run, prepared.case))  # interop
+        with clock.phase("C controller cost"):
+            metrics["testbed"]["c_code"] = target_cost(prepared, run.spec)
+    with clock.phase("run figures"):
+        figure = run_figure(prepared.case, name, table, metrics, true_values(run, prepared.case), pool=pool)  # interop
+    return metrics, table, figure
 
 
 def _worker_runs(shared, path: str, sha256: str, names: tuple) -> tuple[str, dict]:
@@ -314,23 +340,131 @@ def _worker_runs(shared, path: str, sha256: str, names: tuple) -> tuple[str, dic
         [(path, message)])}``: a CaseError does not survive pickling, its
         content does.
     """
+    clock = PhaseClock()
+    if not _WORKER_STARTED:  # this process's first task: its start and imports
+        clock.add("worker start (imports)", time.process_time())
+        _WORKER_STARTED.append(True)
     try:
-        case = load_case(path)
-        if case.sha256 != sha256:
-            raise RuntimeError(f"{path} changed while the reports were being made")
-        if _is_mimo(case):  # several inputs (issue 17): dtctl/report/mimo.py
-            from dtctl.analysis import analyze
-            from dtctl.report.mimo import has_loop, mimo_run
+        with clock.phase("load and prepare the case"):
+            case = load_case(path)
+            if case.sha256 != sha256:
+                raise RuntimeError(f"{path} changed while the reports were being made")
+            if _is_mimo(case):  # several inputs (issue 17): dtctl/report/mimo.py
+                from dtctl.analysis import analyze
+                from dtctl.report.mimo import has_loop, mimo_run
 
-            analysis = analyze(case)
-            return path, {"runs": {name: mimo_run(case, analysis, name) for name in names} if has_loop(analysis) else {}}
-        prepared = PreparedCase.from_case(case)
+                analysis = analyze(case)
+        if _is_mimo(case):
+            with clock.phase("runs (several inputs)"):
+                runs = {name: mimo_run(case, analysis, name) for name in names} if has_loop(analysis) else {}
+            return path, {"runs": runs, "phases": clock.as_dict()}
+        with clock.phase("load and prepare the case"):
+            prepared = PreparedCase.from_case(case)
         if _refusal(case, prepared.analysis, names) is not None:  # the parent reports why, from its own analysis
-            return path, {"runs": {}}
-        engines = _engines(prepared, names)
-        return path, {"runs": {name: _run_entry(prepared, name, engines[name]) for name in names}}
+            return path, {"runs": {}, "phases": clock.as_dict()}
+        with clock.phase("choose engines"):
+            engines, loops = _plan(prepared, names)
+        from dtctl.report.figures import FigurePool
+
+        runs, ready, deferred = {}, set(), []
+        with FigurePool() as pool:  # the task's figures, reused from run to run
+            def run(name, phase="runs on compiled loops"):
+                if engines[name] != "numba":
+                    phase = "runs on numpy (auto)"
+                runs[name] = _run_entry(prepared, name, engines[name], clock, phase, pool)
+
+            for name in names:
+                loop = loops[name]
+                if loop is None or loop in ready:
+                    run(name)
+                    continue
+                with loop_lock(case.sha256, loop, wait=False) as held:
+                    if held:  # this task compiles the loop (or loads it); another worker wanting it waits
+                        run(name, "first run on a compiled loop (JIT or cache load)")
+                        ready.add(loop)
+                        continue
+                deferred.append(name)  # another worker is compiling this loop: the other runs first
+            for name in deferred:
+                loop = loops[name]
+                if loop in ready:
+                    run(name)
+                    continue
+                with clock.phase("waiting for another worker's compilation"), loop_lock(case.sha256, loop, wait=True):
+                    pass
+                run(name, "first run on a compiled loop (JIT or cache load)")
+                ready.add(loop)
+        return path, {"runs": runs, "phases": clock.as_dict()}
     except CaseError as exc:
         return path, {"case_error": (exc.file, [(i.path, i.message) for i in exc.issues])}
+
+
+@contextlib.contextmanager
+def loop_lock(sha256: str, loop: tuple, wait: bool = True):
+    """An exclusive lock on one compiled loop of one case, across the report's worker processes.
+
+    In a cold report two tasks of a case (or a run and its sibling's) would
+    compile the same numba loop at the same time, each for 15-30 CPU s; with
+    this lock the first compiles it into the disk cache
+    (:mod:`dtctl.sim.jitcache`) while the other runs its other scenarios, then
+    waits and loads the loop from disk (under a second).  The lock is a
+    ``flock`` on a file under ``<cache>/locks/`` (released when the holder
+    exits, however it exits); with the disk cache off, or without ``fcntl``,
+    there is nothing to share and the lock is always granted.
+
+    Parameters
+    ----------
+    sha256 : str
+        The case file's hash.
+    loop : tuple
+        :func:`_loop_key` of the runs.
+    wait : bool
+        Block until the lock is free (True), or yield False at once when another
+        process holds it.
+
+    Yields
+    ------
+    bool
+        Whether the lock is held.
+    """
+    import hashlib
+
+    from dtctl.sim.jitcache import cache_dir, disk_cache_enabled
+
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no lock (each worker compiles, as without the disk cache)
+        fcntl = None
+    if fcntl is None or not disk_cache_enabled():
+        yield True
+        return
+    try:
+        folder = cache_dir() / "locks"
+        folder.mkdir(parents=True, exist_ok=True)
+        name = hashlib.sha256(f"{sha256} {loop!r}".encode()).hexdigest()[:32]
+        handle = open(folder / f"loop-{name}.lock", "a+b")  # noqa: SIM115 - closed below
+    except OSError:  # an unwritable cache: nothing to share either
+        yield True
+        return
+    with handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+        except BlockingIOError:
+            yield False
+            return
+        try:
+            yield True
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def _worker_task(shared, path: str, sha256: str, names: tuple) -> tuple[str, tuple, dict]:
+    """:func:`_worker_runs`, with the task's scenario names in the result (for the timings)."""
+    file, outcome = _worker_runs(shared, path, sha256, names)
+    return file, names, outcome
+
+
+_WORKER_STARTED: list = []
+"""Non-empty once this process ran a task (its first task's phases include the process's start-up CPU)."""
 
 
 def _unpack(outcome: dict) -> dict:
@@ -386,7 +520,24 @@ def _tasks(cases, scenarios, jobs: int) -> list[tuple[float, Case, tuple]]:
             if max(p[0] for p in grouped) <= GROUPED_IMBALANCE * max(p[0] for p in parts):
                 parts = grouped
         tasks.extend((cost, case, tuple(part_names)) for cost, part_names in parts)
-    return sorted(tasks, key=lambda task: -task[0])
+    return _spread(sorted(tasks, key=lambda task: -task[0]), jobs)
+
+
+def _spread(tasks: list, jobs: int) -> list:
+    """``tasks`` (longest first) reordered so that the parts of one case are at least ``jobs`` apart where possible.
+
+    The workers take the tasks in this order; the ``jobs`` tasks that start
+    together are then of different cases, so that two of them do not compile
+    the same loops at once (the second part of a case starts later and finds
+    them in the disk cache, or waits for them: :func:`loop_lock`).  Among the
+    tasks allowed at each place the longest is taken.
+    """
+    left, out = list(tasks), []
+    while left:
+        recent = {id(task[1]) for task in out[-(jobs - 1):]} if jobs > 1 else set()
+        index = next((i for i, task in enumerate(left) if id(task[1]) not in recent), 0)
+        out.append(left.pop(index))
+    return out
 
 
 def default_jobs() -> int:
@@ -397,7 +548,8 @@ def default_jobs() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def collect_many(cases, scenarios=None, command: str = "", attraction: bool = True, jobs: int | None = 1) -> list[ReportData]:
+def collect_many(cases, scenarios=None, command: str = "", attraction: bool = True, jobs: int | None = 1,
+                 timings: list | None = None) -> list[ReportData]:
     """:func:`collect` for several cases, the scenario runs spread over ``jobs`` processes.
 
     The runs go through the sweep's runner (:func:`dtctl.sweep.runners.make_runner`),
@@ -418,6 +570,11 @@ def collect_many(cases, scenarios=None, command: str = "", attraction: bool = Tr
     jobs : int or None, optional
         Worker processes (default 1: everything in this process); None for
         :func:`default_jobs`.
+    timings : list, optional
+        When given, one ``{"task": label, "phases": PhaseClock.as_dict()}``
+        is appended per worker task and one per case's analyses in this
+        process (``benchmarks/bench_report.py --phases``); with ``jobs`` 1
+        nothing is appended.
 
     Returns
     -------
@@ -443,22 +600,30 @@ def collect_many(cases, scenarios=None, command: str = "", attraction: bool = Tr
 
     outcomes: list = []
     failure: list = []
+    clock = PhaseClock()
     with make_runner(min(jobs, len(tasks))) as runner:
         def consume():
             try:
-                outcomes.extend(runner.map(_worker_runs, None, [(case.file, case.sha256, names) for _, case, names in tasks]))
+                outcomes.extend(runner.map(_worker_task, None, [(case.file, case.sha256, names) for _, case, names in tasks]))
             except BaseException as exc:  # noqa: BLE001 - re-raised in the calling thread
                 failure.append(exc)
 
         thread = threading.Thread(target=consume, name="dtctl-report-runs", daemon=True)
         thread.start()
-        analyses = [_analyses(case, case_checks, attraction) for case, case_checks in zip(cases, checks)]
+        analyses = []
+        for case, case_checks in zip(cases, checks):
+            with clock.phase(f"analyses: {case.name}"):
+                analyses.append(_analyses(case, case_checks, attraction))
         thread.join()
         if failure:
             raise failure[0]
     finished: dict = {}
-    for file, outcome in outcomes:
+    for file, names, outcome in outcomes:
         finished.setdefault(file, {}).update(_unpack(outcome))
+        if timings is not None and "phases" in outcome:
+            timings.append({"task": f"{Path(file).stem}: {', '.join(names)}", "phases": outcome["phases"]})
+    if timings is not None:
+        timings.append({"task": "calling process: analyses", "phases": clock.as_dict()})
     out = []
     for case, case_checks, (result, full) in zip(cases, checks, analyses):
         done = finished.get(case.file, {})

@@ -7,7 +7,6 @@ computes an analysis or runs a simulation.
 from __future__ import annotations
 
 import io
-import itertools
 
 import matplotlib
 
@@ -17,7 +16,12 @@ import numpy as np
 
 from dtctl.report.numbers import format_number
 
-plt.rcParams.update({"svg.fonttype": "none", "font.size": 9, "axes.grid": True, "grid.alpha": 0.3})
+# svg.hashsalt: the SVG's element ids are hashes of this salt and the content, not of a random uuid,
+# so that the same figure gives the same bytes (with SVG_METADATA: no date)
+plt.rcParams.update({"svg.fonttype": "none", "font.size": 9, "axes.grid": True, "grid.alpha": 0.3, "svg.hashsalt": "dtctl-report"})
+
+SVG_METADATA = {"Date": None}
+"""``savefig`` metadata of every SVG: no date, so that two renders of a figure are byte-identical."""
 
 
 def tight_bbox(figure, pad: float | None = None):
@@ -31,11 +35,22 @@ def tight_bbox(figure, pad: float | None = None):
     return box.padded(plt.rcParams["savefig.pad_inches"] if pad is None else pad)
 
 
-def to_svg(figure) -> str:
-    """Serialize a figure to an inline ``<svg>`` string and close it."""
+def to_svg(figure, close: bool = True, bbox=None) -> str:
+    """Serialize a figure to an inline ``<svg>`` string (the same bytes for the same figure), and close it.
+
+    Parameters
+    ----------
+    figure : matplotlib.figure.Figure
+    close : bool
+        Close the figure (False for a :class:`FigurePool`'s figure, drawn again later).
+    bbox : matplotlib.transforms.Bbox, optional
+        The tight box when measured already (:func:`tight_bbox`).
+    """
     buffer = io.StringIO()
-    figure.savefig(buffer, format="svg", bbox_inches=tight_bbox(figure), dpi=150)  # dpi: the rasterized scatters only
-    plt.close(figure)
+    box = tight_bbox(figure) if bbox is None else bbox
+    figure.savefig(buffer, format="svg", bbox_inches=box, dpi=150, metadata=SVG_METADATA)  # dpi: the rasterized scatters only
+    if close:
+        plt.close(figure)
     text = buffer.getvalue()
     return text[text.index("<svg"):]
 
@@ -119,47 +134,122 @@ def _fmt(value):
     return "-inf/+inf" if value is None else f"{value:.5g}"
 
 
-MAX_LINE_POINTS = 400
-"""Longer signals are thinned for drawing (min and max of each bucket kept: peaks stay);
-400 points per path keep the SVG small and fast to write (issue 13, item 7)."""
+SVG_MAX_BYTES = 250_000
+"""A run figure whose SVG would be longer than this is embedded as a PNG (dense data: noisy signals over
+many pixel columns).  The run figures of the shipped cases are 60-250 kB as SVG."""
 
 PNG_ABOVE_POINTS = 6000
-"""A run figure drawing more points than this in total is embedded as a PNG, not an SVG."""
+"""Points drawn above which :mod:`dtctl.report.mimo`'s figures are embedded as a PNG (the run figures of
+:func:`scenario_figure` are chosen by their SVG's size, :data:`SVG_MAX_BYTES`)."""
 
 
-def thin(values: np.ndarray, max_points: int = MAX_LINE_POINTS) -> np.ndarray:
-    """Indices that keep the shape of a long signal: the first, last, min and max of each bucket.
+def pixel_columns(axis) -> int:
+    """The width of ``axis`` in SVG pixels (1/72 inch): the columns :func:`envelope` keeps the extremes of."""
+    figure = axis.get_figure()
+    return max(1, int(round(axis.get_position().width * figure.get_figwidth() * 72)))
+
+
+def envelope(x: np.ndarray, values: np.ndarray, columns: int) -> np.ndarray:
+    """Indices of the samples to draw: in each of ``columns`` equal columns of the x range, the minimum and the maximum.
+
+    Sample i is in column ``floor((x[i] - x[0]) * columns / (x[-1] - x[0]))``
+    (the last sample in the last column).
+
+    A line through these points covers, in every pixel column, exactly the
+    values the raw signal covers there (a one-sample spike stays visible),
+    with at most two points per column (plus the first and the last sample).
+    A non-finite sample keeps its place (the first of each column), so the
+    line breaks where the raw one does.
 
     Parameters
     ----------
+    x : ndarray, shape (K,)
+        Non-decreasing abscissae (time or sample).
     values : ndarray, shape (K,)
-    max_points : int
+    columns : int
+        Pixel columns of the axis (:func:`pixel_columns`).
 
     Returns
     -------
     ndarray of int
-        Sorted indices into ``values`` (all of them when K <= max_points).
+        Sorted indices into ``values``: all of them when K <= 2 ``columns`` + 2
+        or when ``x`` is not non-decreasing.
     """
+    x = np.asarray(x, dtype=float)
+    values = np.asarray(values, dtype=float)
     count = len(values)
-    if count <= max_points:
+    span = float(x[-1] - x[0]) if count else 0.0
+    if count <= 2 * columns + 2 or not span > 0 or np.any(np.diff(x) < 0):
         return np.arange(count)
-    buckets = max(1, max_points // 2)
-    edges = np.linspace(0, count, buckets + 1).astype(int)
-    keep = [0, count - 1]
-    finite = np.where(np.isfinite(values), values, np.nan)
-    for lo, hi in itertools.pairwise(edges):
-        chunk = finite[lo:hi]
-        if hi <= lo or np.all(np.isnan(chunk)):
-            keep.append(lo)
-            continue
-        keep += [lo + int(np.nanargmin(chunk)), lo + int(np.nanargmax(chunk))]
-    return np.unique(keep)
+    column = np.minimum(((x - x[0]) * columns / span).astype(np.int64), columns - 1)
+    starts = np.flatnonzero(np.diff(column)) + 1
+    starts = np.concatenate(([0], starts))
+    segment = np.repeat(np.arange(len(starts)), np.diff(np.concatenate((starts, [count]))))
+    finite = np.isfinite(values)
+    masked = np.where(finite, values, np.nan)
+    keep = [np.array([0, count - 1])]
+    for reduce in (np.fmin, np.fmax):
+        extreme = reduce.reduceat(masked, starts)
+        hits = np.flatnonzero(masked == extreme[segment])  # NaN never equals: an all-NaN column has no hit
+        keep.append(hits[np.unique(segment[hits], return_index=True)[1]])
+    gaps = np.flatnonzero(~finite)
+    keep.append(gaps[np.unique(segment[gaps], return_index=True)[1]])
+    return np.unique(np.concatenate(keep))
 
 
 def _line(axis, t, values, *args, **kwargs) -> int:
-    index = thin(np.asarray(values, dtype=float))
+    index = envelope(t, values, pixel_columns(axis))
     axis.plot(np.asarray(t)[index], np.asarray(values)[index], *args, **kwargs)
     return len(index)
+
+
+class FigurePool:
+    """Run-figure :class:`~matplotlib.figure.Figure` objects kept for the next run with as many panels.
+
+    Making a six-panel figure and laying out its ticks and labels is half of
+    drawing it; a figure drawn again after :meth:`subplots` emptied it gives
+    the same bytes as a new one (tested).  Owned by the caller (one report
+    task), closed with it::
+
+        with FigurePool() as pool:
+            svg = scenario_figure(table, title, pool=pool)
+    """
+
+    def __init__(self):
+        self._figures: dict = {}
+
+    def subplots(self, rows: int, figsize: tuple):
+        """(figure, axes) of ``rows`` panels sharing x: a kept one emptied, or a new one."""
+        key = (rows, tuple(figsize))
+        if key not in self._figures:
+            figure, axes = plt.subplots(rows, 1, figsize=figsize, sharex=True)
+            self._figures[key] = (figure, np.atleast_1d(axes))
+            return self._figures[key]
+        figure, axes = self._figures[key]
+        for axis in axes:
+            for artist in [*axis.lines, *axis.collections, *axis.texts]:
+                artist.remove()
+            if axis.get_legend() is not None:
+                axis.get_legend().remove()
+            axis.set_title("")
+            axis.set_xlabel("")
+            axis.set_ylabel("")
+            axis.set_prop_cycle(None)  # the colours start again at C0
+            axis.relim()
+            axis.set_autoscale_on(True)
+        return figure, axes
+
+    def close(self) -> None:
+        """Close every kept figure."""
+        for figure, _ in self._figures.values():
+            plt.close(figure)
+        self._figures.clear()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 PANEL_LABELS = {
@@ -197,7 +287,8 @@ def _sensible_limits(axis, arrays) -> None:
         axis.set_ylim(max(lo, -scale) - pad, min(hi, scale) + pad)
 
 
-def scenario_figure(table: dict, title: str, time_unit: str = "s", *, units: dict | None = None, truth: dict | None = None, unstable_at: int | None = None) -> str:
+def scenario_figure(table: dict, title: str, time_unit: str = "s", *, units: dict | None = None, truth: dict | None = None,
+                    unstable_at: int | None = None, pool: FigurePool | None = None) -> str:
     """The panels of thesis Figures 2.2, 3.1 and 4.4 for one run, on a shared time axis.
 
     Legends sit outside the data (right of each panel); the estimate panel
@@ -219,11 +310,14 @@ def scenario_figure(table: dict, title: str, time_unit: str = "s", *, units: dic
         Unknown parameter name -> true value, drawn on the estimate panel.
     unstable_at : int, optional
         The step at which a diverging run was stopped.
+    pool : FigurePool, optional
+        Where to take the figure from (and leave it); a new figure, closed, otherwise.
 
     Returns
     -------
     str
-        An inline ``<svg>``, or an ``<img>`` with a PNG for a dense figure.
+        An inline ``<svg>``, or an ``<img>`` with a PNG when the SVG would be
+        longer than :data:`SVG_MAX_BYTES`.
     """
     units = units or {}
     truth = truth or {}
@@ -235,8 +329,12 @@ def scenario_figure(table: dict, title: str, time_unit: str = "s", *, units: dic
     etas = [name for name in view if name.startswith("eta")]
     thetas = [name for name in view if name.startswith("theta_hat_")]
     panels = ["output", *(["tip"] if outputs else []), "errors", *(["eta"] if etas else []), *(["theta"] if thetas else []), "input"]
-    figure, axes = plt.subplots(len(panels), 1, figsize=(10.5, 1.55 * len(panels)), sharex=True)
-    axes = np.atleast_1d(axes)
+    figsize = (10.5, 1.55 * len(panels))
+    if pool is None:
+        figure, axes = plt.subplots(len(panels), 1, figsize=figsize, sharex=True)
+        axes = np.atleast_1d(axes)
+    else:
+        figure, axes = pool.subplots(len(panels), figsize)
     drawn = 0
     y_unit = units.get("y")
     for axis, panel in zip(axes, panels):
@@ -283,12 +381,16 @@ def scenario_figure(table: dict, title: str, time_unit: str = "s", *, units: dic
         axis.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, frameon=False)
     axes[-1].set_xlabel(f"t [{time_unit}]" if time_unit else "k (samples)")
     axes[0].set_title(title)
-    if drawn > PNG_ABOVE_POINTS:
-        return to_png_img(figure, title)
-    return to_svg(figure)
+    box = tight_bbox(figure)
+    svg = to_svg(figure, close=False, bbox=box)
+    if len(svg) > SVG_MAX_BYTES:
+        svg = to_png_img(figure, title, close=False, bbox=box)
+    if pool is None:
+        plt.close(figure)
+    return svg
 
 
-def to_png_img(figure, alt: str) -> str:
+def to_png_img(figure, alt: str, close: bool = True, bbox=None) -> str:
     """A figure as an inline ``<img>`` holding a PNG (dense figures: smaller and faster than SVG).
 
     Parameters
@@ -296,6 +398,10 @@ def to_png_img(figure, alt: str) -> str:
     figure : matplotlib.figure.Figure
     alt : str
         The image's alternative text.
+    close : bool
+        Close the figure.
+    bbox : matplotlib.transforms.Bbox, optional
+        The tight box when measured already.
 
     Returns
     -------
@@ -305,8 +411,9 @@ def to_png_img(figure, alt: str) -> str:
     import html
 
     buffer = io.BytesIO()
-    figure.savefig(buffer, format="png", bbox_inches=tight_bbox(figure), dpi=110)
-    plt.close(figure)
+    figure.savefig(buffer, format="png", bbox_inches=tight_bbox(figure) if bbox is None else bbox, dpi=110, metadata={"Software": None})
+    if close:
+        plt.close(figure)
     data = base64.b64encode(buffer.getvalue()).decode("ascii")
     return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{data}">'
 
@@ -339,7 +446,7 @@ def signal_units(case) -> dict:
     return out
 
 
-def run_figure(case, name: str, table: dict, metrics: dict | None = None, truth: dict | None = None) -> str:
+def run_figure(case, name: str, table: dict, metrics: dict | None = None, truth: dict | None = None, pool: FigurePool | None = None) -> str:
     """The panels of one run of ``case``, with its units, true values and divergence step.
 
     Parameters
@@ -353,6 +460,8 @@ def run_figure(case, name: str, table: dict, metrics: dict | None = None, truth:
         The run's ``simulate --json`` entry (for ``unstable_at``).
     truth : dict, optional
         Unknown parameter name -> true value.
+    pool : FigurePool, optional
+        A figure to reuse (:func:`scenario_figure`).
 
     Returns
     -------
@@ -362,7 +471,8 @@ def run_figure(case, name: str, table: dict, metrics: dict | None = None, truth:
     time = units.get("time", "")
     discrete_time = case.spec.kind == "discrete" and time in ("", "samples", "sample")
     unstable_at = None if not metrics else metrics.get("unstable_at")
-    return scenario_figure(table, f"{case.name}: {name}", "" if discrete_time else time, units=units, truth=truth, unstable_at=unstable_at)
+    return scenario_figure(table, f"{case.name}: {name}", "" if discrete_time else time, units=units, truth=truth, unstable_at=unstable_at,
+                           pool=pool)
 
 
 def _ellipse_points(Q: np.ndarray, level: float, count: int = 400) -> np.ndarray:

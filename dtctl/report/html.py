@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import io
 import json
 from pathlib import Path
@@ -27,23 +28,31 @@ RUN_COLUMNS = ("max_error", "steady_state_error", "max_input", "estimation_error
 """The metric columns of the runs table, in order."""
 
 
+@functools.lru_cache(maxsize=1024)
 def _math_svg(latex: str) -> str:
-    """Typeset a LaTeX fragment with matplotlib's mathtext ('' when mathtext cannot)."""
+    """Typeset a LaTeX fragment with matplotlib's mathtext ('' when mathtext cannot).
+
+    The same fragment gives the same bytes (:data:`dtctl.report.figures.SVG_METADATA`,
+    ``svg.hashsalt``), so a fragment met again (``y = x_1``, ``M(x) q'' + F(x) = G u``
+    in several cases of one ``dtctl report``) is typeset once per process.  The
+    tight box is measured once on the Agg canvas (``bbox_inches="tight"`` would
+    draw the equation twice).
+    """
     if len(latex) > MAX_TYPESET_CHARS:
         return ""
     import matplotlib.pyplot as plt
 
+    figure = plt.figure(figsize=(0.01, 0.01))
     try:
-        figure = plt.figure(figsize=(0.01, 0.01))
         figure.text(0, 0, f"${latex}$", fontsize=11)
         buffer = io.StringIO()
-        figure.savefig(buffer, format="svg", bbox_inches="tight", pad_inches=0.02)
+        figure.savefig(buffer, format="svg", bbox_inches=figures.tight_bbox(figure, 0.02), metadata=figures.SVG_METADATA)
         text = buffer.getvalue()
         return text[text.index("<svg"):]
     except Exception:  # noqa: BLE001 - mathtext rejects some sympy LaTeX; the text column still shows it
         return ""
     finally:
-        plt.close("all")
+        plt.close(figure)
 
 
 def verdict(data) -> str:

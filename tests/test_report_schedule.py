@@ -1,0 +1,109 @@
+"""A cold report compiles each loop once (issue 13 item 7): the lock between workers, the order of the tasks, the phases.
+
+No numba compilation here: the worker's run function is replaced by a recorder, so
+these tests check the order of the runs and the lock, in well under a second each.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+from conftest import CASES
+
+from dtctl.case.loader import load_case
+
+
+@pytest.fixture()
+def private_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("DTCTL_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.delenv("DTCTL_NO_DISK_CACHE", raising=False)
+    return tmp_path / "cache"
+
+
+def test_the_loop_lock_is_exclusive_and_free_without_a_disk_cache(private_cache, monkeypatch):
+    from dtctl.report.collect import loop_lock
+
+    loop = (True, True, None)
+    with loop_lock("abc", loop) as held:
+        assert held
+        with loop_lock("abc", loop, wait=False) as again:  # another open file: flock refuses it, as to another process
+            assert again is False
+        with loop_lock("abc", (False, None, None), wait=False) as other, loop_lock("abd", loop, wait=False) as case:
+            assert other and case  # another loop, or the same loop of another case file: free
+    with loop_lock("abc", loop, wait=False) as after:
+        assert after  # released on leaving the block
+    assert list((private_cache / "locks").glob("loop-*.lock"))
+    monkeypatch.setenv("DTCTL_NO_DISK_CACHE", "1")
+    with loop_lock("abc", loop) as held, loop_lock("abc", loop, wait=False) as again:
+        assert held and again  # nothing shared between processes: never wait
+
+
+def test_a_task_runs_its_other_scenarios_while_another_worker_compiles_a_loop(private_cache, monkeypatch):
+    """The runs of a loop held by another worker are deferred, then run once the lock is free (loaded, not compiled)."""
+    from dtctl.report import collect
+
+    path = CASES / "ch3-partial.yaml"
+    case = load_case(path)
+    names = tuple(case.spec.scenarios)[:3]
+    assert len(names) == 3
+    busy, free = (False, None, None), (False, None, "other.yaml")
+    loops = {names[0]: busy, names[1]: None, names[2]: free}
+    order = []
+    holding, release = threading.Event(), threading.Event()
+
+    def record(prepared, name, engine, clock, phase, pool):
+        order.append((name, phase))
+        if len(order) == 2:  # the other worker finishes its compilation once this one has run the rest
+            release.set()
+        return {}, {}, ""
+
+    monkeypatch.setattr(collect, "_plan", lambda prepared, task: ({n: "numba" if loops[n] else "auto" for n in task}, dict(loops)))
+    monkeypatch.setattr(collect, "_run_entry", record)
+
+    def other_worker():
+        with collect.loop_lock(case.sha256, busy):
+            holding.set()
+            release.wait(10)
+
+    thread = threading.Thread(target=other_worker)
+    thread.start()
+    assert holding.wait(10)
+    _, outcome = collect._worker_runs(None, str(path), case.sha256, names)
+    thread.join()
+    assert set(outcome["runs"]) == set(names)
+    assert [name for name, _ in order] == [names[1], names[2], names[0]]  # the busy loop's run last
+    assert dict(order)[names[2]] == dict(order)[names[0]] == "first run on a compiled loop (JIT or cache load)"
+    assert dict(order)[names[1]] == "runs on numpy (auto)"
+    assert "waiting for another worker's compilation" in outcome["phases"]
+
+
+def test_tasks_that_start_together_are_of_different_cases():
+    from dtctl.report.collect import _spread, _tasks
+
+    cases = [load_case(CASES / name) for name in ("ch3-partial.yaml", "ch2-full.yaml", "flexlink.yaml")]
+    tasks = _tasks(cases, None, 2)
+    assert sorted((c.name, n) for _, c, names in tasks for n in names) == sorted((c.name, n) for c in cases for n in c.spec.scenarios)
+    for first, second in zip(tasks, tasks[1:]):
+        if any(t[1] is not first[1] for t in tasks[tasks.index(second):]):  # another case was left to put between
+            assert first[1] is not second[1], (first[1].name, second[1].name)
+    # the order is still longest first where the cases allow it
+    fake = [(9.0, "a", ()), (8.0, "a", ()), (7.0, "b", ()), (1.0, "b", ())]
+    assert [(c, k) for k, c, _ in _spread(fake, 2)] == [("a", 9.0), ("b", 7.0), ("a", 8.0), ("b", 1.0)]
+    assert _spread(fake, 1) == fake
+
+
+def test_phases_add_up_cpu_per_name():
+    from dtctl.report.timing import PhaseClock
+
+    clock = PhaseClock()
+    with clock.phase("spin"):
+        end = time.process_time() + 0.05
+        while time.process_time() < end:
+            pass
+    clock.add("spin", 1.0)
+    with pytest.raises(ValueError), clock.phase("raises"):
+        raise ValueError
+    phases = clock.as_dict()
+    assert 1.05 <= phases["spin"]["cpu"] < 1.5 and phases["spin"]["wall"] >= 0.04 and "raises" in phases
