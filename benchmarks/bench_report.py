@@ -37,6 +37,7 @@ import argparse
 import json
 import os
 import resource
+import signal
 import subprocess
 import sys
 import tempfile
@@ -48,10 +49,14 @@ BUDGET_WALL_S = 120.0
 """The issue's budget for ``dtctl report cases/*.yaml`` on 2 cores (wall)."""
 
 
+ONLY: list = []
+"""Case names to keep (``--case``, repeatable; default: every shipped case)."""
+
+
 def case_files(tree: Path) -> list[str]:
     """The shipped case files of ``tree``: ``cases/*.yaml`` plus ``cases/multimode/*.yaml`` where that folder exists."""
     files = sorted((tree / "cases").glob("*.yaml")) + sorted((tree / "cases" / "multimode").glob("*.yaml"))
-    return [str(path) for path in files]
+    return [str(path) for path in files if not ONLY or path.stem in ONLY]
 
 
 DRIVER = """
@@ -100,11 +105,13 @@ def run_report(tree: Path, cache: Path, jobs: int, timeout: float, phases: bool 
         command = [*head, "report", *case_files(tree), "--jobs", str(jobs), "--out", str(Path(out) / "reports")]
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         start = time.perf_counter()
+        child = subprocess.Popen(command, env=env, cwd=tempfile.gettempdir(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                 start_new_session=True)  # its own process group: a timeout stops its workers too
         try:
-            done = subprocess.run(command, env=env, cwd=tempfile.gettempdir(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                                  timeout=timeout)
-            status = done.returncode
+            status = child.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
+            os.killpg(child.pid, signal.SIGKILL)
+            child.wait()
             status = None
         wall = time.perf_counter() - start
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -145,7 +152,9 @@ def main(argv=None) -> int:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--timeout", type=float, default=900.0, help="wall seconds before a run is stopped")
     parser.add_argument("--cold", action="store_true", help="cold rows only (a private empty kernel cache per tree), with the phases")
+    parser.add_argument("--case", action="append", default=[], metavar="NAME", help="only this case (repeatable; a quick check of the bench)")
     args = parser.parse_args(argv)
+    ONLY[:] = args.case
     modes = ("cold",) if args.cold else ("cold", "warm")
     trees = [("new (this tree)", ROOT)] if args.no_old else [("old", args.old.resolve()), ("new (this tree)", ROOT)]
     print(f"dtctl report of every shipped case, --jobs {args.jobs}, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}\n")

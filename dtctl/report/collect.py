@@ -159,11 +159,30 @@ def _table(run) -> dict:
 
 
 def _analyses(case: Case, checks, attraction: bool):
-    """(analysis for the runs, analysis for the report): the second with the free symbols and the attraction."""
-    result = analyze(case)
-    free = _free_names(case, checks) if result.zero is not None else []
-    full = analyze(case, free=free, attraction=attraction) if (free or attraction) and result.form is not None else result
-    return result, full
+    """(analysis for the runs, analysis for the report): the second with the free symbols and the attraction.
+
+    One analysis serves both where it can: the free symbols and the attraction
+    only add the Jury conditions and the certificate to what the runs need
+    (the normal form, the zero dynamics, the tracking poles are computed the
+    same way).  The free symbols are asked for only when there are zero
+    dynamics, and nothing extra when there is no relative degree: a case for
+    which the first guess was wrong is analyzed again without them (as before).
+    """
+    if _is_mimo(case):  # several inputs (issue 17: dtctl/mimo_analysis.py): the two analyses as they were
+        result = analyze(case)
+        free = _free_names(case, checks) if result.zero is not None else []
+        return result, analyze(case, free=free, attraction=attraction) if (free or attraction) and result.form is not None else result
+    free = _free_names(case, checks)
+    if not free and not attraction:
+        result = analyze(case)
+        return result, result
+    full = analyze(case, free=free, attraction=attraction)
+    if full.form is None:  # no relative degree: the plain analysis, without the notes of what could not be computed
+        result = analyze(case)
+        return result, result
+    if free and full.zero is None:  # g = n: no zero dynamics, no free symbols to ask for
+        full = analyze(case, attraction=attraction)
+    return full, full
 
 
 def _refusal(case: Case, result, names) -> str | None:
