@@ -107,3 +107,26 @@ def test_phases_add_up_cpu_per_name():
         raise ValueError
     phases = clock.as_dict()
     assert 1.05 <= phases["spin"]["cpu"] < 1.5 and phases["spin"]["wall"] >= 0.04 and "raises" in phases
+
+
+def test_one_analysis_per_case_serves_the_runs_and_the_report(monkeypatch):
+    """flexlink with its free design symbols: analyzed once (it was twice), the same results as the two analyses."""
+    from dtctl import analysis as analysis_module
+    from dtctl.case.published import published_checks
+    from dtctl.report import collect
+
+    case = load_case(CASES / "flexlink.yaml")
+    checks = published_checks(case)
+    calls = []
+
+    def counting(*args, **options):
+        calls.append(options)
+        return analysis_module.analyze(*args, **options)
+
+    monkeypatch.setattr(collect, "analyze", counting)
+    result, full = collect._analyses(case, checks, attraction=False)
+    assert calls == [{"free": ["beta1", "T"], "attraction": False}] and result is full
+    separate = analysis_module.analyze(case, free=["beta1", "T"])
+    assert full.to_dict() == separate.to_dict()  # Jury conditions and intervals as before
+    plain = analysis_module.analyze(case)
+    assert result.form.xi == plain.form.xi and result.zero.jacobian == plain.zero.jacobian  # what the runs use: unchanged
