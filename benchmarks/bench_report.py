@@ -153,6 +153,9 @@ def main(argv=None) -> int:
     parser.add_argument("--timeout", type=float, default=900.0, help="wall seconds before a run is stopped")
     parser.add_argument("--cold", action="store_true", help="cold rows only (a private empty kernel cache per tree), with the phases")
     parser.add_argument("--case", action="append", default=[], metavar="NAME", help="only this case (repeatable; a quick check of the bench)")
+    parser.add_argument("--warm", action="store_true",
+                        help="warm rows from one shared cache: this tree cold (it fills the cache), then the old tree and this one warm "
+                             "(the trees must compile the same kernel sources: check `git diff --stat OLD -- dtctl/sim`)")
     args = parser.parse_args(argv)
     ONLY[:] = args.case
     modes = ("cold",) if args.cold else ("cold", "warm")
@@ -162,13 +165,19 @@ def main(argv=None) -> int:
     print("| --- | --- | --: | --: | --: | --: | --: | --: |")
     results: dict = {}
     with tempfile.TemporaryDirectory(prefix="dtctl-bench-cache-") as caches:
-        for cache in modes:
-            for label, tree in trees:
-                folder = Path(caches) / label.split()[0]  # one cache folder per tree: warm means warmed by that tree's cold run
-                results[label, cache] = run_report(tree, folder, args.jobs, args.timeout, phases=label.startswith("new"))
-                print(_row(label, cache, results[label, cache]), flush=True)
-    for cache in modes:
-        timings = results["new (this tree)", cache]["timings"]
+        if args.warm:  # this tree fills one cache, then every tree runs on it
+            plan = [(("new (this tree)", ROOT), "cold"), *(((label, tree), "warm") for label, tree in trees)]
+        else:
+            plan = [((label, tree), cache) for cache in modes for label, tree in trees]
+        for (label, tree), cache in plan:
+            folder = Path(caches) / ("shared" if args.warm else label.split()[0])  # per tree: warm means warmed by its cold run
+            results[label, cache] = run_report(tree, folder, args.jobs, args.timeout, phases=label.startswith("new"))
+            print(_row(label, cache, results[label, cache]), flush=True)
+    modes = ("cold", "warm")
+    if args.warm or args.cold:
+        modes = tuple(mode for mode in modes if all((label, mode) in results for label, _ in trees)) or ("cold",)
+    for cache in ("cold", "warm"):
+        timings = results.get(("new (this tree)", cache), {}).get("timings")
         if timings:
             print(f"\nCPU per phase, this tree, {cache} kernel cache:\n")
             print(phase_tables(timings))

@@ -196,10 +196,14 @@ def _refusal(case: Case, result, names) -> str | None:
     return None
 
 
-def _finish(case: Case, full, runs, signals, command, checks, run_figures=None, refusal=None) -> ReportData:
+_UNSET = object()
+
+
+def _finish(case: Case, full, runs, signals, command, checks, run_figures=None, refusal=None, region=_UNSET) -> ReportData:
     analysis = full.to_dict()
     outcomes = evaluate_all(checks, analysis, runs)
-    region = _region(case, full if full.jury is not None else None)
+    if region is _UNSET:
+        region = _region(case, full if full.jury is not None else None)
     return ReportData(case, analysis, runs, signals, region, _provenance(case, command), [], outcomes, full.attraction,
                       dict(run_figures or {}), refusal)
 
@@ -629,10 +633,18 @@ def collect_many(cases, scenarios=None, command: str = "", attraction: bool = Tr
 
         thread = threading.Thread(target=consume, name="dtctl-report-runs", daemon=True)
         thread.start()
-        analyses = []
+        analyses, regions = [], []
         for case, case_checks in zip(cases, checks):
             with clock.phase(f"analyses: {case.name}"):
                 analyses.append(_analyses(case, case_checks, attraction))
+                full = analyses[-1][1]
+                regions.append(_region(case, full if full.jury is not None else None))
+        # while the workers run: the model's equations typeset (cached), so that rendering after them is shorter
+        from dtctl.report.html import typeset_model
+
+        with clock.phase("typeset the models (while the runs go on)"):
+            for case in cases:
+                typeset_model(case.spec)
         thread.join()
         if failure:
             raise failure[0]
@@ -644,11 +656,11 @@ def collect_many(cases, scenarios=None, command: str = "", attraction: bool = Tr
     if timings is not None:
         timings.append({"task": "calling process: analyses", "phases": clock.as_dict()})
     out = []
-    for case, case_checks, (result, full) in zip(cases, checks, analyses):
+    for case, case_checks, (result, full), region in zip(cases, checks, analyses, regions):
         done = finished.get(case.file, {})
         order = [name for name in _wanted(case, scenarios) if name in done]
         runs = {name: done[name][0] for name in order}
         signals = {name: done[name][1] for name in order}
         drawn = {name: done[name][2] for name in order}
-        out.append(_finish(case, full, runs, signals, command, case_checks, drawn, _refusal(case, result, _wanted(case, scenarios))))
+        out.append(_finish(case, full, runs, signals, command, case_checks, drawn, _refusal(case, result, _wanted(case, scenarios)), region))
     return out

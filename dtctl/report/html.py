@@ -101,7 +101,15 @@ def _typeset(lhs: str, text, names: dict) -> str:
 
 def _equations(data) -> list[dict]:
     """Rows (name, case-file text, typeset SVG) of the model: dynamics or mechanics, definitions, output."""
-    spec = data.case.spec
+    return typeset_model(data.case.spec)
+
+
+def typeset_model(spec) -> list[dict]:
+    """Rows (name, case-file text, typeset SVG) of a case's model (``Case.spec``); each fragment typeset once per process.
+
+    :func:`dtctl.report.collect.collect_many` calls it while the runs are
+    going on, so that the report's rendering finds the equations typeset.
+    """
     names = _names(spec)
     latex = {name: sympy.latex(symbol) for name, symbol in names.items()}
     rows = []
