@@ -67,16 +67,17 @@ def _table(steps, seed=0, noise=0.0):
 
 def test_two_renders_of_a_figure_are_byte_identical():
     from dtctl.report.figures import eigenvalue_figure, scenario_figure
-    from dtctl.report.html import _math_svg
+    from dtctl.report.html import Typesetter
 
     first = scenario_figure(_table(3000), "run", "s", truth={"ML": 0.4})
     assert first.startswith("<svg") and first == scenario_figure(_table(3000), "run", "s", truth={"ML": 0.4})
     assert eigenvalue_figure([[0.5, 0.1], [0.5, -0.1]]) == eigenvalue_figure([[0.5, 0.1], [0.5, -0.1]])
     assert "<dc:date>" not in first  # no date in the metadata
     fragment = r"x_{1}(k+1) = x_{1} + T x_{2}"
-    typeset = _math_svg(fragment)
-    _math_svg.cache_clear()
-    assert typeset.startswith("<svg") and _math_svg(fragment) == typeset  # typeset again from scratch: same bytes
+    first_typesetter = Typesetter()
+    typeset = first_typesetter(fragment)
+    assert typeset.startswith("<svg") and Typesetter()(fragment) == typeset  # typeset again from scratch: same bytes
+    assert first_typesetter(fragment) is typeset  # met again: not typeset again
 
 
 def test_a_reused_figure_gives_the_bytes_of_a_new_one():

@@ -83,7 +83,9 @@ def test_tasks_that_start_together_are_of_different_cases():
     from dtctl.report.collect import _spread, _tasks
 
     cases = [load_case(CASES / name) for name in ("ch3-partial.yaml", "ch2-full.yaml", "flexlink.yaml")]
-    tasks = _tasks(cases, None, 2)
+    longest_first = _tasks(cases, None, 2)
+    tasks = _spread(longest_first, 2)  # the order collect_many gives them to the workers
+    assert sorted(map(id, tasks)) == sorted(map(id, longest_first))
     assert sorted((c.name, n) for _, c, names in tasks for n in names) == sorted((c.name, n) for c in cases for n in c.spec.scenarios)
     for first, second in zip(tasks, tasks[1:]):
         if any(t[1] is not first[1] for t in tasks[tasks.index(second):]):  # another case was left to put between

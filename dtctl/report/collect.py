@@ -69,6 +69,9 @@ class ReportData:
         Why the scenarios asked for were not simulated (no relative degree at
         the equilibrium, B(x_eq) = 0: :func:`dtctl.case.checks.check_simulable`'s
         message); the report shows it and ``dtctl report`` exits with status 1.
+    equations : list of dict or None
+        The model's rows, typeset already (:func:`dtctl.report.html.typeset_model`,
+        made by :func:`collect_many` while the runs go on); None: the renderer typesets them.
     """
 
     case: Case
@@ -82,6 +85,7 @@ class ReportData:
     attraction: object | None = None
     run_figures: dict = field(default_factory=dict)
     refusal: str | None = None
+    equations: list | None = None
 
     @property
     def failed_checks(self) -> list[tuple[int, CheckOutcome]]:
@@ -199,13 +203,14 @@ def _refusal(case: Case, result, names) -> str | None:
 _UNSET = object()
 
 
-def _finish(case: Case, full, runs, signals, command, checks, run_figures=None, refusal=None, region=_UNSET) -> ReportData:
+def _finish(case: Case, full, runs, signals, command, checks, run_figures=None, refusal=None, region=_UNSET,
+            equations=None) -> ReportData:
     analysis = full.to_dict()
     outcomes = evaluate_all(checks, analysis, runs)
     if region is _UNSET:
         region = _region(case, full if full.jury is not None else None)
     return ReportData(case, analysis, runs, signals, region, _provenance(case, command), [], outcomes, full.attraction,
-                      dict(run_figures or {}), refusal)
+                      dict(run_figures or {}), refusal, equations)
 
 
 def _is_mimo(case: Case) -> bool:
@@ -364,9 +369,6 @@ def _worker_runs(shared, path: str, sha256: str, names: tuple) -> tuple[str, dic
         content does.
     """
     clock = PhaseClock()
-    if not _WORKER_STARTED:  # this process's first task: its start and imports
-        clock.add("worker start (imports)", time.process_time())
-        _WORKER_STARTED.append(True)
     try:
         with clock.phase("load and prepare the case"):
             case = load_case(path)
@@ -480,14 +482,11 @@ def loop_lock(sha256: str, loop: tuple, wait: bool = True):
             fcntl.flock(handle, fcntl.LOCK_UN)
 
 
-def _worker_task(shared, path: str, sha256: str, names: tuple) -> tuple[str, tuple, dict]:
-    """:func:`_worker_runs`, with the task's scenario names in the result (for the timings)."""
+def _worker_task(shared, path: str, sha256: str, names: tuple) -> tuple[str, tuple, dict, tuple]:
+    """:func:`_worker_runs`, with the task's scenario names and (process id, its CPU seconds before the task) for the timings."""
+    start = (os.getpid(), time.process_time())
     file, outcome = _worker_runs(shared, path, sha256, names)
-    return file, names, outcome
-
-
-_WORKER_STARTED: list = []
-"""Non-empty once this process ran a task (its first task's phases include the process's start-up CPU)."""
+    return file, names, outcome, start
 
 
 def _unpack(outcome: dict) -> dict:
@@ -543,7 +542,7 @@ def _tasks(cases, scenarios, jobs: int) -> list[tuple[float, Case, tuple]]:
             if max(p[0] for p in grouped) <= GROUPED_IMBALANCE * max(p[0] for p in parts):
                 parts = grouped
         tasks.extend((cost, case, tuple(part_names)) for cost, part_names in parts)
-    return _spread(sorted(tasks, key=lambda task: -task[0]), jobs)
+    return sorted(tasks, key=lambda task: -task[0])
 
 
 def _spread(tasks: list, jobs: int) -> list:
@@ -627,7 +626,8 @@ def collect_many(cases, scenarios=None, command: str = "", attraction: bool = Tr
     with make_runner(min(jobs, len(tasks))) as runner:
         def consume():
             try:
-                outcomes.extend(runner.map(_worker_task, None, [(case.file, case.sha256, names) for _, case, names in tasks]))
+                order = _spread(tasks, jobs)  # the tasks that start together: of different cases where possible
+                outcomes.extend(runner.map(_worker_task, None, [(case.file, case.sha256, names) for _, case, names in order]))
             except BaseException as exc:  # noqa: BLE001 - re-raised in the calling thread
                 failure.append(exc)
 
@@ -640,27 +640,32 @@ def collect_many(cases, scenarios=None, command: str = "", attraction: bool = Tr
                 full = analyses[-1][1]
                 regions.append(_region(case, full if full.jury is not None else None))
         # while the workers run: the model's equations typeset (cached), so that rendering after them is shorter
-        from dtctl.report.html import typeset_model
+        from dtctl.report.html import Typesetter, typeset_model
 
+        typesetter = Typesetter()  # a fragment met in several cases is typeset once
         with clock.phase("typeset the models (while the runs go on)"):
-            for case in cases:
-                typeset_model(case.spec)
+            equations = [typeset_model(case.spec, typesetter) for case in cases]
         thread.join()
         if failure:
             raise failure[0]
     finished: dict = {}
-    for file, names, outcome in outcomes:
+    started: dict = {}  # worker process -> its CPU before its first task (start-up and imports)
+    for file, names, outcome, (pid, before) in outcomes:
         finished.setdefault(file, {}).update(_unpack(outcome))
+        started[pid] = min(before, started.get(pid, before))
         if timings is not None and "phases" in outcome:
             timings.append({"task": f"{Path(file).stem}: {', '.join(names)}", "phases": outcome["phases"]})
     if timings is not None:
         timings.append({"task": "calling process: analyses", "phases": clock.as_dict()})
+        timings.extend({"task": f"worker {pid}: start", "phases": {"worker start (imports)": {"cpu": cpu, "wall": 0.0}}}
+                       for pid, cpu in started.items())
     out = []
-    for case, case_checks, (result, full), region in zip(cases, checks, analyses, regions):
+    for case, case_checks, (result, full), region, rows in zip(cases, checks, analyses, regions, equations):
         done = finished.get(case.file, {})
         order = [name for name in _wanted(case, scenarios) if name in done]
         runs = {name: done[name][0] for name in order}
         signals = {name: done[name][1] for name in order}
         drawn = {name: done[name][2] for name in order}
-        out.append(_finish(case, full, runs, signals, command, case_checks, drawn, _refusal(case, result, _wanted(case, scenarios)), region))
+        out.append(_finish(case, full, runs, signals, command, case_checks, drawn, _refusal(case, result, _wanted(case, scenarios)), region,
+                           rows))
     return out

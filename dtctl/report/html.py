@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 import io
 import json
 from pathlib import Path
@@ -28,15 +27,12 @@ RUN_COLUMNS = ("max_error", "steady_state_error", "max_input", "estimation_error
 """The metric columns of the runs table, in order."""
 
 
-@functools.lru_cache(maxsize=1024)
 def _math_svg(latex: str) -> str:
     """Typeset a LaTeX fragment with matplotlib's mathtext ('' when mathtext cannot).
 
     The same fragment gives the same bytes (:data:`dtctl.report.figures.SVG_METADATA`,
-    ``svg.hashsalt``), so a fragment met again (``y = x_1``, ``M(x) q'' + F(x) = G u``
-    in several cases of one ``dtctl report``) is typeset once per process.  The
-    tight box is measured once on the Agg canvas (``bbox_inches="tight"`` would
-    draw the equation twice).
+    ``svg.hashsalt``).  The tight box is measured once on the Agg canvas
+    (``bbox_inches="tight"`` would draw the equation twice).
     """
     if len(latex) > MAX_TYPESET_CHARS:
         return ""
@@ -53,6 +49,23 @@ def _math_svg(latex: str) -> str:
         return ""
     finally:
         plt.close(figure)
+
+
+class Typesetter:
+    """:func:`_math_svg` with a memory, owned by its caller: a fragment met again is not typeset again.
+
+    ``y = x_1`` or ``M(x) q'' + F(x) = G u`` come back in several cases of one
+    ``dtctl report``; :func:`dtctl.report.collect.collect_many` keeps one
+    Typesetter for all its cases (and drops it with them).
+    """
+
+    def __init__(self):
+        self._done: dict[str, str] = {}
+
+    def __call__(self, latex: str) -> str:
+        if latex not in self._done:
+            self._done[latex] = _math_svg(latex)
+        return self._done[latex]
 
 
 def verdict(data) -> str:
@@ -85,7 +98,7 @@ def _names(spec) -> dict:
     return {name: sympy.Symbol(name) for name in names}
 
 
-def _typeset(lhs: str, text, names: dict) -> str:
+def _typeset(lhs: str, text, names: dict, typeset=_math_svg) -> str:
     """The SVG of ``lhs = text`` ('' when the text cannot be parsed or typeset)."""
     from dtctl.case.expr import parse_expression
     from dtctl.errors import ExpressionError
@@ -96,45 +109,53 @@ def _typeset(lhs: str, text, names: dict) -> str:
         expr = parse_expression(text, names)
     except ExpressionError:
         return ""
-    return _math_svg(f"{lhs} = {sympy.latex(expr, mul_symbol='dot')}")
+    return typeset(f"{lhs} = {sympy.latex(expr, mul_symbol='dot')}")
 
 
 def _equations(data) -> list[dict]:
     """Rows (name, case-file text, typeset SVG) of the model: dynamics or mechanics, definitions, output."""
-    return typeset_model(data.case.spec)
+    made = getattr(data, "equations", None)
+    return made if made is not None else typeset_model(data.case.spec, Typesetter())
 
 
-def typeset_model(spec) -> list[dict]:
-    """Rows (name, case-file text, typeset SVG) of a case's model (``Case.spec``); each fragment typeset once per process.
+def typeset_model(spec, typeset=_math_svg) -> list[dict]:
+    """Rows (name, case-file text, typeset SVG) of a case's model (``Case.spec``).
 
-    :func:`dtctl.report.collect.collect_many` calls it while the runs are
-    going on, so that the report's rendering finds the equations typeset.
+    :func:`dtctl.report.collect.collect_many` calls it, with one
+    :class:`Typesetter` for all its cases, while the runs are going on
+    (``ReportData.equations``), so that rendering after the runs is shorter.
+
+    Parameters
+    ----------
+    spec : CaseSpec
+    typeset : callable
+        LaTeX -> SVG (:func:`_math_svg`, or a :class:`Typesetter`).
     """
     names = _names(spec)
     latex = {name: sympy.latex(symbol) for name, symbol in names.items()}
     rows = []
     for name, text in spec.definitions.items():
-        rows.append({"name": name, "text": str(text), "svg": _typeset(latex[name], text, names)})
+        rows.append({"name": name, "text": str(text), "svg": _typeset(latex[name], text, names, typeset)})
     if spec.dynamics is not None:
         for state in spec.states:
             lhs = f"{latex[state]}(k+1)" if spec.kind == "discrete" else rf"\dot{{{latex[state]}}}"
             rows.append({"name": f"{state}{'(k+1)' if spec.kind == 'discrete' else ' (time derivative)'}", "text": str(spec.dynamics[state]),
-                         "svg": _typeset(lhs, spec.dynamics[state], names)})
+                         "svg": _typeset(lhs, spec.dynamics[state], names, typeset)})
     else:
         mech = spec.mechanics
         for i, row in enumerate(mech.mass):
             for j, entry in enumerate(row):
-                rows.append({"name": f"M[{i + 1},{j + 1}]", "text": str(entry), "svg": _typeset(f"M_{{{i + 1}{j + 1}}}", entry, names)})
+                rows.append({"name": f"M[{i + 1},{j + 1}]", "text": str(entry), "svg": _typeset(f"M_{{{i + 1}{j + 1}}}", entry, names, typeset)})
         for i, entry in enumerate(mech.forces):
-            rows.append({"name": f"F[{i + 1}]", "text": str(entry), "svg": _typeset(f"F_{{{i + 1}}}", entry, names)})
+            rows.append({"name": f"F[{i + 1}]", "text": str(entry), "svg": _typeset(f"F_{{{i + 1}}}", entry, names, typeset)})
         for i, entry in enumerate(mech.input_map):
-            rows.append({"name": f"G[{i + 1}]", "text": str(entry), "svg": _typeset(f"G_{{{i + 1}}}", entry, names)})
+            rows.append({"name": f"G[{i + 1}]", "text": str(entry), "svg": _typeset(f"G_{{{i + 1}}}", entry, names, typeset)})
         accelerations = ", ".join(mech.velocities)
         rows.append({"name": "M(x) qdd + F(x) = G u", "text": f"positions {', '.join(mech.positions)}, velocities {accelerations}",
-                     "svg": _math_svg(r"M(x)\,\ddot{q} + F(x) = G\,u")})
-    rows.append({"name": "y", "text": str(spec.output), "svg": _typeset("y", spec.output, names)})
+                     "svg": typeset(r"M(x)\,\ddot{q} + F(x) = G\,u")})
+    rows.append({"name": "y", "text": str(spec.output), "svg": _typeset("y", spec.output, names, typeset)})
     for name, text in spec.outputs.items():
-        rows.append({"name": name, "text": str(text), "svg": _typeset(latex.get(name, name), text, names) if name not in names else ""})
+        rows.append({"name": name, "text": str(text), "svg": _typeset(latex.get(name, name), text, names, typeset) if name not in names else ""})
     return rows
 
 
