@@ -15,6 +15,7 @@ costing its CSE count (:func:`model_operations`).
 from __future__ import annotations
 
 import math
+from collections import Counter
 
 import numpy as np
 import sympy
@@ -22,42 +23,109 @@ import sympy
 from dtctl.sim.step import STEP_FUNCTIONS
 from dtctl.sim.step.lang import bind
 
-__all__ = ["count_operations", "kalman_operations", "model_operations", "option_operations", "rls_operations"]
+__all__ = ["count_operations", "kalman_operations", "model_operations", "option_operations", "rls_operations", "typed_operations"]
 
 
-def _counting_scalar(tally: list):
+def _typed_scalar(tally: Counter):
     class Counted:
-        """A number that counts the operations done on it (``tally[0]``)."""
+        """A number that tallies the operations done on it by type."""
 
         __slots__ = ("value",)
 
         def __init__(self, value=0.0):
             self.value = value.value if isinstance(value, Counted) else float(value)
 
-        def _op(self, other, op, reflected=False):
-            tally[0] += 1
+        def _op(self, other, kind, op, reflected=False):
+            tally[kind] += 1
             other = other.value if isinstance(other, Counted) else other
             a, b = (other, self.value) if reflected else (self.value, other)
             return op(a, b)
 
-        def __add__(self, o): return Counted(self._op(o, lambda a, b: a + b))  # noqa: E704
-        def __radd__(self, o): return Counted(self._op(o, lambda a, b: a + b, True))  # noqa: E704
-        def __sub__(self, o): return Counted(self._op(o, lambda a, b: a - b))  # noqa: E704
-        def __rsub__(self, o): return Counted(self._op(o, lambda a, b: a - b, True))  # noqa: E704
-        def __mul__(self, o): return Counted(self._op(o, lambda a, b: a * b))  # noqa: E704
-        def __rmul__(self, o): return Counted(self._op(o, lambda a, b: a * b, True))  # noqa: E704
-        def __truediv__(self, o): return Counted(self._op(o, lambda a, b: a / b if b != 0 else math.nan))  # noqa: E704
-        def __rtruediv__(self, o): return Counted(self._op(o, lambda a, b: a / b if b != 0 else math.nan, True))  # noqa: E704
-        def __lt__(self, o): return self._op(o, lambda a, b: a < b)  # noqa: E704
-        def __gt__(self, o): return self._op(o, lambda a, b: a > b)  # noqa: E704
-        def __le__(self, o): return self._op(o, lambda a, b: a <= b)  # noqa: E704
-        def __ge__(self, o): return self._op(o, lambda a, b: a >= b)  # noqa: E704
+        def __add__(self, o): return Counted(self._op(o, "add", lambda a, b: a + b))  # noqa: E704
+        def __radd__(self, o): return Counted(self._op(o, "add", lambda a, b: a + b, True))  # noqa: E704
+        def __sub__(self, o): return Counted(self._op(o, "add", lambda a, b: a - b))  # noqa: E704
+        def __rsub__(self, o): return Counted(self._op(o, "add", lambda a, b: a - b, True))  # noqa: E704
+        def __mul__(self, o): return Counted(self._op(o, "mul", lambda a, b: a * b))  # noqa: E704
+        def __rmul__(self, o): return Counted(self._op(o, "mul", lambda a, b: a * b, True))  # noqa: E704
+        def __truediv__(self, o): return Counted(self._op(o, "div", lambda a, b: a / b if b != 0 else math.nan))  # noqa: E704
+        def __rtruediv__(self, o): return Counted(self._op(o, "div", lambda a, b: a / b if b != 0 else math.nan, True))  # noqa: E704
+        def __lt__(self, o): return self._op(o, "compare", lambda a, b: a < b)  # noqa: E704
+        def __gt__(self, o): return self._op(o, "compare", lambda a, b: a > b)  # noqa: E704
+        def __le__(self, o): return self._op(o, "compare", lambda a, b: a <= b)  # noqa: E704
+        def __ge__(self, o): return self._op(o, "compare", lambda a, b: a >= b)  # noqa: E704
 
         def __neg__(self):
-            tally[0] += 1
+            tally["add"] += 1
             return Counted(-self.value)
 
     return Counted
+
+
+def typed_operations(function_name: str, *shapes_and_scalars, structural=(), model_costs=None) -> Counter:
+    """Operations of one call of a step function, by type (the arguments as :func:`count_operations`').
+
+    Parameters
+    ----------
+    function_name : str
+        A function of :data:`dtctl.sim.step.STEP_FUNCTIONS`.
+    *shapes_and_scalars : tuple or float or bool or int or ndarray
+        An array argument's shape (filled with 2 on the diagonal of square blocks,
+        0.1 elsewhere), a float (a counted scalar), or a structural value passed as is.
+    structural : tuple
+        Trailing structural arguments.
+    model_costs : dict, optional
+        Model function name (``model_tangent``...) -> Counter of one call's operations.
+
+    Returns
+    -------
+    collections.Counter
+    """
+    tally = Counter()
+    Counted = _typed_scalar(tally)
+
+    def make(shape):
+        array = np.empty(shape, dtype=object)
+        for index in np.ndindex(*shape):
+            array[index] = Counted(2.0 if len(index) >= 2 and index[-1] == index[-2] else 0.1)
+        return array
+
+    def counted(kind, function):
+        def call(*args):
+            tally[kind] += 1
+            return function(*args)
+
+        return call
+
+    def model(cost):
+        def call(x, u, x_next, values, out):
+            tally.update(cost)
+            for index in np.ndindex(*out.shape):
+                out[index] = Counted(0.1)
+
+        return call
+
+    space = {
+        "F": Counted,
+        "select": counted("select", lambda c, a, b: a if c else b),
+        "both": counted("select", lambda a, b: a and b),
+        "either": counted("select", lambda a, b: a or b),
+        "negate": counted("select", lambda a: not a),
+        "isfinite": counted("select", lambda a: math.isfinite(a.value if isinstance(a, Counted) else a)),
+        "sqrt": counted("sqrt", lambda a: Counted(math.sqrt(max(a.value, 0.0)))),
+        "fabs": counted("fabs", lambda a: Counted(abs(a.value))),
+    }
+    space.update({name: model(Counter(cost)) for name, cost in (model_costs or {}).items()})
+    bound = bind(STEP_FUNCTIONS, space)
+    arguments = []
+    for item in shapes_and_scalars:
+        if isinstance(item, tuple):
+            arguments.append(make(item))
+        elif isinstance(item, (bool, int, np.ndarray)):
+            arguments.append(item)
+        else:
+            arguments.append(Counted(item))
+    getattr(bound, function_name)(*arguments, *structural)
+    return tally
 
 
 def count_operations(function_name: str, *shapes_and_scalars, structural=(), model_costs=None) -> int:
@@ -81,54 +149,11 @@ def count_operations(function_name: str, *shapes_and_scalars, structural=(), mod
     Returns
     -------
     int
-        Arithmetic operations, comparisons, selects and math calls.
+        Arithmetic operations, comparisons, selects and math calls: the sum of
+        :func:`typed_operations`' types.
     """
-    tally = [0]
-    Counted = _counting_scalar(tally)
-
-    def make(shape):
-        array = np.empty(shape, dtype=object)
-        for index in np.ndindex(*shape):
-            diagonal = len(index) >= 2 and index[-1] == index[-2]
-            array[index] = Counted(2.0 if diagonal else 0.1)
-        return array
-
-    def counted(function):
-        def call(*args):
-            tally[0] += 1
-            return function(*args)
-
-        return call
-
-    space = {
-        "F": Counted,
-        "select": counted(lambda c, a, b: a if c else b),
-        "both": counted(lambda a, b: a and b),
-        "either": counted(lambda a, b: a or b),
-        "negate": counted(lambda a: not a),
-        "sqrt": counted(lambda a: Counted(math.sqrt(max(a.value, 0.0)))),
-        "fabs": counted(lambda a: Counted(abs(a.value))),
-    }
-    def model(cost):
-        def call(x, u, x_next, values, out):
-            tally[0] += cost
-            for index in np.ndindex(*out.shape):
-                out[index] = Counted(0.1)
-
-        return call
-
-    space.update({name: model(int(cost)) for name, cost in (model_costs or {}).items()})
-    bound = bind(STEP_FUNCTIONS, space)
-    arguments = []
-    for item in shapes_and_scalars:
-        if isinstance(item, tuple):
-            arguments.append(make(item))
-        elif isinstance(item, (bool, int, np.ndarray)):
-            arguments.append(item)
-        else:
-            arguments.append(Counted(item))
-    getattr(bound, function_name)(*arguments, *structural)
-    return tally[0]
+    costs = {name: Counter({"model": int(cost)}) for name, cost in (model_costs or {}).items()}
+    return int(sum(typed_operations(function_name, *shapes_and_scalars, structural=structural, model_costs=costs).values()))
 
 
 def _cse_operations(expressions) -> int:
