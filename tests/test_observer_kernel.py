@@ -32,6 +32,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from dtctl.testing.small_cases import OBSERVER_DISCRETE_CASE as DISCRETE_CASE
+
 numba = pytest.importorskip("numba")
 
 CASE = Path(__file__).resolve().parents[1] / "cases" / "flexlink-testbed.yaml"
@@ -202,41 +204,6 @@ def test_an_observer_measuring_the_output_is_bit_for_bit_on_the_testbed_kernel(s
 
 # --- the plain kernel (dtctl.sim.kernel: discrete and zoh plants) --------------------------------
 
-DISCRETE_CASE = """\
-name: lin2nl
-title: a nonlinear discrete second-order case, x1 measured (observer kernel tests)
-kind: discrete
-states: [x1, x2]
-input: u
-parameters:
-  b: {value: 0.5, unknown: true}
-dynamics:
-  x1: x2
-  x2: -0.3*x1 + 0.9*x2 - 0.05*x1**2*x2 + b*u
-output: x1
-tracking:
-  poles: [0.2, 0.3]
-estimator: {type: rls, P0: 10, R: 1}
-reference:
-  type: sines
-  terms:
-    - {amplitude: 0.5, period: 12}
-observer:
-  type: ekf
-  measured: [x1]
-  model: map
-  Q: [[1.0e-3, 0.0], [0.0, 4.0e-3]]
-  R: 0.05
-  P0: [0.5, 0.2]
-  estimation: {type: filtered-rls, bandwidth: 0.5}
-scenarios:
-  ekf: {controller: adaptive, steps: 120, initial: {b: 0.3}, x0: {x1: 0.2, x2: -0.1}}
-  joint: {controller: adaptive, steps: 120, initial: {b: 0.3}, x0: {x1: 0.2, x2: -0.1}, observer: {type: joint-ekf, estimation: {type: none}, parameter_Q: 1.0e-6}}
-  luenberger-source: {controller: adaptive, steps: 120, initial: {b: 0.3}, x0: {x1: 0.2, x2: -0.1}, observer: {type: luenberger, poles: [0.3, 0.4], estimation: {type: rls, source: observer}}}
-  ekf-forgetting: {controller: adaptive, steps: 120, initial: {b: 0.3}, x0: {x1: 0.2, x2: -0.1}, observer: {type: ekf, estimation: {type: rls, forgetting: 0.98, reset: 0.5}}}
-  filtered: {controller: adaptive, steps: 120, initial: {b: 0.3}, x0: {x1: 0.2, x2: -0.1}, observer: {type: filter, estimation: {type: filtered-rls}}}
-  nominal-ekf: {controller: nominal, steps: 120, initial: {b: 0.4}, x0: {x1: 0.2, x2: -0.1}, observer: {type: ekf, estimation: {type: none}}}
-"""
 
 
 @pytest.fixture(scope="module")
