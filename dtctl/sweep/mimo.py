@@ -188,7 +188,7 @@ def cell_arguments(found: MimoPrepared, plan, values: np.ndarray, base: dict) ->
         scale = v.copy()
     period = np.full(count, float(base["period"]))
     design = {t.name for t, _ in by_kind.get("design", [])}
-    if model.period is not None and design & {s.name for s in sympy.sympify(model.period).free_symbols}:
+    if model.period is not None and design & {s.name for s in sympy.sympify(model.period, strict=True).free_symbols}:
         expression = sympy.lambdify(compiled.value_symbols, model.period, modules="numpy")
         period = np.array([float(expression(*row)) for row in controller])
     return {"truth": truth, "controller": controller, "x0": x0, "initial": initial, "period": period, "scale": scale, **gains}

@@ -247,12 +247,12 @@ def _build(model, form, eta, alpha, frozen: dict, kind: str, jacobian=None, pole
         estimate = _values(model, frozen)
         x, u = model.states, model.input
         rest = {s: exact(v) for s, v in zip(x, model.equilibrium)}
-        xi_true = [sympy.sympify(e).xreplace(truth) for e in form.xi]
-        eta_true = [sympy.sympify(e).xreplace(truth) for e in eta]
+        xi_true = [sympy.sympify(e, strict=True).xreplace(truth) for e in form.xi]
+        eta_true = [sympy.sympify(e, strict=True).xreplace(truth) for e in eta]
         # the rest values of the coordinates: the reference y_e and the shift of eta
         y_rest = xi_true[0].xreplace(rest)
         eta_rest = [e.xreplace(rest) for e in eta_true]
-        xi_hat = [sympy.sympify(e).xreplace(estimate) for e in form.xi]
+        xi_hat = [sympy.sympify(e, strict=True).xreplace(estimate) for e in form.xi]
         v_hat = y_rest + sum(sympy.Rational(repr(float(a))) * (y_rest - xi_hat[g - i]) for i, a in enumerate(alpha, start=1))
         law = (v_hat - form.A.xreplace(estimate)) / form.B.xreplace(estimate)
         step = dict(zip(x, (fi.xreplace(truth) for fi in model.f)))

@@ -127,8 +127,8 @@ def mimo_loop_map(model, degree, decoupling, eta, tracking, kind: str = "trackin
     truth = {s: exact(v) for s, v in model.values.items()}
     x, inputs = tuple(model.states), tuple(model.inputs)
     rest = {s: exact(v) for s, v in zip(x, model.equilibrium)}
-    xi = [sympy.sympify(e).xreplace(truth) for e in degree.flat_xi]
-    etas = [sympy.sympify(e).xreplace(truth) for e in eta]
+    xi = [sympy.sympify(e, strict=True).xreplace(truth) for e in degree.flat_xi]
+    etas = [sympy.sympify(e, strict=True).xreplace(truth) for e in eta]
     phi = [*xi, *etas]
     phi_rest = [e.xreplace(rest) for e in phi]
     total, d_eta = len(xi), len(etas)
@@ -162,14 +162,14 @@ def mimo_loop_map(model, degree, decoupling, eta, tracking, kind: str = "trackin
         # first derivatives in x once (fewer operations than in z): the Jacobian J_z = (dR/dx at x_e) M, the
         # e rows exactly A; the certificate's Hessian differentiates them once more
         first = _first_derivatives(state_rows, x)
-        at_rest = np.array([[float(sympy.sympify(f).xreplace(rest).evalf()) for f in row] for row in first])
+        at_rest = np.array([[float(sympy.sympify(f, strict=True).xreplace(rest).evalf()) for f in row] for row in first])
         jacobian = at_rest @ state_matrix
         jacobian[:split, :split] = np.asarray(tracking.A, dtype=float)  # the e rows' state_rows are 0: only A
         derivatives = ("states", first)
     else:
         first = _first_derivatives(rows, symbols)
         zero = {s: sympy.Integer(0) for s in symbols}
-        jacobian = np.array([[float(sympy.sympify(f).xreplace(zero).evalf()) for f in row] for row in first])
+        jacobian = np.array([[float(sympy.sympify(f, strict=True).xreplace(zero).evalf()) for f in row] for row in first])
         derivatives = ("coordinates", first)
     return MimoLoopMap(kind, labels, tuple(symbols), rows, evaluate, to_state, from_state, jacobian, split,
                        state_rows, x, state_matrix, derivatives)
