@@ -15,7 +15,7 @@ import sys
 import click
 
 from dtctl import __version__
-from dtctl.cli.process import imports_without_collections, single_threaded_blas_default
+from dtctl.cli.process import imports_without_collections, lazy_numpy_submodules, single_threaded_blas_default
 from dtctl.errors import AnalysisError, CaseError, DtctlError, UsageError
 from dtctl.sim.registry import ENGINES
 
@@ -268,15 +268,17 @@ CONSOLE = "console"
 
 
 def main():
-    """Console-script entry point: one BLAS thread by default, the command, then :func:`_skip_final_collection`.
+    """Console-script entry point: one BLAS thread by default, lazy numpy submodules, the command, then :func:`_skip_final_collection`.
 
     Only this entry point (the ``dtctl`` script, ``python -m dtctl``) changes the
-    environment (:func:`dtctl.cli.process.single_threaded_blas_default`), imports a
+    environment (:func:`dtctl.cli.process.single_threaded_blas_default`), defers the numpy
+    submodules no command uses (:func:`dtctl.cli.process.lazy_numpy_submodules`), imports a
     command's modules without garbage collections (:func:`dtctl.cli.process.imports_without_collections`)
     and uses the analysis-result cache (:mod:`dtctl.cli.analysis_cache`); ``import dtctl``
     and a call of :data:`cli` do none of these.
     """
     single_threaded_blas_default()
+    lazy_numpy_submodules()
     try:
         cli(prog_name="dtctl", obj={RESULT_CACHE: True, CONSOLE: True})
     finally:

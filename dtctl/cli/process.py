@@ -1,9 +1,11 @@
 """Process-wide settings of the console command (:func:`dtctl.cli.main.main`), never of a library call.
 
 * :func:`single_threaded_blas_default`: one BLAS/OpenMP thread unless the user chose;
-* :func:`imports_without_collections`: a command's heavy imports without garbage collections.
+* :func:`imports_without_collections`: a command's heavy imports without garbage collections;
+* :func:`lazy_numpy_submodules`: numpy submodules a command does not use are bound, not executed.
 
-docs/speed.md ("Start-up", session 6); tests/test_startup_threads.py.  Imports nothing heavy.
+docs/speed.md ("Start-up", sessions 6 and 7); tests/test_startup_threads.py, tests/test_startup_lazy.py.
+Imports nothing heavy.
 """
 
 from __future__ import annotations
@@ -11,7 +13,8 @@ from __future__ import annotations
 import contextlib
 import os
 
-__all__ = ["THREAD_VARIABLES", "imports_without_collections", "single_threaded_blas_default"]
+__all__ = ["EAGER_VARIABLE", "LAZY_NUMPY_SUBMODULES", "THREAD_VARIABLES", "LazySubmoduleFinder", "imports_without_collections",
+           "lazy_numpy_submodules", "single_threaded_blas_default"]
 
 
 @contextlib.contextmanager
@@ -65,3 +68,84 @@ def single_threaded_blas_default(environ=None) -> dict:
     added = {name: "1" for name in THREAD_VARIABLES if name not in environ}
     environ.update(added)
     return added
+
+
+LAZY_NUMPY_SUBMODULES = ("numpy.f2py", "numpy.testing", "numpy.polynomial", "numpy.ctypeslib", "numpy.char", "numpy.strings",
+                         "numpy.rec")
+"""numpy's submodules the console command imports lazily (:func:`lazy_numpy_submodules`).
+
+numpy lists them in ``numpy.__all__`` but loads them on first attribute access; scipy's
+array-API layer (``scipy._lib.array_api_compat.numpy``, imported by ``scipy.linalg``) does
+``from numpy import *``, which touches every name of ``__all__`` and so executes all of them:
+numpy.f2py alone pulls in charset_normalizer, logging and its Fortran parser.  No dtctl command
+uses them in the process that runs it.  numpy.random (the analysis's probe points) and numpy.ma
+(``scipy.linalg.solve`` checks ``np.ma.isMaskedArray``) are used by every analysis, so they are
+not here: deferring them saves nothing."""
+
+EAGER_VARIABLE = "DTCTL_EAGER_IMPORTS"
+"""Set to ``1`` to turn :func:`lazy_numpy_submodules` off (every module executed when imported, as in a library call)."""
+
+
+class LazySubmoduleFinder:
+    """A :data:`sys.meta_path` finder that gives the first import of each of ``names`` a lazy module.
+
+    It asks the finders after it for the real spec and wraps its loader in
+    :class:`importlib.util.LazyLoader` (the standard library's lazy import,
+    https://docs.python.org/3/library/importlib.html#implementing-lazy-imports): the import
+    creates the module object, puts it in :data:`sys.modules` and binds it on its parent
+    package, and the module's code runs on the first access of one of its attributes (or when
+    it is imported again by name).  Other names, and a name whose loader cannot be deferred,
+    are left to the other finders unchanged.
+    """
+
+    def __init__(self, names):
+        import importlib.machinery
+        import importlib.util
+
+        self.names = frozenset(names)
+        self._lazy_loader = importlib.util.LazyLoader
+        self._extension_loader = importlib.machinery.ExtensionFileLoader  # imported now: find_spec imports nothing
+
+    def find_spec(self, name, path=None, target=None):
+        if name not in self.names:
+            return None
+        import sys
+
+        for finder in sys.meta_path:
+            if finder is self or not hasattr(finder, "find_spec"):
+                continue
+            spec = finder.find_spec(name, path, target)
+            if spec is not None:
+                break
+        else:
+            return None
+        if not hasattr(spec.loader, "exec_module") or isinstance(spec.loader, self._extension_loader):
+            return spec  # only source/bytecode modules can be deferred
+        spec.loader = self._lazy_loader(spec.loader)
+        return spec
+
+
+def lazy_numpy_submodules(environ=None):
+    """In the console process: import :data:`LAZY_NUMPY_SUBMODULES` lazily (a :class:`LazySubmoduleFinder` first on :data:`sys.meta_path`).
+
+    Saves their execution when scipy's ``from numpy import *`` binds them (0.05-0.1 CPU s of a
+    cold ``dtctl analyze``, docs/speed.md); a command that uses one still gets it whole, on
+    first use.  It must run before those modules are imported (nothing is imported here: not
+    even numpy).  ``DTCTL_EAGER_IMPORTS=1`` in ``environ`` (default ``os.environ``) turns it
+    off.  Only :func:`dtctl.cli.main.main` calls it, never ``import dtctl``.
+
+    Returns
+    -------
+    LazySubmoduleFinder or None
+        The finder installed, or None (opted out, or already installed).
+    """
+    import sys
+
+    environ = os.environ if environ is None else environ
+    if environ.get(EAGER_VARIABLE, "") not in ("", "0"):
+        return None
+    if any(isinstance(finder, LazySubmoduleFinder) for finder in sys.meta_path):
+        return None
+    finder = LazySubmoduleFinder(name for name in LAZY_NUMPY_SUBMODULES if name not in sys.modules)
+    sys.meta_path.insert(0, finder)
+    return finder
