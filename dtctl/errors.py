@@ -55,9 +55,20 @@ class CaseError(DtctlError, ValueError):
         """Build an error with a single issue."""
         return cls(file, [CaseIssue(path, message)])
 
+    @property
+    def is_refusal(self) -> bool:
+        """True when every issue is about a command-line option (``--attraction``, ``--grid`` ...), not the file.
+
+        The file was accepted; what the options ask cannot be done with it (an unstable
+        linearization for ``--attraction``, a grid axis the case does not have).  An issue
+        names an option by its path (``"--grid"``) or, with an empty path, by its message
+        (``"--mu: ..."``).  The exit status is the same (2, bad input); only the header differs.
+        """
+        return all(issue.path.startswith("--") or (not issue.path and issue.message.startswith("--")) for issue in self.issues)
+
     def render(self) -> str:
-        """Human-readable text: the file, then one line per issue."""
-        lines = [f"{self.file}: invalid case file"]
+        """Human-readable text: the file and ``invalid case file`` (or ``refused``, :attr:`is_refusal`), then one line per issue."""
+        lines = [f"{self.file}: {'refused' if self.is_refusal else 'invalid case file'}"]
         lines += [f"  {issue.render()}" for issue in self.issues]
         return "\n".join(lines)
 
