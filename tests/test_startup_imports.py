@@ -75,3 +75,67 @@ def test_simulate_loads_no_plotting_solver_or_cluster_package(tmp_path, engine):
     assert (tmp_path / "out").is_dir() and any((tmp_path / "out").iterdir())
     assert "numpy" in loaded
     assert loaded.isdisjoint(HEAVY), sorted(loaded & set(HEAVY))
+
+
+# the real entry point (main(): the analysis-result cache on); at exit, which watched modules were imported
+MAIN_PROBE = (
+    "import atexit, json, sys\n"
+    "probe = sys.argv.pop(1)\n"
+    "atexit.register(lambda: open(probe, 'w').write(json.dumps([n for n in %r if n in sys.modules])))\n"
+    "sys.argv[0] = 'dtctl'\n"
+    "from dtctl.cli.main import main\n"
+    "main()\n" % (WATCHED,)
+)
+
+
+def test_cached_analyze_imports_no_numpy(tmp_path):
+    # the cache reads only the cache directory of dtctl.sim.jitcache, whose numpy is deferred (dtctl.deferred)
+    (tmp_path / "one.yaml").write_text(ONE_STATE)
+    probe = tmp_path / "probe.json"
+    environ = {k: v for k, v in os.environ.items() if k != "DTCTL_NO_DISK_CACHE"}
+    environ.update({"PYTHONPATH": str(ROOT), "DTCTL_CACHE_DIR": str(tmp_path / "cache")})
+    outputs = []
+    for _ in range(2):  # computes and stores, then replays
+        done = subprocess.run([sys.executable, "-c", MAIN_PROBE, str(probe), "analyze", "one.yaml"], cwd=tmp_path, env=environ,
+                              capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr
+        outputs.append((done.stdout, set(json.loads(probe.read_text()))))
+    (fresh, fresh_loaded), (cached, cached_loaded) = outputs
+    assert "2.08333" in fresh and cached == fresh  # Lambda = 2 / (1 - 0.2^2): the replay is the computed output
+    assert {"numpy", "sympy", "scipy.linalg"} <= fresh_loaded  # the probe sees imports
+    assert cached_loaded.isdisjoint({"numpy", "sympy", "scipy.linalg", "pydantic"}), sorted(cached_loaded)
+
+
+def test_deferred_module_imports_on_first_attribute_access(tmp_path):
+    code = textwrap.dedent(
+        """
+        import json, sys
+        from dtctl.deferred import deferred_module
+        import dtctl.sim.jitcache as jitcache
+        out = {"numpy_after_jitcache": "numpy" in sys.modules}
+        colours = deferred_module("colorsys")
+        out["before"] = "colorsys" in sys.modules
+        out["hsv"] = list(colours.rgb_to_hsv(0.0, 0.0, 1.0))
+        import colorsys
+        out["same"] = colours.rgb_to_hsv is colorsys.rgb_to_hsv and getattr(colours, "nope", 7) == 7
+        try:
+            colours.x = 1
+            out["settable"] = True
+        except AttributeError:
+            out["settable"] = False
+        import numpy
+        # jitcache's writers through the deferred numpy: the same text as through numpy itself
+        out["literal"] = [jitcache._literal(numpy.float64(0.1)), jitcache._literal(numpy.int64(3)), jitcache._literal(numpy.float32)]
+        out["function"] = [jitcache._module_function(numpy.exp), jitcache._module_function(numpy.tanh)]
+        print(json.dumps(out))
+        """
+    )
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout)
+    assert out["numpy_after_jitcache"] is False and out["before"] is False
+    assert out["hsv"] == [2 / 3, 1.0, 1.0]  # pure blue: hue 240 degrees = 2/3 of the circle
+    assert out["same"] is True and out["settable"] is False
+    assert out["literal"] == ["np.float64(0.1)", "3", "np.float32"]
+    assert out["function"] == ["np.exp", "np.tanh"]

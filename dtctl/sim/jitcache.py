@@ -47,7 +47,9 @@ import textwrap
 import types
 from pathlib import Path
 
-import numpy as np
+from dtctl.deferred import deferred_module
+
+np = deferred_module("numpy")  # imported on first use: the analysis-result cache needs only cache_dir (docs/speed.md, start-up)
 
 __all__ = ["CacheInfo", "Uncacheable", "cache_dir", "cache_info", "clear_cache", "disk_cached", "disk_cache_enabled", "kernel_sources"]
 
