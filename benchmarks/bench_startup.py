@@ -25,6 +25,9 @@ Rows:
   the analysis computed) and *cached* (the second call of the same command on a private
   ``DTCTL_CACHE_DIR``: the stored output printed without sympy, scipy or pydantic,
   docs/speed.md), both against the same measurement of the old tree (which has no such cache);
+* each of these rows again *with bytecode* (``PYTHONDONTWRITEBYTECODE`` unset, a private
+  ``PYTHONPYCACHEPREFIX`` per tree, one warm-up run first): what a pip-installed user sees; this
+  machine sets ``PYTHONDONTWRITEBYTECODE=1``, so the plain rows compile every tree's source each run;
 * ``analyze --free T --free beta1`` on ``flexlink-m2`` / ``flexlink-m3``: under 30 s each;
 * ``analyze --attraction`` on ``flexlink-m3``: finishes or refuses in under a minute;
 * writing the signals of a 200,000-step table (16 columns) as CSV and Parquet, against
@@ -53,6 +56,7 @@ sys.path.insert(0, str(ROOT))  # dtctl.testing of this tree (the timed children 
 from dtctl.testing.small_cases import ONE_STATE_CASE  # noqa: E402
 
 HELP_BUDGET_S = 0.3
+ANALYZE_TARGET = 4.0  # issue 13: `dtctl analyze` of a one-state case at least 4x less CPU than the issue's tree (e36341c: --before)
 FORBIDDEN_AT_ANALYZE = ("control", "cvxpy", "numba", "matplotlib", "dask", "scipy.signal", "scipy.optimize")
 
 ONE_STATE = ONE_STATE_CASE
@@ -61,6 +65,7 @@ ONE_STATE = ONE_STATE_CASE
 def _cpu_of(command: list[str], tree: Path, timeout: float, env_extra: dict | None = None) -> float | None:
     """CPU seconds (user + sys) of ``command`` with ``PYTHONPATH=tree`` (and ``env_extra``); None on failure or timeout."""
     env = {**os.environ, "PYTHONPATH": str(tree), **(env_extra or {})}
+    env = {key: value for key, value in env.items() if value is not None}  # None in env_extra: unset (PYTHONDONTWRITEBYTECODE)
     check = subprocess.run([sys.executable, "-c", "import dtctl; print(dtctl.__file__)"], env=env, cwd=tempfile.gettempdir(),
                            capture_output=True, text=True)
     if not check.stdout.startswith(str(tree)):
@@ -77,6 +82,16 @@ def _cpu_of(command: list[str], tree: Path, timeout: float, env_extra: dict | No
         print(f"  (failed with {tree}: {done.stderr.decode(errors='replace').strip().splitlines()[-1:]})")
         return None
     return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def _bytecode(folder: Path, label: str) -> dict:
+    """Environment of a run *with bytecode*, as a pip-installed user has it: a private ``PYTHONPYCACHEPREFIX`` per tree.
+
+    This machine sets ``PYTHONDONTWRITEBYTECODE=1``, so every run compiles each tree's source again;
+    with the variable unset and a prefix of its own per tree (nothing written into the trees; one
+    warm-up run fills it), a run reads the ``.pyc`` files as an installed dtctl would.
+    """
+    return {"PYTHONDONTWRITEBYTECODE": None, "PYTHONPYCACHEPREFIX": str(folder / f"pycache-{label}")}
 
 
 def _best(command, tree, repeat, timeout, env_extra=None):
@@ -243,14 +258,20 @@ def main(argv=None) -> int:
         if args.before is not None:
             print(f"(start-up rows of --before {args.before}: its CPU s / this tree's)")
         for label, command, analyze in short:
-            # interleaved (old, new cold, new cached, --before) x repeat, so that a change of the
+            # interleaved (old, new cold, each with bytecode, new cached, --before) x repeat, so that a change of the
             # machine's load falls on every column alike; the best of each column is kept
-            runs = [("old", args.old, None), ("cold", new_tree, cold)]
+            pyc = {"old": _bytecode(Path(folder), "old"), "new": _bytecode(Path(folder), "new"), "before": _bytecode(Path(folder), "before")}
+            # every tree cold (DTCTL_NO_DISK_CACHE=1): a tree with the analysis-result cache (such as /work/main) must not replay
+            runs = [("old", args.old, cold), ("cold", new_tree, cold), ("old+pyc", args.old, {**cold, **pyc["old"]}),
+                    ("cold+pyc", new_tree, {**cold, **pyc["new"]})]
             if analyze:
                 _cpu_of(command, new_tree, args.timeout, cached)  # the first call computes and stores
                 runs.append(("cached", new_tree, cached))
             if args.before is not None:
-                runs.append(("before", args.before, None))
+                runs += [("before", args.before, cold), ("before+pyc", args.before, {**cold, **pyc["before"]})]
+            for name, tree, extra in runs:
+                if name.endswith("+pyc"):
+                    _cpu_of(command, tree, args.timeout, extra)  # warm-up: writes the tree's bytecode under its prefix
             if analyze:
                 runs.append(("first", new_tree, "fresh"))  # an empty cache each time: computes, then stores
             times = {name: [] for name, _, _ in runs}
@@ -263,10 +284,15 @@ def main(argv=None) -> int:
             olds = [(label, best["old"])] + ([(f"{label} (--before)", best["before"])] if args.before is not None else [])
             for old_label, old in olds:
                 _row(f"{old_label}{', cold (no result cache)' if analyze else ''}", old, best["cold"], args.timeout)
+            pyc_olds = [(label, best["old+pyc"])] + ([(f"{label} (--before)", best["before+pyc"])] if args.before is not None else [])
+            for old_label, old in pyc_olds:
+                _row(f"{old_label}{', cold' if analyze else ''}, with bytecode (.pyc, as installed)", old, best["cold+pyc"], args.timeout)
             for old_label, old in olds if analyze else ():
                 _row(f"{old_label}, cached (same command again)", old, best["cached"], args.timeout)
             if analyze:
                 _row(f"{label}: first call on an empty cache (computes and stores) against cold", best["cold"], best["first"], args.timeout)
+            if label == "dtctl analyze one-state":
+                target = best
         floor = _best([sys.executable, "-c", "import numpy, sympy, scipy.linalg, pydantic, rich.console, rich.table, yaml, click"],
                       new_tree, args.repeat, args.timeout, {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"})
         print(f"| floor: import numpy, sympy, scipy.linalg, pydantic, rich, yaml, click (what cold analyze uses; one BLAS thread) | | {_fmt(floor, 0)} | |")
@@ -282,6 +308,14 @@ def main(argv=None) -> int:
                 _row(label, old, new, args.timeout)
             output_rows()
             simulate_vs_write()
+        references = [("old", args.old)] + ([("before", args.before)] if args.before is not None else [])
+        print(f"\nissue 13 target: cold `dtctl analyze` of a one-state case at least {ANALYZE_TARGET:g}x less CPU than the issue's tree (e36341c)")
+        for reference, tree in references:
+            for suffix, what in (("", "source compiled each run"), ("+pyc", "with bytecode")):
+                old, new = target[reference + suffix], target["cold" + suffix]
+                ratio = None if old is None or not new else old / new
+                verdict = "not measured" if ratio is None else f"{ratio:.2f}x ({'met' if ratio >= ANALYZE_TARGET else 'NOT met'} if {tree} is e36341c)"
+                print(f"  {tree} / this tree, {what}: {verdict}")
         help_cpu = _best(_dtctl("--help"), new_tree, args.repeat, args.timeout)
         print(f"\n`dtctl --help` budget {HELP_BUDGET_S} s: {'ok' if help_cpu is not None and help_cpu < HELP_BUDGET_S else 'FAIL'} ({_fmt(help_cpu, 0)} s CPU)")
         import_budget(new_tree, one)
