@@ -115,7 +115,10 @@ def _row(label, old, new, timeout):
 
 def import_budget(tree: Path, one_state: Path) -> None:
     """Print the heaviest imports of ``dtctl analyze`` (one-state case) and the forbidden ones."""
-    code = ("from dtctl.cli.main import cli\nfrom dtctl.analysis import analyze\nfrom dtctl.case.loader import load_case\n"
+    # the console's process settings first (dtctl.cli.process: one BLAS thread, the lazy numpy submodules), as `dtctl` has them
+    code = ("import os\nfor name in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):\n    os.environ.setdefault(name, '1')\n"
+            "from dtctl.cli.process import lazy_numpy_submodules\nlazy_numpy_submodules()\n"
+            "from dtctl.cli.main import cli\nfrom dtctl.analysis import analyze\nfrom dtctl.case.loader import load_case\n"
             f"analyze(load_case({str(one_state)!r})).to_dict()\nfrom dtctl.cli.render import render_analysis\n"
             "import sys\nprint('\\n'.join(sorted(sys.modules)))")
     env = {**os.environ, "PYTHONPATH": str(tree)}
@@ -293,9 +296,13 @@ def main(argv=None) -> int:
                 _row(f"{label}: first call on an empty cache (computes and stores) against cold", best["cold"], best["first"], args.timeout)
             if label == "dtctl analyze one-state":
                 target = best
-        floor = _best([sys.executable, "-c", "import numpy, sympy, scipy.linalg, pydantic, rich.console, rich.table, yaml, click"],
-                      new_tree, args.repeat, args.timeout, {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"})
+        floor_imports = "import numpy, sympy, scipy.linalg, pydantic, rich.console, rich.table, yaml, click"
+        one_thread = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+        floor = _best([sys.executable, "-c", floor_imports], new_tree, args.repeat, args.timeout, one_thread)
         print(f"| floor: import numpy, sympy, scipy.linalg, pydantic, rich, yaml, click (what cold analyze uses; one BLAS thread) | | {_fmt(floor, 0)} | |")
+        lazy_floor = _best([sys.executable, "-c", "from dtctl.cli.process import lazy_numpy_submodules\nlazy_numpy_submodules()\nimport gc\n"
+                            "gc.disable()\n" + floor_imports], new_tree, args.repeat, args.timeout, one_thread)
+        print(f"| floor with the console's settings (lazy numpy submodules, no collector) | | {_fmt(lazy_floor, 0)} | |")
         if not args.quick:
             long = [
                 (f"analyze --free T --free beta1 {m}", _dtctl("analyze", str(multimode / f"{m}.yaml"), "--free", "T", "--free", "beta1"))
