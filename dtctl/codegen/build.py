@@ -21,6 +21,7 @@ Without the define (the code a board runs) the calls are plain <math.h>.
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import os
 import shutil
@@ -30,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["CFLAGS", "HOOKED", "CompileError", "compile_shared", "compiler", "install_numpy_hooks"]
+__all__ = ["CFLAGS", "HOOKED", "CompileError", "compile_shared", "compiler", "compiler_identity", "install_numpy_hooks"]
 
 CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic")
 """The warnings-as-errors flags every generated file is compiled with (issue 16)."""
@@ -62,8 +63,49 @@ def compiler() -> str:
     return path
 
 
+@functools.lru_cache(maxsize=None)
+def _identity(path: str, mtime_ns: int, size: int) -> str:
+    try:
+        done = subprocess.run([path, "--version"], capture_output=True, text=True, check=False, timeout=30)  # noqa: S603 - the compiler
+        first = (done.stdout or done.stderr).strip().splitlines()
+    except (OSError, subprocess.SubprocessError):
+        first = []
+    return f"{path} {first[0] if first else 'unknown version'}"
+
+
+def compiler_identity(cc: str | None = None) -> str:
+    """The compiler's path and the first line of its ``--version`` (asked once per process and binary).
+
+    Part of every build's content hash (:func:`compile_shared`) and of the
+    stack measurements' cache key (:mod:`dtctl.codegen.stack_cache`), so that
+    another compiler, or the same one upgraded in place, builds again.
+
+    Parameters
+    ----------
+    cc : str, optional
+        The compiler's path (default :func:`compiler`).
+
+    Returns
+    -------
+    str
+        E.g. ``"/usr/bin/cc cc (Debian 12.2.0-14+deb12u1) 12.2.0"``.
+
+    Raises
+    ------
+    CompileError
+        When no compiler is found.
+    """
+    path = os.path.realpath(cc or compiler())
+    stat = os.stat(path)
+    return _identity(path, stat.st_mtime_ns, stat.st_size)
+
+
 def compile_shared(source: str, header: str, name: str, *, defines=(), directory=None, stack_usage: bool = False) -> Path:
     """Compile one generated translation unit into a shared library (cached by content).
+
+    The build folder is named after the SHA-256 of the source, the header, the
+    defines, :data:`CFLAGS` and :func:`compiler_identity`: a library is reused
+    only for the same text built the same way by the same compiler.
 
     Parameters
     ----------
@@ -90,7 +132,8 @@ def compile_shared(source: str, header: str, name: str, *, defines=(), directory
     CompileError
     """
     cc = compiler()
-    digest = hashlib.sha256("\0".join([source, header, *defines, str(stack_usage)]).encode()).hexdigest()[:16]
+    # the content, the flags and the compiler (path and version): any of them changed builds again
+    digest = hashlib.sha256("\0".join([source, header, *defines, str(stack_usage), *CFLAGS, compiler_identity(cc)]).encode()).hexdigest()[:16]
     root = Path(directory) if directory is not None else Path(tempfile.gettempdir()) / f"dtctl-codegen-{os.getuid()}"
     build = root / digest
     library = build / f"lib{name}.so"

@@ -14,7 +14,7 @@ from dtctl.codegen.build import compile_shared
 from dtctl.codegen.generate import generate_controller
 from dtctl.codegen.sil import load_controller, run_batch_c
 
-__all__ = ["NOT_ARITHMETIC", "controller_cost", "run_c", "stack_bytes"]
+__all__ = ["NOT_ARITHMETIC", "controller_cost", "measure_stack_bytes", "run_c", "stack_bytes"]
 
 NOT_ARITHMETIC = ("compare", "select")
 """Operation types counted apart from ``operations_per_sample``: comparisons and the selects (conditional moves) of the guards."""
@@ -47,11 +47,11 @@ def run_c(spec, analysis, compiled, reference_values, *, progress=None, hooks: b
 
 
 def stack_bytes(generated) -> int:
-    """Stack bytes of one ``step`` call: the frames GCC reports (``-fstack-usage``) summed over the generated functions.
+    """Stack bytes of one ``step`` call (:func:`measure_stack_bytes`), measured once per C text and compiler.
 
-    An upper bound of the deepest call chain (there is no recursion, and
-    functions GCC inlines into ``step`` are counted in its frame and again in
-    their own).
+    The measurement is kept in the disk cache of :mod:`dtctl.codegen.stack_cache`
+    (keyed by the generated source and header, the flags and the compiler's
+    identity), so a report made again does not compile the controllers again.
 
     Parameters
     ----------
@@ -61,7 +61,29 @@ def stack_bytes(generated) -> int:
     -------
     int
     """
-    library = compile_shared(generated.source, generated.header, generated.prefix, stack_usage=True)
+    from dtctl.codegen.stack_cache import cached_stack_bytes
+
+    return cached_stack_bytes(generated.source, generated.header, lambda: measure_stack_bytes(generated))
+
+
+def measure_stack_bytes(generated, directory=None) -> int:
+    """Stack bytes of one ``step`` call: the frames GCC reports (``-fstack-usage``) summed over the generated functions.
+
+    An upper bound of the deepest call chain (there is no recursion, and
+    functions GCC inlines into ``step`` are counted in its frame and again in
+    their own).
+
+    Parameters
+    ----------
+    generated : dtctl.codegen.generate.GeneratedController
+    directory : path, optional
+        Where to build (:func:`dtctl.codegen.build.compile_shared`'s default otherwise).
+
+    Returns
+    -------
+    int
+    """
+    library = compile_shared(generated.source, generated.header, generated.prefix, stack_usage=True, directory=directory)
     reports = sorted(library.parent.glob("*.su"))  # GCC names it after the output or the source, by version
     if not reports:
         return 0
