@@ -21,7 +21,6 @@ Without the define (the code a board runs) the calls are plain <math.h>.
 from __future__ import annotations
 
 import ctypes
-import functools
 import hashlib
 import os
 import shutil
@@ -63,22 +62,13 @@ def compiler() -> str:
     return path
 
 
-@functools.lru_cache(maxsize=None)
-def _identity(path: str, mtime_ns: int, size: int) -> str:
-    try:
-        done = subprocess.run([path, "--version"], capture_output=True, text=True, check=False, timeout=30)  # noqa: S603 - the compiler
-        first = (done.stdout or done.stderr).strip().splitlines()
-    except (OSError, subprocess.SubprocessError):
-        first = []
-    return f"{path} {first[0] if first else 'unknown version'}"
-
-
 def compiler_identity(cc: str | None = None) -> str:
-    """The compiler's path and the first line of its ``--version`` (asked once per process and binary).
+    """The compiler's resolved path, size and modification time, and the first line of its ``--version``.
 
     Part of every build's content hash (:func:`compile_shared`) and of the
     stack measurements' cache key (:mod:`dtctl.codegen.stack_cache`), so that
-    another compiler, or the same one upgraded in place, builds again.
+    another compiler, or the same one upgraded in place, builds again.  Asked
+    on each call (``cc --version`` takes about 3 ms): nothing is kept.
 
     Parameters
     ----------
@@ -88,7 +78,7 @@ def compiler_identity(cc: str | None = None) -> str:
     Returns
     -------
     str
-        E.g. ``"/usr/bin/cc cc (Debian 12.2.0-14+deb12u1) 12.2.0"``.
+        E.g. ``"/usr/bin/x86_64-linux-gnu-gcc-12 922328 1672345678000000000 cc (Debian 12.2.0-14+deb12u1) 12.2.0"``.
 
     Raises
     ------
@@ -96,8 +86,13 @@ def compiler_identity(cc: str | None = None) -> str:
         When no compiler is found.
     """
     path = os.path.realpath(cc or compiler())
-    stat = os.stat(path)
-    return _identity(path, stat.st_mtime_ns, stat.st_size)
+    try:
+        stat = os.stat(path)
+        done = subprocess.run([path, "--version"], capture_output=True, text=True, check=False, timeout=30)  # noqa: S603 - the compiler
+        first = (done.stdout or done.stderr).strip().splitlines()
+    except (OSError, subprocess.SubprocessError) as exc:
+        raise CompileError(f"cannot run the C compiler {path}: {exc}") from None
+    return f"{path} {stat.st_size} {stat.st_mtime_ns} {first[0] if first else 'unknown version'}"
 
 
 def compile_shared(source: str, header: str, name: str, *, defines=(), directory=None, stack_usage: bool = False) -> Path:
