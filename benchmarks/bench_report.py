@@ -139,6 +139,32 @@ def phase_tables(timings: list) -> str:
     return "\n".join(lines)
 
 
+def worker_table(timings: list) -> str:
+    """Markdown: per worker process, its tasks in order, busy wall seconds and when it finished (from the first task's start).
+
+    The difference between the last and the first worker to finish is the
+    tail during which a core had no report task left: what a better order
+    of the tasks (or a split of the longest) can win back.
+    """
+    tasks = [t for t in timings if "wall" in t]
+    if not tasks:
+        return ""
+    origin = min(t["wall"][0] for t in tasks)
+    workers: dict = {}
+    for task in sorted(tasks, key=lambda t: t["wall"][0]):
+        workers.setdefault(task["worker"], []).append(task)
+    lines = ["| worker | tasks | busy wall s | finished at s | longest task (wall s) |", "| --- | --: | --: | --: | --- |"]
+    ends = []
+    for index, (pid, mine) in enumerate(sorted(workers.items(), key=lambda item: item[1][0]["wall"][0])):
+        busy = sum(t["wall"][1] - t["wall"][0] for t in mine)
+        end = max(t["wall"][1] for t in mine) - origin
+        ends.append(end)
+        longest = max(mine, key=lambda t: t["wall"][1] - t["wall"][0])
+        lines.append(f"| {index + 1} | {len(mine)} | {busy:.1f} | {end:.1f} | {longest['task'][:50]} ({longest['wall'][1] - longest['wall'][0]:.1f}) |")
+    lines += ["", f"idle tail (last worker done - first worker done): {max(ends) - min(ends):.1f} s"]
+    return "\n".join(lines)
+
+
 def _row(label: str, cache: str, result: dict) -> str:
     status = "timeout" if result["status"] is None else str(result["status"])
     return (f"| {label} | {cache} | {result['cases']} | {result['wall']:.1f} | {result['cpu']:.1f} | {status} | "
@@ -181,6 +207,10 @@ def main(argv=None) -> int:
         if timings:
             print(f"\nCPU per phase, this tree, {cache} kernel cache:\n")
             print(phase_tables(timings))
+            workers = worker_table(timings)
+            if workers:
+                print(f"\nWorkers, this tree, {cache} kernel cache (wall clock of the tasks):\n")
+                print(workers)
     if not args.no_old:
         print()
         for cache in modes:

@@ -132,3 +132,24 @@ def test_one_analysis_per_case_serves_the_runs_and_the_report(monkeypatch):
     assert full.to_dict() == separate.to_dict()  # Jury conditions and intervals as before
     plain = analysis_module.analyze(case)
     assert result.form.xi == plain.form.xi and result.zero.jacobian == plain.zero.jacobian  # what the runs use: unchanged
+
+
+def test_observer_runs_are_weighted_and_spread_over_the_test_beds_parts():
+    """The test-bed's observer runs (numpy, 3-7 CPU s each) dominate its tasks: they are split evenly, not by samples only.
+
+    Before the observer factor the parts got {fig6.12-joint, -ekf, -luenberger, fig6.10-joint, fig6.11-joint}
+    and {fig6.9-joint}: 38 against 8.5 CPU s of numpy runs (bench_report.py's phases, load 7).
+    """
+    from dtctl.report.collect import OBSERVER_COST, ZOH_COST, _cost, _tasks
+
+    case = load_case(CASES / "flexlink-testbed.yaml")
+    scenarios = case.spec.scenarios
+    assert _cost(case, "fig6.12-joint") == 1600 * ZOH_COST * OBSERVER_COST["joint-ekf"]
+    assert _cost(case, "fig6.9-filtered-rls") == _cost(case, "fig6.9") == 700 * ZOH_COST  # type filter: no prediction
+    predicting = {n for n, s in scenarios.items() if s.observer is not None and s.observer.type in OBSERVER_COST}
+    assert len(predicting) == 6
+    tasks = _tasks([case], None, 2)
+    weights = [sum(_cost(case, n) for n in names if n in predicting) for _, _, names in tasks]
+    # LPT over the runs: the parts' observer weights differ by less than the largest observer run
+    assert abs(weights[0] - weights[1]) < max(_cost(case, n) for n in predicting)
+    assert all(len(predicting & set(names)) >= 2 for _, _, names in tasks)

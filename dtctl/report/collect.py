@@ -483,10 +483,11 @@ def loop_lock(sha256: str, loop: tuple, wait: bool = True):
 
 
 def _worker_task(shared, path: str, sha256: str, names: tuple) -> tuple[str, tuple, dict, tuple]:
-    """:func:`_worker_runs`, with the task's scenario names and (process id, its CPU seconds before the task) for the timings."""
-    start = (os.getpid(), time.process_time())
+    """:func:`_worker_runs`, with the task's scenario names and (process id, its CPU seconds before the task,
+    the task's wall-clock start and end, :func:`time.time`) for the timings."""
+    pid, before, began = os.getpid(), time.process_time(), time.time()
     file, outcome = _worker_runs(shared, path, sha256, names)
-    return file, names, outcome, start
+    return file, names, outcome, (pid, before, began, time.time())
 
 
 def _unpack(outcome: dict) -> dict:
@@ -496,9 +497,23 @@ def _unpack(outcome: dict) -> dict:
     return outcome["runs"]
 
 
+OBSERVER_COST = {"ekf": 6.0, "joint-ekf": 6.0, "luenberger": 3.0}
+"""How many times a run's cost an observer with a prediction model multiplies, by observer type, for scheduling.
+
+Such runs stay on the numpy engine (:func:`_plan`), where the observer's prediction dominates:
+the test-bed's fig6.9-ekf and fig6.9-joint took 6.8 and 6.1 CPU s for 700 samples, fig6.9-luenberger
+2.9 s, against 1.0-1.7 s for a 700-sample test-bed or ZOH run without an observer on numpy
+(``benchmarks/bench_report.py`` at load 7; ch3-output's EKF runs on its discrete map: about 8x its
+runs without).  An observer of ``type: filter`` (no prediction) costs nothing extra."""
+
+
 def _cost(case: Case, name: str) -> float:
+    """The relative cost of scenario ``name`` for balancing the tasks: samples x (:data:`ZOH_COST` for a
+    continuous plant) x (:data:`OBSERVER_COST` for an observer with a prediction model)."""
     scenario = case.spec.scenarios[name]
-    return scenario.steps * (ZOH_COST if scenario.plant != "discrete" else 1.0)
+    observer = getattr(scenario, "observer", None)
+    factor = OBSERVER_COST.get(getattr(observer, "type", None), 1.0) if observer is not None else 1.0
+    return scenario.steps * (ZOH_COST if scenario.plant != "discrete" else 1.0) * factor
 
 
 def _loop_group(case: Case, name: str):
@@ -593,9 +608,10 @@ def collect_many(cases, scenarios=None, command: str = "", attraction: bool = Tr
         Worker processes (default 1: everything in this process); None for
         :func:`default_jobs`.
     timings : list, optional
-        When given, one ``{"task": label, "phases": PhaseClock.as_dict()}``
-        is appended per worker task and one per case's analyses in this
-        process (``benchmarks/bench_report.py --phases``); with ``jobs`` 1
+        When given, one ``{"task": label, "phases": PhaseClock.as_dict(),
+        "worker": pid, "wall": [start, end]}`` (:func:`time.time` seconds) is
+        appended per worker task and one per case's analyses in this
+        process (``benchmarks/bench_report.py --cold``); with ``jobs`` 1
         nothing is appended.
 
     Returns
@@ -650,11 +666,12 @@ def collect_many(cases, scenarios=None, command: str = "", attraction: bool = Tr
             raise failure[0]
     finished: dict = {}
     started: dict = {}  # worker process -> its CPU before its first task (start-up and imports)
-    for file, names, outcome, (pid, before) in outcomes:
+    for file, names, outcome, (pid, before, began, ended) in outcomes:
         finished.setdefault(file, {}).update(_unpack(outcome))
         started[pid] = min(before, started.get(pid, before))
         if timings is not None and "phases" in outcome:
-            timings.append({"task": f"{Path(file).stem}: {', '.join(names)}", "phases": outcome["phases"]})
+            timings.append({"task": f"{Path(file).stem}: {', '.join(names)}", "phases": outcome["phases"],
+                            "worker": pid, "wall": [began, ended]})  # when it ran, where: the bench's critical path
     if timings is not None:
         timings.append({"task": "calling process: analyses", "phases": clock.as_dict()})
         timings.extend({"task": f"worker {pid}: start", "phases": {"worker start (imports)": {"cpu": cpu, "wall": 0.0}}}
