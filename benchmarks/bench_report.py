@@ -71,6 +71,9 @@ def write_reports(*args, **options):
     with clock.phase("render and write the reports"):
         return write(*args, **options)
 collect.collect_many, html.write_reports = collect_many, write_reports
+import os
+if os.environ.get("DTCTL_BENCH_SCHEDULE") == "samples":  # --schedules: the tasks balanced by samples only (before session 7)
+    collect.OBSERVER_COST.clear()
 clock.add("imports and start", time.process_time())
 target, sys.argv = sys.argv[1], ["dtctl", *sys.argv[2:]]
 try:
@@ -90,9 +93,15 @@ def supports_timings(tree: Path, env: dict) -> bool:
     return done.stdout.strip() == "True"
 
 
-def run_report(tree: Path, cache: Path, jobs: int, timeout: float, phases: bool = False) -> dict:
-    """Wall and CPU seconds of one ``dtctl report`` of ``tree``'s cases into a temporary folder (and its phases when asked and possible)."""
+def run_report(tree: Path, cache: Path, jobs: int, timeout: float, phases: bool = False, schedule: str | None = None) -> dict:
+    """Wall and CPU seconds of one ``dtctl report`` of ``tree``'s cases into a temporary folder (and its phases when asked and possible).
+
+    ``schedule="samples"`` (this tree, with the phases) balances the tasks by samples only, as before session 7.
+    """
     env = {**os.environ, "PYTHONPATH": str(tree), "DTCTL_CACHE_DIR": str(cache)}
+    env.pop("DTCTL_BENCH_SCHEDULE", None)
+    if schedule:
+        env["DTCTL_BENCH_SCHEDULE"] = schedule
     env.pop("DTCTL_NO_DISK_CACHE", None)
     check = subprocess.run([sys.executable, "-c", "import dtctl; print(dtctl.__file__)"], env=env, cwd=tempfile.gettempdir(),
                            capture_output=True, text=True)
@@ -171,6 +180,26 @@ def _row(label: str, cache: str, result: dict) -> str:
             f"{result['reports']} | {result['load']:.1f} |")
 
 
+def compare_schedules(jobs: int, timeout: float, rounds: int) -> int:
+    """``--schedules N``: this tree warm, the tasks ordered by samples only against with the observer weights."""
+    print(f"dtctl report of every shipped case, this tree, --jobs {jobs}, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}\n")
+    with tempfile.TemporaryDirectory(prefix="dtctl-bench-cache-") as caches:
+        folder = Path(caches) / "shared"
+        fill = run_report(ROOT, folder, jobs, timeout, phases=True)
+        print(f"cold fill: wall {fill['wall']:.1f} s, CPU {fill['cpu']:.1f} s, load {fill['load']:.1f}\n")
+        rows = []
+        for index in range(rounds):
+            for schedule in (("samples", "weighted") if index % 2 == 0 else ("weighted", "samples")):
+                result = run_report(ROOT, folder, jobs, timeout, phases=True, schedule=schedule)
+                timings = result["timings"] or []
+                tail = worker_table(timings).rsplit(":", 1)[-1].strip() if timings else "?"
+                rows.append((schedule, result, tail))
+                print(f"| {schedule} | wall {result['wall']:.1f} | CPU {result['cpu']:.1f} | exit {result['status']} | idle tail {tail} | "
+                      f"load {result['load']:.1f} |", flush=True)
+                print(worker_table(timings) + "\n", flush=True)
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--old", type=Path, default=Path("/work/main"), help="the tree to compare with (default /work/main)")
@@ -182,8 +211,13 @@ def main(argv=None) -> int:
     parser.add_argument("--warm", action="store_true",
                         help="warm rows from one shared cache: this tree cold (it fills the cache), then the old tree and this one warm "
                              "(the trees must compile the same kernel sources: check `git diff --stat OLD -- dtctl/sim`)")
+    parser.add_argument("--schedules", type=int, default=0, metavar="N",
+                        help="this tree only: fill a cache cold, then N warm rounds of the tasks balanced by samples only "
+                             "against balanced with the observers' weights (interleaved), with the per-worker tables")
     args = parser.parse_args(argv)
     ONLY[:] = args.case
+    if args.schedules:
+        return compare_schedules(args.jobs, args.timeout, args.schedules)
     modes = ("cold",) if args.cold else ("cold", "warm")
     trees = [("new (this tree)", ROOT)] if args.no_old else [("old", args.old.resolve()), ("new (this tree)", ROOT)]
     print(f"dtctl report of every shipped case, --jobs {args.jobs}, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}\n")
