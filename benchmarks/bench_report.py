@@ -37,6 +37,7 @@ import argparse
 import json
 import os
 import resource
+import shutil
 import signal
 import subprocess
 import sys
@@ -93,10 +94,12 @@ def supports_timings(tree: Path, env: dict) -> bool:
     return done.stdout.strip() == "True"
 
 
-def run_report(tree: Path, cache: Path, jobs: int, timeout: float, phases: bool = False, schedule: str | None = None) -> dict:
+def run_report(tree: Path, cache: Path, jobs: int, timeout: float, phases: bool = False, schedule: str | None = None,
+               keep: Path | None = None) -> dict:
     """Wall and CPU seconds of one ``dtctl report`` of ``tree``'s cases into a temporary folder (and its phases when asked and possible).
 
     ``schedule="samples"`` (this tree, with the phases) balances the tasks by samples only, as before session 7.
+    ``keep``: copy the reports there (to compare the trees' ``*.results.json``).
     """
     env = {**os.environ, "PYTHONPATH": str(tree), "DTCTL_CACHE_DIR": str(cache)}
     env.pop("DTCTL_BENCH_SCHEDULE", None)
@@ -126,6 +129,8 @@ def run_report(tree: Path, cache: Path, jobs: int, timeout: float, phases: bool 
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         reports = len([p for p in (Path(out) / "reports").glob("*.html") if p.name != "index.html"])
         timings = json.loads(timing_file.read_text()) if phases and timing_file.is_file() else None
+        if keep is not None and (Path(out) / "reports").is_dir():
+            shutil.copytree(Path(out) / "reports", keep, dirs_exist_ok=True)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return {"wall": wall, "cpu": cpu, "status": status, "reports": reports, "cases": len(case_files(tree)),
             "load": os.getloadavg()[0], "timings": timings}
@@ -153,7 +158,9 @@ def worker_table(timings: list) -> str:
 
     The difference between the last and the first worker to finish is the
     tail during which a core had no report task left: what a better order
-    of the tasks (or a split of the longest) can win back.
+    of the tasks (or a split of the longest) can win back.  The CPU seconds
+    of a worker's tasks do not depend much on the load: their largest is the
+    wall time the report would take on two idle cores at best.
     """
     tasks = [t for t in timings if "wall" in t]
     if not tasks:
@@ -162,16 +169,53 @@ def worker_table(timings: list) -> str:
     workers: dict = {}
     for task in sorted(tasks, key=lambda t: t["wall"][0]):
         workers.setdefault(task["worker"], []).append(task)
-    lines = ["| worker | tasks | busy wall s | finished at s | longest task (wall s) |", "| --- | --: | --: | --: | --- |"]
+    lines = ["| worker | tasks | CPU s of its tasks | busy wall s | finished at s | longest task (wall s) |",
+             "| --- | --: | --: | --: | --: | --- |"]
     ends = []
     for index, (pid, mine) in enumerate(sorted(workers.items(), key=lambda item: item[1][0]["wall"][0])):
         busy = sum(t["wall"][1] - t["wall"][0] for t in mine)
         end = max(t["wall"][1] for t in mine) - origin
         ends.append(end)
         longest = max(mine, key=lambda t: t["wall"][1] - t["wall"][0])
-        lines.append(f"| {index + 1} | {len(mine)} | {busy:.1f} | {end:.1f} | {longest['task'][:50]} ({longest['wall'][1] - longest['wall'][0]:.1f}) |")
+        cpu = sum(value["cpu"] for t in mine for value in t["phases"].values())
+        lines.append(f"| {index + 1} | {len(mine)} | {cpu:.1f} | {busy:.1f} | {end:.1f} | {longest['task'][:50]} ({longest['wall'][1] - longest['wall'][0]:.1f}) |")
     lines += ["", f"idle tail (last worker done - first worker done): {max(ends) - min(ends):.1f} s"]
     return "\n".join(lines)
+
+
+def _leaves(value, path=""):
+    if isinstance(value, dict):
+        for key in sorted(value):
+            yield from _leaves(value[key], f"{path}.{key}")
+    elif isinstance(value, list):
+        for index, item in enumerate(value):
+            yield from _leaves(item, f"{path}[{index}]")
+    else:
+        yield path, value
+
+
+def compare_results(first: Path, second: Path) -> str:
+    """How many values of the ``runs`` and ``analysis`` of each ``*.results.json`` differ between two folders of reports.
+
+    Exact comparison (``==`` on the parsed JSON: bit for bit for the floats, which JSON writes with ``repr``);
+    the provenance (date, command, paths) is left out.
+    """
+    lines, total = [], 0
+    for path in sorted(first.glob("*.results.json")):
+        other = second / path.name
+        if not other.is_file():
+            lines.append(f"{path.name}: missing in {second.name}")
+            continue
+        a, b = json.loads(path.read_text()), json.loads(other.read_text())
+        left = dict(_leaves({k: a.get(k) for k in ("runs", "analysis")}))
+        right = dict(_leaves({k: b.get(k) for k in ("runs", "analysis")}))
+        differ = sorted(k for k in left.keys() | right.keys() if left.get(k, "<absent>") != right.get(k, "<absent>"))
+        total += len(differ)
+        if differ:
+            lines.append(f"{path.name}: {len(differ)} of {len(left)} values differ, e.g. {differ[:3]}")
+        else:
+            lines.append(f"{path.name}: all {len(left)} values equal")
+    return "\n".join([*lines, f"values that differ: {total}"])
 
 
 def _row(label: str, cache: str, result: dict) -> str:
@@ -211,6 +255,8 @@ def main(argv=None) -> int:
     parser.add_argument("--warm", action="store_true",
                         help="warm rows from one shared cache: this tree cold (it fills the cache), then the old tree and this one warm "
                              "(the trees must compile the same kernel sources: check `git diff --stat OLD -- dtctl/sim`)")
+    parser.add_argument("--keep", type=Path, default=None, metavar="DIR",
+                        help="keep each row's reports in DIR/<tree>-<cache>/ (compare the trees' *.results.json)")
     parser.add_argument("--schedules", type=int, default=0, metavar="N",
                         help="this tree only: fill a cache cold, then N warm rounds of the tasks balanced by samples only "
                              "against balanced with the observers' weights (interleaved), with the per-worker tables")
@@ -231,7 +277,8 @@ def main(argv=None) -> int:
             plan = [((label, tree), cache) for cache in modes for label, tree in trees]
         for (label, tree), cache in plan:
             folder = Path(caches) / ("shared" if args.warm else label.split()[0])  # per tree: warm means warmed by its cold run
-            results[label, cache] = run_report(tree, folder, args.jobs, args.timeout, phases=label.startswith("new"))
+            keep = args.keep / f"{label.split()[0]}-{cache}" if args.keep is not None else None
+            results[label, cache] = run_report(tree, folder, args.jobs, args.timeout, phases=label.startswith("new"), keep=keep)
             print(_row(label, cache, results[label, cache]), flush=True)
     modes = ("cold", "warm")
     if args.warm or args.cold:
@@ -245,6 +292,11 @@ def main(argv=None) -> int:
             if workers:
                 print(f"\nWorkers, this tree, {cache} kernel cache (wall clock of the tasks):\n")
                 print(workers)
+    if args.keep is not None and not args.no_old:
+        for cache in modes:
+            if (args.keep / f"old-{cache}").is_dir() and (args.keep / f"new-{cache}").is_dir():
+                print(f"\nresults.json, old against new, {cache}:\n")
+                print(compare_results(args.keep / f"old-{cache}", args.keep / f"new-{cache}"))
     if not args.no_old:
         print()
         for cache in modes:

@@ -153,3 +153,29 @@ def test_observer_runs_are_weighted_and_spread_over_the_test_beds_parts():
     # LPT over the runs: the parts' observer weights differ by less than the largest observer run
     assert abs(weights[0] - weights[1]) < max(_cost(case, n) for n in predicting)
     assert all(len(predicting & set(names)) >= 2 for _, _, names in tasks)
+
+
+def test_timings_say_when_and_where_each_task_ran(monkeypatch):
+    """collect_many's timings: each worker task with its process and wall-clock span (bench_report's per-worker table).
+
+    The tasks run on the serial runner here (no worker processes to start: about 2 s instead of 20 at load 9);
+    the timing code is the same in a worker.
+    """
+    import os
+
+    from dtctl.report.collect import collect_many
+    from dtctl.sweep import runners
+
+    monkeypatch.setattr(runners, "make_runner", lambda workers=None, scheduler=None: runners.SerialRunner())
+    case = load_case(CASES / "ch5-io.yaml")
+    timings = []
+    before = time.time()
+    collect_many([case], None, attraction=False, jobs=2, timings=timings)
+    after = time.time()
+    tasks = [t for t in timings if "wall" in t]
+    assert len(tasks) == 2  # ch5-io's two scenarios, one task each on two jobs
+    assert sorted(n for t in tasks for n in t["task"].split(": ", 1)[1].split(", ")) == sorted(case.spec.scenarios)
+    spans = sorted(t["wall"] for t in tasks)
+    assert before <= spans[0][0] <= spans[0][1] <= spans[1][0] <= spans[1][1] <= after  # in this call, one after the other
+    assert all(t["worker"] == os.getpid() for t in tasks)
+    assert all(t["phases"] for t in tasks)
