@@ -29,6 +29,19 @@ runs, the figures, the analyses and the rendering in the calling process) and
 prints them as a second table::
 
     python benchmarks/bench_report.py --no-old --cold      # one cold report of this tree, with its phases
+
+A third table gives, per worker process, the CPU seconds of its tasks, its busy
+wall time and when it finished: the largest CPU figure is what the report
+would take on two idle cores at best, and the "idle tail" (the last worker's
+finish less the first's) is what a better order of the tasks could win back.
+``--keep DIR`` keeps every row's reports and compares the two trees'
+``*.results.json`` value by value (exact ``==``: bit for bit).  ``--schedules N``
+(this tree only) fills a cache cold, then makes N warm rounds with the tasks
+balanced by samples only (as before session 7) and with the observers'
+weights (:data:`dtctl.report.collect.OBSERVER_COST`), interleaved::
+
+    python benchmarks/bench_report.py --keep /tmp/reports --timeout 1500
+    python benchmarks/bench_report.py --schedules 1 --case flexlink-testbed
 """
 
 from __future__ import annotations
