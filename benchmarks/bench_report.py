@@ -29,6 +29,19 @@ runs, the figures, the analyses and the rendering in the calling process) and
 prints them as a second table::
 
     python benchmarks/bench_report.py --no-old --cold      # one cold report of this tree, with its phases
+
+A third table gives, per worker process, the CPU seconds of its tasks, its busy
+wall time and when it finished: the largest CPU figure is what the report
+would take on two idle cores at best, and the "idle tail" (the last worker's
+finish less the first's) is what a better order of the tasks could win back.
+``--keep DIR`` keeps every row's reports and compares the two trees'
+``*.results.json`` value by value (exact ``==``: bit for bit).  ``--schedules N``
+(this tree only) fills a cache cold, then makes N warm rounds with the tasks
+balanced by samples only (as before session 7) and with the observers'
+weights (:data:`dtctl.report.collect.OBSERVER_COST`), interleaved::
+
+    python benchmarks/bench_report.py --keep /tmp/reports --timeout 1500
+    python benchmarks/bench_report.py --schedules 1 --case flexlink-testbed
 """
 
 from __future__ import annotations
@@ -37,6 +50,7 @@ import argparse
 import json
 import os
 import resource
+import shutil
 import signal
 import subprocess
 import sys
@@ -71,6 +85,9 @@ def write_reports(*args, **options):
     with clock.phase("render and write the reports"):
         return write(*args, **options)
 collect.collect_many, html.write_reports = collect_many, write_reports
+import os
+if os.environ.get("DTCTL_BENCH_SCHEDULE") == "samples":  # --schedules: the tasks balanced by samples only (before session 7)
+    collect.OBSERVER_COST.clear()
 clock.add("imports and start", time.process_time())
 target, sys.argv = sys.argv[1], ["dtctl", *sys.argv[2:]]
 try:
@@ -90,9 +107,17 @@ def supports_timings(tree: Path, env: dict) -> bool:
     return done.stdout.strip() == "True"
 
 
-def run_report(tree: Path, cache: Path, jobs: int, timeout: float, phases: bool = False) -> dict:
-    """Wall and CPU seconds of one ``dtctl report`` of ``tree``'s cases into a temporary folder (and its phases when asked and possible)."""
+def run_report(tree: Path, cache: Path, jobs: int, timeout: float, phases: bool = False, schedule: str | None = None,
+               keep: Path | None = None) -> dict:
+    """Wall and CPU seconds of one ``dtctl report`` of ``tree``'s cases into a temporary folder (and its phases when asked and possible).
+
+    ``schedule="samples"`` (this tree, with the phases) balances the tasks by samples only, as before session 7.
+    ``keep``: copy the reports there (to compare the trees' ``*.results.json``).
+    """
     env = {**os.environ, "PYTHONPATH": str(tree), "DTCTL_CACHE_DIR": str(cache)}
+    env.pop("DTCTL_BENCH_SCHEDULE", None)
+    if schedule:
+        env["DTCTL_BENCH_SCHEDULE"] = schedule
     env.pop("DTCTL_NO_DISK_CACHE", None)
     check = subprocess.run([sys.executable, "-c", "import dtctl; print(dtctl.__file__)"], env=env, cwd=tempfile.gettempdir(),
                            capture_output=True, text=True)
@@ -117,6 +142,8 @@ def run_report(tree: Path, cache: Path, jobs: int, timeout: float, phases: bool 
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         reports = len([p for p in (Path(out) / "reports").glob("*.html") if p.name != "index.html"])
         timings = json.loads(timing_file.read_text()) if phases and timing_file.is_file() else None
+        if keep is not None and (Path(out) / "reports").is_dir():
+            shutil.copytree(Path(out) / "reports", keep, dirs_exist_ok=True)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return {"wall": wall, "cpu": cpu, "status": status, "reports": reports, "cases": len(case_files(tree)),
             "load": os.getloadavg()[0], "timings": timings}
@@ -139,10 +166,95 @@ def phase_tables(timings: list) -> str:
     return "\n".join(lines)
 
 
+def worker_table(timings: list) -> str:
+    """Markdown: per worker process, its tasks in order, busy wall seconds and when it finished (from the first task's start).
+
+    The difference between the last and the first worker to finish is the
+    tail during which a core had no report task left: what a better order
+    of the tasks (or a split of the longest) can win back.  The CPU seconds
+    of a worker's tasks do not depend much on the load: their largest is the
+    wall time the report would take on two idle cores at best.
+    """
+    tasks = [t for t in timings if "wall" in t]
+    if not tasks:
+        return ""
+    origin = min(t["wall"][0] for t in tasks)
+    workers: dict = {}
+    for task in sorted(tasks, key=lambda t: t["wall"][0]):
+        workers.setdefault(task["worker"], []).append(task)
+    lines = ["| worker | tasks | CPU s of its tasks | busy wall s | finished at s | longest task (wall s) |",
+             "| --- | --: | --: | --: | --: | --- |"]
+    ends = []
+    for index, (pid, mine) in enumerate(sorted(workers.items(), key=lambda item: item[1][0]["wall"][0])):
+        busy = sum(t["wall"][1] - t["wall"][0] for t in mine)
+        end = max(t["wall"][1] for t in mine) - origin
+        ends.append(end)
+        longest = max(mine, key=lambda t: t["wall"][1] - t["wall"][0])
+        cpu = sum(value["cpu"] for t in mine for value in t["phases"].values())
+        lines.append(f"| {index + 1} | {len(mine)} | {cpu:.1f} | {busy:.1f} | {end:.1f} | {longest['task'][:50]} ({longest['wall'][1] - longest['wall'][0]:.1f}) |")
+    lines += ["", f"idle tail (last worker done - first worker done): {max(ends) - min(ends):.1f} s"]
+    return "\n".join(lines)
+
+
+def _leaves(value, path=""):
+    if isinstance(value, dict):
+        for key in sorted(value):
+            yield from _leaves(value[key], f"{path}.{key}")
+    elif isinstance(value, list):
+        for index, item in enumerate(value):
+            yield from _leaves(item, f"{path}[{index}]")
+    else:
+        yield path, value
+
+
+def compare_results(first: Path, second: Path) -> str:
+    """How many values of the ``runs`` and ``analysis`` of each ``*.results.json`` differ between two folders of reports.
+
+    Exact comparison (``==`` on the parsed JSON: bit for bit for the floats, which JSON writes with ``repr``);
+    the provenance (date, command, paths) is left out.
+    """
+    lines, total = [], 0
+    for path in sorted(first.glob("*.results.json")):
+        other = second / path.name
+        if not other.is_file():
+            lines.append(f"{path.name}: missing in {second.name}")
+            continue
+        a, b = json.loads(path.read_text()), json.loads(other.read_text())
+        left = dict(_leaves({k: a.get(k) for k in ("runs", "analysis")}))
+        right = dict(_leaves({k: b.get(k) for k in ("runs", "analysis")}))
+        differ = sorted(k for k in left.keys() | right.keys() if left.get(k, "<absent>") != right.get(k, "<absent>"))
+        total += len(differ)
+        if differ:
+            lines.append(f"{path.name}: {len(differ)} of {len(left)} values differ, e.g. {differ[:3]}")
+        else:
+            lines.append(f"{path.name}: all {len(left)} values equal")
+    return "\n".join([*lines, f"values that differ: {total}"])
+
+
 def _row(label: str, cache: str, result: dict) -> str:
     status = "timeout" if result["status"] is None else str(result["status"])
     return (f"| {label} | {cache} | {result['cases']} | {result['wall']:.1f} | {result['cpu']:.1f} | {status} | "
             f"{result['reports']} | {result['load']:.1f} |")
+
+
+def compare_schedules(jobs: int, timeout: float, rounds: int) -> int:
+    """``--schedules N``: this tree warm, the tasks ordered by samples only against with the observer weights."""
+    print(f"dtctl report of every shipped case, this tree, --jobs {jobs}, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}\n")
+    with tempfile.TemporaryDirectory(prefix="dtctl-bench-cache-") as caches:
+        folder = Path(caches) / "shared"
+        fill = run_report(ROOT, folder, jobs, timeout, phases=True)
+        print(f"cold fill: wall {fill['wall']:.1f} s, CPU {fill['cpu']:.1f} s, load {fill['load']:.1f}\n")
+        rows = []
+        for index in range(rounds):
+            for schedule in (("samples", "weighted") if index % 2 == 0 else ("weighted", "samples")):
+                result = run_report(ROOT, folder, jobs, timeout, phases=True, schedule=schedule)
+                timings = result["timings"] or []
+                tail = worker_table(timings).rsplit(":", 1)[-1].strip() if timings else "?"
+                rows.append((schedule, result, tail))
+                print(f"| {schedule} | wall {result['wall']:.1f} | CPU {result['cpu']:.1f} | exit {result['status']} | idle tail {tail} | "
+                      f"load {result['load']:.1f} |", flush=True)
+                print(worker_table(timings) + "\n", flush=True)
+    return 0
 
 
 def main(argv=None) -> int:
@@ -156,8 +268,15 @@ def main(argv=None) -> int:
     parser.add_argument("--warm", action="store_true",
                         help="warm rows from one shared cache: this tree cold (it fills the cache), then the old tree and this one warm "
                              "(the trees must compile the same kernel sources: check `git diff --stat OLD -- dtctl/sim`)")
+    parser.add_argument("--keep", type=Path, default=None, metavar="DIR",
+                        help="keep each row's reports in DIR/<tree>-<cache>/ (compare the trees' *.results.json)")
+    parser.add_argument("--schedules", type=int, default=0, metavar="N",
+                        help="this tree only: fill a cache cold, then N warm rounds of the tasks balanced by samples only "
+                             "against balanced with the observers' weights (interleaved), with the per-worker tables")
     args = parser.parse_args(argv)
     ONLY[:] = args.case
+    if args.schedules:
+        return compare_schedules(args.jobs, args.timeout, args.schedules)
     modes = ("cold",) if args.cold else ("cold", "warm")
     trees = [("new (this tree)", ROOT)] if args.no_old else [("old", args.old.resolve()), ("new (this tree)", ROOT)]
     print(f"dtctl report of every shipped case, --jobs {args.jobs}, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}\n")
@@ -171,7 +290,8 @@ def main(argv=None) -> int:
             plan = [((label, tree), cache) for cache in modes for label, tree in trees]
         for (label, tree), cache in plan:
             folder = Path(caches) / ("shared" if args.warm else label.split()[0])  # per tree: warm means warmed by its cold run
-            results[label, cache] = run_report(tree, folder, args.jobs, args.timeout, phases=label.startswith("new"))
+            keep = args.keep / f"{label.split()[0]}-{cache}" if args.keep is not None else None
+            results[label, cache] = run_report(tree, folder, args.jobs, args.timeout, phases=label.startswith("new"), keep=keep)
             print(_row(label, cache, results[label, cache]), flush=True)
     modes = ("cold", "warm")
     if args.warm or args.cold:
@@ -181,6 +301,15 @@ def main(argv=None) -> int:
         if timings:
             print(f"\nCPU per phase, this tree, {cache} kernel cache:\n")
             print(phase_tables(timings))
+            workers = worker_table(timings)
+            if workers:
+                print(f"\nWorkers, this tree, {cache} kernel cache (wall clock of the tasks):\n")
+                print(workers)
+    if args.keep is not None and not args.no_old:
+        for cache in modes:
+            if (args.keep / f"old-{cache}").is_dir() and (args.keep / f"new-{cache}").is_dir():
+                print(f"\nresults.json, old against new, {cache}:\n")
+                print(compare_results(args.keep / f"old-{cache}", args.keep / f"new-{cache}"))
     if not args.no_old:
         print()
         for cache in modes:

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["CFLAGS", "HOOKED", "CompileError", "compile_shared", "compiler", "install_numpy_hooks"]
+__all__ = ["CFLAGS", "HOOKED", "CompileError", "compile_shared", "compiler", "compiler_identity", "install_numpy_hooks"]
 
 CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic")
 """The warnings-as-errors flags every generated file is compiled with (issue 16)."""
@@ -62,8 +62,45 @@ def compiler() -> str:
     return path
 
 
+def compiler_identity(cc: str | None = None) -> str:
+    """The compiler's resolved path, size and modification time, and the first line of its ``--version``.
+
+    Part of every build's content hash (:func:`compile_shared`) and of the
+    stack measurements' cache key (:mod:`dtctl.codegen.stack_cache`), so that
+    another compiler, or the same one upgraded in place, builds again.  Asked
+    on each call (``cc --version`` takes about 3 ms): nothing is kept.
+
+    Parameters
+    ----------
+    cc : str, optional
+        The compiler's path (default :func:`compiler`).
+
+    Returns
+    -------
+    str
+        E.g. ``"/usr/bin/x86_64-linux-gnu-gcc-12 922328 1672345678000000000 cc (Debian 12.2.0-14+deb12u1) 12.2.0"``.
+
+    Raises
+    ------
+    CompileError
+        When no compiler is found.
+    """
+    path = os.path.realpath(cc or compiler())
+    try:
+        stat = os.stat(path)
+        done = subprocess.run([path, "--version"], capture_output=True, text=True, check=False, timeout=30)  # noqa: S603 - the compiler
+        first = (done.stdout or done.stderr).strip().splitlines()
+    except (OSError, subprocess.SubprocessError) as exc:
+        raise CompileError(f"cannot run the C compiler {path}: {exc}") from None
+    return f"{path} {stat.st_size} {stat.st_mtime_ns} {first[0] if first else 'unknown version'}"
+
+
 def compile_shared(source: str, header: str, name: str, *, defines=(), directory=None, stack_usage: bool = False) -> Path:
     """Compile one generated translation unit into a shared library (cached by content).
+
+    The build folder is named after the SHA-256 of the source, the header, the
+    defines, :data:`CFLAGS` and :func:`compiler_identity`: a library is reused
+    only for the same text built the same way by the same compiler.
 
     Parameters
     ----------
@@ -90,7 +127,8 @@ def compile_shared(source: str, header: str, name: str, *, defines=(), directory
     CompileError
     """
     cc = compiler()
-    digest = hashlib.sha256("\0".join([source, header, *defines, str(stack_usage)]).encode()).hexdigest()[:16]
+    # the content, the flags and the compiler (path and version): any of them changed builds again
+    digest = hashlib.sha256("\0".join([source, header, *defines, str(stack_usage), *CFLAGS, compiler_identity(cc)]).encode()).hexdigest()[:16]
     root = Path(directory) if directory is not None else Path(tempfile.gettempdir()) / f"dtctl-codegen-{os.getuid()}"
     build = root / digest
     library = build / f"lib{name}.so"
