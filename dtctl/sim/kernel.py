@@ -78,7 +78,7 @@ from dtctl.sim.codegen import _filler, generate_functions, generate_plant_functi
 from dtctl.sim.engine import BatchResult, RunSpec, Trajectories, recording_interval
 from dtctl.sim.estimators import check_projection, rls_init, rls_weight
 from dtctl.sim import registry
-from dtctl.sim.jitcache import disk_cached
+from dtctl.sim.jitcache import disk_cached, first_call_lock
 from dtctl.sim.observer import KERNEL_KINDS, kernel_observer
 from dtctl.sim.step import numba_backend
 from dtctl.sim.step.constants import DIVERGENCE_BOUND, PROGRESS_EVERY, STEADY_STATE_FRACTION
@@ -91,6 +91,7 @@ CONTROLLERS = {name: part.code for name, part in registry.CONTROLLERS.items()}
 _PLANTS = {name: part.code for name, part in registry.PLANTS.items() if "numba" in part.engines}
 _NO_ESTIMATOR, _RLS, _PROJECTION = 0, registry.ESTIMATORS["rls"].code, registry.ESTIMATORS["projection"].code
 _JIT_OPTIONS = {"error_model": "numpy", "nogil": True}  # numpy semantics: x/0 is inf or nan, no exception
+_CALLEE_OPTIONS = {**_JIT_OPTIONS, "no_cpython_wrapper": True}  # what the loop calls: never called from Python, no wrapper to compile
 
 
 # ---------------------------------------------------------------------------
@@ -98,7 +99,8 @@ _JIT_OPTIONS = {"error_model": "numpy", "nogil": True}  # numpy semantics: x/0 i
 # ---------------------------------------------------------------------------
 
 
-def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parallel: bool, plant_fns=None, n_plant: int | None = None):
+def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parallel: bool, plant_fns=None, n_plant: int | None = None,
+               observed: bool = True, step=None):
     """The njit loop over runs and steps, closing over the case's compiled functions.
 
     Parameters
@@ -117,13 +119,24 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
     n_plant : int, optional
         The plant's states (default n); the loop reads the controller's states
         through the ``view`` argument (plant column of each controller state).
+    observed : bool, optional
+        Whether the loop runs an observer (``obs_kind`` != 0).  False: the observer's
+        calls sit under a constant false branch that numba prunes before typing, so
+        ``observer_sample``, ``observer_predict``, ``covariance_predict`` and what they
+        call are not compiled (about a third of a loop's compile time,
+        docs/speed.md "What a loop's compilation costs"); such a loop must only be
+        called with ``obs_kind == 0``.
+    step : types.SimpleNamespace, optional
+        ``numba_backend(fns, ...)`` made earlier for another loop of the same functions
+        (a ``plant_case`` loop, the parallel loop): its step functions are compiled once
+        for all those loops (default: a new binding).
 
     Returns
     -------
     numba dispatcher
     """
-    step = numba_backend(fns, _JIT_OPTIONS)
-    plant_step = step if plant_fns is None else numba_backend({**fns, **plant_fns}, _JIT_OPTIONS)
+    step = numba_backend(fns, _CALLEE_OPTIONS) if step is None else step
+    plant_step = step if plant_fns is None else numba_backend({**fns, **plant_fns}, _CALLEE_OPTIONS)
     plant_fns = fns if plant_fns is None else plant_fns
     m = n if n_plant is None else n_plant
     linearizing_input, pd_input = step.linearizing_input, step.pd_input
@@ -217,8 +230,9 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
                 for i in range(n):
                     seen[i] = x[i]
                     xl[i] = x[i]
-                observer_sample(obs_kind, obs_outputs, x, z_pred, P_pred, H, Ro, obs_gain, measured, y_o, innovation, z_post, P_post,
-                                HP, So, Kt, IKH, Aw, KR, n, na, ro, xl, seen, theta, source_measured, joint, p)
+                if observed:  # a closure constant: numba prunes the branch (and the observer's code) when False
+                    observer_sample(obs_kind, obs_outputs, x, z_pred, P_pred, H, Ro, obs_gain, measured, y_o, innovation, z_post, P_post,
+                                    HP, So, Kt, IKH, Aw, KR, n, na, ro, xl, seen, theta, source_measured, joint, p)
 
                 # --- the estimator on the last transition, as measured (dtctl.sim.step.estimators)
                 if estimator != 0 and k > 0:
@@ -268,14 +282,15 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
                 run_max_input = running_max(run_max_input, abs(u))
 
                 # --- the observer's prediction under the input, with the law's values ---------
-                if obs_kind != 0:
-                    if controller != 1:
-                        for j in range(p):
-                            cv[unknown[j]] = theta[j]
-                    observer_predict(obs_kind, obs_zoh, z_post, u, cv, period[b] / obs_substeps, obs_substeps, n, p, na, xo, xo_next,
-                                     phi, gam, xo_s, xo_k, xo_a, ps, Dw, ADw, gs, Ew, AEw, rows, w1, w2, w3, w4, z_pred, J)
-                    if kalman:
-                        covariance_predict(J, P_post, Q, P_pred, JP, na)
+                if observed:
+                    if obs_kind != 0:
+                        if controller != 1:
+                            for j in range(p):
+                                cv[unknown[j]] = theta[j]
+                        observer_predict(obs_kind, obs_zoh, z_post, u, cv, period[b] / obs_substeps, obs_substeps, n, p, na, xo, xo_next,
+                                         phi, gam, xo_s, xo_k, xo_a, ps, Dw, ADw, gs, Ew, AEw, rows, w1, w2, w3, w4, z_pred, J)
+                        if kalman:
+                            covariance_predict(J, P_post, Q, P_pred, JP, na)
                 for i in range(n):
                     seen_prev[i] = seen[i]
                 for i in range(m):
@@ -284,9 +299,15 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
                     x[i] = xn[i]
                 u_prev = u
 
-            x_state[b] = xp
-            theta_state[b] = theta
-            P_state[b] = P
+            # element by element: an array slice assignment (x_state[b] = xp) would compile numba's
+            # shape-mismatch message (string formatting) for every rank, seconds of JIT for nothing
+            for i in range(xp.shape[0]):
+                x_state[b, i] = xp[i]
+            for i in range(theta.shape[0]):
+                theta_state[b, i] = theta[i]
+            for i in range(P.shape[0]):
+                for j in range(P.shape[1]):
+                    P_state[b, i, j] = P[i, j]
             u_prev_state[b] = u_prev
             error_prev_state[b] = error_prev
             alive[b] = run_alive
@@ -294,11 +315,16 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
             steady_error[b] = errors[1]
             max_input[b] = run_max_input
             held_steps[b] = run_held
-            seen_prev_state[b] = seen_prev
-            z_state[b] = z_pred
-            Pz_state[b] = P_pred
-            lp_state[b, 0] = lp_first
-            lp_state[b, 1] = lp_second
+            for i in range(seen_prev.shape[0]):
+                seen_prev_state[b, i] = seen_prev[i]
+            for i in range(z_pred.shape[0]):
+                z_state[b, i] = z_pred[i]
+            for i in range(P_pred.shape[0]):
+                for j in range(P_pred.shape[1]):
+                    Pz_state[b, i, j] = P_pred[i, j]
+            for i in range(lp_first.shape[0]):
+                lp_state[b, 0, i] = lp_first[i]
+                lp_state[b, 1, i] = lp_second[i]
 
     return disk_cached(numba.njit(parallel=parallel, **_JIT_OPTIONS)(loop))
 
@@ -344,6 +370,7 @@ class Kernel:
     jit_seconds: dict = field(default_factory=dict)
     _loops: dict = field(default_factory=dict, repr=False, compare=False)
     _dispatchers: dict = field(default_factory=dict, repr=False, compare=False)
+    _bindings: dict = field(default_factory=dict, repr=False, compare=False)
 
     def loop(self, parallel: bool = False, plant_model=None, observer_model=None):
         """The compiled loop (serial, or with ``prange`` over the runs), compiled on first use.
@@ -355,6 +382,8 @@ class Kernel:
             A plant from another case file: one more loop, over its printed functions.
         observer_model : dtctl.observe.model.ObserverModel, optional
             An observer's prediction model: one more loop, with its ``model_tangent`` printed.
+            Without one the loop carries no observer code (``_make_loop``'s ``observed``)
+            and runs only specs without an observer (or with the ``filter`` kind, 0).
 
         Returns
         -------
@@ -369,15 +398,23 @@ class Kernel:
             start = time.perf_counter()
             plant_fns, m = None, self.n
             if plant_model is not None:
-                plant_fns = {name: numba.njit(**_JIT_OPTIONS)(f.function) for name, f in generate_plant_functions(plant_model).items()}
+                plant_fns = {name: numba.njit(**_CALLEE_OPTIONS)(f.function) for name, f in generate_plant_functions(plant_model).items()}
                 m = plant_model.n
             n, p = self.n, self.p
-            tangent = observer_model.scalar_tangent() if observer_model is not None else _filler("tangent", n + n * n + n * p)
-            fns = {**self._dispatchers, "tangent": numba.njit(**_JIT_OPTIONS)(tangent.function)}
-            compiled_loop = _make_loop(fns, self.n, self.g, self.p, self.r, self.q, self.affine, parallel, plant_fns, m)
+            # one binding of the controller's step functions per observer model (None: the filler tangent),
+            # shared by the serial, parallel and plant_case loops: numba compiles its functions once
+            binding = None if observer_model is None else observer_model.key
+            if binding not in self._bindings:
+                tangent = observer_model.scalar_tangent() if observer_model is not None else _filler("tangent", n + n * n + n * p)
+                fns = {**self._dispatchers, "tangent": numba.njit(**_CALLEE_OPTIONS)(tangent.function)}
+                self._bindings[binding] = (fns, numba_backend(fns, _CALLEE_OPTIONS))
+            fns, step = self._bindings[binding]
+            compiled_loop = _make_loop(fns, self.n, self.g, self.p, self.r, self.q, self.affine, parallel, plant_fns, m,
+                                       observed=observer_model is not None, step=step)
             plant_values = len(plant_model.nominal_values) if plant_model is not None else None
             try:
-                _warm_up(self, compiled_loop, m, plant_values)
+                with first_call_lock(compiled_loop):  # another process compiling the same loop: wait, then load its code
+                    _warm_up(self, compiled_loop, m, plant_values)
             except Exception:
                 if not hasattr(compiled_loop, "dtctl_in_memory"):
                     raise
@@ -439,7 +476,7 @@ def compile_kernel(analysis, compiled, *, parallel: bool = False) -> Kernel:
             codegen_seconds=codegen,
         )
         # the scalar functions are compiled with the loop that calls them (numba compiles lazily)
-        kernel._dispatchers.update({name: numba.njit(**_JIT_OPTIONS)(f.function) for name, f in functions.items()})
+        kernel._dispatchers.update({name: numba.njit(**_CALLEE_OPTIONS)(f.function) for name, f in functions.items()})
         kernel.loop(parallel=False)
         compiled.built["kernel"] = kernel
     if parallel:
@@ -679,7 +716,10 @@ def run_batch_compiled(spec: RunSpec, kernel: Kernel, reference_values, progress
     state = _State.initial(B, xp0.shape[1], max(p, 1), q, xp0, theta0 if p else np.zeros((B, 1)), P0)
     every = recording_interval(spec.record)
     record = _Record.empty(every, steps // max(every, 1) + 1, B, n, p, q)
-    loop = kernel.loop(parallel=parallel, plant_model=plant_model, observer_model=observer.model if observer is not None else None)
+    observer_model = observer.model if observer is not None else None
+    if obs["kind"] != 0 and observer_model is None:  # the loop without an observer prunes its code: it cannot run one
+        raise ValueError(f"an observer of kind {obs['kind']} needs its prediction model (spec.observer.model) on the kernel")
+    loop = kernel.loop(parallel=parallel, plant_model=plant_model, observer_model=observer_model)
     obs_fixed, obs_carried = _observer_arguments(obs, B, n, p, max(kernel.r, 1), P0, estimator != _NO_ESTIMATOR, estimator == _RLS, every > 0)
     fixed = (steps, CONTROLLERS[spec.controller], _PLANTS[spec.plant], estimator, int(spec.substeps),
              float(spec.divergence_bound), float(spec.gain), float(spec.offset),

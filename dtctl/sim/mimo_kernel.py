@@ -413,8 +413,11 @@ def compile_mimo_kernel(analysis, compiled: MimoCompiled) -> MimoKernel:
     dispatchers = {name: numba.njit(**_JIT_OPTIONS)(f.function) for name, f in functions.items()}
     start = time.perf_counter()
     loop = _make_loop(dispatchers, compiled.n, compiled.m, compiled.unknown_index.size, compiled.regressor_rows, int(compiled.degrees.sum()))
+    from dtctl.sim.jitcache import first_call_lock
+
     try:
-        _warm_up(compiled, loop)
+        with first_call_lock(loop):  # another process compiling the same loop: wait, then load its code
+            _warm_up(compiled, loop)
     except Exception:
         if not hasattr(loop, "dtctl_in_memory"):
             raise

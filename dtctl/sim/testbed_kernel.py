@@ -29,7 +29,7 @@ from dtctl.sim import registry
 from dtctl.sim.codegen import _filler, generate_functions
 from dtctl.sim.engine import BatchResult, RunSpec, Trajectories, recording_interval
 from dtctl.sim.estimators import check_projection, rls_init, rls_weight
-from dtctl.sim.jitcache import disk_cached
+from dtctl.sim.jitcache import disk_cached, first_call_lock
 from dtctl.sim.kernel import _reference_table
 from dtctl.sim.observer import kernel_observer
 from dtctl.sim.step import numba_backend
@@ -40,17 +40,23 @@ from dtctl.sim.testbed import sensor_constants, testbed_noise
 __all__ = ["TestbedKernel", "compile_testbed_kernel", "run_testbed_compiled"]
 
 _JIT_OPTIONS = {"error_model": "numpy", "nogil": True}
+_CALLEE_OPTIONS = {**_JIT_OPTIONS, "no_cpython_wrapper": True}  # what the loop calls: never called from Python, no wrapper to compile
 
 _HARDWARE = ("per_turn", "two_pi", "modulus", "half", "noise_near", "noise_knee", "noise_span", "noise_far", "volts_per_metre",
              "adc_lsb", "adc_low", "adc_high", "camera_range", "nmpv", "dac_lsb", "dac_low", "dac_high", "amp_gain", "amp_limit", "gear_kt")
 """The float64 sensor constants the loop reads, in the order of its ``hw`` argument."""
 
 
-def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
-    """The njit loop of the test-bed: runs one after another, steps k_start..k_stop-1."""
+def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype, observed=True):
+    """The njit loop of the test-bed: runs one after another, steps k_start..k_stop-1.
+
+    ``observed`` False: the observer's calls sit under a constant false branch that numba
+    prunes before typing (none of the observer's code is compiled); such a loop runs only
+    specs without an observer (``obs_kind == 0``), as :func:`dtctl.sim.kernel._make_loop`.
+    """
     F = np.dtype(dtype).type
-    ctl = numba_backend(ctl_fns, _JIT_OPTIONS, dtype)
-    hw = numba_backend(plant_fns, _JIT_OPTIONS)
+    ctl = numba_backend(ctl_fns, _CALLEE_OPTIONS, dtype)
+    hw = numba_backend(plant_fns, _CALLEE_OPTIONS)
     linearizing_input, pd_input = ctl.linearizing_input, ctl.pd_input
     estimator_step = ctl.estimator_step
     observer_sample, covariance_predict = ctl.observer_sample, ctl.covariance_predict
@@ -178,11 +184,12 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
                     xl[i] = seen[i]
 
                 # --- the observer's measurement update (dtctl.sim.step.observers) ------------
-                observer_sample(obs_kind, obs_outputs, seen, z_pred, P_pred, H, Ro, obs_gain, measured, y_o, innovation, z_post, P_post,
-                                HP, So, Kt, IKH, Aw, KR, n, na, ro, xl, seen, theta, source_measured, joint, p)
-                if obs_kind != 0 and joint:
-                    for j in range(p):
-                        theta_seen[j] = np.float64(z_post[n + j])
+                if observed:  # a closure constant: numba prunes the branch (and the observer's code) when False
+                    observer_sample(obs_kind, obs_outputs, seen, z_pred, P_pred, H, Ro, obs_gain, measured, y_o, innovation, z_post, P_post,
+                                    HP, So, Kt, IKH, Aw, KR, n, na, ro, xl, seen, theta, source_measured, joint, p)
+                    if obs_kind != 0 and joint:
+                        for j in range(p):
+                            theta_seen[j] = np.float64(z_post[n + j])
 
                 # --- the estimator on the last transition, as the board measured it ----------
                 if estimator != 0 and k > 0:
@@ -236,14 +243,15 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
                 run_max_input = running_max(run_max_input, abs(u))
 
                 # --- the observer's prediction under the applied input, with the law's values ---
-                if obs_kind != 0:
-                    if controller != 1:
-                        for j in range(p):
-                            vals[unknown[j]] = theta_seen[j]
-                    observer_predict(obs_kind, obs_zoh, z_post, applied, vals, period[b] / obs_substeps, obs_substeps, n, p, na, xo, xo_next,
-                                     phi, gam, xo_s, xo_k, xo_a, ps, Dw, ADw, gs, Ew, AEw, rows, k1, k2, k3, k4, z_pred, J)
-                    if kalman:
-                        covariance_predict(J, P_post, Q, P_pred, JP, na)
+                if observed:
+                    if obs_kind != 0:
+                        if controller != 1:
+                            for j in range(p):
+                                vals[unknown[j]] = theta_seen[j]
+                        observer_predict(obs_kind, obs_zoh, z_post, applied, vals, period[b] / obs_substeps, obs_substeps, n, p, na, xo, xo_next,
+                                         phi, gam, xo_s, xo_k, xo_a, ps, Dw, ADw, gs, Ew, AEw, rows, k1, k2, k3, k4, z_pred, J)
+                        if kalman:
+                            covariance_predict(J, P_post, Q, P_pred, JP, na)
                 if dac_at_limit(applied, nmpv, dac_lsb, dac_low, dac_high, amp_gain, amp_limit):
                     run_dac += 1
                 if camera_beyond_range(deflection, camera_range):
@@ -258,23 +266,36 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype):
                 u_prev = u
                 applied_prev = applied
 
-            x_state[b] = x
-            seen_prev_state[b] = seen_prev
-            theta_state[b] = theta
-            theta_seen_state[b] = theta_seen
-            P_state[b] = P
+            # element by element: an array slice assignment (x_state[b] = x) would compile numba's
+            # shape-mismatch message (string formatting) for every rank, seconds of JIT for nothing
+            for i in range(x.shape[0]):
+                x_state[b, i] = x[i]
+            for i in range(seen_prev.shape[0]):
+                seen_prev_state[b, i] = seen_prev[i]
+            for i in range(theta.shape[0]):
+                theta_state[b, i] = theta[i]
+            for i in range(theta_seen.shape[0]):
+                theta_seen_state[b, i] = theta_seen[i]
+            for i in range(P.shape[0]):
+                for j in range(P.shape[1]):
+                    P_state[b, i, j] = P[i, j]
             u_prev_state[b] = u_prev
             applied_prev_state[b] = applied_prev
             pending_state[b] = pending
             error_prev_state[b] = error_prev
             sensor_state[b, 0] = reading
             sensor_state[b, 1] = total
-            fprev_state[b] = fprev
-            fout_state[b] = fout
-            z_state[b] = z_pred
-            Pz_state[b] = P_pred
-            lp_state[b, 0] = lp_first
-            lp_state[b, 1] = lp_second
+            for i in range(fprev.shape[0]):
+                fprev_state[b, i] = fprev[i]
+                fout_state[b, i] = fout[i]
+            for i in range(z_pred.shape[0]):
+                z_state[b, i] = z_pred[i]
+            for i in range(P_pred.shape[0]):
+                for j in range(P_pred.shape[1]):
+                    Pz_state[b, i, j] = P_pred[i, j]
+            for i in range(lp_first.shape[0]):
+                lp_state[b, 0, i] = lp_first[i]
+                lp_state[b, 1, i] = lp_second[i]
             alive[b] = run_alive
             max_error[b], steady_error[b], max_input[b] = errors[0], errors[1], run_max_input
             held_steps[b], dac_count[b], camera_count[b] = run_held, run_dac, run_camera
@@ -322,11 +343,12 @@ class TestbedKernel:
     def loop(self):
         """The njit loop (compiled lazily by numba on its first call)."""
         if not self._loop:
-            jit = numba.njit(**_JIT_OPTIONS)
+            jit = numba.njit(**_CALLEE_OPTIONS)
             ctl = {name: jit(f.function) for name, f in self._functions["board"].items()}
             plant = ctl if np.dtype(self.dtype) == np.float64 else {name: jit(f.function) for name, f in self._functions["link"].items()}
             plant = {**plant, "tangent": jit(self._functions["tangent"].function)}  # the observer's model (float64, as numpy's)
-            self._loop.append(_make_loop(ctl, plant, self.n, self.g, self.p, self.r, self.q, self.affine, self.dtype))
+            self._loop.append(_make_loop(ctl, plant, self.n, self.g, self.p, self.r, self.q, self.affine, self.dtype,
+                                          observed=self.observer_key is not None))
         return self._loop[0]
 
 
@@ -395,7 +417,8 @@ def _compiled_loop(kernel: TestbedKernel, fixed, state, rec):
     copies = [np.copy(a) for a in state]
     start = time.perf_counter()
     try:
-        loop(0, 0, *fixed, *copies, *rec)
+        with first_call_lock(loop):  # another process compiling the same loop: wait, then load its code
+            loop(0, 0, *fixed, *copies, *rec)
     except Exception:
         if not hasattr(loop, "dtctl_in_memory"):
             raise
@@ -457,6 +480,8 @@ def run_testbed_compiled(spec: RunSpec, kernel: TestbedKernel, reference_values,
     if model is not None and kernel.observer_key != kernel_key(kernel.dtype, model)[1:]:  # a run without one: any kernel
         raise ValueError("this test-bed kernel was built for another observer model: compile_testbed_kernel(..., observer_model=spec.observer.model)")
     obs = kernel_observer(spec, compiled, F)  # placeholders without an observer
+    if obs["kind"] != 0 and kernel.observer_key is None:  # the loop without an observer prunes its code: it cannot run one
+        raise ValueError(f"an observer of kind {obs['kind']} needs a kernel built for its model: compile_testbed_kernel(..., observer_model=spec.observer.model)")
     estimating = registry.CONTROLLERS[spec.controller].estimates and spec.estimator is not None and p > 0 and obs["estimates"]
     estimator, P0, R = 0, np.broadcast_to(np.eye(max(p, 1)), (B, max(p, 1), max(p, 1))), np.eye(r)
     if estimating and spec.estimator == "rls":
