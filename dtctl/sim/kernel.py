@@ -139,7 +139,7 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
     fraction = STEADY_STATE_FRACTION
 
     def loop(k_start, k_stop, steps, controller, plant, estimator, substeps, bound, gain, offset, kp, kd,
-             plant_values, controller_values, unknown, ym, ym_row, period, alpha, R, record, view,
+             plant_values, controller_values, unknown, ym, ym_row, ym_start, period, alpha, R, record, view,
              obs_kind, obs_outputs, obs_zoh, obs_substeps, source_measured, record_xhat, lowpass, pole, rls_opts, forgetting, reset_trace,
              measured, H, Q, Ro, obs_gain, P_reset_state,
              x_state, theta_state, P_state, u_prev_state, error_prev_state, alive, unstable_at, held_steps,
@@ -226,7 +226,7 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
                                    P_reset, forgetting, reset_trace, lp_first, lp_second, pole, gain, offset, p_cols, r_rows)
 
                 # --- metrics and recording (dtctl.sim.step.metrics) --------------------------
-                y_m = ym[row, k]
+                y_m = ym[row, k - ym_start]  # the table holds y_m(ym_start), y_m(ym_start + 1), ...
                 output_metrics(xp, pv, y_m, k >= steady_from, q, ytmp, named, errors, out_max[b], out_steady[b])
                 recording = record > 0 and k % max(record, 1) == 0
                 at = k // max(record, 1)
@@ -245,7 +245,7 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
                     if controller != 1:  # the estimates in the unknown columns
                         for j in range(p):
                             cv[unknown[j]] = theta[j]
-                    u = linearizing_input(xl, ym[row, k:k + g + 1], cv, alpha, u_prev, g, affine, xi, ab, held_flag)
+                    u = linearizing_input(xl, ym[row, k - ym_start:k - ym_start + g + 1], cv, alpha, u_prev, g, affine, xi, ab, held_flag)
                     if held_flag[0]:
                         run_held += 1
 
@@ -460,7 +460,7 @@ def _warm_up(kernel: Kernel, loop, m: int | None = None, plant_values: int | Non
     arrays = _Record.empty(0, 1, 1, n, p, q)
     fixed, carried = _observer_arguments(_no_observer(1, n), 1, n, p, r, np.zeros((1, max(p, 1), max(p, 1))), False, False)
     loop(0, 0, 1, 1, 0, 0, 1, DIVERGENCE_BOUND, 1.0, 1.0, np.zeros(1), np.zeros(1),
-         np.zeros((1, Vp)), np.zeros((1, V)), kernel.unknown_index, np.zeros((1, g + 2)), np.zeros(1, dtype=np.int64),
+         np.zeros((1, Vp)), np.zeros((1, V)), kernel.unknown_index, np.zeros((1, g + 2)), np.zeros(1, dtype=np.int64), 0,
          np.ones(1), np.zeros(g),
          np.eye(r), 0, np.zeros(n, dtype=np.int64), *fixed, *state.arrays(), *carried, *arrays.arrays())
 
@@ -590,7 +590,8 @@ def _estimator_setup(spec: RunSpec, kernel: Kernel):
     raise ValueError(f"unknown estimator {spec.estimator!r}; expected rls or projection")
 
 
-def run_batch_compiled(spec: RunSpec, kernel: Kernel, reference_values, progress=None, *, parallel: bool = False, compiled=None) -> BatchResult:
+def run_batch_compiled(spec: RunSpec, kernel: Kernel, reference_values, progress=None, *, parallel: bool = False, compiled=None,
+                       window: int | None = None) -> BatchResult:
     """Run B closed loops for ``spec.steps`` samples with the compiled kernel (same result as ``run_batch``).
 
     Parameters
@@ -600,7 +601,10 @@ def run_batch_compiled(spec: RunSpec, kernel: Kernel, reference_values, progress
         ``compile_kernel(analysis, compiled)`` of the case ``spec`` was built for.
     reference_values : callable
         ``reference_values(k) -> ndarray (B, len(k))``: y_m at the sample indices
-        ``k``; called once, with ``k = 0, ..., steps + g``.
+        ``k``; called once per window of steps, with ``k = start, ..., start +
+        window + g - 1`` (consecutive windows overlap by g samples; at most
+        ``steps + g``).  It must be elementwise in ``k`` (the shipped references
+        are): the result is then the same bit for bit whatever the window.
     progress : callable, optional
         Called as ``progress(done_steps)`` every 250 steps (the loop then runs
         in chunks of 250 steps).
@@ -612,6 +616,12 @@ def run_batch_compiled(spec: RunSpec, kernel: Kernel, reference_values, progress
         Needed with an observer (``spec.observer``, issue 15): its initial arrays and
         fixed gain are :class:`dtctl.sim.observer.ObserverSlot`'s
         (:func:`dtctl.sim.observer.kernel_observer`).
+    window : int, optional
+        Steps per call of the loop over one reference table (default
+        ``REFERENCE_WINDOW``): the table holds ``window + g`` samples per row, not
+        the horizon's ``steps + g + 1`` (8 bytes a sample: 80 MB at 10,000,000
+        steps).  The loop's state is carried between windows, so the result does
+        not depend on it (tests/test_kernel_windows.py).
 
     Returns
     -------
@@ -624,7 +634,7 @@ def run_batch_compiled(spec: RunSpec, kernel: Kernel, reference_values, progress
     ValueError
         For an unknown controller, plant or estimator, a ZOH plant on a
         discrete case, inconsistent array shapes, or the estimator settings
-        the numpy engine rejects (P0, R, gain, offset).
+        the numpy engine rejects (P0, R, gain, offset), or ``window < 1``.
     """
     if spec.plant == "zoh-reference":
         raise NotImplementedError("the zoh-reference plant (scipy solve_ivp) is not compiled; use run_batch")
@@ -664,7 +674,6 @@ def run_batch_compiled(spec: RunSpec, kernel: Kernel, reference_values, progress
     estimator, P0, R = _estimator_setup(spec, kernel)
     if not obs["estimates"]:  # the joint EKF estimates theta itself; estimation: none
         estimator = _NO_ESTIMATOR
-    ym, ym_row = _reference_table(reference_values, B, steps + g + 1)
 
     view = np.arange(n, dtype=np.int64)
     xp0 = x0
@@ -679,31 +688,42 @@ def run_batch_compiled(spec: RunSpec, kernel: Kernel, reference_values, progress
     state = _State.initial(B, xp0.shape[1], max(p, 1), q, xp0, theta0 if p else np.zeros((B, 1)), P0)
     every = recording_interval(spec.record)
     record = _Record.empty(every, steps // max(every, 1) + 1, B, n, p, q)
+    y_m = np.empty((steps // every + 1, B)) if every else None  # the recorded y_m, filled window by window
     loop = kernel.loop(parallel=parallel, plant_model=plant_model, observer_model=observer.model if observer is not None else None)
     obs_fixed, obs_carried = _observer_arguments(obs, B, n, p, max(kernel.r, 1), P0, estimator != _NO_ESTIMATOR, estimator == _RLS, every > 0)
     fixed = (steps, CONTROLLERS[spec.controller], _PLANTS[spec.plant], estimator, int(spec.substeps),
              float(spec.divergence_bound), float(spec.gain), float(spec.offset),
              _gains(spec.kp if pd else 0.0, B, "kp"), _gains(spec.kd if pd else 0.0, B, "kd"),
-             plant_values, controller_values, kernel.unknown_index, ym, ym_row, period, alpha,
-             np.ascontiguousarray(R, dtype=np.float64), every, view, *obs_fixed)
+             plant_values, controller_values, kernel.unknown_index)
+    fixed_after = (period, alpha, np.ascontiguousarray(R, dtype=np.float64), every, view, *obs_fixed)
     carried = (*state.arrays(), *obs_carried)
-    if progress is None:
-        loop(0, steps + 1, *fixed, *carried, *record.arrays())
-    else:
-        # the engine reports after steps 0, 250, 500, ...: chunks [0, 1), [1, 251), ...
-        bounds = [0, *range(1, steps + 1, PROGRESS_EVERY), steps + 1]
-        for start, stop in itertools.pairwise(bounds):
-            loop(start, stop, *fixed, *carried, *record.arrays())
-            if stop - 1 < steps and (stop - 1) % PROGRESS_EVERY == 0:
-                progress(stop - 1)
-    return _result(spec, kernel, state, record, ym, ym_row, estimator != _NO_ESTIMATOR or obs["kind"] == KERNEL_KINDS["joint-ekf"])
+    window = REFERENCE_WINDOW if window is None else int(window)
+    if window < 1:
+        raise ValueError(f"window must be >= 1, got {window}")
+    # the loop runs over windows of steps, each reading a table of its own window + g samples of y_m;
+    # with progress, in chunks [0, 1), [1, 251), ... too (the engine reports after steps 0, 250, 500, ...)
+    bounds = {0, *range(window, steps + 1, window), steps + 1}
+    if progress is not None:
+        bounds.update(range(1, steps + 1, PROGRESS_EVERY))
+    for start, stop in itertools.pairwise(sorted(bounds)):
+        if start % window == 0:  # a new window: y_m(start), ..., y_m(start + window + g - 1), at most y_m(steps + g)
+            ym_start = start
+            ym, ym_row = _reference_table(reference_values, B, min(window + g, steps + g + 1 - start), start=start)
+            if every:
+                recorded = np.arange(-(-start // every) * every, min(start + window, steps + 1), every)
+                y_m[recorded // every] = ym[ym_row[:, None], recorded - start].T
+        loop(start, stop, *fixed, ym, ym_row, ym_start, *fixed_after, *carried, *record.arrays())
+        if progress is not None and stop - 1 < steps and (stop - 1) % PROGRESS_EVERY == 0:
+            progress(stop - 1)
+    return _result(spec, kernel, state, record, y_m, estimator != _NO_ESTIMATOR or obs["kind"] == KERNEL_KINDS["joint-ekf"])
 
 
 REFERENCE_CHUNK = 1 << 16  # samples per call of reference_values in _reference_table (4 MB of temporaries)
+REFERENCE_WINDOW = 1 << 16  # steps per reference table in run_batch_compiled (512 KiB a row of the table)
 
 
-def _reference_table(reference_values, B: int, length: int, chunk: int | None = None):
-    """y_m(0), ..., y_m(length - 1) of every run as (table (R, length), row of each run (B,)).
+def _reference_table(reference_values, B: int, length: int, chunk: int | None = None, *, start: int = 0):
+    """y_m(start), ..., y_m(start + length - 1) of every run as (table (R, length), row of each run (B,)).
 
     A reference shared by every run (``reference_function`` broadcasts it when the runs share a
     period) is kept once: R = 1 instead of B copies (80 MB for B = 1000 and 10,000 steps).
@@ -714,24 +734,27 @@ def _reference_table(reference_values, B: int, length: int, chunk: int | None = 
     610 MB (docs/speed.md, "Long runs in bounded memory").  The values are those of one
     call over ``k = 0, ..., length - 1`` bit for bit (elementwise arithmetic;
     tests/test_reference_table.py).  ``chunk`` defaults to ``REFERENCE_CHUNK``.
+
+    :func:`run_batch_compiled` builds one such table per window of ``REFERENCE_WINDOW`` steps
+    (``start`` the window's first step), so that the table no longer spans the horizon either.
     """
     chunk = REFERENCE_CHUNK if chunk is None else int(chunk)
     if chunk < 1:
         raise ValueError(f"chunk must be >= 1, got {chunk}")
     table = None
     shared = False
-    for start in range(0, length, chunk):
-        stop = min(start + chunk, length)
-        values = np.asarray(reference_values(np.arange(start, stop)), dtype=np.float64)
-        if values.shape != (B, stop - start):
-            raise ValueError(f"reference_values must return shape ({B}, {stop - start}) for samples {start}..{stop - 1}, got {values.shape}")
+    for first in range(0, length, chunk):
+        stop = min(first + chunk, length)
+        values = np.asarray(reference_values(np.arange(start + first, start + stop)), dtype=np.float64)
+        if values.shape != (B, stop - first):
+            raise ValueError(f"reference_values must return shape ({B}, {stop - first}) for samples {start + first}..{start + stop - 1}, got {values.shape}")
         broadcast = B > 1 and values.strides[0] == 0
         if table is None:
             shared = broadcast
             table = np.empty((1 if shared else B, length))
         elif shared and not broadcast:  # a later chunk with a row per run: keep B rows from here on
             table, shared = np.array(np.broadcast_to(table, (B, length)), order="C"), False
-        table[:, start:stop] = values[:1] if shared else values
+        table[:, first:stop] = values[:1] if shared else values
     return table, (np.zeros(B, dtype=np.int64) if shared else np.arange(B, dtype=np.int64))
 
 
@@ -748,7 +771,7 @@ def _as_array(value, shape, name):
     return array
 
 
-def _result(spec, kernel, state, record, ym, ym_row, estimating) -> BatchResult:
+def _result(spec, kernel, state, record, y_m, estimating) -> BatchResult:
     """The BatchResult of the final state, as run_batch assembles it."""
     alive = state.alive.copy()
     theta_true = np.asarray(spec.plant_values, dtype=float)[:, kernel.unknown_index]
@@ -763,8 +786,6 @@ def _result(spec, kernel, state, record, ym, ym_row, estimating) -> BatchResult:
     trajectories = None
     every = recording_interval(spec.record)
     if every:
-        K = spec.steps
-        y_m = np.ascontiguousarray(ym[ym_row, : K + 1 : every].T)
         x_hat = record.x_hat if getattr(spec, "observer", None) is not None else None
         trajectories = Trajectories(record.x, record.y, y_m, record.u, record.theta, record.outputs, x_hat)
     return BatchResult(
