@@ -27,11 +27,15 @@ The long run is measured twice: with the kernel in the disk cache (``~/.cache/dt
 ``--cli`` adds the command line itself: ``dtctl simulate cases/ch3-partial.yaml --scenario adaptive
 --steps N --record-every M --engine numba --json`` in a child, its maximum resident set from
 ``getrusage(RUSAGE_CHILDREN)`` of a wrapper process that runs nothing else.
-Sizes are MiB (``/proc`` kB / 1024), printed as MB.
+Sizes are printed twice: MiB (``/proc`` counts kB = KiB: kB / 1024) and MB (10^6 bytes,
+1 MiB = 1.048576 MB).
 
-The acceptance: the long run's peak under 300 MB.  Since session 5 the kernel's reference table is
-filled in chunks of ``REFERENCE_CHUNK`` samples (``dtctl/sim/kernel.py``); before, one evaluation
-over the horizon took about 64 bytes a sample of temporaries (610 MB at 10,000,000 steps).
+The acceptance: the long run's peak under 300 MB = 300 * 10^6 bytes (286 MiB).  Since session 5 the
+kernel's reference table is filled in chunks of ``REFERENCE_CHUNK`` samples; before, one evaluation
+over the horizon took about 64 bytes a sample of temporaries (610 MB at 10,000,000 steps).  Since
+session 7 the loop runs over windows of ``REFERENCE_WINDOW`` steps, each with its own table of
+``window + g`` samples (``dtctl/sim/kernel.py: run_batch_compiled``): the 80 MB table over the horizon
+is gone, and the run's peak is the process before it plus the recorded rows.
 """
 
 from __future__ import annotations
@@ -46,6 +50,13 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 LIMIT_MB = 300
+"""The limit, in 10^6 bytes."""
+MB_PER_MIB = 1.048576
+
+
+def _size(mib: float) -> str:
+    """``"293 MiB = 307 MB"``: a /proc size in MiB and in 10^6 bytes."""
+    return f"{mib:.0f} MiB = {mib * MB_PER_MIB:.0f} MB"
 
 CHILD = r"""
 import json, resource, sys, time
@@ -123,15 +134,16 @@ def main(argv=None) -> int:
     print("| run | samples | recorded rows | after imports | after analysis | before the run | peak during the run | peak before (JIT) | kernel load/JIT | run CPU |")
     print("| --- | --: | --: | --: | --: | --: | --: | --: | --: | --: |")
     for label, row, steps in rows:
-        print(f"| {label} | {steps:,} | {row['rows']:,} | {row['imports_mb']:.0f} MB | {row['analysis_mb']:.0f} MB | {row['before_mb']:.0f} MB "
-              f"| {row['run_peak_mb']:.0f} MB | {row['jit_peak_mb']:.0f} MB | {row['jit_s']:.1f} s | {row['cpu_s']:.1f} s |")
+        print(f"| {label} | {steps:,} | {row['rows']:,} | {_size(row['imports_mb'])} | {_size(row['analysis_mb'])} | {_size(row['before_mb'])} "
+              f"| {_size(row['run_peak_mb'])} | {_size(row['jit_peak_mb'])} | {row['jit_s']:.1f} s | {row['cpu_s']:.1f} s |")
     if args.cli:
         with tempfile.TemporaryDirectory() as folder:
             peak = measure_cli(args.steps, args.every, folder)
         print(f"| `dtctl simulate --steps {args.steps} --record-every {args.every} --engine numba` (warm cache) | {args.steps:,} | "
-              f"{args.steps // args.every + 1:,} | | | | {peak:.0f} MB (max resident, whole command) | | | |")
-    ok = long["run_peak_mb"] < LIMIT_MB
-    print(f"the horizon costs {long['run_peak_mb'] - long['before_mb']:.0f} MB at its peak; limit {LIMIT_MB} MB for the run: {'ok' if ok else 'EXCEEDED'}")
+              f"{args.steps // args.every + 1:,} | | | | {_size(peak)} (max resident, whole command) | | | |")
+    ok = long["run_peak_mb"] * MB_PER_MIB < LIMIT_MB
+    print(f"the horizon costs {_size(long['run_peak_mb'] - long['before_mb'])} at its peak; "
+          f"limit {LIMIT_MB} MB (10^6 bytes) for the run: {'ok' if ok else 'EXCEEDED'}")
     return 0 if ok else 1
 
 

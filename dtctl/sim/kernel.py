@@ -719,7 +719,7 @@ def run_batch_compiled(spec: RunSpec, kernel: Kernel, reference_values, progress
 
 
 REFERENCE_CHUNK = 1 << 16  # samples per call of reference_values in _reference_table (4 MB of temporaries)
-REFERENCE_WINDOW = 1 << 16  # steps per reference table in run_batch_compiled (512 KiB a row of the table)
+REFERENCE_WINDOW = 1 << 14  # steps per reference table in run_batch_compiled (128 KiB a row, 1 MiB of evaluation temporaries)
 
 
 def _reference_table(reference_values, B: int, length: int, chunk: int | None = None, *, start: int = 0):

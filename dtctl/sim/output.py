@@ -63,8 +63,12 @@ def _column_major(columns: list[np.ndarray]) -> np.ndarray:
     return table
 
 
-CHUNK_ROWS = 16384
-"""Rows formatted and written at a time (bounded memory for the text, whatever the horizon)."""
+CHUNK_ROWS = 4096
+"""Rows formatted and written at a time (bounded memory for the text, whatever the horizon).
+
+About 2 KiB of Python strings a row while a chunk is formatted (16 columns of ``repr``): 4096 rows
+keep that near 9 MiB, where 16,384 took 30 MiB, at the same speed (docs/speed.md, "Long runs in
+bounded memory", session 7)."""
 
 SIGNAL_FORMATS = ("csv", "parquet")
 """The formats :func:`write_scenario` writes the signals in."""
