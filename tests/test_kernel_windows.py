@@ -17,6 +17,7 @@ One kernel (ch3-partial, as tests/test_kernel.py) for the module.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from dataclasses import replace
 
 import numpy as np
@@ -139,3 +140,19 @@ def test_zero_steps_and_a_bad_window(prepared):
     with pytest.raises(ValueError, match="window must be >= 1"):
         run_batch_compiled(spec, prepared[3], reference, window=0)
 
+
+
+@pytest.mark.parametrize("steps", [0, 1, 249, 250, 251, 600, 1001])
+@pytest.mark.parametrize("window", [1, 7, 250, 251, 1000, 1 << 14])
+@pytest.mark.parametrize("report_every", [0, 250])
+def test_the_loop_calls_are_the_windows_and_the_progress_cuts(steps, window, report_every):
+    # the definition: cut [0, steps + 1) at every multiple of the window and, with progress, at
+    # 1, 251, 501, ... (the chunks [0, 1), [1, 251), ... of the engine's progress reports)
+    bounds = {0, *range(window, steps + 1, window), steps + 1}
+    if report_every:
+        bounds.update(range(1, steps + 1, report_every))
+    expected = list(itertools.pairwise(sorted(bounds)))
+    calls = list(K._loop_calls(steps, window, report_every))
+    assert [start for start, _ in calls] == list(range(0, steps + 1, window))
+    assert [pair for _, cuts in calls for pair in itertools.pairwise(cuts)] == expected
+    assert all(cuts[0] == start and cuts[-1] - start <= window for start, cuts in calls)

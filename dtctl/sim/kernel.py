@@ -700,22 +700,45 @@ def run_batch_compiled(spec: RunSpec, kernel: Kernel, reference_values, progress
     window = REFERENCE_WINDOW if window is None else int(window)
     if window < 1:
         raise ValueError(f"window must be >= 1, got {window}")
-    # the loop runs over windows of steps, each reading a table of its own window + g samples of y_m;
-    # with progress, in chunks [0, 1), [1, 251), ... too (the engine reports after steps 0, 250, 500, ...)
-    bounds = {0, *range(window, steps + 1, window), steps + 1}
-    if progress is not None:
-        bounds.update(range(1, steps + 1, PROGRESS_EVERY))
-    for start, stop in itertools.pairwise(sorted(bounds)):
-        if start % window == 0:  # a new window: y_m(start), ..., y_m(start + window + g - 1), at most y_m(steps + g)
-            ym_start = start
-            ym, ym_row = _reference_table(reference_values, B, min(window + g, steps + g + 1 - start), start=start)
-            if every:
-                recorded = np.arange(-(-start // every) * every, min(start + window, steps + 1), every)
-                y_m[recorded // every] = ym[ym_row[:, None], recorded - start].T
-        loop(start, stop, *fixed, ym, ym_row, ym_start, *fixed_after, *carried, *record.arrays())
-        if progress is not None and stop - 1 < steps and (stop - 1) % PROGRESS_EVERY == 0:
-            progress(stop - 1)
+    for ym_start, cuts in _loop_calls(steps, window, PROGRESS_EVERY if progress is not None else 0):
+        # the window's table: y_m(ym_start), ..., y_m(ym_start + window + g - 1), at most y_m(steps + g)
+        ym, ym_row = _reference_table(reference_values, B, min(window + g, steps + g + 1 - ym_start), start=ym_start)
+        if every:
+            recorded = np.arange(-(-ym_start // every) * every, cuts[-1], every)
+            y_m[recorded // every] = ym[ym_row[:, None], recorded - ym_start].T
+        for start, stop in itertools.pairwise(cuts):
+            loop(start, stop, *fixed, ym, ym_row, ym_start, *fixed_after, *carried, *record.arrays())
+            if progress is not None and stop - 1 < steps and (stop - 1) % PROGRESS_EVERY == 0:
+                progress(stop - 1)
     return _result(spec, kernel, state, record, y_m, estimator != _NO_ESTIMATOR or obs["kind"] == KERNEL_KINDS["joint-ekf"])
+
+
+def _loop_calls(steps: int, window: int, report_every: int = 0):
+    """The windows of steps of :func:`run_batch_compiled` and the loop's calls in each, in order.
+
+    Parameters
+    ----------
+    steps : int
+        The horizon: the loop runs k = 0, ..., steps.
+    window : int
+        Steps per window (one reference table each).
+    report_every : int, optional
+        With progress: also cut at k = 1, 1 + report_every, 1 + 2 report_every, ... (the engine
+        reports after steps 0, report_every, ...); 0 for none.
+
+    Yields
+    ------
+    start : int
+        The window's first step (``ym_start``).
+    cuts : list of int
+        ``[start, ..., stop]``: the loop runs over each consecutive pair; ``stop`` is
+        ``min(start + window, steps + 1)``.  Generated window by window: nothing of the
+        horizon's size is held (a set of every cut was 3 MiB at 10,000,000 steps).
+    """
+    for start in range(0, steps + 1, window):
+        stop = min(start + window, steps + 1)
+        first = 1 + ((start - 1) // report_every + 1) * report_every if report_every else stop  # the first cut after start
+        yield start, [start, *range(first, stop, report_every or 1), stop]
 
 
 REFERENCE_CHUNK = 1 << 16  # samples per call of reference_values in _reference_table (4 MB of temporaries)
