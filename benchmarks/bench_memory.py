@@ -24,6 +24,9 @@ The long run is measured twice: with the kernel in the disk cache (``~/.cache/dt
 ``$DTCTL_CACHE_DIR``, filled by the first row if it was not), and with an empty private cache
 (``--cold``: the kernel is compiled in the child, LLVM's passes included).
 
+``--baseline TREE`` adds the long row (and the command line) on another tree, e.g. ``/work/main``:
+before and after in one run, on the same machine and load.
+
 ``--cli`` adds the command line itself: ``dtctl simulate cases/ch3-partial.yaml --scenario adaptive
 --steps N --record-every M --engine numba --json`` in a child, its maximum resident set from
 ``getrusage(RUSAGE_CHILDREN)`` of a wrapper process that runs nothing else.
@@ -89,13 +92,13 @@ print(json.dumps({"imports_mb": imports, "analysis_mb": analysed, "jit_s": kerne
 """
 
 
-def measure(steps: int, every: int, cache: str | None = None) -> dict:
-    """Peak resident memory of one child run (``cache``: a private DTCTL_CACHE_DIR)."""
-    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+def measure(steps: int, every: int, cache: str | None = None, root: Path = ROOT) -> dict:
+    """Peak resident memory of one child run (``cache``: a private DTCTL_CACHE_DIR; ``root``: the dtctl tree)."""
+    env = {**os.environ, "PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     if cache is not None:
         env["DTCTL_CACHE_DIR"] = cache
-    out = subprocess.run([sys.executable, "-c", CHILD, str(steps), str(every), str(ROOT / "cases" / "ch3-partial.yaml")],
-                         capture_output=True, text=True, env=env, check=True)
+    out = subprocess.run([sys.executable, "-c", CHILD, str(steps), str(every), str(root / "cases" / "ch3-partial.yaml")],
+                         capture_output=True, text=True, env=env, check=True, cwd=root)  # cwd: ``-c`` puts it first on sys.path
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -108,12 +111,12 @@ print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024)
 """
 
 
-def measure_cli(steps: int, every: int, folder: str) -> float:
-    """Maximum resident set (MiB) of ``dtctl simulate --steps --record-every`` on the kernel."""
-    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    command = [sys.executable, "-m", "dtctl", "simulate", str(ROOT / "cases" / "ch3-partial.yaml"), "--scenario", "adaptive",
+def measure_cli(steps: int, every: int, folder: str, root: Path = ROOT) -> float:
+    """Maximum resident set (MiB) of ``dtctl simulate --steps --record-every`` on the kernel (``root``: the dtctl tree)."""
+    env = {**os.environ, "PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    command = [sys.executable, "-m", "dtctl", "simulate", str(root / "cases" / "ch3-partial.yaml"), "--scenario", "adaptive",
                "--steps", str(steps), "--record-every", str(every), "--engine", "numba", "--json", "--out", folder]
-    out = subprocess.run([sys.executable, "-c", CLI_WRAPPER, *command], capture_output=True, text=True, env=env, check=True)
+    out = subprocess.run([sys.executable, "-c", CLI_WRAPPER, *command], capture_output=True, text=True, env=env, check=True, cwd=root)
     return float(out.stdout.strip().splitlines()[-1])
 
 
@@ -123,11 +126,16 @@ def main(argv=None) -> int:
     parser.add_argument("--steps", type=int, default=10_000_000)
     parser.add_argument("--every", type=int, default=1000)
     parser.add_argument("--cli", action="store_true", help="also measure the command line (dtctl simulate --steps --record-every)")
-    parser.add_argument("--cold", action="store_true", help="also run the long row on an empty private kernel cache (adds a JIT, ~10 s)")
+    parser.add_argument("--cold", action="store_true", help="also run the long row on an empty private kernel cache (adds a JIT, ~60 s)")
+    parser.add_argument("--baseline", type=Path, metavar="TREE",
+                        help="also measure the long row (and with --cli the command) on another dtctl tree, e.g. /work/main (its kernel cache warmed first)")
     args = parser.parse_args(argv)
     setup = measure(10, args.every)
     long = measure(args.steps, args.every)
     rows = [("10 steps (warm cache)", setup, 10), (f"record every {args.every} (warm cache)", long, args.steps)]
+    if args.baseline is not None:
+        measure(10, args.every, root=args.baseline)  # fills the baseline's kernel cache (its loop source differs)
+        rows.append((f"baseline {args.baseline}: record every {args.every} (warm cache)", measure(args.steps, args.every, root=args.baseline), args.steps))
     if args.cold:
         with tempfile.TemporaryDirectory() as cache:
             rows.append((f"record every {args.every} (empty cache: JIT in the process)", measure(args.steps, args.every, cache), args.steps))
@@ -137,10 +145,11 @@ def main(argv=None) -> int:
         print(f"| {label} | {steps:,} | {row['rows']:,} | {_size(row['imports_mb'])} | {_size(row['analysis_mb'])} | {_size(row['before_mb'])} "
               f"| {_size(row['run_peak_mb'])} | {_size(row['jit_peak_mb'])} | {row['jit_s']:.1f} s | {row['cpu_s']:.1f} s |")
     if args.cli:
-        with tempfile.TemporaryDirectory() as folder:
-            peak = measure_cli(args.steps, args.every, folder)
-        print(f"| `dtctl simulate --steps {args.steps} --record-every {args.every} --engine numba` (warm cache) | {args.steps:,} | "
-              f"{args.steps // args.every + 1:,} | | | | {_size(peak)} (max resident, whole command) | | | |")
+        for label, root in [("", ROOT)] + ([(f"baseline {args.baseline}: ", args.baseline)] if args.baseline is not None else []):
+            with tempfile.TemporaryDirectory() as folder:
+                peak = measure_cli(args.steps, args.every, folder, root)
+            print(f"| {label}`dtctl simulate --steps {args.steps} --record-every {args.every} --engine numba` (warm cache) | {args.steps:,} | "
+                  f"{args.steps // args.every + 1:,} | | | | {_size(peak)} (max resident, whole command) | | | |")
     ok = long["run_peak_mb"] * MB_PER_MIB < LIMIT_MB
     print(f"the horizon costs {_size(long['run_peak_mb'] - long['before_mb'])} at its peak; "
           f"limit {LIMIT_MB} MB (10^6 bytes) for the run: {'ok' if ok else 'EXCEEDED'}")
