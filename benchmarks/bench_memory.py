@@ -22,7 +22,9 @@ before it (the JIT's working memory, when the kernel was compiled);
 
 The long run is measured twice: with the kernel in the disk cache (``~/.cache/dtctl`` or
 ``$DTCTL_CACHE_DIR``, filled by the first row if it was not), and with an empty private cache
-(``--cold``: the kernel is compiled in the child, LLVM's passes included).
+(``--cold``: the kernel is compiled in the child, LLVM's passes included), and, on another empty
+cache, the protocol "compile in a short process, run in a new one" (a 10-step child fills the cache,
+the long run's child loads the machine code).
 
 ``--baseline TREE`` adds the long row (and the command line) on another tree, e.g. ``/work/main``:
 before and after in one run, on the same machine and load.
@@ -139,6 +141,9 @@ def main(argv=None) -> int:
     if args.cold:
         with tempfile.TemporaryDirectory() as cache:
             rows.append((f"record every {args.every} (empty cache: JIT in the process)", measure(args.steps, args.every, cache), args.steps))
+        with tempfile.TemporaryDirectory() as cache:  # what a compile in a short child process would give
+            rows.append(("empty cache, step 1: a 10-step child compiles (fills the cache)", measure(10, args.every, cache), 10))
+            rows.append((f"empty cache, step 2: record every {args.every} in a new process (loads)", measure(args.steps, args.every, cache), args.steps))
     print("| run | samples | recorded rows | after imports | after analysis | before the run | peak during the run | peak before (JIT) | kernel load/JIT | run CPU |")
     print("| --- | --: | --: | --: | --: | --: | --: | --: | --: | --: |")
     for label, row, steps in rows:
