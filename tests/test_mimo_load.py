@@ -1,0 +1,105 @@
+"""Loading a MIMO case: the fast equilibrium check agrees with the exact one (issue 13, docs/mimo.md).
+
+``dtctl.case.mimo_loader._clearly_an_equilibrium`` evaluates f(x_eq, 0) with
+30-digit Floats through ``xreplace`` (each shared node once) instead of the
+loader's ``evalf(subs=...)`` tree walk; where it is not conclusive the exact
+check of ``dtctl.case.loader._check_equilibrium`` runs and decides, with its
+message.  These tests pin both halves: the verdicts agree on the shipped arms,
+a wrong equilibrium gets the exact check's message, and a residual between
+half the tolerance and the tolerance (where the fast check abstains) still
+loads.
+"""
+
+from __future__ import annotations
+
+import textwrap
+
+import pytest
+from conftest import CASES
+
+import dtctl.case.mimo_loader as mimo_loader
+from dtctl.case.loader import _Builder, _check_equilibrium, load_case, read_case_document, validate_document
+from dtctl.errors import CaseError
+
+CASE = """\
+name: offset
+kind: discrete
+states: [x1, x2, x3]
+inputs: [u1, u2]
+constants: {{c: {c}}}
+dynamics:
+  x1: 0.5*x1 + u1 + c
+  x2: 0.5*x2 + u2
+  x3: 0.25*x3 + x1*x2
+output: [x1, x2]
+equilibrium: {{x1: {x1}}}
+tracking:
+  poles: [[0.5], [0.5]]
+"""
+
+
+def _builder(path):
+    document, _ = read_case_document(path)
+    spec = validate_document(document, str(path))
+    builder = _Builder(spec, str(path))
+    builder.names.update({"k": _symbol("k"), "t": _symbol("t")})
+    return builder
+
+
+def _symbol(name):
+    import sympy
+
+    return sympy.Symbol(name, real=True)
+
+
+@pytest.mark.parametrize("name", ["arm2-rigid.yaml", "mimo/arm2-flexible.yaml"])
+def test_fast_check_agrees_with_the_exact_check_on_the_shipped_arms(name):
+    case = load_case(CASES / name)
+    builder = _builder(CASES / name)
+    assert mimo_loader._clearly_an_equilibrium(builder, case.model)
+    _check_equilibrium(builder, case.model)  # the exact check on the same model: no issue either
+    assert builder.issues == []
+
+
+def test_shipped_two_flexible_links_pass_the_fast_check_without_the_exact_one(monkeypatch):
+    # the exact check costs 9 s here (the reason for the fast one): it must not run for the shipped case
+    def exact(*_):
+        raise AssertionError("the exact equilibrium check ran")
+
+    monkeypatch.setattr(mimo_loader, "_check_equilibrium", exact)
+    case = load_case(CASES / "mimo" / "arm2-flexible2.yaml")
+    assert case.model.n == 8
+
+
+def test_a_wrong_equilibrium_gets_the_exact_checks_message(tmp_path, monkeypatch):
+    # x1 = 0.5 x1 + c has the fixed point x1 = 2c; x1 = 1 with c = 0.25 leaves f1 - x1 = 0.5 + 0.25 - 1 = -0.25
+    path = tmp_path / "wrong.yaml"
+    path.write_text(CASE.format(c=0.25, x1=1.0))
+    calls = []
+    exact = mimo_loader._check_equilibrium
+    monkeypatch.setattr(mimo_loader, "_check_equilibrium", lambda b, m: (calls.append(1), exact(b, m)))
+    with pytest.raises(CaseError) as info:
+        load_case(path)
+    assert calls == [1]
+    assert "not an equilibrium of the model" in str(info.value) and "x1: -0.25" in str(info.value)
+
+
+def test_a_residual_inside_the_tolerance_but_above_half_of_it_still_loads(tmp_path, monkeypatch):
+    # with x1 = 2c + r the residual of row 1 is 0.5 x1 + c - x1 = -r/2; the tolerance is 1e-9 (1 + |x1|) = 1.5e-9:
+    # r = 2.4e-9 gives 1.2e-9, above half the tolerance (7.5e-10) and below it, so the fast check abstains
+    # and the exact one accepts
+    c = 0.25
+    path = tmp_path / "near.yaml"
+    path.write_text(CASE.format(c=c, x1=repr(2 * c + 2.4e-9)))
+    calls = []
+    exact = mimo_loader._check_equilibrium
+    monkeypatch.setattr(mimo_loader, "_check_equilibrium", lambda b, m: (calls.append(1), exact(b, m)))
+    case = load_case(path)
+    assert calls == [1] and case.model.equilibrium[0] == pytest.approx(0.5, abs=1e-8)
+
+
+def test_an_exact_equilibrium_skips_the_exact_check(tmp_path, monkeypatch):
+    path = tmp_path / "exact.yaml"
+    path.write_text(CASE.format(c=0.25, x1=0.5))
+    monkeypatch.setattr(mimo_loader, "_check_equilibrium", lambda b, m: (_ for _ in ()).throw(AssertionError("exact check ran")))
+    assert load_case(path).model.equilibrium == (0.5, 0.0, 0.0)
