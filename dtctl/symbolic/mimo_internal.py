@@ -32,6 +32,7 @@ import dataclasses
 
 import sympy
 from sympy.polys.matrices import DomainMatrix
+from sympy.polys.matrices.exceptions import DMError
 from sympy.polys.polyerrors import CoercionFailed, GeneratorsError, PolificationFailed
 
 from dtctl.symbolic.internal import (
@@ -199,17 +200,20 @@ def mimo_zero_dynamics_jacobian(model: MimoModel, degrees, eta) -> sympy.Matrix:
     """
     point = _at_equilibrium(model)
     states = sympy.Matrix(model.states)
-    Phi, Gamma = linearization(model)
     C = sympy.Matrix([list(sympy.Matrix([h]).jacobian(states).xreplace(point)) for h in model.controlled])
     E = sympy.Matrix(list(eta)).jacobian(states).xreplace(point)
     # exact arithmetic over the fraction field of the remaining symbols (parameters, design):
     # sympy's DomainMatrix, no expression swell and no simplify
-    mats = [DomainMatrix.from_Matrix(M.applyfunc(sympy.cancel)) for M in (Phi, Gamma, C, E)]
-    domain = mats[0].domain
-    for M in mats[1:]:
-        domain = domain.unify(M.domain)
-    if domain.is_EX or not domain.is_Exact:
-        return _zero_block_symbolic(model, degrees, Phi, Gamma, C, E)
+    exact = _exact_linearization(model, point)
+    if exact is not None:  # the mechanical linearization solved in the field (no cancel of M_e^-1 F_x)
+        mats = [*exact, DomainMatrix.from_Matrix(C.applyfunc(sympy.cancel)), DomainMatrix.from_Matrix(E.applyfunc(sympy.cancel))]
+        domain = _unified(mats)
+    if exact is None or not _rational_domain(domain):
+        Phi, Gamma = linearization(model)
+        mats = [DomainMatrix.from_Matrix(M.applyfunc(sympy.cancel)) for M in (Phi, Gamma, C, E)]
+        domain = _unified(mats)
+        if domain.is_EX or not domain.is_Exact:
+            return _zero_block_symbolic(model, degrees, Phi, Gamma, C, E)
     field = domain.get_field()
     Phi_d, Gamma_d, C_d, E_d = (M.convert_to(field) for M in mats)
     n, size = model.n, len(eta)
@@ -230,6 +234,72 @@ def mimo_zero_dynamics_jacobian(model: MimoModel, degrees, eta) -> sympy.Matrix:
     right = P.lu_solve(selector)
     block = E_d * closed * right
     return block.to_Matrix().applyfunc(sympy.factor)
+
+
+def _unified(mats):
+    """The domain of every DomainMatrix in ``mats`` unified."""
+    domain = mats[0].domain
+    for M in mats[1:]:
+        domain = domain.unify(M.domain)
+    return domain
+
+
+def _rational_domain(domain) -> bool:
+    """Whether ``domain`` is ZZ, QQ, or polynomials / rational functions over them (no EX, no algebraic numbers)."""
+    if domain.is_ZZ or domain.is_QQ:
+        return True
+    if domain.is_PolynomialRing or domain.is_FractionField:
+        return domain.domain.is_ZZ or domain.domain.is_QQ
+    return False
+
+
+def _exact_linearization(model: MimoModel, point: dict):
+    """(Phi, Gamma) of :func:`linearization` as DomainMatrices over one rational domain, or None.
+
+    The same matrices, but M_e^-1 F_x and M_e^-1 G_e solved by
+    ``DomainMatrix.lu_solve`` in the fraction field of the parameters and
+    design symbols, instead of sympy's ``LUsolve`` followed by ``cancel`` of
+    every entry: ``cancel`` expands the nested quotients of the symbolic
+    solve (11 s of the elbow-flexible arm's 14 s analysis), the field keeps
+    every entry reduced. Exact arithmetic both ways, so the entries are the
+    same rational functions (``tests/test_mimo_zero_speed.py`` compares
+    them). None where the mechanical route of :func:`linearization` does not
+    apply or an entry at the equilibrium is not a rational function over
+    QQ (e.g. cos of a non-zero angle): the caller takes the sympy route.
+    """
+    states = sympy.Matrix(model.states)
+    mech = model.mechanics
+    if mech is None or model.discretization is None or mech.input_map.cols != model.m:
+        return None
+    rates = {v: sympy.Dummy(f"rate_{v.name}") for v in mech.velocities}
+    derivative = dict(zip(mech.positions, mech.velocities))
+    template_rates = [derivative[x] if x in derivative else rates[x] for x in model.states]
+    template = discretized_map(model.discretization, model.states, sympy.Matrix(template_rates), model.period)
+    rate_vector = sympy.Matrix([rates[v] for v in mech.velocities])
+    zero_rates = {r: 0 for r in rates.values()}
+    # acc_x, acc_u hold no rate, so substituting zero rates before the product is the same as after it
+    parts = (
+        mech.mass.xreplace(point),
+        mech.forces.jacobian(states).xreplace(point),
+        mech.input_map.xreplace(point),
+        template.jacobian(states).xreplace(zero_rates).xreplace(point),
+        template.jacobian(rate_vector).xreplace(zero_rates).xreplace(point),
+    )
+    try:
+        mats = [DomainMatrix.from_Matrix(M) for M in parts]
+    except (ValueError, TypeError, ArithmeticError, CoercionFailed, GeneratorsError, PolificationFailed):
+        return None
+    domain = _unified(mats)
+    if not _rational_domain(domain):
+        return None
+    field = domain.get_field()
+    mass, forces_x, gain, template_x, d_rates = (M.convert_to(field) for M in mats)
+    try:
+        acc_x = -mass.lu_solve(forces_x)
+        acc_u = mass.lu_solve(gain)
+    except (DMError, ValueError, ZeroDivisionError, ArithmeticError):  # singular in the field: let the sympy route report it
+        return None
+    return template_x + d_rates * acc_x, d_rates * acc_u
 
 
 def _zero_block_symbolic(model, degrees, Phi, Gamma, C, E) -> sympy.Matrix:
