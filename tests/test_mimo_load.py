@@ -103,3 +103,45 @@ def test_an_exact_equilibrium_skips_the_exact_check(tmp_path, monkeypatch):
     path.write_text(CASE.format(c=0.25, x1=0.5))
     monkeypatch.setattr(mimo_loader, "_check_equilibrium", lambda b, m: (_ for _ in ()).throw(AssertionError("exact check ran")))
     assert load_case(path).model.equilibrium == (0.5, 0.0, 0.0)
+
+
+def test_case_file_text_of_a_shared_dag_is_the_unmemoized_text():
+    # to_text keeps the text of each distinct node (dtctl/case/expr.py); the printer without that memo
+    # (StrPrinter's own _print, the case-file spellings kept) must write the same characters
+    import sympy
+    from sympy.printing.str import StrPrinter
+
+    from dtctl.case.expr import _CaseFilePrinter, to_text
+
+    class Plain(_CaseFilePrinter):
+        def _print(self, expr, **kwargs):
+            return StrPrinter._print(self, expr, **kwargs)
+
+    q, ml, t = sympy.symbols("q ml t", real=True)
+    M = sympy.Matrix([[2 + ml * sympy.cos(q), ml * sympy.sin(q), sympy.Rational(1, 3)],
+                      [ml * sympy.sin(q), 3 + ml, sympy.Float(0.25) * t],
+                      [sympy.Rational(1, 3), sympy.Float(0.25) * t, 1 + t**2]])
+    solved = M.LUsolve(sympy.Matrix([1, abs(q), sympy.Max(q, t)]))  # nested quotients sharing subtrees
+    for expr in solved:
+        assert to_text(expr) == Plain().doprint(expr)
+    assert to_text(solved[2] * solved[1] - solved[0] ** 2) == Plain().doprint(solved[2] * solved[1] - solved[0] ** 2)
+
+
+def test_case_file_text_names_the_first_unwritable_node_in_preorder():
+    # the distinct-node traversal meets the nodes in the order of their first occurrence in the tree's
+    # preorder, so the refusal names the node the full traversal names
+    import sympy
+
+    from dtctl.case.expr import _check_writable, to_text
+    from dtctl.errors import ExpressionError
+
+    x = sympy.Symbol("x", real=True)
+    first, second = sympy.Dummy("first"), sympy.Dummy("second")
+    shared = sympy.sin(first) + x
+    expr = shared * (shared + second) + sympy.cos(second) * shared
+    with pytest.raises(ExpressionError) as full:
+        for node in sympy.preorder_traversal(expr):
+            _check_writable(node)
+    with pytest.raises(ExpressionError) as info:
+        to_text(expr)
+    assert str(info.value) == str(full.value)

@@ -758,9 +758,25 @@ def to_text(expr: sympy.Expr) -> str:
             f"cannot write {_describe_type(expr)} in case-file syntax; "
             "expected a sympy expression"
         )
-    for node in sympy.preorder_traversal(expr):
+    for node in _distinct_preorder(expr):
         _check_writable(node)
     return _CaseFilePrinter().doprint(expr)
+
+
+def _distinct_preorder(expr: sympy.Basic):
+    """The nodes of ``preorder_traversal(expr)`` in the order of their first occurrence, each once.
+
+    A model with M(x)^-1 inside (``LUsolve``) is a DAG of a few hundred
+    distinct nodes whose tree has millions (docs/mimo.md, "Load and analysis time").
+    """
+    seen, stack = set(), [expr]
+    while stack:
+        node = stack.pop()
+        if node in seen:
+            continue
+        seen.add(node)
+        yield node
+        stack.extend(reversed(node.args))
 
 
 def _check_writable(node: sympy.Basic) -> None:
@@ -808,7 +824,27 @@ def _check_symbol_name(symbol: sympy.Symbol) -> None:
 
 
 class _CaseFilePrinter(StrPrinter):
-    """StrPrinter that spells functions and numbers as case files do."""
+    """StrPrinter that spells functions and numbers as case files do.
+
+    One printer prints one expression; the text of each distinct
+    subexpression is kept (``_print`` without options is a pure function of
+    the node here: the one level-dependent method of StrPrinter,
+    ``_print_Float``, is replaced below), so a shared node is printed once,
+    not once per occurrence in the tree (7.3 s -> 0.2 s for the 1.9 MB of
+    ``analyze --json`` of the arm with two flexible links, same text).
+    """
+
+    def __init__(self, settings=None):
+        super().__init__(settings)
+        self._texts = {}
+
+    def _print(self, expr, **kwargs) -> str:
+        if kwargs or not isinstance(expr, sympy.Basic):
+            return super()._print(expr, **kwargs)
+        text = self._texts.get(expr)
+        if text is None:
+            text = self._texts[expr] = super()._print(expr)
+        return text
 
     def _print_Abs(self, expr: sympy.Abs) -> str:
         return f"abs({self._print(expr.args[0])})"
