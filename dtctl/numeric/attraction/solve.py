@@ -79,8 +79,7 @@ def solve(problem, how: SolveOptions) -> Outcome:
         options = dict(SCS_DEFAULTS) if name == "SCS" else {}
         options.update(how.options)
         crashed = None
-        quiet = _rust_panic_output() if name == "CLARABEL" else contextlib.nullcontext(_Panic())
-        with warnings.catch_warnings(record=True) as caught, quiet as panic:
+        with warnings.catch_warnings(record=True) as caught, _rust_panic_output() as panic:
             warnings.simplefilter("always")
             try:
                 problem.solve(solver=name, **options)
