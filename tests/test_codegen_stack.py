@@ -141,3 +141,17 @@ def test_compile_shared_key_names_the_compiler(tmp_path, monkeypatch):
     second = compile_shared(source, "", "unit", directory=tmp_path)
     assert first != second and first.is_file() and second.is_file()  # the same text, another compiler: built again
     assert os.path.getsize(second) > 0
+
+
+def test_entries_are_counted_and_cleared(generated, private_cache, tmp_path):
+    from dtctl.codegen.stack_cache import cached_stack_bytes, clear, entries_info
+
+    assert entries_info()["entries"] == 0 and clear() == 0  # nothing yet, nothing created
+    measure, _ = _counting(generated, tmp_path / "c")
+    cached_stack_bytes(generated.source, generated.header, measure)
+    info = entries_info()
+    assert info["entries"] == 1 and info["size_bytes"] > 0
+    assert clear() == 1 and entries_info()["entries"] == 0
+    measure2, calls = _counting(generated, tmp_path / "d")
+    cached_stack_bytes(generated.source, generated.header, measure2)
+    assert len(calls) == 1  # cleared: measured again

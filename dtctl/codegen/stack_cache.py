@@ -21,7 +21,7 @@ import hashlib
 import json
 from pathlib import Path
 
-__all__ = ["cached_stack_bytes", "stack_key", "stack_entry_path"]
+__all__ = ["cached_stack_bytes", "clear", "entries_info", "stack_entry_path", "stack_key"]
 
 _FOLDER = "cstack"
 
@@ -103,3 +103,30 @@ def cached_stack_bytes(source: str, header: str, measure) -> int:
     except OutputError:  # an unwritable cache: the measurement stands, nothing is kept
         pass
     return value
+
+
+def entries_info() -> dict:
+    """``{"entries": count, "size_bytes": total, "path": folder}`` of the stack measurements kept (nothing is created)."""
+    from dtctl.sim.jitcache import cache_dir
+
+    folder = cache_dir() / _FOLDER
+    files = [path for path in folder.glob("*.json") if path.is_file()] if folder.is_dir() else []
+    return {"entries": len(files), "size_bytes": sum(path.stat().st_size for path in files), "path": str(folder)}
+
+
+def clear() -> int:
+    """Remove every kept stack measurement (safe when there is none); the number removed.
+
+    For ``dtctl cache clear`` (``dtctl/cli/cache_cmd.py``, which does not call it yet).
+    """
+    from dtctl.sim.jitcache import cache_dir
+
+    folder = cache_dir() / _FOLDER
+    removed = 0
+    if folder.is_dir():
+        for path in folder.iterdir():
+            if path.is_file():
+                path.unlink(missing_ok=True)
+                removed += path.suffix == ".json"
+    return removed
+
