@@ -498,7 +498,7 @@ def _unpack(outcome: dict) -> dict:
 
 
 OBSERVER_COST = {"ekf": 6.0, "joint-ekf": 6.0, "luenberger": 3.0}
-"""How many times a run's cost an observer with a prediction model multiplies, by observer type, for scheduling.
+"""The factor an observer with a prediction model multiplies a run's scheduling cost by (:func:`_cost`), by observer type.
 
 Such runs stay on the numpy engine (:func:`_plan`), where the observer's prediction dominates:
 the test-bed's fig6.9-ekf and fig6.9-joint took 6.8 and 6.1 CPU s for 700 samples, fig6.9-luenberger
