@@ -138,7 +138,8 @@ def test_observer_runs_are_weighted_and_spread_over_the_test_beds_parts():
     """The test-bed's observer runs (numpy, 3-7 CPU s each) dominate its tasks: they are split evenly, not by samples only.
 
     Before the observer factor the parts got {fig6.12-joint, -ekf, -luenberger, fig6.10-joint, fig6.11-joint}
-    and {fig6.9-joint}: 38 against 8.5 CPU s of numpy runs (bench_report.py's phases, load 7).
+    and {fig6.9-joint}: the two tasks of a warm report took 43.1 and 14.0 CPU s, and 30.8 and 30.9 with it
+    (bench_report.py --schedules 1 --case flexlink-testbed, load 8; docs/speed.md).
     """
     from dtctl.report.collect import OBSERVER_COST, ZOH_COST, _cost, _tasks
 
