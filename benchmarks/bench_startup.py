@@ -33,6 +33,9 @@ Rows:
 * writing the signals of a 200,000-step table (16 columns) as CSV and Parquet, against
   the former per-value CSV formatter, in this process.
 
+``--instructions`` adds the instruction counts (valgrind's cachegrind) of the cold one-state
+``analyze`` per tree, with and without bytecode: a figure the machine's load does not move.
+
 The import-time budget (``-X importtime``, cumulative microseconds of the heaviest
 top-level imports of ``dtctl analyze``) is printed with the packages that must not be
 imported there (python-control, cvxpy, numba, matplotlib, dask, scipy.signal,
@@ -92,6 +95,46 @@ def _bytecode(folder: Path, label: str) -> dict:
     warm-up run fills it), a run reads the ``.pyc`` files as an installed dtctl would.
     """
     return {"PYTHONDONTWRITEBYTECODE": None, "PYTHONPYCACHEPREFIX": str(folder / f"pycache-{label}")}
+
+
+def _instructions(command: list[str], tree: Path, env_extra: dict | None = None) -> int | None:
+    """User-space instructions of ``command`` under valgrind (cachegrind, no cache simulation); None without valgrind.
+
+    Unlike CPU seconds, the count does not depend on the machine's load (the interpreter's hash
+    seed is fixed: ``PYTHONHASHSEED=0``); it leaves out the kernel's time (page faults, file
+    reads), which is part of the CPU seconds of the other rows.
+    """
+    import re
+    import shutil
+
+    if shutil.which("valgrind") is None:
+        return None
+    env = {**os.environ, "PYTHONPATH": str(tree), "PYTHONHASHSEED": "0", **(env_extra or {})}
+    env = {key: value for key, value in env.items() if value is not None}
+    done = subprocess.run(["valgrind", "--tool=cachegrind", "--cache-sim=no", "--cachegrind-out-file=/dev/null", *command], env=env,
+                          cwd=tempfile.gettempdir(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    found = re.search(r"I\s+refs:\s+([\d,]+)", done.stderr)
+    return int(found.group(1).replace(",", "")) if done.returncode == 0 and found else None
+
+
+def instruction_rows(trees: list, one_state: Path, folder: Path, cold: dict) -> None:
+    """Instructions of a cold ``dtctl analyze`` of the one-state case per tree, source compiled and with bytecode."""
+    print("\ninstructions (valgrind, millions) of `dtctl analyze <one-state case>`, cold; ratio against this tree:")
+    command = _dtctl("analyze", str(one_state))
+    one_thread = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    counts = {}
+    for label, tree in trees:
+        pyc = _bytecode(folder, f"ir-{label}")
+        _cpu_of(command, tree, 600, {**cold, **pyc})  # warm-up outside valgrind: writes the bytecode
+        counts[label] = (_instructions(command, tree, {**cold, **one_thread}), _instructions(command, tree, {**cold, **one_thread, **pyc}))
+    new = counts["new"]
+    print("| tree | source compiled | with bytecode |\n| --- | --: | --: |")
+    for label, tree in trees:
+        cells = []
+        for value, base in zip(counts[label], new):
+            cells.append("valgrind not found" if value is None else
+                         f"{value / 1e6:,.0f}" + (f" ({value / base:.2f}x)" if base and label != "new" else ""))
+        print(f"| {tree} | {cells[0]} | {cells[1]} |")
 
 
 def _best(command, tree, repeat, timeout, env_extra=None):
@@ -242,6 +285,8 @@ def main(argv=None) -> int:
     parser.add_argument("--repeat", type=int, default=3, help="runs per short row (best kept)")
     parser.add_argument("--timeout", type=float, default=300.0, help="seconds before an old command counts as '>'")
     parser.add_argument("--quick", action="store_true", help="start-up rows only")
+    parser.add_argument("--instructions", action="store_true",
+                        help="also count the instructions of a cold one-state analyze per tree under valgrind (load-independent; minutes)")
     args = parser.parse_args(argv)
     new_tree = ROOT
     multimode = ROOT / "cases" if (ROOT / "cases" / "flexlink-m2.yaml").exists() else ROOT / "cases" / "multimode"
@@ -326,6 +371,9 @@ def main(argv=None) -> int:
         help_cpu = _best(_dtctl("--help"), new_tree, args.repeat, args.timeout)
         print(f"\n`dtctl --help` budget {HELP_BUDGET_S} s: {'ok' if help_cpu is not None and help_cpu < HELP_BUDGET_S else 'FAIL'} ({_fmt(help_cpu, 0)} s CPU)")
         import_budget(new_tree, one)
+        if args.instructions:
+            trees = [("old", args.old)] + ([("before", args.before)] if args.before is not None else []) + [("new", new_tree)]
+            instruction_rows(trees, one, Path(folder), {"DTCTL_NO_DISK_CACHE": "1"})
     return 0
 
 
