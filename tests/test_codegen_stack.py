@@ -155,3 +155,21 @@ def test_entries_are_counted_and_cleared(generated, private_cache, tmp_path):
     measure2, calls = _counting(generated, tmp_path / "d")
     cached_stack_bytes(generated.source, generated.header, measure2)
     assert len(calls) == 1  # cleared: measured again
+
+
+def test_cache_commands_count_and_clear_the_stack_measurements(generated, private_cache, tmp_path):
+    """``dtctl cache info`` shows the kept measurements and ``dtctl cache clear`` removes them."""
+    from click.testing import CliRunner
+
+    from dtctl.cli.main import cli
+    from dtctl.codegen.stack_cache import cached_stack_bytes, entries_info
+
+    measure, _ = _counting(generated, tmp_path / "c")
+    cached_stack_bytes(generated.source, generated.header, measure)
+    runner = CliRunner()
+    shown = json.loads(runner.invoke(cli, ["cache", "info", "--json"]).output)
+    assert shown["c_stack"]["entries"] == 1 and shown["c_stack"]["path"] == str(private_cache / "cstack")
+    assert "C stack measurements: 1 (" in runner.invoke(cli, ["cache", "info"]).output
+    cleared = runner.invoke(cli, ["cache", "clear"])
+    assert cleared.exit_code == 0 and "and 1 C stack measurement from" in cleared.output
+    assert entries_info()["entries"] == 0

@@ -336,7 +336,7 @@ def test_cache_info_and_clear_commands(small, tmp_path):
     text = runner.invoke(cli, ["cache", "info"]).output
     assert f"kernels: 1\n" in text and f"size: {size} bytes" in text
     cleared = runner.invoke(cli, ["cache", "clear"])
-    assert cleared.exit_code == 0 and "removed 1 kernel " in cleared.output
+    assert cleared.exit_code == 0 and "removed 1 kernel, " in cleared.output
     assert not (cache / "kernels").exists()
     again = runner.invoke(cli, ["cache", "clear"])  # nothing there: still fine
     assert again.exit_code == 0 and "removed 0 kernels" in again.output

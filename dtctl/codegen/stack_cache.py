@@ -117,7 +117,7 @@ def entries_info() -> dict:
 def clear() -> int:
     """Remove every kept stack measurement (safe when there is none); the number removed.
 
-    For ``dtctl cache clear`` (``dtctl/cli/cache_cmd.py``, which does not call it yet).
+    For ``dtctl cache clear`` (``dtctl/cli/cache_cmd.py``).
     """
     from dtctl.sim.jitcache import cache_dir
 
