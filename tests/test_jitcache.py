@@ -32,36 +32,12 @@ import pytest
 numba = pytest.importorskip("numba")
 
 from dtctl.sim import jitcache  # noqa: E402
+from dtctl.testing.small_cases import TANH_ONE_STATE_TEMPLATE  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
-ONE_STATE = """\
-name: onestate
-title: x(k+1) = theta1 tanh(x) + u, the one-state case of the kernel-cache tests
-kind: discrete
-states: [x1]
-input: u
-parameters:
-  theta1: {{value: 0.5, unknown: true}}
-dynamics:
-  x1: theta1*tanh(x1) + {gain}*u
-output: x1
-tracking:
-  poles: [0.2]
-lyapunov:
-  Q: 1
-reference:
-  type: sines
-  terms:
-    - {{amplitude: 0.5, period: 40}}
-estimator:
-  type: rls
-  P0: 10
-  R: 1
-  initial: {{theta1: 0.3}}
-scenarios:
-  adaptive: {{controller: adaptive, plant: discrete, steps: 200}}
-"""
+ONE_STATE = TANH_ONE_STATE_TEMPLATE.replace("{steps}", "200")
+"""The one-state case of the kernel-cache tests (``{gain}`` left to format)."""
 
 RUN_CASE = """\
 import json, sys

@@ -10,33 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-ONE_STATE = """\
-name: onestate-compile
-title: x(k+1) = theta1 tanh(x) + u, for the kernel compilation test
-kind: discrete
-states: [x1]
-input: u
-parameters:
-  theta1: {value: 0.5, unknown: true}
-dynamics:
-  x1: theta1*tanh(x1) + u
-output: x1
-tracking:
-  poles: [0.2]
-lyapunov:
-  Q: 1
-reference:
-  type: sines
-  terms:
-    - {amplitude: 0.5, period: 40}
-estimator:
-  type: rls
-  P0: 10
-  R: 1
-  initial: {theta1: 0.3}
-scenarios:
-  adaptive: {controller: adaptive, plant: discrete, steps: 60}
-"""
+from dtctl.testing.small_cases import TANH_ONE_STATE_TEMPLATE
+
+ONE_STATE = TANH_ONE_STATE_TEMPLATE.format(gain=1, steps=60)
+"""x(k+1) = theta1 tanh(x) + u with RLS: a one-state loop, cheap to compile."""
 
 OBSERVER_CODE = ("observer_sample", "observer_update", "observer_correct", "kalman_update", "luenberger_update", "observer_predict",
                  "rk4_tangent_step", "map_tangent_step", "covariance_predict")

@@ -1,6 +1,6 @@
 """Small case files as text, for the tests and the benchmarks that need a case of their own."""
 
-__all__ = ["OBSERVER_DISCRETE_CASE", "ONE_STATE_CASE"]
+__all__ = ["OBSERVER_DISCRETE_CASE", "ONE_STATE_CASE", "TANH_ONE_STATE_TEMPLATE"]
 
 ONE_STATE_CASE = """name: one-state
 kind: discrete
@@ -55,3 +55,35 @@ scenarios:
 """
 """A nonlinear discrete second-order case with x1 measured and one scenario per observer and
 estimation option: the observer tests of the numba kernel and of the generated C."""
+
+TANH_ONE_STATE_TEMPLATE = """\
+name: onestate
+title: x(k+1) = theta1 tanh(x) + u, a one-state case of the kernel tests
+kind: discrete
+states: [x1]
+input: u
+parameters:
+  theta1: {{value: 0.5, unknown: true}}
+dynamics:
+  x1: theta1*tanh(x1) + {gain}*u
+output: x1
+tracking:
+  poles: [0.2]
+lyapunov:
+  Q: 1
+reference:
+  type: sines
+  terms:
+    - {{amplitude: 0.5, period: 40}}
+estimator:
+  type: rls
+  P0: 10
+  R: 1
+  initial: {{theta1: 0.3}}
+scenarios:
+  adaptive: {{controller: adaptive, plant: discrete, steps: {steps}}}
+"""
+"""x(k+1) = theta1 tanh(x) + gain u with RLS on theta1: a template (``str.format(gain=..., steps=...)``; braces of the YAML doubled).
+
+The kernel-cache tests vary ``gain`` to get distinct kernels; the compile test uses one loop of it.
+"""
