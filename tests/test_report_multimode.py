@@ -139,8 +139,8 @@ def test_each_plant_case_plant_is_run_by_one_task():
 
 
 def test_test_bed_runs_share_the_kernel_and_observers_stay_on_numpy():
-    from dtctl.report.collect import KERNEL_TASK_SECONDS, _engines
-    from dtctl.sim.backend import estimated_numpy_seconds
+    from dtctl.report.collect import _engines
+    from dtctl.sim.backend import AUTO_SECONDS, GROUP_SECONDS, estimated_numpy_seconds
     from dtctl.sim.prepared import PreparedCase
     from dtctl.sim.scenario import build_run
 
@@ -153,7 +153,7 @@ def test_test_bed_runs_share_the_kernel_and_observers_stay_on_numpy():
             assert engines[name] == "auto", name  # an observer compiles a kernel of its own: auto decides per run
         elif spec.plant == "testbed":
             # alone, each test-bed run is below auto's bound (numpy); together they are above the task's
-            assert estimated_numpy_seconds(spec) < KERNEL_TASK_SECONDS and engines[name] == "numba", name
+            assert estimated_numpy_seconds(spec) < min(AUTO_SECONDS, GROUP_SECONDS) and engines[name] == "numba", name
     # a task with a single short test-bed run keeps auto's choice (compiling would cost more than it saves)
     short = next(n for n in names if engines[n] == "numba")
     assert _engines(prepared, [short]) == {short: "auto"}

@@ -164,6 +164,7 @@ def simulate(ctx, case, scenarios, out, as_json, engine, signal_format, steps, r
             from dtctl.case.loader import load_case
             from dtctl.cli.render import run_scenarios
             from dtctl.numeric.compile import compile_model
+            from dtctl.sim.backend import plan_engines
             from dtctl.sim.output import write_scenario
             from dtctl.sim.scenario import simulate as simulate_scenario
 
@@ -186,8 +187,10 @@ def simulate(ctx, case, scenarios, out, as_json, engine, signal_format, steps, r
         analysis = analyze_case(loaded)
         check_simulable(loaded, analysis, names)
         compiled = compile_model(analysis)
+        # auto: the scenarios one compiled loop covers are judged together (dtctl.sim.backend.plan_engines)
+        engines = plan_engines(loaded, analysis, compiled, names, steps=steps)[0] if engine == "auto" else dict.fromkeys(names, engine)
         run_scenarios(loaded, names, out, as_json,
-                      lambda name, progress: simulate_scenario(loaded, analysis, name, compiled=compiled, engine=engine, progress=progress,
+                      lambda name, progress: simulate_scenario(loaded, analysis, name, compiled=compiled, engine=engines[name], progress=progress,
                                                                steps=steps, record_every=record_every),
                       write_scenario, signal_format, steps=steps)
 

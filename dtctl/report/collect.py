@@ -268,59 +268,21 @@ def collect(case: Case, scenarios=None, command: str = "", attraction: bool = Tr
 # several cases, the runs spread over worker processes
 # ----------------------------------------------------------------------------------
 
-KERNEL_TASK_SECONDS = 4.0
-"""A task's scenarios that one compiled loop covers go to that loop when the numpy engine would take
-longer than this over all of them together (``engine="auto"`` applies the same bound per run:
-:data:`dtctl.sim.backend.AUTO_SECONDS`); the loop is then loaded from the disk cache (under 1 s) or
-compiled once for the task."""
-
-
-def _loop_key(spec) -> tuple:
-    """Which compiled loop runs ``spec``: the case's kernel, a ``plant_case`` plant's loop, or a test-bed board's."""
-    plant_model = getattr(spec, "plant_model", None)
-    board = bool(spec.testbed.float32) if getattr(spec, "testbed", None) is not None else None
-    return (spec.plant == "testbed", board, None if plant_model is None else plant_model.file)
-
-
 def _engines(prepared: PreparedCase, names) -> dict:
-    """Scenario name -> engine for one task: ``"numba"`` for the scenarios of a loop worth compiling, else ``"auto"``.
-
-    ``dtctl simulate``'s ``auto`` judges each run alone against a cold JIT, so
-    short test-bed and ``plant_case`` runs stay on numpy even when a report
-    runs a dozen of them; here the runs one compiled loop covers are judged
-    together (:data:`KERNEL_TASK_SECONDS`).  Observers (each its own
-    kernel) and the plants the kernel does not cover keep ``auto``.  The two engines agree to
-    rounding (docs/speed.md, engines near a frontier).
-    """
+    """Scenario name -> engine for one task: :func:`dtctl.sim.backend.plan_engines`' choice."""
     return _plan(prepared, names)[0]
 
 
 def _plan(prepared: PreparedCase, names) -> tuple[dict, dict]:
-    """(:func:`_engines`' choice, scenario name -> :func:`_loop_key` or None) for one task.
+    """(:func:`_engines`' choice, scenario name -> loop key or None) for one task (:func:`dtctl.sim.backend.plan_engines`).
 
     The loop key is given for the runs that go to a compiled loop (engine
     ``"numba"``), so that the task can tell the first run of each loop (the one
     that compiles it, or loads it from the disk cache) from the others.
     """
-    from dtctl.sim.backend import estimated_numpy_seconds, kernel_supports
-    from dtctl.sim.scenario import build_run
+    from dtctl.sim.backend import plan_engines
 
-    engines = {name: "auto" for name in names}
-    loops = {name: None for name in names}
-    if prepared.compiled is None:
-        return engines, loops
-    groups: dict = {}
-    for name in names:
-        spec = build_run(prepared.case, prepared.analysis, prepared.compiled, name, record=False)
-        # an observer's run compiles a loop of its own (one per observer model, a cold JIT of about
-        # 30 s against 2-6 s of numpy per run): it keeps auto's per-run choice
-        if kernel_supports(spec) and getattr(spec, "observer", None) is None:
-            groups.setdefault(_loop_key(spec), []).append((name, estimated_numpy_seconds(spec)))
-    for key, members in groups.items():
-        if sum(seconds for _, seconds in members) > KERNEL_TASK_SECONDS:
-            engines.update((name, "numba") for name, _ in members)
-            loops.update((name, key) for name, _ in members)
-    return engines, loops
+    return plan_engines(prepared.case, prepared.analysis, prepared.compiled, names)
 
 
 def _run_entry(prepared: PreparedCase, name: str, engine: str = "auto", clock: PhaseClock | None = None,
@@ -441,7 +403,7 @@ def loop_lock(sha256: str, loop: tuple, wait: bool = True):
     sha256 : str
         The case file's hash.
     loop : tuple
-        :func:`_loop_key` of the runs.
+        :func:`dtctl.sim.backend.loop_key` of the runs.
     wait : bool
         Block until the lock is free (True), or yield False at once when another
         process holds it.

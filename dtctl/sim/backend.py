@@ -15,7 +15,10 @@ see :mod:`dtctl.sim.registry`), the numpy engine.  A ``plant_case`` runs on
 the kernel (one more compiled loop per plant).  The test-bed runs on its own
 compiled loop (:mod:`dtctl.sim.testbed_kernel`, one per board precision) by
 the same rule: ``auto`` takes it when it is built, or when the numpy engine
-would take longer than :data:`AUTO_SECONDS` (its JIT costs about 10-15 s).
+would take longer than :data:`AUTO_SECONDS` (its JIT costs about 10 s).
+
+A command that runs several scenarios (``dtctl simulate`` of a case, a report task) first
+asks :func:`plan_engines`, which judges the scenarios one compiled loop covers together.
 """
 
 from __future__ import annotations
@@ -109,6 +112,68 @@ def choose_engine(spec: RunSpec, compiled, engine: str = "auto") -> str:
     elif cached_kernel(compiled) is not None:
         return "numba"
     return "numba" if estimated_numpy_seconds(spec) > AUTO_SECONDS else "numpy"
+
+
+GROUP_SECONDS = 4.0
+"""A command's scenarios that one compiled loop covers go to that loop when the numpy engine would take
+longer than this over all of them together (:func:`plan_engines`; the same bound as
+:data:`AUTO_SECONDS`, which ``auto`` applies to one run)."""
+
+
+def loop_key(spec: RunSpec) -> tuple:
+    """Which compiled loop runs ``spec``: the case's kernel, a ``plant_case`` plant's loop, or a test-bed board's."""
+    plant_model = getattr(spec, "plant_model", None)
+    board = bool(spec.testbed.float32) if getattr(spec, "testbed", None) is not None else None
+    return (spec.plant == "testbed", board, None if plant_model is None else plant_model.file)
+
+
+def plan_engines(case, analysis, compiled, names, *, steps: int | None = None) -> tuple[dict, dict]:
+    """The engine of each of a command's scenarios, judged per compiled loop, and the loop of each.
+
+    ``auto`` alone judges one run against a cold JIT, so the short runs of a test-bed or
+    ``plant_case`` case each stay on numpy although a command (``dtctl simulate`` of the
+    whole case, a report task) runs a dozen of them on the same loop.  Here the scenarios one
+    compiled loop covers are judged together: when the numpy engine's estimate
+    (:func:`estimated_numpy_seconds`) over all of them exceeds :data:`GROUP_SECONDS`, they
+    all get ``"numba"`` (the loop is then compiled once, or loaded from the disk cache in
+    under a second).  Observer runs (a loop per observer model) and the plants the kernel
+    does not cover keep ``"auto"``.  The engines agree to rounding (docs/speed.md).
+
+    Parameters
+    ----------
+    case : dtctl.case.loader.Case
+    analysis : dtctl.analysis.AnalysisResult
+    compiled : dtctl.numeric.compile.CompiledModel or None
+        None (a case that cannot be simulated): every scenario keeps ``"auto"``.
+    names : iterable of str
+        The scenarios the command runs.
+    steps : int, optional
+        The command's ``--steps`` override (the estimates scale with it).
+
+    Returns
+    -------
+    (dict, dict)
+        Scenario name -> ``"numba"`` or ``"auto"``; scenario name -> :func:`loop_key` of the
+        scenarios sent to a loop (None for the others).
+    """
+    from dtctl.sim.scenario import build_run
+
+    names = list(names)
+    engines = {name: "auto" for name in names}
+    loops = {name: None for name in names}
+    if compiled is None:
+        return engines, loops
+    groups: dict = {}
+    for name in names:
+        spec = build_run(case, analysis, compiled, name, record=False)
+        if kernel_supports(spec) and getattr(spec, "observer", None) is None:
+            seconds = estimated_numpy_seconds(spec) * (steps / max(spec.steps, 1) if steps is not None else 1.0)
+            groups.setdefault(loop_key(spec), []).append((name, seconds))
+    for key, members in groups.items():
+        if sum(seconds for _, seconds in members) > GROUP_SECONDS:
+            engines.update((name, "numba") for name, _ in members)
+            loops.update((name, key) for name, _ in members)
+    return engines, loops
 
 
 def run(spec: RunSpec, analysis, compiled, reference_values, *, engine: str = "auto", progress=None) -> tuple[BatchResult, str]:
