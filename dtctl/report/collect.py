@@ -10,7 +10,6 @@ kept between tasks) and runs its share of the scenarios, exactly as
 
 from __future__ import annotations
 
-import contextlib
 import datetime
 import os
 import sys
@@ -385,7 +384,6 @@ def _worker_runs(shared, path: str, sha256: str, names: tuple) -> tuple[str, dic
         return path, {"case_error": (exc.file, [(i.path, i.message) for i in exc.issues])}
 
 
-@contextlib.contextmanager
 def loop_lock(sha256: str, loop: tuple, wait: bool = True):
     """An exclusive lock on one compiled loop of one case, across the report's worker processes.
 
@@ -393,10 +391,10 @@ def loop_lock(sha256: str, loop: tuple, wait: bool = True):
     compile the same numba loop at the same time, each for 15-30 CPU s; with
     this lock the first compiles it into the disk cache
     (:mod:`dtctl.sim.jitcache`) while the other runs its other scenarios, then
-    waits and loads the loop from disk (under a second).  The lock is a
-    ``flock`` on a file under ``<cache>/locks/`` (released when the holder
-    exits, however it exits); with the disk cache off, or without ``fcntl``,
-    there is nothing to share and the lock is always granted.
+    waits and loads the loop from disk (under a second).  It is
+    :class:`dtctl.sim.jitcache.CacheLock` on ``<cache>/locks/loop-<hash>.lock``
+    (a ``flock``, released when the holder exits, however it exits; always
+    granted with the disk cache off or without ``fcntl``).
 
     Parameters
     ----------
@@ -408,40 +406,16 @@ def loop_lock(sha256: str, loop: tuple, wait: bool = True):
         Block until the lock is free (True), or yield False at once when another
         process holds it.
 
-    Yields
-    ------
-    bool
-        Whether the lock is held.
+    Returns
+    -------
+    dtctl.sim.jitcache.CacheLock
+        A context manager yielding whether the lock is held.
     """
     import hashlib
 
-    from dtctl.sim.jitcache import cache_dir, disk_cache_enabled
+    from dtctl.sim.jitcache import cache_lock
 
-    try:
-        import fcntl
-    except ImportError:  # not POSIX: no lock (each worker compiles, as without the disk cache)
-        fcntl = None
-    if fcntl is None or not disk_cache_enabled():
-        yield True
-        return
-    try:
-        folder = cache_dir() / "locks"
-        folder.mkdir(parents=True, exist_ok=True)
-        name = hashlib.sha256(f"{sha256} {loop!r}".encode()).hexdigest()[:32]
-        handle = open(folder / f"loop-{name}.lock", "a+b")  # noqa: SIM115 - closed below
-    except OSError:  # an unwritable cache: nothing to share either
-        yield True
-        return
-    with handle:
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
-        except BlockingIOError:
-            yield False
-            return
-        try:
-            yield True
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
+    return cache_lock("loop-" + hashlib.sha256(f"{sha256} {loop!r}".encode()).hexdigest()[:32], wait)
 
 
 def _worker_task(shared, path: str, sha256: str, names: tuple) -> tuple[str, tuple, dict, tuple]:
