@@ -1,10 +1,10 @@
-"""Loading a MIMO case: the fast equilibrium check agrees with the exact one (issue 13, docs/mimo.md).
+"""Loading a case: the fast equilibrium check agrees with the exact one (issue 13, docs/mimo.md).
 
-``dtctl.case.mimo_loader._clearly_an_equilibrium`` evaluates f(x_eq, 0) with
+``dtctl.case.loader._clearly_an_equilibrium`` evaluates f(x_eq, u_eq) with
 30-digit Floats through ``xreplace`` (each shared node once) instead of the
-loader's ``evalf(subs=...)`` tree walk; where it is not conclusive the exact
-check of ``dtctl.case.loader._check_equilibrium`` runs and decides, with its
-message.  These tests pin both halves: the verdicts agree on the shipped arms,
+``evalf(subs=...)`` tree walk of ``_exact_equilibrium_check``; where it is not
+conclusive the exact check runs and decides, with its message.  Both loaders
+(one input and several) go through ``_check_equilibrium``.  These tests pin both halves: the verdicts agree on the shipped arms,
 a wrong equilibrium gets the exact check's message, and a residual between
 half the tolerance and the tolerance (where the fast check abstains) still
 loads.
@@ -17,7 +17,7 @@ import textwrap
 import pytest
 from conftest import CASES
 
-import dtctl.case.mimo_loader as mimo_loader
+import dtctl.case.loader as loader
 from dtctl.case.loader import _Builder, _check_equilibrium, load_case, read_case_document, validate_document
 from dtctl.errors import CaseError
 
@@ -52,12 +52,35 @@ def _symbol(name):
     return sympy.Symbol(name, real=True)
 
 
-@pytest.mark.parametrize("name", ["arm2-rigid.yaml", "mimo/arm2-flexible.yaml"])
-def test_fast_check_agrees_with_the_exact_check_on_the_shipped_arms(name):
+def _recording_fast_check(monkeypatch) -> dict:
+    """The fast check's point, tolerance and verdict of the next load, recorded (the check itself unchanged)."""
+    seen = {}
+    fast = loader._clearly_an_equilibrium
+
+    def record(model, point, tolerance):
+        seen.update(point=point, tolerance=tolerance, verdict=fast(model, point, tolerance))
+        return seen["verdict"]
+
+    monkeypatch.setattr(loader, "_clearly_an_equilibrium", record)
+    return seen
+
+
+def _counting_exact_check(monkeypatch) -> list:
+    """The exact check, counted (and still run)."""
+    calls = []
+    exact = loader._exact_equilibrium_check
+    monkeypatch.setattr(loader, "_exact_equilibrium_check", lambda *args: (calls.append(1), exact(*args)))
+    return calls
+
+
+@pytest.mark.parametrize("name", ["arm2-rigid.yaml", "mimo/arm2-flexible.yaml", "flexlink.yaml", "ch3-partial.yaml"])
+def test_fast_check_agrees_with_the_exact_check_on_shipped_cases(name, monkeypatch):
+    seen = _recording_fast_check(monkeypatch)
     case = load_case(CASES / name)
     builder = _builder(CASES / name)
-    assert mimo_loader._clearly_an_equilibrium(builder, case.model)
-    _check_equilibrium(builder, case.model)  # the exact check on the same model: no issue either
+    _check_equilibrium(builder, case.model)
+    assert seen["verdict"] is True
+    loader._exact_equilibrium_check(builder, case.model, seen["point"], seen["tolerance"])  # the exact check on the same point: no issue either
     assert builder.issues == []
 
 
@@ -66,7 +89,7 @@ def test_shipped_two_flexible_links_pass_the_fast_check_without_the_exact_one(mo
     def exact(*_):
         raise AssertionError("the exact equilibrium check ran")
 
-    monkeypatch.setattr(mimo_loader, "_check_equilibrium", exact)
+    monkeypatch.setattr(loader, "_exact_equilibrium_check", exact)
     case = load_case(CASES / "mimo" / "arm2-flexible2.yaml")
     assert case.model.n == 8
 
@@ -75,9 +98,7 @@ def test_a_wrong_equilibrium_gets_the_exact_checks_message(tmp_path, monkeypatch
     # x1 = 0.5 x1 + c has the fixed point x1 = 2c; x1 = 1 with c = 0.25 leaves f1 - x1 = 0.5 + 0.25 - 1 = -0.25
     path = tmp_path / "wrong.yaml"
     path.write_text(CASE.format(c=0.25, x1=1.0))
-    calls = []
-    exact = mimo_loader._check_equilibrium
-    monkeypatch.setattr(mimo_loader, "_check_equilibrium", lambda b, m: (calls.append(1), exact(b, m)))
+    calls = _counting_exact_check(monkeypatch)
     with pytest.raises(CaseError) as info:
         load_case(path)
     assert calls == [1]
@@ -91,9 +112,7 @@ def test_a_residual_inside_the_tolerance_but_above_half_of_it_still_loads(tmp_pa
     c = 0.25
     path = tmp_path / "near.yaml"
     path.write_text(CASE.format(c=c, x1=repr(2 * c + 2.4e-9)))
-    calls = []
-    exact = mimo_loader._check_equilibrium
-    monkeypatch.setattr(mimo_loader, "_check_equilibrium", lambda b, m: (calls.append(1), exact(b, m)))
+    calls = _counting_exact_check(monkeypatch)
     case = load_case(path)
     assert calls == [1] and case.model.equilibrium[0] == pytest.approx(0.5, abs=1e-8)
 
@@ -101,7 +120,7 @@ def test_a_residual_inside_the_tolerance_but_above_half_of_it_still_loads(tmp_pa
 def test_an_exact_equilibrium_skips_the_exact_check(tmp_path, monkeypatch):
     path = tmp_path / "exact.yaml"
     path.write_text(CASE.format(c=0.25, x1=0.5))
-    monkeypatch.setattr(mimo_loader, "_check_equilibrium", lambda b, m: (_ for _ in ()).throw(AssertionError("exact check ran")))
+    monkeypatch.setattr(loader, "_exact_equilibrium_check", lambda *_: (_ for _ in ()).throw(AssertionError("exact check ran")))
     assert load_case(path).model.equilibrium == (0.5, 0.0, 0.0)
 
 

@@ -468,11 +468,27 @@ def _check_mass(b: _Builder, mechanics: MechanicsModel, equilibrium, values, sta
         raise ModelError(b.file, "mechanics.mass", f"the mass matrix is singular at the equilibrium with the parameter values (smallest singular value {singular[-1]:.3g})")
 
 
+EQUILIBRIUM_DIGITS = 30
+"""Working precision (decimal digits) of :func:`_clearly_an_equilibrium`'s evaluation."""
+
+
 def _check_equilibrium(b: _Builder, model: SymbolicModel) -> None:
-    """The equilibrium must be a fixed point of the map with the equilibrium input (default 0)."""
+    """The equilibrium must be a fixed point of the map with the equilibrium input (default 0).
+
+    A fast evaluation decides first (:func:`_clearly_an_equilibrium`); only where it is not
+    conclusive is every row evaluated exactly, and a failure reported with the residuals.
+    The MIMO loader (:mod:`dtctl.case.mimo_loader`) calls it too.
+    """
     point = model.equilibrium_point()
     point.update({sym: value for sym, value in model.values.items()})
     point.update({sym: 0.0 for sym in (b.names["k"], b.names["t"])})
+    tolerance = 1e-9 * (1 + max(abs(v) for v in model.equilibrium))
+    if not _clearly_an_equilibrium(model, point, tolerance):
+        _exact_equilibrium_check(b, model, point, tolerance)
+
+
+def _exact_equilibrium_check(b: _Builder, model, point: dict, tolerance: float) -> None:
+    """Every row of f at ``point`` by ``evalf(subs=...)``: a residual above ``tolerance`` (or not finite) fails, naming them."""
     residual = []
     for x, row in zip(model.states, model.f):
         try:
@@ -481,8 +497,45 @@ def _check_equilibrium(b: _Builder, model: SymbolicModel) -> None:
             value = complex("nan")
         residual.append(value - point[x])
     worst = max(abs(r) for r in residual)
-    if not math.isfinite(worst) or worst > 1e-9 * (1 + max(abs(v) for v in model.equilibrium)):
+    if not math.isfinite(worst) or worst > tolerance:
         detail = ", ".join(f"{x.name}: {r.real:.3g}" for x, r in zip(model.states, residual))
         u_eq = model.equilibrium_input
         hint = "" if u_eq else f"; a plant that needs an input at rest gives it as equilibrium: {{{model.input.name}: ...}}"
         b.fail("equilibrium", f"not an equilibrium of the model with input {u_eq:g}: f(x_eq, u_eq) - x_eq = [{detail}]{hint}")
+
+
+def _clearly_an_equilibrium(model, point: dict, tolerance: float) -> bool:
+    """Whether f(x_eq, u_eq) = x_eq to within half of ``tolerance``, by a fast evaluation.
+
+    :func:`_check_equilibrium`'s exact check evaluates every row of f by
+    ``evalf(subs=...)``, which walks the expression as a tree: f of the arm
+    with two flexible links (M(x)^-1 by ``LUsolve``) is a DAG of ~500 distinct
+    nodes but a tree of ~2.6 million, 9 s.  ``xreplace`` with
+    ``EQUILIBRIUM_DIGITS``-digit Floats evaluates each shared node once
+    (sympy's cache), 0.5 s.  The point's values are the same binary floats as
+    the exact check's, and 30 digits leave a rounding error far below the
+    tolerance (1e-9 relative), so True here means the exact check passes;
+    anything else (a residual above half the tolerance, a value that is not a
+    finite number) returns False and the exact check decides, with its message.
+
+    Parameters
+    ----------
+    model : SymbolicModel or MimoModel
+    point : dict
+        Every state, input, parameter, ``k`` and ``t`` -> its value at the equilibrium.
+    tolerance : float
+        The exact check's bound on |f(x_eq, u_eq) - x_eq|.
+
+    Returns
+    -------
+    bool
+    """
+    floats = {sym: sympy.Float(float(value), EQUILIBRIUM_DIGITS) for sym, value in point.items()}
+    try:
+        for x, row in zip(model.states, model.f):
+            residual = complex(row.xreplace(floats)) - point[x]
+            if not (abs(residual) <= 0.5 * tolerance):  # also False for nan
+                return False
+    except (TypeError, ValueError, ZeroDivisionError, OverflowError, ArithmeticError, RecursionError):
+        return False
+    return True

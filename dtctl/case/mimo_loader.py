@@ -85,53 +85,9 @@ def build_mimo_model(spec, file: str) -> MimoModel:
         inputs=inputs,
         controlled=controlled,
     )
-    if not _clearly_an_equilibrium(b, model):
-        _check_equilibrium(b, model)  # the exact check (and its message) where the fast one is not conclusive
+    _check_equilibrium(b, model)  # a fast evaluation first, the exact check where it is not conclusive
     b.raise_if_failed()
     return model
-
-
-EQUILIBRIUM_DIGITS = 30
-"""Working precision (decimal digits) of :func:`_clearly_an_equilibrium`'s evaluation."""
-
-
-def _clearly_an_equilibrium(b: _Builder, model: MimoModel) -> bool:
-    """Whether f(x_eq, 0) = x_eq to well within the loader's tolerance, by a fast evaluation.
-
-    :func:`dtctl.case.loader._check_equilibrium` evaluates every row of f by
-    ``evalf(subs=...)``, which walks the expression as a tree: f of the arm
-    with two flexible links (M(x)^-1 by ``LUsolve``) is a DAG of ~500 distinct
-    nodes but a tree of ~2.6 million, 9 s. ``xreplace`` with
-    ``EQUILIBRIUM_DIGITS``-digit Floats evaluates each shared node once
-    (sympy's cache), 0.5 s. The point's values are the same binary floats
-    as the exact check's, and 30 digits leave a rounding error far below
-    the tolerance (1e-9 relative), so True here means the exact check
-    passes; anything else (a residual above half the tolerance, a value
-    that is not a finite number) returns False and the exact check decides,
-    with its message.
-
-    Parameters
-    ----------
-    b : _Builder
-    model : MimoModel
-
-    Returns
-    -------
-    bool
-    """
-    point = model.equilibrium_point()
-    point.update(model.values)
-    point.update({b.names["k"]: 0.0, b.names["t"]: 0.0})
-    floats = {sym: sympy.Float(float(value), EQUILIBRIUM_DIGITS) for sym, value in point.items()}
-    tolerance = 1e-9 * (1 + max((abs(v) for v in model.equilibrium), default=0.0))
-    try:
-        for x, row in zip(model.states, model.f):
-            residual = complex(row.xreplace(floats)) - point[x]
-            if not (abs(residual) <= 0.5 * tolerance):  # also False for nan
-                return False
-    except (TypeError, ValueError, ZeroDivisionError, OverflowError, ArithmeticError, RecursionError):
-        return False
-    return True
 
 
 def _declare(spec, file: str):
