@@ -296,3 +296,39 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     text : str
     """
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def entry_files_info(folder: str | Path, suffix: str = ".json") -> dict:
+    """``{"path": folder, "entries": count, "size_bytes": total}`` of the ``*suffix`` files of a cache folder (nothing is created).
+
+    For ``dtctl cache info``: a file removed by another process meanwhile is not counted.
+    """
+    folder = Path(folder)
+    entries = size = 0
+    if folder.is_dir():
+        for path in folder.glob(f"*{suffix}"):
+            try:
+                if path.is_file():
+                    size += path.stat().st_size
+                    entries += 1
+            except OSError:
+                continue
+    return {"path": str(folder), "entries": entries, "size_bytes": size}
+
+
+def clear_entry_files(folder: str | Path, suffix: str = ".json") -> int:
+    """Remove every file of a cache folder (entries and stray temporaries); the number of ``*suffix`` entries removed.
+
+    For ``dtctl cache clear``: safe when the folder is absent, or when another process removes a file meanwhile.
+    """
+    folder = Path(folder)
+    removed = 0
+    if folder.is_dir():
+        for path in folder.iterdir():
+            try:
+                if path.is_file():
+                    path.unlink()
+                    removed += path.suffix == suffix
+            except OSError:
+                continue
+    return removed

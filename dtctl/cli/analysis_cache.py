@@ -319,27 +319,17 @@ def run_cached(cases, options: dict, as_json: bool, run) -> None:
 
 def entries_info() -> dict:
     """``path``, ``entries`` and ``size_bytes`` of the analysis cache (nothing is created)."""
-    root = cache_root()
-    entries = size = 0
-    if root.is_dir():
-        for path in root.glob("*.json"):
-            with contextlib.suppress(OSError):
-                size += path.stat().st_size
-                entries += 1
-    return {"path": str(root), "entries": entries, "size_bytes": size}
+    from dtctl.io import entry_files_info
+
+    return entry_files_info(cache_root())
 
 
 def clear() -> int:
     """Remove every analysis entry (and stray temporaries); the number of entries removed."""
+    from dtctl.io import clear_entry_files
+
     root = cache_root()
-    if not root.is_dir():
-        return 0
-    removed = 0
-    for path in root.iterdir():
-        with contextlib.suppress(OSError):
-            if path.is_file():
-                path.unlink()
-                removed += path.suffix == ".json"
+    removed = clear_entry_files(root)
     with contextlib.suppress(OSError):
         root.rmdir()
     return removed

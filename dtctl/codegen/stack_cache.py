@@ -107,11 +107,10 @@ def cached_stack_bytes(source: str, header: str, measure) -> int:
 
 def entries_info() -> dict:
     """``{"entries": count, "size_bytes": total, "path": folder}`` of the stack measurements kept (nothing is created)."""
+    from dtctl.io import entry_files_info
     from dtctl.sim.jitcache import cache_dir
 
-    folder = cache_dir() / _FOLDER
-    files = [path for path in folder.glob("*.json") if path.is_file()] if folder.is_dir() else []
-    return {"entries": len(files), "size_bytes": sum(path.stat().st_size for path in files), "path": str(folder)}
+    return entry_files_info(cache_dir() / _FOLDER)
 
 
 def clear() -> int:
@@ -119,14 +118,7 @@ def clear() -> int:
 
     For ``dtctl cache clear`` (``dtctl/cli/cache_cmd.py``).
     """
+    from dtctl.io import clear_entry_files
     from dtctl.sim.jitcache import cache_dir
 
-    folder = cache_dir() / _FOLDER
-    removed = 0
-    if folder.is_dir():
-        for path in folder.iterdir():
-            if path.is_file():
-                path.unlink(missing_ok=True)
-                removed += path.suffix == ".json"
-    return removed
-
+    return clear_entry_files(cache_dir() / _FOLDER)
