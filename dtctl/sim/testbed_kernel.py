@@ -30,7 +30,7 @@ from dtctl.sim.codegen import _filler, generate_functions
 from dtctl.sim.engine import BatchResult, RunSpec, Trajectories, recording_interval
 from dtctl.sim.estimators import check_projection, rls_init, rls_weight
 from dtctl.sim.jitcache import disk_cached, first_call_lock
-from dtctl.sim.kernel import _reference_table
+from dtctl.sim.kernel import _CALLEE_OPTIONS, _JIT_OPTIONS, _reference_table  # the kernel's numba options
 from dtctl.sim.observer import kernel_observer
 from dtctl.sim.step import numba_backend
 from dtctl.sim.step.constants import PROGRESS_EVERY, STEADY_STATE_FRACTION
@@ -39,8 +39,6 @@ from dtctl.sim.testbed import sensor_constants, testbed_noise
 
 __all__ = ["TestbedKernel", "compile_testbed_kernel", "run_testbed_compiled"]
 
-_JIT_OPTIONS = {"error_model": "numpy", "nogil": True}
-_CALLEE_OPTIONS = {**_JIT_OPTIONS, "no_cpython_wrapper": True}  # what the loop calls: never called from Python, no wrapper to compile
 
 _HARDWARE = ("per_turn", "two_pi", "modulus", "half", "noise_near", "noise_knee", "noise_span", "noise_far", "volts_per_metre",
              "adc_lsb", "adc_low", "adc_high", "camera_range", "nmpv", "dac_lsb", "dac_low", "dac_high", "amp_gain", "amp_limit", "gear_kt")
