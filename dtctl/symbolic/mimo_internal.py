@@ -168,13 +168,8 @@ def linearization(model: MimoModel):
     gain = mech.input_map.xreplace(point)
     acc_x = -mass.LUsolve(forces_x)
     acc_u = mass.LUsolve(gain)
-    rates = {v: sympy.Dummy(f"rate_{v.name}") for v in mech.velocities}
-    derivative = dict(zip(mech.positions, mech.velocities))
-    template_rates = [derivative[x] if x in derivative else rates[x] for x in model.states]
-    template = discretized_map(model.discretization, model.states, sympy.Matrix(template_rates), model.period)
-    rate_vector = sympy.Matrix([rates[v] for v in mech.velocities])
+    template, rate_vector, zero_rates = _rate_template(model)
     d_rates = template.jacobian(rate_vector)
-    zero_rates = {r: 0 for r in rates.values()}
     Phi = (template.jacobian(states) + d_rates * acc_x).xreplace(zero_rates).xreplace(point)
     Gamma = (d_rates * acc_u).xreplace(zero_rates).xreplace(point)
     return Phi, Gamma
@@ -236,6 +231,21 @@ def mimo_zero_dynamics_jacobian(model: MimoModel, degrees, eta) -> sympy.Matrix:
     return block.to_Matrix().applyfunc(sympy.factor)
 
 
+def _rate_template(model: MimoModel):
+    """(the discretization's map with the velocities' rates as symbols, those symbols as a column, them -> 0).
+
+    The template of :func:`linearization` and :func:`_exact_linearization`: x(k+1) as a
+    function of x and of the rates of the velocities (a dummy per velocity), so that
+    d x(k+1) / d rates carries the linearized accelerations to Phi and Gamma.
+    """
+    mech = model.mechanics
+    rates = {v: sympy.Dummy(f"rate_{v.name}") for v in mech.velocities}
+    derivative = dict(zip(mech.positions, mech.velocities))
+    template_rates = [derivative[x] if x in derivative else rates[x] for x in model.states]
+    template = discretized_map(model.discretization, model.states, sympy.Matrix(template_rates), model.period)
+    return template, sympy.Matrix([rates[v] for v in mech.velocities]), {r: 0 for r in rates.values()}
+
+
 def _unified(mats):
     """The domain of every DomainMatrix in ``mats`` unified."""
     domain = mats[0].domain
@@ -271,12 +281,7 @@ def _exact_linearization(model: MimoModel, point: dict):
     mech = model.mechanics
     if mech is None or model.discretization is None or mech.input_map.cols != model.m:
         return None
-    rates = {v: sympy.Dummy(f"rate_{v.name}") for v in mech.velocities}
-    derivative = dict(zip(mech.positions, mech.velocities))
-    template_rates = [derivative[x] if x in derivative else rates[x] for x in model.states]
-    template = discretized_map(model.discretization, model.states, sympy.Matrix(template_rates), model.period)
-    rate_vector = sympy.Matrix([rates[v] for v in mech.velocities])
-    zero_rates = {r: 0 for r in rates.values()}
+    template, rate_vector, zero_rates = _rate_template(model)
     # acc_x, acc_u hold no rate, so substituting zero rates before the product is the same as after it
     parts = (
         mech.mass.xreplace(point),
