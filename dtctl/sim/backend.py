@@ -39,9 +39,7 @@ def kernel_supports(spec: RunSpec) -> bool:
         engines = engines_for(spec.controller, spec.plant, spec.estimator, getattr(spec, "plant_model", None) is not None)
     except ValueError:
         return False
-    # issue 15: both kernels sequence the observers, measuring states or outputs y = C x (not with a plant_case plant)
-    if getattr(spec, "observer", None) is not None and getattr(spec, "plant_model", None) is not None:
-        return False
+    # issue 15: both kernels sequence the observers, measuring states or outputs y = C x (issue 13: with a plant_case plant too)
     return "numba" in engines
 
 
@@ -97,8 +95,6 @@ def choose_engine(spec: RunSpec, compiled, engine: str = "auto") -> str:
     if engine in ("numpy", "c"):  # c: the generated C controller in the loop (dtctl/codegen, issue 16)
         return engine
     if not kernel_supports(spec):
-        if engine == "numba" and getattr(spec, "observer", None) is not None:
-            raise ValueError("an observer with a plant_case plant runs on the numpy engine only (this release); use --engine numpy")
         if engine == "numba":
             raise ValueError(f"the numba engine covers the discrete, zoh and testbed plants (the case's own model or a plant_case), not plant: {spec.plant}; use --engine numpy")
         return "numpy"

@@ -42,11 +42,15 @@ estimator and the law (which read the estimate), the prediction after the plant'
 step (``rk4_tangent_step`` / ``map_tangent_step`` over the observer model's printed
 ``model_tangent``: one more loop per observer model); the estimator runs at the
 start of sample k on the transition k-1 -> k as measured, with the filtered
-regressor and forgetting / resetting when asked (not with a ``plant_case``).
+regressor and forgetting / resetting when asked.
 
 A plant from another case file (``plant_case``) runs on the kernel with one
 more loop per plant (its functions printed the same way; the controller sees
-the plant's states through ``view_index``).
+the plant's states through ``view_index``), with or without an observer (one
+loop per plant and observer model): as in the numpy engine's ``ModelPlant``, the
+observer measures the view of the controller's states (or y = C x of them) and
+predicts with the controller case's own model, while the plant steps its own
+(tests/test_observer_plant_case_kernel.py: bit for bit).
 
 Not supported (``NotImplementedError``, the caller falls back to ``run_batch``):
 the ``zoh-reference`` plant (scipy's ``solve_ivp``), the ``testbed`` plant
@@ -703,8 +707,6 @@ def run_batch_compiled(spec: RunSpec, kernel: Kernel, reference_values, progress
     period = _as_array(spec.period, (B,), "period")
     alpha = _as_array(spec.alpha, (g,), "alpha")
     observer = getattr(spec, "observer", None)
-    if observer is not None and plant_model is not None:
-        raise NotImplementedError("an observer with a plant_case plant is not compiled; use run_batch")
     if observer is not None and compiled is None:
         raise ValueError("run_batch_compiled needs the CompiledModel (compiled=) for a spec with an observer")
     obs = kernel_observer(spec, compiled, np.float64)  # placeholders without an observer

@@ -62,7 +62,7 @@ PLANTS = {
         Part("testbed", -1, _BOTH, description="the emulated DSP test-bed (sensors, float32, delay; numba: dtctl.sim.testbed_kernel)"),
     )
 }
-"""Plant name -> Part.  A ``plant_case`` (a plant from another case file) runs as ``discrete`` or ``zoh`` on both engines."""
+"""Plant name -> Part.  A ``plant_case`` (a plant from another case file) runs as ``discrete`` or ``zoh`` on both engines, with or without an observer."""
 
 ESTIMATORS = {
     part.name: part
@@ -84,7 +84,8 @@ OBSERVERS = {
 }
 """Observer name -> Part (``observer:`` block, issue 15; ``estimates``: it supplies theta-hat).
 numba: the test-bed kernel (``dtctl.sim.testbed_kernel``) and the plain kernel sequence them
-(the step functions of dtctl/sim/step/observers.py); the generated C controller does not."""
+(the step functions of dtctl/sim/step/observers.py), on the case's own plant or a ``plant_case``;
+so does the generated C controller (engine ``c``, docs/codegen.md "Observers in C")."""
 
 ESTIMATION_OPTIONS = {
     part.name: part
