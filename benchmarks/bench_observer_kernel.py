@@ -5,6 +5,7 @@ Run from the repository root, on demand (never part of the test suite)::
     python benchmarks/bench_observer_kernel.py               # ~1 min CPU on 2 cores
     python benchmarks/bench_observer_kernel.py --steps 300   # shorter runs
     python benchmarks/bench_observer_kernel.py --only output # ch3-output only (y = x3 + x4 measured)
+    python benchmarks/bench_observer_kernel.py --only plant-case --steps 400   # observers on a plant_case
 
 For each option (``fig6.9-ekf``, ``-joint``, ``-luenberger``, ``-filtered-rls`` and ``fig6.9``
 without an observer) the CPU time (``time.process_time``) of one run on each engine, in this
@@ -12,7 +13,10 @@ process, the kernel's compile (or disk-cache load) excluded (a warm-up run first
 ratio numpy / kernel; the metrics' largest relative difference is printed beside them (the
 kernel's tanh is numba's: docs/observers.md).  Then the same for the observers of
 cases/ch3-output.yaml, which measure the output y = x3 + x4 only, on the plain kernel
-(``sim/kernel.py``; the case's 600 samples).
+(``sim/kernel.py``; the case's 600 samples).  Then (issue 13 item 2) the joint EKF and the EKF +
+RLS, measuring x1 and x3, on cases/flexlink-m1.yaml's Table 4.1 runs against the two- and three-mode
+plant cases (``plant_case``, ZOH) on the plain kernel, with the largest absolute difference of the
+trajectories u, x, x_hat and theta beside the metrics'.
 """
 
 from __future__ import annotations
@@ -66,14 +70,47 @@ def output_feedback() -> None:
         print(_row(name, numpy_seconds, kernel_seconds, numpy_run, kernel_run))
 
 
+def plant_case_observers(steps: int) -> None:
+    """Observers with a plant from another case file: cases/flexlink-m1.yaml's m = 1 controller on the m = 2, 3 plants."""
+    from dtctl import analyze, load_case
+    from dtctl.numeric.compile import compile_model
+    from dtctl.observe.setup import observer_setup
+    from dtctl.observe.spec import EstimatorOptions, ObserverOptions
+    from dtctl.sim.engine import run_batch
+    from dtctl.sim.kernel import compile_kernel, run_batch_compiled
+    from dtctl.sim.scenario import build_run, reference_function
+
+    case = load_case(ROOT / "cases" / "flexlink-m1.yaml")
+    analysis = analyze(case)
+    compiled = compile_model(analysis)
+    kernel = compile_kernel(analysis, compiled)
+    noise = {"measured": ("x1", "x3"), "model": "zoh", "Q": (1e-14, 1e-9, 1e-14, 1e-9), "R": (1e-12, 1e-12), "P0": 1e-10}  # test_observe_loop's joint EKF
+    observers = {"joint": (ObserverOptions(type="joint-ekf", parameter_P0=1.0, **noise), EstimatorOptions(type="none")),
+                 "ekf+rls": (ObserverOptions(type="ekf", **noise), EstimatorOptions(type="rls"))}
+    print(f"{'flexlink-m1 plant_case':22s} {'numpy s':>9s} {'kernel s':>9s} {'ratio':>8s} {'metrics rel. diff':>18s}   max |numba - numpy|")
+    for name in ("table4.1-m2", "table4.1-m3"):
+        for label, (observer, estimation) in observers.items():
+            spec = replace(build_run(case, analysis, compiled, name), steps=steps)
+            spec = replace(spec, observer=observer_setup(analysis, compiled, observer, estimation, substeps=spec.substeps))
+            reference = reference_function(case, spec)
+            run_batch_compiled(replace(spec, steps=1), kernel, reference, compiled=compiled)  # compile or load
+            numpy_run, numpy_seconds = _timed(run_batch, spec, compiled, reference)
+            kernel_run, kernel_seconds = _timed(run_batch_compiled, spec, kernel, reference, compiled=compiled)
+            a, b = numpy_run.trajectories, kernel_run.trajectories
+            traces = "  ".join(f"{f} {float(np.nanmax(np.abs(getattr(a, f) - getattr(b, f)))):.1e}" for f in ("u", "x", "x_hat", "theta"))
+            print(_row(f"{name[-2:]} {label}", numpy_seconds, kernel_seconds, numpy_run, kernel_run), f"  {traces} (max |u| {float(np.nanmax(np.abs(a.u))):.2f})")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=700)
-    parser.add_argument("--only", choices=("all", "testbed", "output"), default="all")
+    parser.add_argument("--only", choices=("all", "testbed", "output", "plant-case"), default="all")
     args = parser.parse_args()
-    if args.only != "testbed":
+    if args.only in ("all", "plant-case"):
+        plant_case_observers(args.steps)
+    if args.only in ("all", "output"):
         output_feedback()
-    if args.only == "output":
+    if args.only in ("output", "plant-case"):
         return
 
     from dtctl import analyze, load_case
