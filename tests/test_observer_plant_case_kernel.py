@@ -20,8 +20,8 @@ does change the runs: ``test_the_plant_case_changes_the_runs``).
 CI cost: two loops, the case's kernel without an observer (``compile_kernel``) and one
 observer loop for the plant case (the ``zoh`` prediction model, the default of a continuous
 case: every observer kind and both plants run on it), compiled once per machine (disk cache);
-measured 35 s cold on the shared 2-core machine (a private DTCTL_CACHE_DIR), 9 s warm (the
-analysis, the numpy runs and the CLI's).  The ``map`` prediction model and
+measured cold (an empty cache directory) 34-36 CPU s on the shared 2-core machine (35 s wall at
+load 1.5, 54 s at load 3.5), 9 s warm (the analysis, the numpy runs and the CLI's).  The ``map`` prediction model and
 the ``filter`` kind (two more loops) run with ``DTCTL_OBSERVER_KERNEL_ALL=1``.
 """
 
