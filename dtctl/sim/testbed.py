@@ -55,7 +55,7 @@ from dtctl.sim.step import numpy_backend
 __all__ = [
     "TestbedConfig", "TestbedPlant", "law_input_float32", "make_testbed_plant", "operation_count",
     "pd_input_float32", "resolve_testbed", "rls_flops", "rls_operations", "rls_update_float32", "sensor_constants", "sliding_loop_radius",
-    "testbed_noise",
+    "testbed_noise", "noise_stream",
 ]
 
 
@@ -407,10 +407,33 @@ def testbed_noise(config: TestbedConfig, steps: int) -> np.ndarray:
     Returns
     -------
     ndarray, shape (steps + 1,)
+        ``noise_stream(config)(steps + 1)``: the same values as any consecutive draws of the stream.
     """
-    if config.noise:
-        return np.random.default_rng(config.seed).uniform(-1.0, 1.0, size=steps + 1)
-    return np.zeros(steps + 1)
+    return noise_stream(config)(steps + 1)
+
+
+def noise_stream(config: TestbedConfig):
+    """The unit camera noise as a stream: ``draw(count)`` gives the next ``count`` samples' values.
+
+    Consecutive draws of one stream are, bit for bit, one draw of their total length
+    (:func:`testbed_noise`): numpy's ``Generator.uniform`` turns each 64-bit output of the
+    PCG64 bit generator into one double, so where a draw is cut does not change the sequence
+    (tests/test_testbed_windows.py).  The compiled test-bed loop draws one window at a time
+    (:func:`dtctl.sim.testbed_kernel.run_testbed_compiled`), so the noise never spans the horizon.
+
+    Parameters
+    ----------
+    config : TestbedConfig
+
+    Returns
+    -------
+    callable
+        ``draw(count) -> ndarray (count,)``; zeros without noise.
+    """
+    if not config.noise:
+        return lambda count: np.zeros(count)
+    generator = np.random.default_rng(config.seed)
+    return lambda count: generator.uniform(-1.0, 1.0, size=count)
 
 
 def sensor_constants(config: TestbedConfig, period) -> dict:

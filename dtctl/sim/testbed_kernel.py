@@ -30,12 +30,12 @@ from dtctl.sim.codegen import _filler, generate_functions
 from dtctl.sim.engine import BatchResult, RunSpec, Trajectories, recording_interval
 from dtctl.sim.estimators import check_projection, rls_init, rls_weight
 from dtctl.sim.jitcache import disk_cached, first_call_lock
-from dtctl.sim.kernel import _CALLEE_OPTIONS, _JIT_OPTIONS, _reference_table  # the kernel's numba options
+from dtctl.sim.kernel import REFERENCE_WINDOW, _CALLEE_OPTIONS, _JIT_OPTIONS, _loop_calls, _reference_table  # the kernel's numba options and windows
 from dtctl.sim.observer import kernel_observer
 from dtctl.sim.step import numba_backend
 from dtctl.sim.step.constants import PROGRESS_EVERY, STEADY_STATE_FRACTION
 from dtctl.sim.sensors import HARDWARE
-from dtctl.sim.testbed import sensor_constants, testbed_noise
+from dtctl.sim.testbed import noise_stream, sensor_constants
 
 __all__ = ["TestbedKernel", "compile_testbed_kernel", "run_testbed_compiled"]
 
@@ -47,6 +47,9 @@ _HARDWARE = ("per_turn", "two_pi", "modulus", "half", "noise_near", "noise_knee"
 
 def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype, observed=True):
     """The njit loop of the test-bed: runs one after another, steps k_start..k_stop-1.
+
+    ``ym`` and ``noise`` are one window's: y_m(ym_start), ... per row and the unit camera noise of
+    samples ym_start, ... (:func:`run_testbed_compiled` calls the loop window by window).
 
     ``observed`` False: the observer's calls sit under a constant false branch that numba
     prunes before typing (none of the observer's code is compiled); such a loop runs only
@@ -67,8 +70,8 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype, observed=True):
     r_rows, p_cols, q_cols = max(r, 1), max(p, 1), max(q, 1)
     fraction = STEADY_STATE_FRACTION
 
-    def loop(k_start, k_stop, steps, controller, estimator, substeps, bound, gain, offset, kp, kd, period, period_c,
-             plant_values, nominal_c, unknown, ym, ym_row, alpha, R, record, delay, noise, hw_c, enc_res, cam_res,
+    def loop(k_start, k_stop, ym_start, ym, ym_row, noise, steps, controller, estimator, substeps, bound, gain, offset, kp, kd, period, period_c,
+             plant_values, nominal_c, unknown, alpha, R, record, delay, hw_c, enc_res, cam_res,
              fgain, fpole, hub, mode, tip, vel_cols, pos_is_hub, filtered,
              obs_kind, obs_outputs, obs_zoh, obs_substeps, source_measured, record_xhat, lowpass, pole, rls_opts, forgetting, reset_trace,
              measured, H, Q, Ro, obs_gain, nominal_f64, P_reset_state,
@@ -160,7 +163,7 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype, observed=True):
                 new_reading = encoder_register(x[hub], per_turn, two_pi, modulus)
                 new_total = encoder_unwrap(new_reading, reading, total, half, modulus)
                 hub_angle = scaled_reading(new_total, enc_res)
-                unit = noise[min(k, noise.shape[0] - 1)]
+                unit = noise[min(k - ym_start, noise.shape[0] - 1)]  # the window's noise: samples ym_start, ym_start + 1, ...
                 deflection = tip * x[mode]
                 code = camera_code(deflection, unit, camera_args[0], camera_args[1], camera_args[2], camera_args[3],
                                    camera_args[4], camera_args[5], camera_args[6], camera_args[7])
@@ -197,7 +200,7 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype, observed=True):
                         theta_seen[j] = np.float64(theta[j])
 
                 # --- metrics and recording (the true link, float64) --------------------------
-                y_m = ym[row, k]
+                y_m = ym[row, k - ym_start]  # the window's table holds y_m(ym_start), y_m(ym_start + 1), ...
                 output_metrics(x, pv, y_m, k >= steady_from, q, ytmp, named, errors, out_max[b], out_steady[b])
                 recording = record > 0 and k % max(record, 1) == 0
                 at = k // max(record, 1)
@@ -211,7 +214,7 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype, observed=True):
 
                 # --- the board's law (dtctl.sim.step.law) ------------------------------------
                 for i in range(g + 1):
-                    ym_c[i] = F(ym[row, k + i])
+                    ym_c[i] = F(ym[row, k - ym_start + i])
                 if controller == 2:
                     u_c = pd_input(xl, ym_c[0], nominal, error_prev, first, kp[b], kd[b], period_c[b], ytmp_c, etmp)
                     error_prev = etmp[0]
@@ -402,7 +405,7 @@ def compile_testbed_kernel(analysis, compiled, dtype=np.float32, observer_model=
     return kernel
 
 
-def _compiled_loop(kernel: TestbedKernel, fixed, state, rec):
+def _compiled_loop(kernel: TestbedKernel, window, fixed, state, rec):
     """The kernel's loop, compiled (or loaded from the disk cache) by a call with no step on copies of the state.
 
     A call with ``k_start == k_stop`` runs no step and writes back what it read.  If the
@@ -416,12 +419,12 @@ def _compiled_loop(kernel: TestbedKernel, fixed, state, rec):
     start = time.perf_counter()
     try:
         with first_call_lock(loop):  # another process compiling the same loop: wait, then load its code
-            loop(0, 0, *fixed, *copies, *rec)
+            loop(0, 0, *window, *fixed, *copies, *rec)
     except Exception:
         if not hasattr(loop, "dtctl_in_memory"):
             raise
         loop = kernel._loop[0] = loop.dtctl_in_memory  # the disk cache failed to load: compile in memory
-        loop(0, 0, *fixed, *copies, *rec)
+        loop(0, 0, *window, *fixed, *copies, *rec)
     kernel.timings["jit_seconds"] = time.perf_counter() - start
     return loop
 
@@ -431,7 +434,8 @@ def _f64(a, shape=None):
     return array if shape is None else array.reshape(shape)
 
 
-def run_testbed_compiled(spec: RunSpec, kernel: TestbedKernel, reference_values, progress=None, compiled=None) -> BatchResult:
+def run_testbed_compiled(spec: RunSpec, kernel: TestbedKernel, reference_values, progress=None, compiled=None, *,
+                         window: int | None = None) -> BatchResult:
     """Run a test-bed batch on the compiled kernel (what :func:`dtctl.sim.engine.run_batch` computes).
 
     Parameters
@@ -448,6 +452,12 @@ def run_testbed_compiled(spec: RunSpec, kernel: TestbedKernel, reference_values,
         Needed with an observer (``spec.observer``): its initial arrays and fixed gain are
         :class:`dtctl.sim.observer.ObserverSlot`'s (:func:`dtctl.sim.observer.kernel_observer`);
         the kernel must be built for the observer's model.
+    window : int, optional
+        Steps per call of the loop (default ``dtctl.sim.kernel.REFERENCE_WINDOW``): each call
+        gets its own reference table of ``window + g`` samples per row and the camera noise of its
+        ``window`` samples, drawn from the one seeded stream (:func:`dtctl.sim.testbed.noise_stream`),
+        so neither spans the horizon.  The loop's state is carried between windows: the result
+        does not depend on the window (tests/test_testbed_windows.py).
 
     Returns
     -------
@@ -456,8 +466,8 @@ def run_testbed_compiled(spec: RunSpec, kernel: TestbedKernel, reference_values,
     Raises
     ------
     ValueError
-        For another plant, a kernel of the other precision, or the estimator
-        settings the numpy engine rejects.
+        For another plant, a kernel of the other precision, the estimator
+        settings the numpy engine rejects, or ``window < 1``.
     """
     board = spec.testbed
     if spec.plant != "testbed" or board is None:
@@ -490,9 +500,9 @@ def run_testbed_compiled(spec: RunSpec, kernel: TestbedKernel, reference_values,
         estimator = registry.ESTIMATORS["projection"].code
     pd = spec.controller == "pd"
     gains = [np.array(np.broadcast_to(np.asarray(v if pd else 0.0, dtype=float), (B,))).astype(F) for v in (spec.kp, spec.kd)]
-    length = steps + g + 1
-    ym, ym_row = _reference_table(reference_values, B, length)  # in chunks; one row when the runs share it (as the kernel)
-    noise = testbed_noise(board, steps)
+    window = REFERENCE_WINDOW if window is None else int(window)
+    if window < 1:
+        raise ValueError(f"window must be >= 1, got {window}")
     x0 = _f64(spec.x0, (B, n))
     count0 = HARDWARE.encoder_count(x0[:, board.hub], c["per_turn"], c["two_pi"])
     mv = len(board.velocities)
@@ -516,8 +526,8 @@ def run_testbed_compiled(spec: RunSpec, kernel: TestbedKernel, reference_values,
     fpole = np.array(np.broadcast_to(np.asarray(c["filter_pole"], dtype=float), (B,))).astype(F)
     fixed = (steps, registry.CONTROLLERS[spec.controller].code, estimator, int(board.substeps), float(spec.divergence_bound),
              F(spec.gain), F(spec.offset), gains[0], gains[1], period, period.astype(F),
-             _f64(spec.plant_values), np.array(spec.controller_values, dtype=F, order="C"), kernel.unknown_index, ym, ym_row,
-             np.array(spec.alpha, dtype=F).reshape(g), np.array(R, dtype=F, order="C"), every, bool(board.delay), noise,
+             _f64(spec.plant_values), np.array(spec.controller_values, dtype=F, order="C"), kernel.unknown_index,
+             np.array(spec.alpha, dtype=F).reshape(g), np.array(R, dtype=F, order="C"), every, bool(board.delay),
              np.array([c[name] for name in _HARDWARE], dtype=np.float64), F(c["encoder_resolution"]), F(c["camera_resolution"]),
              fgain, fpole, int(board.hub), int(board.mode), float(board.tip_factor),
              np.array([v for v, _ in board.velocities], dtype=np.int64), np.array([pos == board.hub for _, pos in board.velocities], dtype=np.bool_),
@@ -527,15 +537,23 @@ def run_testbed_compiled(spec: RunSpec, kernel: TestbedKernel, reference_values,
              obs["measured"], obs["H"], obs["Q"], obs["R"], obs["gain"], _f64(spec.controller_values),
              np.array(np.broadcast_to(P0, (B, max(p, 1), max(p, 1))), dtype=F, order="C"))
     state = tuple(arrays.values())
-    loop = _compiled_loop(kernel, fixed, state, rec)
+    draw = noise_stream(board)  # the seeded sequence, drawn window by window (the same values as one draw)
+    y_m = np.empty((steps // every + 1, B)) if every else None  # the recorded y_m, filled window by window
+    loop = None
     start = time.perf_counter()
-    if progress is None:
-        loop(0, steps + 1, *fixed, *state, *rec)
-    else:
-        bounds = [0, *range(1, steps + 1, PROGRESS_EVERY), steps + 1]
-        for a, b in zip(bounds[:-1], bounds[1:]):
-            loop(a, b, *fixed, *state, *rec)
-            if b - 1 < steps and (b - 1) % PROGRESS_EVERY == 0:
+    for ym_start, cuts in _loop_calls(steps, window, PROGRESS_EVERY if progress is not None else 0):
+        # the window's table: y_m(ym_start), ..., y_m(ym_start + window + g - 1), at most y_m(steps + g)
+        ym, ym_row = _reference_table(reference_values, B, min(window + g, steps + g + 1 - ym_start), start=ym_start)
+        windowed = (ym_start, ym, ym_row, draw(cuts[-1] - ym_start))
+        if loop is None:
+            loop = _compiled_loop(kernel, windowed, fixed, state, rec)
+            start = time.perf_counter()
+        if every:
+            recorded = np.arange(-(-ym_start // every) * every, cuts[-1], every)
+            y_m[recorded // every] = ym[ym_row[:, None], recorded - ym_start].T
+        for a, b in zip(cuts[:-1], cuts[1:]):
+            loop(a, b, *windowed, *fixed, *state, *rec)
+            if progress is not None and b - 1 < steps and (b - 1) % PROGRESS_EVERY == 0:
                 progress(b - 1)
     kernel.timings.setdefault("first_call_seconds", time.perf_counter() - start)
     alive = arrays["alive"].copy()
@@ -545,7 +563,6 @@ def run_testbed_compiled(spec: RunSpec, kernel: TestbedKernel, reference_values,
     estimation_error = np.where(alive, np.linalg.norm(theta - theta_true, axis=1), np.nan) if estimates else None
     trajectories = None
     if every:
-        y_m = np.ascontiguousarray(ym[ym_row, : steps + 1 : every].T)
         trajectories = Trajectories(rec[0], rec[1], y_m, rec[2], rec[3], rec[4], rec[5] if spec.observer is not None else None)
     dead = lambda a: np.where(alive, a, np.nan)  # noqa: E731
     return BatchResult(
