@@ -180,10 +180,7 @@ def simulate(ctx, case, scenarios, out, as_json, engine, signal_format, steps, r
         if loaded.spec.inputs is not None:  # several inputs (issue 17): dtctl/cli/simulate_mimo.py
             from dtctl.cli.simulate_mimo import simulate_mimo_case
 
-            if steps is not None or record_every != 1:
-                raise UsageError("--steps and --record-every are for cases with one input (this case has several)")
-
-            return simulate_mimo_case(loaded, names, out, as_json, engine, signal_format)
+            return simulate_mimo_case(loaded, names, out, as_json, engine, signal_format, steps=steps, record_every=record_every)
         analysis = analyze_case(loaded)
         check_simulable(loaded, analysis, names)
         compiled = compile_model(analysis)

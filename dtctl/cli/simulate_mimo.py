@@ -11,7 +11,8 @@ from __future__ import annotations
 from dtctl.errors import UsageError
 
 
-def simulate_mimo_case(loaded, names, out, as_json: bool, engine: str, signal_format: str) -> None:
+def simulate_mimo_case(loaded, names, out, as_json: bool, engine: str, signal_format: str, *, steps: int | None = None,
+                       record_every: int = 1) -> None:
     """Run the scenarios ``names`` of the MIMO case ``loaded`` and report them.
 
     Parameters
@@ -26,6 +27,10 @@ def simulate_mimo_case(loaded, names, out, as_json: bool, engine: str, signal_fo
     engine : str
         ``auto``, ``numpy`` or ``numba`` (:func:`dtctl.sim.mimo_kernel.choose_mimo_engine`); ``c`` is refused.
     signal_format : {"csv", "parquet"}
+    steps : int, optional
+        ``--steps``: every scenario runs this many samples.
+    record_every : int, optional
+        ``--record-every``: the signals at k = 0, N, 2N, ... only (the metrics over every sample).
 
     Raises
     ------
@@ -60,5 +65,5 @@ def simulate_mimo_case(loaded, names, out, as_json: bool, engine: str, signal_fo
             raise UsageError("--engine", f"numba: {exc}") from exc
     run_scenarios(loaded, names, out, as_json,
                   lambda name, progress: simulate_mimo_scenario(loaded, analysis, name, compiled=compiled, linearization=linearization,
-                                                                progress=progress, engine=engine),
-                  write_mimo_scenario, signal_format)
+                                                                progress=progress, engine=engine, steps=steps, record_every=record_every),
+                  write_mimo_scenario, signal_format, steps=steps)

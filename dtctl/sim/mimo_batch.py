@@ -17,6 +17,14 @@ Controllers: ``nominal`` (decoupling law with the parameters' values),
 ``adaptive`` (certainty equivalence with RLS estimates), ``pd`` (per joint).
 Plants: ``discrete`` (the case's discrete map) and ``zoh`` (the continuous
 model, RK4 behind a zero-order hold).
+
+Long runs in bounded memory (issue 13 item 6): both engines evaluate the
+references one window of :data:`REFERENCE_WINDOW` steps at a time
+(:func:`reference_windows`), compute the metrics online
+(:mod:`dtctl.sim.step.mimo_metrics`: the running maxima that ``nanmax`` over
+the recorded trajectories gave) and record the signals at k = 0, N, 2N, ...
+only when ``record_every`` is N, so a decimated run holds its recorded rows
+and one window, whatever the horizon.
 """
 
 from __future__ import annotations
@@ -30,8 +38,12 @@ from dtctl.numeric.compile import lambdify_rows
 
 from dtctl.sim.step.constants import DECOUPLING_RCOND, DIVERGENCE_BOUND, RK4_SUBSTEPS, steady_state_start
 
-__all__ = ["DECOUPLING_RCOND", "MimoCompiled", "MimoRun", "MimoSetup", "compile_mimo", "mimo_backend", "mimo_result", "mimo_step_functions", "prepare_mimo",
-           "reference_table", "simulate_mimo"]
+__all__ = ["DECOUPLING_RCOND", "REFERENCE_WINDOW", "MimoCompiled", "MimoRun", "MimoSetup", "compile_mimo", "mimo_backend", "mimo_result",
+           "mimo_step_functions", "prepare_mimo", "reference_functions", "reference_table", "reference_windows", "simulate_mimo"]
+
+REFERENCE_WINDOW = 1 << 14
+"""Steps per reference window of both MIMO engines: (m, window + max g) samples, 128 KiB an output.
+The value of :data:`dtctl.sim.kernel.REFERENCE_WINDOW` (that module imports numba; this one must not)."""
 
 
 @dataclass(frozen=True)
@@ -168,7 +180,7 @@ def mimo_step_functions() -> tuple:
     -------
     tuple of function
     """
-    from dtctl.sim.step import estimators, metrics, mimo_estimators, mimo_law, plants
+    from dtctl.sim.step import estimators, metrics, mimo_estimators, mimo_law, mimo_metrics, plants
 
     return (
         mimo_law.mimo_external_input,
@@ -181,6 +193,9 @@ def mimo_step_functions() -> tuple:
         plants.rk4_step,
         metrics.running_max,
         metrics.within_bound,
+        mimo_metrics.running_nanmax,
+        mimo_metrics.tracking_errors,
+        mimo_metrics.input_maxima,
     )
 
 
@@ -188,25 +203,36 @@ def mimo_step_functions() -> tuple:
 class MimoRun:
     """The result of :func:`simulate_mimo` (batch-last: B runs).
 
+    The signals are recorded at k = 0, N, 2N, ... (``record_every`` N; 1: every sample):
+    R = K // N + 1 rows of the samples k <= K, and R_u = ceil(K / N) rows of the steps k < K.
+    The metrics are over every sample whatever N (computed online).
+
     Attributes
     ----------
-    y, ym : ndarray, shape (K + 1, m, B)
+    y, ym : ndarray, shape (R, m, B)
         Outputs and references.
-    x : ndarray, shape (K + 1, n, B)
+    x : ndarray, shape (R, n, B)
         States (a run stopped by the divergence guard keeps its last finite state).
-    u : ndarray, shape (K, m, B)
-    theta : ndarray, shape (K + 1, p, B)
+    u : ndarray, shape (R_u, m, B)
+        NaN from the step a run was stopped at.
+    theta : ndarray, shape (R, p, B)
         Estimates (constant for nominal and PD).
-    held : ndarray of bool, shape (K, B)
+    held : ndarray of bool, shape (R_u, B)
     stable : ndarray of bool, shape (B,)
     unstable_at : ndarray of int, shape (B,)
         The step a run was stopped at, -1 when stable.
     max_error, steady_state_error : ndarray, shape (m, B)
-        Per output.
+        Per output: max over k = 0..K of |y - y_m| (and over the steady window).
     max_input : ndarray, shape (m, B)
-        Per input.
+        Per input: max |u| over the steps the run is alive.
     estimation_error : ndarray, shape (B,)
         Final ||theta_hat - theta|| (NaN without an estimator).
+    held_steps : ndarray of int, shape (B,)
+        Steps whose input was held (every step, not only the recorded ones).
+    final_theta : ndarray, shape (p, B)
+        The estimates after the last step (``theta[-1]`` when K is a multiple of N).
+    record_every : int
+        N.
     """
 
     y: np.ndarray
@@ -221,6 +247,57 @@ class MimoRun:
     steady_state_error: np.ndarray
     max_input: np.ndarray
     estimation_error: np.ndarray
+    held_steps: np.ndarray
+    final_theta: np.ndarray
+    record_every: int = 1
+
+
+def reference_functions(references, period: float) -> tuple:
+    """One function ``k -> y_m,i(k)`` (float64, elementwise in the integer samples k) per output.
+
+    Parameters
+    ----------
+    references : sequence
+        One per output: a ``ReferenceSpec`` (:func:`dtctl.sim.reference.make_reference`) or a
+        callable of the integer sample array.
+    period : float
+
+    Returns
+    -------
+    tuple of callable
+    """
+    from dtctl.sim.reference import make_reference
+
+    out = []
+    for ref in references:
+        function = ref if callable(ref) else make_reference(ref, period).values
+        out.append(lambda k, function=function: np.asarray(function(k), dtype=float))
+    return tuple(out)
+
+
+def reference_windows(steps: int, window: int, max_degree: int):
+    """The windows of steps of the MIMO engines and the reference samples each reads.
+
+    Parameters
+    ----------
+    steps : int
+        The horizon: samples k = 0, ..., steps.
+    window : int
+        Steps per window (>= 1).
+    max_degree : int
+        The largest relative degree: the law at step k reads y_m(k), ..., y_m(k + g_i).
+
+    Yields
+    ------
+    start, stop : int
+        The window's samples ``start <= k < stop`` (``stop <= steps + 1``).
+    length : int
+        ``stop - start + max_degree``: its table holds y_m(start), ..., y_m(stop - 1 + max g),
+        at most y_m(steps + max g) (the horizon's table of before).
+    """
+    for start in range(0, steps + 1, window):
+        stop = min(start + window, steps + 1)
+        yield start, stop, stop - start + max_degree
 
 
 def reference_table(references, steps: int, degrees, period: float) -> np.ndarray:
@@ -239,13 +316,8 @@ def reference_table(references, steps: int, degrees, period: float) -> np.ndarra
     -------
     ndarray
     """
-    from dtctl.sim.reference import make_reference
-
     k = np.arange(steps + int(max(degrees)) + 1)
-    rows = []
-    for ref in references:
-        rows.append(np.asarray(ref(k), dtype=float) if callable(ref) else np.asarray(make_reference(ref, period).values(k), dtype=float))
-    return np.stack(rows)
+    return np.stack([function(k) for function in reference_functions(references, period)])
 
 
 def simulate_mimo(
@@ -270,6 +342,8 @@ def simulate_mimo(
     estimator: str = "rls",
     gain: float = 1.0,
     offset: float = 1.0,
+    record_every: int = 1,
+    window: int | None = None,
 ) -> MimoRun:
     """Run the MIMO closed loop for a batch of B runs (numpy backend).
 
@@ -313,6 +387,12 @@ def simulate_mimo(
         :mod:`dtctl.sim.step.mimo_estimators`) with ``gain`` a and ``offset`` c.
     gain, offset : float
         a in (0, 2) and c > 0 of the projection.
+    record_every : int
+        Record the signals at k = 0, N, 2N, ... only (N >= 1; 1: every sample): the run then
+        holds K / N rows, not K.  The metrics are over every sample either way.
+    window : int, optional
+        Steps per reference window (default :data:`REFERENCE_WINDOW`); the result does not
+        depend on it (tests/test_mimo_windows.py).
 
     Returns
     -------
@@ -320,8 +400,8 @@ def simulate_mimo(
     """
     setup = prepare_mimo(compiled, alpha, references, steps, controller=controller, plant=plant, truth=truth, initial=initial, x0=x0,
                          P0=P0, R=R, kp=kp, kd=kd, substeps=substeps, bound=bound, controller_values=controller_values, period=period,
-                         estimator=estimator, gain=gain, offset=offset)
-    return _numpy_loop(compiled, setup, progress)
+                         estimator=estimator, gain=gain, offset=offset, record_every=record_every)
+    return _numpy_loop(compiled, setup, progress, window)
 
 
 @dataclass(frozen=True)
@@ -343,13 +423,15 @@ class MimoSetup:
     R : ndarray, shape (r, r)
     alpha : ndarray, shape (sum g,)
         The tracking coefficients, output by output.
-    table : ndarray, shape (m, steps + max g + 1)
-        y_m,i(k) (:func:`reference_table`).
+    references : tuple of callable
+        y_m,i(k) per output (:func:`reference_functions`); :meth:`reference_window` evaluates them.
     kp, kd : ndarray, shape (m, B)
         PD gains per joint and run.
     period, h, bound, gain, offset : float
         T, the RK4 step T / substeps, the divergence bound, the projection's a and c.
     substeps : int
+    record_every : int
+        Record the signals at k = 0, N, 2N, ... (N >= 1).
     """
 
     n: int
@@ -371,7 +453,7 @@ class MimoSetup:
     P0: np.ndarray
     R: np.ndarray
     alpha: np.ndarray
-    table: np.ndarray
+    references: tuple
     kp: np.ndarray
     kd: np.ndarray
     period: float
@@ -380,16 +462,45 @@ class MimoSetup:
     gain: float
     offset: float
     substeps: int
+    record_every: int = 1
+
+    def reference_window(self, start: int, length: int) -> np.ndarray:
+        """y_m,i(start), ..., y_m,i(start + length - 1) per output: shape (m, length), C-contiguous float64.
+
+        The references are elementwise in k, so a window's columns are those of one table over
+        the horizon (:func:`reference_table`) bit for bit.
+        """
+        k = np.arange(start, start + length)
+        table = np.empty((self.m, length))
+        for i, function in enumerate(self.references):
+            table[i] = function(k)
+        return table
+
+    def recorded_rows(self) -> tuple[int, int]:
+        """(rows of the samples k <= K, rows of the steps k < K) recorded at k = 0, N, 2N, ..."""
+        every = self.record_every
+        return self.steps // every + 1, -(-self.steps // every)
+
+    def reference_recorder(self):
+        """``(ym (R, m), record(table, start, stop))``: the recorded y_m, filled from each window's table."""
+        every = self.record_every
+        ym = np.full((self.recorded_rows()[0], self.m), np.nan)
+
+        def record(table, start, stop):
+            ks = np.arange(-(-start // every) * every, stop, every)
+            ym[ks // every] = table[:, ks - start].T
+
+        return ym, record
 
 
 def prepare_mimo(compiled: MimoCompiled, alpha, references, steps: int, *, controller="nominal", plant="discrete", truth=None, initial=None,
                  x0=None, P0=100.0, R=1.0, kp=None, kd=None, substeps=RK4_SUBSTEPS, bound=DIVERGENCE_BOUND, controller_values=None,
-                 period=None, estimator="rls", gain=1.0, offset=1.0) -> MimoSetup:
+                 period=None, estimator="rls", gain=1.0, offset=1.0, record_every=1) -> MimoSetup:
     """Check the arguments of :func:`simulate_mimo` and build its arrays.
 
     Parameters
     ----------
-    compiled, alpha, references, steps, controller, plant, truth, initial, x0, P0, R, kp, kd, substeps, bound, controller_values, period, estimator, gain, offset
+    compiled, alpha, references, steps, controller, plant, truth, initial, x0, P0, R, kp, kd, substeps, bound, controller_values, period, estimator, gain, offset, record_every
         As :func:`simulate_mimo`.
 
     Returns
@@ -401,8 +512,13 @@ def prepare_mimo(compiled: MimoCompiled, alpha, references, steps: int, *, contr
     ValueError
         An unknown controller, plant or estimator, a zoh plant on a discrete case, an adaptive
         controller without regressor, projection settings outside eq 5.24, PD without gains, a P0 or R
-        that is not a positive number or an SPD matrix of the right size.
+        that is not a positive number or an SPD matrix of the right size, a negative horizon, or
+        ``record_every < 1``.
     """
+    if int(steps) < 0:
+        raise ValueError(f"steps must be >= 0, got {steps}")
+    if int(record_every) < 1:
+        raise ValueError(f"record_every must be >= 1, got {record_every}")
     if controller not in ("nominal", "adaptive", "pd"):
         raise ValueError(f"controller must be nominal, adaptive or pd, found {controller!r}")
     if plant not in ("discrete", "zoh"):
@@ -418,6 +534,8 @@ def prepare_mimo(compiled: MimoCompiled, alpha, references, steps: int, *, contr
     if controller == "pd" and (kp is None or kd is None):
         raise ValueError("the pd controller needs kp and kd")
     n, m, degrees = compiled.n, compiled.m, compiled.degrees
+    if len(references) != m:
+        raise ValueError(f"one reference per output: {m} needed, found {len(references)}")
     V = compiled.nominal_values.size
     unknown = compiled.unknown_index
     p = unknown.size
@@ -453,9 +571,10 @@ def prepare_mimo(compiled: MimoCompiled, alpha, references, steps: int, *, contr
     return MimoSetup(
         n=n, m=m, p=p, r=r, B=B, steps=int(steps), total_g=total_g, controller=controller, plant=plant, estimator=estimator,
         degrees=np.asarray(degrees, dtype=np.int64), unknown=np.asarray(unknown, dtype=np.int64), plant_values=plant_values,
-        controller_values=cv, x0=x, theta0=theta, P0=P_batch, R=R_matrix, alpha=flat_alpha, table=reference_table(references, steps, degrees, period),
+        controller_values=cv, x0=x, theta0=theta, P0=P_batch, R=R_matrix, alpha=flat_alpha, references=reference_functions(references, period),
         kp=_per_run(kp, m, B), kd=_per_run(kd, m, B),
         period=period, h=period / substeps, bound=float(bound), gain=float(gain), offset=float(offset), substeps=int(substeps),
+        record_every=int(record_every),
     )
 
 
@@ -465,13 +584,14 @@ def _per_run(gains, m: int, B: int) -> np.ndarray:
     return np.broadcast_to(array if array.ndim == 2 else array.reshape(m, 1), (m, B)).copy()
 
 
-def _numpy_loop(compiled: MimoCompiled, setup: MimoSetup, progress=None) -> MimoRun:
-    """The loop over steps on the numpy backend (every run of the batch in each array operation)."""
+def _numpy_loop(compiled: MimoCompiled, setup: MimoSetup, progress=None, window: int | None = None) -> MimoRun:
+    """The loop over steps on the numpy backend (every run of the batch in each array operation), window by window."""
     be = mimo_backend(compiled)
     n, m, p, r, B, steps, total_g = setup.n, setup.m, setup.p, setup.r, setup.B, setup.steps, setup.total_g
-    degrees, unknown, table, controller = setup.degrees, setup.unknown, setup.table, setup.controller
+    degrees, unknown, controller = setup.degrees, setup.unknown, setup.controller
     plant_values, x, theta, P, cv = setup.plant_values, setup.x0.copy(), setup.theta0.copy(), setup.P0.copy(), setup.controller_values.copy()
     flat_alpha = setup.alpha.reshape(total_g, 1)
+    window = _window(window)
     work = {
         "xi": np.zeros((total_g, B)), "ad": np.zeros((m + m * m, B)), "v": np.zeros((m, B)), "N": np.zeros((m, m, B)),
         "w": np.zeros((m, 1, B)), "held": np.zeros((1, B), dtype=bool), "y": np.zeros((m, B)), "err": np.zeros((m, B)),
@@ -482,93 +602,133 @@ def _numpy_loop(compiled: MimoCompiled, setup: MimoSetup, progress=None) -> Mimo
     u = np.zeros((m, B))
     u_prev = np.zeros((m, B))
     ym_flat = np.zeros((total_g + m, B))
-    ys = np.full((steps + 1, m, B), np.nan)
-    us = np.full((steps, m, B), np.nan)
-    thetas = np.full((steps + 1, p, B), np.nan)
-    xs = np.full((steps + 1, n, B), np.nan)
-    helds = np.zeros((steps, B), dtype=bool)
+    every = setup.record_every
+    rows, input_rows = setup.recorded_rows()
+    ys = np.full((rows, m, B), np.nan)
+    us = np.full((input_rows, m, B), np.nan)
+    thetas = np.full((rows, p, B), np.nan)
+    xs = np.full((rows, n, B), np.nan)
+    helds = np.zeros((input_rows, B), dtype=bool)
+    ym, record_reference = setup.reference_recorder()
+    metrics = _Metrics.empty(m, B)
+    steady_from = steady_state_start(steps)
     alive = np.ones(B, dtype=bool)
     unstable_at = np.full(B, -1)
     with np.errstate(all="ignore"):
-        for k in range(steps):
-            cv[unknown] = theta
-            _output(compiled, x, plant_values, work["y"])
-            ys[k] = work["y"]
-            thetas[k] = theta
-            xs[k] = x
-            at = 0  # not ``offset``: that is the projection's c
-            for i in range(m):
-                g = int(degrees[i])
-                ym_flat[at : at + g + 1] = table[i, k : k + g + 1, None]
-                at += g + 1
-            if controller == "pd":
-                be.joint_pd_input(x, table[:, k, None], cv, work["err"], k == 0, setup.kp, setup.kd, setup.period, m, work["y"], work["err"], u)
-                work["held"][0] = False
-            else:
-                be.decoupling_input(x, ym_flat, cv, flat_alpha, u_prev, degrees, m, work["xi"], work["ad"], work["v"], work["N"], work["w"], u, work["held"])
-            if setup.plant == "discrete":
-                be.discrete_step(x, u, plant_values, work["xn"])
-            else:
-                be.rk4_step(x, u, plant_values, setup.h, setup.substeps, n, work["xn"], work["xs"], work["k1"], work["k2"], work["k3"], work["k4"])
-            ok = np.ones(B, dtype=bool)
-            for j in range(m):
-                ok = ok & be.within_bound(work["xn"], n, u[j], setup.bound)
-            newly = alive & ~ok
-            unstable_at[newly] = k
-            alive = alive & ok
-            if controller == "adaptive":
-                fn = compiled.functions
-                work["psi"][...] = np.moveaxis(fn["regressor"](*x, *u, *work["xn"], *cv), -1, 0).reshape(r * p, B)
-                work["Y"][...] = np.moveaxis(fn["observation"](*x, *u, *work["xn"], *cv), -1, 0).reshape(r, B)
-                if setup.estimator == "rls":
-                    be.rls_update(theta, P, work["psi"], work["Y"], setup.R, p, r, work["P_psi"], work["S"], work["M"], alive)
+        for start, stop, length in reference_windows(steps, window, int(degrees.max(initial=0))):
+            table = setup.reference_window(start, length)
+            record_reference(table, start, stop)
+            for k in range(start, stop):
+                c = k - start  # the window's column of y_m(k)
+                cv[unknown] = theta
+                _output(compiled, x, plant_values, work["y"])
+                be.tracking_errors(work["y"], table[:, c, None], m, k >= steady_from, metrics.max_error, metrics.steady_error)
+                recording = k % every == 0
+                at = k // every
+                if recording:
+                    ys[at] = work["y"]
+                    thetas[at] = theta
+                    xs[at] = x
+                if k == steps:
+                    break
+                at_ym = 0  # not ``offset``: that is the projection's c
+                for i in range(m):
+                    g = int(degrees[i])
+                    ym_flat[at_ym : at_ym + g + 1] = table[i, c : c + g + 1, None]
+                    at_ym += g + 1
+                if controller == "pd":
+                    be.joint_pd_input(x, table[:, c, None], cv, work["err"], k == 0, setup.kp, setup.kd, setup.period, m, work["y"], work["err"], u)
+                    work["held"][0] = False
                 else:
-                    be.mimo_projection_update(theta, work["psi"], work["Y"], setup.gain, setup.offset, p, r, work["M"][:, 0], alive)
-            us[k] = np.where(alive, u, np.nan)
-            helds[k] = work["held"][0] & alive
-            x = np.where(alive, work["xn"], x)
-            u_prev = np.where(alive, u, u_prev)
-            if progress is not None:
-                progress(k + 1)
-        cv[unknown] = theta
-        _output(compiled, x, plant_values, work["y"])
-        ys[steps] = work["y"]
-        thetas[steps] = theta
-        xs[steps] = x
-    return mimo_result(setup, ys, xs, us, thetas, helds, alive, unstable_at)
+                    be.decoupling_input(x, ym_flat, cv, flat_alpha, u_prev, degrees, m, work["xi"], work["ad"], work["v"], work["N"], work["w"], u, work["held"])
+                if setup.plant == "discrete":
+                    be.discrete_step(x, u, plant_values, work["xn"])
+                else:
+                    be.rk4_step(x, u, plant_values, setup.h, setup.substeps, n, work["xn"], work["xs"], work["k1"], work["k2"], work["k3"], work["k4"])
+                ok = np.ones(B, dtype=bool)
+                for j in range(m):
+                    ok = ok & be.within_bound(work["xn"], n, u[j], setup.bound)
+                newly = alive & ~ok
+                unstable_at[newly] = k
+                alive = alive & ok
+                if controller == "adaptive":
+                    fn = compiled.functions
+                    work["psi"][...] = np.moveaxis(fn["regressor"](*x, *u, *work["xn"], *cv), -1, 0).reshape(r * p, B)
+                    work["Y"][...] = np.moveaxis(fn["observation"](*x, *u, *work["xn"], *cv), -1, 0).reshape(r, B)
+                    if setup.estimator == "rls":
+                        be.rls_update(theta, P, work["psi"], work["Y"], setup.R, p, r, work["P_psi"], work["S"], work["M"], alive)
+                    else:
+                        be.mimo_projection_update(theta, work["psi"], work["Y"], setup.gain, setup.offset, p, r, work["M"][:, 0], alive)
+                be.input_maxima(u, m, alive, metrics.max_input)
+                held = work["held"][0] & alive
+                metrics.held_steps[:] += held
+                if recording:
+                    us[at] = np.where(alive, u, np.nan)
+                    helds[at] = held
+                x = np.where(alive, work["xn"], x)
+                u_prev = np.where(alive, u, u_prev)
+                if progress is not None:
+                    progress(k + 1)
+    return mimo_result(setup, ys, xs, us, thetas, helds, ym, alive, unstable_at, metrics, theta)
 
 
-def mimo_result(setup: MimoSetup, ys, xs, us, thetas, helds, alive, unstable_at) -> MimoRun:
-    """The :class:`MimoRun` of recorded trajectories (batch-last) and the runs' fates: the metrics, as both drivers compute them.
+def _window(window) -> int:
+    """The steps per reference window (default :data:`REFERENCE_WINDOW`), checked."""
+    window = REFERENCE_WINDOW if window is None else int(window)
+    if window < 1:
+        raise ValueError(f"window must be >= 1, got {window}")
+    return window
+
+
+@dataclass(frozen=True)
+class _Metrics:
+    """The online metrics of B runs (updated in place by both engines; batch-last as the numpy loop's arrays)."""
+
+    max_error: np.ndarray
+    steady_error: np.ndarray
+    max_input: np.ndarray
+    held_steps: np.ndarray
+
+    @classmethod
+    def empty(cls, m: int, B: int) -> "_Metrics":
+        """NaN maxima (nanmax of no sample) and no held step."""
+        return cls(np.full((m, B), np.nan), np.full((m, B), np.nan), np.full((m, B), np.nan), np.zeros(B, dtype=np.int64))
+
+
+def mimo_result(setup: MimoSetup, ys, xs, us, thetas, helds, ym, alive, unstable_at, metrics, theta) -> MimoRun:
+    """The :class:`MimoRun` of the recorded trajectories (batch-last), the online metrics and the runs' fates, as both drivers assemble it.
 
     Parameters
     ----------
     setup : MimoSetup
-    ys : ndarray, shape (K + 1, m, B)
-    xs : ndarray, shape (K + 1, n, B)
-    us : ndarray, shape (K, m, B)
+    ys : ndarray, shape (R, m, B)
+    xs : ndarray, shape (R, n, B)
+    us : ndarray, shape (R_u, m, B)
         NaN once a run is stopped.
-    thetas : ndarray, shape (K + 1, p, B)
-    helds : ndarray of bool, shape (K, B)
+    thetas : ndarray, shape (R, p, B)
+    helds : ndarray of bool, shape (R_u, B)
+    ym : ndarray, shape (R, m)
+        The recorded references.
     alive : ndarray of bool, shape (B,)
     unstable_at : ndarray of int, shape (B,)
+    metrics : _Metrics
+        max |e| per output (and over the steady window), max |u| per input, held steps.
+    theta : ndarray, shape (p, B)
+        The final estimates.
 
     Returns
     -------
     MimoRun
     """
-    steps, B = setup.steps, setup.B
-    ym = setup.table[:, : steps + 1].T[:, :, None] * np.ones((1, 1, B))
+    B = setup.B
     with np.errstate(all="ignore"):
-        error = np.abs(ys - ym)
-        start = steady_state_start(steps)
         true_theta = setup.plant_values[setup.unknown]
-        est = np.linalg.norm(thetas[-1] - true_theta, axis=0) if setup.controller == "adaptive" else np.full(B, np.nan)
-        return MimoRun(
-            y=ys, ym=ym, x=xs, u=us, theta=thetas, held=helds, stable=alive, unstable_at=unstable_at,
-            max_error=np.nanmax(error, axis=0), steady_state_error=np.nanmax(error[start:], axis=0),
-            max_input=np.nanmax(np.abs(us), axis=0), estimation_error=est,
-        )
+        est = np.linalg.norm(theta - true_theta, axis=0) if setup.controller == "adaptive" else np.full(B, np.nan)
+    return MimoRun(
+        y=ys, ym=ym[:, :, None] * np.ones((1, 1, B)), x=xs, u=us, theta=thetas, held=helds, stable=alive, unstable_at=unstable_at,
+        max_error=metrics.max_error, steady_state_error=metrics.steady_error, max_input=metrics.max_input, estimation_error=est,
+        held_steps=metrics.held_steps, final_theta=theta, record_every=setup.record_every,
+    )
 
 
 def _output(compiled: MimoCompiled, x, values, out) -> None:

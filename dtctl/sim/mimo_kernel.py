@@ -35,8 +35,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dtctl.sim.mimo_batch import MimoCompiled, MimoRun, MimoSetup, mimo_result, mimo_step_functions, prepare_mimo
-from dtctl.sim.step.constants import DECOUPLING_RCOND
+from dtctl.sim.mimo_batch import (MimoCompiled, MimoRun, MimoSetup, _Metrics, _window, mimo_result, mimo_step_functions, prepare_mimo,
+                                  reference_windows)
+from dtctl.sim.step.constants import DECOUPLING_RCOND, steady_state_start
 
 __all__ = ["MIMO_NUMPY_COST", "MimoKernel", "MimoLoopSize", "choose_mimo_engine", "compile_mimo_kernel", "estimated_numpy_seconds", "generated_operations",
            "loop_size", "mimo_scalar_functions", "numpy_seconds_per_step", "simulate_mimo_compiled"]
@@ -233,7 +234,12 @@ class MimoKernel:
 
 
 def _make_loop(dispatchers: dict, n: int, m: int, p: int, r: int, total_g: int):
-    """The njit loop over runs and steps, closing over the bound step functions and the case's sizes."""
+    """The njit loop over runs and the steps k_start..k_stop-1 of one window, closing over the bound step functions and the case's sizes.
+
+    ``table`` holds y_m,i(ym_start), y_m,i(ym_start + 1), ... per output; the runs' state and online
+    metrics are carried in the ``*_state`` arrays from one call to the next
+    (:func:`simulate_mimo_compiled` calls it once per window of :func:`dtctl.sim.mimo_batch.reference_windows`).
+    """
     import numba
 
     from dtctl.sim.step.lang import bind, numba_namespace
@@ -244,18 +250,29 @@ def _make_loop(dispatchers: dict, n: int, m: int, p: int, r: int, total_g: int):
     decoupling_input, joint_pd_input = step.decoupling_input, step.joint_pd_input
     rls_update, projection_update = step.rls_update, step.mimo_projection_update
     discrete_step, rk4_step, within_bound = step.discrete_step, step.rk4_step, step.within_bound
+    tracking_errors, input_maxima = step.tracking_errors, step.input_maxima
     f_output, f_obs, f_reg = dispatchers["output"], dispatchers["observation"], dispatchers["regressor"]
     r_rows = max(r, 1)
     p_cols = max(p, 1)
     g_cols = max(total_g, 1)
 
-    def loop(steps, controller, plant, estimator, substeps, h, period, bound, gain, offset, degrees, alpha, table, kp, kd, R, unknown,
-             plant_values, controller_values, x0, theta0, P0, tr_y, tr_x, tr_u, tr_theta, tr_held, alive, unstable_at):  # pragma: no cover - compiled
-        B = x0.shape[0]
+    def loop(k_start, k_stop, ym_start, table, steps, controller, plant, estimator, substeps, h, period, bound, gain, offset, degrees, alpha,
+             kp, kd, R, unknown, plant_values, controller_values, steady_from, record,
+             x_state, theta_state, P_state, u_prev_state, err_state, alive, unstable_at, held_steps, max_error, steady_error, max_input,
+             tr_y, tr_x, tr_u, tr_theta, tr_held):  # pragma: no cover - compiled
+        B = x_state.shape[0]
+        every = max(record, 1)
         for b in range(B):  # serial: one run per scenario (a global numba.prange would need the module in the loop's globals)
-            x = x0[b].copy()
-            theta = theta0[b].copy()
-            P = P0[b].copy()
+            x = x_state[b].copy()
+            theta = theta_state[b].copy()
+            P = P_state[b].copy()
+            u_prev = u_prev_state[b].copy()
+            err = err_state[b].copy()
+            errors = max_error[b].copy()
+            steady_errors = steady_error[b].copy()
+            maxima = max_input[b].copy()
+            run_alive = alive[b]
+            run_held = held_steps[b]
             pv = plant_values[b]
             cv = controller_values[b].copy()
             kp_b = kp[b]
@@ -273,9 +290,7 @@ def _make_loop(dispatchers: dict, n: int, m: int, p: int, r: int, total_g: int):
             w = np.empty((m, 1))
             held = np.zeros(1, dtype=np.bool_)
             y = np.empty(m)
-            err = np.zeros(m)
             u = np.zeros(m)
-            u_prev = np.zeros(m)
             ym_flat = np.empty(total_g + m)
             ym_now = np.empty(m)
             psi = np.empty(r_rows * p_cols)
@@ -284,26 +299,32 @@ def _make_loop(dispatchers: dict, n: int, m: int, p: int, r: int, total_g: int):
             S = np.empty((r_rows, r_rows))
             M = np.empty((r_rows, 1 + p_cols))
             scaled = np.empty(r_rows)
-            stopped = -1
-            for k in range(steps):
+            for k in range(k_start, k_stop):
+                c = k - ym_start  # the window's column of y_m(k)
                 for j in range(p):
                     cv[unknown[j]] = theta[j]
-                f_output(x, u, x, pv, y)
+                f_output(x, u, x, pv, y)  # a stopped run: its last state, as the numpy driver keeps it
                 for i in range(m):
-                    tr_y[b, k, i] = y[i]
-                for i in range(n):
-                    tr_x[b, k, i] = x[i]
-                for j in range(p):
-                    tr_theta[b, k, j] = theta[j]
-                at = 0
+                    ym_now[i] = table[i, c]
+                tracking_errors(y, ym_now, m, k >= steady_from, errors, steady_errors)
+                recording = k % every == 0
+                at = k // every
+                if recording:
+                    for i in range(m):
+                        tr_y[b, at, i] = y[i]
+                    for i in range(n):
+                        tr_x[b, at, i] = x[i]
+                    for j in range(p):
+                        tr_theta[b, at, j] = theta[j]
+                if k == steps or not run_alive:
+                    continue
+                at_ym = 0
                 for i in range(m):
                     g = degrees[i]
                     for s in range(g + 1):
-                        ym_flat[at + s] = table[i, k + s]
-                    at = at + g + 1
+                        ym_flat[at_ym + s] = table[i, c + s]
+                    at_ym = at_ym + g + 1
                 if controller == 2:
-                    for i in range(m):
-                        ym_now[i] = table[i, k]
                     joint_pd_input(x, ym_now, cv, err, k == 0, kp_b, kd_b, period, m, y, err, u)
                     held[0] = False
                 else:
@@ -317,8 +338,9 @@ def _make_loop(dispatchers: dict, n: int, m: int, p: int, r: int, total_g: int):
                     if not within_bound(xn, n, u[j], bound):
                         ok = False
                 if not ok:  # the run stops: x, theta and y stay as they are, the inputs NaN (as the numpy driver)
-                    stopped = k
-                    break
+                    run_alive = False
+                    unstable_at[b] = k
+                    continue
                 if estimator == 1:
                     f_reg(x, u, xn, cv, psi)
                     f_obs(x, u, xn, cv, Y)
@@ -327,31 +349,33 @@ def _make_loop(dispatchers: dict, n: int, m: int, p: int, r: int, total_g: int):
                     f_reg(x, u, xn, cv, psi)
                     f_obs(x, u, xn, cv, Y)
                     projection_update(theta, psi, Y, gain, offset, p, r, scaled, True)
+                input_maxima(u, m, True, maxima)
+                if held[0]:
+                    run_held += 1
+                if recording:
+                    for j in range(m):
+                        tr_u[b, at, j] = u[j]
+                    tr_held[b, at] = held[0]
                 for j in range(m):
-                    tr_u[b, k, j] = u[j]
                     u_prev[j] = u[j]
-                tr_held[b, k] = held[0]
                 for i in range(n):
                     x[i] = xn[i]
-            if stopped >= 0:
-                alive[b] = False
-                unstable_at[b] = stopped
-                f_output(x, u, x, pv, y)  # the workspace y may hold the PD law's h(x) at the controller's values
-                for k in range(stopped + 1, steps + 1):
-                    for i in range(m):
-                        tr_y[b, k, i] = y[i]
-                    for i in range(n):
-                        tr_x[b, k, i] = x[i]
-                    for j in range(p):
-                        tr_theta[b, k, j] = theta[j]
-            else:
-                f_output(x, u, x, pv, y)
-                for i in range(m):
-                    tr_y[b, steps, i] = y[i]
-                for i in range(n):
-                    tr_x[b, steps, i] = x[i]
-                for j in range(p):
-                    tr_theta[b, steps, j] = theta[j]
+            # element by element (a slice assignment compiles numba's shape-mismatch message for every rank)
+            for i in range(n):
+                x_state[b, i] = x[i]
+            for i in range(theta.shape[0]):
+                theta_state[b, i] = theta[i]
+            for i in range(P.shape[0]):
+                for j in range(P.shape[1]):
+                    P_state[b, i, j] = P[i, j]
+            for i in range(m):
+                u_prev_state[b, i] = u_prev[i]
+                err_state[b, i] = err[i]
+                max_error[b, i] = errors[i]
+                steady_error[b, i] = steady_errors[i]
+                max_input[b, i] = maxima[i]
+            alive[b] = run_alive
+            held_steps[b] = run_held
 
     from dtctl.sim.jitcache import disk_cached
 
@@ -364,7 +388,7 @@ def _own(a, dtype=np.float64) -> np.ndarray:
 
 
 def _arguments(setup: MimoSetup) -> tuple:
-    """The loop's arguments (batch-first, the types the warm-up compiled) and the record arrays."""
+    """The loop's constant arguments, its carried state and its record arrays (batch-first, the types the warm-up compiled)."""
     B, K, n, m, p = setup.B, setup.steps, setup.n, setup.m, setup.p
     r, pc = max(setup.r, 1), max(p, 1)
 
@@ -376,13 +400,16 @@ def _arguments(setup: MimoSetup) -> tuple:
     estimator = _ESTIMATORS[setup.estimator] if setup.controller == "adaptive" else 0
     fixed = (int(K), _CONTROLLERS[setup.controller], _PLANTS[setup.plant], estimator, int(setup.substeps), float(setup.h),
              float(setup.period), float(setup.bound), float(setup.gain), float(setup.offset),
-             _own(setup.degrees, np.int64), _own(setup.alpha), _own(setup.table), rows(setup.kp), rows(setup.kd), R,
-             _own(setup.unknown, np.int64), rows(setup.plant_values), rows(setup.controller_values), rows(setup.x0),
-             rows(setup.theta0).reshape(B, p), P0)
-    record = (np.full((B, K + 1, m), np.nan), np.full((B, K + 1, n), np.nan), np.full((B, K, m), np.nan),
-              np.full((B, K + 1, p), np.nan), np.zeros((B, K), dtype=np.bool_), np.ones(B, dtype=np.bool_),
-              np.full(B, -1, dtype=np.int64))
-    return fixed, record
+             _own(setup.degrees, np.int64), _own(setup.alpha), rows(setup.kp), rows(setup.kd), R,
+             _own(setup.unknown, np.int64), rows(setup.plant_values), rows(setup.controller_values), int(steady_state_start(K)),
+             int(setup.record_every))
+    nan = np.full((B, m), np.nan)
+    state = (rows(setup.x0), rows(setup.theta0).reshape(B, p), P0, np.zeros((B, m)), np.zeros((B, m)), np.ones(B, dtype=np.bool_),
+             np.full(B, -1, dtype=np.int64), np.zeros(B, dtype=np.int64), nan, nan.copy(), nan.copy())
+    samples, inputs = setup.recorded_rows()
+    record = (np.full((B, samples, m), np.nan), np.full((B, samples, n), np.nan), np.full((B, inputs, m), np.nan),
+              np.full((B, samples, p), np.nan), np.zeros((B, inputs), dtype=np.bool_))
+    return fixed, state, record
 
 
 def compile_mimo_kernel(analysis, compiled: MimoCompiled) -> MimoKernel:
@@ -430,14 +457,16 @@ def compile_mimo_kernel(analysis, compiled: MimoCompiled) -> MimoKernel:
 
 
 def _warm_up(compiled: MimoCompiled, loop) -> None:
-    """Compile (or load) ``loop`` by a run of no step, with the argument types :func:`simulate_mimo_compiled` passes."""
+    """Compile (or load) ``loop`` by a call of no step, with the argument types :func:`simulate_mimo_compiled` passes."""
     alpha = [np.zeros(int(g)) for g in compiled.degrees]
     refs = [lambda k: np.zeros(np.shape(k))] * compiled.m
-    fixed, record = _arguments(prepare_mimo(compiled, alpha, refs, 0))
-    loop(*fixed, *record)
+    setup = prepare_mimo(compiled, alpha, refs, 0)
+    fixed, state, record = _arguments(setup)
+    loop(0, 0, 0, setup.reference_window(0, 1), *fixed, *state, *record)
 
 
-def simulate_mimo_compiled(compiled: MimoCompiled, kernel: MimoKernel, alpha, references, steps: int, progress=None, **options) -> MimoRun:
+def simulate_mimo_compiled(compiled: MimoCompiled, kernel: MimoKernel, alpha, references, steps: int, progress=None, window: int | None = None,
+                           **options) -> MimoRun:
     """:func:`dtctl.sim.mimo_batch.simulate_mimo` on the compiled kernel (same arguments, same result but for libm's last bits).
 
     Parameters
@@ -448,25 +477,37 @@ def simulate_mimo_compiled(compiled: MimoCompiled, kernel: MimoKernel, alpha, re
     alpha, references, steps
         As :func:`~dtctl.sim.mimo_batch.simulate_mimo`.
     progress : callable, optional
-        ``progress(steps)`` once, when the runs are done.
+        ``progress(k)`` after each window of steps (k the steps done).
+    window : int, optional
+        Steps per call of the loop over one reference window (default
+        :data:`dtctl.sim.mimo_batch.REFERENCE_WINDOW`): the table holds ``window + max g``
+        samples per output, not the horizon's.  The loop's state and online metrics are
+        carried between windows, so the result does not depend on it (tests/test_mimo_windows.py).
     **options
-        The keyword arguments of :func:`~dtctl.sim.mimo_batch.simulate_mimo` (controller, plant, truth, ...).
+        The keyword arguments of :func:`~dtctl.sim.mimo_batch.simulate_mimo` (controller, plant, truth, ...,
+        ``record_every``).
 
     Returns
     -------
     MimoRun
     """
     setup = prepare_mimo(compiled, alpha, references, steps, **options)
-    fixed, record = _arguments(setup)
-    kernel.loop(*fixed, *record)
-    tr_y, tr_x, tr_u, tr_theta, tr_held, alive, unstable_at = record
-    if progress is not None:
-        progress(setup.steps)
+    window = _window(window)
+    fixed, state, record = _arguments(setup)
+    ym, record_reference = setup.reference_recorder()
+    for start, stop, length in reference_windows(setup.steps, window, int(setup.degrees.max(initial=0))):
+        table = setup.reference_window(start, length)
+        record_reference(table, start, stop)
+        kernel.loop(start, stop, start, table, *fixed, *state, *record)
+        if progress is not None:
+            progress(min(stop, setup.steps))
+    x, theta, _P, _u, _err, alive, unstable_at, held_steps, max_error, steady_error, max_input = state
 
     def last(a):
         return np.ascontiguousarray(np.moveaxis(a, 0, -1))
 
-    return mimo_result(setup, last(tr_y), last(tr_x), last(tr_u), last(tr_theta), last(tr_held), alive, unstable_at)
+    metrics = _Metrics(last(max_error), last(steady_error), last(max_input), held_steps)
+    return mimo_result(setup, *(last(a) for a in record), ym, alive, unstable_at, metrics, last(theta))
 
 
 def estimated_numpy_seconds(plant: str, steps: int, substeps: int, batch: int = 1, *, size: MimoLoopSize, controller: str = "adaptive") -> float:

@@ -100,9 +100,9 @@ class MimoScenarioResult:
                 "steady_state_error": top(r.steady_state_error),
                 "max_input": top(r.max_input),
                 "estimation_error": number(r.estimation_error[0]),
-                "held_steps": int(r.held[:, 0].sum()),
+                "held_steps": int(r.held_steps[0]),
                 **(self.loop.run_dict(0) if self.loop is not None else {}),
-                "final_estimates": {name: number(r.theta[-1, i, 0]) for i, name in enumerate(self.theta_names)},
+                "final_estimates": {name: number(r.final_theta[i, 0]) for i, name in enumerate(self.theta_names)},
                 "outputs": outputs,
                 "inputs": inputs,
             }
@@ -116,14 +116,17 @@ class MimoScenarioResult:
         return out + list(self.input_names) + list(self.state_names) + [f"theta_hat_{name}" for name in self.theta_names]
 
     def table(self) -> np.ndarray:
-        """The signals as a (K + 1, columns) array in the order of :meth:`columns` (the inputs NaN at the last sample)."""
+        """The signals as a (rows, columns) array in the order of :meth:`columns` (the inputs NaN at the last sample).
+
+        One row per recorded sample: k = 0, N, 2N, ... with ``--record-every N`` (``run.record_every``).
+        """
         r = self.run
         K = r.y.shape[0]
-        k = np.arange(K, dtype=float)
+        k = np.arange(K, dtype=float) * r.record_every
         parts = [k, k * self.period]
         for i in range(r.y.shape[1]):
             parts += [r.y[:, i, 0], r.ym[:, i, 0], r.y[:, i, 0] - r.ym[:, i, 0]]
-        u = np.vstack([r.u[:, :, 0], np.full((1, r.u.shape[1]), np.nan)])
+        u = np.vstack([r.u[:, :, 0], np.full((K - r.u.shape[0], r.u.shape[1]), np.nan)])  # no input at k = steps
         parts += [u[:, j] for j in range(u.shape[1])]
         parts += [r.x[:, i, 0] for i in range(r.x.shape[1])]
         parts += [r.theta[:, i, 0] for i in range(r.theta.shape[1])]
@@ -353,8 +356,8 @@ def mimo_loop_verdict(lin, controller: str, plant: str, truth, law, *, alpha, un
 
 
 def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled | None = None, progress=None, linearization=None,
-                           engine: str = "numpy") -> MimoScenarioResult:
-    """Run scenario ``name`` of a MIMO case once (B = 1, numpy or numba backend), recording every signal.
+                           engine: str = "numpy", steps: int | None = None, record_every: int = 1) -> MimoScenarioResult:
+    """Run scenario ``name`` of a MIMO case once (B = 1, numpy or numba backend), recording every signal (or every N-th sample).
 
     Parameters
     ----------
@@ -372,6 +375,12 @@ def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled 
     engine : {"numpy", "numba", "auto"}
         The loop's backend (:func:`dtctl.sim.mimo_kernel.choose_mimo_engine`; ``auto``: the kernel
         when it is built for ``compiled`` or the numpy loop would be slow).
+    steps : int, optional
+        Run this many samples instead of the scenario's ``steps`` (``dtctl simulate --steps``).
+    record_every : int, optional
+        Record the signals at k = 0, N, 2N, ... only (``--record-every N``; default 1, every
+        sample); the metrics are computed online over every sample either way, and with the
+        references evaluated window by window the run's memory does not grow with the horizon.
 
     Returns
     -------
@@ -391,7 +400,9 @@ def simulate_mimo_scenario(case, analysis, name: str, *, compiled: MimoCompiled 
         raise CaseError.single(case.file, "scenarios", f"no scenario named '{name}'; the case has: {known}")
     compiled = compiled or compile_model_or_refuse(case, analysis)
     arguments = scenario_arguments(case, analysis, compiled, name)
-    steps = arguments.pop("steps")
+    scenario_steps = arguments.pop("steps")
+    steps = scenario_steps if steps is None else int(steps)
+    arguments["record_every"] = int(record_every)
     references = arguments.pop("references")
     alpha = [channel.alpha for channel in analysis.tracking.channels]
     chosen = choose_mimo_engine(compiled, arguments["plant"], steps, RK4_SUBSTEPS, engine, controller=arguments["controller"])
