@@ -29,6 +29,12 @@ the long run's child loads the machine code).
 ``--baseline TREE`` adds the long row (and the command line) on another tree, e.g. ``/work/main``:
 before and after in one run, on the same machine and load.
 
+Three loops (``--loops``, default all): the kernel above, the test-bed kernel
+(``cases/flexlink-testbed.yaml`` ``fig6.9``: float32 board, camera noise, RLS; session 8) and the
+MIMO kernel (``cases/arm2-rigid.yaml`` ``adaptive``; session 8).  A tree before session 8
+records every MIMO sample whatever ``--every`` (about 300 bytes a step for the arm, plus the
+reference table over the horizon): ``--baseline-steps`` runs its MIMO row on a shorter horizon.
+
 ``--cli`` adds the command line itself: ``dtctl simulate cases/ch3-partial.yaml --scenario adaptive
 --steps N --record-every M --engine numba --json`` in a child, its maximum resident set from
 ``getrusage(RUSAGE_CHILDREN)`` of a wrapper process that runs nothing else.
@@ -64,42 +70,90 @@ def _size(mib: float) -> str:
     return f"{mib:.0f} MiB = {mib * MB_PER_MIB:.0f} MB"
 
 CHILD = r"""
-import json, resource, sys, time
+import inspect, json, resource, sys, time
 from dataclasses import replace
 from dtctl.case.loader import load_case
-from dtctl.sim.prepared import PreparedCase
-from dtctl.sim.kernel import run_batch_compiled
-from dtctl.sim.scenario import build_run, reference_function
 
 def status(key):
     for line in open("/proc/self/status"):
         if line.startswith(key + ":"):
             return int(line.split()[1]) / 1024
-steps, every = int(sys.argv[1]), int(sys.argv[2])
+kind, steps, every, path, scenario = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4], sys.argv[5]
 import numpy, sympy, scipy.linalg, numba  # noqa: E401 - what any simulate process holds
 imports = status("VmRSS")
-prepared = PreparedCase.from_case(load_case(sys.argv[3]))
-analysed = status("VmRSS")
-kernel = prepared.kernel()
-spec = replace(build_run(prepared.case, prepared.analysis, prepared.compiled, "adaptive", batch=1, record=every), steps=steps)
+if kind == "kernel":  # the discrete/ZOH kernel (dtctl/sim/kernel.py)
+    from dtctl.sim.prepared import PreparedCase
+    from dtctl.sim.kernel import run_batch_compiled
+    from dtctl.sim.scenario import build_run, reference_function
+    prepared = PreparedCase.from_case(load_case(path))
+    analysed = status("VmRSS")
+    kernel = prepared.kernel()
+    spec = replace(build_run(prepared.case, prepared.analysis, prepared.compiled, scenario, batch=1, record=every), steps=steps)
+    jit_s = kernel.jit_seconds["serial"]
+    def run():
+        result = run_batch_compiled(spec, kernel, reference_function(prepared.case, spec))
+        return (result.trajectories.x.shape[0] if result.trajectories is not None else 0), bool(result.stable[0])
+elif kind == "testbed":  # the test-bed kernel (dtctl/sim/testbed_kernel.py), float32 board, camera noise
+    from dtctl.analysis import analyze
+    from dtctl.numeric.compile import compile_model
+    from dtctl.sim.scenario import build_run, reference_function
+    from dtctl.sim.testbed_kernel import compile_testbed_kernel, run_testbed_compiled
+    case = load_case(path)
+    analysis = analyze(case)
+    compiled = compile_model(analysis)
+    analysed = status("VmRSS")
+    kernel = compile_testbed_kernel(analysis, compiled, numpy.float32)
+    spec = replace(build_run(case, analysis, compiled, scenario, batch=1, record=every), steps=steps)
+    run_testbed_compiled(replace(spec, steps=0), kernel, reference_function(case, spec))  # compiles or loads the loop
+    jit_s = kernel.timings["jit_seconds"]
+    def run():
+        result = run_testbed_compiled(spec, kernel, reference_function(case, spec))
+        return (result.trajectories.x.shape[0] if result.trajectories is not None else 0), bool(result.stable[0])
+else:  # the MIMO kernel (dtctl/sim/mimo_kernel.py); a tree without record_every records every sample
+    from dtctl.mimo_analysis import analyze_mimo
+    from dtctl.sim.mimo_batch import prepare_mimo
+    from dtctl.sim.mimo_kernel import compile_mimo_kernel, simulate_mimo_compiled
+    from dtctl.sim.mimo_scenario import compile_model_or_refuse, scenario_arguments
+    case = load_case(path)
+    analysis = analyze_mimo(case, zero_dynamics=False)
+    compiled = compile_model_or_refuse(case, analysis)
+    analysed = status("VmRSS")
+    kernel = compile_mimo_kernel(analysis, compiled)
+    arguments = scenario_arguments(case, analysis, compiled, scenario)
+    arguments.pop("steps")
+    references = arguments.pop("references")
+    alpha = [channel.alpha for channel in analysis.tracking.channels]
+    if "record_every" in inspect.signature(prepare_mimo).parameters:
+        arguments["record_every"] = every
+    jit_s = kernel.jit_seconds
+    def run():
+        result = simulate_mimo_compiled(compiled, kernel, alpha, references, steps, **arguments)
+        return result.y.shape[0], bool(result.stable[0])
 jit_peak, before = status("VmHWM"), status("VmRSS")
 with open("/proc/self/clear_refs", "w") as f:
     f.write("5")  # reset the peak (VmHWM) to the current resident set: the run's own peak is measured
 start = time.process_time()
-result = run_batch_compiled(spec, kernel, reference_function(prepared.case, spec))
+rows, stable = run()
 seconds = time.process_time() - start
-rows = result.trajectories.x.shape[0] if result.trajectories is not None else 0
-print(json.dumps({"imports_mb": imports, "analysis_mb": analysed, "jit_s": kernel.jit_seconds["serial"], "jit_peak_mb": jit_peak, "before_mb": before, "run_peak_mb": status("VmHWM"), "rows": int(rows),
-                  "stable": bool(result.stable[0]), "cpu_s": seconds}))
+print(json.dumps({"imports_mb": imports, "analysis_mb": analysed, "jit_s": jit_s, "jit_peak_mb": jit_peak, "before_mb": before, "run_peak_mb": status("VmHWM"), "rows": int(rows),
+                  "stable": stable, "cpu_s": seconds}))
 """
 
+LOOPS = {
+    "kernel": ("cases/ch3-partial.yaml", "adaptive"),
+    "testbed": ("cases/flexlink-testbed.yaml", "fig6.9"),
+    "mimo": ("cases/arm2-rigid.yaml", "adaptive"),
+}
+"""Loop -> (case file, scenario) of its rows: the discrete/ZOH kernel, the test-bed kernel, the MIMO kernel."""
 
-def measure(steps: int, every: int, cache: str | None = None, root: Path = ROOT) -> dict:
-    """Peak resident memory of one child run (``cache``: a private DTCTL_CACHE_DIR; ``root``: the dtctl tree)."""
+
+def measure(steps: int, every: int, cache: str | None = None, root: Path = ROOT, loop: str = "kernel") -> dict:
+    """Peak resident memory of one child run (``cache``: a private DTCTL_CACHE_DIR; ``root``: the dtctl tree; ``loop``: a key of LOOPS)."""
     env = {**os.environ, "PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     if cache is not None:
         env["DTCTL_CACHE_DIR"] = cache
-    out = subprocess.run([sys.executable, "-c", CHILD, str(steps), str(every), str(root / "cases" / "ch3-partial.yaml")],
+    case, scenario = LOOPS[loop]
+    out = subprocess.run([sys.executable, "-c", CHILD, loop, str(steps), str(every), str(root / case), scenario],
                          capture_output=True, text=True, env=env, check=True, cwd=root)  # cwd: ``-c`` puts it first on sys.path
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -113,17 +167,18 @@ print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024)
 """
 
 
-def measure_cli(steps: int, every: int, folder: str, root: Path = ROOT) -> float:
-    """Maximum resident set (MiB) of ``dtctl simulate --steps --record-every`` on the kernel (``root``: the dtctl tree)."""
+def measure_cli(steps: int, every: int, folder: str, root: Path = ROOT, loop: str = "kernel") -> float:
+    """Maximum resident set (MiB) of ``dtctl simulate --steps --record-every`` on the kernel (``root``: the dtctl tree; ``loop``: a key of LOOPS)."""
     env = {**os.environ, "PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    command = [sys.executable, "-m", "dtctl", "simulate", str(root / "cases" / "ch3-partial.yaml"), "--scenario", "adaptive",
+    case, scenario = LOOPS[loop]
+    command = [sys.executable, "-m", "dtctl", "simulate", str(root / case), "--scenario", scenario,
                "--steps", str(steps), "--record-every", str(every), "--engine", "numba", "--json", "--out", folder]
     out = subprocess.run([sys.executable, "-c", CLI_WRAPPER, *command], capture_output=True, text=True, env=env, check=True, cwd=root)
     return float(out.stdout.strip().splitlines()[-1])
 
 
 def main(argv=None) -> int:
-    """Print both rows; 0 when the long run stays under the limit."""
+    """Print the rows; 0 when every long run stays under the limit."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=10_000_000)
     parser.add_argument("--every", type=int, default=1000)
@@ -131,14 +186,23 @@ def main(argv=None) -> int:
     parser.add_argument("--cold", action="store_true", help="also run the long row on an empty private kernel cache (adds a JIT, ~60 s)")
     parser.add_argument("--baseline", type=Path, metavar="TREE",
                         help="also measure the long row (and with --cli the command) on another dtctl tree, e.g. /work/main (its kernel cache warmed first)")
+    parser.add_argument("--loops", nargs="+", choices=list(LOOPS), default=list(LOOPS),
+                        help="the loops measured: the kernel (ch3-partial), the test-bed kernel (flexlink-testbed fig6.9), the MIMO kernel (arm2-rigid)")
+    parser.add_argument("--baseline-steps", type=int, default=None, metavar="N",
+                        help="the baseline's MIMO row at N steps (a tree that records every MIMO sample needs about 300 bytes a step)")
     args = parser.parse_args(argv)
-    setup = measure(10, args.every)
-    long = measure(args.steps, args.every)
-    rows = [("10 steps (warm cache)", setup, 10), (f"record every {args.every} (warm cache)", long, args.steps)]
-    if args.baseline is not None:
-        measure(10, args.every, root=args.baseline)  # fills the baseline's kernel cache (its loop source differs)
-        rows.append((f"baseline {args.baseline}: record every {args.every} (warm cache)", measure(args.steps, args.every, root=args.baseline), args.steps))
-    if args.cold:
+    rows, longs = [], []
+    for loop in args.loops:
+        name = "" if loop == "kernel" else f"{loop}: "
+        setup = measure(10, args.every, loop=loop)  # fills the kernel cache if it was not
+        long = measure(args.steps, args.every, loop=loop)
+        rows += [(f"{name}10 steps (warm cache)", setup, 10), (f"{name}record every {args.every} (warm cache)", long, args.steps)]
+        longs.append(long)
+        if args.baseline is not None:
+            measure(10, args.every, root=args.baseline, loop=loop)  # fills the baseline's kernel cache (its loop source differs)
+            steps = args.baseline_steps if loop == "mimo" and args.baseline_steps else args.steps
+            rows.append((f"{name}baseline {args.baseline}: record every {args.every} (warm cache)", measure(steps, args.every, root=args.baseline, loop=loop), steps))
+    if args.cold and "kernel" in args.loops:
         with tempfile.TemporaryDirectory() as cache:
             rows.append((f"record every {args.every} (empty cache: JIT in the process)", measure(args.steps, args.every, cache), args.steps))
         with tempfile.TemporaryDirectory() as cache:  # what a compile in a short child process would give
@@ -150,14 +214,21 @@ def main(argv=None) -> int:
         print(f"| {label} | {steps:,} | {row['rows']:,} | {_size(row['imports_mb'])} | {_size(row['analysis_mb'])} | {_size(row['before_mb'])} "
               f"| {_size(row['run_peak_mb'])} | {_size(row['jit_peak_mb'])} | {row['jit_s']:.1f} s | {row['cpu_s']:.1f} s |")
     if args.cli:
-        for label, root in [("", ROOT)] + ([(f"baseline {args.baseline}: ", args.baseline)] if args.baseline is not None else []):
-            with tempfile.TemporaryDirectory() as folder:
-                peak = measure_cli(args.steps, args.every, folder, root)
-            print(f"| {label}`dtctl simulate --steps {args.steps} --record-every {args.every} --engine numba` (warm cache) | {args.steps:,} | "
-                  f"{args.steps // args.every + 1:,} | | | | {_size(peak)} (max resident, whole command) | | | |")
-    ok = long["run_peak_mb"] * MB_PER_MIB < LIMIT_MB
-    print(f"the horizon costs {_size(long['run_peak_mb'] - long['before_mb'])} at its peak; "
-          f"limit {LIMIT_MB} MB (10^6 bytes) for the run: {'ok' if ok else 'EXCEEDED'}")
+        for loop in args.loops:
+            trees = [("", ROOT)]
+            if args.baseline is not None and loop != "mimo":  # a tree before this change refuses --steps/--record-every for several inputs
+                trees.append((f"baseline {args.baseline}: ", args.baseline))
+            for label, root in trees:
+                with tempfile.TemporaryDirectory() as folder:
+                    peak = measure_cli(args.steps, args.every, folder, root, loop)
+                print(f"| {label}`dtctl simulate {LOOPS[loop][0]} --steps {args.steps} --record-every {args.every} --engine numba` (warm cache) | {args.steps:,} | "
+                      f"{args.steps // args.every + 1:,} | | | | {_size(peak)} (max resident, whole command) | | | |")
+    ok = True
+    for loop, long in zip(args.loops, longs):
+        fits = long["run_peak_mb"] * MB_PER_MIB < LIMIT_MB
+        ok = ok and fits
+        print(f"{loop}: the horizon costs {_size(long['run_peak_mb'] - long['before_mb'])} at its peak; "
+              f"limit {LIMIT_MB} MB (10^6 bytes) for the run: {'ok' if fits else 'EXCEEDED'}")
     return 0 if ok else 1
 
 
