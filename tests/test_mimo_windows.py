@@ -211,13 +211,14 @@ def _simulate(tmp_path, name, *options):
 
 def test_simulate_steps_and_record_every_on_a_case_with_several_inputs(tmp_path):
     # refused before (a usage error for cases with several inputs): the same rows as the full file, the same metrics
-    full, full_lines = _simulate(tmp_path, "full", "--engine", "numpy", "--steps", "300")
+    full, full_lines = _simulate(tmp_path, "full", "--engine", "numba", "--steps", "300")
     every, lines = _simulate(tmp_path, "every", "--engine", "numba", "--steps", "300", "--record-every", "40")
     assert full["steps"] == every["steps"] == 300  # the scenario's 2000 overridden
     assert len(full_lines) == 1 + 301 and lines[0] == full_lines[0]
     assert lines[1:] == full_lines[1::40]  # k = 0, 40, ..., 280: byte for byte (k, t, the inputs included)
     assert [int(float(row.split(",")[0])) for row in lines[1:]] == list(range(0, 301, 40))
     assert every["held_steps"] == full["held_steps"] and every["final_estimates"] == full["final_estimates"]
-    for key in ("max_error", "steady_state_error", "max_input", "estimation_error"):  # the engines agree bit for bit here (test_mimo_kernel.py)
+    for key in ("max_error", "steady_state_error", "max_input", "estimation_error"):  # one engine: exactly the same arithmetic
         assert every[key] == full[key], key
+    assert full["engine"] == every["engine"] == "numba"
     assert every["outputs"] == full["outputs"] and every["inputs"] == full["inputs"]
