@@ -7,9 +7,12 @@ multi-output RLS and projection, the plant steps and the divergence guard of
 - bound to numba scalars (:func:`dtctl.sim.step.lang.numba_namespace`) over the
 case's model functions printed by :func:`dtctl.sim.codegen.scalar_function`
 with the input vector ``u`` (m,) (``_dtu[j]`` where the SISO functions read a
-scalar ``_dtu``).  The loop over runs and steps below only sequences them and
-records the signals; the setup (checks, arrays) and the metrics are
-:func:`~dtctl.sim.mimo_batch.prepare_mimo` and
+scalar ``_dtu``).  The loop over runs and steps below only sequences them, updates
+the metrics online (:mod:`dtctl.sim.step.mimo_metrics`) and records the signals
+(every ``record_every``-th sample); it is called once per window of steps
+(:func:`~dtctl.sim.mimo_batch.reference_windows`) with that window's reference
+table, its state carried between calls.  The setup (checks, arrays) and the result
+are :func:`~dtctl.sim.mimo_batch.prepare_mimo` and
 :func:`~dtctl.sim.mimo_batch.mimo_result`, shared with the numpy driver.  So
 both engines perform the same IEEE operations in the same order; they differ
 only where numpy's ``sin``/``cos`` (SIMD) and libm's round differently (about
