@@ -23,7 +23,8 @@ columns, in the controller's coordinates), the sample index, the encoder's
 last reading and running count, the filters' last positions and outputs,
 and two saturation counters.  Randomness is a table of unit noise drawn once
 from ``numpy.random.default_rng(seed)``: a run is repeatable bit for bit, and
-every run of a batch sees the same noise sequence (common random numbers).
+every run of a batch sees the same noise sequence (common random numbers).  The
+compiled loop draws the same sequence window by window (:func:`noise_stream`).
 """
 
 from __future__ import annotations
