@@ -8,7 +8,7 @@ fall, so every metric and every recorded array must be *identical* - compared by
 with a tolerance: an off-by-one in the offset (reading y_m(k +- 1)) or a state not carried across a
 boundary changes the trajectories at the first sample after a boundary by far more than one ulp.
 
-``window=None`` with the default ``REFERENCE_WINDOW`` (65,536) larger than these horizons is one
+``window=None`` with the default ``REFERENCE_WINDOW`` (16,384) larger than these horizons is one
 call over one table of ``steps + g + 1`` samples: the code path of before this change (ym_start = 0).
 Windows 1 and 7 put a boundary at almost every sample; 1000 puts one inside the 2000-step run.
 One kernel (ch3-partial, as tests/test_kernel.py) for the module.

@@ -85,7 +85,7 @@ from dtctl.sim import registry
 from dtctl.sim.jitcache import disk_cached, first_call_lock
 from dtctl.sim.observer import KERNEL_KINDS, kernel_observer
 from dtctl.sim.step import numba_backend
-from dtctl.sim.step.constants import DIVERGENCE_BOUND, PROGRESS_EVERY, STEADY_STATE_FRACTION
+from dtctl.sim.step.constants import DIVERGENCE_BOUND, PROGRESS_EVERY, REFERENCE_WINDOW, STEADY_STATE_FRACTION
 
 __all__ = ["CONTROLLERS", "Kernel", "compile_kernel", "run_batch_compiled"]
 
@@ -784,7 +784,6 @@ def _loop_calls(steps: int, window: int, report_every: int = 0):
 
 
 REFERENCE_CHUNK = 1 << 16  # samples per call of reference_values in _reference_table (4 MB of temporaries)
-REFERENCE_WINDOW = 1 << 14  # steps per reference table in run_batch_compiled (128 KiB a row, 1 MiB of evaluation temporaries)
 
 
 def _reference_table(reference_values, B: int, length: int, chunk: int | None = None, *, start: int = 0):

@@ -36,14 +36,11 @@ import sympy
 
 from dtctl.numeric.compile import lambdify_rows
 
-from dtctl.sim.step.constants import DECOUPLING_RCOND, DIVERGENCE_BOUND, RK4_SUBSTEPS, steady_state_start
+from dtctl.sim.step.constants import DECOUPLING_RCOND, DIVERGENCE_BOUND, REFERENCE_WINDOW, RK4_SUBSTEPS, steady_state_start
 
 __all__ = ["DECOUPLING_RCOND", "REFERENCE_WINDOW", "MimoCompiled", "MimoRun", "MimoSetup", "compile_mimo", "mimo_backend", "mimo_result",
            "mimo_step_functions", "prepare_mimo", "reference_functions", "reference_table", "reference_windows", "simulate_mimo"]
 
-REFERENCE_WINDOW = 1 << 14
-"""Steps per reference window of both MIMO engines: (m, window + max g) samples, 128 KiB an output.
-The value of :data:`dtctl.sim.kernel.REFERENCE_WINDOW` (that module imports numba; this one must not)."""
 
 
 @dataclass(frozen=True)

@@ -483,7 +483,7 @@ def simulate_mimo_compiled(compiled: MimoCompiled, kernel: MimoKernel, alpha, re
         ``progress(k)`` after each window of steps (k the steps done).
     window : int, optional
         Steps per call of the loop over one reference window (default
-        :data:`dtctl.sim.mimo_batch.REFERENCE_WINDOW`): the table holds ``window + max g``
+        :data:`dtctl.sim.step.constants.REFERENCE_WINDOW`): the table holds ``window + max g``
         samples per output, not the horizon's.  The loop's state and online metrics are
         carried between windows, so the result does not depend on it (tests/test_mimo_windows.py).
     **options

@@ -30,10 +30,10 @@ from dtctl.sim.codegen import _filler, generate_functions
 from dtctl.sim.engine import BatchResult, RunSpec, Trajectories, recording_interval
 from dtctl.sim.estimators import check_projection, rls_init, rls_weight
 from dtctl.sim.jitcache import disk_cached, first_call_lock
-from dtctl.sim.kernel import REFERENCE_WINDOW, _CALLEE_OPTIONS, _JIT_OPTIONS, _loop_calls, _reference_table  # the kernel's numba options and windows
+from dtctl.sim.kernel import _CALLEE_OPTIONS, _JIT_OPTIONS, _loop_calls, _reference_table  # the kernel's numba options and windows
 from dtctl.sim.observer import kernel_observer
 from dtctl.sim.step import numba_backend
-from dtctl.sim.step.constants import PROGRESS_EVERY, STEADY_STATE_FRACTION
+from dtctl.sim.step.constants import PROGRESS_EVERY, REFERENCE_WINDOW, STEADY_STATE_FRACTION
 from dtctl.sim.sensors import HARDWARE
 from dtctl.sim.testbed import noise_stream, sensor_constants
 
@@ -453,7 +453,7 @@ def run_testbed_compiled(spec: RunSpec, kernel: TestbedKernel, reference_values,
         :class:`dtctl.sim.observer.ObserverSlot`'s (:func:`dtctl.sim.observer.kernel_observer`);
         the kernel must be built for the observer's model.
     window : int, optional
-        Steps per call of the loop (default ``dtctl.sim.kernel.REFERENCE_WINDOW``): each call
+        Steps per call of the loop (default ``dtctl.sim.step.constants.REFERENCE_WINDOW``): each call
         gets its own reference table of ``window + g`` samples per row and the camera noise of its
         ``window`` samples, drawn from the one seeded stream (:func:`dtctl.sim.testbed.noise_stream`),
         so neither spans the horizon.  The loop's state is carried between windows: the result

@@ -30,6 +30,10 @@ STEADY_STATE_FRACTION = 10
 PROGRESS_EVERY = 250
 """Steps between two progress calls of a driver."""
 
+REFERENCE_WINDOW = 1 << 14
+"""Steps per call of a compiled loop (the discrete/ZOH, test-bed and MIMO kernels) and per reference
+table: (rows, window + g) samples, 128 KiB a row, so that memory does not grow with the horizon."""
+
 DIVERGENCE_BOUND = 1e6
 """Default bound on |x| and |u| beyond which a run is declared unstable."""
 
