@@ -166,7 +166,7 @@ def simulate(ctx, case, scenarios, out, as_json, engine, signal_format, steps, r
             from dtctl.numeric.compile import compile_model
             from dtctl.sim.backend import plan_engines
             from dtctl.sim.output import write_scenario
-            from dtctl.sim.scenario import simulate as simulate_scenario
+            from dtctl.sim.scenario import scenario_spec, simulate as simulate_scenario
 
             from dtctl.case.checks import check_scenario_names, check_simulable
             from dtctl.io import prepare_output_folder
@@ -187,11 +187,13 @@ def simulate(ctx, case, scenarios, out, as_json, engine, signal_format, steps, r
         analysis = analyze_case(loaded)
         check_simulable(loaded, analysis, names)
         compiled = compile_model(analysis)
+        # each scenario's RunSpec built once: for the plan and for its run
+        specs = {name: scenario_spec(loaded, analysis, compiled, name, steps=steps, record_every=record_every) for name in names}
         # auto: the scenarios one compiled loop covers are judged together (dtctl.sim.backend.plan_engines)
-        engines = plan_engines(loaded, analysis, compiled, names, steps=steps)[0] if engine == "auto" else dict.fromkeys(names, engine)
+        engines = plan_engines(loaded, analysis, compiled, specs, steps=steps)[0] if engine == "auto" else dict.fromkeys(names, engine)
         run_scenarios(loaded, names, out, as_json,
                       lambda name, progress: simulate_scenario(loaded, analysis, name, compiled=compiled, engine=engines[name], progress=progress,
-                                                               steps=steps, record_every=record_every),
+                                                               steps=steps, record_every=record_every, spec=specs[name]),
                       write_scenario, signal_format, steps=steps)
 
     run_guarded(action)

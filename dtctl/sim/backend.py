@@ -8,14 +8,17 @@ has no start-up cost and covers every plant.
 
 ``engine="auto"`` (the default of ``dtctl simulate`` and ``dtctl report``) uses
 the kernel when it is already compiled for the case (it lives in the caller's
-compiled model, ``compiled.built``: see :class:`dtctl.sim.prepared.PreparedCase`), or when the numpy
-engine's estimated time for the batch exceeds :data:`AUTO_SECONDS`; otherwise,
+compiled model, ``compiled.built``: see :class:`dtctl.sim.prepared.PreparedCase`), when the numpy
+engine's estimated time for the batch exceeds :data:`AUTO_SECONDS` (the JIT's cost), or when it
+exceeds :data:`CACHED_LOAD_SECONDS` and the loop's machine code is in the disk cache
+(:func:`loop_cached`, a probe that neither compiles nor imports numba); otherwise,
 and always for the plants the kernel does not cover (``zoh-reference``:
 see :mod:`dtctl.sim.registry`), the numpy engine.  A ``plant_case`` runs on
 the kernel (one more compiled loop per plant).  The test-bed runs on its own
 compiled loop (:mod:`dtctl.sim.testbed_kernel`, one per board precision) by
-the same rule: ``auto`` takes it when it is built, or when the numpy engine
-would take longer than :data:`AUTO_SECONDS` (its JIT costs about 10 s).
+the same rule: ``auto`` takes it when it is built, when the numpy engine
+would take longer than :data:`AUTO_SECONDS` (its JIT costs about 10 s), or longer than
+:data:`CACHED_LOAD_SECONDS` with the loop in the disk cache.
 
 A command that runs several scenarios (``dtctl simulate`` of a case, a report task) first
 asks :func:`plan_engines`, which judges the scenarios one compiled loop covers together.
@@ -23,11 +26,19 @@ asks :func:`plan_engines`, which judges the scenarios one compiled loop covers t
 
 from __future__ import annotations
 
+import sys
+
 from dtctl.sim.engine import BatchResult, RunSpec, run_batch
 from dtctl.sim.registry import ENGINES, engines_for
 
 AUTO_SECONDS = 4.0
 """With ``engine="auto"``, a batch the numpy engine would take longer than this (estimated) goes to the kernel."""
+
+CACHED_LOAD_SECONDS = 1.0
+"""With ``engine="auto"``, a batch goes to a loop whose machine code is in the disk cache (:func:`loop_cached`) when the
+numpy engine would take longer than this: the loop's load cost instead of its JIT.  Measured in a fresh process (2-core
+Xeon, load 1): flexlink's kernel 0.77 s (import numba 0.16 s, code generation and the load from the cache 0.61 s), its
+test-bed loop 0.87 s; a run then costs a few hundredths (docs/speed.md, "Session 8")."""
 
 NUMPY_SECONDS_PER_STEP = {"discrete": 2.5e-4, "zoh": 2.5e-3, "testbed": 1.4e-3}
 """Measured cost of one step of the numpy engine at B = 1 (ch3 discrete, flexlink ZOH with 10 substeps, the flexlink test-bed with 5; 2-core Xeon)."""
@@ -45,11 +56,17 @@ def kernel_supports(spec: RunSpec) -> bool:
     return "numba" in engines
 
 
-def _testbed_kernel_key(spec: RunSpec):
-    """The ``compiled.built`` key of the test-bed kernel this spec runs on (:func:`dtctl.sim.testbed_kernel.compile_testbed_kernel`)."""
-    from dtctl.sim.testbed_kernel import kernel_key
+def _loop_built(spec: RunSpec, compiled) -> bool:
+    """Whether the compiled loop of ``spec`` is already in ``compiled.built``, without importing numba.
 
-    return kernel_key(_board_dtype(spec), _observer_model(spec))
+    A kernel module that was never imported has built nothing: the test-bed kernel's key is
+    :func:`dtctl.sim.testbed_kernel.kernel_key`, the case's kernel :func:`dtctl.sim.kernel.cached_kernel`.
+    """
+    if spec.plant == "testbed":
+        module = sys.modules.get("dtctl.sim.testbed_kernel")
+        return module is not None and module.kernel_key(_board_dtype(spec), _observer_model(spec)) in compiled.built
+    module = sys.modules.get("dtctl.sim.kernel")
+    return module is not None and module.cached_kernel(compiled) is not None
 
 
 def _board_dtype(spec: RunSpec):
@@ -102,16 +119,116 @@ def choose_engine(spec: RunSpec, compiled, engine: str = "auto") -> str:
         if engine == "numba":
             raise ValueError(f"the numba engine covers the discrete, zoh and testbed plants (the case's own model or a plant_case), not plant: {spec.plant}; use --engine numpy")
         return "numpy"
-    if engine == "numba":
+    if engine == "numba" or _loop_built(spec, compiled):
         return "numba"
-    from dtctl.sim.kernel import cached_kernel
+    seconds = estimated_numpy_seconds(spec)
+    if seconds > AUTO_SECONDS or (seconds > CACHED_LOAD_SECONDS and loop_cached(spec, compiled)):
+        return "numba"
+    return "numpy"
 
-    if spec.plant == "testbed":
-        if _testbed_kernel_key(spec) in compiled.built:
-            return "numba"
-    elif cached_kernel(compiled) is not None:
-        return "numba"
-    return "numba" if estimated_numpy_seconds(spec) > AUTO_SECONDS else "numpy"
+
+# ---------------------------------------------------------------------------
+# is a spec's loop in the disk cache?  (dtctl.sim.jitcache.is_cached)
+# ---------------------------------------------------------------------------
+
+
+def _functions_fingerprint(functions: dict) -> str | None:
+    """SHA-256 of lambdified model functions (:func:`dtctl.numeric.compile.lambdify_rows`): each one's generated source
+    (the common-subexpression code printed from the one symbolic model) and its constant rows; None for any other function
+    (entries that are not functions are skipped)."""
+    import hashlib
+    import inspect
+
+    h = hashlib.sha256()
+    for name in sorted(functions):
+        function = functions[name]
+        if not callable(function):  # data kept next to the functions (numeric/loop.py's "loop_pieces"): not printed into a loop
+            continue
+        expressions = getattr(function, "expressions", None)
+        if expressions is None or not hasattr(function, "generated"):
+            return None
+        try:
+            source = inspect.getsource(function.generated) if function.generated is not None else ""
+        except (OSError, TypeError):
+            return None
+        constants = [f"{i} {e}" for i, e in enumerate(expressions) if getattr(e, "is_number", False)]
+        h.update(f"{name}\0{len(expressions)}\0{source}\0{constants!r}\0".encode())
+    return h.hexdigest()
+
+
+def loop_identity(spec: RunSpec, compiled) -> str | None:
+    """What the generated source of ``spec``'s compiled loop is made of, as text (for :func:`dtctl.sim.jitcache.loop_alias`).
+
+    The loop (the case's serial kernel, a ``plant_case`` plant's loop, a test-bed board's,
+    each with or without an observer's prediction model) is generated from the model's
+    printed functions and sizes; the lambdified numpy functions of the same model stand
+    for them (:func:`_functions_fingerprint`: no scalar printing, no numba).  dtctl's own
+    source is in the alias (:func:`dtctl.sim.jitcache.loop_alias`).
+
+    Returns
+    -------
+    str or None
+        None when a part cannot be fingerprinted (the probe then says "not cached").
+    """
+    import numpy as np
+
+    model = _functions_fingerprint(compiled.functions)
+    if model is None:
+        return None
+    parts = ["testbed " + np.dtype(_board_dtype(spec)).name if spec.plant == "testbed" else "kernel serial", model, compiled.n, compiled.g,
+             compiled.affine, compiled.regressor_rows, [s.name for s in compiled.value_symbols], np.asarray(compiled.unknown_index).tolist(),
+             list(compiled.output_names)]
+    plant_model = getattr(spec, "plant_model", None)
+    if plant_model is not None and spec.plant != "testbed":
+        plant = _functions_fingerprint(plant_model.functions)
+        if plant is None:
+            return None
+        parts += ["plant", plant, list(plant_model.state_names), np.asarray(plant_model.view_index).tolist()]
+    observer = _observer_model(spec)
+    if observer is not None:
+        functions = _functions_fingerprint(observer.functions)
+        if functions is None:
+            return None
+        parts += ["observer", repr(observer.key), functions, observer.n, observer.p]
+    return repr(parts)
+
+
+def loop_cached(spec: RunSpec, compiled) -> bool:
+    """Whether the machine code of ``spec``'s loop is in the disk cache (:func:`dtctl.sim.jitcache.is_cached`).
+
+    True once a run of this loop finished on the kernel with the disk cache on
+    (:func:`run` records it) and until ``dtctl cache clear``; False with
+    ``DTCTL_NO_DISK_CACHE``.  Neither compiles nor imports numba: a few milliseconds the
+    first time per compiled model and loop (the alias is kept in ``compiled.built``), about
+    1 ms after.
+    """
+    from dtctl.sim.jitcache import is_cached
+
+    return is_cached(_loop_alias(spec, compiled))
+
+
+def _loop_alias(spec: RunSpec, compiled) -> str | None:
+    from dtctl.sim.jitcache import disk_cache_enabled, loop_alias
+
+    if compiled is None or not disk_cache_enabled() or not kernel_supports(spec):
+        return None
+    observer = _observer_model(spec)
+    key = (loop_key(spec), None if observer is None else observer.key)
+    aliases = compiled.built.setdefault("loop_aliases", {})
+    if key not in aliases:
+        identity = loop_identity(spec, compiled)
+        aliases[key] = None if identity is None else loop_alias(identity)
+    return aliases[key]
+
+
+def _remember(spec: RunSpec, compiled, dispatcher) -> None:
+    """After a run on the kernel: record its loop for :func:`loop_cached` (once per compiled model and loop)."""
+    from dtctl.sim.jitcache import remember_cached
+
+    alias = _loop_alias(spec, compiled)
+    remembered = compiled.built.setdefault("loop_remembered", set())
+    if alias is not None and alias not in remembered and remember_cached(alias, dispatcher):
+        remembered.add(alias)
 
 
 GROUP_SECONDS = 4.0
@@ -136,7 +253,8 @@ def plan_engines(case, analysis, compiled, names, *, steps: int | None = None) -
     compiled loop covers are judged together: when the numpy engine's estimate
     (:func:`estimated_numpy_seconds`) over all of them exceeds :data:`GROUP_SECONDS`, they
     all get ``"numba"`` (the loop is then compiled once, or loaded from the disk cache in
-    under a second).  Observer runs (a loop per observer model) and the plants the kernel
+    under a second); when the loop's machine code is in the disk cache (:func:`loop_cached`)
+    the bound is :data:`CACHED_LOAD_SECONDS` instead.  Observer runs (a loop per observer model) and the plants the kernel
     does not cover keep ``"auto"``.  The engines agree to rounding (docs/speed.md).
 
     Parameters
@@ -145,8 +263,9 @@ def plan_engines(case, analysis, compiled, names, *, steps: int | None = None) -
     analysis : dtctl.analysis.AnalysisResult
     compiled : dtctl.numeric.compile.CompiledModel or None
         None (a case that cannot be simulated): every scenario keeps ``"auto"``.
-    names : iterable of str
-        The scenarios the command runs.
+    names : iterable of str, or dict
+        The scenarios the command runs; or name -> its RunSpec, already built by the
+        caller (:func:`dtctl.sim.scenario.scenario_spec`: they are then not built again).
     steps : int, optional
         The command's ``--steps`` override (the estimates scale with it).
 
@@ -158,6 +277,7 @@ def plan_engines(case, analysis, compiled, names, *, steps: int | None = None) -
     """
     from dtctl.sim.scenario import build_run
 
+    specs = dict(names) if isinstance(names, dict) else None
     names = list(names)
     engines = {name: "auto" for name in names}
     loops = {name: None for name in names}
@@ -165,14 +285,16 @@ def plan_engines(case, analysis, compiled, names, *, steps: int | None = None) -
         return engines, loops
     groups: dict = {}
     for name in names:
-        spec = build_run(case, analysis, compiled, name, record=False)
+        spec = specs[name] if specs is not None else build_run(case, analysis, compiled, name, record=False)
         if kernel_supports(spec) and getattr(spec, "observer", None) is None:
             seconds = estimated_numpy_seconds(spec) * (steps / max(spec.steps, 1) if steps is not None else 1.0)
-            groups.setdefault(loop_key(spec), []).append((name, seconds))
+            groups.setdefault(loop_key(spec), []).append((name, seconds, spec))
     for key, members in groups.items():
-        if sum(seconds for _, seconds in members) > GROUP_SECONDS:
-            engines.update((name, "numba") for name, _ in members)
-            loops.update((name, key) for name, _ in members)
+        total = sum(seconds for _, seconds, _ in members)
+        # the loop's JIT (GROUP_SECONDS), or its load when its machine code is on disk (CACHED_LOAD_SECONDS)
+        if total > GROUP_SECONDS or (total > CACHED_LOAD_SECONDS and loop_cached(members[0][2], compiled)):
+            engines.update((name, "numba") for name, _, _ in members)
+            loops.update((name, key) for name, _, _ in members)
     return engines, loops
 
 
@@ -209,7 +331,9 @@ def run(spec: RunSpec, analysis, compiled, reference_values, *, engine: str = "a
             if engine == "numba":
                 raise
             return run_batch(spec, compiled, reference_values, progress=progress), "numpy"
-        return run_testbed_compiled(spec, kernel, reference_values, progress=progress, compiled=compiled), "numba"
+        result = run_testbed_compiled(spec, kernel, reference_values, progress=progress, compiled=compiled)
+        _remember(spec, compiled, kernel.loop())
+        return result, "numba"
     if chosen == "numba":
         from dtctl.sim.kernel import compile_kernel, run_batch_compiled
 
@@ -219,5 +343,7 @@ def run(spec: RunSpec, analysis, compiled, reference_values, *, engine: str = "a
             if engine == "numba":
                 raise
             return run_batch(spec, compiled, reference_values, progress=progress), "numpy"
-        return run_batch_compiled(spec, kernel, reference_values, progress=progress, compiled=compiled), "numba"
+        result = run_batch_compiled(spec, kernel, reference_values, progress=progress, compiled=compiled)
+        _remember(spec, compiled, kernel.loop(plant_model=getattr(spec, "plant_model", None), observer_model=_observer_model(spec)))
+        return result, "numba"
     return run_batch(spec, compiled, reference_values, progress=progress), "numpy"

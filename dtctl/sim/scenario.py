@@ -346,8 +346,50 @@ class ScenarioResult:
         return to_response(self, run, case)
 
 
+def scenario_spec(case: Case, analysis, compiled: CompiledModel, name: str, *, steps: int | None = None, record_every: int = 1,
+                  plant: str | None = None) -> RunSpec:
+    """The RunSpec :func:`simulate` runs for scenario ``name`` (B = 1), built once by a caller that also plans engines on it.
+
+    ``dtctl simulate`` builds each scenario's spec with this, gives the specs to
+    :func:`dtctl.sim.backend.plan_engines` and then to :func:`simulate` (``spec=``).
+
+    Parameters
+    ----------
+    case : Case
+    analysis : AnalysisResult
+    compiled : CompiledModel
+    name : str
+    steps, record_every, plant
+        As :func:`simulate`.
+
+    Returns
+    -------
+    RunSpec
+
+    Raises
+    ------
+    CaseError
+        An unknown scenario, or one the case cannot run.
+    """
+    if name not in case.spec.scenarios:
+        known = ", ".join(case.spec.scenarios) or "none"
+        raise CaseError.single(case.file, "scenarios", f"no scenario named '{name}'; the case has: {known}")
+    spec = build_run(case, analysis, compiled, name, record=True if int(record_every) == 1 else int(record_every))
+    if steps is not None:
+        spec = replace(spec, steps=int(steps))
+    if plant is not None:
+        spec = replace(spec, plant=plant)
+    if spec.plant_model is not None and spec.plant not in ("discrete", "zoh"):
+        raise CaseError.single(case.file, f"scenarios.{name}.plant_case", f"a plant_case runs as plant: zoh or discrete, not {spec.plant}")
+    if spec.plant in ("zoh", "zoh-reference") and spec.plant_model is None and case.model.continuous_rhs is None:
+        raise CaseError.single(case.file, f"scenarios.{name}.plant", "plant: zoh needs a continuous case (kind: continuous)")
+    if spec.plant == "testbed" and spec.testbed is None:
+        raise CaseError.single(case.file, f"scenarios.{name}.plant", "plant: testbed is set by the scenario's plant key (with its testbed block), not by an override")
+    return spec
+
+
 def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None = None, plant: str | None = None, progress=None, engine: str = "auto",
-             steps: int | None = None, record_every: int = 1) -> ScenarioResult:
+             steps: int | None = None, record_every: int = 1, spec: RunSpec | None = None) -> ScenarioResult:
     """Run scenario ``name`` of ``case`` once (B = 1), recording every signal (or every ``record_every``-th sample).
 
     Parameters
@@ -368,26 +410,17 @@ def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None 
     record_every : int, optional
         Record the signals at k = 0, N, 2N, ... only (``--record-every N``; default 1, every
         sample); the metrics are computed online over every sample either way.
+    spec : RunSpec, optional
+        The spec :func:`scenario_spec` built for this scenario with the same ``steps``,
+        ``record_every`` and ``plant`` (``dtctl simulate`` builds each once); default: built here.
 
     Returns
     -------
     ScenarioResult
     """
-    if name not in case.spec.scenarios:
-        known = ", ".join(case.spec.scenarios) or "none"
-        raise CaseError.single(case.file, "scenarios", f"no scenario named '{name}'; the case has: {known}")
     compiled = compiled or compile_model(analysis)
-    spec = build_run(case, analysis, compiled, name, record=True if int(record_every) == 1 else int(record_every))
-    if steps is not None:
-        spec = replace(spec, steps=int(steps))
-    if plant is not None:
-        spec = replace(spec, plant=plant)
-    if spec.plant_model is not None and spec.plant not in ("discrete", "zoh"):
-        raise CaseError.single(case.file, f"scenarios.{name}.plant_case", f"a plant_case runs as plant: zoh or discrete, not {spec.plant}")
-    if spec.plant in ("zoh", "zoh-reference") and spec.plant_model is None and case.model.continuous_rhs is None:
-        raise CaseError.single(case.file, f"scenarios.{name}.plant", "plant: zoh needs a continuous case (kind: continuous)")
-    if spec.plant == "testbed" and spec.testbed is None:
-        raise CaseError.single(case.file, f"scenarios.{name}.plant", "plant: testbed is set by the scenario's plant key (with its testbed block), not by an override")
+    if spec is None:
+        spec = scenario_spec(case, analysis, compiled, name, steps=steps, record_every=record_every, plant=plant)
     try:
         chosen = choose_engine(spec, compiled, engine)
     except ValueError as exc:
