@@ -132,3 +132,146 @@ def test_second_process_waits_and_loads(tmp_path):
     assert a["path"] is not None and a["path"] == b["path"]  # the same kernel directory
     assert (a["hits"], a["misses"]) == (0, 1)  # the first compiled
     assert (b["hits"], b["misses"]) == (1, 0)  # the second loaded the first's machine code
+
+
+# ---------------------------------------------------------------------------
+# a lock that never times out (session 8): DTCTL_LOCK_TIMEOUT
+# ---------------------------------------------------------------------------
+
+DIE_WHILE_HOLDING = """\
+import os, signal, sys, time
+from dtctl.sim.jitcache import cache_lock
+lock = cache_lock(sys.argv[1])
+print(lock.__enter__(), flush=True)
+time.sleep(float(sys.argv[2]))
+os.kill(os.getpid(), signal.SIGKILL)  # a crash: no __exit__, no clean-up
+"""
+
+
+class _StuckHolder:
+    """A thread that holds the flock on ``path`` (its own open file: flock conflicts across descriptions) until released."""
+
+    def __init__(self, path: Path):
+        import threading
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.handle = open(path, "a+b")  # noqa: SIM115 - closed in release
+        self.held, self.done = threading.Event(), threading.Event()
+        self.thread = threading.Thread(target=self._hold, daemon=True)
+        self.thread.start()
+        assert self.held.wait(30)
+
+    def _hold(self):
+        fcntl.flock(self.handle, fcntl.LOCK_EX)
+        self.held.set()
+        self.done.wait(600)
+        fcntl.flock(self.handle, fcntl.LOCK_UN)
+
+    def release(self):
+        self.done.set()
+        self.thread.join(30)
+        self.handle.close()
+
+
+class _Cached:
+    """Stands for a disk-cached dispatcher: only its ``dtctl_cache_path`` names the lock."""
+
+    dtctl_cache_path = "/nonexistent/kernels/" + "ab" * 32
+
+
+def test_a_stuck_holder_is_waited_for_at_most_the_timeout(tmp_path, monkeypatch, capsys):
+    from dtctl.sim.jitcache import LOCK_TIMEOUT_SECONDS, LockTimeout, lock_timeout
+
+    monkeypatch.setenv("DTCTL_CACHE_DIR", str(tmp_path))
+    monkeypatch.delenv("DTCTL_NO_DISK_CACHE", raising=False)
+    monkeypatch.setenv("DTCTL_LOCK_TIMEOUT", "0.3")
+    holder = _StuckHolder(tmp_path / "locks" / "kernel-test.lock")
+    kernel_holder = _StuckHolder(tmp_path / "locks" / f"kernel-{'ab' * 16}.lock")
+    try:
+        start = time.monotonic()
+        with cache_lock("kernel-test") as held:
+            waited = time.monotonic() - start
+            assert held is False  # given up after DTCTL_LOCK_TIMEOUT, not granted
+        assert waited >= 0.3  # it did wait that long (a lock that gave up at once would fail here)
+        err = capsys.readouterr().err
+        assert err.count("DTCTL_LOCK_TIMEOUT") == 1 and "going on without the lock" in err  # said once
+        with pytest.raises(LockTimeout):  # the kernels' lock raises: they then compile in memory
+            with first_call_lock(_Cached()):
+                pytest.fail("the block must not run without the lock")
+        assert "compiling in memory" in capsys.readouterr().err
+        with cache_lock("kernel-test", timeout=0) as held:  # an explicit timeout wins over the variable
+            assert held is False
+        assert "for 0 s" in capsys.readouterr().err
+    finally:
+        holder.release()
+        kernel_holder.release()
+    with cache_lock("kernel-test") as held, first_call_lock(_Cached()) as kernel_held:
+        assert held is True and kernel_held is True  # released: granted at once
+    assert capsys.readouterr().err == ""
+    monkeypatch.setenv("DTCTL_LOCK_TIMEOUT", "soon")
+    assert lock_timeout() == LOCK_TIMEOUT_SECONDS == 600.0 and "ignoring DTCTL_LOCK_TIMEOUT" in capsys.readouterr().err
+    monkeypatch.setenv("DTCTL_LOCK_TIMEOUT", "inf")
+    assert lock_timeout() == float("inf")
+    monkeypatch.delenv("DTCTL_LOCK_TIMEOUT")
+    assert lock_timeout() == 600.0
+
+
+def test_a_holder_that_dies_while_waited_for_releases_the_lock(tmp_path, monkeypatch):
+    monkeypatch.setenv("DTCTL_CACHE_DIR", str(tmp_path))
+    monkeypatch.delenv("DTCTL_NO_DISK_CACHE", raising=False)
+    holder = subprocess.Popen([sys.executable, "-c", DIE_WHILE_HOLDING, "kernel-test", "0.5"], env=_env(tmp_path), stdout=subprocess.PIPE,
+                              text=True)
+    try:
+        assert holder.stdout.readline().strip() == "True"
+        with cache_lock("kernel-test", timeout=300) as held:  # waits (blocking) until the holder's death drops the flock
+            assert held is True
+            assert holder.wait(timeout=60) == -signal.SIGKILL  # it died holding the lock: the OS released it
+    finally:
+        if holder.poll() is None:
+            holder.kill()
+        holder.wait(timeout=30)
+        holder.stdout.close()
+
+
+def test_the_kernel_compiles_in_memory_behind_a_stuck_holder(tmp_path, monkeypatch, capsys):
+    """Cost: one in-memory compilation of the one-state kernel (about 7 CPU s)."""
+    import numpy as np
+
+    import dtctl.sim.kernel as kernel_module
+    from dtctl.case.loader import load_case
+    from dtctl.sim.backend import run
+    from dtctl.sim.jitcache import CacheLock
+    from dtctl.sim.prepared import PreparedCase
+    from dtctl.sim.scenario import build_run, reference_function
+    from dtctl.testing.small_cases import TANH_ONE_STATE_TEMPLATE
+
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("DTCTL_CACHE_DIR", str(cache))
+    monkeypatch.delenv("DTCTL_NO_DISK_CACHE", raising=False)
+    monkeypatch.setenv("DTCTL_LOCK_TIMEOUT", "0.2")
+    holders = []
+    real_lock = kernel_module.first_call_lock
+
+    def behind_a_stuck_holder(dispatcher, *args, **options):
+        lock = real_lock(dispatcher, *args, **options)
+        assert isinstance(lock, CacheLock)  # the disk-cached loop: a real lock
+        holders.append(_StuckHolder(cache / "locks" / f"{lock.name}.lock"))
+        return lock
+
+    monkeypatch.setattr(kernel_module, "first_call_lock", behind_a_stuck_holder)
+    path = tmp_path / "onestate.yaml"
+    path.write_text(TANH_ONE_STATE_TEMPLATE.format(gain=1.75, steps=60))
+    prepared = PreparedCase.from_case(load_case(path))
+    spec = build_run(prepared.case, prepared.analysis, prepared.compiled, "adaptive")
+    reference = reference_function(prepared.case, spec)
+    try:
+        fast, used = run(spec, prepared.analysis, prepared.compiled, reference, engine="numba")
+    finally:
+        for holder in holders:
+            holder.release()
+    assert used == "numba" and len(holders) == 1
+    assert not hasattr(prepared.compiled.built["kernel"].loop(), "dtctl_cache_path")  # the in-memory loop
+    assert list(cache.rglob("*.nbi")) == [] and list(cache.rglob("*.nbc")) == []  # no machine code written by the waiter
+    assert capsys.readouterr().err.count("compiling in memory") == 1
+    slow, _ = run(spec, prepared.analysis, prepared.compiled, reference, engine="numpy")
+    np.testing.assert_allclose(fast.trajectories.x, slow.trajectories.x, rtol=1e-9, atol=1e-12)  # tanh: last-bit differences only

@@ -82,3 +82,24 @@ def test_simulate_runs_each_scenario_on_the_planned_engine(tmp_path, monkeypatch
     done = runner.invoke(cli, [*args[:-1], "--engine", "numpy", "--json"])
     assert done.exit_code == 0, done.output
     assert asked == {"adaptive": "numpy", "nominal": "numpy"}
+
+
+def test_simulate_writes_the_bytes_the_library_writes_from_its_own_specs(tmp_path):
+    """`dtctl simulate` builds each RunSpec once (for the plan and the run): its files are those of
+    :func:`dtctl.sim.scenario.simulate` building the spec itself, byte for byte (steps and record_every included)."""
+    from dtctl.cli.main import cli
+    from dtctl.sim.output import write_scenario
+    from dtctl.sim.scenario import simulate
+
+    case, result = loaded("ch3-partial"), analysis("ch3-partial")
+    for every in (1, 2):
+        cli_out, lib_out = tmp_path / f"cli{every}", tmp_path / f"lib{every}"
+        done = CliRunner().invoke(cli, ["simulate", str(CASES / "ch3-partial.yaml"), "--scenario", "adaptive", "--scenario", "nominal",
+                                        "--out", str(cli_out), "--steps", "7", "--record-every", str(every), "--engine", "numpy", "--json"])
+        assert done.exit_code == 0, done.output
+        for name in ("adaptive", "nominal"):
+            write_scenario(simulate(case, result, name, engine="numpy", steps=7, record_every=every), lib_out, case.name)
+        files = sorted(p.name for p in cli_out.iterdir())
+        assert files == sorted(p.name for p in lib_out.iterdir()) and len(files) == 4
+        for file in files:
+            assert (cli_out / file).read_bytes() == (lib_out / file).read_bytes(), file
