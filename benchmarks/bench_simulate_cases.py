@@ -13,6 +13,11 @@ default) and every scenario, CPU seconds as ``getrusage(RUSAGE_CHILDREN)`` count
 system).  This tree runs twice: on an empty kernel cache (it compiles its loops: what a first
 ``simulate`` costs) and again on the cache that run filled.  The old tree runs on its own empty
 cache (it had none for these loops).  Ratios are old / new within this run.
+
+A third run of this tree (session 8, ``auto`` asks the disk cache: ``dtctl.sim.backend.loop_cached``)
+follows ``dtctl simulate case --engine numba --steps 1`` (not counted), which compiles every loop of
+the case into the cache: a lone short run whose loop was never compiled (the test-bed case's ZOH
+run fig6.4) stays on numpy in the warm run and goes to its loaded loop in this one.
 """
 
 from __future__ import annotations
@@ -32,14 +37,14 @@ CASES = ("multimode/flexlink-m1.yaml", "flexlink-testbed.yaml")
 TARGET = 5.0
 
 
-def _cpu_of(tree: Path, case: Path, cache: Path, out: Path, timeout: float) -> tuple[float | None, float]:
-    """(CPU s, wall s) of ``dtctl simulate case --out out`` run from ``tree`` on ``cache``; CPU None on failure or timeout."""
+def _cpu_of(tree: Path, case: Path, cache: Path, out: Path, timeout: float, *extra: str) -> tuple[float | None, float]:
+    """(CPU s, wall s) of ``dtctl simulate case --out out [extra]`` run from ``tree`` on ``cache``; CPU None on failure or timeout."""
     env = {**os.environ, "PYTHONPATH": str(tree), "DTCTL_CACHE_DIR": str(cache)}
     env.pop("DTCTL_NO_DISK_CACHE", None)
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     try:
-        done = subprocess.run([sys.executable, "-m", "dtctl", "simulate", str(case), "--out", str(out)], env=env,
+        done = subprocess.run([sys.executable, "-m", "dtctl", "simulate", str(case), "--out", str(out), *extra], env=env,
                               cwd=tempfile.gettempdir(), capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
         return None, time.perf_counter() - start
@@ -57,8 +62,9 @@ def main(argv=None) -> None:
     parser.add_argument("--timeout", type=float, default=900.0, help="wall seconds before a command counts as failed")
     args = parser.parse_args(argv)
     print(f"old: {args.old}   new: {ROOT}   CPUs: {os.cpu_count()}   load {os.getloadavg()[0]:.1f}")
-    print("\n| `dtctl simulate` (old tree's case file, every scenario, --engine auto) | old CPU s | new, empty kernel cache | new, warm cache | old / new (empty) | old / new (warm) |")
-    print("| --- | --: | --: | --: | --: | --: |")
+    print("\n| `dtctl simulate` (old tree's case file, every scenario, --engine auto) | old CPU s | new, empty kernel cache | new, warm cache"
+          " | new, every loop cached | old / new (empty) | old / new (warm) | old / new (every loop) |")
+    print("| --- | --: | --: | --: | --: | --: | --: | --: |")
     worst = None
     with tempfile.TemporaryDirectory() as folder:
         base = Path(folder)
@@ -67,6 +73,8 @@ def main(argv=None) -> None:
             old, _ = _cpu_of(args.old, case, base / "old-cache", base / "old-out", args.timeout)
             cold, _ = _cpu_of(ROOT, case, base / "new-cache", base / "new-out", args.timeout)
             warm, _ = _cpu_of(ROOT, case, base / "new-cache", base / "new-out2", args.timeout)
+            _cpu_of(ROOT, case, base / "new-cache", base / "new-prime", args.timeout, "--engine", "numba", "--steps", "1")  # every loop compiled
+            primed, _ = _cpu_of(ROOT, case, base / "new-cache", base / "new-out3", args.timeout)
 
             def cell(x):
                 return "failed" if x is None else f"{x:.1f}"
@@ -74,7 +82,8 @@ def main(argv=None) -> None:
             def ratio(a, b):
                 return "" if a is None or b is None else f"{a / b:.1f}x"
 
-            print(f"| {name} | {cell(old)} | {cell(cold)} | {cell(warm)} | {ratio(old, cold)} | {ratio(old, warm)} |")
+            print(f"| {name} | {cell(old)} | {cell(cold)} | {cell(warm)} | {cell(primed)} | {ratio(old, cold)} | {ratio(old, warm)}"
+                  f" | {ratio(old, primed)} |")
             if old is not None and cold is not None:
                 worst = old / cold if worst is None else min(worst, old / cold)
     print(f"\nload at the end {os.getloadavg()[0]:.1f}; target: at least {TARGET:.0f}x less CPU than the old tree"
