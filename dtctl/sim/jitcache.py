@@ -754,7 +754,19 @@ class CacheLock:
 
 
 def cache_lock(name: str, wait: bool = True, timeout: float | None = None) -> CacheLock:
-    """:class:`CacheLock` ``(name, wait, timeout)``: ``with cache_lock("x") as held: ...`` (False after a timed-out wait)."""
+    """:class:`CacheLock` ``(name, wait, timeout)``: ``with cache_lock("x") as held: ...`` (False after a timed-out wait).
+
+    Parameters
+    ----------
+    name : str
+    wait : bool, optional
+    timeout : float, optional
+        As :class:`CacheLock` (default :func:`lock_timeout`).
+
+    Returns
+    -------
+    CacheLock
+    """
     return CacheLock(name, wait, timeout)
 
 
