@@ -55,3 +55,27 @@ def test_both_engines_give_the_same_batch(ch3):
     np.testing.assert_allclose(fast.estimation_error, slow.estimation_error, rtol=1e-9)
     # once the kernel exists for this model, auto uses it even for short runs
     assert backend.choose_engine(spec, compiled, "auto") == "numba"
+
+
+def test_an_observer_run_is_judged_by_its_own_numpy_cost_and_jit(monkeypatch):
+    """The numpy engine's estimate counts the observer's prediction (OBSERVER_COST), and ``auto`` compiles an
+    observer loop (about twice a plain loop's JIT) only above OBSERVER_AUTO_SECONDS, nothing being cached."""
+    monkeypatch.setattr(backend, "loop_cached", lambda spec, compiled: False)  # other tests may have filled the cache
+    case, result = loaded("ch3-output"), analysis("ch3-output")
+    compiled = compile_model(result)
+    ekf = build_run(case, result, compiled, "nominal-ekf", record=False)
+    plain = build_run(case, result, compiled, "nominal", record=False)
+    assert ekf.observer.observer.type == "ekf" and getattr(plain, "observer", None) is None
+    ratio = backend.estimated_numpy_seconds(ekf) / backend.estimated_numpy_seconds(replace(ekf, observer=None))
+    assert ratio == pytest.approx(backend.OBSERVER_COST["ekf"], rel=1e-12)
+    assert backend.jit_bound(ekf) == backend.OBSERVER_AUTO_SECONDS > backend.jit_bound(plain) == backend.AUTO_SECONDS
+    # horizons whose estimate lies between the two bounds: the plain run compiles, the EKF run stays on numpy ...
+    middle = (backend.AUTO_SECONDS + backend.OBSERVER_AUTO_SECONDS) / 2
+    steps_ekf = int(middle / backend.estimated_numpy_seconds(ekf) * ekf.steps)
+    steps_plain = int(middle / backend.estimated_numpy_seconds(plain) * plain.steps)
+    assert backend.choose_engine(replace(ekf, steps=steps_ekf), compiled, "auto") == "numpy"
+    assert backend.choose_engine(replace(plain, steps=steps_plain), compiled, "auto") == "numba"
+    # ... and twice as long, the EKF run compiles too; with its loop on disk a run over CACHED_LOAD_SECONDS takes it
+    assert backend.choose_engine(replace(ekf, steps=2 * steps_ekf), compiled, "auto") == "numba"
+    monkeypatch.setattr(backend, "loop_cached", lambda spec, compiled: True)
+    assert backend.choose_engine(replace(ekf, steps=steps_ekf), compiled, "auto") == "numba"

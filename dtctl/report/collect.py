@@ -28,6 +28,7 @@ from dtctl.errors import CaseError, CaseIssue, ModelError
 from dtctl.numeric.compile import compile_model
 from dtctl.report.checks import CheckOutcome, evaluate_all
 from dtctl.report.timing import PhaseClock
+from dtctl.sim.backend import OBSERVER_COST  # numpy's cost of an observer run, for the weights (one definition)
 from dtctl.sim.output import csv_columns, signal_table
 from dtctl.sim.prepared import PreparedCase
 
@@ -431,16 +432,6 @@ def _unpack(outcome: dict) -> dict:
         file, issues = outcome["case_error"]
         raise CaseError(file, [CaseIssue(path, message) for path, message in issues])
     return outcome["runs"]
-
-
-OBSERVER_COST = {"ekf": 6.0, "joint-ekf": 6.0, "luenberger": 3.0}
-"""The factor an observer with a prediction model multiplies a run's scheduling cost by (:func:`_cost`), by observer type.
-
-Such runs stay on the numpy engine (:func:`_plan`), where the observer's prediction dominates:
-the test-bed's fig6.9-ekf and fig6.9-joint took 6.8 and 6.1 CPU s for 700 samples, fig6.9-luenberger
-2.9 s, against 1.0-1.7 s for a 700-sample test-bed or ZOH run without an observer on numpy
-(``benchmarks/bench_report.py`` at load 7; ch3-output's EKF runs on its discrete map: about 8x its
-runs without).  An observer of ``type: filter`` (no prediction) costs nothing extra."""
 
 
 def _cost(case: Case, name: str) -> float:

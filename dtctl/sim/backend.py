@@ -43,6 +43,25 @@ test-bed loop 0.87 s; a run then costs a few hundredths (docs/speed.md, "Session
 NUMPY_SECONDS_PER_STEP = {"discrete": 2.5e-4, "zoh": 2.5e-3, "testbed": 1.4e-3}
 """Measured cost of one step of the numpy engine at B = 1 (ch3 discrete, flexlink ZOH with 10 substeps, the flexlink test-bed with 5; 2-core Xeon)."""
 
+OBSERVER_COST = {"ekf": 6.0, "joint-ekf": 6.0, "luenberger": 3.0}
+"""The factor an observer with a prediction model multiplies the numpy engine's cost of a step by, per observer type.
+
+The observer's prediction (the model's RK4 and its tangent) dominates such a run on numpy: the
+test-bed's fig6.9-ekf and fig6.9-joint took 6.8 and 6.1 CPU s for 700 samples, fig6.9-luenberger
+2.9 s, against 1.0-1.7 s for a 700-sample test-bed or ZOH run without an observer (``bench_report.py``
+at load 7); at load 1.5 fig6.9-ekf took 8.9 CPU s on numpy (imports and analysis included) and
+flexlink-m1's ZOH runs with an EKF about 18 ms a step against 2.5 ms without.  An observer of
+``type: filter`` (no prediction) costs nothing extra.  The report's scheduler weighs its tasks with it too."""
+
+OBSERVER_AUTO_SECONDS = 20.0
+""":data:`AUTO_SECONDS` for a loop with an observer's prediction model.  Such a loop compiles the observer's
+update, prediction and covariance too: 2-4 times a plain loop's JIT (the test-bed's EKF loop: 24.6 CPU s
+for a cold ``simulate --engine numba`` of fig6.9-ekf against 8.9 s on numpy, load 1.5; 40 s in a cold
+report at load 7; the flexible link's EKF loops on its plant cases: 13-48 s).  So ``auto`` compiles it
+only for a run the numpy engine would take longer than this over (about its JIT's cost: a 1600-sample
+joint-EKF test-bed run, estimated 13.6 s, stays on numpy), and loads it from the disk cache for any
+run over :data:`CACHED_LOAD_SECONDS`."""
+
 
 def kernel_supports(spec: RunSpec) -> bool:
     """Whether the compiled kernel covers this spec (:func:`dtctl.sim.registry.engines_for`: discrete or zoh, the case's own model)."""
@@ -86,7 +105,20 @@ def estimated_numpy_seconds(spec: RunSpec) -> float:
         per_step *= spec.substeps / 10
     if spec.plant == "testbed" and spec.testbed is not None:
         per_step *= spec.testbed.substeps / 5
-    return spec.steps * per_step * (1.0 + spec.batch / 100.0)
+    return spec.steps * per_step * (1.0 + spec.batch / 100.0) * observer_factor(spec)
+
+
+def observer_factor(spec: RunSpec) -> float:
+    """:data:`OBSERVER_COST` of the spec's observer (1 without one, or for ``type: filter``)."""
+    if _observer_model(spec) is None:
+        return 1.0
+    return OBSERVER_COST.get(spec.observer.observer.type, 1.0)
+
+
+def jit_bound(spec: RunSpec) -> float:
+    """The numpy estimate above which ``auto`` compiles the spec's loop: :data:`AUTO_SECONDS`, or
+    :data:`OBSERVER_AUTO_SECONDS` for a loop with an observer's prediction model."""
+    return AUTO_SECONDS if _observer_model(spec) is None else OBSERVER_AUTO_SECONDS
 
 
 def choose_engine(spec: RunSpec, compiled, engine: str = "auto") -> str:
@@ -118,7 +150,7 @@ def choose_engine(spec: RunSpec, compiled, engine: str = "auto") -> str:
     if engine == "numba" or _loop_built(spec, compiled):
         return "numba"
     seconds = estimated_numpy_seconds(spec)
-    if seconds > AUTO_SECONDS or (seconds > CACHED_LOAD_SECONDS and loop_cached(spec, compiled)):
+    if seconds > jit_bound(spec) or (seconds > CACHED_LOAD_SECONDS and loop_cached(spec, compiled)):
         return "numba"
     return "numpy"
 
