@@ -38,6 +38,8 @@ import numpy as np
 import scipy.linalg
 import sympy
 
+from dtctl.symbolic import dag
+
 __all__ = [
     "MapLinearization",
     "MechanicalLinearization",
@@ -246,13 +248,14 @@ def linearize_mechanics(states, mechanics, controlled, values: dict, equilibrium
         raise ValueError("the linearization needs the states ordered as the positions, then the velocities")
     symbols = tuple(values)
     point = dict(zip(states, (sympy.Float(x) for x in equilibrium)))
-    forces = sympy.Matrix(mechanics.forces)
+    forces = list(mechanics.forces)
+    memo: dict = {}  # the entries' free symbols, shared (dtctl.symbolic.dag: sympy's jacobian and xreplace, each node once)
     parts = {
-        "mass": mechanics.mass.xreplace(point),
-        "force_q": forces.jacobian(q).xreplace(point),
-        "force_v": forces.jacobian(v).xreplace(point),
+        "mass": mechanics.mass.applyfunc(lambda e: dag.xreplace(e, point)),
+        "force_q": dag.jacobian(forces, q, memo).applyfunc(lambda e: dag.xreplace(e, point)),
+        "force_v": dag.jacobian(forces, v, memo).applyfunc(lambda e: dag.xreplace(e, point)),
         "input_map": mechanics.input_map.xreplace(point),
-        "output": sympy.Matrix(list(controlled)).jacobian(list(states)).xreplace(point),
+        "output": dag.jacobian(controlled, states, memo).xreplace(point),
     }
     functions = {name: sympy.lambdify(symbols, matrix, modules="numpy") for name, matrix in parts.items()}
     if period_symbol is None:

@@ -33,6 +33,7 @@ from sympy.polys.matrices import DomainMatrix
 from sympy.polys.matrices.exceptions import DMNonInvertibleMatrixError, DMNotAField
 from sympy.polys.polyerrors import CoercionFailed, GeneratorsError, PolificationFailed
 
+from dtctl.symbolic import dag
 from dtctl.symbolic.exact import ExactPoint, NotRational
 from dtctl.symbolic.model import SymbolicModel, discretized_map
 from dtctl.symbolic.probe import is_identically_zero, probe_points
@@ -143,9 +144,10 @@ def input_independent(expr, model: SymbolicModel, center: dict, tolerances: Tole
     bool
     """
     u = model.input
-    if u not in expr.free_symbols:
+    free = dag.free_symbols(expr)
+    if u not in free:
         return True
-    points = probe_points(expr.free_symbols, center, tolerances.probe_points)
+    points = probe_points(free, center, tolerances.probe_points)
     values = []
     try:
         for point in points:
@@ -158,7 +160,7 @@ def input_independent(expr, model: SymbolicModel, center: dict, tolerances: Tole
             return True
         if any(abs(float(v)) > tolerances.zero for v in values):
             return False
-    return is_identically_zero(sympy.diff(expr, u), center, tolerances)
+    return is_identically_zero(dag.diff(expr, u), center, tolerances)
 
 
 def internal_coordinates(model: SymbolicModel, xi, tolerances: Tolerances) -> InternalCoordinates:

@@ -22,6 +22,7 @@ import numpy as np
 import sympy
 
 from dtctl.errors import AnalysisError
+from dtctl.symbolic import dag
 from dtctl.symbolic.mimo_model import MimoModel
 from dtctl.symbolic.model import discretized_map
 from dtctl.symbolic.normal_form import tidy
@@ -152,6 +153,7 @@ def vector_relative_degree(model: MimoModel, tolerances: Tolerances) -> VectorRe
     center = probe_center(model)
     at_equilibrium = equilibrium_values(model)
     zero = model.unforced()
+    memo: dict = {}  # free symbols per distinct node, shared by the compositions (dtctl.symbolic.dag)
     degrees, xis, aheads, reasons = [], [], [], []
     for i, h in enumerate(model.controlled):
         if h.free_symbols & set(model.inputs):
@@ -161,10 +163,10 @@ def vector_relative_degree(model: MimoModel, tolerances: Tolerances) -> VectorRe
         for step in range(1, model.n + 1):
             xi.append(phi)
             y_next = mimo_compose(phi, model, unforced=False)
-            present = [u for u in model.inputs if u in y_next.free_symbols]
-            derivatives = [sympy.diff(y_next, u) for u in present]
+            present = [u for u in model.inputs if u in dag.free_symbols(y_next, memo)]
+            derivatives = [dag.diff(y_next, u, memo) for u in present]
             if all(is_identically_zero(d, center, tolerances) for d in derivatives):
-                phi = y_next.xreplace(zero)
+                phi = dag.xreplace(y_next, zero)
                 continue
             values = [evaluate(d, at_equilibrium) for d in derivatives]
             if not all(np.isfinite(v.real) for v in values):
@@ -205,21 +207,22 @@ def decoupling(model: MimoModel, degree: VectorRelativeDegree, tolerances: Toler
     """
     zero = model.unforced()
     center = probe_center(model)
+    memo: dict = {}
     rows, second_free = [], True
     for y in degree.y_ahead:
         row = []
         for j, u in enumerate(model.inputs):
-            first = sympy.diff(y, u)
+            first = dag.diff(y, u, memo)
             if second_free:
                 for w in model.inputs[j:]:
-                    if not is_identically_zero(sympy.diff(first, w), center, tolerances):
+                    if not is_identically_zero(dag.diff(first, w, memo), center, tolerances):
                         second_free = False
                         break
             row.append(first)
         rows.append(row)
     affine = second_free
-    matrix = sympy.Matrix([[tidy(entry.xreplace(zero)) for entry in row] for row in rows])
-    A = sympy.Matrix([tidy(y.xreplace(zero)) for y in degree.y_ahead]) if affine else None
+    matrix = sympy.Matrix([[tidy(dag.xreplace(entry, zero)) for entry in row] for row in rows])
+    A = sympy.Matrix([tidy(dag.xreplace(y, zero)) for y in degree.y_ahead]) if affine else None
     point = equilibrium_values(model)
     numeric = np.array([[evaluate(entry, point).real for entry in row] for row in matrix.tolist()], dtype=float)
     if not np.all(np.isfinite(numeric)):

@@ -31,6 +31,7 @@ import numpy as np
 import sympy
 
 from dtctl.errors import BudgetError
+from dtctl.symbolic import dag
 from dtctl.tolerances import Tolerances
 
 MODULUS = 2**61 - 1
@@ -228,7 +229,7 @@ def probe_points(symbols, center: dict, count: int, seed: int = PROBE_SEED) -> l
 def evaluate(expr: sympy.Expr, point: dict) -> complex:
     """Value of ``expr`` at a point (nan when it cannot be evaluated there)."""
     try:
-        return complex(expr.xreplace({s: sympy.Float(v, 30) for s, v in point.items()}).evalf(30))
+        return complex(dag.xreplace(expr, {s: sympy.Float(v, 30) for s, v in point.items()}).evalf(30))
     except (TypeError, ValueError, ZeroDivisionError, OverflowError, ArithmeticError):
         return complex("nan")
 
