@@ -18,6 +18,15 @@ region is certified).  The two trees alternate row by row; the outcomes
 (the analysis' ``to_dict`` hash, or the refusal's last line) are compared, so
 that a row timing two different computations is flagged.  The table is printed
 (Markdown) for ``benchmarks/results.md`` and docs/mimo.md.
+
+The ``dtctl analyze --json`` rows time the command itself, as a user runs it:
+a child ``python -m dtctl analyze <case> --json`` with ``DTCTL_NO_DISK_CACHE=1``
+(a cold analysis-result cache: nothing read or written), wall seconds and the
+child's CPU seconds (imports and loading included); "same outcome" compares the
+SHA-256 of the two trees' stdout, i.e. the JSON byte for byte.  ``--cli-only``
+runs only these rows (about a minute with /work/main as the old tree)::
+
+    PYTHONPATH=. python benchmarks/bench_mimo_speed.py --old /work/main --cli-only
 """
 
 from __future__ import annotations
@@ -26,9 +35,11 @@ import argparse
 import hashlib
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -73,11 +84,35 @@ def _run(tree: str, path: str, what: str, attraction_map: str) -> dict:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+def _run_cli(tree: str, path: str) -> dict:
+    """Wall and CPU seconds of ``python -m dtctl analyze <path> --json`` in a child (cold result cache), and the output's hash."""
+    env = {**os.environ, "PYTHONPATH": tree, "DTCTL_NO_DISK_CACHE": "1"}
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    # cwd = the tree: `python -m` puts the working directory ahead of PYTHONPATH
+    done = subprocess.run([sys.executable, "-m", "dtctl", "analyze", path, "--json"], env=env, cwd=tree, capture_output=True, check=True)
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return {"wall": wall, "cpu": cpu, "outcome": "sha256 " + hashlib.sha256(done.stdout).hexdigest()[:16]}
+
+
+def cli_rows(old_tree: str, new_tree: str, rows) -> None:
+    """The ``dtctl analyze --json`` rows (wall and CPU of the whole command), the trees alternating."""
+    for name, path, _ in rows:
+        old, new = _run_cli(old_tree, path), _run_cli(new_tree, path)
+        same = "yes" if old["outcome"] == new["outcome"] else f"NO: {old['outcome']} / {new['outcome']}"
+        for what in ("wall", "cpu"):
+            print(f"| {name} | `dtctl analyze --json` ({'wall' if what == 'wall' else 'CPU'} s, cold cache) | {old[what]:.2f} | {new[what]:.2f} | "
+                  f"{old[what] / new[what]:.1f}x | {same if what == 'wall' else ''} |", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--old", help="the old tree (e.g. /work/main); required")
     parser.add_argument("--new", default=str(ROOT), help="this tree (default: the script's)")
     parser.add_argument("--no-inside", action="store_true", help="skip the certified case at T = 0.5 ms")
+    parser.add_argument("--cli-only", action="store_true", help="only the `dtctl analyze --json` rows of the shipped cases")
     parser.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
@@ -86,6 +121,11 @@ def main() -> None:
     if not args.old:
         parser.error("--old is required")
     rows = [(name, str(ROOT / rel), kind) for name, rel, kind in ROWS]
+    if args.cli_only:
+        print("| case | measured | old | new | old / new | same outcome |")
+        print("| --- | --- | ---: | ---: | ---: | --- |")
+        cli_rows(args.old, args.new, rows)
+        return
     with tempfile.TemporaryDirectory() as tmp:
         if not args.no_inside:
             sys.path.insert(0, args.new)
@@ -108,6 +148,7 @@ def main() -> None:
                       flush=True)
                 if what == "attraction":
                     print(f"|  | outcome | {new['outcome'][:70]} | | | |", flush=True)
+        cli_rows(args.old, args.new, [row for row in rows if row[0] in {name for name, _, _ in ROWS}])
 
 
 if __name__ == "__main__":
