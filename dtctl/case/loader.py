@@ -17,6 +17,7 @@ from dtctl.case.schema import CaseSpec
 from dtctl.case.validation_errors import issues_from_validation
 from dtctl.case.yaml_io import read_case_document
 from dtctl.errors import CaseError, CaseIssue, ExpressionError, ModelError
+from dtctl.symbolic import dag
 from dtctl.symbolic.model import (
     MechanicsModel,
     SymbolicModel,
@@ -511,8 +512,8 @@ def _clearly_an_equilibrium(model, point: dict, tolerance: float) -> bool:
     ``evalf(subs=...)``, which walks the expression as a tree: f of the arm
     with two flexible links (M(x)^-1 by ``LUsolve``) is a DAG of ~500 distinct
     nodes but a tree of ~2.6 million, 9 s.  ``xreplace`` with
-    ``EQUILIBRIUM_DIGITS``-digit Floats evaluates each shared node once
-    (sympy's cache), 0.5 s.  The point's values are the same binary floats as
+    ``EQUILIBRIUM_DIGITS``-digit Floats (:func:`dtctl.symbolic.dag.xreplace`:
+    the same result, each distinct node visited once) takes 0.05 s.  The point's values are the same binary floats as
     the exact check's, and 30 digits leave a rounding error far below the
     tolerance (1e-9 relative), so True here means the exact check passes;
     anything else (a residual above half the tolerance, a value that is not a
@@ -533,7 +534,7 @@ def _clearly_an_equilibrium(model, point: dict, tolerance: float) -> bool:
     floats = {sym: sympy.Float(float(value), EQUILIBRIUM_DIGITS) for sym, value in point.items()}
     try:
         for x, row in zip(model.states, model.f):
-            residual = complex(row.xreplace(floats)) - point[x]
+            residual = complex(dag.xreplace(row, floats)) - point[x]  # = row.xreplace(floats), each distinct node once
             if not (abs(residual) <= 0.5 * tolerance):  # also False for nan
                 return False
     except (TypeError, ValueError, ZeroDivisionError, OverflowError, ArithmeticError, RecursionError):

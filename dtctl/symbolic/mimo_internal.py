@@ -35,6 +35,7 @@ from sympy.polys.matrices import DomainMatrix
 from sympy.polys.matrices.exceptions import DMError
 from sympy.polys.polyerrors import CoercionFailed, GeneratorsError, PolificationFailed
 
+from dtctl.symbolic import dag
 from dtctl.symbolic.internal import (
     InternalCoordinates,
     annihilators,
@@ -60,7 +61,7 @@ def input_view(model: MimoModel, j: int) -> MimoModel:
 
 
 def _free_of_inputs(expr, model: MimoModel, center: dict, tolerances: Tolerances) -> bool:
-    if not sympy.sympify(expr).free_symbols & set(model.inputs):  # safe: sympy objects; structurally free
+    if not dag.free_symbols(sympy.sympify(expr)) & set(model.inputs):  # safe: sympy objects; structurally free
         return True
     return all(input_independent(expr, input_view(model, j), center, tolerances) for j in range(model.m))
 
@@ -105,7 +106,7 @@ def _candidates(model: MimoModel, tolerances: Tolerances) -> list:
     if model.mechanics is not None and model.mechanics.mass.free_symbols & set(model.states) and not _polynomial_mass(model):
         # transcendental mass matrix (an arm's cos(q2)): the sampled null space would sit in sympy's
         # slow EX domain; candidates are the states whose rows do not contain an input at all
-        return [x for x, row in zip(reversed(model.states), reversed(list(model.f))) if not row.free_symbols & inputs]
+        return [x for x, row in zip(reversed(model.states), reversed(list(model.f))) if not dag.free_symbols(row) & inputs]
     points = sample_points((*model.states, *model.inputs))
     columns = sympy.Matrix.hstack(*(sampled_directions(input_view(model, j), points) for j in range(model.m)))
     basis = annihilators(columns) if _exact(columns) else []

@@ -165,7 +165,7 @@ def modular_zero_test(expr: sympy.Expr, seed: int = 20_260_402, max_nodes: int |
         pole).
     """
     rng = random.Random(seed)
-    symbols = sorted(expr.free_symbols, key=lambda s: s.name)
+    symbols = sorted(dag.free_symbols(expr), key=lambda s: s.name)
     seen = 0
     try:
         for _ in range(2 * MODULAR_POINTS):
@@ -263,7 +263,7 @@ def is_identically_zero(expr: sympy.Expr, center: dict, tolerances: Tolerances, 
     expr = sympy.sympify(expr)  # safe: a sympy object built by dtctl, not user text
     if expr == 0:
         return True
-    free = expr.free_symbols
+    free = dag.free_symbols(expr)
     if not free:
         return abs(complex(expr.evalf(30))) <= tolerances.zero
     exact = modular_zero_test(expr, max_nodes=budget.max_nodes)

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import sympy
 
+from dtctl.symbolic import dag
 from dtctl.symbolic.coerce import ZERO, substitute
 from dtctl.symbolic.exact import ExactPoint, NotRational
 from dtctl.symbolic.model import SymbolicModel
@@ -80,7 +81,7 @@ def _second_differences_vanish(rows, theta, center, model: SymbolicModel) -> boo
     resting[model.input] = sympy.Integer(1)
     steps = [sympy.Rational(1, 3 + i) for i in range(len(theta))]
     for row in rows:
-        symbols = sympy.sympify(row).free_symbols  # safe: a sympy object built by dtctl
+        symbols = dag.free_symbols(sympy.sympify(row))  # safe: a sympy object built by dtctl
         if not symbols & set(theta):
             continue
         for placement in (spread, resting):
@@ -117,14 +118,18 @@ def _affine_split(rows, theta, center, tolerances: Tolerances, model: SymbolicMo
     """(f0, [f_i]) when every row is affine in theta, else None."""
     if not _second_differences_vanish(rows, theta, center, model):
         return None
-    for row in rows:
+    memo: dict = {}  # free symbols per node (dtctl.symbolic.dag)
+    firsts = {a: [dag.diff(row, a, memo) for row in rows] for a in theta}  # = sympy.diff(row, a)
+    for r, row in enumerate(rows):
         for i, a in enumerate(theta):
             for b in theta[i:]:
+                if dag.diff(firsts[a][r], b, memo) == 0:  # structurally zero: the second derivative vanishes
+                    continue
                 if not is_identically_zero(sympy.diff(row, a, b), center, tolerances):
                     return None
     zero = {a: ZERO for a in theta}
     base = [sympy.expand(substitute(row, zero)) for row in rows]
-    columns = [[sympy.expand(sympy.diff(row, a)) for row in rows] for a in theta]
+    columns = [[sympy.expand(firsts[a][r]) for r in range(len(rows))] for a in theta]
     return base, columns
 
 
