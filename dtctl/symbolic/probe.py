@@ -271,11 +271,12 @@ def is_identically_zero(expr: sympy.Expr, center: dict, tolerances: Tolerances, 
         return exact
     values = []
     for point in probe_points(free, center, tolerances.probe_points):
-        values.append(evaluate(expr, point))
+        value = evaluate(expr, point)
+        if np.isfinite(value.real) and np.isfinite(value.imag) and abs(value) > tolerances.zero:
+            return False  # nonzero at a point: the remaining points cannot change the answer
+        values.append(value)
         _check_time(expr, started, budget)
     finite = [v for v in values if np.isfinite(v.real) and np.isfinite(v.imag)]
-    if any(abs(v) > tolerances.zero for v in finite):
-        return False
     if finite and all(abs(v) <= 1e-25 for v in finite):
         return True
     _check_time(expr, started, budget)
