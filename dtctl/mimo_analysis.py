@@ -295,8 +295,9 @@ def analyze_mimo(case, free=(), tolerances: Tolerances = DEFAULT, attraction: bo
 
     model = case.model
     free_symbols = _free_symbols(case, free)
+    linearizations: dict = {}  # linearize_model once per model (the precheck, the numeric zero dynamics, the frontiers)
     if attraction:  # the cheap linear verdict first, before anything symbolic (exit 2 with the radius)
-        _attraction_precheck(case, model, attraction_map)
+        _attraction_precheck(case, model, attraction_map, linearizations)
     degree = vector_relative_degree(model, tolerances)
     reg = mimo_regressor(model, tolerances)
     if not degree.defined:
@@ -319,7 +320,7 @@ def analyze_mimo(case, free=(), tolerances: Tolerances = DEFAULT, attraction: bo
         if attraction:  # the refusals by name, before the symbolic zero dynamics
             _attraction_refusals(case, model, dec, extension, True, attraction_map, frozen)
         if dec.affine and zero_dynamics and len(internal.eta) > SYMBOLIC_MAX_ORDER:
-            verdict, jury = _numeric_zero_dynamics(model, internal.eta, free_symbols)
+            verdict, jury = _numeric_zero_dynamics(model, internal.eta, free_symbols, linearizations)
         elif dec.affine and zero_dynamics:
             jacobian = mimo_zero_dynamics_jacobian(model, degree.degrees, internal.eta)
             verdict = _verdict(model, jacobian)
@@ -329,7 +330,7 @@ def analyze_mimo(case, free=(), tolerances: Tolerances = DEFAULT, attraction: bo
         raise CaseError.single(case.file, "internal", f"the relative degrees add up to n = {model.n}: there are no internal coordinates; remove 'internal'")
     frontiers = None
     if free_symbols and zero_dynamics and dec.affine and internal is not None and internal.eta:
-        frontiers = _frontiers(model, free_symbols)
+        frontiers = _frontiers(model, free_symbols, linearizations)
     region = mimo_attraction(case, model, degree, dec, extension, internal, tracking, attraction_map, frozen) if attraction else None
     steady = None
     if mu is not None:
@@ -427,7 +428,16 @@ def _attraction_refusals(case, model, dec, extension, has_eta: bool, kind: str, 
                                    "inputs is not constructed yet; only the nominal loop (true values) is available")
 
 
-def _attraction_precheck(case, model, kind: str) -> None:
+def _linearization(model, cache: dict):
+    """:func:`dtctl.numeric.mimo_region.linearize_model` of ``model``, built once per ``cache`` (one analysis)."""
+    from dtctl.numeric.mimo_region import linearize_model
+
+    if id(model) not in cache:
+        cache[id(model)] = (model, linearize_model(model))  # the model kept alive: its id stays its own
+    return cache[id(model)][1]
+
+
+def _attraction_precheck(case, model, kind: str, linearizations: dict) -> None:
     """Refuse (exit 2) when the loop's linearization at the equilibrium is not stable, from the compiled numeric
     linearization only (:func:`dtctl.numeric.mimo_region.linearize_model`, no symbolic relative degree): the
     spectral radius of :func:`dtctl.numeric.mimo_loop.loop_matrix` for ``tracking`` (the tracking poles and the
@@ -435,12 +445,12 @@ def _attraction_precheck(case, model, kind: str) -> None:
     route does not apply (no relative degree, a singular D at rest, poles that do not match the degrees): the
     symbolic analysis then reports what it finds, and :func:`mimo_attraction` checks the map's radius again."""
     from dtctl.numeric.mimo_loop import loop_radius
-    from dtctl.numeric.mimo_region import linearize_model, vector_degrees, zero_dynamics_radius
+    from dtctl.numeric.mimo_region import vector_degrees, zero_dynamics_radius
 
     if kind not in ("zero-dynamics", "tracking"):
         return
     try:
-        lin = linearize_model(model)
+        lin = _linearization(model, linearizations)
         values = lin.defaults
         degrees = vector_degrees(*lin.discrete(values), lin.step_matrix(values))
     except (ValueError, TypeError, ZeroDivisionError, np.linalg.LinAlgError):
@@ -463,11 +473,11 @@ def _attraction_precheck(case, model, kind: str) -> None:
                                f"{radius:.6g} >= 1): there is no region of attraction to certify")
 
 
-def _frontiers(model, free_symbols) -> dict:
+def _frontiers(model, free_symbols, linearizations: dict) -> dict:
     """Name -> :func:`dtctl.numeric.mimo_region.stability_frontiers` along each free symbol (docs/mimo.md)."""
-    from dtctl.numeric.mimo_region import linearize_model, stability_frontiers
+    from dtctl.numeric.mimo_region import stability_frontiers
 
-    lin = linearize_model(model)
+    lin = _linearization(model, linearizations)
     bounded = {s.name: tuple(float(b) for b in model.bounds[s]) for s in model.parameters if s in model.bounds}
     return {s.name: stability_frontiers(lin, s.name, bounded, NUMERIC_BOX_POINTS) for s in free_symbols}
 
@@ -481,14 +491,14 @@ NUMERIC_BOX_POINTS = 5
 would cost minutes: each point is an eigenvalue problem of the linearization)."""
 
 
-def _numeric_zero_dynamics(model, eta, free_symbols):
+def _numeric_zero_dynamics(model, eta, free_symbols, linearizations: dict):
     """(verdict, jury) of the zero dynamics from the numeric linearization at the case's values (docs/mimo.md)."""
     import sympy
 
     from dtctl.analysis import JuryAnalysis, ZeroDynamicsVerdict
-    from dtctl.numeric.mimo_region import linearize_model, stability_regions, zero_dynamics_in_coordinates
+    from dtctl.numeric.mimo_region import stability_regions, zero_dynamics_in_coordinates
 
-    lin = linearize_model(model)
+    lin = _linearization(model, linearizations)
     point = dict(zip(model.states, (sympy.Float(x) for x in model.equilibrium)))
     eta_jacobian = sympy.Matrix(list(eta)).jacobian(list(model.states)).xreplace(point)
     E = np.array(eta_jacobian.xreplace({s: sympy.Float(lin.defaults[i]) for i, s in enumerate(lin.value_symbols)}).evalf().tolist(), dtype=float)

@@ -203,9 +203,15 @@ def test_analyze_numeric_route_gives_the_eta_block_and_the_frontier_as_interval(
     # the elbow case (order 2), whose symbolic eta-eta block is E = [[1, -T/beta2], [., .]] in eta = (e2_1, w2)
     import dtctl.mimo_analysis as mimo_analysis
 
+    import dtctl.numeric.mimo_region as mimo_region
+
     case, _, _ = elbow_loop
     monkeypatch.setattr(mimo_analysis, "SYMBOLIC_MAX_ORDER", 1)
+    built = []
+    original = mimo_region.linearize_model
+    monkeypatch.setattr(mimo_region, "linearize_model", lambda model: built.append(model) or original(model))
     result = mimo_analysis.analyze_mimo(case, free=("T",))
+    assert len(built) == 1  # the numeric zero dynamics and the frontiers share one linearization (symbolic work once)
     assert result.zero_jacobian is None and [str(e) for e in result.internal.eta] == ["e2_1", "w2"]
     J = result.zero_verdict.jacobian
     # first row exact in the symbolic route: e2_1(k+1) = e2_1 - (T/beta2) w2 on the manifold (T = 0.01, beta2 = -0.5)

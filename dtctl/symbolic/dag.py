@@ -104,7 +104,7 @@ def xreplace(expr, rule: dict):
             for a in node.args:
                 if getattr(a, "_xreplace", None) is not None:
                     new, flag = done[a]
-                    args.append(new)
+                    args.append(new if flag else a)  # unchanged: ``a`` itself, as Basic._xreplace returns it
                     changed |= flag
                 else:
                     args.append(a)
