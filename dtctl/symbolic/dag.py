@@ -146,7 +146,7 @@ def diff(expr, symbol, memo: dict | None = None):
     sympy.Expr
         The same object ``sympy.diff(expr, symbol)`` returns.
     """
-    expr = sympy.sympify(expr)  # safe: a sympy object built by dtctl, not user text
+    expr = sympy.sympify(expr, strict=True)  # a sympy object built by dtctl, never case text
     if not isinstance(symbol, sympy.Symbol):
         return sympy.diff(expr, symbol)
     memo = {} if memo is None else memo
