@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import sympy
+from hypothesis import given
+from hypothesis import strategies as st
 
 from dtctl.symbolic import dag
 
@@ -88,10 +90,6 @@ def test_shared_subexpressions_and_fallback():
     assert dag.free_symbols(sympy.Integral(u * x, (x, 0, 1))) == {u}
 
 
-hypothesis = pytest.importorskip("hypothesis")
-st = hypothesis.strategies
-
-
 @st.composite
 def expressions(draw):
     """Random expressions in x, y, u with shared subexpressions (a pool the later nodes reuse)."""
@@ -113,7 +111,7 @@ def expressions(draw):
     return sympy.Add(*pool[-3:]) * pool[-1]
 
 
-@hypothesis.given(expressions(), st.sampled_from([x, u, w]))
+@given(expressions(), st.sampled_from([x, u, w]))
 def test_random_expressions_equal_sympy(expr, v):
     _same(dag.diff(expr, v), sympy.diff(expr, v))
     assert dag.free_symbols(expr) == expr.free_symbols
