@@ -31,6 +31,7 @@ import numpy as np
 import sympy
 
 from dtctl.errors import BudgetError
+from dtctl.symbolic import dag
 from dtctl.tolerances import Tolerances
 
 MODULUS = 2**61 - 1
@@ -164,7 +165,7 @@ def modular_zero_test(expr: sympy.Expr, seed: int = 20_260_402, max_nodes: int |
         pole).
     """
     rng = random.Random(seed)
-    symbols = sorted(expr.free_symbols, key=lambda s: s.name)
+    symbols = sorted(dag.free_symbols(expr), key=lambda s: s.name)
     seen = 0
     try:
         for _ in range(2 * MODULAR_POINTS):
@@ -228,7 +229,7 @@ def probe_points(symbols, center: dict, count: int, seed: int = PROBE_SEED) -> l
 def evaluate(expr: sympy.Expr, point: dict) -> complex:
     """Value of ``expr`` at a point (nan when it cannot be evaluated there)."""
     try:
-        return complex(expr.xreplace({s: sympy.Float(v, 30) for s, v in point.items()}).evalf(30))
+        return complex(dag.xreplace(expr, {s: sympy.Float(v, 30) for s, v in point.items()}).evalf(30))
     except (TypeError, ValueError, ZeroDivisionError, OverflowError, ArithmeticError):
         return complex("nan")
 
@@ -262,7 +263,7 @@ def is_identically_zero(expr: sympy.Expr, center: dict, tolerances: Tolerances, 
     expr = sympy.sympify(expr)  # safe: a sympy object built by dtctl, not user text
     if expr == 0:
         return True
-    free = expr.free_symbols
+    free = dag.free_symbols(expr)
     if not free:
         return abs(complex(expr.evalf(30))) <= tolerances.zero
     exact = modular_zero_test(expr, max_nodes=budget.max_nodes)
@@ -270,11 +271,12 @@ def is_identically_zero(expr: sympy.Expr, center: dict, tolerances: Tolerances, 
         return exact
     values = []
     for point in probe_points(free, center, tolerances.probe_points):
-        values.append(evaluate(expr, point))
+        value = evaluate(expr, point)
+        if np.isfinite(value.real) and np.isfinite(value.imag) and abs(value) > tolerances.zero:
+            return False  # nonzero at a point: the remaining points cannot change the answer
+        values.append(value)
         _check_time(expr, started, budget)
     finite = [v for v in values if np.isfinite(v.real) and np.isfinite(v.imag)]
-    if any(abs(v) > tolerances.zero for v in finite):
-        return False
     if finite and all(abs(v) <= 1e-25 for v in finite):
         return True
     _check_time(expr, started, budget)
