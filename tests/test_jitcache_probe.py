@@ -1,4 +1,4 @@
-"""``engine="auto"`` knows what is on disk (issue 13, session 8): ``dtctl.sim.jitcache.is_cached`` and its use in ``dtctl.sim.backend``.
+"""``engine="auto"`` knows what is on disk (issue 13, session 8): ``dtctl.sim.jitprobe.is_cached`` and its use in ``dtctl.sim.backend``.
 
 What is checked, and why it could fail:
 

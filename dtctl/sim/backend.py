@@ -156,7 +156,7 @@ def choose_engine(spec: RunSpec, compiled, engine: str = "auto") -> str:
 
 
 # ---------------------------------------------------------------------------
-# is a spec's loop in the disk cache?  (dtctl.sim.jitcache.is_cached)
+# is a spec's loop in the disk cache?  (dtctl.sim.jitprobe.is_cached)
 # ---------------------------------------------------------------------------
 
 
@@ -185,13 +185,13 @@ def _functions_fingerprint(functions: dict) -> str | None:
 
 
 def loop_identity(spec: RunSpec, compiled) -> str | None:
-    """What the generated source of ``spec``'s compiled loop is made of, as text (for :func:`dtctl.sim.jitcache.loop_alias`).
+    """What the generated source of ``spec``'s compiled loop is made of, as text (for :func:`dtctl.sim.jitprobe.loop_alias`).
 
     The loop (the case's serial kernel, a ``plant_case`` plant's loop, a test-bed board's,
     each with or without an observer's prediction model) is generated from the model's
     printed functions and sizes; the lambdified numpy functions of the same model stand
     for them (:func:`_functions_fingerprint`: no scalar printing, no numba).  dtctl's own
-    source is in the alias (:func:`dtctl.sim.jitcache.loop_alias`).
+    source is in the alias (:func:`dtctl.sim.jitprobe.loop_alias`).
 
     Returns
     -------
@@ -222,7 +222,7 @@ def loop_identity(spec: RunSpec, compiled) -> str | None:
 
 
 def loop_cached(spec: RunSpec, compiled) -> bool:
-    """Whether the machine code of ``spec``'s loop is in the disk cache (:func:`dtctl.sim.jitcache.is_cached`).
+    """Whether the machine code of ``spec``'s loop is in the disk cache (:func:`dtctl.sim.jitprobe.is_cached`).
 
     True once a run of this loop finished on the kernel with the disk cache on
     (:func:`run` records it) and until ``dtctl cache clear``; False with
@@ -230,13 +230,14 @@ def loop_cached(spec: RunSpec, compiled) -> bool:
     first time per compiled model and loop (the alias is kept in ``compiled.built``), about
     1 ms after.
     """
-    from dtctl.sim.jitcache import is_cached
+    from dtctl.sim.jitprobe import is_cached
 
     return is_cached(_loop_alias(spec, compiled))
 
 
 def _loop_alias(spec: RunSpec, compiled) -> str | None:
-    from dtctl.sim.jitcache import disk_cache_enabled, loop_alias
+    from dtctl.sim.jitcache import disk_cache_enabled
+    from dtctl.sim.jitprobe import loop_alias
 
     if compiled is None or not disk_cache_enabled() or not kernel_supports(spec):
         return None
@@ -251,7 +252,7 @@ def _loop_alias(spec: RunSpec, compiled) -> str | None:
 
 def _remember(spec: RunSpec, compiled, dispatcher) -> None:
     """After a run on the kernel: record its loop for :func:`loop_cached` (once per compiled model and loop)."""
-    from dtctl.sim.jitcache import remember_cached
+    from dtctl.sim.jitprobe import remember_cached
 
     alias = _loop_alias(spec, compiled)
     remembered = compiled.built.setdefault("loop_remembered", set())
