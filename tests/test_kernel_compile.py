@@ -9,6 +9,7 @@ everything the loop does run is.  Cost: one in-memory compilation of a one-state
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from dtctl.testing.small_cases import TANH_ONE_STATE_TEMPLATE
 
@@ -23,23 +24,46 @@ LOOP_CODE = ("linearizing_input", "estimator_step", "rls_update", "spd_solve", "
 """What every adaptive loop calls: compiled (the control that the check above can fail)."""
 
 
-def test_a_loop_without_an_observer_compiles_none_of_its_code(tmp_path, monkeypatch):
+OBSERVER_ARRAYS = ("z_pred", "P_pred", "z_post", "P_post", "y_o", "innovation", "HP", "So", "Kt", "IKH", "Aw", "KR", "JP", "J",
+                   "xo", "xo_next", "phi", "gam", "ps", "Dw", "gs", "Ew", "rows")
+"""The observer's per-run state and workspaces in the loops (dtctl/sim/kernel.py, dtctl/sim/testbed_kernel.py)."""
+
+LOOP_ARRAYS = ("xp", "x", "theta", "P", "seen", "seen_prev", "xl", "lp_first", "psi_flat", "named")
+"""Per-run arrays every loop uses (the control: present in the compiled loop's types)."""
+
+
+@pytest.fixture(scope="module")
+def one_state(tmp_path_factory):
+    """The one-state case's kernel compiled in memory (no disk cache) and one adaptive run on it."""
     from dtctl.analysis import analyze
     from dtctl.case.loader import load_case
     from dtctl.numeric.compile import compile_model
-    from dtctl.sim.engine import run_batch
     from dtctl.sim.kernel import compile_kernel, run_batch_compiled
     from dtctl.sim.scenario import build_run, reference_function
 
-    monkeypatch.setenv("DTCTL_NO_DISK_CACHE", "1")  # the in-memory dispatchers are the ones the loop calls
-    path = tmp_path / "onestate.yaml"
-    path.write_text(ONE_STATE)
-    case = load_case(path)
-    analysis = analyze(case)
-    compiled = compile_model(analysis)
-    kernel = compile_kernel(analysis, compiled)
-    spec = build_run(case, analysis, compiled, "adaptive")
-    result = run_batch_compiled(spec, kernel, reference_function(case, spec))
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("DTCTL_NO_DISK_CACHE", "1")  # the in-memory dispatchers are the ones the loop calls (and keep their types)
+        path = tmp_path_factory.mktemp("onestate") / "onestate.yaml"
+        path.write_text(ONE_STATE)
+        case = load_case(path)
+        analysis = analyze(case)
+        compiled = compile_model(analysis)
+        kernel = compile_kernel(analysis, compiled)
+        spec = build_run(case, analysis, compiled, "adaptive")
+        result = run_batch_compiled(spec, kernel, reference_function(case, spec))
+    return case, compiled, kernel, spec, result
+
+
+def _variables(typemap) -> set:
+    """The user-level variable names of a numba function's typemap (SSA versions ``x.1`` folded, temporaries dropped)."""
+    return {name.split(".")[0] for name in typemap if not name.startswith("$")}
+
+
+def test_a_loop_without_an_observer_compiles_none_of_its_code(one_state):
+    from dtctl.sim.engine import run_batch
+    from dtctl.sim.scenario import reference_function
+
+    case, compiled, kernel, spec, result = one_state
 
     assert list(kernel._bindings) == [None]  # one binding: the loop without an observer model
     _, step = kernel._bindings[None]
@@ -55,3 +79,67 @@ def test_a_loop_without_an_observer_compiles_none_of_its_code(tmp_path, monkeypa
     np.testing.assert_array_equal(result.stable, reference.stable)
     np.testing.assert_allclose(result.trajectories.u, reference.trajectories.u, rtol=0, atol=1e-9)
     np.testing.assert_allclose(result.trajectories.theta, reference.trajectories.theta, rtol=0, atol=1e-9)
+
+
+def test_a_loop_without_an_observer_allocates_none_of_its_arrays(one_state):
+    # the observer's ~25 arrays per run (np.empty / np.zeros / np.eye of each shape) sit under the
+    # pruned `if observed:` too: the compiled loop's types name none of them, and the arrays the
+    # loop does use are there
+    _case, _compiled, kernel, _spec, _result = one_state
+    loop = kernel._loops["serial"]
+    (signature,) = loop.signatures
+    variables = _variables(loop.overloads[signature].type_annotation.typemap)
+    assert variables.isdisjoint(OBSERVER_ARRAYS), sorted(variables & set(OBSERVER_ARRAYS))
+    assert set(LOOP_ARRAYS) <= variables, sorted(set(LOOP_ARRAYS) - variables)
+
+
+def test_an_affine_loop_binds_no_newton_model(one_state):
+    # linearizing_input compiles both of its branches; with an affine law (the loop's closure
+    # constant) the Newton branch's model_y_ahead is bound to the NaN filler, not the printed
+    # y(k+g): the case's y_ahead is not compiled, its law (A, B) is
+    _case, _compiled, kernel, _spec, _result = one_state
+    assert kernel.affine
+    functions, _ = kernel._bindings[None]
+    bound = functions["y_ahead"].py_func.dtctl_source
+    assert "np.nan" in bound and "_dtx[" not in bound and bound != kernel.sources["y_ahead"]
+    assert "_dtx[" in kernel.sources["y_ahead"]  # the printed function is still there (Kernel.sources)
+    assert functions["law"].signatures and functions["law"].py_func.dtctl_source == kernel.sources["law"]
+
+
+def _pruned_names(loop) -> set:
+    """The variable and attribute names left in a loop's numba IR after numba's dead-branch pruning (no typing, no LLVM)."""
+    from numba.core import compiler, ir, types
+    from numba.core.analysis import dead_branch_prune
+
+    function_ir = compiler.run_frontend(loop.py_func)
+    dead_branch_prune(function_ir, [types.unknown] * function_ir.arg_count)  # the closure constant `observed` prunes
+    names = set()
+    for block in function_ir.blocks.values():
+        for statement in block.body:
+            if isinstance(statement, ir.Assign):
+                names.add(statement.target.name.split(".")[0])
+                if isinstance(statement.value, ir.Expr) and statement.value.op == "getattr":
+                    names.add("." + statement.value.attr)
+    return names
+
+
+def test_the_testbed_loop_without_an_observer_allocates_none_of_its_arrays(one_state, monkeypatch):
+    # The test-bed's loop (float32 board) as numba's untyped pipeline leaves it: without an observer
+    # none of the observer's arrays nor np.eye(...).astype(F); with one, all of them (the control).
+    # Checked on the IR: compiling the test-bed loop in memory would cost 8-10 CPU s.
+    import numba
+
+    from dtctl.sim import testbed_kernel
+    from dtctl.sim.codegen import generate_functions
+
+    monkeypatch.setenv("DTCTL_NO_DISK_CACHE", "1")  # the loop is made, never called: nothing is compiled
+    case, compiled, kernel, _spec, _result = one_state
+    from dtctl.analysis import analyze
+
+    functions = {name: numba.njit(f.function) for name, f in generate_functions(analyze(case), compiled, np.float32).items()}
+    shape = (kernel.n, kernel.g, kernel.p, kernel.r, kernel.q, kernel.affine, np.float32)
+    plain = _pruned_names(testbed_kernel._make_loop(functions, functions, *shape, observed=False))
+    observed = _pruned_names(testbed_kernel._make_loop(functions, functions, *shape, observed=True))
+    assert plain.isdisjoint(OBSERVER_ARRAYS + (".eye", ".astype")), sorted(plain & set(OBSERVER_ARRAYS + (".eye", ".astype")))
+    assert set(OBSERVER_ARRAYS + (".eye", ".astype")) <= observed
+    assert {"x", "seen", "seen_prev", "xl", "theta", "P", "lp_first"} <= plain

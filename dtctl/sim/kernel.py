@@ -211,21 +211,22 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
             seen = np.empty(n)
             seen_prev = seen_prev_state[b].copy()
             xl = np.empty(n)
-            z_pred = z_state[b].copy()
-            P_pred = Pz_state[b].copy()
-            z_post = z_pred.copy()
-            P_post = np.zeros((na, na))
-            y_o = np.empty(ro)
-            innovation = np.empty(ro)
-            HP, So, Kt = np.empty((ro, na)), np.empty((ro, ro)), np.empty((ro, na))
-            IKH, Aw, KR = np.empty((na, na)), np.empty((na, na)), np.empty((na, ro))
-            JP = np.empty((na, na))
-            J = np.eye(na)
-            xo, xo_next, xo_s, xo_k, xo_a = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-            w1, w2, w3, w4 = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-            phi, ps, Dw, ADw = np.empty((n, n)), np.empty((n, n)), np.empty((n, n)), np.empty((n, n))
-            gam, gs, Ew, AEw = np.empty((n, p)), np.empty((n, p)), np.empty((n, p)), np.empty((n, p))
-            rows = np.empty(n + n * n + n * p)
+            if observed:  # the observer's state and workspaces: not typed nor compiled in a loop without one
+                z_pred = z_state[b].copy()
+                P_pred = Pz_state[b].copy()
+                z_post = z_pred.copy()
+                P_post = np.zeros((na, na))
+                y_o = np.empty(ro)
+                innovation = np.empty(ro)
+                HP, So, Kt = np.empty((ro, na)), np.empty((ro, ro)), np.empty((ro, na))
+                IKH, Aw, KR = np.empty((na, na)), np.empty((na, na)), np.empty((na, ro))
+                JP = np.empty((na, na))
+                J = np.eye(na)
+                xo, xo_next, xo_s, xo_k, xo_a = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+                w1, w2, w3, w4 = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+                phi, ps, Dw, ADw = np.empty((n, n)), np.empty((n, n)), np.empty((n, n)), np.empty((n, n))
+                gam, gs, Ew, AEw = np.empty((n, p)), np.empty((n, p)), np.empty((n, p)), np.empty((n, p))
+                rows = np.empty(n + n * n + n * p)
             lp_first = lp_state[b, 0].copy()
             lp_second = lp_state[b, 1].copy()
             P_reset = P_reset_state[b]
@@ -321,11 +322,12 @@ def _make_loop(fns, n: int, g: int, p: int, r: int, q: int, affine: bool, parall
             held_steps[b] = run_held
             for i in range(seen_prev.shape[0]):
                 seen_prev_state[b, i] = seen_prev[i]
-            for i in range(z_pred.shape[0]):
-                z_state[b, i] = z_pred[i]
-            for i in range(P_pred.shape[0]):
-                for j in range(P_pred.shape[1]):
-                    Pz_state[b, i, j] = P_pred[i, j]
+            if observed:  # without an observer z_state and Pz_state are never changed
+                for i in range(z_pred.shape[0]):
+                    z_state[b, i] = z_pred[i]
+                for i in range(P_pred.shape[0]):
+                    for j in range(P_pred.shape[1]):
+                        Pz_state[b, i, j] = P_pred[i, j]
             for i in range(lp_first.shape[0]):
                 lp_state[b, 0, i] = lp_first[i]
                 lp_state[b, 1, i] = lp_second[i]
@@ -480,12 +482,39 @@ def compile_kernel(analysis, compiled, *, parallel: bool = False) -> Kernel:
             codegen_seconds=codegen,
         )
         # the scalar functions are compiled with the loop that calls them (numba compiles lazily)
-        kernel._dispatchers.update({name: numba.njit(**_CALLEE_OPTIONS)(f.function) for name, f in functions.items()})
+        kernel._dispatchers.update({name: numba.njit(**_CALLEE_OPTIONS)(f.function) for name, f in law_functions(functions, kernel.affine).items()})
         kernel.loop(parallel=False)
         compiled.built["kernel"] = kernel
     if parallel:
         kernel.loop(parallel=True)
     return kernel
+
+
+def law_functions(functions: dict, affine: bool) -> dict:
+    """The scalar functions a loop binds: ``y_ahead`` is a NaN filler when the law is affine.
+
+    ``linearizing_input`` (:mod:`dtctl.sim.step.law`) calls ``model_law`` when ``affine`` and
+    ``model_y_ahead`` (Newton) otherwise; ``affine`` is the loop's closure constant (the case's),
+    but numba compiles both branches of the callee, so the branch a loop never takes would
+    compile the case's printed ``y_ahead`` (0.3-0.4 s of JIT for the flexible link).  The
+    non-affine case's ``law`` is already a filler (:func:`dtctl.sim.codegen.generate_functions`).
+    ``Kernel.sources`` keeps the printed text of both.
+
+    Parameters
+    ----------
+    functions : dict
+        Name -> :class:`dtctl.sim.codegen.ScalarFunction` (``generate_functions``).
+    affine : bool
+        The ``affine`` the loop is made with.
+
+    Returns
+    -------
+    dict
+        The same entries, ``y_ahead`` replaced when ``affine``.
+    """
+    if not affine:
+        return functions
+    return {**functions, "y_ahead": _filler("y_ahead", functions["y_ahead"].rows)}
 
 
 def _warm_up(kernel: Kernel, loop, m: int | None = None, plant_values: int | None = None) -> None:

@@ -30,7 +30,7 @@ from dtctl.sim.codegen import _filler, generate_functions
 from dtctl.sim.engine import BatchResult, RunSpec, Trajectories, recording_interval
 from dtctl.sim.estimators import check_projection, rls_init, rls_weight
 from dtctl.sim.jitcache import disk_cached, first_call_lock
-from dtctl.sim.kernel import _CALLEE_OPTIONS, _JIT_OPTIONS, _loop_calls, _reference_table  # the kernel's numba options and windows
+from dtctl.sim.kernel import _CALLEE_OPTIONS, _JIT_OPTIONS, _loop_calls, _reference_table, law_functions  # the kernel's numba options and windows
 from dtctl.sim.observer import kernel_observer
 from dtctl.sim.step import numba_backend
 from dtctl.sim.step.constants import PROGRESS_EVERY, REFERENCE_WINDOW, STEADY_STATE_FRACTION
@@ -120,21 +120,22 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype, observed=True):
             # the observer (dtctl.sim.observer.ObserverSlot's arrays, one run): update in the board's float type,
             # prediction with the model in float64 (the numpy engine's model_ops)
             xl = np.empty(n, dtype=F)
-            z_pred = z_state[b].copy()
-            P_pred = Pz_state[b].copy()
-            z_post = z_pred.copy()
-            P_post = np.zeros((na, na), dtype=F)
-            y_o = np.empty(ro, dtype=F)
-            innovation = np.empty(ro, dtype=F)
-            HP, So, Kt = np.empty((ro, na), dtype=F), np.empty((ro, ro), dtype=F), np.empty((ro, na), dtype=F)
-            IKH, Aw, KR = np.empty((na, na), dtype=F), np.empty((na, na), dtype=F), np.empty((na, ro), dtype=F)
-            JP = np.empty((na, na), dtype=F)
-            J = np.eye(na).astype(F)
-            xo, xo_next, xo_s, xo_k, xo_a = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-            phi, ps, Dw, ADw = np.empty((n, n)), np.empty((n, n)), np.empty((n, n)), np.empty((n, n))
-            gam, gs, Ew, AEw = np.empty((n, p)), np.empty((n, p)), np.empty((n, p)), np.empty((n, p))
-            rows = np.empty(n + n * n + n * p)
-            vals = nominal_f64[b].copy()
+            if observed:  # the observer's state and workspaces: not typed nor compiled in a loop without one
+                z_pred = z_state[b].copy()
+                P_pred = Pz_state[b].copy()
+                z_post = z_pred.copy()
+                P_post = np.zeros((na, na), dtype=F)
+                y_o = np.empty(ro, dtype=F)
+                innovation = np.empty(ro, dtype=F)
+                HP, So, Kt = np.empty((ro, na), dtype=F), np.empty((ro, ro), dtype=F), np.empty((ro, na), dtype=F)
+                IKH, Aw, KR = np.empty((na, na), dtype=F), np.empty((na, na), dtype=F), np.empty((na, ro), dtype=F)
+                JP = np.empty((na, na), dtype=F)
+                J = np.eye(na).astype(F)
+                xo, xo_next, xo_s, xo_k, xo_a = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+                phi, ps, Dw, ADw = np.empty((n, n)), np.empty((n, n)), np.empty((n, n)), np.empty((n, n))
+                gam, gs, Ew, AEw = np.empty((n, p)), np.empty((n, p)), np.empty((n, p)), np.empty((n, p))
+                rows = np.empty(n + n * n + n * p)
+                vals = nominal_f64[b].copy()
             lp_first = lp_state[b, 0].copy()
             lp_second = lp_state[b, 1].copy()
             P_reset = P_reset_state[b]
@@ -289,11 +290,12 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype, observed=True):
             for i in range(fprev.shape[0]):
                 fprev_state[b, i] = fprev[i]
                 fout_state[b, i] = fout[i]
-            for i in range(z_pred.shape[0]):
-                z_state[b, i] = z_pred[i]
-            for i in range(P_pred.shape[0]):
-                for j in range(P_pred.shape[1]):
-                    Pz_state[b, i, j] = P_pred[i, j]
+            if observed:  # without an observer z_state and Pz_state are never changed
+                for i in range(z_pred.shape[0]):
+                    z_state[b, i] = z_pred[i]
+                for i in range(P_pred.shape[0]):
+                    for j in range(P_pred.shape[1]):
+                        Pz_state[b, i, j] = P_pred[i, j]
             for i in range(lp_first.shape[0]):
                 lp_state[b, 0, i] = lp_first[i]
                 lp_state[b, 1, i] = lp_second[i]
@@ -345,7 +347,7 @@ class TestbedKernel:
         """The njit loop (compiled lazily by numba on its first call)."""
         if not self._loop:
             jit = numba.njit(**_CALLEE_OPTIONS)
-            ctl = {name: jit(f.function) for name, f in self._functions["board"].items()}
+            ctl = {name: jit(f.function) for name, f in law_functions(self._functions["board"], self.affine).items()}  # the law's branch only
             plant = ctl if np.dtype(self.dtype) == np.float64 else {name: jit(f.function) for name, f in self._functions["link"].items()}
             plant = {**plant, "tangent": jit(self._functions["tangent"].function)}  # the observer's model (float64, as numpy's)
             self._loop.append(_make_loop(ctl, plant, self.n, self.g, self.p, self.r, self.q, self.affine, self.dtype,
