@@ -2,7 +2,8 @@
 
 Run from the repository root, on demand (never part of the test suite)::
 
-    python benchmarks/bench_compile.py                    # the report's five loops, both trees: ~3-5 min CPU
+    python benchmarks/bench_compile.py                    # the report's five loops and two observer loops, both trees: ~5-7 min CPU
+    python benchmarks/bench_compile.py --plain            # the report's five loops only
     python benchmarks/bench_compile.py --quick            # flexlink.yaml fig4.5 only
     python benchmarks/bench_compile.py --old /work/main   # the tree to compare with (default: /work/main)
 
@@ -25,7 +26,9 @@ would, and measures
 
 The cases are the five loops of a cold ``dtctl report cases/*.yaml`` (benchmarks/results.md,
 "Kernel disk cache"): ``flexlink.yaml`` fig4.5, ``flexlink-m1.yaml`` table4.1-m1 and its
-``plant_case`` loops table4.1-m2 / -m3, ``flexlink-testbed.yaml`` fig6.9.  Ratios are old / new
+``plant_case`` loops table4.1-m2 / -m3, ``flexlink-testbed.yaml`` fig6.9; and two observer loops,
+each alone in its process as a cold ``simulate`` of it would compile it: the test-bed's EKF
+(``fig6.9-ekf``) and ``ch3-output.yaml``'s ``nominal-ekf`` (an EKF on the map).  Ratios are old / new
 within the run.  Results: benchmarks/results.md, "What a loop's compilation costs".
 """
 
@@ -44,7 +47,10 @@ CASES = (
     ("cases/flexlink.yaml", ("fig4.5",)),
     ("cases/flexlink-m1.yaml", ("table4.1-m1", "table4.1-m2", "table4.1-m3")),
     ("cases/flexlink-testbed.yaml", ("fig6.9",)),
+    ("cases/flexlink-testbed.yaml", ("fig6.9-ekf",)),
+    ("cases/ch3-output.yaml", ("nominal-ekf",)),
 )
+"""(case, scenarios): one child process each; the last two are observer loops (the test-bed's EKF, the kernel's EKF on a map model)."""
 
 CHILD = r"""
 import json, sys, time
@@ -122,21 +128,22 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="flexlink.yaml fig4.5 only")
     parser.add_argument("--old", default="/work/main", help="the tree to compare with (default /work/main)")
+    parser.add_argument("--plain", action="store_true", help="the five loops without an observer only")
     args = parser.parse_args()
-    cases = CASES[:1] if args.quick else CASES
+    cases = CASES[:1] if args.quick else CASES[:3] if args.plain else CASES
     trees = (("old", Path(args.old)), ("new", ROOT))
     results = {}
     with tempfile.TemporaryDirectory(prefix="dtctl-bench-compile-") as scratch:
         for case, scenarios in cases:
             for label, tree in trees:
-                results[(label, case)] = _child(tree, case, scenarios, Path(scratch) / label)
-                for row in results[(label, case)]:
+                results[(label, case, scenarios)] = _child(tree, case, scenarios, Path(scratch) / label)
+                for row in results[(label, case, scenarios)]:
                     print(f"{label} {case} {row['scenario']}: {row['cpu']:.2f} CPU s ({row['engine']})", file=sys.stderr, flush=True)
     print("| loop | old CPU s | new CPU s | old / new | new: loop (LLVM) / step / model / numba wall s | new compilations |")
     print("| --- | ---: | ---: | ---: | --- | ---: |")
     totals = [0.0, 0.0]
     for case, scenarios in cases:
-        for old, new in zip(results[("old", case)], results[("new", case)]):
+        for old, new in zip(results[("old", case, scenarios)], results[("new", case, scenarios)]):
             totals[0] += old["cpu"]
             totals[1] += new["cpu"]
             g = new["groups"]
@@ -145,14 +152,14 @@ def main() -> None:
     print(f"| total | {totals[0]:.2f} | {totals[1]:.2f} | {totals[0] / totals[1]:.2f}x | | |")
     print()
     print("Old tree, per function (exclusive wall s, the eight largest of each loop):")
-    for case, _ in cases:
-        for row in results[("old", case)]:
+    for case, scenarios in cases:
+        for row in results[("old", case, scenarios)]:
             print(f"- {Path(case).name} {row['scenario']}: " + ", ".join(f"{name} {seconds:.2f}" for name, seconds in row["top"]))
             g = row["groups"]
             print(f"  groups: loop {g['loop']:.2f} (LLVM {row['llvm']:.2f}), step {g['step']:.2f}, model {g['model']:.2f}, numba {g['numba']:.2f}")
     print("New tree, per function:")
-    for case, _ in cases:
-        for row in results[("new", case)]:
+    for case, scenarios in cases:
+        for row in results[("new", case, scenarios)]:
             print(f"- {Path(case).name} {row['scenario']}: " + ", ".join(f"{name} {seconds:.2f}" for name, seconds in row["top"]))
 
 

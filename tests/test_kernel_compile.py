@@ -143,3 +143,23 @@ def test_the_testbed_loop_without_an_observer_allocates_none_of_its_arrays(one_s
     assert plain.isdisjoint(OBSERVER_ARRAYS + (".eye", ".astype")), sorted(plain & set(OBSERVER_ARRAYS + (".eye", ".astype")))
     assert set(OBSERVER_ARRAYS + (".eye", ".astype")) <= observed
     assert {"x", "seen", "seen_prev", "xl", "theta", "P", "lp_first"} <= plain
+
+
+def test_an_observer_loop_binds_only_its_models_tangent_step():
+    # observer_predict calls rk4_tangent_step (zoh model) or map_tangent_step (map model); the model
+    # is part of the loop's key, so the other is bound to a stub that raises: a map model's loop
+    # never compiles the RK4 tangent recursion, and a stub reached by mistake fails loudly
+    import inspect
+
+    from dtctl.sim.kernel import unused_prediction
+    from dtctl.sim.step import numba_backend, observers
+
+    assert unused_prediction("map") == ("rk4_tangent_step", "tangent_stage")
+    assert unused_prediction("zoh") == ("map_tangent_step",)
+    step = numba_backend({}, {"error_model": "numpy"}, absent=unused_prediction("map"))
+    assert step.observer_predict.py_func.__globals__["rk4_tangent_step"] is step.rk4_tangent_step  # what the prediction calls
+    assert "model_tangent" in inspect.getsource(step.map_tangent_step.py_func)  # the taken branch: the one definition
+    assert "raise ValueError" in step.rk4_tangent_step.py_func.dtctl_source
+    parameters = len(inspect.signature(observers.rk4_tangent_step).parameters)
+    with pytest.raises(ValueError, match="rk4_tangent_step is not bound in this loop"):
+        step.rk4_tangent_step(*[0] * parameters)

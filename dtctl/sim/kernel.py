@@ -413,7 +413,8 @@ class Kernel:
             if binding not in self._bindings:
                 tangent = observer_model.scalar_tangent() if observer_model is not None else _filler("tangent", n + n * n + n * p)
                 fns = {**self._dispatchers, "tangent": numba.njit(**_CALLEE_OPTIONS)(tangent.function)}
-                self._bindings[binding] = (fns, numba_backend(fns, _CALLEE_OPTIONS))
+                absent = () if observer_model is None else unused_prediction(observer_model.kind)
+                self._bindings[binding] = (fns, numba_backend(fns, _CALLEE_OPTIONS, absent=absent))
             fns, step = self._bindings[binding]
             compiled_loop = _make_loop(fns, self.n, self.g, self.p, self.r, self.q, self.affine, parallel, plant_fns, m,
                                        observed=observer_model is not None, step=step)
@@ -515,6 +516,28 @@ def law_functions(functions: dict, affine: bool) -> dict:
     if not affine:
         return functions
     return {**functions, "y_ahead": _filler("y_ahead", functions["y_ahead"].rows)}
+
+
+def unused_prediction(model_kind: str) -> tuple:
+    """The tangent step an observer model's loop never calls: ``observer_predict`` takes the other.
+
+    ``observer_predict`` (:mod:`dtctl.sim.step.observers`) predicts with ``rk4_tangent_step``
+    when ``zoh`` and ``map_tangent_step`` otherwise; ``zoh`` is the observer model's kind
+    (``ObserverModel.kind``, part of its ``key`` and so of the loop's key), so the other step
+    is bound to a stub (:func:`dtctl.sim.step.unreachable`): a ``map`` model's loop does not
+    compile the RK4 tangent recursion (about 1 s of JIT).  ``run_batch_compiled`` and
+    ``run_testbed_compiled`` check that the spec's ``zoh`` is the model's.
+
+    Parameters
+    ----------
+    model_kind : str
+        ``"zoh"`` or ``"map"``.
+
+    Returns
+    -------
+    tuple of str
+    """
+    return ("map_tangent_step",) if model_kind == "zoh" else ("rk4_tangent_step", "tangent_stage")
 
 
 def _warm_up(kernel: Kernel, loop, m: int | None = None, plant_values: int | None = None) -> None:
@@ -759,6 +782,8 @@ def run_batch_compiled(spec: RunSpec, kernel: Kernel, reference_values, progress
     observer_model = observer.model if observer is not None else None
     if obs["kind"] != 0 and observer_model is None:  # the loop without an observer prunes its code: it cannot run one
         raise ValueError(f"an observer of kind {obs['kind']} needs its prediction model (spec.observer.model) on the kernel")
+    if obs["kind"] != 0 and bool(obs["zoh"]) != (observer_model.kind == "zoh"):  # the loop binds only its model's tangent step
+        raise ValueError(f"the observer's zoh flag {obs['zoh']} does not match its prediction model's kind {observer_model.kind!r}")
     y_m = np.empty((steps // every + 1, B)) if every else None  # the recorded y_m, filled window by window
     loop = kernel.loop(parallel=parallel, plant_model=plant_model, observer_model=observer_model)
     obs_fixed, obs_carried = _observer_arguments(obs, B, n, p, max(kernel.r, 1), P0, estimator != _NO_ESTIMATOR, estimator == _RLS, every > 0)

@@ -30,7 +30,7 @@ from dtctl.sim.codegen import _filler, generate_functions
 from dtctl.sim.engine import BatchResult, RunSpec, Trajectories, recording_interval
 from dtctl.sim.estimators import check_projection, rls_init, rls_weight
 from dtctl.sim.jitcache import disk_cached, first_call_lock
-from dtctl.sim.kernel import _CALLEE_OPTIONS, _JIT_OPTIONS, _loop_calls, _reference_table, law_functions  # the kernel's numba options and windows
+from dtctl.sim.kernel import _CALLEE_OPTIONS, _JIT_OPTIONS, _loop_calls, _reference_table, law_functions, unused_prediction  # the kernel's numba options and windows
 from dtctl.sim.observer import kernel_observer
 from dtctl.sim.step import numba_backend
 from dtctl.sim.step.constants import PROGRESS_EVERY, REFERENCE_WINDOW, STEADY_STATE_FRACTION
@@ -45,7 +45,7 @@ _HARDWARE = ("per_turn", "two_pi", "modulus", "half", "noise_near", "noise_knee"
 """The float64 sensor constants the loop reads, in the order of its ``hw`` argument."""
 
 
-def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype, observed=True):
+def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype, observed=True, model_kind=None):
     """The njit loop of the test-bed: runs one after another, steps k_start..k_stop-1.
 
     ``ym`` and ``noise`` are one window's: y_m(ym_start), ... per row and the unit camera noise of
@@ -54,10 +54,12 @@ def _make_loop(ctl_fns, plant_fns, n, g, p, r, q, affine, dtype, observed=True):
     ``observed`` False: the observer's calls sit under a constant false branch that numba
     prunes before typing (none of the observer's code is compiled); such a loop runs only
     specs without an observer (``obs_kind == 0``), as :func:`dtctl.sim.kernel._make_loop`.
+    ``model_kind`` (the observer model's ``zoh`` or ``map``): the other tangent step is not
+    bound (:func:`dtctl.sim.kernel.unused_prediction`).
     """
     F = np.dtype(dtype).type
     ctl = numba_backend(ctl_fns, _CALLEE_OPTIONS, dtype)
-    hw = numba_backend(plant_fns, _CALLEE_OPTIONS)
+    hw = numba_backend(plant_fns, _CALLEE_OPTIONS, absent=unused_prediction(model_kind) if model_kind is not None else ())
     linearizing_input, pd_input = ctl.linearizing_input, ctl.pd_input
     estimator_step = ctl.estimator_step
     observer_sample, covariance_predict = ctl.observer_sample, ctl.covariance_predict
@@ -351,7 +353,8 @@ class TestbedKernel:
             plant = ctl if np.dtype(self.dtype) == np.float64 else {name: jit(f.function) for name, f in self._functions["link"].items()}
             plant = {**plant, "tangent": jit(self._functions["tangent"].function)}  # the observer's model (float64, as numpy's)
             self._loop.append(_make_loop(ctl, plant, self.n, self.g, self.p, self.r, self.q, self.affine, self.dtype,
-                                          observed=self.observer_key is not None))
+                                          observed=self.observer_key is not None,
+                                          model_kind=None if self.observer_key is None else self.observer_key[0]))
         return self._loop[0]
 
 
@@ -492,6 +495,8 @@ def run_testbed_compiled(spec: RunSpec, kernel: TestbedKernel, reference_values,
     obs = kernel_observer(spec, compiled, F)  # placeholders without an observer
     if obs["kind"] != 0 and kernel.observer_key is None:  # the loop without an observer prunes its code: it cannot run one
         raise ValueError(f"an observer of kind {obs['kind']} needs a kernel built for its model: compile_testbed_kernel(..., observer_model=spec.observer.model)")
+    if obs["kind"] != 0 and bool(obs["zoh"]) != (kernel.observer_key[0] == "zoh"):  # the loop binds only its model's tangent step
+        raise ValueError(f"the observer's zoh flag {obs['zoh']} does not match its prediction model's kind {kernel.observer_key[0]!r}")
     estimating = registry.CONTROLLERS[spec.controller].estimates and spec.estimator is not None and p > 0 and obs["estimates"]
     estimator, P0, R = 0, np.broadcast_to(np.eye(max(p, 1)), (B, max(p, 1), max(p, 1))), np.eye(r)
     if estimating and spec.estimator == "rls":

@@ -13,7 +13,7 @@ import numpy as np
 from dtctl.sim.step import estimators, law, metrics, observers, plants, sensors
 from dtctl.sim.step.lang import MODEL_NAMES, bind, numba_namespace, numpy_namespace
 
-__all__ = ["STEP_FUNCTIONS", "TRACED_FUNCTIONS", "numba_backend", "numpy_backend", "numpy_model_functions", "traced_numpy_backend"]
+__all__ = ["STEP_FUNCTIONS", "TRACED_FUNCTIONS", "numba_backend", "numpy_backend", "numpy_model_functions", "traced_numpy_backend", "unreachable"]
 
 STEP_FUNCTIONS = (
     law.external_input,
@@ -175,7 +175,37 @@ def traced_numpy_backend(functions: dict | None, dtype=np.float64, programs: dic
     return bound
 
 
-def numba_backend(dispatchers: dict, jit_options: dict, dtype=np.float64):
+def unreachable(function):
+    """A function of ``function``'s parameters that raises ValueError: a step function a binding never calls.
+
+    Bound in place of a step function behind a branch its loop never takes (a callee's
+    runtime flag that the loop fixes when it is made, e.g. ``observer_predict``'s ``zoh``
+    for the observer model the loop is built for), so that numba compiles the raise
+    instead of the function and what it calls.
+
+    Parameters
+    ----------
+    function : function
+        A step function (its name and parameters are copied).
+
+    Returns
+    -------
+    function
+        Plain Python, to be compiled by the caller.
+    """
+    import inspect
+
+    parameters = ", ".join(inspect.signature(function).parameters)
+    message = f"{function.__name__} is not bound in this loop (dtctl.sim.step.unreachable)"
+    source = f"def {function.__name__}({parameters}):\n    raise ValueError({message!r})\n"
+    namespace = {}
+    exec(compile(source, f"<dtctl-unreachable {function.__name__}>", "exec"), namespace)  # noqa: S102 - fixed text
+    stub = namespace[function.__name__]
+    stub.dtctl_source = source
+    return stub
+
+
+def numba_backend(dispatchers: dict, jit_options: dict, dtype=np.float64, absent=()):
     """The step functions compiled by numba over a case's scalar model functions.
 
     Parameters
@@ -185,6 +215,9 @@ def numba_backend(dispatchers: dict, jit_options: dict, dtype=np.float64):
     jit_options : dict
         Options of ``numba.njit``.
     dtype : numpy float type
+    absent : iterable of str, optional
+        Step functions this binding never calls: bound to :func:`unreachable` stubs (a
+        call raises ValueError), so that they and their callees are not compiled.
 
     Returns
     -------
@@ -193,4 +226,6 @@ def numba_backend(dispatchers: dict, jit_options: dict, dtype=np.float64):
     import numba
 
     models = {f"model_{name}": dispatcher for name, dispatcher in dispatchers.items() if f"model_{name}" in MODEL_NAMES}
-    return bind(STEP_FUNCTIONS, {**numba_namespace(dtype, jit_options), **models}, compile=numba.njit(**jit_options))
+    jit = numba.njit(**jit_options)
+    stubs = {function.__name__: jit(unreachable(function)) for function in STEP_FUNCTIONS if function.__name__ in set(absent)}
+    return bind(STEP_FUNCTIONS, {**numba_namespace(dtype, jit_options), **models, **stubs}, compile=jit)
