@@ -2,8 +2,10 @@
 
 A loop made without an observer model carries its observer's calls under a closure constant
 that numba prunes before typing: none of the observer's step functions is compiled, while
-everything the loop does run is.  Cost: one in-memory compilation of a one-state loop
-(about 5 CPU s); nothing is timed.
+everything the loop does run is; nor are the observer's per-run arrays (the compiled loop's
+types; the test-bed loop's IR after numba's pruning).  An affine loop binds no Newton model
+(``y_ahead``), and an observer loop only its model's tangent step.  Cost: one in-memory
+compilation of a one-state loop (about 5 CPU s) and a stub; nothing is timed.
 """
 
 from __future__ import annotations
