@@ -354,6 +354,34 @@ def _import(folder: Path, package: str):
         raise
 
 
+_BINDING_MODULES: dict = {}
+"""(cache directory, SHA-256 of a binding module's text) -> the module this process imported first with that text."""
+
+
+def _share_bindings(modules: dict, package: str) -> None:
+    """Let the loop ``package`` import a binding module another loop of this process already imported with the same text.
+
+    Every loop's folder holds its own copy of each binding it uses (the controller's step
+    functions appear in the case's loop and in each ``plant_case`` loop); imported from
+    each folder, numba would compile them once per loop (m1's ``plant_case`` loops: 34
+    functions each instead of 12, docs/speed.md "What a loop's compilation costs").  The
+    same text is the same functions: ``<package>.<name>`` is pre-registered as the module
+    already imported, whose dispatchers are then compiled once per process.
+    """
+    for name in sorted(set(modules) - {"loop"}):
+        known = _BINDING_MODULES.get((str(cache_dir()), hashlib.sha256(modules[name].encode()).hexdigest()))
+        if known is not None and Path(getattr(known, "__file__", "")).is_file():  # not after `dtctl cache clear`
+            sys.modules.setdefault(f"{package}.{name}", known)
+
+
+def _remember_bindings(modules: dict, package: str) -> None:
+    """After the loop ``package`` is imported: its binding modules, by text, for :func:`_share_bindings`."""
+    for name in sorted(set(modules) - {"loop"}):
+        module = sys.modules.get(f"{package}.{name}")
+        if module is not None:
+            _BINDING_MODULES.setdefault((str(cache_dir()), hashlib.sha256(modules[name].encode()).hexdigest()), module)
+
+
 def disk_cached(loop):
     """The disk-cached equivalent of an in-memory loop dispatcher, or ``loop`` itself when it cannot be cached.
 
@@ -381,7 +409,9 @@ def disk_cached(loop):
             if folder.exists():
                 shutil.rmtree(folder, ignore_errors=True)
             _write(folder, modules)
+        _share_bindings(modules, f"_dtctl_kernel_{digest}")
         module = _import(folder, f"_dtctl_kernel_{digest}")
+        _remember_bindings(modules, f"_dtctl_kernel_{digest}")
         cached = module.loop
     except Exception:  # noqa: BLE001 - the cache must never make a run fail
         return loop
