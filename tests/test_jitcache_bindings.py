@@ -35,9 +35,20 @@ def _loop(scale):
     return disk_cached(numba.njit(error_model="numpy", nogil=True)(loop))
 
 
+def _fresh_process(monkeypatch):
+    """Forget the kernel packages and bindings earlier tests of this process imported (the same small loop text in
+    another cache folder has the same package name, ``_dtctl_kernel_<digest>``, and would be found in sys.modules)."""
+    from dtctl.sim import jitcache
+
+    for name in [name for name in sys.modules if name.startswith("_dtctl_kernel_")]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setattr(jitcache, "_BINDING_MODULES", {})
+
+
 def test_two_loops_of_one_binding_import_it_once_and_compile_it_once(tmp_path, monkeypatch):
     monkeypatch.setenv("DTCTL_CACHE_DIR", str(tmp_path / "cache"))
     monkeypatch.delenv("DTCTL_NO_DISK_CACHE", raising=False)
+    _fresh_process(monkeypatch)
     first, second = _loop(2.0), _loop(3.0)
     a, b = Path(first.dtctl_cache_path), Path(second.dtctl_cache_path)
     assert a != b and (a / "b0.py").read_text() == (b / "b0.py").read_text()  # two loops, one binding text, each folder its copy
@@ -52,6 +63,7 @@ def test_two_loops_of_one_binding_import_it_once_and_compile_it_once(tmp_path, m
 
 def test_another_cache_directory_shares_nothing(tmp_path, monkeypatch):
     monkeypatch.delenv("DTCTL_NO_DISK_CACHE", raising=False)
+    _fresh_process(monkeypatch)
     monkeypatch.setenv("DTCTL_CACHE_DIR", str(tmp_path / "one"))
     a = Path(_loop(5.0).dtctl_cache_path)
     monkeypatch.setenv("DTCTL_CACHE_DIR", str(tmp_path / "two"))

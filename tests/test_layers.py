@@ -60,6 +60,9 @@ ALLOWED_CACHES = {
     "sweep/worker.py": ["_PREPARED"],
     # ctypes callbacks must outlive the C library that calls them (no case data)
     "codegen/build.py": ["_KEEP"],
+    # the disk-cached loops' binding modules this process imported, by (cache folder, text sha256), so that the
+    # loops binding the same step functions share one (compiled once); no case data beyond what sys.modules holds anyway
+    "sim/jitcache.py": ["_BINDING_MODULES"],
 }
 
 
