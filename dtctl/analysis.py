@@ -479,7 +479,7 @@ def _boxed_conditions(model: SymbolicModel, conditions, symbols, fixed_design: d
     fixed.update(fixed_design)
     substitution = {k: sympy.Float(v, 17) for k, v in fixed.items()}
     functions = [
-        sympy.lambdify((*symbols, *boxed), sympy.sympify(c).xreplace(substitution), modules="numpy", cse=True)  # safe: sympy objects
+        sympy.lambdify((*symbols, *boxed), sympy.sympify(c, strict=True).xreplace(substitution), modules="numpy", cse=True)  # safe: sympy objects
         for c in conditions
     ]
     return functions, box_points([model.bounds[p] for p in boxed], per_axis=per_axis)

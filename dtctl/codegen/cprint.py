@@ -193,7 +193,7 @@ def count_operations(expressions) -> Counter:
             walk(arg)
 
     for expression in expressions:
-        walk(sympy.sympify(expression))  # safe: sympy objects built by dtctl
+        walk(sympy.sympify(expression, strict=True))  # safe: sympy objects built by dtctl
     return counts
 
 
@@ -219,7 +219,7 @@ class ModelFunction:
 
 
 def _c_function(name, args, exprs, locations, dtype, ctype="dt_real", macro="DT_", c_name=None) -> ModelFunction:
-    exprs = [sympy.sympify(e) for e in exprs]  # safe: sympy objects built by dtctl
+    exprs = [sympy.sympify(e, strict=True) for e in exprs]  # safe: sympy objects built by dtctl
     arguments = set(args)
     varying = [i for i, e in enumerate(exprs) if e.free_symbols & arguments]
     lines = []

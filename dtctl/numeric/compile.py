@@ -57,7 +57,7 @@ def lambdify_rows(args, exprs) -> Callable:
     into ``out`` of shape (m, B) instead (the batch-last layout of
     :mod:`dtctl.sim.step`), in the dtype of ``out``.
     """
-    exprs = [sympy.sympify(e) for e in exprs]  # safe: sympy objects built by dtctl
+    exprs = [sympy.sympify(e, strict=True) for e in exprs]  # safe: sympy objects built by dtctl
     arguments = set(args)
     varying = [i for i, e in enumerate(exprs) if e.free_symbols & arguments]
     constant = np.array([float(e) if i not in varying else 0.0 for i, e in enumerate(exprs)])

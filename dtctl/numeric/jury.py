@@ -101,7 +101,7 @@ def jury_table(coeffs: Sequence) -> list[list]:
     ValueError
         If the polynomial is empty or identically zero.
     """
-    descending = [sympy.sympify(value) for value in strip_leading_zeros(coeffs, "Jury test")]
+    descending = [sympy.sympify(value, strict=True) for value in strip_leading_zeros(coeffs, "Jury test")]
     return _table_rows(descending[::-1], sympy.expand)
 
 
@@ -205,7 +205,7 @@ def jury_conditions(coeffs: Sequence) -> list[sympy.Expr]:
     ValueError
         If the polynomial is empty or identically zero.
     """
-    descending = _sign_normalized([sympy.sympify(v) for v in strip_leading_zeros(coeffs, "Jury test")])
+    descending = _sign_normalized([sympy.sympify(v, strict=True) for v in strip_leading_zeros(coeffs, "Jury test")])
     degree = len(descending) - 1
     if degree == 0:
         return []
@@ -277,7 +277,7 @@ def jury_labeled_conditions(coeffs: Sequence) -> list[tuple[str, sympy.Expr]]:
     list of (str, sympy.Expr)
         Each condition with its label from :func:`jury_condition_labels`.
     """
-    descending = _sign_normalized([sympy.sympify(v) for v in strip_leading_zeros(coeffs, "Jury test")])
+    descending = _sign_normalized([sympy.sympify(v, strict=True) for v in strip_leading_zeros(coeffs, "Jury test")])
     degree = len(descending) - 1
     leading = degree > 0 and _needs_leading_condition(descending[0])
     labels = jury_condition_labels(degree, leading_condition=leading)
@@ -364,7 +364,7 @@ def rationalize_floats(expr) -> sympy.Expr:
         The same expression with, e.g., ``0.9983`` replaced by ``9983/10000``
         (``sympy.nsimplify(..., rational=True)`` on each Float).
     """
-    expr = sympy.sympify(expr)
+    expr = sympy.sympify(expr, strict=True)
     floats = expr.atoms(sympy.Float)
     return expr.xreplace({value: sympy.nsimplify(value, rational=True) for value in floats})
 

@@ -12,7 +12,7 @@ def is_exact_zero(value) -> bool:
     """Return True when ``value`` is known to be zero (``0``, ``0.0``, sympy zero)."""
     if isinstance(value, float):
         return value == 0.0
-    return sympy.sympify(value).is_zero is True  # safe: numbers or sympy objects, never user text
+    return sympy.sympify(value, strict=True).is_zero is True  # safe: numbers or sympy objects, never user text
 
 
 def strip_leading_zeros(coeffs: Sequence, test_name: str) -> list:

@@ -113,7 +113,7 @@ def routh_array(coeffs: Sequence) -> list[list]:
     ValueError
         If the polynomial is empty or identically zero.
     """
-    descending = [sympy.sympify(value) for value in strip_leading_zeros(coeffs, "Routh array")]
+    descending = [sympy.sympify(value, strict=True) for value in strip_leading_zeros(coeffs, "Routh array")]
     if any(value.free_symbols for value in descending):
         descending = [rationalize_floats(value) for value in descending]
     return _build_rows(descending, _symbolic_divide, sympy.S.Zero)
@@ -146,7 +146,7 @@ def hurwitz_conditions(coeffs: Sequence) -> list[sympy.Expr]:
     ValueError
         If the polynomial is empty or identically zero.
     """
-    descending = [sympy.sympify(value) for value in strip_leading_zeros(coeffs, "Routh array")]
+    descending = [sympy.sympify(value, strict=True) for value in strip_leading_zeros(coeffs, "Routh array")]
     leading = descending[0]
     if leading.is_number and leading.is_negative:
         descending = [-value for value in descending]

@@ -157,7 +157,7 @@ def count_operations(function_name: str, *shapes_and_scalars, structural=(), mod
 
 
 def _cse_operations(expressions) -> int:
-    expressions = [sympy.sympify(e) for e in expressions]  # safe: sympy objects built by dtctl
+    expressions = [sympy.sympify(e, strict=True) for e in expressions]  # safe: sympy objects built by dtctl
     if not expressions:
         return 0
     replacements, reduced = sympy.cse(expressions)

@@ -202,7 +202,7 @@ def scalar_function(name: str, args, exprs, locations: dict, dtype=np.float64) -
         code, or an expression needs a function numba cannot compile on
         scalars (the numpy engine is then the one to use).
     """
-    exprs = [sympy.sympify(e) for e in exprs]  # safe: sympy objects built by dtctl
+    exprs = [sympy.sympify(e, strict=True) for e in exprs]  # safe: sympy objects built by dtctl
     arguments = set(args)
     varying = [i for i, e in enumerate(exprs) if e.free_symbols & arguments]
     lines = [f"def _dt_{name.replace('-', '_')}({', '.join(ARGUMENT_NAMES)}):"]

@@ -120,7 +120,7 @@ def compile_mimo(analysis) -> MimoCompiled:
         functions["regressor"] = lambdify_rows((*x, *u, *nxt, *values), list(reg.matrix))  # row-major r x p
         rows = reg.observation.rows
     index = {s: i for i, s in enumerate(values)}
-    period = 1.0 if model.period is None else float(sympy.sympify(model.period).xreplace(model.values))  # safe: sympy object
+    period = 1.0 if model.period is None else float(sympy.sympify(model.period, strict=True).xreplace(model.values))  # safe: sympy object
     return MimoCompiled(
         n=model.n,
         m=model.m,

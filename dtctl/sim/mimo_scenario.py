@@ -147,7 +147,7 @@ def _gains(value, m: int):
 def _period(model, values: dict) -> float:
     if model.period is None:
         return 1.0
-    return float(sympy.sympify(model.period).xreplace(values))  # safe: a sympy object, not text
+    return float(sympy.sympify(model.period, strict=True).xreplace(values))  # safe: a sympy object, not text
 
 
 def scenario_arguments(case, analysis, compiled: MimoCompiled, name: str) -> dict:

@@ -550,7 +550,7 @@ def rls_update_float32(state: RLSState, psi_t, Y, weight, active) -> RLSState:
 
 def _expression_operations(expressions) -> int:
     """Operations of a list of expressions after common-subexpression elimination (sympy count_ops)."""
-    expressions = [sympy.sympify(e) for e in expressions]  # safe: sympy objects built by dtctl
+    expressions = [sympy.sympify(e, strict=True) for e in expressions]  # safe: sympy objects built by dtctl
     if not expressions:
         return 0
     replacements, reduced = sympy.cse(expressions)

@@ -82,7 +82,7 @@ class ExactPoint:
         self._derivatives: dict = {}
 
     def _constant(self, number):
-        number = sympy.Rational(number) if isinstance(number, (int, float)) else sympy.sympify(number)  # safe: numbers
+        number = sympy.Rational(number) if isinstance(number, (int, float)) else sympy.sympify(number, strict=True)  # numbers, never text
         if not number.is_Rational:
             raise NotRational(f"not an exact rational: {number}")
         return self.field.from_sympy(number)

@@ -113,7 +113,7 @@ def eta_input_free(eta, model: SymbolicModel, tolerances: Tolerances, independen
     substitution = dict(zip(model.states, model.f))
     center = probe_center(model)
     test = independent or (lambda expr, c: input_independent(expr, model, c, tolerances))
-    return all(test(sympy.sympify(e).xreplace(substitution), center) for e in eta)  # safe: sympy objects
+    return all(test(sympy.sympify(e, strict=True).xreplace(substitution), center) for e in eta)  # safe: sympy objects
 
 
 def input_independent(expr, model: SymbolicModel, center: dict, tolerances: Tolerances) -> bool:

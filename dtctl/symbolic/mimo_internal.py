@@ -61,7 +61,7 @@ def input_view(model: MimoModel, j: int) -> MimoModel:
 
 
 def _free_of_inputs(expr, model: MimoModel, center: dict, tolerances: Tolerances) -> bool:
-    if not dag.free_symbols(sympy.sympify(expr)) & set(model.inputs):  # safe: sympy objects; structurally free
+    if not dag.free_symbols(sympy.sympify(expr, strict=True)) & set(model.inputs):  # sympy objects built by dtctl; structurally free
         return True
     return all(input_independent(expr, input_view(model, j), center, tolerances) for j in range(model.m))
 

@@ -260,7 +260,7 @@ def is_identically_zero(expr: sympy.Expr, center: dict, tolerances: Tolerances, 
     """
     budget = SymbolicBudget.from_env() if budget is None else budget
     started = time.monotonic()
-    expr = sympy.sympify(expr)  # safe: a sympy object built by dtctl, not user text
+    expr = sympy.sympify(expr, strict=True)  # safe: a sympy object built by dtctl, not user text
     if expr == 0:
         return True
     free = dag.free_symbols(expr)

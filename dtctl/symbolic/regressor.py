@@ -81,7 +81,7 @@ def _second_differences_vanish(rows, theta, center, model: SymbolicModel) -> boo
     resting[model.input] = sympy.Integer(1)
     steps = [sympy.Rational(1, 3 + i) for i in range(len(theta))]
     for row in rows:
-        symbols = dag.free_symbols(sympy.sympify(row))  # safe: a sympy object built by dtctl
+        symbols = dag.free_symbols(sympy.sympify(row, strict=True))  # a sympy object built by dtctl, never case text
         if not symbols & set(theta):
             continue
         for placement in (spread, resting):
@@ -200,13 +200,13 @@ def nonlinear_unknown(model: SymbolicModel, tolerances: Tolerances) -> tuple | N
     rows = model.continuous_rhs if model.continuous_rhs is not None else model.f
     for state, row in zip(model.states, rows):
         for a in model.unknown:
-            if a not in sympy.sympify(row).free_symbols:  # safe: a sympy object built by dtctl
+            if a not in sympy.sympify(row, strict=True).free_symbols:  # safe: a sympy object built by dtctl
                 continue
             if not is_identically_zero(sympy.diff(row, a, a), center, tolerances):
                 return a, state
     for state, row in zip(model.states, model.f):  # the discretization can multiply parameters (T^2/2 m)
         for a in model.unknown:
-            if a in sympy.sympify(row).free_symbols and not is_identically_zero(sympy.diff(row, a, a), center, tolerances):  # safe: sympy object
+            if a in sympy.sympify(row, strict=True).free_symbols and not is_identically_zero(sympy.diff(row, a, a), center, tolerances):  # safe: sympy object
                 return a, state
     return None
 

@@ -128,7 +128,7 @@ def _jacobian_exact(model: SymbolicModel, form: NormalForm, eta) -> sympy.Matrix
     eta_next = [substitute(e, dict(zip(model.states, model.f))) for e in eta]
     phi = [*form.xi, *eta]
     exprs = [*phi, *eta_next, form.y_ahead]
-    free = set().union(*(sympy.sympify(e).free_symbols for e in exprs)) - set(point)  # safe: sympy objects
+    free = set().union(*(sympy.sympify(e, strict=True).free_symbols for e in exprs)) - set(point)  # safe: sympy objects
     exact = ExactPoint(point, variables, free)
     field = exact.field
     rows = [exact.gradient(e) for e in exprs]
@@ -191,7 +191,7 @@ def nonlinear_zero_dynamics(model: SymbolicModel, form: NormalForm, eta):
     eta_symbols = tuple(sympy.Symbol(f"eta{i + 1}", real=True) for i in range(len(eta)))
     variables = (*model.states, model.input)
     pieces = (*model.f, model.h, *eta)
-    if model.n > SOLVE_MAX_STATES or not all(sympy.sympify(p).is_polynomial(*variables) for p in pieces):  # safe: sympy objects
+    if model.n > SOLVE_MAX_STATES or not all(sympy.sympify(p, strict=True).is_polynomial(*variables) for p in pieces):  # safe: sympy objects
         return None, eta_symbols
     rest = _at_equilibrium(model)
     rest.update(constant_values(model))
