@@ -79,3 +79,28 @@ def test_an_observer_run_is_judged_by_its_own_numpy_cost_and_jit(monkeypatch):
     assert backend.choose_engine(replace(ekf, steps=2 * steps_ekf), compiled, "auto") == "numba"
     monkeypatch.setattr(backend, "loop_cached", lambda spec, compiled: True)
     assert backend.choose_engine(replace(ekf, steps=steps_ekf), compiled, "auto") == "numba"
+
+
+def test_auto_counts_only_the_spec_s_own_loop_as_built():
+    """A case's kernel holds one loop per plant_case plant and observer model: once the plain loop is built, a
+    short run of the plain loop takes it (nothing to compile), but a short observer run does not (its loop would
+    be one more JIT of 20-40 s). No numba compilation here: the kernel's loops are placeholders."""
+    import dtctl.sim.kernel as kernel_module
+
+    case, result = loaded("ch3-output"), analysis("ch3-output")
+    compiled = compile_model(result)
+    plain = build_run(case, result, compiled, "nominal", record=False)
+    observed = build_run(case, result, compiled, "adaptive-joint", record=False)
+    model = observed.observer.model
+    assert model is not None and backend.estimated_numpy_seconds(observed) < backend.OBSERVER_AUTO_SECONDS
+    kernel = kernel_module.Kernel(n=compiled.n, g=compiled.g, p=len(compiled.unknown_index), r=compiled.regressor_rows,
+                                  q=len(compiled.output_names), unknown_index=np.array(compiled.unknown_index), affine=True,
+                                  has_rhs=False, sources={})
+    compiled.built["kernel"] = kernel
+    assert backend.choose_engine(plain, compiled, "auto") == "numpy"  # the kernel exists, its plain loop does not yet
+    kernel._loops[kernel._key(False, None, None)] = object()
+    assert kernel.has_loop() and not kernel.has_loop(observer_model=model)
+    assert backend.choose_engine(plain, compiled, "auto") == "numba"
+    assert backend.choose_engine(observed, compiled, "auto") == "numpy"  # its own loop is not built
+    kernel._loops[kernel._key(False, None, model)] = object()
+    assert backend.choose_engine(observed, compiled, "auto") == "numba"

@@ -228,11 +228,12 @@ def test_the_engine_choice_takes_the_kernel(bed):
     from dtctl.sim.scenario import reference_function
 
     case, analysis, compiled, _kernel_ = bed
+    _kernel(bed, "joint-zoh")  # the plant case's observer loop is built in this process (loaded from disk after the first time)
     for name in ON_THE_LOOP:
         spec = _spec(bed, name)
         assert kernel_supports(spec), name
         assert choose_engine(spec, compiled, "numba") == "numba"
-        assert choose_engine(spec, compiled, "auto") == "numba"  # the fixture compiled the case's kernel
+        assert choose_engine(spec, compiled, "auto") == "numba"  # every one of them runs on that loop
         assert choose_engine(spec, compiled, "numpy") == "numpy"
     assert all("numba" in part.engines for part in registry.OBSERVERS.values())
     spec = _spec(bed, "joint-zoh")
@@ -273,3 +274,22 @@ def test_simulate_with_the_numba_engine_writes_the_numpy_engines_signals(bed, tm
         numpy_json, numba_json = (json.loads((out[engine] / f"{stem}-{name}.json").read_text()) for engine in ("numpy", "numba"))
         assert (numpy_json.pop("engine"), numba_json.pop("engine")) == ("numpy", "numba")
         assert numba_json == numpy_json, name
+
+
+def test_a_run_compiles_only_its_own_loop(bed):
+    """``backend.run`` of a plant-case observer run on a fresh model builds that one loop, not the case's own plain
+    loop as well (``compile_kernel(serial=False)``): a cold ``simulate --scenario`` of such a run paid both JITs before."""
+    from dtctl.numeric.compile import compile_model
+    from dtctl.sim.backend import run
+    from dtctl.sim.kernel import cached_kernel
+    from dtctl.sim.scenario import build_run, reference_function
+
+    case, analysis, _compiled, _kernel_ = bed
+    compiled = compile_model(analysis)  # nothing built in it yet
+    spec = replace(build_run(case, analysis, compiled, "joint-zoh"), steps=30)
+    result, engine = run(spec, analysis, compiled, reference_function(case, spec), engine="numba")
+    kernel = cached_kernel(compiled)
+    assert engine == "numba" and result.trajectories.x_hat is not None
+    assert kernel.has_loop(plant_model=spec.plant_model, observer_model=spec.observer.model)
+    assert not kernel.has_loop() and not kernel.has_loop(plant_model=spec.plant_model)
+    assert len(kernel.jit_seconds) == 1  # one loop compiled (or loaded from the disk cache)

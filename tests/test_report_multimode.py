@@ -138,9 +138,27 @@ def test_each_plant_case_plant_is_run_by_one_task():
     assert total == 256000.0 and 168000.0 <= GROUPED_IMBALANCE * total / 2
 
 
-def test_test_bed_runs_share_the_kernel_and_observers_stay_on_numpy():
+def test_the_test_bed_observer_runs_are_run_by_one_task():
+    """flexlink-testbed on 2 workers: the six runs of its observers' one prediction model (their own loop, about
+    20 CPU s of JIT) stay in one task, so that one worker compiles that loop; the other task has every other run."""
+    from dtctl.report.collect import GROUPED_IMBALANCE, _cost, _loop_group, _tasks
+    from dtctl.sim.backend import OBSERVER_COST
+
+    case = load_case(CASES / "flexlink-testbed.yaml")
+    predicting = {n for n, s in case.spec.scenarios.items() if s.observer is not None and s.observer.type in OBSERVER_COST}
+    assert len(predicting) == 6 and all(_loop_group(case, n) == (None, True) for n in predicting)
+    tasks = _tasks([case], None, 2)
+    assert len(tasks) == 2 and {frozenset(names) for _, _, names in tasks} == {frozenset(predicting),
+                                                                               frozenset(case.spec.scenarios) - predicting}
+    # the observer part (samples x ZOH_COST x OBSERVER_COST): within GROUPED_IMBALANCE of half the total
+    heaviest = max(cost for cost, _, _ in tasks)
+    assert heaviest == sum(_cost(case, n) for n in predicting)
+    assert heaviest <= GROUPED_IMBALANCE * sum(_cost(case, n) for n in case.spec.scenarios) / 2
+
+
+def test_test_bed_runs_share_the_kernel_and_observers_share_theirs():
     from dtctl.report.collect import _engines
-    from dtctl.sim.backend import AUTO_SECONDS, GROUP_SECONDS, estimated_numpy_seconds
+    from dtctl.sim.backend import AUTO_SECONDS, GROUP_SECONDS, OBSERVER_AUTO_SECONDS, _observer_model, estimated_numpy_seconds
     from dtctl.sim.prepared import PreparedCase
     from dtctl.sim.scenario import build_run
 
@@ -149,8 +167,9 @@ def test_test_bed_runs_share_the_kernel_and_observers_stay_on_numpy():
     engines = _engines(prepared, names)
     for name in names:
         spec = build_run(prepared.case, prepared.analysis, prepared.compiled, name, record=False)
-        if spec.observer is not None:
-            assert engines[name] == "auto", name  # an observer compiles a kernel of its own: auto decides per run
+        if _observer_model(spec) is not None:
+            # an observer's model has a loop of its own: alone each run is below its JIT, the six together above
+            assert estimated_numpy_seconds(spec) < OBSERVER_AUTO_SECONDS and engines[name] == "numba", name
         elif spec.plant == "testbed":
             # alone, each test-bed run is below auto's bound (numpy); together they are above the task's
             assert estimated_numpy_seconds(spec) < min(AUTO_SECONDS, GROUP_SECONDS) and engines[name] == "numba", name

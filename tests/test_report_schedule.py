@@ -134,12 +134,14 @@ def test_one_analysis_per_case_serves_the_runs_and_the_report(monkeypatch):
     assert result.form.xi == plain.form.xi and result.zero.jacobian == plain.zero.jacobian  # what the runs use: unchanged
 
 
-def test_observer_runs_are_weighted_and_spread_over_the_test_beds_parts():
-    """The test-bed's observer runs (numpy, 3-7 CPU s each) dominate its tasks: they are split evenly, not by samples only.
+def test_observer_runs_are_weighted_and_spread_when_there_are_more_parts_than_loops():
+    """The test-bed's observer runs (3-7 CPU s each on numpy) weigh what they cost, not their samples only.
 
     Before the observer factor the parts got {fig6.12-joint, -ekf, -luenberger, fig6.10-joint, fig6.11-joint}
     and {fig6.9-joint}: the two tasks of a warm report took 43.1 and 14.0 CPU s, and 30.8 and 30.9 with it
-    (bench_report.py --schedules 1 --case flexlink-testbed, load 8; docs/speed.md).
+    (bench_report.py --schedules 1 --case flexlink-testbed, load 8; docs/speed.md).  Since session 9 the six
+    share a compiled loop of their own, so on 2 workers they stay in one task (the case's two loops, one per
+    part: tests/test_report_multimode.py); on 3 workers (more parts than loops) they are spread run by run.
     """
     from dtctl.report.collect import OBSERVER_COST, ZOH_COST, _cost, _tasks
 
@@ -149,11 +151,12 @@ def test_observer_runs_are_weighted_and_spread_over_the_test_beds_parts():
     assert _cost(case, "fig6.9-filtered-rls") == _cost(case, "fig6.9") == 700 * ZOH_COST  # type filter: no prediction
     predicting = {n for n, s in scenarios.items() if s.observer is not None and s.observer.type in OBSERVER_COST}
     assert len(predicting) == 6
-    tasks = _tasks([case], None, 2)
-    weights = [sum(_cost(case, n) for n in names if n in predicting) for _, _, names in tasks]
-    # LPT over the runs: the parts' observer weights differ by less than the largest observer run
-    assert abs(weights[0] - weights[1]) < max(_cost(case, n) for n in predicting)
-    assert all(len(predicting & set(names)) >= 2 for _, _, names in tasks)
+    tasks = _tasks([case], None, 3)
+    assert len(tasks) == 3
+    totals = [cost for cost, _, _ in tasks]
+    # LPT over the runs: the parts differ by less than the largest run, and each has observer runs
+    assert max(totals) - min(totals) < max(_cost(case, n) for n in scenarios)
+    assert all(predicting & set(names) for _, _, names in tasks)
 
 
 def test_timings_say_when_and_where_each_task_ran(monkeypatch):

@@ -1,8 +1,8 @@
 """`dtctl simulate` plans its engines per compiled loop (dtctl.sim.backend.plan_engines).
 
 ``auto`` alone judges one run against a cold JIT, so each short test-bed run would stay on numpy;
-``plan_engines`` judges the runs one loop covers together, for a report task and for
-``dtctl simulate`` of several scenarios alike.  Nothing here compiles a kernel: the CLI test
+``plan_engines`` judges the runs one loop covers together (the observer runs of one prediction model
+make a loop of their own), for a report task and for ``dtctl simulate`` of several scenarios alike.  Nothing here compiles a kernel: the CLI test
 replaces the runs by numpy runs of 5 steps and records the engine each was asked for.
 """
 
@@ -10,9 +10,18 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from click.testing import CliRunner
 
 from conftest import CASES, analysis, loaded
+
+
+@pytest.fixture
+def cold(monkeypatch):
+    """The planner as on an empty kernel cache: other tests of the session may have put these loops on disk."""
+    import dtctl.sim.backend as backend
+
+    monkeypatch.setattr(backend, "loop_cached", lambda spec, compiled: False)
 
 
 def _testbed_plan(**options):
@@ -24,25 +33,44 @@ def _testbed_plan(**options):
     return case, names, plan_engines(case, result, compile_model(result), names, **options)
 
 
-def test_the_test_bed_runs_go_to_their_loop_together_and_observers_keep_auto():
+def test_the_test_bed_runs_go_to_their_loop_together_and_observers_to_theirs(cold):
     from dtctl.numeric.compile import compile_model
-    from dtctl.sim.backend import AUTO_SECONDS, GROUP_SECONDS, choose_engine, estimated_numpy_seconds, loop_key
+    from dtctl.sim.backend import (AUTO_SECONDS, GROUP_SECONDS, OBSERVER_AUTO_SECONDS, _observer_model, choose_engine,
+                                   estimated_numpy_seconds, loop_key, planned_loop)
     from dtctl.sim.scenario import build_run
 
     case, names, (engines, loops) = _testbed_plan()
     compiled = compile_model(analysis("flexlink-testbed"))
-    planned = []
+    planned, observed = [], []
     for name in names:
         spec = build_run(case, analysis("flexlink-testbed"), compiled, name, record=False)
-        if spec.observer is not None:
-            assert engines[name] == "auto" and loops[name] is None, name
-        elif spec.plant == "testbed":
-            # alone, below auto's bound: auto would take numpy for it ...
-            assert estimated_numpy_seconds(spec) < AUTO_SECONDS and choose_engine(spec, compiled, "auto") == "numpy", name
-            # ... together with the board's other runs it goes to the board's loop
+        if spec.plant != "testbed":
+            continue
+        alone = estimated_numpy_seconds(spec)
+        if _observer_model(spec) is not None:
+            # alone, below the observer loop's JIT: auto would take numpy for it ...
+            assert alone < OBSERVER_AUTO_SECONDS and choose_engine(spec, compiled, "auto") == "numpy", name
+            # ... with the other runs of the same observer model it goes to that model's loop, not the board's plain one
+            assert engines[name] == "numba" and loops[name] == planned_loop(spec) != loop_key(spec), name
+            observed.append((alone, loops[name]))
+        else:  # no observer, or type: filter (no prediction: the plain loop runs it)
+            assert alone < AUTO_SECONDS and choose_engine(spec, compiled, "auto") == "numpy", name
             assert engines[name] == "numba" and loops[name] == loop_key(spec), name
-            planned.append(estimated_numpy_seconds(spec))
+            planned.append(alone)
     assert len(planned) >= 2 and sum(planned) > GROUP_SECONDS
+    # the shipped case's six observer runs (EKF, joint EKF, Luenberger) share one prediction model, hence one loop
+    assert len(observed) == 6 and len({loop for _, loop in observed}) == 1
+    assert sum(alone for alone, _ in observed) > OBSERVER_AUTO_SECONDS
+
+
+def test_one_observer_run_alone_keeps_auto(cold):
+    # fig6.9-luenberger alone (about 3 s on numpy) is worth less than its loop's JIT: auto decides, and takes numpy
+    from dtctl.numeric.compile import compile_model
+    from dtctl.sim.backend import plan_engines
+
+    case, result = loaded("flexlink-testbed"), analysis("flexlink-testbed")
+    engines, loops = plan_engines(case, result, compile_model(result), ["fig6.9-luenberger", "fig6.9-joint"])
+    assert engines == {"fig6.9-luenberger": "auto", "fig6.9-joint": "auto"} and set(loops.values()) == {None}
 
 
 def test_a_short_horizon_keeps_auto():

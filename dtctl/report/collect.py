@@ -444,8 +444,12 @@ def _cost(case: Case, name: str) -> float:
 
 
 def _loop_group(case: Case, name: str):
-    """The ``plant_case`` a scenario runs on (one more compiled loop per plant), or None for the case's own model."""
-    return case.spec.scenarios[name].plant_case
+    """The compiled loop a scenario runs on, as far as the case tells it: its ``plant_case`` (one more loop per plant,
+    None for the case's own model) and whether its observer predicts (one more loop per observer model:
+    :func:`dtctl.sim.backend.planned_loop`; an observer of ``type: filter`` runs on the plain loop)."""
+    scenario = case.spec.scenarios[name]
+    observer = getattr(scenario, "observer", None)
+    return scenario.plant_case, getattr(observer, "type", None) in OBSERVER_COST
 
 
 GROUPED_IMBALANCE = 1.5
@@ -466,10 +470,10 @@ def _balanced(case: Case, units, count: int) -> list:
 def _tasks(cases, scenarios, jobs: int) -> list[tuple[float, Case, tuple]]:
     """(cost, case, scenario names) per task, longest first: each case's runs in at most ``jobs`` balanced parts.
 
-    When a case's runs use at least as many ``plant_case`` plants as there are
-    parts, the runs of a plant stay in one part (each plant's compiled loop is
-    then compiled, or loaded from the disk cache, by one worker only), unless
-    that unbalances the parts by more than :data:`GROUPED_IMBALANCE`.
+    When a case's runs use at least as many compiled loops (``plant_case`` plants,
+    observer models: :func:`_loop_group`) as there are parts, the runs of a loop stay
+    in one part (each loop is then compiled, or loaded from the disk cache, by one
+    worker only), unless that unbalances the parts by more than :data:`GROUPED_IMBALANCE`.
     """
     tasks = []
     for case in cases:

@@ -77,13 +77,17 @@ def _loop_built(spec: RunSpec, compiled) -> bool:
     """Whether the compiled loop of ``spec`` is already in ``compiled.built``, without importing numba.
 
     A kernel module that was never imported has built nothing: the test-bed kernel's key is
-    :func:`dtctl.sim.testbed_kernel.kernel_key`, the case's kernel :func:`dtctl.sim.kernel.cached_kernel`.
+    :func:`dtctl.sim.testbed_kernel.kernel_key`; the case's kernel (:func:`dtctl.sim.kernel.cached_kernel`)
+    holds one loop per ``plant_case`` plant and observer model, and only the spec's own loop counts
+    (:meth:`dtctl.sim.kernel.Kernel.has_loop`): another loop of the case being compiled does not make
+    this one free.
     """
     if spec.plant == "testbed":
         module = sys.modules.get("dtctl.sim.testbed_kernel")
         return module is not None and module.kernel_key(_board_dtype(spec), _observer_model(spec)) in compiled.built
     module = sys.modules.get("dtctl.sim.kernel")
-    return module is not None and module.cached_kernel(compiled) is not None
+    kernel = module.cached_kernel(compiled) if module is not None else None
+    return kernel is not None and kernel.has_loop(plant_model=getattr(spec, "plant_model", None), observer_model=_observer_model(spec))
 
 
 def _board_dtype(spec: RunSpec):
@@ -283,8 +287,10 @@ def plan_engines(case, analysis, compiled, names, *, steps: int | None = None) -
     (:func:`estimated_numpy_seconds`) over all of them exceeds :data:`GROUP_SECONDS`, they
     all get ``"numba"`` (the loop is then compiled once, or loaded from the disk cache in
     under a second); when the loop's machine code is in the disk cache (:func:`loop_cached`)
-    the bound is :data:`CACHED_LOAD_SECONDS` instead.  Observer runs (a loop per observer model) and the plants the kernel
-    does not cover keep ``"auto"``.  The engines agree to rounding (docs/speed.md).
+    the bound is :data:`CACHED_LOAD_SECONDS` instead.  The runs of an observer with a prediction model make a group
+    of their own per observer model (:func:`planned_loop`: that loop carries the observer's code), judged against
+    :data:`OBSERVER_AUTO_SECONDS`, its JIT.  The plants the kernel does not cover keep ``"auto"``.  The engines
+    agree to rounding (docs/speed.md).
 
     Parameters
     ----------
@@ -301,7 +307,7 @@ def plan_engines(case, analysis, compiled, names, *, steps: int | None = None) -
     Returns
     -------
     (dict, dict)
-        Scenario name -> ``"numba"`` or ``"auto"``; scenario name -> :func:`loop_key` of the
+        Scenario name -> ``"numba"`` or ``"auto"``; scenario name -> :func:`planned_loop` of the
         scenarios sent to a loop (None for the others).
     """
     from dtctl.sim.scenario import build_run
@@ -315,16 +321,26 @@ def plan_engines(case, analysis, compiled, names, *, steps: int | None = None) -
     groups: dict = {}
     for name in names:
         spec = specs[name] if specs is not None else build_run(case, analysis, compiled, name, record=False)
-        if kernel_supports(spec) and getattr(spec, "observer", None) is None:
+        if kernel_supports(spec):
             seconds = estimated_numpy_seconds(spec) * (steps / max(spec.steps, 1) if steps is not None else 1.0)
-            groups.setdefault(loop_key(spec), []).append((name, seconds, spec))
+            groups.setdefault(planned_loop(spec), []).append((name, seconds, spec))
     for key, members in groups.items():
         total = sum(seconds for _, seconds, _ in members)
-        # the loop's JIT (GROUP_SECONDS), or its load when its machine code is on disk (CACHED_LOAD_SECONDS)
-        if total > GROUP_SECONDS or (total > CACHED_LOAD_SECONDS and loop_cached(members[0][2], compiled)):
+        # the loop's JIT (GROUP_SECONDS; OBSERVER_AUTO_SECONDS for an observer's loop), or its load when its
+        # machine code is on disk (CACHED_LOAD_SECONDS)
+        bound = GROUP_SECONDS if _observer_model(members[0][2]) is None else OBSERVER_AUTO_SECONDS
+        if total > bound or (total > CACHED_LOAD_SECONDS and loop_cached(members[0][2], compiled)):
             engines.update((name, "numba") for name, _, _ in members)
             loops.update((name, key) for name, _, _ in members)
     return engines, loops
+
+
+def planned_loop(spec: RunSpec) -> tuple:
+    """The compiled loop that runs ``spec``, as :func:`plan_engines` groups the scenarios: :func:`loop_key`, and for
+    an observer with a prediction model that model's key too (one more loop per observer model, whatever the
+    observer's type: the EKF, the joint EKF and the Luenberger observer of one model share it)."""
+    observer = _observer_model(spec)
+    return loop_key(spec) if observer is None else (loop_key(spec), "observer", observer.key)
 
 
 def run(spec: RunSpec, analysis, compiled, reference_values, *, engine: str = "auto", progress=None) -> tuple[BatchResult, str]:
@@ -367,7 +383,7 @@ def run(spec: RunSpec, analysis, compiled, reference_values, *, engine: str = "a
         from dtctl.sim.kernel import compile_kernel, run_batch_compiled
 
         try:
-            kernel = compile_kernel(analysis, compiled)
+            kernel = compile_kernel(analysis, compiled, serial=False)  # the spec's own loop only (run_batch_compiled)
         except NotImplementedError:
             if engine == "numba":
                 raise

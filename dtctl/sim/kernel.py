@@ -378,6 +378,19 @@ class Kernel:
     _dispatchers: dict = field(default_factory=dict, repr=False, compare=False)
     _bindings: dict = field(default_factory=dict, repr=False, compare=False)
 
+    @staticmethod
+    def _key(parallel: bool, plant_model, observer_model):
+        key = "parallel" if parallel else "serial"
+        if plant_model is not None:
+            key = (key, plant_model.file, tuple(plant_model.view_index), plant_model.state_names)
+        if observer_model is not None:
+            key = (key, "observer", *observer_model.key)
+        return key
+
+    def has_loop(self, parallel: bool = False, plant_model=None, observer_model=None) -> bool:
+        """Whether :meth:`loop` with these arguments is already compiled (or loaded) in this process: no JIT is started."""
+        return self._key(parallel, plant_model, observer_model) in self._loops
+
     def loop(self, parallel: bool = False, plant_model=None, observer_model=None):
         """The compiled loop (serial, or with ``prange`` over the runs), compiled on first use.
 
@@ -395,11 +408,7 @@ class Kernel:
         -------
         numba dispatcher
         """
-        key = "parallel" if parallel else "serial"
-        if plant_model is not None:
-            key = (key, plant_model.file, tuple(plant_model.view_index), plant_model.state_names)
-        if observer_model is not None:
-            key = (key, "observer", *observer_model.key)
+        key = self._key(parallel, plant_model, observer_model)
         if key not in self._loops:
             start = time.perf_counter()
             plant_fns, m = None, self.n
@@ -441,7 +450,7 @@ def cached_kernel(compiled) -> Kernel | None:
     return compiled.built.get("kernel")
 
 
-def compile_kernel(analysis, compiled, *, parallel: bool = False) -> Kernel:
+def compile_kernel(analysis, compiled, *, parallel: bool = False, serial: bool = True) -> Kernel:
     """The compiled closed loop of an analyzed case, generated once per CompiledModel (kept in ``compiled.built``).
 
     Parameters
@@ -451,12 +460,17 @@ def compile_kernel(analysis, compiled, *, parallel: bool = False) -> Kernel:
         ``compile_model(analysis)``: the value order and sizes.
     parallel : bool, optional
         Also compile the multi-threaded loop now (otherwise on first use).
+    serial : bool, optional
+        Compile the case's own serial loop now (the default: a sweep's cost model reads its
+        ``jit_seconds``).  False: every loop on first use (:meth:`Kernel.loop`, as
+        :func:`run_batch_compiled` asks for it), so that a run of a ``plant_case`` plant or
+        with an observer compiles only its own loop (``dtctl.sim.backend.run``).
 
     Returns
     -------
     Kernel
-        With ``codegen_seconds`` (sympy cse and printing) and
-        ``jit_seconds["serial"]`` (numba compilation of the scalar functions
+        With ``codegen_seconds`` (sympy cse and printing) and, once the serial loop is
+        compiled, ``jit_seconds["serial"]`` (numba compilation of the scalar functions
         and the loop, forced by a warm-up call on a dummy run) measured.
 
     Raises
@@ -484,8 +498,9 @@ def compile_kernel(analysis, compiled, *, parallel: bool = False) -> Kernel:
         )
         # the scalar functions are compiled with the loop that calls them (numba compiles lazily)
         kernel._dispatchers.update({name: numba.njit(**_CALLEE_OPTIONS)(f.function) for name, f in law_functions(functions, kernel.affine).items()})
-        kernel.loop(parallel=False)
         compiled.built["kernel"] = kernel
+    if serial:
+        kernel.loop(parallel=False)
     if parallel:
         kernel.loop(parallel=True)
     return kernel
