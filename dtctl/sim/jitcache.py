@@ -39,10 +39,8 @@ import inspect
 import io
 import math
 import os
-import pickletools
 import shutil
 import sys
-import tempfile
 import textwrap
 import types
 from pathlib import Path
@@ -285,6 +283,8 @@ def _digest(modules: dict) -> str:
 
 def _write(folder: Path, modules: dict) -> None:
     """Create ``folder`` with the modules, atomically: a temporary directory renamed into place."""
+    import tempfile
+
     from dtctl.io import atomic_write_text
 
     folder.parent.mkdir(parents=True, exist_ok=True)
@@ -326,6 +326,8 @@ def _check_pickles(data: bytes, count: int) -> None:
     ValueError
         When ``data`` is not ``count`` complete pickles.
     """
+    import pickletools  # here: dtctl analyze imports this module (the cache directory) and never checks a pickle
+
     stream = io.BytesIO(data)
     for _ in range(count):
         for opcode, _arg, _pos in pickletools.genops(stream):

@@ -6,7 +6,6 @@ renders them.
 from __future__ import annotations
 
 from functools import lru_cache
-from importlib import resources
 
 CASE_TEMPLATES = ("discrete", "continuous", "mechanics", "io")
 """The templates of ``dtctl case new --template``."""
@@ -26,6 +25,8 @@ def case_template(kind: str, name: str | None = None) -> str:
     str
         A YAML case file that analyzes and simulates as written.
     """
+    from importlib import resources  # here: every dtctl command imports this module (the CLI's choices)
+
     if kind not in CASE_TEMPLATES:
         raise ValueError(f"template '{kind}': expected one of {', '.join(CASE_TEMPLATES)}")
     text = resources.files(__name__).joinpath("cases", f"{kind}.yaml").read_text(encoding="utf-8")
