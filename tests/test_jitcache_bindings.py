@@ -70,3 +70,44 @@ def test_another_cache_directory_shares_nothing(tmp_path, monkeypatch):
     b = Path(_loop(7.0).dtctl_cache_path)
     assert sys.modules[f"_dtctl_kernel_{b.name}.b0"] is not sys.modules[f"_dtctl_kernel_{a.name}.b0"]
     assert Path(sys.modules[f"_dtctl_kernel_{b.name}.b0"].__file__).parent == b
+
+
+CHILD = r"""
+import json, sys
+import numpy as np
+sys.path.insert(0, sys.argv[1])
+from test_jitcache_bindings import VALUES, _loop
+second = _loop(3.0)  # this process never imports the first loop's package
+out = np.zeros(1)
+ok = bool(second(VALUES, out))
+print(json.dumps({"ok": ok, "out": float(out[0]), "hits": sum(second.stats.cache_hits.values()),
+                  "misses": sum(second.stats.cache_misses.values()),
+                  "first_package": [n for n in sys.modules if n.startswith("_dtctl_kernel_") and n.endswith(".b0")]}))
+"""
+
+
+def test_a_loop_that_shared_a_binding_loads_alone_in_another_process(tmp_path, monkeypatch):
+    """numba's cached data of the second loop names the first loop's binding package (shared in the compiling
+    process); another process that loads only the second loop finds that package in the cache folder
+    (``jitcache._KernelPackages``) instead of failing to unpickle it and compiling in memory on every call."""
+    import json
+    import os
+    import subprocess
+
+    monkeypatch.setenv("DTCTL_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.delenv("DTCTL_NO_DISK_CACHE", raising=False)
+    _fresh_process(monkeypatch)
+    first, second = _loop(2.0), _loop(3.0)
+    out = np.zeros(1)
+    assert first(VALUES, out) and second(VALUES, out)  # both compiled here, the second with the first's binding module
+    a, b = Path(first.dtctl_cache_path), Path(second.dtctl_cache_path)
+    env = {**os.environ, "DTCTL_CACHE_DIR": str(tmp_path / "cache")}
+    for _ in range(2):  # the first load, then again: nothing was compiled in memory in between
+        done = subprocess.run([sys.executable, "-c", CHILD, str(Path(__file__).parent)], env=env, capture_output=True, text=True,
+                              timeout=300)
+        assert done.returncode == 0, done.stderr[-2000:]
+        child = json.loads(done.stdout.splitlines()[-1])
+        assert child["ok"] and child["out"] == 9.75
+        assert child["hits"] == 1 and child["misses"] == 0  # loaded from the disk cache, not compiled
+        # the data named the first loop's package: the child imported it from the cache folder, beside its own
+        assert sorted(child["first_package"]) == sorted([f"_dtctl_kernel_{a.name}.b0", f"_dtctl_kernel_{b.name}.b0"])

@@ -338,7 +338,38 @@ def _check_pickles(data: bytes, count: int) -> None:
         raise ValueError("data after the pickles")
 
 
+class _KernelPackages:
+    """A :data:`sys.meta_path` finder of the cache's kernel packages: ``_dtctl_kernel_<digest>`` is
+    ``<cache>/kernels/<digest>/`` (when that folder holds its ``__init__.py``).
+
+    A loop compiled in a process where it shared a binding module with an earlier loop
+    (:func:`_share_bindings`) has numba's cached data naming the *earlier* loop's package
+    (``_dtctl_kernel_<other>.b0``).  A later process that loads only this loop has never
+    imported that package: without this finder unpickling the data fails
+    (``ModuleNotFoundError``), and the kernel compiled the loop in memory on every call
+    (flexlink-m1's ``plant_case`` loops alone: 7-10 CPU s instead of a load of about 1 s).
+    With it the name is found where :func:`disk_cached` keeps it, in the current cache.
+    """
+
+    def find_spec(self, fullname, path=None, target=None):
+        prefix = "_dtctl_kernel_"
+        digest = fullname[len(prefix):]
+        if not fullname.startswith(prefix) or len(digest) != 64 or digest.strip("0123456789abcdef"):
+            return None
+        init = cache_dir() / _KERNELS / digest / "__init__.py"
+        if not init.is_file():
+            return None
+        return importlib.util.spec_from_file_location(fullname, init, submodule_search_locations=[str(init.parent)])
+
+
+def _find_kernel_packages() -> None:
+    """Install :class:`_KernelPackages` once per process."""
+    if not any(isinstance(finder, _KernelPackages) for finder in sys.meta_path):
+        sys.meta_path.append(_KernelPackages())
+
+
 def _import(folder: Path, package: str):
+    _find_kernel_packages()
     if package in sys.modules:
         return importlib.import_module(f"{package}.loop")
     spec = importlib.util.spec_from_file_location(package, folder / "__init__.py", submodule_search_locations=[str(folder)])
