@@ -140,7 +140,7 @@ def one_state(tmp_path_factory):
     return path
 
 
-def test_the_cached_kernel_is_bit_for_bit_the_in_memory_one_and_a_second_process_compiles_nothing(one_state, tmp_path, monkeypatch):
+def test_the_cached_kernel_is_bit_for_bit_the_in_memory_one_and_a_second_process_compiles_nothing(one_state, tmp_path, monkeypatch, capsys):
     from dtctl.analysis import analyze
     from dtctl.case.loader import load_case
     from dtctl.numeric.compile import compile_model
@@ -155,8 +155,14 @@ def test_the_cached_kernel_is_bit_for_bit_the_in_memory_one_and_a_second_process
     for mode in ("disk", "memory"):
         if mode == "memory":  # the disk cache fails to load in the warm-up: Kernel.loop compiles in memory
             monkeypatch.setattr("dtctl.sim.kernel.disk_cached", _failing_loader)
+        capsys.readouterr()
         compiled = compile_model(analysis)
         kernel = compile_kernel(analysis, compiled)
+        said = capsys.readouterr().err
+        if mode == "memory":  # and says so, once, with the error: a loop that cannot be loaded is compiled on every call
+            assert said.count("cannot load the compiled loop") == 1 and "RuntimeError: cannot load the cached kernel" in said
+        else:
+            assert "cannot load" not in said
         spec = build_run(case, analysis, compiled, "adaptive")
         runs[mode] = (run_batch_compiled(spec, kernel, reference_function(case, spec)), getattr(kernel.loop(), "dtctl_cache_path", None))
     (disk, path), (memory, no_path) = runs["disk"], runs["memory"]

@@ -601,6 +601,39 @@ def cache_lock(name: str, wait: bool = True, timeout: float | None = None) -> Ca
     return CacheLock(name, wait, timeout)
 
 
+def in_memory(loop, error: Exception):
+    """The in-memory loop to compile when the disk-cached ``loop`` failed to load (``loop.dtctl_in_memory``).
+
+    Writes one line on stderr naming the error, except for :class:`LockTimeout` (already
+    reported by the lock): a loop that cannot be loaded is compiled on every call, which a
+    user should hear of (the cause of session 9's 7-10 s warm runs stayed silent).
+
+    Parameters
+    ----------
+    loop : numba dispatcher
+        As :func:`disk_cached` returned it.
+    error : Exception
+        What the first call raised.
+
+    Returns
+    -------
+    numba dispatcher
+
+    Raises
+    ------
+    Exception
+        ``error`` itself, when ``loop`` has no in-memory twin (it is not a disk-cached loop).
+    """
+    fallback = getattr(loop, "dtctl_in_memory", None)
+    if fallback is None:
+        raise error
+    if not isinstance(error, LockTimeout):
+        where = getattr(loop, "dtctl_cache_path", "the kernel cache")
+        print(f"dtctl: cannot load the compiled loop in {where} ({type(error).__name__}: {error}); compiling it in memory, "
+              "which is not kept (`dtctl cache clear` starts the cache afresh)", file=sys.stderr)
+    return fallback
+
+
 def first_call_lock(dispatcher, wait: bool = True, timeout: float | None = None) -> CacheLock:
     """The lock to hold around the first call (the compilation, or the load) of a disk-cached kernel.
 

@@ -82,7 +82,7 @@ from dtctl.sim.codegen import _filler, generate_functions, generate_plant_functi
 from dtctl.sim.engine import BatchResult, RunSpec, Trajectories, recording_interval
 from dtctl.sim.estimators import check_projection, rls_init, rls_weight
 from dtctl.sim import registry
-from dtctl.sim.jitcache import disk_cached, first_call_lock
+from dtctl.sim.jitcache import disk_cached, first_call_lock, in_memory
 from dtctl.sim.observer import KERNEL_KINDS, kernel_observer
 from dtctl.sim.step import numba_backend
 from dtctl.sim.step.constants import DIVERGENCE_BOUND, PROGRESS_EVERY, REFERENCE_WINDOW, STEADY_STATE_FRACTION
@@ -431,10 +431,8 @@ class Kernel:
             try:
                 with first_call_lock(compiled_loop):  # another process compiling the same loop: wait, then load its code
                     _warm_up(self, compiled_loop, m, plant_values)
-            except Exception:
-                if not hasattr(compiled_loop, "dtctl_in_memory"):
-                    raise
-                compiled_loop = compiled_loop.dtctl_in_memory  # the disk cache failed to load: compile in memory
+            except Exception as error:  # noqa: BLE001 - the disk cache failed to load: compile in memory
+                compiled_loop = in_memory(compiled_loop, error)
                 _warm_up(self, compiled_loop, m, plant_values)
             self.jit_seconds[key if isinstance(key, str) else " ".join(str(part) for part in key)] = time.perf_counter() - start
             self._loops[key] = compiled_loop

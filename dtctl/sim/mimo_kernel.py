@@ -443,15 +443,13 @@ def compile_mimo_kernel(analysis, compiled: MimoCompiled) -> MimoKernel:
     dispatchers = {name: numba.njit(**_JIT_OPTIONS)(f.function) for name, f in functions.items()}
     start = time.perf_counter()
     loop = _make_loop(dispatchers, compiled.n, compiled.m, compiled.unknown_index.size, compiled.regressor_rows, int(compiled.degrees.sum()))
-    from dtctl.sim.jitcache import first_call_lock
+    from dtctl.sim.jitcache import first_call_lock, in_memory
 
     try:
         with first_call_lock(loop):  # another process compiling the same loop: wait, then load its code
             _warm_up(compiled, loop)
-    except Exception:
-        if not hasattr(loop, "dtctl_in_memory"):
-            raise
-        loop = loop.dtctl_in_memory  # the disk cache failed to load: compile in memory
+    except Exception as error:  # noqa: BLE001 - the disk cache failed to load: compile in memory
+        loop = in_memory(loop, error)
         _warm_up(compiled, loop)
     kernel = MimoKernel(loop=loop, sources={name: f.source for name, f in functions.items()}, codegen_seconds=codegen,
                         jit_seconds=time.perf_counter() - start)

@@ -29,7 +29,7 @@ from dtctl.sim import registry
 from dtctl.sim.codegen import _filler, generate_functions
 from dtctl.sim.engine import BatchResult, RunSpec, Trajectories, recording_interval
 from dtctl.sim.estimators import check_projection, rls_init, rls_weight
-from dtctl.sim.jitcache import disk_cached, first_call_lock
+from dtctl.sim.jitcache import disk_cached, first_call_lock, in_memory
 from dtctl.sim.kernel import _CALLEE_OPTIONS, _JIT_OPTIONS, _loop_calls, _reference_table, law_functions, unused_prediction  # the kernel's numba options and windows
 from dtctl.sim.observer import kernel_observer
 from dtctl.sim.step import numba_backend
@@ -425,10 +425,8 @@ def _compiled_loop(kernel: TestbedKernel, window, fixed, state, rec):
     try:
         with first_call_lock(loop):  # another process compiling the same loop: wait, then load its code
             loop(0, 0, *window, *fixed, *copies, *rec)
-    except Exception:
-        if not hasattr(loop, "dtctl_in_memory"):
-            raise
-        loop = kernel._loop[0] = loop.dtctl_in_memory  # the disk cache failed to load: compile in memory
+    except Exception as error:  # noqa: BLE001 - the disk cache failed to load: compile in memory
+        loop = kernel._loop[0] = in_memory(loop, error)
         loop(0, 0, *window, *fixed, *copies, *rec)
     kernel.timings["jit_seconds"] = time.perf_counter() - start
     return loop
