@@ -605,8 +605,8 @@ def in_memory(loop, error: Exception):
     """The in-memory loop to compile when the disk-cached ``loop`` failed to load (``loop.dtctl_in_memory``).
 
     Writes one line on stderr naming the error, except for :class:`LockTimeout` (already
-    reported by the lock): a loop that cannot be loaded is compiled on every call, which a
-    user should hear of (the cause of session 9's 7-10 s warm runs stayed silent).
+    reported by the lock): a loop that cannot be loaded is compiled again on every call,
+    which a user should hear of rather than find in the timings (docs/speed.md, "Session 9").
 
     Parameters
     ----------
