@@ -1,9 +1,10 @@
 """`dtctl simulate` plans its engines per compiled loop (dtctl.sim.backend.plan_engines).
 
 ``auto`` alone judges one run against a cold JIT, so each short test-bed run would stay on numpy;
-``plan_engines`` judges the runs one loop covers together (the observer runs of one prediction model
-make a loop of their own), for a report task and for ``dtctl simulate`` of several scenarios alike.  Nothing here compiles a kernel: the CLI test
-replaces the runs by numpy runs of 5 steps and records the engine each was asked for.
+``plan_engines`` judges the runs one loop covers together (the observer runs of one prediction
+model make a loop of their own), for a report task and for ``dtctl simulate`` of several scenarios
+alike.  Nothing here compiles a kernel: the CLI test replaces the runs by numpy runs of 5 steps and
+records the engine each was asked for.
 """
 
 from __future__ import annotations
