@@ -245,8 +245,7 @@ def _loop_alias(spec: RunSpec, compiled) -> str | None:
 
     if compiled is None or not disk_cache_enabled() or not kernel_supports(spec):
         return None
-    observer = _observer_model(spec)
-    key = (loop_key(spec), None if observer is None else observer.key)
+    key = planned_loop(spec)  # one alias per compiled loop, as plan_engines groups the runs
     aliases = compiled.built.setdefault("loop_aliases", {})
     if key not in aliases:
         identity = loop_identity(spec, compiled)
