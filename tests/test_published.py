@@ -126,7 +126,7 @@ def test_report_fails_on_a_check_expected_to_hold(tmp_path):
     wrong = CH5_CHECKS + "    - {scenario: fig5.1, metric: max_input, published: 2.0, rel: 0.1}\n"
     done = _report(tmp_path, _ch5_with(tmp_path, wrong))
     assert done.exit_code == 1, done.output
-    message = done.stderr.strip()
+    message = "\n".join(line for line in done.stderr.splitlines() if not line.startswith("dtctl report ["))  # not the progress
     # names the case, the check, dtctl's value, the published one and the tolerance
     assert message.startswith("ch5-io: published check 3 (fig5.1: max_input) does not hold: dtctl 5.5715")
     assert "published 2, tolerance rel 0.1" in message

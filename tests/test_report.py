@@ -15,13 +15,33 @@ from dtctl.cli.main import cli
 
 
 @pytest.fixture(scope="module")
-def reports(tmp_path_factory):
+def report_run(tmp_path_factory):
+    """(folder, stderr) of a two-case report, run on the CPUs available (two worker tasks here)."""
     out = tmp_path_factory.mktemp("reports")
     result = CliRunner().invoke(
-        cli, ["report", str(CASES / "flexlink.yaml"), str(CASES / "ch3-partial.yaml"), "--scenario", "fig4.5", "--scenario", "adaptive", "--out", str(out)]
+        cli, ["report", str(CASES / "flexlink.yaml"), str(CASES / "ch3-partial.yaml"), "--scenario", "fig4.5", "--scenario", "adaptive", "--out", str(out),
+              "--jobs", "2"]
     )
     assert result.exit_code == 0, result.output
-    return out
+    return out, result.stderr
+
+
+@pytest.fixture(scope="module")
+def reports(report_run):
+    return report_run[0]
+
+
+def test_progress_lines_on_stderr(report_run):
+    """One line per case analysed and per worker task, counted up to the total; the HTML paths stay on stdout."""
+    lines = report_run[1].splitlines()
+    found = [re.fullmatch(r"dtctl report \[ *(\d+)/(\d+), +([\d.]+) s\] (\S+): (.*)", line) for line in lines]
+    assert all(found), lines
+    assert [int(m.group(1)) for m in found] == list(range(1, len(found) + 1))
+    assert {int(m.group(2)) for m in found} == {len(found)} == {4}  # 2 cases + 1 task each (one scenario per case)
+    seconds = [float(m.group(3)) for m in found]
+    assert seconds == sorted(seconds)
+    said = {(m.group(4), m.group(5).split(" (")[0]) for m in found}
+    assert said == {("flexlink", "analyses"), ("ch3-partial", "analyses"), ("flexlink", "runs fig4.5"), ("ch3-partial", "runs adaptive")}
 
 
 def test_index_and_case_files(reports):
@@ -78,8 +98,12 @@ def test_runs_in_worker_processes_equal_the_runs_in_this_one():
 
     case = load_case(CASES / "ch3-partial.yaml")
     here = collect(case, ["adaptive", "nominal"], attraction=False)
-    (pooled,) = collect_many([case], ["adaptive", "nominal"], attraction=False, jobs=2)
+    steps = []
+    (pooled,) = collect_many([case], ["adaptive", "nominal"], attraction=False, jobs=2, progress=lambda *step: steps.append(step))
     assert pooled.runs == here.runs
+    assert [done for done, _, _ in steps] == [1, 2, 3] and {total for _, total, _ in steps} == {3}  # two tasks, one analysis
+    assert sorted(what.split(" (")[0] for _, _, what in steps) == ["ch3-partial: analyses", "ch3-partial: runs adaptive",
+                                                                   "ch3-partial: runs nominal"]
     assert set(pooled.run_figures) == {"adaptive", "nominal"}
     for name in here.signals:
         for column, values in here.signals[name].items():
@@ -144,3 +168,12 @@ def test_headless_chromium_renders_the_report(reports, tmp_path):
     ).stdout
     svgs = re.findall(r'<svg[^>]*width="([0-9.]+)pt"[^>]*height="([0-9.]+)pt"', dump)
     assert len(svgs) >= 3 and all(float(w) > 0 and float(h) > 0 for w, h in svgs)
+
+
+def test_progress_in_this_process_is_one_step_per_case():
+    from dtctl.case.loader import load_case
+    from dtctl.report.collect import collect_many
+
+    steps = []
+    collect_many([load_case(CASES / "ch3-partial.yaml")], ["adaptive"], attraction=False, jobs=1, progress=lambda *step: steps.append(step))
+    assert steps == [(1, 1, "ch3-partial: analyses and 1 run")]

@@ -222,7 +222,8 @@ def report(cases, out, scenarios, attraction, jobs):
         loaded = [load_case(path) for path in cases]
         check_scenario_names(loaded, list(scenarios), "--scenario")
         prepare_output_folder(out, create=False)
-        datas = collect_many(loaded, list(scenarios) or None, command=command, attraction=attraction, jobs=jobs)
+        datas = collect_many(loaded, list(scenarios) or None, command=command, attraction=attraction, jobs=jobs,
+                             progress=_report_progress())
         for written in write_reports(datas, out):
             click.echo(str(written))
         failures = [outcome.message(data.case.name, index) for data in datas for index, outcome in data.failed_checks]
@@ -231,6 +232,18 @@ def report(cases, out, scenarios, attraction, jobs):
             _fail("\n".join(failures), 1)
 
     run_guarded(action)
+
+
+def _report_progress():
+    """``dtctl report``'s progress: one line on stderr per case analysed and per batch of runs done, with the time so far."""
+    import time
+
+    start = time.monotonic()
+
+    def tell(done: int, total: int, what: str) -> None:
+        click.echo(f"dtctl report [{done:>{len(str(total))}}/{total}, {time.monotonic() - start:5.1f} s] {what}", err=True)
+
+    return tell
 
 
 @cli.group()

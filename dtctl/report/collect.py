@@ -508,6 +508,29 @@ def _spread(tasks: list, jobs: int) -> list:
     return out
 
 
+def _some_runs(names) -> str:
+    """``"runs a, b"``, or ``"12 runs (a, b, ..., l)"`` for a progress line."""
+    if len(names) <= 3:
+        return "runs " + ", ".join(names)
+    return f"{len(names)} runs ({names[0]}, {names[1]}, ..., {names[-1]})"
+
+
+class _Progress:
+    """:func:`collect_many`'s ``progress`` callback, counted and called under a lock (the runs' thread and this one)."""
+
+    def __init__(self, callback, total: int):
+        import threading
+
+        self.callback, self.total, self.done, self._lock = callback, total, 0, threading.Lock()
+
+    def __call__(self, what: str) -> None:
+        if self.callback is None:
+            return
+        with self._lock:
+            self.done += 1
+            self.callback(self.done, self.total, what)
+
+
 def default_jobs() -> int:
     """Worker processes for the runs: the CPUs this process may use."""
     try:
@@ -517,7 +540,7 @@ def default_jobs() -> int:
 
 
 def collect_many(cases, scenarios=None, command: str = "", attraction: bool = True, jobs: int | None = 1,
-                 timings: list | None = None) -> list[ReportData]:
+                 timings: list | None = None, progress=None) -> list[ReportData]:
     """:func:`collect` for several cases, the scenario runs spread over ``jobs`` processes.
 
     The runs go through the sweep's runner (:func:`dtctl.sweep.runners.make_runner`),
@@ -544,6 +567,12 @@ def collect_many(cases, scenarios=None, command: str = "", attraction: bool = Tr
         appended per worker task and one per case's analyses in this
         process (``benchmarks/bench_report.py --cold``); with ``jobs`` 1
         nothing is appended.
+    progress : callable, optional
+        ``progress(done, total, what)`` after each step: a case collected here
+        (``jobs`` 1), or a worker task's runs and a case's analyses (``total``
+        is then the tasks plus the cases).  Called from one thread at a time,
+        though not always the calling one (``dtctl report`` prints a line per
+        call on stderr).
 
     Returns
     -------
@@ -560,8 +589,13 @@ def collect_many(cases, scenarios=None, command: str = "", attraction: bool = Tr
     jobs = default_jobs() if jobs is None else max(1, int(jobs))
     from_files = all(Path(case.file).is_file() for case in cases)
     tasks = _tasks(cases, scenarios, jobs)
+    tell = _Progress(progress, len(cases))
     if jobs == 1 or len(tasks) <= 1 or not from_files:
-        return [collect(case, scenarios, command, attraction) for case in cases]
+        out = []
+        for case in cases:
+            out.append(collect(case, scenarios, command, attraction))
+            tell(f"{case.name}: analyses and {len(out[-1].runs)} run{'s' if len(out[-1].runs) != 1 else ''}")
+        return out
     # the runs consumed on a thread, so that the analyses proceed here meanwhile
     import threading
 
@@ -570,11 +604,15 @@ def collect_many(cases, scenarios=None, command: str = "", attraction: bool = Tr
     outcomes: list = []
     failure: list = []
     clock = PhaseClock()
+    tell.total += len(tasks)
     with make_runner(min(jobs, len(tasks))) as runner:
         def consume():
             try:
                 order = _spread(tasks, jobs)  # the tasks that start together: of different cases where possible
-                outcomes.extend(runner.map(_worker_task, None, [(case.file, case.sha256, names) for _, case, names in order]))
+                for outcome in runner.map(_worker_task, None, [(case.file, case.sha256, names) for _, case, names in order]):
+                    outcomes.append(outcome)
+                    file, names, _, (_, _, began, ended) = outcome
+                    tell(f"{Path(file).stem}: {_some_runs(names)} ({ended - began:.1f} s)")
             except BaseException as exc:  # noqa: BLE001 - re-raised in the calling thread
                 failure.append(exc)
 
@@ -586,6 +624,7 @@ def collect_many(cases, scenarios=None, command: str = "", attraction: bool = Tr
                 analyses.append(_analyses(case, case_checks, attraction))
                 full = analyses[-1][1]
                 regions.append(_region(case, full if full.jury is not None else None))
+            tell(f"{case.name}: analyses")
         # while the workers run: the model's equations typeset (cached), so that rendering after them is shorter
         from dtctl.report.html import Typesetter, typeset_model
 
