@@ -1,0 +1,68 @@
+"""`.ci/run`'s `step`: a step over its time limit fails with every Python thread's stack, leftovers are ended.
+
+The function is taken from the script itself and run by bash on small commands, with limits of
+a few seconds: what CI does with a test run or a report that hangs (instead of holding the
+run until an outer limit ends it without a word).
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+pytestmark = pytest.mark.skipif(not all(shutil.which(tool) for tool in ("bash", "setsid", "pgrep", "ps")),
+                                reason="needs bash, util-linux's setsid and procps (pgrep, ps)")
+
+
+def _step_function() -> str:
+    text = (ROOT / ".ci" / "run").read_text()
+    found = re.search(r"^step\(\) \{\n.*?^\}\n", text, re.S | re.M)
+    assert found, "no step() function in .ci/run"
+    return found.group(0)
+
+
+def _bash(script: str, tmp_path: Path) -> subprocess.CompletedProcess:
+    program = "set -euo pipefail\nexport PYTHONFAULTHANDLER=1\nWORK=\"$PWD\"\n" + _step_function() + script
+    return subprocess.run(["bash", "-c", program], cwd=tmp_path, capture_output=True, text=True, timeout=60)
+
+
+def test_a_step_that_succeeds_passes_its_output_through(tmp_path):
+    done = _bash(f"step 20 hello {sys.executable} -c \"print('made it')\"\necho after\n", tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "made it" in done.stdout and "== hello: done" in done.stdout and done.stdout.rstrip().endswith("after")
+
+
+def test_a_failing_step_stops_the_script_with_its_status(tmp_path):
+    done = _bash(f"step 20 failing {sys.executable} -c 'raise SystemExit(3)'\necho not reached\n", tmp_path)
+    assert done.returncode == 3
+    assert "ci: FAILED: 'failing' exited with status 3" in done.stderr and "not reached" not in done.stdout
+
+
+def test_a_hanging_step_is_stopped_with_the_stacks_of_its_threads(tmp_path):
+    hang = ("import threading, time\n"
+            "def waiting_for_a_worker():\n    time.sleep(60)\n"
+            "threading.Thread(target=waiting_for_a_worker).start()\n"
+            "time.sleep(60)\n")
+    (tmp_path / "hang.py").write_text(hang)
+    done = _bash(f"step 2 hanging {sys.executable} hang.py\necho not reached\n", tmp_path)
+    assert done.returncode == 124
+    assert "ci: FAILED: 'hanging' did not finish within 2 s" in done.stderr
+    assert "in waiting_for_a_worker" in done.stderr  # faulthandler: the other thread's stack too ...
+    assert 'File "' + str(tmp_path / "hang.py") + '", line 5 in <module>' in done.stderr  # ... and the main thread's, whole
+    assert "not reached" not in done.stdout
+
+
+def test_processes_left_behind_are_named_and_ended(tmp_path):
+    marker = tmp_path / "survived"
+    done = _bash(f"step 20 leaving bash -c '(sleep 3; touch {marker}) & echo parent done'\necho after\n", tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "processes left behind by 'leaving'" in done.stderr and "sleep 3" in done.stderr
+    subprocess.run(["sleep", "4"], check=True)
+    assert not marker.exists()  # the child was ended before it could write
