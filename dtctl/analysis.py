@@ -26,6 +26,7 @@ from dtctl.numeric.region import Interval, box_points, stability_interval
 from dtctl.symbolic.internal import InternalCoordinates, internal_coordinates
 from dtctl.symbolic.model import SymbolicModel
 from dtctl.symbolic.normal_form import NormalForm, normal_form
+from dtctl.symbolic import seeded
 from dtctl.symbolic.regressor import Regressor, regressor, regressor_refusal
 from dtctl.symbolic.relative_degree import RelativeDegree, relative_degree
 from dtctl.symbolic.zero_dynamics import ZeroDynamics, constant_values, zero_dynamics
@@ -444,8 +445,8 @@ def _jury(model: SymbolicModel, jacobian: sympy.Matrix, free: tuple) -> JuryAnal
     fixed = {s: sympy.Rational(repr(model.values[s])) for s in model.design if s not in free}
     fixed.update(constant_values(model))
     matrix = jacobian.xreplace(fixed).applyfunc(sympy.cancel)
-    polynomial = tuple(sympy.factor(c) for c in characteristic_polynomial(matrix))
-    conditions = tuple(sympy.factor(sympy.cancel(c)) for c in jury_conditions(list(polynomial)))
+    polynomial = tuple(seeded.factor(c) for c in characteristic_polynomial(matrix))  # repeatable, bounded (dtctl.symbolic.seeded)
+    conditions = tuple(seeded.factor(sympy.cancel(c)) for c in jury_conditions(list(polynomial)))
     labels = tuple(jury_condition_labels(len(polynomial) - 1))
     regions = {s.name: _region(model, conditions, s, free) for s in free}
     return JuryAnalysis(free, polynomial, conditions, labels, regions, "symbolic", note)

@@ -258,7 +258,10 @@ def _tidy_fast(expr):
 
 
 def _tidy(expr):
-    return sympy.collect(sympy.expand(sympy.trigsimp(sympy.expand(expr))), [sympy.Symbol("ML", real=True)])
+    from dtctl.symbolic.seeded import repeatable_random
+
+    with repeatable_random():  # trigsimp may factor: sympy's random choices, the same in every process
+        return sympy.collect(sympy.expand(sympy.trigsimp(sympy.expand(expr))), [sympy.Symbol("ML", real=True)])
 
 
 def _integrate_along(density, x, phis, rho, length, moments, link):

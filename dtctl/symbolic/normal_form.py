@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import sympy
 
-from dtctl.symbolic import dag
+from dtctl.symbolic import dag, seeded
 from dtctl.symbolic.coerce import ZERO, as_expr, substitute
 from dtctl.symbolic.model import SymbolicModel
 from dtctl.symbolic.probe import is_identically_zero
@@ -55,7 +55,7 @@ def tidy(expr: sympy.Expr) -> sympy.Expr:
     """
     expr = as_expr(expr)
     if expr.is_rational_function(*dag.free_symbols(expr)) and sympy.count_ops(expr) <= SIMPLIFY_OPS_LIMIT:  # = is_rational_function()
-        return sympy.factor(expr)
+        return seeded.factor(expr)  # repeatable and bounded: sympy draws Wang's evaluation points at random
     return expr
 
 

@@ -31,7 +31,7 @@ import numpy as np
 import sympy
 
 from dtctl.errors import BudgetError
-from dtctl.symbolic import dag
+from dtctl.symbolic import dag, seeded
 from dtctl.tolerances import Tolerances
 
 MODULUS = 2**61 - 1
@@ -297,7 +297,15 @@ def is_identically_zero(expr: sympy.Expr, center: dict, tolerances: Tolerances, 
             f"cannot decide whether {_shown(expr)} is identically zero: it has {ops} operations, over the "
             f"simplification budget of {budget.max_ops} (raise DTCTL_SYMBOLIC_OPS, or simplify the model)"
         )
-    return sympy.simplify(expr) == 0
+    return seeded.simplify(expr, fallback=lambda same: _out_of_time(same)) == 0  # repeatable, bounded
+
+
+def _out_of_time(expr):
+    """The fallback of the last simplification: say which expression could not be decided."""
+    raise BudgetError(
+        f"cannot decide whether {_shown(expr)} is identically zero: sympy.simplify ran out of time "
+        f"({seeded.ATTEMPTS} attempts of {seeded.ATTEMPT_SECONDS:g} s; simplify the model)"
+    )
 
 
 def _check_time(expr, started: float, budget: SymbolicBudget) -> None:

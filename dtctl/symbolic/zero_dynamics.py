@@ -23,6 +23,7 @@ import sympy
 from sympy.polys.matrices import DomainMatrix
 from sympy.polys.matrices.exceptions import DMNonInvertibleMatrixError
 
+from dtctl.symbolic import seeded
 from dtctl.symbolic.coerce import as_expr, substitute
 from dtctl.symbolic.exact import ExactPoint, NotRational
 from dtctl.symbolic.model import SymbolicModel
@@ -58,7 +59,7 @@ def bounded_simplify(expr, max_ops: int = SIMPLIFY_MAX_OPS):
     """
     expr = as_expr(expr)
     if sympy.count_ops(expr) <= max_ops:
-        return as_expr(sympy.simplify(expr))
+        return as_expr(seeded.simplify(expr))  # repeatable, bounded; sympy.cancel when out of time
     return as_expr(sympy.cancel(expr))
 
 
@@ -198,15 +199,16 @@ def nonlinear_zero_dynamics(model: SymbolicModel, form: NormalForm, eta):
     xi_rest = [substitute(x, rest) for x in form.xi]
     eta_rest = [substitute(e, rest) for e in eta]
     equations = [*(x - r for x, r in zip(form.xi, xi_rest)), *(e - r - s for e, r, s in zip(eta, eta_rest, eta_symbols))]
-    try:
-        solutions = sympy.solve(equations, list(model.states), dict=True)
+    try:  # repeatable and bounded (dtctl.symbolic.seeded): no q0 when out of time
+        solutions = seeded.bounded(lambda eqs: sympy.solve(eqs, list(model.states), dict=True), equations, lambda _: [])
     except (NotImplementedError, ValueError):
         return None, eta_symbols
     if len(solutions) != 1 or len(solutions[0]) != model.n:
         return None, eta_symbols
     state_of_eta = solutions[0]
     y_ahead = substitute(form.y_ahead, state_of_eta) - xi_rest[0]  # y(k+g) = y_e
-    u_solutions = sympy.solve(y_ahead, model.input, dict=True) if model.input in y_ahead.free_symbols else []
+    u_solutions = (seeded.bounded(lambda y: sympy.solve(y, model.input, dict=True), y_ahead, lambda _: [])
+                   if model.input in y_ahead.free_symbols else [])
     if len(u_solutions) != 1:
         return None, eta_symbols
     full = dict(state_of_eta)

@@ -47,6 +47,7 @@ import sympy
 from dtctl.numeric.attraction.certify import certify_map
 from dtctl.numeric.attraction.maps import exact
 from dtctl.numeric.attraction.result import AttractionResult, refusal
+from dtctl.symbolic import seeded
 
 MAX_INVERTED_STATES = 6
 """Phi is inverted with ``sympy.solve`` only up to this many states (nonlinear systems)."""
@@ -161,8 +162,12 @@ def _inverse(model, phi, z) -> dict:
     if model.n > MAX_INVERTED_STATES:
         raise _Refused(f"the coordinate change x -> (xi, eta) is nonlinear and n = {model.n} > "
                        f"{MAX_INVERTED_STATES}: not inverted symbolically")
-    try:
-        solutions = sympy.solve(equations, states, dict=True)
+    def out_of_time(_):
+        raise _Refused(f"the coordinate change x -> (xi, eta) could not be inverted symbolically within "
+                       f"{seeded.ATTEMPTS} attempts of {seeded.ATTEMPT_SECONDS:g} s")
+
+    try:  # repeatable and bounded (dtctl.symbolic.seeded)
+        solutions = seeded.bounded(lambda eqs: sympy.solve(eqs, states, dict=True), equations, out_of_time)
     except (NotImplementedError, ValueError) as exc:
         raise _Refused(f"the coordinate change x -> (xi, eta) could not be inverted symbolically ({exc})") from None
     if len(solutions) != 1 or len(solutions[0]) != model.n:

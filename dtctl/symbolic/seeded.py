@@ -1,0 +1,131 @@
+"""sympy's randomized algorithms, made repeatable and bounded in time.
+
+``sympy.factor`` factors a polynomial in several symbols by Wang's EEZ algorithm, whose
+evaluation points are drawn from ``sympy.core.random.rng``; sympy seeds that generator
+from the operating system when it is imported.  The factorization is unique, but its cost
+is not: flexlink-m1's A(x) (101 operations, seven symbols) takes 0.04 s for most seeds
+and more than 3 s for 4 seeds in 1000 (0, ..., 999); seed 236 ran for over 200 s without
+finishing.  One ``dtctl report`` or test process in a few hundred therefore hung in its
+analysis, at random, which is how a CI run of the shipped cases came to stall for 90
+minutes without a word (docs/speed.md, "Session 10").
+
+Here every call starts from the same seed (:data:`SEED`): a case costs the same in every
+process on every machine.  Where a timer can be set (the main thread, with ``SIGALRM`` not
+otherwise in use), an attempt that outlives :data:`ATTEMPT_SECONDS` is stopped and tried
+again from the next seed, :data:`ATTEMPTS` times; then the caller's fallback decides
+(an equal but unfactored form, or an error naming the expression).  Both limits are far
+from what the shipped cases need (0.04 s), so the result never depends on the machine's
+speed there; the generator's state is restored after each call.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+
+SEED = 0
+"""The seed of sympy's generator at the start of each first attempt."""
+
+ATTEMPT_SECONDS = 20.0
+"""Seconds an attempt may take before it is stopped and tried again from the next seed."""
+
+ATTEMPTS = 3
+"""Attempts (seeds ``SEED``, ``SEED + 1``, ...) before the fallback."""
+
+__all__ = ["ATTEMPTS", "ATTEMPT_SECONDS", "SEED", "OutOfTime", "bounded", "factor", "repeatable_random", "simplify"]
+
+
+class OutOfTime(BaseException):
+    """An attempt outlived its seconds (a BaseException: sympy's ``except Exception`` must not swallow it)."""
+
+
+@contextlib.contextmanager
+def repeatable_random(seed: int = SEED):
+    """sympy's random choices drawn from ``seed`` inside the block; the generator's state is restored after it.
+
+    Parameters
+    ----------
+    seed : int, optional
+    """
+    from sympy.core.random import rng
+
+    state = rng.getstate()
+    rng.seed(seed)
+    try:
+        yield
+    finally:
+        rng.setstate(state)
+
+
+def _timer_available() -> bool:
+    """Whether an interval timer may be set here: the main thread, SIGALRM at its default, no timer running."""
+    if not hasattr(signal, "setitimer") or threading.current_thread() is not threading.main_thread():
+        return False
+    return signal.getsignal(signal.SIGALRM) in (signal.SIG_DFL, None) and signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
+
+
+@contextlib.contextmanager
+def _deadline(seconds: float):
+    """Raise :class:`OutOfTime` in this (main) thread after ``seconds``; the handler and timer restored after."""
+
+    def expire(signum, frame):
+        raise OutOfTime
+
+    previous = signal.signal(signal.SIGALRM, expire)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+def bounded(function, expr, fallback, *, attempts: int | None = None, seconds: float | None = None):
+    """``function(expr)`` with sympy's random choices seeded, each attempt bounded in time where a timer can be set.
+
+    Parameters
+    ----------
+    function : callable
+        A sympy function of one expression (``sympy.factor``, ``sympy.simplify``).
+    expr : sympy.Expr
+    fallback : callable
+        ``fallback(expr)`` is returned (or raises) when every attempt ran out of time.
+    attempts : int, optional
+        Default :data:`ATTEMPTS`.
+    seconds : float, optional
+        Per attempt; default :data:`ATTEMPT_SECONDS`.
+
+    Returns
+    -------
+    sympy.Expr
+        ``function(expr)``: the same result whichever attempt finished (factorizations are
+        unique), else ``fallback(expr)``.
+    """
+    attempts = ATTEMPTS if attempts is None else int(attempts)
+    seconds = ATTEMPT_SECONDS if seconds is None else float(seconds)
+    if not _timer_available():  # a worker thread, or a caller's own alarm: repeatable, not bounded
+        with repeatable_random(SEED):
+            return function(expr)
+    for attempt in range(attempts):
+        try:
+            with repeatable_random(SEED + attempt), _deadline(seconds):
+                return function(expr)
+        except OutOfTime:
+            continue
+    return fallback(expr)
+
+
+def factor(expr):
+    """``sympy.factor(expr)``, repeatable and bounded (:func:`bounded`); ``expr`` itself when out of time."""
+    import sympy
+
+    return bounded(sympy.factor, expr, lambda same: same)
+
+
+def simplify(expr, fallback=None):
+    """``sympy.simplify(expr)``, repeatable and bounded (:func:`bounded`); ``fallback(expr)`` when out of time
+    (default: ``sympy.cancel(expr)``, exact for rational functions)."""
+    import sympy
+
+    return bounded(sympy.simplify, expr, fallback or sympy.cancel)

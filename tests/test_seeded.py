@@ -1,0 +1,124 @@
+"""dtctl.symbolic.seeded: sympy's random choices repeatable, each attempt bounded in time.
+
+The phenomenon it guards against, on the expression it was found on: flexlink-m1's A(x)
+(y(k+2) with u = 0), which ``sympy.factor`` factors by Wang's algorithm from random
+evaluation points.  Measured with sympy 1.14 (1000 seeds, 0.04 s median): seeds 236, 507,
+693 and 735 took over 3 s, seed 236 over 200 s.  The tests below stop such attempts after
+a second or two, so none of them waits long.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+
+import pytest
+import sympy
+from conftest import CASES
+from sympy.core.random import rng
+
+from dtctl.case.loader import load_case
+from dtctl.errors import BudgetError
+from dtctl.symbolic import probe, seeded
+from dtctl.symbolic.coerce import ZERO, substitute
+from dtctl.symbolic.relative_degree import relative_degree
+from dtctl.tolerances import DEFAULT
+
+SLOW_SEED = 236  # with sympy 1.14: over 200 s on flexlink-m1's A(x)
+
+
+@pytest.fixture(scope="module")
+def unforced():
+    """flexlink-m1's y(k+2) at u = 0: what dtctl.symbolic.normal_form.tidy factors."""
+    model = load_case(CASES / "flexlink-m1.yaml").model
+    return substitute(relative_degree(model, DEFAULT).y_ahead, {model.input: ZERO})
+
+
+def _out_of_time(_):
+    return "out of time"
+
+
+def test_the_seed_decides_the_cost_of_factoring(unforced, monkeypatch):
+    if not sympy.__version__.startswith("1.14"):
+        pytest.skip(f"seed {SLOW_SEED} was found slow with sympy 1.14 (this is {sympy.__version__})")
+    monkeypatch.setattr(seeded, "SEED", SLOW_SEED)
+    assert seeded.bounded(sympy.factor, unforced, _out_of_time, attempts=1, seconds=2.0) == "out of time"
+    monkeypatch.setattr(seeded, "SEED", 0)
+    factored = seeded.bounded(sympy.factor, unforced, _out_of_time, attempts=1, seconds=10.0)
+    assert factored != "out of time" and sympy.cancel(factored - unforced) == 0  # equal as rational functions
+
+
+def test_an_attempt_out_of_time_is_tried_again_from_the_next_seed(unforced, monkeypatch):
+    if not sympy.__version__.startswith("1.14"):
+        pytest.skip(f"seed {SLOW_SEED} was found slow with sympy 1.14 (this is {sympy.__version__})")
+    monkeypatch.setattr(seeded, "SEED", SLOW_SEED)
+    started = time.monotonic()
+    again = seeded.bounded(sympy.factor, unforced, _out_of_time, attempts=2, seconds=2.0)
+    assert again != "out of time" and time.monotonic() - started < 12.0
+    monkeypatch.setattr(seeded, "SEED", 0)
+    assert again == seeded.factor(unforced)  # a factorization is unique: the same whichever seed finished
+
+
+def test_the_generator_is_left_as_it_was(unforced):
+    rng.seed(12345)
+    expected = [rng.random() for _ in range(3)]
+    rng.seed(12345)
+    seeded.factor(unforced)
+    assert [rng.random() for _ in range(3)] == expected
+
+
+def test_each_call_starts_from_the_same_seed():
+    x, y = sympy.symbols("x y")
+    drawn = []
+
+    def draw(expr):
+        drawn.append(rng.random())
+        return expr
+
+    rng.seed(1)
+    seeded.bounded(draw, x, _out_of_time)
+    rng.seed(2)
+    seeded.bounded(draw, y, _out_of_time)
+    assert drawn[0] == drawn[1]
+
+
+def test_no_timer_outside_the_main_thread_and_none_left_behind():
+    seen = {}
+
+    def run():
+        seen["value"] = seeded.bounded(lambda e: (signal.getitimer(signal.ITIMER_REAL), e), 1, _out_of_time)
+
+    worker = threading.Thread(target=run)
+    worker.start()
+    worker.join()
+    assert seen["value"] == ((0.0, 0.0), 1)  # no timer set from a worker thread (signals are the main thread's)
+    timed = seeded.bounded(lambda e: signal.getitimer(signal.ITIMER_REAL)[0], 1, _out_of_time, seconds=5.0)
+    assert 0.0 < timed <= 5.0  # the main thread: a timer during the attempt ...
+    assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0) and signal.getsignal(signal.SIGALRM) == signal.SIG_DFL  # ... none after
+
+
+def test_a_caller_s_own_alarm_is_left_alone():
+    def mine(signum, frame):
+        raise AssertionError("not expected to fire")
+
+    previous = signal.signal(signal.SIGALRM, mine)
+    try:
+        assert seeded.bounded(lambda e: signal.getitimer(signal.ITIMER_REAL), 1, _out_of_time) == (0.0, 0.0)
+        assert signal.getsignal(signal.SIGALRM) is mine
+    finally:
+        signal.signal(signal.SIGALRM, previous)
+
+
+def test_the_fallbacks_of_simplify_and_of_the_zero_test(monkeypatch):
+    def forever(expr):
+        while True:
+            time.sleep(0.01)
+
+    x = sympy.Symbol("x")
+    monkeypatch.setattr(sympy, "simplify", forever)
+    monkeypatch.setattr(seeded, "ATTEMPT_SECONDS", 0.2)
+    monkeypatch.setattr(seeded, "ATTEMPTS", 2)
+    assert seeded.simplify((x**2 - 1) / (x - 1)) == x + 1  # sympy.cancel, exact for rational functions
+    with pytest.raises(BudgetError, match=r"identically zero: sympy.simplify ran out of time \(2 attempts of 0.2 s"):
+        probe._out_of_time(x - x**2)
