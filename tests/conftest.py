@@ -27,6 +27,25 @@ except ImportError:  # hypothesis is a dev extra; modules that need it skip them
 ROOT = Path(__file__).resolve().parents[1]
 CASES = ROOT / "cases"
 
+SYMPY_SEED = 0
+
+
+@pytest.fixture(autouse=True)
+def _sympy_random_from_one_seed():
+    """sympy's random choices from one seed in every test, its generator's state restored after.
+
+    The tests' own ``sympy.simplify`` and ``sympy.factor`` oracles draw evaluation points from
+    ``sympy.core.random.rng``, which sympy seeds from the operating system: unseeded, one call in
+    a few hundred can run for minutes (dtctl/symbolic/seeded.py, which does the same for dtctl's
+    own calls).  With it a test costs the same in every run, on every machine.
+    """
+    from sympy.core.random import rng
+
+    state = rng.getstate()
+    rng.seed(SYMPY_SEED)
+    yield
+    rng.setstate(state)
+
 
 def case_path(name: str) -> Path:
     """Path of a shipped case file."""

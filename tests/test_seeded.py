@@ -122,3 +122,12 @@ def test_the_fallbacks_of_simplify_and_of_the_zero_test(monkeypatch):
     assert seeded.simplify((x**2 - 1) / (x - 1)) == x + 1  # sympy.cancel, exact for rational functions
     with pytest.raises(BudgetError, match=r"identically zero: sympy.simplify ran out of time \(2 attempts of 0.2 s"):
         probe._out_of_time(x - x**2)
+
+
+def test_every_test_starts_with_sympy_seeded():
+    """tests/conftest.py's autouse fixture: this test's first draw is the first draw of seed 0."""
+    import random
+
+    from conftest import SYMPY_SEED
+
+    assert rng.random() == random.Random(SYMPY_SEED).random()
