@@ -17,8 +17,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
-pytestmark = pytest.mark.skipif(not all(shutil.which(tool) for tool in ("bash", "setsid", "pgrep", "ps")),
-                                reason="needs bash, util-linux's setsid and procps (pgrep, ps)")
+pytestmark = pytest.mark.skipif(not all(shutil.which(tool) for tool in ("bash", "setsid", "ps")),
+                                reason="needs bash, util-linux's setsid and procps' ps")
 
 
 def _step_function() -> str:
@@ -66,3 +66,15 @@ def test_processes_left_behind_are_named_and_ended(tmp_path):
     assert "processes left behind by 'leaving'" in done.stderr and "sleep 3" in done.stderr
     subprocess.run(["sleep", "4"], check=True)
     assert not marker.exists()  # the child was ended before it could write
+
+
+def test_a_zombie_is_not_a_process_left_behind(tmp_path):
+    """A child that exited and whose parent never waited for it holds no pipe: not listed, not an error.
+
+    (Where PID 1 reaps orphans at once the zombie is gone before the check and this cannot fail;
+    on this project's VMs it is not, and the unfiltered listing named it.)
+    """
+    script = "import os, time\nif os.fork() == 0:\n    os._exit(0)\ntime.sleep(1)\n"  # the parent sleeps, the child is a zombie meanwhile
+    (tmp_path / "zombie.py").write_text(script)
+    done = _bash(f"step 20 zombie {sys.executable} zombie.py\n", tmp_path)
+    assert done.returncode == 0 and "left behind" not in done.stderr, done.stderr
