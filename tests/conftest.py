@@ -39,12 +39,10 @@ def _sympy_random_from_one_seed():
     a few hundred can run for minutes (dtctl/symbolic/seeded.py, which does the same for dtctl's
     own calls).  With it a test costs the same in every run, on every machine.
     """
-    from sympy.core.random import rng
+    from dtctl.symbolic.seeded import repeatable_random
 
-    state = rng.getstate()
-    rng.seed(SYMPY_SEED)
-    yield
-    rng.setstate(state)
+    with repeatable_random(SYMPY_SEED):
+        yield
 
 
 def case_path(name: str) -> Path:

@@ -60,12 +60,16 @@ def test_an_attempt_out_of_time_is_tried_again_from_the_next_seed(unforced, monk
     assert again == seeded.factor(unforced)  # a factorization is unique: the same whichever seed finished
 
 
-def test_the_generator_is_left_as_it_was(unforced):
-    rng.seed(12345)
-    expected = [rng.random() for _ in range(3)]
-    rng.seed(12345)
+def test_the_generators_are_left_as_they_were(unforced):
+    from sympy.core.random import _assumptions_rng
+
+    for generator in (rng, _assumptions_rng):
+        generator.seed(12345)
+    expected = [generator.random() for generator in (rng, _assumptions_rng)]
+    for generator in (rng, _assumptions_rng):
+        generator.seed(12345)
     seeded.factor(unforced)
-    assert [rng.random() for _ in range(3)] == expected
+    assert [generator.random() for generator in (rng, _assumptions_rng)] == expected
 
 
 def test_each_call_starts_from_the_same_seed():

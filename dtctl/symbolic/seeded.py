@@ -42,20 +42,26 @@ class OutOfTime(BaseException):
 
 @contextlib.contextmanager
 def repeatable_random(seed: int = SEED):
-    """sympy's random choices drawn from ``seed`` inside the block; the generator's state is restored after it.
+    """sympy's random choices drawn from ``seed`` inside the block; the generators' states are restored after it.
+
+    Both of sympy's generators: ``rng`` (the polynomial algorithms' evaluation points) and the
+    one that shuffles the order in which assumptions are deduced.
 
     Parameters
     ----------
     seed : int, optional
     """
-    from sympy.core.random import rng
+    from sympy.core import random as sympy_random
 
-    state = rng.getstate()
-    rng.seed(seed)
+    generators = (sympy_random.rng, sympy_random._assumptions_rng)
+    states = [generator.getstate() for generator in generators]
+    for generator in generators:
+        generator.seed(seed)
     try:
         yield
     finally:
-        rng.setstate(state)
+        for generator, state in zip(generators, states):
+            generator.setstate(state)
 
 
 def _timer_available() -> bool:
