@@ -23,10 +23,10 @@ from dtctl.numeric.jury import (
 )
 from dtctl.numeric.lyapunov import TrackingDesign, design_tracking
 from dtctl.numeric.region import Interval, box_points, stability_interval
+from dtctl.symbolic import seeded
 from dtctl.symbolic.internal import InternalCoordinates, internal_coordinates
 from dtctl.symbolic.model import SymbolicModel
 from dtctl.symbolic.normal_form import NormalForm, normal_form
-from dtctl.symbolic import seeded
 from dtctl.symbolic.regressor import Regressor, regressor, regressor_refusal
 from dtctl.symbolic.relative_degree import RelativeDegree, relative_degree
 from dtctl.symbolic.zero_dynamics import ZeroDynamics, constant_values, zero_dynamics

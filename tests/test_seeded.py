@@ -16,6 +16,7 @@ import time
 import pytest
 import sympy
 from conftest import CASES
+from sympy.core.cache import clear_cache
 from sympy.core.random import rng
 
 from dtctl.case.loader import load_case
@@ -43,21 +44,37 @@ def test_the_seed_decides_the_cost_of_factoring(unforced, monkeypatch):
     if not sympy.__version__.startswith("1.14"):
         pytest.skip(f"seed {SLOW_SEED} was found slow with sympy 1.14 (this is {sympy.__version__})")
     monkeypatch.setattr(seeded, "SEED", SLOW_SEED)
+    clear_cache()  # as in a fresh process: what sympy has cached changes how many draws precede the lifting
     assert seeded.bounded(sympy.factor, unforced, _out_of_time, attempts=1, seconds=2.0) == "out of time"
     monkeypatch.setattr(seeded, "SEED", 0)
+    clear_cache()
     factored = seeded.bounded(sympy.factor, unforced, _out_of_time, attempts=1, seconds=10.0)
     assert factored != "out of time" and sympy.cancel(factored - unforced) == 0  # equal as rational functions
 
 
-def test_an_attempt_out_of_time_is_tried_again_from_the_next_seed(unforced, monkeypatch):
-    if not sympy.__version__.startswith("1.14"):
-        pytest.skip(f"seed {SLOW_SEED} was found slow with sympy 1.14 (this is {sympy.__version__})")
+def test_an_attempt_out_of_time_is_tried_again_from_the_next_seed(monkeypatch):
+    """A function that hangs for one seed only (the first draw tells the seed): the next seed's attempt answers."""
+    import random
+
+    hanging_draw = random.Random(SLOW_SEED).random()
+    attempts = []
+
+    def hangs_for_one_seed(expr):
+        draw = rng.random()
+        attempts.append(draw)
+        while draw == hanging_draw:
+            time.sleep(0.01)
+        return expr * 2
+
+    x = sympy.Symbol("x")
     monkeypatch.setattr(seeded, "SEED", SLOW_SEED)
     started = time.monotonic()
-    again = seeded.bounded(sympy.factor, unforced, _out_of_time, attempts=2, seconds=2.0)
-    assert again != "out of time" and time.monotonic() - started < 12.0
-    monkeypatch.setattr(seeded, "SEED", 0)
-    assert again == seeded.factor(unforced)  # a factorization is unique: the same whichever seed finished
+    assert seeded.bounded(hangs_for_one_seed, x, _out_of_time, attempts=3, seconds=0.5) == 2 * x
+    assert attempts == [hanging_draw, random.Random(SLOW_SEED + 1).random()]  # stopped, then the next seed
+    assert time.monotonic() - started < 5.0
+    attempts.clear()
+    assert seeded.bounded(hangs_for_one_seed, x, _out_of_time, attempts=1, seconds=0.5) == "out of time"
+    assert attempts == [hanging_draw]
 
 
 def test_the_generators_are_left_as_they_were(unforced):

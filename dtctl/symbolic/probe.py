@@ -297,7 +297,7 @@ def is_identically_zero(expr: sympy.Expr, center: dict, tolerances: Tolerances, 
             f"cannot decide whether {_shown(expr)} is identically zero: it has {ops} operations, over the "
             f"simplification budget of {budget.max_ops} (raise DTCTL_SYMBOLIC_OPS, or simplify the model)"
         )
-    return seeded.simplify(expr, fallback=lambda same: _out_of_time(same)) == 0  # repeatable, bounded
+    return seeded.simplify(expr, fallback=_out_of_time) == 0  # repeatable, bounded
 
 
 def _out_of_time(expr):

@@ -5,12 +5,13 @@ evaluation points are drawn from ``sympy.core.random.rng``; sympy seeds that gen
 from the operating system when it is imported.  The factorization is unique, but its cost
 is not: flexlink-m1's A(x) (101 operations, seven symbols) takes 0.04 s for most seeds
 and more than 3 s for 4 seeds in 1000 (0, ..., 999); seed 236 ran for over 200 s without
-finishing.  One ``dtctl report`` or test process in a few hundred therefore hung in its
-analysis, at random, which is how a CI run of the shipped cases came to stall for 90
-minutes without a word (docs/speed.md, "Session 10").
+finishing.  About one analysis of it in 250 therefore hung, in whichever process drew
+such a seed, which is how a CI run of the shipped cases came to stall for 90 minutes
+without a word (docs/speed.md, "Session 10").
 
-Here every call starts from the same seed (:data:`SEED`): a case costs the same in every
-process on every machine.  Where a timer can be set (the main thread, with ``SIGALRM`` not
+Here every call starts from the same seed (:data:`SEED`), so the draws no longer depend on
+the process (only on what sympy's cache already holds, which can change how many draws
+precede the lifting: the retries below cover that too).  Where a timer can be set (the main thread, with ``SIGALRM`` not
 otherwise in use), an attempt that outlives :data:`ATTEMPT_SECONDS` is stopped and tried
 again from the next seed, :data:`ATTEMPTS` times; then the caller's fallback decides
 (an equal but unfactored form, or an error naming the expression).  Both limits are far
