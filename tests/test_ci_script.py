@@ -11,6 +11,7 @@ import re
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -22,9 +23,10 @@ pytestmark = pytest.mark.skipif(not all(shutil.which(tool) for tool in ("bash", 
 
 
 def _step_function() -> str:
+    """The script's steps part: its traps and the ``step`` function."""
     text = (ROOT / ".ci" / "run").read_text()
-    found = re.search(r"^step\(\) \{\n.*?^\}\n", text, re.S | re.M)
-    assert found, "no step() function in .ci/run"
+    found = re.search(r"^# >>> steps.*?^# <<< steps\n", text, re.S | re.M)
+    assert found and "step() {" in found.group(0), "no steps part in .ci/run"
     return found.group(0)
 
 
@@ -78,3 +80,17 @@ def test_a_zombie_is_not_a_process_left_behind(tmp_path):
     (tmp_path / "zombie.py").write_text(script)
     done = _bash(f"step 20 zombie {sys.executable} zombie.py\n", tmp_path)
     assert done.returncode == 0 and "left behind" not in done.stderr, done.stderr
+
+
+def test_a_step_ends_with_the_script(tmp_path):
+    """The script stopped (SIGTERM, or Ctrl-C at a terminal) while a step runs: the step's processes end too."""
+    marker = tmp_path / "survived"
+    program = ("set -euo pipefail\nWORK=\"$PWD\"\n" + _step_function()
+               + f"step 60 long bash -c 'sleep 3; touch {marker}'\n")
+    script = subprocess.Popen(["bash", "-c", program], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(1.0)  # the step has started
+    script.terminate()
+    script.communicate(timeout=30)
+    assert script.returncode == 143
+    time.sleep(3.5)
+    assert not marker.exists()  # the step's sleep did not outlive the script
