@@ -20,7 +20,8 @@ def ch3():
     return case, result, compiled
 
 
-def test_choice_rules(ch3):
+def test_choice_rules(ch3, monkeypatch):
+    monkeypatch.setenv("DTCTL_NO_C_LOOP", "1")  # the choice between numpy and numba; with the C loop: tests/test_codegen_loop.py
     case, result, compiled = ch3
     short = build_run(case, result, compiled, "adaptive", record=False)
     assert backend.choose_engine(short, compiled, "numpy") == "numpy"
@@ -60,6 +61,7 @@ def test_both_engines_give_the_same_batch(ch3):
 def test_an_observer_run_is_judged_by_its_own_numpy_cost_and_jit(monkeypatch):
     """The numpy engine's estimate counts the observer's prediction (OBSERVER_COST), and ``auto`` compiles an
     observer loop (about twice a plain loop's JIT) only above OBSERVER_AUTO_SECONDS, nothing being cached."""
+    monkeypatch.setenv("DTCTL_NO_C_LOOP", "1")  # the choice between numpy and numba; with the C loop: tests/test_codegen_loop.py
     monkeypatch.setattr(backend, "loop_cached", lambda spec, compiled: False)  # other tests may have filled the cache
     case, result = loaded("ch3-output"), analysis("ch3-output")
     compiled = compile_model(result)
@@ -81,10 +83,11 @@ def test_an_observer_run_is_judged_by_its_own_numpy_cost_and_jit(monkeypatch):
     assert backend.choose_engine(replace(ekf, steps=steps_ekf), compiled, "auto") == "numba"
 
 
-def test_auto_counts_only_the_spec_s_own_loop_as_built():
+def test_auto_counts_only_the_spec_s_own_loop_as_built(monkeypatch):
     """A case's kernel holds one loop per plant_case plant and observer model: once the plain loop is built, a
     short run of the plain loop takes it (nothing to compile), but a short observer run does not (its loop would
     be one more JIT of 20-40 s). No numba compilation here: the kernel's loops are placeholders."""
+    monkeypatch.setenv("DTCTL_NO_C_LOOP", "1")  # the choice between numpy and numba; with the C loop: tests/test_codegen_loop.py
     import dtctl.sim.kernel as kernel_module
 
     case, result = loaded("ch3-output"), analysis("ch3-output")

@@ -171,5 +171,5 @@ def test_cache_commands_count_and_clear_the_stack_measurements(generated, privat
     assert shown["c_stack"]["entries"] == 1 and shown["c_stack"]["path"] == str(private_cache / "cstack")
     assert "C stack measurements: 1 (" in runner.invoke(cli, ["cache", "info"]).output
     cleared = runner.invoke(cli, ["cache", "clear"])
-    assert cleared.exit_code == 0 and "and 1 C stack measurement from" in cleared.output
+    assert cleared.exit_code == 0 and ", 1 C stack measurement and 0 C loops from" in cleared.output
     assert entries_info()["entries"] == 0

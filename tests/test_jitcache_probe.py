@@ -72,6 +72,7 @@ def _plan(prepared):
 
 
 def test_auto_takes_a_loop_from_the_disk_cache_and_only_then(tmp_path, monkeypatch):
+    monkeypatch.setenv("DTCTL_NO_C_LOOP", "1")  # the choice between numpy and numba; with the C loop: tests/test_codegen_loop.py
     from click.testing import CliRunner
 
     from dtctl.cli.main import cli

@@ -58,8 +58,11 @@ ALLOWED_CACHES = {
     # a sweep worker process prepares the plan's case once for all its batches (key: the case text's
     # sha256; at most PREPARED_CASES kept, oldest dropped): the report's tasks prepare their case per task
     "sweep/worker.py": ["_PREPARED"],
-    # ctypes callbacks must outlive the C library that calls them (no case data)
-    "codegen/build.py": ["_KEEP"],
+    # the compiler's --version by (path, size, mtime), and ctypes callbacks that must outlive the C library
+    # that calls them (no case data)
+    "codegen/build.py": ["_version", "_KEEP"],
+    # the source text of dtctl's own step functions, read once (no case data)
+    "codegen/transpile.py": ["_source_of"],
     # the disk-cached loops' binding modules this process imported, by (cache folder, text sha256), so that the
     # loops binding the same step functions share one (compiled once); no case data beyond what sys.modules holds anyway
     "sim/jitcache.py": ["_BINDING_MODULES"],

@@ -164,7 +164,8 @@ def test_the_comparison_fails_on_a_perturbed_observer(smooth, monkeypatch, name,
         _close(numpy_run, kernel_run, "perturbed")
 
 
-def test_engine_choice_runs_observers_on_the_testbed_kernel(shipped):
+def test_engine_choice_runs_observers_on_the_testbed_kernel(shipped, monkeypatch):
+    monkeypatch.setenv("DTCTL_NO_C_LOOP", "1")  # the choice between numpy and numba; with the C loop: tests/test_codegen_loop.py
     from dtctl.sim.backend import choose_engine, run
     from dtctl.sim.scenario import build_run, reference_function
 

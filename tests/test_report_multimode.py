@@ -156,7 +156,8 @@ def test_the_test_bed_observer_runs_are_run_by_one_task():
     assert heaviest <= GROUPED_IMBALANCE * sum(_cost(case, n) for n in case.spec.scenarios) / 2
 
 
-def test_test_bed_runs_share_the_kernel_and_observers_share_theirs():
+def test_test_bed_runs_share_the_kernel_and_observers_share_theirs(monkeypatch):
+    monkeypatch.setenv("DTCTL_NO_C_LOOP", "1")  # the choice between numpy and numba; with the C loop: tests/test_codegen_loop.py
     from dtctl.report.collect import _engines
     from dtctl.sim.backend import AUTO_SECONDS, GROUP_SECONDS, OBSERVER_AUTO_SECONDS, _observer_model, estimated_numpy_seconds
     from dtctl.sim.prepared import PreparedCase

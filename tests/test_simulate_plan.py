@@ -34,7 +34,8 @@ def _testbed_plan(**options):
     return case, names, plan_engines(case, result, compile_model(result), names, **options)
 
 
-def test_the_test_bed_runs_go_to_their_loop_together_and_observers_to_theirs(cold):
+def test_the_test_bed_runs_go_to_their_loop_together_and_observers_to_theirs(cold, monkeypatch):
+    monkeypatch.setenv("DTCTL_NO_C_LOOP", "1")  # the choice between numpy and numba; with the C loop: tests/test_codegen_loop.py
     from dtctl.numeric.compile import compile_model
     from dtctl.sim.backend import (AUTO_SECONDS, GROUP_SECONDS, OBSERVER_AUTO_SECONDS, _observer_model, choose_engine,
                                    estimated_numpy_seconds, loop_key, planned_loop)
@@ -64,7 +65,8 @@ def test_the_test_bed_runs_go_to_their_loop_together_and_observers_to_theirs(col
     assert sum(alone for alone, _ in observed) > OBSERVER_AUTO_SECONDS
 
 
-def test_one_observer_run_alone_keeps_auto(cold):
+def test_one_observer_run_alone_keeps_auto(cold, monkeypatch):
+    monkeypatch.setenv("DTCTL_NO_C_LOOP", "1")  # the choice between numpy and numba; with the C loop: tests/test_codegen_loop.py
     # fig6.9-luenberger alone (about 3 s on numpy) is worth less than its loop's JIT: auto decides, and takes numpy
     from dtctl.numeric.compile import compile_model
     from dtctl.sim.backend import plan_engines
@@ -74,7 +76,8 @@ def test_one_observer_run_alone_keeps_auto(cold):
     assert engines == {"fig6.9-luenberger": "auto", "fig6.9-joint": "auto"} and set(loops.values()) == {None}
 
 
-def test_a_short_horizon_keeps_auto():
+def test_a_short_horizon_keeps_auto(monkeypatch):
+    monkeypatch.setenv("DTCTL_NO_C_LOOP", "1")  # the choice between numpy and numba; with the C loop: tests/test_codegen_loop.py
     # --steps 5 makes every estimate tiny: nothing is worth a loop, every scenario keeps auto
     _, names, (engines, loops) = _testbed_plan(steps=5)
     assert set(engines.values()) == {"auto"} and set(loops.values()) == {None}

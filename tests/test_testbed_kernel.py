@@ -126,7 +126,8 @@ def test_the_comparison_fails_on_a_perturbed_kernel(bed):
         _agree(run_batch(spec, compiled, reference), perturbed, "perturbed")
 
 
-def test_auto_takes_the_kernel_once_built_and_numba_is_refused_nowhere(bed):
+def test_auto_takes_the_kernel_once_built_and_numba_is_refused_nowhere(bed, monkeypatch):
+    monkeypatch.setenv("DTCTL_NO_C_LOOP", "1")  # the choice between numpy and numba; with the C loop: tests/test_codegen_loop.py
     from dtctl.sim.backend import choose_engine
     from dtctl.sim.scenario import build_run
 

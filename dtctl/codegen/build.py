@@ -21,6 +21,7 @@ Without the define (the code a board runs) the calls are plain <math.h>.
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import os
 import shutil
@@ -67,8 +68,9 @@ def compiler_identity(cc: str | None = None) -> str:
 
     Part of every build's content hash (:func:`compile_shared`) and of the
     stack measurements' cache key (:mod:`dtctl.codegen.stack_cache`), so that
-    another compiler, or the same one upgraded in place, builds again.  Asked
-    on each call (``cc --version`` takes about 3 ms): nothing is kept.
+    another compiler, or the same one upgraded in place, builds again.  The file
+    is looked at on each call; its ``--version`` is asked once per path, size and
+    modification time (10-15 ms a call, and the C loop builds a library per run structure).
 
     Parameters
     ----------
@@ -88,11 +90,20 @@ def compiler_identity(cc: str | None = None) -> str:
     path = os.path.realpath(cc or compiler())
     try:
         stat = os.stat(path)
+    except OSError as exc:
+        raise CompileError(f"cannot run the C compiler {path}: {exc}") from None
+    return f"{path} {stat.st_size} {stat.st_mtime_ns} {_version(path, stat.st_size, stat.st_mtime_ns)}"
+
+
+@functools.lru_cache(maxsize=16)
+def _version(path: str, size: int, mtime_ns: int) -> str:
+    """The first line of ``<path> --version``, asked once per compiler file (path, size and time: a compiler upgraded in place is asked again)."""
+    try:
         done = subprocess.run([path, "--version"], capture_output=True, text=True, check=False, timeout=30)  # noqa: S603 - the compiler
         first = (done.stdout or done.stderr).strip().splitlines()
     except (OSError, subprocess.SubprocessError) as exc:
         raise CompileError(f"cannot run the C compiler {path}: {exc}") from None
-    return f"{path} {stat.st_size} {stat.st_mtime_ns} {first[0] if first else 'unknown version'}"
+    return first[0] if first else "unknown version"
 
 
 def compile_shared(source: str, header: str, name: str, *, defines=(), directory=None, stack_usage: bool = False) -> Path:
@@ -134,18 +145,30 @@ def compile_shared(source: str, header: str, name: str, *, defines=(), directory
     library = build / f"lib{name}.so"
     if library.is_file():
         return library
-    build.mkdir(parents=True, exist_ok=True)
-    (build / f"{name}.c").write_text(source)
-    (build / f"{name}.h").write_text(header)
-    flags = [*CFLAGS, "-fPIC", "-shared", *(f"-D{d}" for d in defines)]
-    if stack_usage:
-        flags.append("-fstack-usage")
-    partial = build / f"lib{name}.so.partial"
-    command = [cc, *flags, "-o", str(partial), f"{name}.c", "-lm"]
-    done = subprocess.run(command, cwd=build, capture_output=True, text=True, check=False)  # noqa: S603 - our compiler, our files
-    if done.returncode != 0:
-        raise CompileError(f"{' '.join(command)} failed:\n{done.stderr.strip()}")
-    partial.replace(library)
+    root.mkdir(parents=True, exist_ok=True)
+    # built in a folder of its own, then moved into place: processes building the same text at once (report and
+    # test workers) never read or load a half-written file; the first to finish provides the folder
+    work = Path(tempfile.mkdtemp(prefix=f".{digest}-", dir=root))
+    try:
+        (work / f"{name}.c").write_text(source)
+        (work / f"{name}.h").write_text(header)
+        flags = [*CFLAGS, "-fPIC", "-shared", *(f"-D{d}" for d in defines)]
+        if stack_usage:
+            flags.append("-fstack-usage")
+        command = [cc, *flags, "-o", f"lib{name}.so", f"{name}.c", "-lm"]
+        done = subprocess.run(command, cwd=work, capture_output=True, text=True, check=False)  # noqa: S603 - our compiler, our files
+        if done.returncode != 0:
+            raise CompileError(f"{' '.join(command)} failed:\n{done.stderr.strip()}")
+        try:
+            work.rename(build)  # atomic; fails when another process (or an earlier, interrupted build) made the folder
+        except OSError:
+            build.mkdir(exist_ok=True)
+            for item in work.iterdir():
+                if item.name != library.name:
+                    item.replace(build / item.name)
+            (work / library.name).replace(library)  # the library last: its presence means the folder is complete
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
     return library
 
 

@@ -30,7 +30,7 @@ from sympy.printing.precedence import precedence
 
 from dtctl.codegen.transpile import c_literal
 
-__all__ = ["CPrinter", "ModelFunction", "UnsupportedModel", "count_operations", "double_model_functions", "model_functions"]
+__all__ = ["CPrinter", "ModelFunction", "UnsupportedModel", "count_operations", "double_model_functions", "model_functions", "plant_model_functions"]
 
 _FUNCTIONS = {"sin", "cos", "tan", "exp", "log", "sqrt", "tanh", "sinh", "cosh", "Abs"}
 """sympy functions printed as <math.h> calls (Abs as fabs)."""
@@ -312,6 +312,44 @@ def model_functions(analysis, compiled, dtype=np.float64, names=("map", "rhs", "
             args, exprs = table[name]()
             out[name] = _c_function(name, args, exprs, where, dtype)
     return out
+
+
+def plant_model_functions(analysis, compiled) -> dict:
+    """The plant's own functions in double for the C loop: ``map``, ``rhs``, ``output`` and ``outputs``.
+
+    Each ``static void dt_plant_<name>(const double *x, double u, const double *xn, const double *v,
+    double *out)``, as the engines evaluate the plant (and the link beside a float32 board: float64,
+    the ``DD_`` macros); a case without a continuous model has no ``rhs``, one without named
+    outputs no ``outputs``.
+
+    Parameters
+    ----------
+    analysis : dtctl.analysis.AnalysisResult
+    compiled : dtctl.numeric.compile.CompiledModel
+
+    Returns
+    -------
+    dict
+        Name -> :class:`ModelFunction`.
+
+    Raises
+    ------
+    UnsupportedModel
+        For an expression without a C translation here.
+    """
+    model = analysis.model
+    states, u = list(model.states), model.input
+    values = tuple(compiled.value_symbols)
+    where = {s: f"x[{i}]" for i, s in enumerate(states)}
+    where[u] = "u"
+    where.update({s: f"v[{i}]" for i, s in enumerate(values)})
+    with_input, state_only = (*states, u, *values), (*states, *values)
+    table = {"map": (with_input, list(model.f)), "output": (state_only, [model.h])}
+    if model.continuous_rhs is not None:
+        table["rhs"] = (with_input, list(model.continuous_rhs))
+    if model.outputs:
+        table["outputs"] = (state_only, list(model.outputs.values()))
+    return {name: _c_function(name, args, exprs, where, np.float64, "double", "DD_", f"dt_plant_{name}") for name, (args, exprs) in table.items()}
 
 
 def double_model_functions(analysis, compiled, observer_model) -> dict:

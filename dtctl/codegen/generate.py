@@ -28,16 +28,16 @@ from __future__ import annotations
 import math
 import re
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from dtctl.codegen import steps
-from dtctl.codegen.cprint import UnsupportedModel, double_model_functions, model_functions
+from dtctl.codegen import loop_steps, steps
+from dtctl.codegen.cprint import UnsupportedModel, double_model_functions, model_functions, plant_model_functions
 from dtctl.codegen.transpile import MATH_FUNCTIONS, Scope, TranspileError, c_literal, transpile_function
 from dtctl.sim.controllers import NEWTON_ITERATIONS, SINGULAR_GAIN
 
-__all__ = ["CONTROLLERS", "GeneratedController", "Unsupported", "generate_controller"]
+__all__ = ["CONTROLLERS", "LOOP_PLANTS", "GeneratedController", "Unsupported", "generate_controller"]
 
 CONTROLLERS = {"adaptive": 0, "nominal": 1, "pd": 2, "direct-adaptive": 3}
 """Controller kinds the generated code implements (all of dtctl's)."""
@@ -157,6 +157,9 @@ class GeneratedController:
         Bytes of the constant tables (``static const``).
     state_bytes, inputs_bytes, outputs_bytes : int
     testbed : bool
+    layout : tuple
+        The state, inputs and outputs fields.
+    runtime : dict
     """
 
     prefix: str
@@ -173,6 +176,9 @@ class GeneratedController:
     outputs_bytes: int = 0
     testbed: bool = False
     layout: tuple = field(default=(), repr=False)
+    runtime: dict = field(default_factory=dict, repr=False)
+    """The C loop's run-time constants (``loop=True``): name -> (kind, value) of the globals ``DT_<name>`` the
+    source declares without a value; :mod:`dtctl.codegen.cloop` sets them before ``init`` (empty otherwise)."""
 
     def files(self) -> dict:
         """File name -> text."""
@@ -389,6 +395,121 @@ _MACROS = """\
 """
 
 
+LOOP_COMPONENTS = (
+    # (name, signature): the hardware side of the test-bed and the metrics (dtctl.sim.step), in double, for the C loop
+    ("encoder_count", {"angle": "double", "per_turn": "double", "two_pi": "double"}),
+    ("encoder_register", {"angle": "double", "per_turn": "double", "two_pi": "double", "modulus": "double"}),
+    ("camera_error_bound", {"deflection": "double", "near": "double", "knee": "double", "span": "double", "far": "double"}),
+    ("camera_code", {"deflection": "double", "unit": "double", "near": "double", "knee": "double", "span": "double", "far": "double",
+                     "volts_per_metre": "double", "lsb": "double", "low": "double", "high": "double"}),
+    ("camera_beyond_range", {"deflection": "double", "camera_range": "double"}),
+    ("dac_at_limit", {"torque": "double", "nmpv": "double", "lsb": "double", "low": "double", "high": "double", "amp_gain": "double",
+                      "amp_limit": "double"}),
+    ("running_max", {"current": "double", "value": "double"}),
+    ("within_bound", {"x": "double[N]", "m": "long", "u": "double", "bound": "double"}),
+    ("output_metrics", {"x": "double[N]", "v": "double[V]", "y_m": "double", "steady": "long", "q": "long", "y": "double[1]", "named": "double[Q1]",
+                        "errors": "double[2]", "out_max": "double[Q1]", "out_steady": "double[Q1]"}),
+    ("rk4_step", {"x": "double[N]", "u": "double", "v": "double[V]", "h": "double", "substeps": "long", "n": "long", "xn": "double[N]",
+                  "xs": "double[N]", "k1": "double[N]", "k2": "double[N]", "k3": "double[N]", "k4": "double[N]"}),
+    ("discrete_step", {"x": "double[N]", "u": "double", "v": "double[V]", "xn": "double[N]"}),
+)
+"""The plant side of the C loop (``generate_controller(..., loop=True)``): components of ``dtctl.sim.step``, callees first."""
+
+LOOP_PLANTS = ("testbed", "zoh", "discrete")
+"""The plants the C loop runs (the case's own model; a ``plant_case`` and the ``zoh-reference`` plant are not)."""
+
+_LOOP_HARDWARE = ("per_turn", "two_pi", "noise_near", "noise_knee", "noise_span", "noise_far", "volts_per_metre", "adc_lsb", "adc_low", "adc_high",
+                  "camera_range")
+
+
+def _loop_constants(spec, compiled, testbed, constants, b: int = 0) -> dict:
+    """cfg constants of the C loop's driver (:func:`dtctl.codegen.loop_steps.run_loop`) for run ``b``: name -> (kind, value)."""
+    from dtctl.sim.engine import recording_interval
+    from dtctl.sim.step.constants import steady_state_start
+    from dtctl.sim.testbed import sensor_constants
+
+    steps, g, q = int(spec.steps), compiled.g, len(compiled.output_names)
+    every = recording_interval(spec.record)
+    substeps = int(testbed.substeps if testbed is not None else spec.substeps)
+    joint = constants["JOINT"][1] == 1
+    c = {
+        "STEPS": ("long", steps), "EVERY": ("long", every), "ROWS": ("long", steps // every + 1 if every else 1),
+        "YM": ("long", steps + g + 1), "NOISE": ("long", steps + 1), "SUBSTEPS": ("long", substeps),
+        "ZOH": ("long", int(spec.plant != "discrete")),
+        "H": ("double", float(spec.period[b]) / substeps), "BOUND": ("double", float(spec.divergence_bound)),
+        "STEADY_FROM": ("long", steady_state_start(steps)), "Q": ("long", q), "Q1": ("long", max(q, 1)),
+        "PV": ("double", np.asarray(spec.plant_values[b], dtype=float)),
+        "TIP": ("double", float(testbed.tip_factor) if testbed is not None else 0.0),
+        "SHOW_THETA": ("long", int(constants["ESTIMATOR"][1] != 0 or joint)),
+    }
+    k = sensor_constants(testbed, spec.period[b:b + 1]) if testbed is not None else {}
+    c.update({name.upper(): ("double", float(k.get(name, 0.0))) for name in _LOOP_HARDWARE})
+    return c
+
+_RUNTIME_LONGS = frozenset({"STEPS", "STEADY_FROM", "ROWS", "YM", "NOISE"})
+"""The C loop's integer constants set per run (the horizon): they only bound loops and size the caller's arrays."""
+
+
+def _structure_key(constants: dict, runtime: frozenset) -> tuple:
+    """What a C loop's source text depends on: the compile-time constants' values and the run-time ones' shapes."""
+    items = []
+    for name, (kind, value) in sorted(constants.items()):
+        shown = np.shape(value) if name in runtime else tuple(np.asarray(value).reshape(-1).tolist())
+        items.append((name, kind, shown))
+    return tuple(items)
+
+
+def _runtime_values(constants: dict, runtime: frozenset, declared: dict) -> dict:
+    """This run's values of the run-time constants the cached source declares."""
+    return {name: constants[name] for name in declared if name in runtime}
+
+
+
+def _printed(compiled, key: tuple, make) -> dict:
+    """The case's model functions printed as C once per compiled model (``compiled.built``): sympy's CSE and
+    printing cost about 0.1 s a call, and ``dtctl simulate`` of a test-bed case generates a controller per run."""
+    entry = ("c-printed", *key)
+    found = compiled.built.get(entry)
+    if found is None:
+        found = compiled.built[entry] = make()
+    return found
+
+
+def _transpile_plant(analysis, compiled, scope, transpiled, memo) -> dict:
+    """Transpile the C loop's plant side and driver into ``transpiled``; the link's model functions (name -> ModelFunction).
+
+    The link's ``model_rhs``, ``model_output`` and ``model_outputs`` are ``dt_plant_<name>`` in
+    double (the true plant values ``cfg.PV``); the components are named ``dt_plant_<name>``
+    so that they never meet the observer's own ``rk4_step`` (on its prediction model).
+    """
+    from dtctl.sim.step import metrics, plants, sensors
+
+    try:
+        plant64 = dict(_printed(compiled, ('plant',), lambda: plant_model_functions(analysis, compiled)))
+    except UnsupportedModel as exc:
+        raise Unsupported(str(exc)) from None
+    n, V, q1 = compiled.n, len(compiled.value_symbols), max(len(compiled.output_names), 1)
+    if scope.constants["ZOH"][1] == 1 and "rhs" not in plant64:
+        raise Unsupported(f"plant: {'testbed' if scope.constants['TESTBED'][1] else 'zoh'} needs the case's continuous model")
+    if "outputs" not in plant64:  # called only under q > 0: a branch the compiler removes
+        plant64["outputs"] = _nan_model("dt_plant_outputs", "double", q1, np.float64)
+    saved = dict(scope.functions)
+    for name, count in {"map": n, "rhs": n, "output": 1, "outputs": q1}.items():
+        scope.functions[f"model_{name}"] = {
+            "params": [("x", "double", (n,), True), ("u", "double", None, True), ("xn", "double", (n,), True), ("v", "double", (V,), True),
+                       ("out", "double", (count,), False)],
+            "returns": None, "c_name": f"dt_plant_{name}",
+        }
+    modules = {name: module for module in (sensors, metrics, plants) for name in module.__all__}
+    for name, signature in LOOP_COMPONENTS:
+        c_name = f"dt_plant_{name}"
+        transpiled[c_name] = transpile_function(getattr(modules[name], name), scope, signature=signature, c_name=c_name, literal_kind="double", memo=memo)
+    transpiled["dt_run_loop"] = transpile_function(loop_steps.run_loop, scope, c_name="dt_run_loop", literal_kind="double", memo=memo)
+    scope.functions.clear()
+    scope.functions.update(saved)  # the controller's names as they were
+    return plant64
+
+
 def _math_block(dtype_name):
     from dtctl.codegen.build import HOOKED
 
@@ -438,7 +559,8 @@ def _nan_model(c_name, ctype, rows_out, dtype):
     return ModelFunction(c_name, rows_out, head + "\n{\n" + "\n".join(lines) + "\n}\n", Counter())
 
 
-def generate_controller(case, analysis, compiled, spec, *, dtype=None, prefix: str = "dtctl_controller", run: int = 0) -> GeneratedController:
+def generate_controller(case, analysis, compiled, spec, *, dtype=None, prefix: str = "dtctl_controller", run: int = 0,
+                        loop: bool = False) -> GeneratedController:
     """Generate the C library of a scenario's controller side.
 
     Parameters
@@ -455,6 +577,10 @@ def generate_controller(case, analysis, compiled, spec, *, dtype=None, prefix: s
         C identifier prefix and file stem.
     run : int
         Which run of the spec the constants are taken from.
+    loop : bool
+        Also the plant and the driver of the whole run (:data:`LOOP_PLANTS`, the case's own model):
+        ``long <prefix>_run(...)``, :func:`dtctl.codegen.loop_steps.run_loop` (the ``c`` engine's loop,
+        :mod:`dtctl.codegen.cloop`); not part of what a board runs.
 
     Returns
     -------
@@ -477,10 +603,26 @@ def generate_controller(case, analysis, compiled, spec, *, dtype=None, prefix: s
         raise Unsupported(f"controller {spec.controller!r}; supported: {', '.join(CONTROLLERS)}")
     if spec.controller in ("adaptive", "direct-adaptive", "nominal") and analysis.form is None:
         raise Unsupported("no relative degree: no linearizing law to generate")
+    if loop and spec.plant not in LOOP_PLANTS:
+        raise Unsupported(f"the C loop runs the {', '.join(LOOP_PLANTS)} plants, not plant: {spec.plant}")
+    if loop and getattr(spec, "plant_model", None) is not None:
+        raise Unsupported("the C loop runs the case's own plant, not a plant_case")
     constants, estimator, m = _constants(spec, compiled, analysis, testbed, dtype, run)
+    runtime = frozenset()
+    if loop:
+        constants.update(_loop_constants(spec, compiled, testbed, constants, run))
+        # every number that is not a size nor a structural switch is a global set per run: runs that differ only
+        # in them share one source text, so one compilation (compile_shared caches by content) and one generation
+        runtime = frozenset(name for name, (kind, _v) in constants.items() if kind != "long") | _RUNTIME_LONGS
+        observer = getattr(spec, "observer", None)
+        key = ("c-loop", prefix, dtype.str, spec.controller, getattr(case, "name", None), None if observer is None or observer.model is None else observer.model.key,
+               _structure_key(constants, runtime))
+        done = compiled.built.get(key)
+        if done is not None:
+            return replace(done, runtime=_runtime_values(constants, runtime, done.runtime))
     n, g, p, r, V = compiled.n, compiled.g, max(len(compiled.unknown_index), 1), max(compiled.regressor_rows, 1), len(compiled.value_symbols)
     try:
-        models = model_functions(analysis, compiled, dtype)
+        models = dict(_printed(compiled, ('controller', dtype.str), lambda: model_functions(analysis, compiled, dtype)))
     except UnsupportedModel as exc:
         raise Unsupported(str(exc)) from None
     observing = constants["OBSERVER"][1] != 0
@@ -491,7 +633,9 @@ def generate_controller(case, analysis, compiled, spec, *, dtype=None, prefix: s
         "inp": {k: (kind, length) for k, (kind, length, _u, _t) in input_f.items()},
         "out": {k: (kind, length) for k, (kind, length, _u, _t) in output_f.items()},
     }
-    scope = Scope(constants=constants, structs=structs, dtype=dtype)
+    structs["sensors"] = structs["inp"]  # the loop driver's name of the inputs it writes
+    scope = Scope(constants=constants, structs=structs, dtype=dtype, runtime=runtime)
+    memo = compiled.built.setdefault(("c-transpiled",), {})  # the step functions' C per scope, kept with the case's compiled model
     rows = {"map": n, "rhs": n, "output": 1, "outputs": max(len(compiled.output_names), 1), "xi": max(g, 1), "law": 2, "y_ahead": 2, "observation": r, "regressor": r * p}
     for name, count in rows.items():
         scope.functions[f"model_{name}"] = {
@@ -503,10 +647,11 @@ def generate_controller(case, analysis, compiled, spec, *, dtype=None, prefix: s
     models64, rows64 = {}, {}
     try:
         for name, signature in COMPONENTS.items():
-            transpiled[f"dt_{name}"] = transpile_function(components[name], scope, signature=signature, c_name=f"dt_{name}")
+            transpiled[f"dt_{name}"] = transpile_function(components[name], scope, signature=signature, c_name=f"dt_{name}", memo=memo)
         if observing:
             try:
-                models64 = double_model_functions(analysis, compiled, spec.observer.model)
+                model64 = spec.observer.model
+                models64 = dict(_printed(compiled, ('observer', model64.key), lambda: double_model_functions(analysis, compiled, model64)))
             except UnsupportedModel as exc:
                 raise Unsupported(str(exc)) from None
             rows64 = {"map": n, "rhs": n, "tangent": n + n * n + n * len(compiled.unknown_index)}
@@ -518,14 +663,16 @@ def generate_controller(case, analysis, compiled, spec, *, dtype=None, prefix: s
                 }
             for name, signature, kind in OBSERVER_COMPONENTS:
                 c_name = "dt_spd_solve_observer" if name == "spd_solve" else f"dt_{name}"  # the Kalman gain's shapes
-                transpiled[c_name] = transpile_function(components[name], scope, signature=signature, c_name=c_name, literal_kind=kind)
+                transpiled[c_name] = transpile_function(components[name], scope, signature=signature, c_name=c_name, literal_kind=kind, memo=memo)
         for name in _DRIVER:
             if name in ("observe", "predict") and not observing:
                 continue
-            transpiled[f"dt_{name}"] = transpile_function(getattr(steps, name), scope, c_name=f"dt_{name}")
+            transpiled[f"dt_{name}"] = transpile_function(getattr(steps, name), scope, c_name=f"dt_{name}", memo=memo)
+        if loop:
+            plant64 = _transpile_plant(analysis, compiled, scope, transpiled, memo)
     except TranspileError as exc:
         raise Unsupported(f"step function outside the step language: {exc}") from None
-    used = _reachable(transpiled, ["dt_init", "dt_step"])
+    used = _reachable(transpiled, ["dt_init", "dt_step", *(["dt_run_loop"] if loop else [])])
     called = {c for name in used for c in transpiled[name].c_calls}
     needed_models = sorted(c[len("dt_model_"):] for c in called if c.startswith("dt_model_"))
     needed64 = sorted(c[len("dt_model64_"):] for c in called if c.startswith("dt_model64_"))
@@ -539,9 +686,15 @@ def generate_controller(case, analysis, compiled, spec, *, dtype=None, prefix: s
     defines, static_bytes = [], 0
     functions_text = "\n".join([*(models[name].source for name in needed_models), *(models64[name].source for name in needed64),
                                  *(fn.source for c_name, fn in transpiled.items() if c_name in used)])
+    declared = {}
     for name, (kind, value) in constants.items():
         if np.ndim(value) and not re.search(rf"\bDT_{name}\b", functions_text):
             continue  # a table of a branch not generated (an unused static const is a warning under -Werror); every #define stays
+        if name in runtime:
+            size = max(int(np.size(value)), 1)
+            defines.append(f"{_C[kind]} DT_{name}{f'[{size}]' if np.ndim(value) else ''};  /* set per run (dtctl.codegen.cloop) */")
+            declared[name] = (kind, value)
+            continue
         text, nbytes = _define(name, kind, value, dtype)
         defines.append(text)
         static_bytes += nbytes
@@ -574,10 +727,18 @@ def generate_controller(case, analysis, compiled, spec, *, dtype=None, prefix: s
     if needed64:
         body.append("/* the observer's prediction model, in double */")
         body += [models64[name].source for name in needed64]
+    if loop:
+        body.append("/* the emulated link, in double (the C loop) */")
+        body += [fn.source for name, fn in plant64.items() if f"dt_plant_{name}" in called]
     body.append(f"/* components: {origin} */")
     body += [fn.source for c_name, fn in transpiled.items() if c_name in used]
     body += [f"void {prefix}_init(dt_state *s)\n{{\n    dt_init(s);\n}}\n",
              f"void {prefix}_step(dt_state *s, const dt_inputs *inp, dt_outputs *out)\n{{\n    dt_step(s, inp, out);\n}}\n"]
+    if loop:
+        head, _, _ = transpiled["dt_run_loop"].prototype.partition("(")
+        params = transpiled["dt_run_loop"].prototype[len(head) + 1:-1]
+        names = ", ".join(part.split()[-1].lstrip("*") for part in params.split(", "))
+        body.append(f"long {prefix}_run({params});\nlong {prefix}_run({params})\n{{\n    return dt_run_loop({names});\n}}\n")
     source = "\n".join(body)
     operations = _operation_count(models, constants, estimator, testbed, spec.controller)
     if observing:  # the observer's path, counted on its step functions with the printed double model's costs
@@ -588,12 +749,15 @@ def generate_controller(case, analysis, compiled, spec, *, dtype=None, prefix: s
                                     {f"model_{name}": fn.operations for name, fn in models64.items()}, outputs=bool(constants["OBS_OUTPUTS"][1]))
         operations = dict(sorted((Counter(operations) + parts["update"] + parts["prediction"] + parts["covariance"]).items()))
     sizes = {"N": n, "G": g, "P": p, "R": r, "V": V, "M": m}
-    return GeneratedController(
+    generated = GeneratedController(
         prefix=prefix, dtype=dtype, header=header, source=source, example=_example(prefix, testbed is not None, g, n),
         makefile=_makefile(prefix), sizes=sizes, operations=operations, static_bytes=static_bytes,
         state_bytes=sizes_bytes["state"], inputs_bytes=sizes_bytes["inputs"], outputs_bytes=sizes_bytes["outputs"],
-        testbed=testbed is not None, layout=(state_f, input_f, output_f),
+        testbed=testbed is not None, layout=(state_f, input_f, output_f), runtime=declared,
     )
+    if loop:
+        compiled.built[key] = generated
+    return generated
 
 
 def _operation_count(models, constants, estimator, testbed, controller) -> dict:

@@ -32,6 +32,7 @@ other than the above) raises :class:`TranspileError` naming the line.
 from __future__ import annotations
 
 import ast
+import functools
 import inspect
 import math
 import textwrap
@@ -103,12 +104,16 @@ class Scope:
         Callable name -> {"params": [(name, kind, length or None, const)], "returns": kind or None, "c_name": str}.
     dtype : numpy dtype
         What ``dt_real`` is.
+    runtime : frozenset of str
+        Constants whose values the code must not depend on at generation time (the C loop sets
+        them per run, :mod:`dtctl.codegen.cloop`): never resolved as a structural branch.
     """
 
     constants: dict = field(default_factory=dict)
     structs: dict = field(default_factory=dict)
     functions: dict = field(default_factory=dict)
     dtype: object = np.float64
+    runtime: frozenset = frozenset()
 
     def size(self, text: str) -> int:
         """A size annotation (``"N"``, ``"P*P"``, ``"3"``) evaluated on the integer constants."""
@@ -598,7 +603,7 @@ class _Emitter(ast.NodeVisitor):
             return int(node.value)
         if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "cfg":
             entry = self.scope.constants.get(node.attr)
-            if entry is not None and entry[0] == "long" and np.ndim(entry[1]) == 0:
+            if entry is not None and entry[0] == "long" and np.ndim(entry[1]) == 0 and node.attr not in self.scope.runtime:
                 return int(entry[1])
             return None
         if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.Not):
@@ -637,8 +642,14 @@ class _Emitter(ast.NodeVisitor):
         self.emit("}")
 
 
+@functools.lru_cache(maxsize=None)
+def _source_of(function) -> str:
+    """The dedented source of a step function, read once per process (``inspect.getsource`` costs about 1 ms)."""
+    return textwrap.dedent(inspect.getsource(function))
+
+
 def _function_node(function):
-    source = textwrap.dedent(inspect.getsource(getattr(function, "py_func", function)))
+    source = _source_of(getattr(function, "py_func", function))
     module = ast.parse(source)
     node = module.body[0]
     if not isinstance(node, ast.FunctionDef):
@@ -647,7 +658,7 @@ def _function_node(function):
 
 
 def transpile_function(function, scope: Scope, *, signature: dict | None = None, c_name: str | None = None, returns: str | None = None,
-                       literal_kind: str = "real", name: str | None = None) -> CFunction:
+                       literal_kind: str = "real", name: str | None = None, memo: dict | None = None) -> CFunction:
     """Transpile one step-style Python function to a C99 function.
 
     Parameters
@@ -668,6 +679,11 @@ def transpile_function(function, scope: Scope, *, signature: dict | None = None,
     name : str, optional
         The name callers use (default: the Python name); one Python function may be
         transpiled twice, for two shapes of its arrays, under two names.
+    memo : dict, optional
+        Earlier results by (function, options, :func:`_scope_key`): the same function in the same
+        scope gives the same C, so it is taken from here (the generator keeps one per compiled
+        model: ``dtctl simulate`` of a test-bed case generates a controller and a C loop per run,
+        each transpiling the same thirty step functions again).
 
     Returns
     -------
@@ -678,6 +694,34 @@ def transpile_function(function, scope: Scope, *, signature: dict | None = None,
     ------
     TranspileError
     """
+    key = None
+    if memo is not None and not isinstance(function, ast.FunctionDef):
+        key = (getattr(function, "py_func", function), c_name, returns, literal_kind, name, tuple(sorted((signature or {}).items())), _scope_key(scope))
+        found = memo.get(key)
+        if found is not None:
+            scope.functions[found.name] = {"params": found.params, "returns": found.returns, "c_name": found.c_name}
+            return found
+    result = _transpile(function, scope, signature=signature, c_name=c_name, returns=returns, literal_kind=literal_kind, name=name)
+    if key is not None:
+        memo[key] = result
+    return result
+
+
+def _scope_key(scope: Scope) -> tuple:
+    """What a transpiled function can depend on in ``scope``: the integer constants' values (structural branches,
+    sizes; the run-time ones by name only), the other constants' kinds and shapes, the structs, the callable
+    signatures, the dtype."""
+    constants = tuple(
+        (name, kind, int(value) if kind == "long" and np.ndim(value) == 0 and name not in scope.runtime else np.shape(value))
+        for name, (kind, value) in scope.constants.items()
+    )
+    structs = tuple((label, tuple(fields.items())) for label, fields in scope.structs.items())
+    functions = tuple((name, tuple(tuple(p) for p in info["params"]), info["returns"], info["c_name"]) for name, info in scope.functions.items())
+    return constants, structs, functions, np.dtype(scope.dtype).str, scope.runtime
+
+
+def _transpile(function, scope: Scope, *, signature, c_name, returns, literal_kind, name) -> CFunction:
+    """:func:`transpile_function` without its memo."""
     node = function if isinstance(function, ast.FunctionDef) else _function_node(function)
     name = name or node.name
     c_name = c_name or f"dt_{name.lstrip('_')}"
@@ -704,7 +748,7 @@ def transpile_function(function, scope: Scope, *, signature: dict | None = None,
     for pname in order:
         pkind, shape = params[pname]
         if pkind == "struct":
-            ctype = {"s": "dt_state *", "inp": "const dt_inputs *", "out": "dt_outputs *"}[pname]
+            ctype = {"s": "dt_state *", "inp": "const dt_inputs *", "sensors": "dt_inputs *", "out": "dt_outputs *"}[pname]  # sensors: the loop driver writes the inputs
             header_params.append(f"{ctype}{pname}")
             records.append((pname, "struct", None, True))
             continue

@@ -22,11 +22,21 @@ would take longer than :data:`AUTO_SECONDS` (its JIT costs about 10 s), or longe
 
 A command that runs several scenarios (``dtctl simulate`` of a case, a report task) first
 asks :func:`plan_engines`, which judges the scenarios one compiled loop covers together.
+
+One run of the case's own plant without an observer goes, with ``auto``, to the whole loop in C
+(:mod:`dtctl.codegen.cloop`, :func:`c_loop_runs`) when a C compiler is on the PATH and the horizon is
+at most :data:`C_LOOP_MAX_STEPS`: always on the test-bed, off it when the numpy engine would take
+longer than :data:`C_LOOP_SECONDS`.  It computes what the numba loop computes, bit for bit (the C
+library's elementary functions in both), and compiles in 0.1-0.3 s per structure of run instead of
+the numba loop's 6-10 s.  ``engine="c"`` runs the same loop with numpy's elementary functions (bit
+for bit with the numpy engine).
 """
 
 from __future__ import annotations
 
+import os
 import sys
+from dataclasses import replace
 
 from dtctl.sim.engine import BatchResult, RunSpec, run_batch
 from dtctl.sim.registry import ENGINES, engines_for
@@ -52,6 +62,14 @@ test-bed's fig6.9-ekf and fig6.9-joint took 6.8 and 6.1 CPU s for 700 samples, f
 at load 7); at load 1.5 fig6.9-ekf took 8.9 CPU s on numpy (imports and analysis included) and
 flexlink-m1's ZOH runs with an EKF about 18 ms a step against 2.5 ms without.  An observer of
 ``type: filter`` (no prediction) costs nothing extra.  The report's scheduler weighs its tasks with it too."""
+
+C_LOOP_SECONDS = 0.5
+"""Off the test-bed, ``auto`` sends a run to the C loop when the numpy engine would take longer than this (estimated):
+the C loop costs 0.2-0.4 s to generate and compile per structure of run (then a few milliseconds a run)."""
+
+C_LOOP_MAX_STEPS = 200_000
+"""``auto`` sends a test-bed run to the C loop up to this horizon: the loop holds the run's reference and noise
+tables (16 bytes a sample); a longer run goes to the numba loop, which draws them window by window."""
 
 OBSERVER_AUTO_SECONDS = 20.0
 """:data:`AUTO_SECONDS` for a loop with an observer's prediction model.  Such a loop compiles the observer's
@@ -125,14 +143,36 @@ def jit_bound(spec: RunSpec) -> float:
     return AUTO_SECONDS if _observer_model(spec) is None else OBSERVER_AUTO_SECONDS
 
 
-def choose_engine(spec: RunSpec, compiled, engine: str = "auto") -> str:
-    """``"numpy"`` or ``"numba"`` for this spec.
+def c_loop_runs(spec: RunSpec, compiled=None) -> bool:
+    """Whether ``auto`` sends ``spec`` to the C loop (:mod:`dtctl.codegen.cloop`).
+
+    A run the loop covers (:func:`dtctl.codegen.cloop.c_loop_supports`: one run of the case's own
+    test-bed, ZOH or discrete plant, no observer) of at most :data:`C_LOOP_MAX_STEPS` steps, with a
+    C compiler at hand; off the test-bed only when the numpy engine would take longer than
+    :data:`C_LOOP_SECONDS` and the spec's numba loop is not already built in this process.
+    ``DTCTL_NO_C_LOOP=1`` turns the choice off (the numba loop and the numpy engine then run, as before).
+    """
+    if spec.plant not in ("testbed", "zoh", "discrete") or spec.steps > C_LOOP_MAX_STEPS:
+        return False
+    if os.environ.get("DTCTL_NO_C_LOOP", "").strip().lower() in ("1", "yes", "true", "on"):
+        return False
+    if spec.plant != "testbed" and (estimated_numpy_seconds(spec) <= C_LOOP_SECONDS or (compiled is not None and _loop_built(spec, compiled))):
+        return False
+    from dtctl.codegen.cloop import c_loop_available, c_loop_supports
+
+    return c_loop_supports(spec) and c_loop_available()
+
+
+def choose_engine(spec: RunSpec, compiled, engine: str = "auto", *, c_loop: bool = True) -> str:
+    """``"numpy"``, ``"numba"`` or ``"c"`` for this spec (``auto`` chooses ``"c"`` only by :func:`c_loop_runs`).
 
     Parameters
     ----------
     spec : RunSpec
     compiled : dtctl.numeric.compile.CompiledModel
-    engine : {"auto", "numpy", "numba"}
+    engine : {"auto", "numpy", "numba", "c"}
+    c_loop : bool
+        Whether ``auto`` may choose the C loop (False: the choice as it was without it).
 
     Returns
     -------
@@ -151,7 +191,11 @@ def choose_engine(spec: RunSpec, compiled, engine: str = "auto") -> str:
         if engine == "numba":
             raise ValueError(f"the numba engine covers the discrete, zoh and testbed plants (the case's own model or a plant_case), not plant: {spec.plant}; use --engine numpy")
         return "numpy"
-    if engine == "numba" or _loop_built(spec, compiled):
+    if engine == "numba":
+        return "numba"
+    if c_loop and c_loop_runs(spec, compiled):
+        return "c"
+    if _loop_built(spec, compiled):
         return "numba"
     seconds = estimated_numpy_seconds(spec)
     if seconds > jit_bound(spec) or (seconds > CACHED_LOAD_SECONDS and loop_cached(spec, compiled)):
@@ -306,7 +350,7 @@ def plan_engines(case, analysis, compiled, names, *, steps: int | None = None) -
     Returns
     -------
     (dict, dict)
-        Scenario name -> ``"numba"`` or ``"auto"``; scenario name -> :func:`planned_loop` of the
+        Scenario name -> ``"numba"``, ``"c"`` (:func:`c_loop_runs`) or ``"auto"``; scenario name -> :func:`planned_loop` of the
         scenarios sent to a loop (None for the others).
     """
     from dtctl.sim.scenario import build_run
@@ -320,6 +364,9 @@ def plan_engines(case, analysis, compiled, names, *, steps: int | None = None) -
     groups: dict = {}
     for name in names:
         spec = specs[name] if specs is not None else build_run(case, analysis, compiled, name, record=False)
+        if c_loop_runs(spec if steps is None else replace(spec, steps=steps), compiled):  # its own compiler, 0.1-0.3 s a structure
+            engines[name] = "c"
+            continue
         if kernel_supports(spec):
             seconds = estimated_numpy_seconds(spec) * (steps / max(spec.steps, 1) if steps is not None else 1.0)
             groups.setdefault(planned_loop(spec), []).append((name, seconds, spec))
@@ -353,7 +400,7 @@ def run(spec: RunSpec, analysis, compiled, reference_values, *, engine: str = "a
     compiled : dtctl.numeric.compile.CompiledModel
     reference_values : callable
         As for :func:`dtctl.sim.engine.run_batch`.
-    engine : {"auto", "numpy", "numba"}
+    engine : {"auto", "numpy", "numba", "c"}
     progress : callable, optional
 
     Returns
@@ -362,6 +409,18 @@ def run(spec: RunSpec, analysis, compiled, reference_values, *, engine: str = "a
         The result and the engine that ran it.
     """
     chosen = choose_engine(spec, compiled, engine)
+    if chosen == "c" and spec.plant in ("testbed", "zoh", "discrete"):
+        from dtctl.codegen.build import CompileError
+        from dtctl.codegen.cloop import c_loop_supports, run_loop_c
+        from dtctl.codegen.generate import Unsupported
+
+        if engine == "c" and c_loop_supports(spec):  # numpy's elementary functions: bit for bit with the numpy engine
+            return run_loop_c(spec, analysis, compiled, reference_values, hooks=True), "c"
+        if engine != "c":  # auto: the C library's, as the numba loop's (bit for bit with it)
+            try:
+                return run_loop_c(spec, analysis, compiled, reference_values), "c"
+            except (Unsupported, CompileError):  # the generator's refusal, or the compiler's: the choice without the C loop
+                chosen = choose_engine(spec, compiled, engine, c_loop=False)
     if chosen == "c":  # issue 16: software in the loop (dtctl/codegen/engine.py)
         from dtctl.codegen.engine import run_c
 

@@ -98,7 +98,8 @@ ESTIMATION_OPTIONS = {
 """``observer.estimation.type`` -> Part."""
 
 ENGINES = ("auto", "numpy", "numba", "c")
-"""The accepted values of ``engine`` (``auto`` chooses; ``c`` is the generated C controller in the loop, dtctl.codegen, never chosen by ``auto``)."""
+"""The accepted values of ``engine`` (``auto`` chooses; ``c`` is the generated C controller in the loop, dtctl.codegen: ``auto`` chooses it
+for a test-bed run, the whole loop in C, :func:`dtctl.sim.backend.c_loop_runs`)."""
 
 
 def engines_for(controller: str, plant: str, estimator: str | None, plant_case: bool) -> frozenset:
