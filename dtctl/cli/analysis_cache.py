@@ -63,14 +63,14 @@ _SOURCE_HASH: str | None = None
 
 def cache_root() -> Path:
     """The folder of the analysis entries: ``<dtctl cache directory>/analysis``."""
-    from dtctl.sim.jitcache import cache_dir
+    from dtctl.cache_paths import cache_dir
 
     return cache_dir() / FOLDER
 
 
 def cache_enabled() -> bool:
     """False when ``DTCTL_NO_DISK_CACHE`` is set to a true value (the switch of the kernel cache, too)."""
-    from dtctl.sim.jitcache import disk_cache_enabled
+    from dtctl.cache_paths import disk_cache_enabled
 
     return disk_cache_enabled()
 

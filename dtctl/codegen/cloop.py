@@ -107,7 +107,7 @@ def clear() -> int:
 
 
 def _build_folder():
-    from dtctl.sim.jitcache import cache_dir
+    from dtctl.cache_paths import cache_dir
 
     return cache_dir() / FOLDER
 

@@ -446,6 +446,7 @@ def _loop_constants(spec, compiled, testbed, constants, b: int = 0) -> dict:
     c.update({name.upper(): ("double", float(k.get(name, 0.0))) for name in _LOOP_HARDWARE})
     return c
 
+
 _RUNTIME_LONGS = frozenset({"STEPS", "STEADY_FROM", "ROWS", "YM", "NOISE"})
 """The C loop's integer constants set per run (the horizon): they only bound loops and size the caller's arrays."""
 
@@ -462,7 +463,6 @@ def _structure_key(constants: dict, runtime: frozenset) -> tuple:
 def _runtime_values(constants: dict, runtime: frozenset, declared: dict) -> dict:
     """This run's values of the run-time constants the cached source declares."""
     return {name: constants[name] for name in declared if name in runtime}
-
 
 
 def _printed(compiled, key: tuple, make) -> dict:
@@ -485,7 +485,7 @@ def _transpile_plant(analysis, compiled, scope, transpiled, memo) -> dict:
     from dtctl.sim.step import metrics, plants, sensors
 
     try:
-        plant64 = dict(_printed(compiled, ('plant',), lambda: plant_model_functions(analysis, compiled)))
+        plant64 = dict(_printed(compiled, ("plant",), lambda: plant_model_functions(analysis, compiled)))
     except UnsupportedModel as exc:
         raise Unsupported(str(exc)) from None
     n, V, q1 = compiled.n, len(compiled.value_symbols), max(len(compiled.output_names), 1)
@@ -615,14 +615,14 @@ def generate_controller(case, analysis, compiled, spec, *, dtype=None, prefix: s
         # in them share one source text, so one compilation (compile_shared caches by content) and one generation
         runtime = frozenset(name for name, (kind, _v) in constants.items() if kind != "long") | _RUNTIME_LONGS
         observer = getattr(spec, "observer", None)
-        key = ("c-loop", prefix, dtype.str, spec.controller, getattr(case, "name", None), None if observer is None or observer.model is None else observer.model.key,
-               _structure_key(constants, runtime))
+        model_key = None if observer is None or observer.model is None else observer.model.key
+        key = ("c-loop", prefix, dtype.str, spec.controller, getattr(case, "name", None), model_key, _structure_key(constants, runtime))
         done = compiled.built.get(key)
         if done is not None:
             return replace(done, runtime=_runtime_values(constants, runtime, done.runtime))
     n, g, p, r, V = compiled.n, compiled.g, max(len(compiled.unknown_index), 1), max(compiled.regressor_rows, 1), len(compiled.value_symbols)
     try:
-        models = dict(_printed(compiled, ('controller', dtype.str), lambda: model_functions(analysis, compiled, dtype)))
+        models = dict(_printed(compiled, ("controller", dtype.str), lambda: model_functions(analysis, compiled, dtype)))
     except UnsupportedModel as exc:
         raise Unsupported(str(exc)) from None
     observing = constants["OBSERVER"][1] != 0
@@ -651,7 +651,7 @@ def generate_controller(case, analysis, compiled, spec, *, dtype=None, prefix: s
         if observing:
             try:
                 model64 = spec.observer.model
-                models64 = dict(_printed(compiled, ('observer', model64.key), lambda: double_model_functions(analysis, compiled, model64)))
+                models64 = dict(_printed(compiled, ("observer", model64.key), lambda: double_model_functions(analysis, compiled, model64)))
             except UnsupportedModel as exc:
                 raise Unsupported(str(exc)) from None
             rows64 = {"map": n, "rhs": n, "tangent": n + n * n + n * len(compiled.unknown_index)}

@@ -52,7 +52,7 @@ def stack_key(source: str, header: str) -> str:
 
 def stack_entry_path(key: str) -> Path:
     """Where the entry of ``key`` lives (it may not exist)."""
-    from dtctl.sim.jitcache import cache_dir
+    from dtctl.cache_paths import cache_dir
 
     return cache_dir() / _FOLDER / f"{key}.json"
 
@@ -88,7 +88,7 @@ def cached_stack_bytes(source: str, header: str, measure) -> int:
     """
     from dtctl.errors import OutputError
     from dtctl.io import atomic_write_text
-    from dtctl.sim.jitcache import disk_cache_enabled
+    from dtctl.cache_paths import disk_cache_enabled
 
     if not disk_cache_enabled():
         return int(measure())
@@ -108,7 +108,7 @@ def cached_stack_bytes(source: str, header: str, measure) -> int:
 def entries_info() -> dict:
     """``{"entries": count, "size_bytes": total, "path": folder}`` of the stack measurements kept (nothing is created)."""
     from dtctl.io import entry_files_info
-    from dtctl.sim.jitcache import cache_dir
+    from dtctl.cache_paths import cache_dir
 
     return entry_files_info(cache_dir() / _FOLDER)
 
@@ -119,6 +119,6 @@ def clear() -> int:
     For ``dtctl cache clear`` (``dtctl/cli/cache_cmd.py``).
     """
     from dtctl.io import clear_entry_files
-    from dtctl.sim.jitcache import cache_dir
+    from dtctl.cache_paths import cache_dir
 
     return clear_entry_files(cache_dir() / _FOLDER)

@@ -284,7 +284,7 @@ def loop_cached(spec: RunSpec, compiled) -> bool:
 
 
 def _loop_alias(spec: RunSpec, compiled) -> str | None:
-    from dtctl.sim.jitcache import disk_cache_enabled
+    from dtctl.cache_paths import disk_cache_enabled
     from dtctl.sim.jitprobe import loop_alias
 
     if compiled is None or not disk_cache_enabled() or not kernel_supports(spec):
