@@ -252,17 +252,42 @@ def test_cache_commands_count_and_clear_the_c_loops(testbed, tmp_path, monkeypat
     assert cleared.exit_code == 0 and " and 2 C loops from" in cleared.output
     assert cloop.entries_info()["entries"] == 0
     assert not list((tmp_path / cloop.FOLDER).iterdir())
+    monkeypatch.setenv("DTCTL_NO_DISK_CACHE", "1")  # the cache off: nothing written under it
+    spec, ref = _spec(testbed, "fig6.9", 30)
+    assert backend.run(spec, analysis, compiled, ref)[1] == "c"
+    assert not list((tmp_path / cloop.FOLDER).iterdir())
 
 
-def test_a_command_plans_every_covered_run_on_the_c_loop(testbed):
+def test_a_command_plans_every_covered_run_on_the_c_loop(testbed, monkeypatch):
     # dtctl simulate of the shipped test-bed case: the test-bed runs (with their observers) and the 700-sample ZOH run
-    # go to the C loop, without the numba loops' grouping (each structure compiles in 0.1-0.3 s)
-    from dtctl.sim.backend import plan_engines
+    # stay "auto" (no numba loop to share), which sends each to the C loop with the C library's functions
+    from dtctl.sim.backend import choose_engine, plan_engines
 
     case, analysis, compiled = testbed
     names = list(case.spec.scenarios)
     engines, loops = plan_engines(case, analysis, compiled, names)
-    assert set(engines.values()) == {"c"}
+    assert set(engines.values()) == {"auto"}
     assert set(loops.values()) == {None}
-    short, _ = plan_engines(case, analysis, compiled, ["fig6.4"], steps=100)  # ZOH, 0.25 s on numpy: not worth a compilation
-    assert short == {"fig6.4": "auto"}
+    for name in ("fig6.4", "fig6.9", "fig6.9-ekf"):
+        spec, _ = _spec(testbed, name)
+        assert choose_engine(spec, compiled, engines[name]) == "c"
+    spec, _ = _spec(testbed, "fig6.4", 100)  # ZOH, 0.25 s on numpy: not worth a compilation
+    assert choose_engine(spec, compiled, "auto") == "numpy"
+    monkeypatch.setenv("DTCTL_NO_C_LOOP", "1")  # without the C loop the test-bed runs share their numba loop again
+    plain = [n for n in names if "-" not in n or n == "pd-kp1000"]
+    assert plan_engines(case, analysis, compiled, plain)[0]["fig6.9"] == "numba"
+
+
+def test_a_planned_run_computes_what_the_numba_loop_does(testbed, tmp_path, monkeypatch):
+    # the engine a command passes on for a C-loop run ("auto") runs the C library's functions: bit for bit the numba
+    # loop (what a report had before the C loop), not the numpy engine
+    from dtctl.sim import backend
+    from dtctl.sim.testbed_kernel import compile_testbed_kernel, run_testbed_compiled
+
+    monkeypatch.setenv("DTCTL_CACHE_DIR", str(tmp_path))
+    case, analysis, compiled = testbed
+    spec, ref = _spec(testbed, "fig6.9", 200)
+    planned = backend.plan_engines(case, analysis, compiled, {"fig6.9": spec})[0]["fig6.9"]
+    result, engine = backend.run(spec, analysis, compiled, ref, engine=planned)
+    assert engine == "c"
+    _same(result, run_testbed_compiled(spec, compile_testbed_kernel(analysis, compiled, np.float32), ref))

@@ -75,7 +75,7 @@ def test_a_task_runs_its_other_scenarios_while_another_worker_compiles_a_loop(pr
     assert set(outcome["runs"]) == set(names)
     assert [name for name, _ in order] == [names[1], names[2], names[0]]  # the busy loop's run last
     assert dict(order)[names[2]] == dict(order)[names[0]] == "first run on a compiled loop (JIT or cache load)"
-    assert dict(order)[names[1]] == "runs on numpy (auto)"
+    assert dict(order)[names[1]] == "runs chosen by auto (numpy, the C loop)"
     assert "waiting for another worker's compilation" in outcome["phases"]
 
 

@@ -22,6 +22,7 @@ import threading
 
 import numpy as np
 
+from dtctl.cache_paths import cache_dir, disk_cache_enabled
 from dtctl.codegen.build import CompileError, compile_shared, compiler, install_numpy_hooks
 from dtctl.codegen.generate import LOOP_PLANTS, generate_controller
 from dtctl.codegen.sil import _structure
@@ -107,8 +108,6 @@ def clear() -> int:
 
 
 def _build_folder():
-    from dtctl.cache_paths import cache_dir
-
     return cache_dir() / FOLDER
 
 
@@ -128,7 +127,8 @@ def run_loop_c(spec: RunSpec, analysis, compiled, reference_values, *, case=None
     hooks : bool
         numpy's elementary functions (bit for bit with the numpy engine) instead of <math.h>'s.
     directory : path, optional
-        Build folder (default ``<dtctl cache>/c``).
+        Build folder (default ``<dtctl cache>/c``; with ``DTCTL_NO_DISK_CACHE=1`` the C builds' folder
+        under the temporary directory, as ``dtctl codegen``'s checks use).
 
     Returns
     -------
@@ -148,8 +148,9 @@ def run_loop_c(spec: RunSpec, analysis, compiled, reference_values, *, case=None
     if spec.batch != 1:
         raise ValueError(f"the C loop runs one run at a time (its constants are one run's); got a batch of {spec.batch}")
     generated = generate_controller(case, analysis, compiled, spec, prefix=_PREFIX, loop=True)
-    path = compile_shared(generated.source, generated.header, generated.prefix, defines=("DT_SIL_HOOKS",) if hooks else (),
-                          directory=directory if directory is not None else _build_folder())
+    if directory is None and disk_cache_enabled():
+        directory = _build_folder()  # else (DTCTL_NO_DISK_CACHE=1) compile_shared's folder under the temporary directory
+    path = compile_shared(generated.source, generated.header, generated.prefix, defines=("DT_SIL_HOOKS",) if hooks else (), directory=directory)
     library = ctypes.CDLL(str(path))
     if hooks:
         install_numpy_hooks(library, generated.dtype)

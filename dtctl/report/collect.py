@@ -357,7 +357,7 @@ def _worker_runs(shared, path: str, sha256: str, names: tuple) -> tuple[str, dic
         with FigurePool() as pool:  # the task's figures, reused from run to run
             def run(name, phase="runs on compiled loops"):
                 if engines[name] != "numba":
-                    phase = "runs on numpy (auto)"
+                    phase = "runs chosen by auto (numpy, the C loop)"
                 runs[name] = _run_entry(prepared, name, engines[name], clock, phase, pool)
 
             for name in names:

@@ -350,7 +350,8 @@ def plan_engines(case, analysis, compiled, names, *, steps: int | None = None) -
     Returns
     -------
     (dict, dict)
-        Scenario name -> ``"numba"``, ``"c"`` (:func:`c_loop_runs`) or ``"auto"``; scenario name -> :func:`planned_loop` of the
+        Scenario name -> ``"numba"`` or ``"auto"`` (a run for the C loop, :func:`c_loop_runs`, keeps ``"auto"``: ``"c"``
+        passed on as the engine would mean numpy's elementary functions); scenario name -> :func:`planned_loop` of the
         scenarios sent to a loop (None for the others).
     """
     from dtctl.sim.scenario import build_run
@@ -364,9 +365,8 @@ def plan_engines(case, analysis, compiled, names, *, steps: int | None = None) -
     groups: dict = {}
     for name in names:
         spec = specs[name] if specs is not None else build_run(case, analysis, compiled, name, record=False)
-        if c_loop_runs(spec if steps is None else replace(spec, steps=steps), compiled):  # its own compiler, 0.1-0.3 s a structure
-            engines[name] = "c"
-            continue
+        if c_loop_runs(spec if steps is None else replace(spec, steps=steps), compiled):
+            continue  # "auto": choose_engine sends it to the C loop (0.1-0.3 s a structure; bit for bit the numba loop's)
         if kernel_supports(spec):
             seconds = estimated_numpy_seconds(spec) * (steps / max(spec.steps, 1) if steps is not None else 1.0)
             groups.setdefault(planned_loop(spec), []).append((name, seconds, spec))
