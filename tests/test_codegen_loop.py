@@ -290,4 +290,12 @@ def test_a_planned_run_computes_what_the_numba_loop_does(testbed, tmp_path, monk
     planned = backend.plan_engines(case, analysis, compiled, {"fig6.9": spec})[0]["fig6.9"]
     result, engine = backend.run(spec, analysis, compiled, ref, engine=planned)
     assert engine == "c"
-    _same(result, run_testbed_compiled(spec, compile_testbed_kernel(analysis, compiled, np.float32), ref))
+    numba_run = run_testbed_compiled(spec, compile_testbed_kernel(analysis, compiled, np.float32), ref)
+    _same(result, numba_run)
+    from dtctl.sim.scenario import simulate  # dtctl simulate's own path: chooses, then runs as asked
+
+    scenario = simulate(case, analysis, "fig6.9", compiled=compiled, engine=planned, spec=spec)
+    assert scenario.engine == "c"
+    _same(scenario.batch, numba_run)
+    hooked = simulate(case, analysis, "fig6.9", compiled=compiled, engine="c", spec=spec)  # asked for: numpy's functions
+    assert hooked.engine == "c" and not np.array_equal(hooked.batch.trajectories.x, numba_run.trajectories.x)

@@ -100,6 +100,25 @@ def test_ekf_on_a_linear_case_matches_dlqe(linear_analysis):
     np.testing.assert_allclose(Jx[0] @ K_step, L_dlqe, rtol=1e-9)
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_kalman_filter_gain_is_python_controls_dlqe_bit_for_bit(seed):
+    # kalman_filter_gain makes the calls dlqe makes without slycot (scipy's DARE on the dual pair, one solve),
+    # so that a simulate need not import python-control: the same P and L, to the last bit; K as before
+    import control
+
+    rng = np.random.default_rng(seed)
+    n, r = 4, 2
+    A = 0.9 * np.linalg.qr(rng.standard_normal((n, n)))[0]  # stable, well conditioned
+    C = rng.standard_normal((r, n))
+    W = rng.standard_normal((n, n))
+    Q, R = 1e-3 * (W @ W.T + np.eye(n)), np.diag([1e-2, 3e-2])
+    L_control, P_control, _ = control.dlqe(A, np.eye(n), C, Q, R)
+    K, P, L = kalman_filter_gain(A, C, Q, R)
+    np.testing.assert_array_equal(P, np.asarray(P_control))
+    np.testing.assert_array_equal(L, np.asarray(L_control))
+    np.testing.assert_array_equal(K, P @ C.T @ np.linalg.inv(C @ P @ C.T + R))
+
+
 def test_luenberger_gain_places_the_error_poles():
     from scipy.optimize import linear_sum_assignment
 

@@ -161,7 +161,6 @@ def run_loop_c(spec: RunSpec, analysis, compiled, reference_values, *, case=None
     init, run = getattr(library, f"{_PREFIX}_init"), getattr(library, f"{_PREFIX}_run")
     init.restype, run.restype = None, ctypes.c_long
 
-    from dtctl.sim.kernel import _reference_table
     from dtctl.sim.testbed import noise_stream
 
     n, g = compiled.n, compiled.g
@@ -169,8 +168,7 @@ def run_loop_c(spec: RunSpec, analysis, compiled, reference_values, *, case=None
     steps = int(spec.steps)
     every = recording_interval(spec.record)
     rows = steps // every + 1 if every else 1
-    table, row = _reference_table(reference_values, 1, steps + g + 1)
-    ym = np.ascontiguousarray(table[row[0]], dtype=np.float64)
+    ym = np.array(np.asarray(reference_values(np.arange(steps + g + 1)), dtype=np.float64)[0], order="C")  # y_m(0..steps+g): the kernels' table
     noise = np.ascontiguousarray(noise_stream(spec.testbed)(steps + 1) if spec.plant == "testbed" else np.zeros(steps + 1), dtype=np.float64)
     x = np.array(spec.x0, dtype=np.float64).reshape(-1)[:n].copy()
     theta_seen = np.zeros(max(p, 1))

@@ -1,4 +1,4 @@
-"""Fixed observer gains: pole placement and the steady-state Kalman gain (python-control).
+"""Fixed observer gains: pole placement (python-control) and the steady-state Kalman gain (scipy's DARE).
 
 The observers of :mod:`dtctl.sim.observer` are in *filter* form:
 x(k|k) = x(k|k-1) + K (y(k) - C x(k|k-1)), x(k+1|k) = f(x(k|k), u(k)), whose
@@ -7,6 +7,12 @@ eigenvalues of A - K C A.  python-control's ``dlqe`` returns the *predictor*
 gain L = A K of x(k+1|k) = A x(k|k-1) + L (y - C x(k|k-1)) and the Riccati
 solution P (the predicted covariance); the filter gain is
 K = P C' (C P C' + R)^-1.
+
+:func:`kalman_filter_gain` makes the calls ``control.dlqe`` makes without slycot
+(``scipy.linalg.solve_discrete_are`` on the dual pair, then one ``scipy.linalg.solve``),
+so its P and L are ``dlqe``'s bit for bit (``tests/test_observe_kalman.py``) without importing
+python-control, which loads ``scipy.signal`` and costs about 2 CPU s: each test-bed simulate with
+an observer paid it (docs/speed.md, "Session 11").
 """
 
 from __future__ import annotations
@@ -17,7 +23,7 @@ __all__ = ["kalman_filter_gain", "luenberger_gain"]
 
 
 def kalman_filter_gain(A, C, Q, R):
-    """The steady-state Kalman gain in filter form and the predicted covariance, by ``control.dlqe``.
+    """The steady-state Kalman gain in filter form and the predicted covariance (``control.dlqe``'s Riccati solution).
 
     Parameters
     ----------
@@ -35,13 +41,14 @@ def kalman_filter_gain(A, C, Q, R):
     L : ndarray, shape (n, r)
         python-control's predictor gain (A K).
     """
-    import control
+    import scipy.linalg
 
     A, C, Q, R = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (A, C, Q, R))
-    L, P, _ = control.dlqe(A, np.eye(A.shape[0]), C, Q, R)
-    P = np.asarray(P)
+    G = np.eye(A.shape[0])  # the process noise enters every state (dlqe's G = I)
+    P = scipy.linalg.solve_discrete_are(A.T, C.T, G @ Q @ G.T, R)  # control.dare(A', C', G Q G', R), method "scipy"
+    L = scipy.linalg.solve(C @ P @ C.T + R, C @ P @ A.T).T  # dare's gain, transposed as dlqe returns it
     K = P @ C.T @ np.linalg.inv(C @ P @ C.T + R)
-    return K, P, np.asarray(L)
+    return K, P, L
 
 
 def luenberger_gain(A, C, *, poles=None, Q=None, R=None) -> np.ndarray:
@@ -66,11 +73,11 @@ def luenberger_gain(A, C, *, poles=None, Q=None, R=None) -> np.ndarray:
     ValueError
         Without poles nor covariances, or for a pair that is not observable.
     """
-    import control
-
     A = np.atleast_2d(np.asarray(A, dtype=float))
     C = np.atleast_2d(np.asarray(C, dtype=float))
     if poles is not None:
+        import control  # here: the Kalman gain below needs only scipy
+
         if len(poles) != A.shape[0]:
             raise ValueError(f"luenberger: {A.shape[0]} poles needed, got {len(poles)}")
         return np.asarray(control.place(A.T, (C @ A).T, list(poles))).T

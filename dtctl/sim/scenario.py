@@ -270,7 +270,7 @@ class ScenarioResult:
         For ``plant: testbed``: the board's settings, the controller's operation
         count per sample against its capacity (run_dict adds each run's saturated samples).
     engine : str
-        ``numpy`` or ``numba``: the engine that ran it.
+        ``numpy``, ``numba`` or ``c``: the engine that ran it.
     """
 
     name: str
@@ -403,7 +403,7 @@ def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None 
         Override the scenario's plant (e.g. ``"zoh-reference"``).
     progress : callable, optional
         ``progress(step)``.
-    engine : {"auto", "numpy", "numba"}
+    engine : {"auto", "numpy", "numba", "c"}
         Which engine runs it (:mod:`dtctl.sim.backend`; same results either way).
     steps : int, optional
         Run this many samples instead of the scenario's ``steps`` (``dtctl simulate --steps``).
@@ -422,10 +422,11 @@ def simulate(case: Case, analysis, name: str, *, compiled: CompiledModel | None 
     if spec is None:
         spec = scenario_spec(case, analysis, compiled, name, steps=steps, record_every=record_every, plant=plant)
     try:
-        chosen = choose_engine(spec, compiled, engine)
+        choose_engine(spec, compiled, engine)  # a refusal (numba for zoh-reference) as the case's error
     except ValueError as exc:
         raise CaseError.single(case.file, f"scenarios.{name}", str(exc)) from exc
-    result, used = run_with_engine(spec, analysis, compiled, reference_function(case, spec), engine=chosen, progress=progress)
+    # the engine as asked: run() chooses for "auto" as above, and "c" asked differs from "c" chosen (numpy's functions)
+    result, used = run_with_engine(spec, analysis, compiled, reference_function(case, spec), engine=engine, progress=progress)
     radius = compiled.zero_dynamics_radius(spec.plant_values)
     eta = None
     if result.trajectories is not None and "eta" in compiled.functions:
