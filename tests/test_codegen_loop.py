@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -130,6 +131,28 @@ def test_zoh_and_discrete_loops_equal_numpy_engine(request, tmp_path, case, name
         assert c_run.unstable_at[0] == 152
 
 
+@pytest.fixture(scope="module")
+def m1():
+    return _prepared("flexlink-m1.yaml")
+
+
+def test_plant_case_loops_equal_numpy_and_numba(m1, tmp_path):
+    # Table 4.1: the one-mode controller on the two- and three-mode links (plant_case): the plant's own state
+    # (6 and 8 states), values and output; the controller sees its view. numpy's functions: the numpy engine bit
+    # for bit; the C library's: the numba kernel's plant_case loop bit for bit
+    from dtctl.sim.engine import run_batch
+    from dtctl.sim.kernel import compile_kernel, run_batch_compiled
+
+    case, analysis, compiled = m1
+    for name in ("table4.1-m2", "table4.1-m3"):
+        spec, ref = _spec(m1, name, 300)
+        assert spec.plant_model is not None and spec.plant_model.n > compiled.n
+        _same(_c(m1, spec, ref, True, tmp_path), run_batch(spec, compiled, ref))
+    spec, ref = _spec(m1, "table4.1-m2", 300)
+    kernel = compile_kernel(analysis, compiled, serial=False)
+    _same(_c(m1, spec, ref, False, tmp_path), run_batch_compiled(spec, kernel, ref, compiled=compiled))
+
+
 def test_libm_loop_equals_numba_kernels(testbed, ch3, tmp_path):
     # the code auto runs (the C library's elementary functions) against the numba loops: bit for bit
     from dtctl.sim.kernel import compile_kernel, run_batch_compiled
@@ -173,9 +196,10 @@ def test_refusals(testbed, flexlink, tmp_path):
     with pytest.raises(ValueError, match="zoh-reference"):
         run_loop_c(replace(spec, plant="zoh-reference"), analysis, compiled, ref, directory=tmp_path)
     assert not c_loop_supports(replace(spec, plant="zoh-reference"))
-    assert not c_loop_supports(replace(spec, plant_model=object()))
-    with pytest.raises(Unsupported, match="plant_case"):
-        generate_controller(case, analysis, compiled, replace(spec, plant_model=object()), loop=True)
+    unprintable = SimpleNamespace(symbols=((), None, ()), file="x.yaml", state_names=())  # a PlantModel without its symbols
+    assert not c_loop_supports(replace(spec, plant_model=unprintable))
+    with pytest.raises(Unsupported, match="no symbols"):
+        generate_controller(case, analysis, compiled, replace(spec, plant_model=unprintable), loop=True)
     twice = lambda a: np.repeat(np.asarray(a), 2, axis=0)  # noqa: E731
     batch = replace(spec, x0=twice(spec.x0), plant_values=twice(spec.plant_values), controller_values=twice(spec.controller_values),
                     theta0=twice(spec.theta0), period=twice(spec.period))

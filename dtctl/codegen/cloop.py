@@ -49,12 +49,15 @@ def c_loop_available() -> bool:
 
 def c_loop_supports(spec: RunSpec) -> bool:
     """Whether the C loop covers ``spec`` without generating it: one run of the case's own plant (test-bed, ZOH or
-    discrete), with or without an observer (the board's ``step`` runs it).
+    discrete) or of a ``plant_case`` (ZOH or discrete), with or without an observer (the board's ``step`` runs it).
 
     The generator may still refuse it (:class:`dtctl.codegen.generate.Unsupported`: a state no sensor gives,
     a model beyond <math.h>); :func:`run_loop_c` then raises.
     """
-    if spec.plant not in LOOP_PLANTS or spec.batch != 1 or getattr(spec, "plant_model", None) is not None:
+    if spec.plant not in LOOP_PLANTS or spec.batch != 1:
+        return False
+    plant_model = getattr(spec, "plant_model", None)
+    if plant_model is not None and (spec.plant == "testbed" or not plant_model.symbols[0]):
         return False
     return not (spec.plant == "testbed" and (spec.testbed is None or spec.testbed.filter_type == "none"))
 
@@ -170,7 +173,13 @@ def run_loop_c(spec: RunSpec, analysis, compiled, reference_values, *, case=None
     rows = steps // every + 1 if every else 1
     ym = np.array(np.asarray(reference_values(np.arange(steps + g + 1)), dtype=np.float64)[0], order="C")  # y_m(0..steps+g): the kernels' table
     noise = np.ascontiguousarray(noise_stream(spec.testbed)(steps + 1) if spec.plant == "testbed" else np.zeros(steps + 1), dtype=np.float64)
-    x = np.array(spec.x0, dtype=np.float64).reshape(-1)[:n].copy()
+    x0 = np.array(spec.x0, dtype=np.float64).reshape(-1)[:n]
+    plant_model = getattr(spec, "plant_model", None)
+    if plant_model is None:
+        x = x0.copy()
+    else:  # at rest at the plant's equilibrium, the controller's states from x0 (ModelPlant.initial)
+        x = np.array(plant_model.equilibrium, dtype=np.float64)
+        x[np.asarray(plant_model.view_index, dtype=int)] = x0
     theta_seen = np.zeros(max(p, 1))
     if p:
         theta_seen[:p] = np.asarray(spec.theta0, dtype=float).reshape(-1, p)[0]

@@ -314,8 +314,8 @@ def model_functions(analysis, compiled, dtype=np.float64, names=("map", "rhs", "
     return out
 
 
-def plant_model_functions(analysis, compiled) -> dict:
-    """The plant's own functions in double for the C loop: ``map``, ``rhs``, ``output`` and ``outputs``.
+def plant_model_functions(analysis, compiled, plant_model=None) -> dict:
+    """The plant's functions in double for the C loop: ``map``, ``rhs``, ``output`` and ``outputs``.
 
     Each ``static void dt_plant_<name>(const double *x, double u, const double *xn, const double *v,
     double *out)``, as the engines evaluate the plant (and the link beside a float32 board: float64,
@@ -326,6 +326,9 @@ def plant_model_functions(analysis, compiled) -> dict:
     ----------
     analysis : dtctl.analysis.AnalysisResult
     compiled : dtctl.numeric.compile.CompiledModel
+    plant_model : dtctl.sim.plant_model.PlantModel, optional
+        A ``plant_case`` plant: its own functions over its states and values (the expressions
+        its lambdified functions keep, as the numba kernel prints them), instead of the case's.
 
     Returns
     -------
@@ -337,6 +340,15 @@ def plant_model_functions(analysis, compiled) -> dict:
     UnsupportedModel
         For an expression without a C translation here.
     """
+    if plant_model is not None:
+        states, u, values = plant_model.symbols
+        where = {s: f"x[{i}]" for i, s in enumerate(states)}
+        where[u] = "u"
+        where.update({s: f"v[{i}]" for i, s in enumerate(values)})
+        with_input, state_only = (*states, u, *values), (*states, *values)
+        kinds = {"map": with_input, "rhs": with_input, "output": state_only, "outputs": state_only}
+        return {name: _c_function(name, kinds[name], list(function.expressions), where, np.float64, "double", "DD_", f"dt_plant_{name}")
+                for name, function in plant_model.functions.items() if name in kinds}
     model = analysis.model
     states, u = list(model.states), model.input
     values = tuple(compiled.value_symbols)

@@ -406,17 +406,18 @@ LOOP_COMPONENTS = (
     ("dac_at_limit", {"torque": "double", "nmpv": "double", "lsb": "double", "low": "double", "high": "double", "amp_gain": "double",
                       "amp_limit": "double"}),
     ("running_max", {"current": "double", "value": "double"}),
-    ("within_bound", {"x": "double[N]", "m": "long", "u": "double", "bound": "double"}),
-    ("output_metrics", {"x": "double[N]", "v": "double[V]", "y_m": "double", "steady": "long", "q": "long", "y": "double[1]", "named": "double[Q1]",
+    ("within_bound", {"x": "double[NP]", "m": "long", "u": "double", "bound": "double"}),
+    ("output_metrics", {"x": "double[NP]", "v": "double[VP]", "y_m": "double", "steady": "long", "q": "long", "y": "double[1]", "named": "double[Q1]",
                         "errors": "double[2]", "out_max": "double[Q1]", "out_steady": "double[Q1]"}),
-    ("rk4_step", {"x": "double[N]", "u": "double", "v": "double[V]", "h": "double", "substeps": "long", "n": "long", "xn": "double[N]",
-                  "xs": "double[N]", "k1": "double[N]", "k2": "double[N]", "k3": "double[N]", "k4": "double[N]"}),
-    ("discrete_step", {"x": "double[N]", "u": "double", "v": "double[V]", "xn": "double[N]"}),
+    ("rk4_step", {"x": "double[NP]", "u": "double", "v": "double[VP]", "h": "double", "substeps": "long", "n": "long", "xn": "double[NP]",
+                  "xs": "double[NP]", "k1": "double[NP]", "k2": "double[NP]", "k3": "double[NP]", "k4": "double[NP]"}),
+    ("discrete_step", {"x": "double[NP]", "u": "double", "v": "double[VP]", "xn": "double[NP]"}),
 )
 """The plant side of the C loop (``generate_controller(..., loop=True)``): components of ``dtctl.sim.step``, callees first."""
 
 LOOP_PLANTS = ("testbed", "zoh", "discrete")
-"""The plants the C loop runs (the case's own model; a ``plant_case`` and the ``zoh-reference`` plant are not)."""
+"""The plants the C loop runs: the case's own model, or a ``plant_case`` behind a ZOH or as its map (not the
+``zoh-reference`` plant)."""
 
 _LOOP_HARDWARE = ("per_turn", "two_pi", "noise_near", "noise_knee", "noise_span", "noise_far", "volts_per_metre", "adc_lsb", "adc_low", "adc_high",
                   "camera_range")
@@ -431,6 +432,15 @@ def _loop_constants(spec, compiled, testbed, constants, b: int = 0) -> dict:
     steps, g, q = int(spec.steps), compiled.g, len(compiled.output_names)
     every = recording_interval(spec.record)
     substeps = int(testbed.substeps if testbed is not None else spec.substeps)
+    plant_model = getattr(spec, "plant_model", None)
+    values = np.asarray(spec.plant_values[b], dtype=float)
+    if plant_model is None:
+        n_p, view, pv = compiled.n, np.arange(compiled.n), values
+    else:  # the plant case's own state and values, the shared ones from the run (ModelPlant.initial and _values)
+        n_p, view = plant_model.n, np.asarray(plant_model.view_index, dtype=int)
+        pv = np.array(plant_model.nominal_values, dtype=float)
+        source, target = plant_model.shared
+        pv[target] = values[source]
     joint = constants["JOINT"][1] == 1
     c = {
         "STEPS": ("long", steps), "EVERY": ("long", every), "ROWS": ("long", steps // every + 1 if every else 1),
@@ -438,7 +448,7 @@ def _loop_constants(spec, compiled, testbed, constants, b: int = 0) -> dict:
         "ZOH": ("long", int(spec.plant != "discrete")),
         "H": ("double", float(spec.period[b]) / substeps), "BOUND": ("double", float(spec.divergence_bound)),
         "STEADY_FROM": ("long", steady_state_start(steps)), "Q": ("long", q), "Q1": ("long", max(q, 1)),
-        "PV": ("double", np.asarray(spec.plant_values[b], dtype=float)),
+        "NP": ("long", n_p), "VP": ("long", len(pv)), "VIEW": ("long", view), "PV": ("double", pv),
         "TIP": ("double", float(testbed.tip_factor) if testbed is not None else 0.0),
         "SHOW_THETA": ("long", int(constants["ESTIMATOR"][1] != 0 or joint)),
     }
@@ -475,20 +485,23 @@ def _printed(compiled, key: tuple, make) -> dict:
     return found
 
 
-def _transpile_plant(analysis, compiled, scope, transpiled, memo) -> dict:
+def _transpile_plant(analysis, compiled, spec, scope, transpiled, memo) -> dict:
     """Transpile the C loop's plant side and driver into ``transpiled``; the link's model functions (name -> ModelFunction).
 
-    The link's ``model_rhs``, ``model_output`` and ``model_outputs`` are ``dt_plant_<name>`` in
-    double (the true plant values ``cfg.PV``); the components are named ``dt_plant_<name>``
-    so that they never meet the observer's own ``rk4_step`` (on its prediction model).
+    The plant's ``model_map``, ``model_rhs``, ``model_output`` and ``model_outputs`` are ``dt_plant_<name>``
+    in double, over its own state (``cfg.NP``: a ``plant_case`` has its own) and values (``cfg.PV``);
+    the components are named ``dt_plant_<name>`` so that they never meet the observer's own
+    ``rk4_step`` (on its prediction model).
     """
     from dtctl.sim.step import metrics, plants, sensors
 
     try:
-        plant64 = dict(_printed(compiled, ("plant",), lambda: plant_model_functions(analysis, compiled)))
+        plant_model = getattr(spec, "plant_model", None)
+        plant_key = ("plant",) if plant_model is None else ("plant", plant_model.file, plant_model.state_names)
+        plant64 = dict(_printed(compiled, plant_key, lambda: plant_model_functions(analysis, compiled, plant_model)))
     except UnsupportedModel as exc:
         raise Unsupported(str(exc)) from None
-    n, V, q1 = compiled.n, len(compiled.value_symbols), max(len(compiled.output_names), 1)
+    n, V, q1 = scope.constants["NP"][1], scope.constants["VP"][1], max(len(compiled.output_names), 1)  # the plant's state and values
     if scope.constants["ZOH"][1] == 1 and "rhs" not in plant64:
         raise Unsupported(f"plant: {'testbed' if scope.constants['TESTBED'][1] else 'zoh'} needs the case's continuous model")
     if "outputs" not in plant64:  # called only under q > 0: a branch the compiler removes
@@ -578,7 +591,7 @@ def generate_controller(case, analysis, compiled, spec, *, dtype=None, prefix: s
     run : int
         Which run of the spec the constants are taken from.
     loop : bool
-        Also the plant and the driver of the whole run (:data:`LOOP_PLANTS`, the case's own model):
+        Also the plant and the driver of the whole run (:data:`LOOP_PLANTS`, or a ``plant_case``):
         ``long <prefix>_run(...)``, :func:`dtctl.codegen.loop_steps.run_loop` (the ``c`` engine's loop,
         :mod:`dtctl.codegen.cloop`); not part of what a board runs.
 
@@ -605,8 +618,11 @@ def generate_controller(case, analysis, compiled, spec, *, dtype=None, prefix: s
         raise Unsupported("no relative degree: no linearizing law to generate")
     if loop and spec.plant not in LOOP_PLANTS:
         raise Unsupported(f"the C loop runs the {', '.join(LOOP_PLANTS)} plants, not plant: {spec.plant}")
-    if loop and getattr(spec, "plant_model", None) is not None:
-        raise Unsupported("the C loop runs the case's own plant, not a plant_case")
+    plant_model = getattr(spec, "plant_model", None)
+    if loop and plant_model is not None and spec.plant == "testbed":
+        raise Unsupported("the C loop's test-bed is the case's own link, not a plant_case")
+    if loop and plant_model is not None and not plant_model.symbols[0]:
+        raise Unsupported("this plant_case model carries no symbols to print (build it with compile_plant_model)")
     constants, estimator, m = _constants(spec, compiled, analysis, testbed, dtype, run)
     runtime = frozenset()
     if loop:
@@ -616,7 +632,8 @@ def generate_controller(case, analysis, compiled, spec, *, dtype=None, prefix: s
         runtime = frozenset(name for name, (kind, _v) in constants.items() if kind != "long") | _RUNTIME_LONGS
         observer = getattr(spec, "observer", None)
         model_key = None if observer is None or observer.model is None else observer.model.key
-        key = ("c-loop", prefix, dtype.str, spec.controller, getattr(case, "name", None), model_key, _structure_key(constants, runtime))
+        plant_key = None if plant_model is None else (plant_model.file, plant_model.state_names)
+        key = ("c-loop", prefix, dtype.str, spec.controller, getattr(case, "name", None), model_key, plant_key, _structure_key(constants, runtime))
         done = compiled.built.get(key)
         if done is not None:
             return replace(done, runtime=_runtime_values(constants, runtime, done.runtime))
@@ -669,7 +686,7 @@ def generate_controller(case, analysis, compiled, spec, *, dtype=None, prefix: s
                 continue
             transpiled[f"dt_{name}"] = transpile_function(getattr(steps, name), scope, c_name=f"dt_{name}", memo=memo)
         if loop:
-            plant64 = _transpile_plant(analysis, compiled, scope, transpiled, memo)
+            plant64 = _transpile_plant(analysis, compiled, spec, scope, transpiled, memo)
     except TranspileError as exc:
         raise Unsupported(f"step function outside the step language: {exc}") from None
     used = _reachable(transpiled, ["dt_init", "dt_step", *(["dt_run_loop"] if loop else [])])

@@ -23,7 +23,7 @@ from __future__ import annotations
 # ruff: noqa: F821 - cfg, s, sensors, out, F, D, select, empty_double, empty_long and the components are the step language's names
 
 
-def run_loop(s, sensors, out, x: "double[N]", theta_seen: "double[P]", ym: "double[YM]", noise: "double[NOISE]", errors: "double[2]",
+def run_loop(s, sensors, out, x: "double[NP]", theta_seen: "double[P]", ym: "double[YM]", noise: "double[NOISE]", errors: "double[2]",
              out_max: "double[Q1]", out_steady: "double[Q1]", counts: "long[4]", max_input: "double[1]",
              tr_x: "double[ROWS,N]", tr_y: "double[ROWS]", tr_u: "double[ROWS]", tr_theta: "double[ROWS,P]", tr_out: "double[ROWS,Q1]",
              tr_xhat: "double[ROWS,N]"):
@@ -35,8 +35,9 @@ def run_loop(s, sensors, out, x: "double[N]", theta_seen: "double[P]", ym: "doub
         The controller's state, initialized by ``init`` (updated).
     sensors, out : dt_inputs, dt_outputs
         Workspaces of the board's ``step``.
-    x : double[N]
-        The link's initial state (updated: the last state).
+    x : double[NP]
+        The plant's initial state (updated: the last state); a ``plant_case`` has its own
+        (``cfg.NP`` states, of which ``cfg.VIEW`` are the controller's).
     theta_seen : double[P]
         theta0 (updated: the estimates shown, as the numpy engine shows them).
     ym, noise : double arrays
@@ -51,13 +52,13 @@ def run_loop(s, sensors, out, x: "double[N]", theta_seen: "double[P]", ym: "doub
     -------
     long
     """
-    xn = empty_double(cfg.N)
+    xn = empty_double(cfg.NP)
     if cfg.ZOH == 1:  # RK4's workspaces (a structural branch: resolved when the code is generated)
-        xs = empty_double(cfg.N)
-        k1 = empty_double(cfg.N)
-        k2 = empty_double(cfg.N)
-        k3 = empty_double(cfg.N)
-        k4 = empty_double(cfg.N)
+        xs = empty_double(cfg.NP)
+        k1 = empty_double(cfg.NP)
+        k2 = empty_double(cfg.NP)
+        k3 = empty_double(cfg.NP)
+        k4 = empty_double(cfg.NP)
     y = empty_double(1)
     named = empty_double(cfg.Q1)
     errors[0] = 0.0
@@ -81,7 +82,7 @@ def run_loop(s, sensors, out, x: "double[N]", theta_seen: "double[P]", ym: "doub
                                               cfg.VOLTS_PER_METRE, cfg.ADC_LSB, cfg.ADC_LOW, cfg.ADC_HIGH)
         else:
             for i in range(cfg.N):
-                sensors.x[i] = x[i]
+                sensors.x[i] = x[cfg.VIEW[i]]  # the plant states the controller knows
         for i in range(cfg.G + 1):
             sensors.y_m[i] = ym[k + i]
         step(s, sensors, out)
@@ -101,7 +102,7 @@ def run_loop(s, sensors, out, x: "double[N]", theta_seen: "double[P]", ym: "doub
             until_record = until_record - 1
         if recording == 1:
             for i in range(cfg.N):
-                tr_x[at, i] = x[i]
+                tr_x[at, i] = x[cfg.VIEW[i]]
                 tr_xhat[at, i] = out.x_seen[i]
             tr_y[at] = y[0]
             for j in range(cfg.P):
@@ -117,10 +118,10 @@ def run_loop(s, sensors, out, x: "double[N]", theta_seen: "double[P]", ym: "doub
         counts[0] = counts[0] + out.held
         applied = out.torque
         if cfg.ZOH == 1:
-            rk4_step(x, applied, cfg.PV, cfg.H, cfg.SUBSTEPS, cfg.N, xn, xs, k1, k2, k3, k4)
+            rk4_step(x, applied, cfg.PV, cfg.H, cfg.SUBSTEPS, cfg.NP, xn, xs, k1, k2, k3, k4)
         else:
             discrete_step(x, applied, cfg.PV, xn)
-        within = within_bound(xn, cfg.N, u, cfg.BOUND)
+        within = within_bound(xn, cfg.NP, u, cfg.BOUND)
         if recording == 1:
             tr_u[at] = u
         if not within:
@@ -132,7 +133,7 @@ def run_loop(s, sensors, out, x: "double[N]", theta_seen: "double[P]", ym: "doub
                 counts[1] = counts[1] + 1
             if camera_beyond_range(deflection, cfg.CAMERA_RANGE):
                 counts[2] = counts[2] + 1
-        for i in range(cfg.N):
+        for i in range(cfg.NP):
             x[i] = xn[i]
         u_prev = u
     return stopped

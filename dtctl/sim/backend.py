@@ -23,7 +23,7 @@ would take longer than :data:`AUTO_SECONDS` (its JIT costs about 10 s), or longe
 A command that runs several scenarios (``dtctl simulate`` of a case, a report task) first
 asks :func:`plan_engines`, which judges the scenarios one compiled loop covers together.
 
-One run of the case's own plant without an observer goes, with ``auto``, to the whole loop in C
+One run of the case's own plant or of a ``plant_case`` goes, with ``auto``, to the whole loop in C
 (:mod:`dtctl.codegen.cloop`, :func:`c_loop_runs`) when a C compiler is on the PATH and the horizon is
 at most :data:`C_LOOP_MAX_STEPS`: always on the test-bed, off it when the numpy engine would take
 longer than :data:`C_LOOP_SECONDS`.  It computes what the numba loop computes, bit for bit (the C
@@ -147,7 +147,7 @@ def c_loop_runs(spec: RunSpec, compiled=None) -> bool:
     """Whether ``auto`` sends ``spec`` to the C loop (:mod:`dtctl.codegen.cloop`).
 
     A run the loop covers (:func:`dtctl.codegen.cloop.c_loop_supports`: one run of the case's own
-    test-bed, ZOH or discrete plant, no observer) of at most :data:`C_LOOP_MAX_STEPS` steps, with a
+    test-bed, ZOH or discrete plant, or of a ``plant_case``, observers included) of at most :data:`C_LOOP_MAX_STEPS` steps, with a
     C compiler at hand; off the test-bed only when the numpy engine would take longer than
     :data:`C_LOOP_SECONDS` and the spec's numba loop is not already built in this process.
     ``DTCTL_NO_C_LOOP=1`` turns the choice off (the numba loop and the numpy engine then run, as before).
