@@ -342,26 +342,28 @@ def plant_model_functions(analysis, compiled, plant_model=None) -> dict:
     """
     if plant_model is not None:
         states, u, values = plant_model.symbols
-        where = {s: f"x[{i}]" for i, s in enumerate(states)}
-        where[u] = "u"
-        where.update({s: f"v[{i}]" for i, s in enumerate(values)})
-        with_input, state_only = (*states, u, *values), (*states, *values)
-        kinds = {"map": with_input, "rhs": with_input, "output": state_only, "outputs": state_only}
-        return {name: _c_function(name, kinds[name], list(function.expressions), where, np.float64, "double", "DD_", f"dt_plant_{name}")
-                for name, function in plant_model.functions.items() if name in kinds}
-    model = analysis.model
-    states, u = list(model.states), model.input
-    values = tuple(compiled.value_symbols)
+        table = {name: list(function.expressions) for name, function in plant_model.functions.items()}
+    else:
+        model = analysis.model
+        states, u, values = list(model.states), model.input, tuple(compiled.value_symbols)
+        table = {"map": list(model.f), "output": [model.h]}
+        if model.continuous_rhs is not None:
+            table["rhs"] = list(model.continuous_rhs)
+        if model.outputs:
+            table["outputs"] = list(model.outputs.values())
+    where, with_input, state_only = _double_arguments(states, u, values)
+    arguments = {"map": with_input, "rhs": with_input, "output": state_only, "outputs": state_only}
+    return {name: _c_function(name, arguments[name], exprs, where, np.float64, "double", "DD_", f"dt_plant_{name}")
+            for name, exprs in table.items() if name in arguments}
+
+
+def _double_arguments(states, u, values) -> tuple:
+    """Where a double model function reads each symbol (``x[i]``, ``u``, ``v[i]``), and its argument tuples
+    (states, input, values) and (states, values)."""
     where = {s: f"x[{i}]" for i, s in enumerate(states)}
     where[u] = "u"
     where.update({s: f"v[{i}]" for i, s in enumerate(values)})
-    with_input, state_only = (*states, u, *values), (*states, *values)
-    table = {"map": (with_input, list(model.f)), "output": (state_only, [model.h])}
-    if model.continuous_rhs is not None:
-        table["rhs"] = (with_input, list(model.continuous_rhs))
-    if model.outputs:
-        table["outputs"] = (state_only, list(model.outputs.values()))
-    return {name: _c_function(name, args, exprs, where, np.float64, "double", "DD_", f"dt_plant_{name}") for name, (args, exprs) in table.items()}
+    return where, (*states, u, *values), (*states, *values)
 
 
 def double_model_functions(analysis, compiled, observer_model) -> dict:
@@ -385,20 +387,12 @@ def double_model_functions(analysis, compiled, observer_model) -> dict:
         Name -> :class:`ModelFunction`.
     """
     model = analysis.model
-    states, u = list(model.states), model.input
-    values = tuple(compiled.value_symbols)
-    where = {s: f"x[{i}]" for i, s in enumerate(states)}
-    where[u] = "u"
-    where.update({s: f"v[{i}]" for i, s in enumerate(values)})
-    args = (*states, u, *values)
+    where, args, _ = _double_arguments(list(model.states), model.input, tuple(compiled.value_symbols))
     table = {"map": list(model.f)}
     if model.continuous_rhs is not None:
         table["rhs"] = list(model.continuous_rhs)
     out = {name: _c_function(name, args, exprs, where, np.float64, "double", "DD_", f"dt_model64_{name}") for name, exprs in table.items()}
-    t_states, t_input, t_values = observer_model.symbols  # the observer model's own argument order
-    t_where = {s: f"x[{i}]" for i, s in enumerate(t_states)}
-    t_where[t_input] = "u"
-    t_where.update({s: f"v[{i}]" for i, s in enumerate(t_values)})
-    out["tangent"] = _c_function("tangent", (*t_states, t_input, *t_values), list(observer_model.functions["tangent"].expressions), t_where,
+    t_where, t_args, _ = _double_arguments(*observer_model.symbols)  # the observer model's own argument order
+    out["tangent"] = _c_function("tangent", t_args, list(observer_model.functions["tangent"].expressions), t_where,
                                  np.float64, "double", "DD_", "dt_model64_tangent")
     return out
