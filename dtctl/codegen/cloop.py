@@ -1,17 +1,18 @@
-"""The whole closed loop compiled by the system's C compiler: the test-bed, ZOH and discrete plants.
+"""The whole closed loop compiled by the system's C compiler: the test-bed, ZOH and discrete plants, a plant_case.
 
 ``generate_controller(..., loop=True)`` writes the board's controller (the code
-``dtctl codegen`` writes) together with the emulated hardware, the link
-integrated in double and the driver of the run (:mod:`dtctl.codegen.loop_steps`);
-:func:`run_loop_c` compiles it (cached by content under the dtctl cache
-directory, ``<cache>/c/``), calls ``<prefix>_run`` once through ctypes and
-returns what :func:`dtctl.sim.testbed_kernel.run_testbed_compiled` returns.
+``dtctl codegen`` writes) together with the plant side (the test-bed's hardware,
+the plant integrated in double or its map, the metrics) and the driver of the run
+(:mod:`dtctl.codegen.loop_steps`); :func:`run_loop_c` compiles it (cached by
+content under the dtctl cache directory, ``<cache>/c/``), sets the run's numbers
+(the library's run-time constants), calls ``<prefix>_run`` once through ctypes and
+returns what the numba loops return.
 
-Why: the numba test-bed loop costs 8-10 CPU s to compile on an empty kernel
-cache, the C compiler 0.1-0.3 s per scenario (the constants of one run are
-compiled in). With ``hooks=False`` (the default: what the ``auto`` choice runs) the
-elementary functions are the C library's, as the numba kernel's are; with
-``hooks=True`` numpy's, for a run to compare with the numpy engine bit for bit.
+Why: a numba loop costs 6-10 CPU s to compile on an empty kernel cache, the C
+compiler 0.15-0.3 s per kind of run (runs that differ only in numbers share one
+library). With ``hooks=False`` (the default: what ``auto`` runs) the elementary
+functions are the C library's, as the numba loops' are; with ``hooks=True``
+numpy's, for a run to compare with the numpy engine bit for bit (``--engine c``).
 ``tests/test_codegen_loop.py`` holds both comparisons.
 """
 
@@ -85,6 +86,8 @@ def entries_info() -> dict:
     entries = size = 0
     if folder.is_dir():
         for library in folder.glob(f"*/lib{_PREFIX}.so"):
+            if library.parent.name.startswith("."):  # a build in progress (or left by a killed process)
+                continue
             try:
                 size += sum(item.stat().st_size for item in library.parent.iterdir() if item.is_file())
                 entries += 1

@@ -419,7 +419,8 @@ def run(spec: RunSpec, analysis, compiled, reference_values, *, engine: str = "a
         if engine != "c":  # auto: the C library's, as the numba loop's (bit for bit with it)
             try:
                 return run_loop_c(spec, analysis, compiled, reference_values), "c"
-            except (Unsupported, CompileError):  # the generator's refusal, or the compiler's: the choice without the C loop
+            except (Unsupported, CompileError, OSError):  # the generator's refusal, the compiler's, a library that does not load:
+                # the choice without the C loop
                 chosen = choose_engine(spec, compiled, engine, c_loop=False)
     if chosen == "c":  # issue 16: software in the loop (dtctl/codegen/engine.py)
         from dtctl.codegen.engine import run_c
