@@ -87,6 +87,10 @@ def _same(a, b):
         assert (left is None) == (right is None), field
         if left is not None:
             np.testing.assert_array_equal(left, right, err_msg=field)
+    for field in ("max_error_before_divergence", "max_input_before_divergence"):  # the test-bed kernel leaves them out
+        left, right = getattr(a, field), getattr(b, field)
+        if left is not None and right is not None:
+            np.testing.assert_array_equal(left, right, err_msg=field)
     assert (a.diagnostics is None) == (b.diagnostics is None)
     for key in a.diagnostics or {}:
         np.testing.assert_array_equal(a.diagnostics[key], b.diagnostics[key], err_msg=key)
@@ -129,6 +133,7 @@ def test_zoh_and_discrete_loops_equal_numpy_engine(request, tmp_path, case, name
     _same(c_run, run_batch(spec, prepared[2], ref))
     if name == "nominal-30":
         assert c_run.unstable_at[0] == 152
+        assert np.isfinite(c_run.max_error_before_divergence[0]) and np.isnan(c_run.max_error[0])
 
 
 @pytest.fixture(scope="module")

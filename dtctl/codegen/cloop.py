@@ -216,4 +216,6 @@ def run_loop_c(spec: RunSpec, analysis, compiled, reference_values, *, case=None
         trajectories=trajectories,
         diagnostics=({"dac_saturated_steps": np.array([counts[1]], dtype=int), "camera_saturated_steps": np.array([counts[2]], dtype=int)}
                      if spec.plant == "testbed" else None),
+        max_error_before_divergence=np.array([nan if alive else errors[0]]),  # the online maxima up to the stop (decimated rows)
+        max_input_before_divergence=np.array([nan if alive else max_input[0]]),
     )

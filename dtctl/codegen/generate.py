@@ -470,9 +470,9 @@ def _structure_key(constants: dict, runtime: frozenset) -> tuple:
     return tuple(items)
 
 
-def _runtime_values(constants: dict, runtime: frozenset, declared: dict) -> dict:
+def _runtime_values(constants: dict, declared: dict) -> dict:
     """This run's values of the run-time constants the cached source declares."""
-    return {name: constants[name] for name in declared if name in runtime}
+    return {name: constants[name] for name in declared}
 
 
 def _printed(compiled, key: tuple, make) -> dict:
@@ -636,7 +636,7 @@ def generate_controller(case, analysis, compiled, spec, *, dtype=None, prefix: s
         key = ("c-loop", prefix, dtype.str, spec.controller, getattr(case, "name", None), model_key, plant_key, _structure_key(constants, runtime))
         done = compiled.built.get(key)
         if done is not None:
-            return replace(done, runtime=_runtime_values(constants, runtime, done.runtime))
+            return replace(done, runtime=_runtime_values(constants, done.runtime))
     n, g, p, r, V = compiled.n, compiled.g, max(len(compiled.unknown_index), 1), max(compiled.regressor_rows, 1), len(compiled.value_symbols)
     try:
         models = dict(_printed(compiled, ("controller", dtype.str), lambda: model_functions(analysis, compiled, dtype)))

@@ -125,6 +125,8 @@ def run_loop(s, sensors, out, x: "double[NP]", theta_seen: "double[P]", ym: "dou
         if recording == 1:
             tr_u[at] = u
         if not within:
+            if isfinite(u):  # a diverged run's max |u| includes the step that crossed the guard (the engines' rule)
+                max_input[0] = running_max(max_input[0], fabs(u))
             stopped = k
             break
         max_input[0] = running_max(max_input[0], fabs(u))
