@@ -33,6 +33,10 @@ Rows:
 * writing the signals of a 200,000-step table (16 columns) as CSV and Parquet, against
   the former per-value CSV formatter, in this process.
 
+The frame-stack chunks a cold one-state ``analyze`` maps (16 KiB ``mmap`` calls, counted by
+strace where it is installed) and its minor page faults are printed per tree: CPython 3.11's
+chunk churn (docs/speed.md, "Session 12"), another figure the load does not move.
+
 ``--instructions`` adds the instruction counts (valgrind's cachegrind) of the cold one-state
 ``analyze`` per tree, with and without bytecode: a figure the machine's load does not move.
 
@@ -135,6 +139,37 @@ def instruction_rows(trees: list, one_state: Path, folder: Path, cold: dict) -> 
             cells.append("valgrind not found" if value is None else
                          f"{value / 1e6:,.0f}" + (f" ({value / base:.2f}x)" if base and label != "new" else ""))
         print(f"| {tree} | {cells[0]} | {cells[1]} |")
+
+
+def stack_chunk_rows(trees: list, one_state: Path) -> None:
+    """Frame-stack chunks mapped by a cold ``dtctl analyze`` of the one-state case per tree (strace), and its page faults.
+
+    CPython 3.11 maps a 16 KiB chunk (``mmap(NULL, 16384, ...)``) each time a call lands past
+    the end of the thread's frame-stack chunk, and unmaps it when that call returns
+    (https://github.com/python/cpython/issues/142183): counts the kernel's work that
+    ``dtctl.cli.process.import_command_modules`` avoids.  Like the instructions, a figure the
+    machine's load does not move; skipped where strace is not installed.
+    """
+    import re
+    import resource
+    import shutil
+
+    print("\nframe-stack chunks (16 KiB mmap, strace) and minor page faults of `dtctl analyze <one-state case>`, cold:")
+    if shutil.which("strace") is None:
+        print("  strace not found: skipped")
+        return
+    print("| tree | chunks mapped | minor faults |\n| --- | --: | --: |")
+    command = _dtctl("analyze", str(one_state))
+    for label, tree in trees:
+        env = {**os.environ, "PYTHONPATH": str(tree), "DTCTL_NO_DISK_CACHE": "1"}
+        before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_minflt
+        subprocess.run(command, env=env, cwd=tempfile.gettempdir(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        faults = resource.getrusage(resource.RUSAGE_CHILDREN).ru_minflt - before
+        with tempfile.NamedTemporaryFile("r", suffix=".strace") as trace:
+            subprocess.run(["strace", "-f", "-e", "trace=mmap", "-o", trace.name, *command], env=env, cwd=tempfile.gettempdir(),
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            chunks = len(re.findall(r"mmap\(NULL, 16384,", trace.read()))
+        print(f"| {tree} | {chunks:,} | {faults:,} |")
 
 
 def _best(command, tree, repeat, timeout, env_extra=None):
@@ -371,8 +406,9 @@ def main(argv=None) -> int:
         help_cpu = _best(_dtctl("--help"), new_tree, args.repeat, args.timeout)
         print(f"\n`dtctl --help` budget {HELP_BUDGET_S} s: {'ok' if help_cpu is not None and help_cpu < HELP_BUDGET_S else 'FAIL'} ({_fmt(help_cpu, 0)} s CPU)")
         import_budget(new_tree, one)
+        trees = [("old", args.old)] + ([("before", args.before)] if args.before is not None else []) + [("new", new_tree)]
+        stack_chunk_rows(trees, one)
         if args.instructions:
-            trees = [("old", args.old)] + ([("before", args.before)] if args.before is not None else []) + [("new", new_tree)]
             instruction_rows(trees, one, Path(folder), {"DTCTL_NO_DISK_CACHE": "1"})
     return 0
 

@@ -15,7 +15,7 @@ import sys
 import click
 
 from dtctl import __version__
-from dtctl.cli.process import imports_without_collections, lazy_numpy_submodules, single_threaded_blas_default
+from dtctl.cli.process import import_command_modules, lazy_numpy_submodules, single_threaded_blas_default
 from dtctl.errors import AnalysisError, CaseError, DtctlError, UsageError
 from dtctl.sim.registry import ENGINES
 
@@ -76,6 +76,19 @@ def _finite_option(ctx, param, value):
     return value
 
 
+def _analysis_dict(result, free) -> dict:
+    """``result.to_dict()``, with the observer loops of a case that has observers (issue 15; only then is dtctl.observe loaded)."""
+    from dtctl.observe import has_observer_blocks
+
+    data = result.to_dict()
+    case = getattr(result, "case", None)  # a MIMO result has none
+    if case is None or not has_observer_blocks(case):
+        return data
+    from dtctl.observe.case_loops import with_observer_loops
+
+    return with_observer_loops(result, data, free)
+
+
 @cli.command()
 @click.argument("cases", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @click.option("--free", "free", multiple=True, metavar="SYMBOL", help="Leave a design symbol free (repeatable): Jury conditions and its stability interval.")
@@ -101,9 +114,9 @@ def analyze(ctx, cases, free, as_json, attraction, attraction_map, frozen, mu, n
         raise click.UsageError("--attraction-map and --frozen choose what --attraction certifies: add --attraction")
 
     def action():
-        with imports_without_collections(console=(ctx.obj or {}).get(CONSOLE, False)):
-            from dtctl.analysis import analyze as analyze_case
-            from dtctl.case.loader import load_case
+        import_command_modules(("dtctl.analysis", "dtctl.case.loader"), console=(ctx.obj or {}).get(CONSOLE, False))
+        from dtctl.analysis import analyze as analyze_case
+        from dtctl.case.loader import load_case
 
         results = [
             analyze_case(load_case(path), free=free, attraction=attraction, mu=mu, attraction_map=attraction_map, frozen=frozen or None)
@@ -112,16 +125,14 @@ def analyze(ctx, cases, free, as_json, attraction, attraction_map, frozen, mu, n
         for result in results:  # what is absent and what would give it (issue 11), on stderr
             for note in getattr(result, "notes", ()):  # a MIMO result has no notes
                 click.echo(f"note: {result.case.file}: {note}", err=True)
-        from dtctl.observe.case_loops import with_observer_loops  # issue 15 (obscase): a case with observers only
-
         if as_json:
-            payload = [with_observer_loops(r, r.to_dict(), free) for r in results]
+            payload = [_analysis_dict(r, free) for r in results]
             click.echo(json.dumps(payload[0] if len(payload) == 1 else payload, indent=2))
             return
         from dtctl.cli.render import render_analysis
 
         for result in results:
-            render_analysis(with_observer_loops(result, result.to_dict(), free))
+            render_analysis(_analysis_dict(result, free))
 
     if no_cache or not (ctx.obj or {}).get(RESULT_CACHE):
         run_guarded(action)
@@ -159,17 +170,18 @@ def simulate(ctx, case, scenarios, out, as_json, engine, signal_format, steps, r
             raise click.UsageError("--format parquet needs pyarrow (pip install pyarrow)") from None
 
     def action():
-        with imports_without_collections(console=(ctx.obj or {}).get(CONSOLE, False)):
-            from dtctl.analysis import analyze as analyze_case
-            from dtctl.case.loader import load_case
-            from dtctl.cli.render import run_scenarios
-            from dtctl.numeric.compile import compile_model
-            from dtctl.sim.backend import plan_engines
-            from dtctl.sim.output import write_scenario
-            from dtctl.sim.scenario import scenario_spec, simulate as simulate_scenario
-
-            from dtctl.case.checks import check_scenario_names, check_simulable
-            from dtctl.io import prepare_output_folder
+        import_command_modules(("dtctl.analysis", "dtctl.case.loader", "dtctl.cli.render", "dtctl.numeric.compile", "dtctl.sim.backend",
+                                "dtctl.sim.output", "dtctl.sim.scenario", "dtctl.case.checks", "dtctl.io"),
+                               console=(ctx.obj or {}).get(CONSOLE, False))
+        from dtctl.analysis import analyze as analyze_case
+        from dtctl.case.checks import check_scenario_names, check_simulable
+        from dtctl.case.loader import load_case
+        from dtctl.cli.render import run_scenarios
+        from dtctl.io import prepare_output_folder
+        from dtctl.numeric.compile import compile_model
+        from dtctl.sim.backend import plan_engines
+        from dtctl.sim.output import write_scenario
+        from dtctl.sim.scenario import scenario_spec, simulate as simulate_scenario
 
         loaded = load_case(case)
         names = list(scenarios) or list(loaded.spec.scenarios)

@@ -6,7 +6,7 @@ from rich.console import Console
 from rich.panel import Panel
 from rich.table import Table
 
-from dtctl.cli.render import _number, _render_attraction, _short
+from dtctl.cli.render import _number, _render_attraction, _short, analysis_console
 
 
 def render_mimo_analysis(data: dict, console: Console | None = None) -> None:
@@ -19,7 +19,7 @@ def render_mimo_analysis(data: dict, console: Console | None = None) -> None:
     console : rich.console.Console, optional
         Defaults to a console on stdout.
     """
-    console = console or Console()
+    console = console or analysis_console()
     degrees = data["relative_degree"]
     zd = data["zero_dynamics"]
     verdict = "no internal dynamics" if zd["minimum_phase"] is None else ("minimum phase" if zd["minimum_phase"] else "[bold red]NOT minimum phase[/]")

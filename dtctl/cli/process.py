@@ -2,6 +2,7 @@
 
 * :func:`single_threaded_blas_default`: one BLAS/OpenMP thread unless the user chose;
 * :func:`imports_without_collections`: a command's heavy imports without garbage collections;
+* :func:`import_command_modules`: those imports, on a frame stack of their own (a short-lived thread);
 * :func:`lazy_numpy_submodules`: numpy submodules a command does not use are bound, not executed.
 
 docs/speed.md ("Start-up", sessions 6 and 7); tests/test_startup_threads.py, tests/test_startup_lazy.py.
@@ -13,8 +14,8 @@ from __future__ import annotations
 import contextlib
 import os
 
-__all__ = ["EAGER_VARIABLE", "LAZY_NUMPY_SUBMODULES", "THREAD_VARIABLES", "LazySubmoduleFinder", "imports_without_collections",
-           "lazy_numpy_submodules", "single_threaded_blas_default"]
+__all__ = ["EAGER_VARIABLE", "LAZY_NUMPY_SUBMODULES", "THREAD_VARIABLES", "LazySubmoduleFinder", "import_command_modules",
+           "imports_without_collections", "lazy_numpy_submodules", "single_threaded_blas_default"]
 
 
 @contextlib.contextmanager
@@ -43,6 +44,54 @@ def imports_without_collections(console: bool):
         gc.freeze()
         if was_enabled:
             gc.enable()
+
+
+def import_command_modules(names, console: bool) -> None:
+    """Import a command's modules ``names``: in the console process without collections and on a fresh frame stack.
+
+    CPython 3.11 keeps a thread's Python frames in 16 KiB chunks and frees a chunk as soon as
+    the frame at its base returns, so a loop whose calls land just past a chunk's end maps
+    and unmaps a chunk on every call (https://github.com/python/cpython/issues/142183; 3.13
+    and 3.14 keep one chunk cached).  Imported from a click command, a dozen frames deep,
+    sympy's import runs such a loop: ``dtctl analyze`` mapped about 2,950 chunks (an ``mmap``,
+    a ``munmap`` and a page fault each), 0.03 CPU s of system time, 6% of a cold call
+    (docs/speed.md, "Session 12").  In the console process the imports therefore run in a
+    short-lived thread, whose frame stack starts empty (a few chunks in all), while the
+    command's thread waits for it; inside :func:`imports_without_collections`.  An exception
+    of the imports is raised again in the caller.  Outside the console (a library call,
+    click's test runner) the modules are imported in the calling thread, as by ``import``.
+
+    Parameters
+    ----------
+    names : iterable of str
+        Module names, imported in this order.
+    console : bool
+        True in the console process (:func:`dtctl.cli.main.main`).
+    """
+    import importlib
+
+    names = tuple(names)
+    if not console:
+        for name in names:
+            importlib.import_module(name)
+        return
+    import threading
+
+    failures = []
+
+    def run():
+        try:
+            for name in names:
+                importlib.import_module(name)
+        except BaseException as exc:  # noqa: BLE001 - handed to the waiting thread, raised there
+            failures.append(exc)
+
+    with imports_without_collections(console):
+        worker = threading.Thread(target=run, name="dtctl-imports", daemon=True)  # daemon: Ctrl-C during join ends the process
+        worker.start()
+        worker.join()
+    if failures:
+        raise failures[0]
 
 
 THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")

@@ -23,6 +23,16 @@ def _number(value: float) -> str:
     return f"{value:.6g}"
 
 
+def analysis_console() -> Console:
+    """The console ``dtctl analyze`` prints on: stdout, rich's defaults, no ``:name:`` emoji codes.
+
+    An analysis prints expressions and case names, where a ``:name:`` is text, not an emoji;
+    and without them rich does not load its table of 3,600 emoji codes (a millisecond or two
+    of a cold ``dtctl analyze``, docs/speed.md).
+    """
+    return Console(emoji=False)
+
+
 def render_analysis(data: dict, console: Console | None = None) -> None:
     """Print the analysis of one case as tables.
 
@@ -37,7 +47,7 @@ def render_analysis(data: dict, console: Console | None = None) -> None:
         from dtctl.cli.mimo_render import render_mimo_analysis
 
         return render_mimo_analysis(data, console)
-    console = console or Console()
+    console = console or analysis_console()
     g = data["relative_degree"]
     zd = data["zero_dynamics"]
     verdict = "no internal dynamics" if zd["minimum_phase"] is None else ("minimum phase" if zd["minimum_phase"] else "[bold red]NOT minimum phase[/]")

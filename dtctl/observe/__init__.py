@@ -15,3 +15,20 @@ what is built around them, once per case:
 * :mod:`dtctl.observe.ops`: operations per sample, counted on the one definition;
 * :mod:`dtctl.observe.options`: the options compared on the test-bed.
 """
+
+__all__ = ["has_observer_blocks"]
+
+
+def has_observer_blocks(case) -> bool:
+    """Whether the case or one of its scenarios has an ``observer:`` block (here: asking imports nothing).
+
+    Parameters
+    ----------
+    case : dtctl.case.loader.Case
+
+    Returns
+    -------
+    bool
+    """
+    spec = case.spec
+    return getattr(spec, "observer", None) is not None or any(getattr(s, "observer", None) is not None for s in spec.scenarios.values())

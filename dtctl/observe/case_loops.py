@@ -205,7 +205,7 @@ def with_observer_loops(result, data: dict, free=()) -> dict:
     -------
     dict
     """
-    from dtctl.observe.setup import has_observer_blocks
+    from dtctl.observe import has_observer_blocks
 
     case = getattr(result, "case", None)
     if case is None or not has_observer_blocks(case):

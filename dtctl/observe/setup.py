@@ -14,6 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from dtctl.observe import has_observer_blocks  # noqa: F401 - re-exported (defined where it costs no import)
 from dtctl.observe.model import build_observer_model
 from dtctl.observe.spec import EstimatorOptions, ObserverOptions, ObserverSetup
 
@@ -95,21 +96,6 @@ def options_from_spec(block) -> tuple[ObserverOptions, EstimatorOptions]:
     )
     estimation = EstimatorOptions(type=kind, source=est.source, bandwidth=float(est.bandwidth), forgetting=float(est.forgetting), reset_trace=float(est.reset))
     return observer, estimation
-
-
-def has_observer_blocks(case) -> bool:
-    """Whether the case or one of its scenarios has an ``observer:`` block.
-
-    Parameters
-    ----------
-    case : dtctl.case.loader.Case
-
-    Returns
-    -------
-    bool
-    """
-    spec = case.spec
-    return getattr(spec, "observer", None) is not None or any(getattr(s, "observer", None) is not None for s in spec.scenarios.values())
 
 
 def check_scenario_observer(case, name: str, *, testbed=None) -> tuple[ObserverOptions, EstimatorOptions] | None:
