@@ -81,7 +81,7 @@ def _analysis_dict(result, free) -> dict:
     from dtctl.observe import has_observer_blocks
 
     data = result.to_dict()
-    case = getattr(result, "case", None)  # a MIMO result has none
+    case = getattr(result, "case", None)  # as in with_observer_loops: a result may come without its case
     if case is None or not has_observer_blocks(case):
         return data
     from dtctl.observe.case_loops import with_observer_loops
