@@ -70,6 +70,15 @@ def test_processes_left_behind_are_named_and_ended(tmp_path):
     assert not marker.exists()  # the child was ended before it could write
 
 
+def test_a_process_that_ends_within_the_grace_is_not_left_behind(tmp_path):
+    """Like multiprocessing's resource tracker, which exits just after the command that started it: not listed, not killed."""
+    marker = tmp_path / "finished"
+    done = _bash(f"step 20 tracker bash -c '(sleep 0.5; touch {marker}) & echo parent done'\necho after\n", tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "left behind" not in done.stderr, done.stderr
+    assert marker.exists()  # it ended on its own, within the 2 s of grace
+
+
 def test_a_zombie_is_not_a_process_left_behind(tmp_path):
     """A child that exited and whose parent never waited for it holds no pipe: not listed, not an error.
 
