@@ -117,3 +117,31 @@ def test_console_simulate_imports_its_modules_in_the_import_thread(tmp_path):
     seen, _ = _imports_seen(tmp_path, "simulate", "sim.yaml", "--out", str(tmp_path / "out"))
     assert seen == {"sympy": "dtctl-imports", "dtctl.symbolic.model": "dtctl-imports", "dtctl.numeric.loop": "dtctl-imports"}
     assert (tmp_path / "out").is_dir()  # and the run was written
+
+
+def test_ctrl_c_during_the_imports_ends_the_command_at_once(tmp_path):
+    """The command's thread waits in ``join``, which SIGINT interrupts: exit 130 and "interrupted" at once, not after the import.
+
+    The import thread is a daemon, so the process does not wait for it at exit. (On 3.11 a
+    non-daemon one is not waited for either: ``join`` interrupted by KeyboardInterrupt marks
+    the thread stopped, bpo-45274.)
+    """
+    import signal
+    import time
+
+    (tmp_path / "dtctl_probe_slow.py").write_text("import sys, time\nprint('importing', flush=True)\ntime.sleep(60)\n")
+    code = ("from dtctl.cli.main import run_guarded\nfrom dtctl.cli.process import import_command_modules\n"
+            "run_guarded(lambda: import_command_modules(['dtctl_probe_slow'], console=True))\nprint('not reached')\n")
+    environ = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(tmp_path)])}
+    process = subprocess.Popen([sys.executable, "-c", code], cwd=tmp_path, env=environ, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True)
+    try:
+        assert process.stdout.readline().strip() == "importing"  # the probe's import has started, in the import thread
+        process.send_signal(signal.SIGINT)
+        start = time.monotonic()
+        out, err = process.communicate(timeout=30)
+    finally:
+        process.kill()
+    assert process.returncode == 130, err
+    assert "interrupted" in err and "not reached" not in out
+    assert time.monotonic() - start < 20  # not after the probe's 60 s sleep
