@@ -283,13 +283,9 @@ def model_functions(analysis, compiled, dtype=np.float64, names=("map", "rhs", "
     model, form, reg = analysis.model, analysis.form, analysis.regressor
     states, u = list(model.states), model.input
     values = tuple(compiled.value_symbols)
-    where = {s: f"x[{i}]" for i, s in enumerate(states)}
-    if u is not None:
-        where[u] = "u"
+    where, with_input, state_only = _model_arguments(states, u, values)
     if reg is not None:
         where.update({s: f"xn[{i}]" for i, s in enumerate(reg.next_symbols)})
-    where.update({s: f"v[{i}]" for i, s in enumerate(values)})
-    with_input, state_only = (*states, u, *values), (*states, *values)
     table = {
         "map": lambda: (with_input, list(model.f)),
         "output": lambda: (state_only, [model.h]),
@@ -351,17 +347,18 @@ def plant_model_functions(analysis, compiled, plant_model=None) -> dict:
             table["rhs"] = list(model.continuous_rhs)
         if model.outputs:
             table["outputs"] = list(model.outputs.values())
-    where, with_input, state_only = _double_arguments(states, u, values)
+    where, with_input, state_only = _model_arguments(states, u, values)
     arguments = {"map": with_input, "rhs": with_input, "output": state_only, "outputs": state_only}
     return {name: _c_function(name, arguments[name], exprs, where, np.float64, "double", "DD_", f"dt_plant_{name}")
             for name, exprs in table.items() if name in arguments}
 
 
-def _double_arguments(states, u, values) -> tuple:
-    """Where a double model function reads each symbol (``x[i]``, ``u``, ``v[i]``), and its argument tuples
-    (states, input, values) and (states, values)."""
+def _model_arguments(states, u, values) -> tuple:
+    """Where a model function reads each symbol (``x[i]``, ``u``, ``v[i]``), and its argument tuples
+    (states, input, values) and (states, values); a model without an input has no ``u``."""
     where = {s: f"x[{i}]" for i, s in enumerate(states)}
-    where[u] = "u"
+    if u is not None:
+        where[u] = "u"
     where.update({s: f"v[{i}]" for i, s in enumerate(values)})
     return where, (*states, u, *values), (*states, *values)
 
@@ -387,12 +384,12 @@ def double_model_functions(analysis, compiled, observer_model) -> dict:
         Name -> :class:`ModelFunction`.
     """
     model = analysis.model
-    where, args, _ = _double_arguments(list(model.states), model.input, tuple(compiled.value_symbols))
+    where, args, _ = _model_arguments(list(model.states), model.input, tuple(compiled.value_symbols))
     table = {"map": list(model.f)}
     if model.continuous_rhs is not None:
         table["rhs"] = list(model.continuous_rhs)
     out = {name: _c_function(name, args, exprs, where, np.float64, "double", "DD_", f"dt_model64_{name}") for name, exprs in table.items()}
-    t_where, t_args, _ = _double_arguments(*observer_model.symbols)  # the observer model's own argument order
+    t_where, t_args, _ = _model_arguments(*observer_model.symbols)  # the observer model's own argument order
     out["tangent"] = _c_function("tangent", t_args, list(observer_model.functions["tangent"].expressions), t_where,
                                  np.float64, "double", "DD_", "dt_model64_tangent")
     return out
