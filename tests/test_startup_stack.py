@@ -119,29 +119,39 @@ def test_console_simulate_imports_its_modules_in_the_import_thread(tmp_path):
     assert (tmp_path / "out").is_dir()  # and the run was written
 
 
-def test_ctrl_c_during_the_imports_ends_the_command_at_once(tmp_path):
-    """The command's thread waits in ``join``, which SIGINT interrupts: exit 130 and "interrupted" at once, not after the import.
+# the probe module, imported in the import thread: it says so, then (``to_itself``) sends SIGINT to its own
+# thread, the delivery that a wait without a timeout in the command's thread would not notice, and sleeps
+SLOW_PROBE = ("import signal, sys, threading, time\nprint('importing', flush=True)\n"
+              "if {to_itself}:\n    signal.pthread_kill(threading.get_ident(), signal.SIGINT)\ntime.sleep(60)\n")
 
-    The import thread is a daemon, so the process does not wait for it at exit. (On 3.11 a
-    non-daemon one is not waited for either: ``join`` interrupted by KeyboardInterrupt marks
-    the thread stopped, bpo-45274.)
+
+@pytest.mark.parametrize("to_itself", [False, True], ids=["sigint-to-the-process", "sigint-to-the-import-thread"])
+def test_ctrl_c_during_the_imports_ends_the_command_at_once(tmp_path, to_itself):
+    """Exit 130 and "interrupted" at once, not after the import, whichever thread the kernel hands SIGINT to.
+
+    The command's thread waits with a timeout (``JOIN_POLL_S``), so it runs Python's SIGINT handler
+    even when the signal went to the import thread (delivered here deterministically with
+    ``pthread_kill``); the import thread is a daemon, so the process does not wait for it at exit.
     """
     import signal
     import time
 
-    (tmp_path / "dtctl_probe_slow.py").write_text("import sys, time\nprint('importing', flush=True)\ntime.sleep(60)\n")
+    (tmp_path / "dtctl_probe_slow.py").write_text(SLOW_PROBE.format(to_itself=to_itself))
     code = ("from dtctl.cli.main import run_guarded\nfrom dtctl.cli.process import import_command_modules\n"
             "run_guarded(lambda: import_command_modules(['dtctl_probe_slow'], console=True))\nprint('not reached')\n")
     environ = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(tmp_path)])}
-    process = subprocess.Popen([sys.executable, "-c", code], cwd=tmp_path, env=environ, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                               text=True)
-    try:
-        assert process.stdout.readline().strip() == "importing"  # the probe's import has started, in the import thread
-        process.send_signal(signal.SIGINT)
-        start = time.monotonic()
-        out, err = process.communicate(timeout=30)
-    finally:
-        process.kill()
+    with subprocess.Popen([sys.executable, "-c", code], cwd=tmp_path, env=environ, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                          text=True) as process:
+        try:
+            assert process.stdout.readline().strip() == "importing"  # the probe's import has started, in the import thread
+            if not to_itself:
+                process.send_signal(signal.SIGINT)
+            start = time.monotonic()
+            out, err = process.communicate(timeout=30)
+        finally:
+            if process.poll() is None:
+                process.kill()
+                process.communicate()
     assert process.returncode == 130, err
     assert "interrupted" in err and "not reached" not in out
     assert time.monotonic() - start < 20  # not after the probe's 60 s sleep

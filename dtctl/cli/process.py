@@ -14,7 +14,7 @@ from __future__ import annotations
 import contextlib
 import os
 
-__all__ = ["EAGER_VARIABLE", "LAZY_NUMPY_SUBMODULES", "THREAD_VARIABLES", "LazySubmoduleFinder", "import_command_modules",
+__all__ = ["EAGER_VARIABLE", "JOIN_POLL_S", "LAZY_NUMPY_SUBMODULES", "THREAD_VARIABLES", "LazySubmoduleFinder", "import_command_modules",
            "imports_without_collections", "lazy_numpy_submodules", "single_threaded_blas_default"]
 
 
@@ -46,6 +46,10 @@ def imports_without_collections(console: bool):
             gc.enable()
 
 
+JOIN_POLL_S = 0.05
+"""Seconds between two checks, by the command's thread, that the import thread is done (:func:`import_command_modules`)."""
+
+
 def import_command_modules(names, console: bool) -> None:
     """Import a command's modules ``names``: in the console process without collections and on a fresh frame stack.
 
@@ -58,7 +62,8 @@ def import_command_modules(names, console: bool) -> None:
     (docs/speed.md, "Session 12").  In the console process the imports therefore run in a
     short-lived thread, whose frame stack starts empty (a few chunks in all), while the
     command's thread waits for it; inside :func:`imports_without_collections`.  An exception
-    of the imports is raised again in the caller.  Outside the console (a library call,
+    of the imports is raised again in the caller; Ctrl-C during them ends the command at once
+    (the wait wakes every :data:`JOIN_POLL_S` s, wherever the kernel delivers the signal).  Outside the console (a library call,
     click's test runner) the modules are imported in the calling thread, as by ``import``.
 
     Parameters
@@ -87,9 +92,13 @@ def import_command_modules(names, console: bool) -> None:
             failures.append(exc)
 
     with imports_without_collections(console):
-        worker = threading.Thread(target=run, name="dtctl-imports", daemon=True)  # daemon: Ctrl-C during join ends the process
+        worker = threading.Thread(target=run, name="dtctl-imports", daemon=True)  # daemon: the process does not wait for it at exit
         worker.start()
-        worker.join()
+        # a timed wait, so that Ctrl-C is raised here at once even when the kernel hands SIGINT to
+        # the import thread (Python runs signal handlers in the main thread only, and a wait without
+        # a timeout is woken only by a signal delivered to this thread)
+        while worker.is_alive():
+            worker.join(JOIN_POLL_S)
     if failures:
         raise failures[0]
 
