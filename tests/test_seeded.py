@@ -104,19 +104,50 @@ def test_each_call_starts_from_the_same_seed():
     assert drawn[0] == drawn[1]
 
 
-def test_no_timer_outside_the_main_thread_and_none_left_behind():
+def _watchers():
+    return [t for t in threading.enumerate() if t.name == "dtctl-deadline"]
+
+
+def test_no_deadline_outside_the_main_thread_and_none_left_behind():
     seen = {}
 
     def run():
-        seen["value"] = seeded.bounded(lambda e: (signal.getitimer(signal.ITIMER_REAL), e), 1, _out_of_time)
+        seen["value"] = seeded.bounded(lambda e: (len(_watchers()), signal.getsignal(signal.SIGALRM), e), 1, _out_of_time)
 
     worker = threading.Thread(target=run)
     worker.start()
     worker.join()
-    assert seen["value"] == ((0.0, 0.0), 1)  # no timer set from a worker thread (signals are the main thread's)
-    timed = seeded.bounded(lambda e: signal.getitimer(signal.ITIMER_REAL)[0], 1, _out_of_time, seconds=5.0)
-    assert 0.0 < timed <= 5.0  # the main thread: a timer during the attempt ...
-    assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0) and signal.getsignal(signal.SIGALRM) == signal.SIG_DFL  # ... none after
+    assert seen["value"] == (0, signal.SIG_DFL, 1)  # no deadline from a worker thread (signals are the main thread's)
+    during = seeded.bounded(lambda e: (len(_watchers()), signal.getsignal(signal.SIGALRM) is not signal.SIG_DFL), 1, _out_of_time,
+                            seconds=5.0)
+    assert during == (1, True)  # the main thread: a watcher and the handler during the attempt ...
+    assert not _watchers() and signal.getsignal(signal.SIGALRM) == signal.SIG_DFL  # ... neither after
+    assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)  # and no interval timer, ever
+
+
+def test_an_out_of_time_discarded_once_is_raised_again():
+    """The CI hang of session 12: one alarm, and the attempt ran on. An OutOfTime raised where Python
+    discards exceptions (here: caught and dropped, as in a destructor) is raised again, every
+    REPEAT_SECONDS, until the attempt ends."""
+    discarded = []
+
+    def swallows_the_first(expr):  # pure Python, as sympy's factor is
+        started = time.monotonic()
+        while time.monotonic() - started < 30:
+            try:
+                while time.monotonic() - started < 30:
+                    sum(range(100))
+            except seeded.OutOfTime:
+                if discarded:
+                    raise
+                discarded.append(time.monotonic() - started)
+        return "finished"
+
+    started = time.monotonic()
+    assert seeded.bounded(swallows_the_first, 1, _out_of_time, attempts=1, seconds=0.5) == "out of time"
+    assert len(discarded) == 1 and 0.4 < discarded[0] < 5  # the first alarm, at the deadline, was dropped ...
+    assert time.monotonic() - started < 10  # ... and the next one ended the attempt
+    assert not _watchers() and signal.getsignal(signal.SIGALRM) == signal.SIG_DFL
 
 
 def test_a_caller_s_own_alarm_is_left_alone():

@@ -137,7 +137,10 @@ def test_ctrl_c_during_the_imports_ends_the_command_at_once(tmp_path, to_itself)
     import time
 
     (tmp_path / "dtctl_probe_slow.py").write_text(SLOW_PROBE.format(to_itself=to_itself))
-    code = ("from dtctl.cli.main import run_guarded\nfrom dtctl.cli.process import import_command_modules\n"
+    # Python's own SIGINT handler first: a process started in the background by a non-interactive
+    # shell (.ci/run's steps) inherits SIGINT ignored, and Python then leaves it ignored
+    code = ("import signal\nsignal.signal(signal.SIGINT, signal.default_int_handler)\n"
+            "from dtctl.cli.main import run_guarded\nfrom dtctl.cli.process import import_command_modules\n"
             "run_guarded(lambda: import_command_modules(['dtctl_probe_slow'], console=True))\nprint('not reached')\n")
     environ = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(tmp_path)])}
     with subprocess.Popen([sys.executable, "-c", code], cwd=tmp_path, env=environ, stdout=subprocess.PIPE, stderr=subprocess.PIPE,

@@ -11,8 +11,8 @@ without a word (docs/speed.md, "Session 10").
 
 Here every call starts from the same seed (:data:`SEED`), so the draws no longer depend on
 the process (only on what sympy's cache already holds, which can change how many draws
-precede the lifting: the retries below cover that too).  Where a timer can be set (the main thread, with ``SIGALRM`` not
-otherwise in use), an attempt that outlives :data:`ATTEMPT_SECONDS` is stopped and tried
+precede the lifting: the retries below cover that too).  Where a deadline can be set (the main thread, with ``SIGALRM`` not
+otherwise in use: a watcher thread sends it to the main thread), an attempt that outlives :data:`ATTEMPT_SECONDS` is stopped and tried
 again from the next seed, :data:`ATTEMPTS` times; then the caller's fallback decides
 (an equal but unfactored form, or an error naming the expression).  Both limits are far
 from what the shipped cases need (0.04 s), so the result never depends on the machine's
@@ -34,7 +34,10 @@ ATTEMPT_SECONDS = 20.0
 ATTEMPTS = 3
 """Attempts (seeds ``SEED``, ``SEED + 1``, ...) before the fallback."""
 
-__all__ = ["ATTEMPTS", "ATTEMPT_SECONDS", "SEED", "OutOfTime", "bounded", "factor", "repeatable_random", "simplify"]
+REPEAT_SECONDS = 0.5
+"""Seconds between two alarms once an attempt is out of time, until it stops."""
+
+__all__ = ["ATTEMPTS", "ATTEMPT_SECONDS", "REPEAT_SECONDS", "SEED", "OutOfTime", "bounded", "factor", "repeatable_random", "simplify"]
 
 
 class OutOfTime(BaseException):
@@ -66,26 +69,47 @@ def repeatable_random(seed: int = SEED):
 
 
 def _timer_available() -> bool:
-    """Whether an interval timer may be set here: the main thread, SIGALRM at its default, no timer running."""
-    if not hasattr(signal, "setitimer") or threading.current_thread() is not threading.main_thread():
+    """Whether a deadline may be set here: the main thread, SIGALRM at its default, no interval timer running."""
+    if not hasattr(signal, "pthread_kill") or threading.current_thread() is not threading.main_thread():
         return False
     return signal.getsignal(signal.SIGALRM) in (signal.SIG_DFL, None) and signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
 
 
 @contextlib.contextmanager
 def _deadline(seconds: float):
-    """Raise :class:`OutOfTime` in this (main) thread after ``seconds``; the handler and timer restored after."""
+    """Raise :class:`OutOfTime` in this (main) thread after ``seconds``, and again every :data:`REPEAT_SECONDS` until the block ends.
+
+    A watcher thread sends ``SIGALRM`` to this thread itself (``signal.pthread_kill``): a
+    thread-directed signal, taken by this thread, where an interval timer's goes to whichever
+    thread the kernel picks. It sends it again until the block ends: an ``OutOfTime`` raised
+    where Python discards exceptions (a destructor, a callback) does not end the attempt, and
+    a single alarm then left a factorization with a bad seed running for over ten minutes in a
+    CI run of session 12. The handler is restored however the block ends.
+    """
 
     def expire(signum, frame):
         raise OutOfTime
 
     previous = signal.signal(signal.SIGALRM, expire)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
+    target = threading.get_ident()
+    cancelled = threading.Event()
+
+    def watch():
+        wait = seconds
+        while not cancelled.wait(wait):
+            signal.pthread_kill(target, signal.SIGALRM)
+            wait = REPEAT_SECONDS
+
+    watcher = threading.Thread(target=watch, name="dtctl-deadline", daemon=True)
+    watcher.start()
     try:
         yield
     finally:
-        signal.setitimer(signal.ITIMER_REAL, 0.0)
-        signal.signal(signal.SIGALRM, previous)
+        try:
+            cancelled.set()
+            watcher.join()  # after it, no alarm is on its way
+        finally:
+            signal.signal(signal.SIGALRM, previous)
 
 
 def bounded(function, expr, fallback, *, attempts: int | None = None, seconds: float | None = None):
