@@ -286,16 +286,10 @@ def model_functions(analysis, compiled, dtype=np.float64, names=("map", "rhs", "
     where, with_input, state_only = _model_arguments(states, u, values)
     if reg is not None:
         where.update({s: f"xn[{i}]" for i, s in enumerate(reg.next_symbols)})
-    table = {
-        "map": lambda: (with_input, list(model.f)),
-        "output": lambda: (state_only, [model.h]),
-        "xi": lambda: (state_only, list(form.xi)),
-        "y_ahead": lambda: (with_input, [form.y_ahead, sympy.diff(form.y_ahead, u)]),
-    }
-    if model.continuous_rhs is not None:
-        table["rhs"] = lambda: (with_input, list(model.continuous_rhs))
-    if model.outputs:
-        table["outputs"] = lambda: (state_only, list(model.outputs.values()))
+    arguments = _plant_arguments(with_input, state_only)
+    table = {name: (lambda name=name, exprs=exprs: (arguments[name], exprs)) for name, exprs in _plant_expressions(model).items()}
+    table["xi"] = lambda: (state_only, list(form.xi))
+    table["y_ahead"] = lambda: (with_input, [form.y_ahead, sympy.diff(form.y_ahead, u)])
     if form.affine:
         table["law"] = lambda: (state_only, [form.A, form.B])
     if reg is not None:
@@ -342,15 +336,26 @@ def plant_model_functions(analysis, compiled, plant_model=None) -> dict:
     else:
         model = analysis.model
         states, u, values = list(model.states), model.input, tuple(compiled.value_symbols)
-        table = {"map": list(model.f), "output": [model.h]}
-        if model.continuous_rhs is not None:
-            table["rhs"] = list(model.continuous_rhs)
-        if model.outputs:
-            table["outputs"] = list(model.outputs.values())
+        table = _plant_expressions(model)
     where, with_input, state_only = _model_arguments(states, u, values)
-    arguments = {"map": with_input, "rhs": with_input, "output": state_only, "outputs": state_only}
+    arguments = _plant_arguments(with_input, state_only)
     return {name: _c_function(name, arguments[name], exprs, where, np.float64, "double", "DD_", f"dt_plant_{name}")
             for name, exprs in table.items() if name in arguments}
+
+
+def _plant_expressions(model) -> dict:
+    """The plant-side expressions of a symbolic model: ``map`` and ``output``, ``rhs`` with a continuous model, ``outputs`` with named outputs."""
+    table = {"map": list(model.f), "output": [model.h]}
+    if model.continuous_rhs is not None:
+        table["rhs"] = list(model.continuous_rhs)
+    if model.outputs:
+        table["outputs"] = list(model.outputs.values())
+    return table
+
+
+def _plant_arguments(with_input, state_only) -> dict:
+    """Each plant-side function's argument tuple: the map and the right-hand side take the input, the outputs do not."""
+    return {"map": with_input, "rhs": with_input, "output": state_only, "outputs": state_only}
 
 
 def _model_arguments(states, u, values) -> tuple:
