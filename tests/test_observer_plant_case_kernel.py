@@ -112,7 +112,7 @@ lyapunov:
 """
 
 ON_THE_LOOP = ("ekf-discrete", "joint-discrete", "ekf-zoh", "ekf-forgetting-zoh", "joint-zoh", "luenberger-zoh", "output-zoh", "nominal-ekf-zoh")
-"""The scenarios of the one observer loop the CI compiles (zoh prediction model, measuring q or s)."""
+"""The scenarios of the observer loops the CI compiles (zoh prediction model; measuring q, or s alone in output-zoh, whose loop is its own)."""
 METRICS = ("max_error", "steady_state_error", "max_input", "estimation_error", "output_max_error", "output_steady_state_error")
 COUNTS = ("held_steps", "unstable_at", "stable")
 TRACES = ("x", "u", "theta", "x_hat", "y", "y_m", "outputs")
@@ -229,6 +229,7 @@ def test_the_engine_choice_takes_the_kernel(bed):
 
     case, analysis, compiled, _kernel_ = bed
     _kernel(bed, "joint-zoh")  # the plant case's observer loop is built in this process (loaded from disk after the first time)
+    _kernel(bed, "output-zoh")  # its observer measures s only: a loop of its own (an earlier test builds it when the module runs whole)
     for name in ON_THE_LOOP:
         spec = _spec(bed, name)
         assert kernel_supports(spec), name
