@@ -38,7 +38,9 @@ PROBE = textwrap.dedent(
     print(json.dumps({"status": status, "loaded": [n for n in names if n in sys.modules]}), file=sys.stderr)
     """
 )
-WATCHED = HEAVY + ("numpy", "sympy", "scipy.linalg", "pydantic", "rich")
+WATCHED = HEAVY + ("numpy", "sympy", "scipy.linalg", "pydantic", "rich", "rich._emoji_codes")
+# rich's table of emoji codes: loaded by a markup pass with emoji on; analyze prints its case name and
+# expressions as text (Console(emoji=False), a Text panel title), so a ":name:" stays as written
 
 ONE_STATE = ONE_STATE_CASE
 
@@ -65,6 +67,8 @@ def test_analyze_of_a_one_state_case_loads_only_what_it_uses(tmp_path):
     assert "Lambda" in out and "2.08333" in out  # the Lyapunov design ran: Lambda = 2 / (1 - 0.2^2) (thesis eq 2.25)
     assert {"numpy", "sympy", "scipy.linalg", "pydantic", "rich"} <= loaded  # what it does use (the probe works)
     assert loaded.isdisjoint(HEAVY), sorted(loaded & set(HEAVY))
+    assert "one-state" in out.splitlines()[0]  # the panel's title: the case name
+    assert "rich._emoji_codes" not in loaded
 
 
 @pytest.mark.parametrize("engine", ["numpy"])

@@ -5,6 +5,7 @@ from __future__ import annotations
 from rich.console import Console
 from rich.panel import Panel
 from rich.table import Table
+from rich.text import Text
 
 from dtctl.cli.render import _number, _render_attraction, _short, analysis_console
 
@@ -34,7 +35,7 @@ def render_mimo_analysis(data: dict, console: Console | None = None) -> None:
         head += f"\n[yellow]{data['dynamic_extension']['message']}[/]"
     if data.get("relative_degree_reason"):
         head += f"\n[yellow]{data['relative_degree_reason']}[/]"
-    console.print(Panel(head, title=f"[bold]{data['case']}[/]", expand=False))
+    console.print(Panel(head, title=Text(data["case"], style="bold"), expand=False))  # a Text title: no markup or emoji pass over the name
 
     coords = Table(title="Coordinates and decoupling", show_lines=True)
     coords.add_column("quantity", style="bold")

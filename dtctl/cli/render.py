@@ -8,6 +8,7 @@ import sys
 from rich.console import Console
 from rich.panel import Panel
 from rich.table import Table
+from rich.text import Text
 
 MAX_EXPRESSION_CHARS = 600
 """Longer expressions are shortened on screen (``--json`` always has them whole)."""
@@ -28,7 +29,8 @@ def analysis_console() -> Console:
 
     An analysis prints expressions and case names, where a ``:name:`` is text, not an emoji;
     and without them rich does not load its table of 3,600 emoji codes (a millisecond or two
-    of a cold ``dtctl analyze``, docs/speed.md).
+    of a cold ``dtctl analyze``, docs/speed.md).  A panel's title takes no console setting
+    (rich reads a string title as markup with emoji on), so the title is given as a ``Text``.
     """
     return Console(emoji=False)
 
@@ -56,7 +58,7 @@ def render_analysis(data: dict, console: Console | None = None) -> None:
         head += f" ({data['linearization']} linearization), {verdict}"
     if data.get("relative_degree_reason"):
         head += f"\n[yellow]{data['relative_degree_reason']}[/]"
-    console.print(Panel(head, title=f"[bold]{data['case']}[/]", expand=False))
+    console.print(Panel(head, title=Text(data["case"], style="bold"), expand=False))  # a Text title: no markup or emoji pass over the name
 
     coords = Table(title="Coordinates and control law", show_lines=True)
     coords.add_column("quantity", style="bold")
