@@ -103,3 +103,29 @@ def test_a_step_ends_with_the_script(tmp_path):
     assert script.returncode == 143
     time.sleep(3.5)
     assert not marker.exists()  # the step's sleep did not outlive the script
+
+
+@pytest.mark.parametrize("how", ["passes", "fails", "terminated"])
+def test_the_run_folder_is_removed_however_the_script_ends(tmp_path, how):
+    """`.ci/run` names its mktemp folder (venv, caches: about 1.4 GB) in ``_remove``; the EXIT trap removes it."""
+    folder = tmp_path / "work"
+    (folder / "venv" / "bin").mkdir(parents=True)
+    (folder / "venv" / "bin" / "python").write_text("#")
+    command = {"passes": "true", "fails": "false", "terminated": "sleep 30"}[how]
+    program = (f"set -euo pipefail\nWORK=\"$PWD\"\n_remove={folder}\n" + _step_function()
+               + f"step 60 {how} {command}\n")
+    script = subprocess.Popen(["bash", "-c", program], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    if how == "terminated":
+        time.sleep(1.0)
+        script.terminate()
+    script.communicate(timeout=30)
+    assert script.returncode == {"passes": 0, "fails": 1, "terminated": 143}[how]
+    assert not folder.exists()
+    assert tmp_path.exists()  # only the named folder
+
+
+def test_the_script_keeps_its_folder_when_asked():
+    """DTCTL_CI_KEEP_WORK=1: ``_remove`` is never set, so the trap removes nothing (the script's own lines)."""
+    text = (ROOT / ".ci" / "run").read_text()
+    assert 'if [ "${DTCTL_CI_KEEP_WORK:-0}" = 1 ]; then echo "ci: keeping $WORK"; else _remove="$WORK"; fi' in text
+    assert text.index('_remove="$WORK"') < text.index("# >>> steps")  # set before the trap can run
