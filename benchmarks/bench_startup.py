@@ -37,6 +37,10 @@ The frame-stack chunks a cold one-state ``analyze`` maps (16 KiB ``mmap`` calls,
 strace where it is installed) and its minor page faults are printed per tree: CPython 3.11's
 chunk churn (docs/speed.md, "Session 12"), another figure the load does not move.
 
+The issue-13 verdict of the one-state row gives, beside the ratio of the two best runs, the
+ratios of the runs made in the same round (median, range, how many rounds reach 4x): on a
+machine whose speed drifts, the spread says how much one run's verdict can be trusted.
+
 ``--instructions`` adds the instruction counts (valgrind's cachegrind) of the cold one-state
 ``analyze`` per tree, with and without bytecode: a figure the machine's load does not move.
 
@@ -184,6 +188,22 @@ def _dtctl(*args: str) -> list[str]:
 
 def _fmt(value, timeout):
     return f"not done in {timeout:.0f} s wall" if value is None else f"{value:.2f}"
+
+
+def _round_ratios(olds: list, news: list) -> str:
+    """The old / new ratios of the runs made in the same round (interleaved, so under the same load), summarized.
+
+    The best-of-N ratio above compares two minima taken at different moments; these pair runs
+    seconds apart, and their spread shows how far the machine moves the row within one run.
+    """
+    import statistics
+
+    ratios = sorted(old / new for old, new in zip(olds, news) if old is not None and new)
+    if not ratios:
+        return "no complete round"
+    met = sum(ratio >= ANALYZE_TARGET for ratio in ratios)
+    return (f"per round {statistics.median(ratios):.2f}x median, {ratios[0]:.2f}-{ratios[-1]:.2f}x,"
+            f" >= {ANALYZE_TARGET:g}x in {met} of {len(ratios)} rounds")
 
 
 def _row(label, old, new, timeout):
@@ -375,7 +395,7 @@ def main(argv=None) -> int:
             if analyze:
                 _row(f"{label}: first call on an empty cache (computes and stores) against cold", best["cold"], best["first"], args.timeout)
             if label == "dtctl analyze one-state":
-                target = best
+                target, target_runs = best, times
         floor_imports = "import numpy, sympy, scipy.linalg, pydantic, rich.console, rich.table, yaml, click"
         one_thread = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
         floor = _best([sys.executable, "-c", floor_imports], new_tree, args.repeat, args.timeout, one_thread)
@@ -402,7 +422,7 @@ def main(argv=None) -> int:
                 old, new = target[reference + suffix], target["cold" + suffix]
                 ratio = None if old is None or not new else old / new
                 verdict = "not measured" if ratio is None else f"{ratio:.2f}x ({'met' if ratio >= ANALYZE_TARGET else 'NOT met'} if {tree} is e36341c)"
-                print(f"  {tree} / this tree, {what}: {verdict}")
+                print(f"  {tree} / this tree, {what}: {verdict}; {_round_ratios(target_runs[reference + suffix], target_runs['cold' + suffix])}")
         help_cpu = _best(_dtctl("--help"), new_tree, args.repeat, args.timeout)
         print(f"\n`dtctl --help` budget {HELP_BUDGET_S} s: {'ok' if help_cpu is not None and help_cpu < HELP_BUDGET_S else 'FAIL'} ({_fmt(help_cpu, 0)} s CPU)")
         import_budget(new_tree, one)
