@@ -105,21 +105,27 @@ def test_a_step_ends_with_the_script(tmp_path):
     assert not marker.exists()  # the step's sleep did not outlive the script
 
 
-@pytest.mark.parametrize("how", ["passes", "fails", "terminated"])
+@pytest.mark.parametrize("how", ["passes", "fails", "terminated", "group gone"])
 def test_the_run_folder_is_removed_however_the_script_ends(tmp_path, how):
-    """`.ci/run` names its mktemp folder (venv, caches: about 1.4 GB) in ``_remove``; the EXIT trap removes it."""
+    """`.ci/run` names its mktemp folder (venv, caches: about 1.4 GB) in ``_remove``; the EXIT trap removes it.
+
+    "group gone": the script ends while ``_running`` names a process group that no longer exists, so
+    the trap's kill fails (a CI run stopped by hand left its 1.4 GB so: under ``set -e`` the failed kill
+    ended the trap before its ``rm``).
+    """
     folder = tmp_path / "work"
     (folder / "venv" / "bin").mkdir(parents=True)
     (folder / "venv" / "bin" / "python").write_text("#")
-    command = {"passes": "true", "fails": "false", "terminated": "sleep 30"}[how]
+    command = {"passes": "true", "fails": "false", "terminated": "sleep 30", "group gone": "true"}[how]
+    after = "_running=2147480000\n_watchdog=2147480001\n" if how == "group gone" else ""  # no such processes
     program = (f"set -euo pipefail\nWORK=\"$PWD\"\n_remove={folder}\n" + _step_function()
-               + f"step 60 {how} {command}\n")
+               + f"step 60 {how.replace(' ', '-')} {command}\n" + after)
     script = subprocess.Popen(["bash", "-c", program], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     if how == "terminated":
         time.sleep(1.0)
         script.terminate()
     script.communicate(timeout=30)
-    assert script.returncode == {"passes": 0, "fails": 1, "terminated": 143}[how]
+    assert script.returncode == {"passes": 0, "fails": 1, "terminated": 143, "group gone": 0}[how]
     assert not folder.exists()
     assert tmp_path.exists()  # only the named folder
 
