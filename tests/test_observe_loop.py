@@ -125,6 +125,62 @@ def test_observer_loop_at_rest_on_the_link(testbed):
     assert coupled.radius < 1.0
 
 
+def _one_point_jacobian(compiled, model, alpha, K, plant_values, controller_values, x_rest, T):
+    """The (x, x_hat) loop's Jacobian as observer_loop computed it until session 13: one perturbed point per call."""
+    from dtctl.sim.controllers import LinearizingLaw
+
+    n = compiled.n
+    law = LinearizingLaw(compiled, np.asarray(alpha, dtype=float))
+    plant_row, ctrl_row, period = plant_values[None, :], controller_values[None, :], np.array([T])
+    y_m = np.full((1, compiled.g + 1), float(compiled.output(x_rest[None, :], plant_row)[0]))
+    C = model.measurement_matrix()
+
+    def full(z):
+        x, xh = z[:n], z[n:]
+        u, _ = law.input(xh[None, :], y_m, ctrl_row, np.zeros(1))
+        x_next = model.predict(x[None, :], u, plant_row, period)[0][0]
+        pred = model.predict(xh[None, :], u, ctrl_row, period)[0][0]
+        return np.concatenate([x_next, pred + K @ (C @ x_next - C @ pred)])
+
+    z0 = np.concatenate([x_rest, x_rest])
+    J = np.empty((2 * n, 2 * n))
+    for j in range(2 * n):
+        h = 1e-6 * (1.0 + abs(z0[j]))
+        e = np.zeros(2 * n)
+        e[j] = h
+        J[:, j] = (full(z0 + e) - full(z0 - e)) / (2.0 * h)
+    return J
+
+
+@pytest.mark.parametrize("estimate", [0.55, 1.5])  # the true M_L (separated blocks), a wrong one (coupled)
+def test_the_batched_jacobian_is_the_one_point_central_differences(testbed, estimate):
+    # observer_loop evaluates all its points (the loop's 4n perturbed, the exact-state loop's 2n, the rest
+    # point) in one call of the law and one of the model; the step functions are
+    # element-wise over the batch, so each row is the one-point call's arithmetic. Where numpy's
+    # vector loops round a transcendental function differently by the array's length, one ulp of an
+    # O(1) state (2.2e-16) divided by 2h (2e-6) is 1.1e-10 in an entry: hence atol 1e-9.
+    from dtctl.observe.analysis import observer_loop
+    from dtctl.observe.design import kalman_filter_gain
+    from dtctl.observe.model import build_observer_model
+    from dtctl.observe.options import MEASUREMENT_COVARIANCE, PROCESS_COVARIANCE
+    from dtctl.sim.observer import covariance_matrix
+
+    case, analysis, compiled = testbed
+    spec = _spec(testbed, (0.55,), 10)
+    model = build_observer_model(analysis, ["x1", "x3"], "zoh", substeps=spec.testbed.substeps)
+    values = spec.plant_values[0]
+    T = float(spec.period[0])
+    A = model.predict(np.zeros((1, 4)), np.zeros(1), values[None, :], np.array([T]))[1][0]
+    K, _, _ = kalman_filter_gain(A, model.measurement_matrix(), covariance_matrix(PROCESS_COVARIANCE, 4), covariance_matrix(MEASUREMENT_COVARIANCE, 2))
+    law_values = values.copy()
+    law_values[compiled.unknown_index] = estimate
+    x_rest = np.zeros(4)
+    loop = observer_loop(compiled, model, spec.alpha, K, values, law_values, x_rest, T)
+    reference = _one_point_jacobian(compiled, model, spec.alpha, K, values, law_values, x_rest, T)
+    assert np.abs(reference).max() > 0.5  # a Jacobian with entries of order one (the loop's A blocks)
+    np.testing.assert_allclose(loop.jacobian, reference, rtol=0, atol=1e-9)
+
+
 def test_the_case_file_scenarios_build_their_observers(testbed):
     # cases/flexlink-testbed.yaml: the case-level block (type filter, plain RLS) leaves every old
     # scenario without an observer (so they run as before, fig6.4 on the kernel); the issue-15

@@ -77,15 +77,37 @@ class ObserverLoop:
         }
 
 
-def _jacobian(step, z0):
-    size = z0.size
-    J = np.empty((size, size))
-    for j in range(size):
-        h = FD_STEP * (1.0 + abs(z0[j]))
-        e = np.zeros(size)
-        e[j] = h
-        J[:, j] = (step(z0 + e) - step(z0 - e)) / (2.0 * h)
-    return J
+def _perturbed(z0):
+    """The central-difference points of ``z0``: the steps h_j = FD_STEP (1 + |z0_j|) and the rows z0 + h_j e_j, then z0 - h_j e_j.
+
+    Parameters
+    ----------
+    z0 : ndarray, shape (size,)
+
+    Returns
+    -------
+    h : ndarray, shape (size,)
+    rows : ndarray, shape (2 size, size)
+    """
+    h = FD_STEP * (1.0 + np.abs(z0))
+    offsets = np.diag(h)
+    return h, np.concatenate([z0 + offsets, z0 - offsets])
+
+
+def _differences(images, h):
+    """The Jacobian from the images of :func:`_perturbed`'s rows: column j = (f(z0 + h_j e_j) - f(z0 - h_j e_j)) / (2 h_j).
+
+    Parameters
+    ----------
+    images : ndarray, shape (2 size, m)
+    h : ndarray, shape (size,)
+
+    Returns
+    -------
+    ndarray, shape (m, size)
+    """
+    size = h.size
+    return ((images[:size] - images[size:]) / (2.0 * h[:, None])).T
 
 
 def observer_loop(compiled, model, alpha, gain, plant_values, controller_values, x_rest, period) -> ObserverLoop:
@@ -123,24 +145,27 @@ def observer_loop(compiled, model, alpha, gain, plant_values, controller_values,
     C = model.measurement_matrix()
     K = np.asarray(gain, dtype=float)
 
-    def control(x_seen):
-        u, _ = law.input(x_seen[None, :], y_m, ctrl_row, np.zeros(1))
-        return u
-
-    def full(z):
-        x, xh = z[:n], z[n:]
-        u = control(xh)
-        x_next = model.predict(x[None, :], u, plant_row, T)[0][0]
-        pred = model.predict(xh[None, :], u, ctrl_row, T)[0][0]
-        return np.concatenate([x_next, pred + K @ (C @ x_next - C @ pred)])
-
-    def plain(x):
-        return model.predict(x[None, :], control(x), plant_row, T)[0][0]
-
-    J = _jacobian(full, np.concatenate([x_rest, x_rest]))
-    J_plain = _jacobian(plain, x_rest)
-    u_rest = control(x_rest)
-    A = model.predict(x_rest[None, :], u_rest, ctrl_row, T)[1][0]
+    # Every point the linearization needs in one call of the law and one of the model (the step
+    # functions are element-wise over the batch: a call of a few dozen rows costs about what one row
+    # does, and each row's arithmetic is the one-row call's). Rows: the loop's perturbed (x, x_hat),
+    # as the plant (x, true values) and as the observer's prediction (x_hat, the law's values); the
+    # exact-state loop's perturbed x; the rest point, whose Jacobian A gives the observer error.
+    h_loop, loop_points = _perturbed(np.concatenate([x_rest, x_rest]))
+    h_plain, plain_points = _perturbed(x_rest)
+    m_loop, m_plain = loop_points.shape[0], plain_points.shape[0]
+    seen = np.concatenate([loop_points[:, n:], plain_points, x_rest[None, :]])  # what the law sees
+    u, _ = law.input(seen, np.repeat(y_m, seen.shape[0], axis=0), np.repeat(ctrl_row, seen.shape[0], axis=0), np.zeros(seen.shape[0]))
+    u_loop = u[:m_loop]
+    states = np.concatenate([loop_points[:, :n], loop_points[:, n:], plain_points, x_rest[None, :]])
+    inputs = np.concatenate([u_loop, u_loop, u[m_loop:]])
+    value_rows = np.concatenate([np.repeat(plant_row, m_loop, axis=0), np.repeat(ctrl_row, m_loop, axis=0),
+                                 np.repeat(plant_row, m_plain, axis=0), ctrl_row])
+    images, jacobians, _ = model.predict(states, inputs, value_rows, np.repeat(T, states.shape[0]))
+    x_next, pred = images[:m_loop], images[m_loop:2 * m_loop]
+    loop_images = np.stack([np.concatenate([xn, p + K @ (C @ xn - C @ p)]) for xn, p in zip(x_next, pred)])  # the gain row by row
+    J = _differences(loop_images, h_loop)
+    J_plain = _differences(images[2 * m_loop:2 * m_loop + m_plain], h_plain)
+    A = jacobians[-1]
     E = A - K @ C @ A
     if not (np.all(np.isfinite(J)) and np.all(np.isfinite(J_plain)) and np.all(np.isfinite(E))):
         nan = np.full(n, np.nan + 0j)
