@@ -157,3 +157,27 @@ def test_a_loop_that_is_not_finite_is_null_in_json_and_said_in_the_table():
     render_observer_loops([row], console)
     text = console.export_text()
     assert "not finite" in text and "unstable" in text
+
+
+def test_each_distinct_observer_loop_is_computed_once(monkeypatch):
+    # ch3-output: its scenarios' loops at theta-hat(0) and at the truth, several with the same
+    # numbers (a non-estimating law: theta-hat(0) is the truth); each distinct one is computed once
+    # and shared, and the entries are those of a computation without sharing
+    import dtctl.observe.case_loops as case_loops
+    from dtctl import analyze, load_case
+
+    case = load_case(CASES / "ch3-output.yaml")
+    result = analyze(case)
+    calls = []
+    real = case_loops.observer_loop
+
+    def counting(compiled, model, alpha, gain, plant_values, controller_values, x_rest, period):
+        calls.append((np.asarray(gain).tobytes(), np.asarray(plant_values).tobytes(), np.asarray(controller_values).tobytes(), float(period)))
+        return real(compiled, model, alpha, gain, plant_values, controller_values, x_rest, period)
+
+    monkeypatch.setattr(case_loops, "observer_loop", counting)
+    shared = case_loops.case_observer_loops(case, result)
+    assert len(calls) == len(set(calls))  # no loop computed twice
+    assert len(calls) < 2 * len(shared)  # and some were shared (2 loops per scenario)
+    monkeypatch.setattr(case_loops, "_shared_loop", lambda memo, *args: real(*args))  # every loop computed afresh
+    assert case_loops.case_observer_loops(case, result) == shared

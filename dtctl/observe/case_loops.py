@@ -98,6 +98,7 @@ def case_observer_loops(case, analysis, compiled=None, *, free=()) -> list[dict]
     x_rest = np.asarray(model.equilibrium, dtype=float) if len(model.equilibrium) else np.zeros(model.n)
     symbols = [s.name for s in model.values]
     out, memo = [], {}  # scenarios sharing a loop (same gain, values, period) share its intervals
+    loop_memo = {}  # ... and the loop itself (the test-bed case: 12 loops, 6 of them different)
     for name in names:
         spec = build_run(case, analysis, compiled, name)
         setup, period = spec.observer, float(spec.period[0])
@@ -105,7 +106,8 @@ def case_observer_loops(case, analysis, compiled=None, *, free=()) -> list[dict]
         truth = spec.controller_values[0].copy()
         truth[compiled.unknown_index] = spec.plant_values[0][compiled.unknown_index]
         K, kind = observer_gain_at_rest(setup, compiled.n, x_rest, start, period)
-        loops = {key: observer_loop(compiled, setup.model, spec.alpha, K, spec.plant_values[0], values, x_rest, period) for key, values in (("loop", start), ("loop_true", truth))}
+        loops = {key: _shared_loop(loop_memo, compiled, setup.model, spec.alpha, K, spec.plant_values[0], values, x_rest, period)
+                 for key, values in (("loop", start), ("loop_true", truth))}
         estimating = spec.controller in ("adaptive", "direct-adaptive")
         stable = loops["loop"].radius < 1.0 and (not estimating or loops["loop_true"].radius < 1.0)
         entry = {
@@ -131,6 +133,14 @@ def case_observer_loops(case, analysis, compiled=None, *, free=()) -> list[dict]
                 entry["intervals"][symbol] = {"start": at_start, "true": at_truth}
         out.append(entry)
     return out
+
+
+def _shared_loop(memo, compiled, model, alpha, K, plant_values, values, x_rest, period) -> ObserverLoop:
+    """:func:`~dtctl.observe.analysis.observer_loop`, computed once per distinct set of its numbers (``memo``: key -> (model, loop))."""
+    key = (id(model), np.asarray(alpha, dtype=float).tobytes(), K.tobytes(), plant_values.tobytes(), values.tobytes(), x_rest.tobytes(), float(period))
+    if key not in memo:  # the model is kept with its loop, so that its id cannot be reused while the memo lives
+        memo[key] = (model, observer_loop(compiled, model, alpha, K, plant_values, values, x_rest, period))
+    return memo[key][1]
 
 
 def _separation_interval(compiled, spec, setup, K, values, x_rest, period, symbols, symbol, model, memo) -> dict:
