@@ -30,6 +30,7 @@ Rows:
   machine sets ``PYTHONDONTWRITEBYTECODE=1``, so the plain rows compile every tree's source each run;
 * ``analyze --free T --free beta1`` on ``flexlink-m2`` / ``flexlink-m3``: under 30 s each;
 * ``analyze --attraction`` on ``flexlink-m3``: finishes or refuses in under a minute;
+* ``analyze`` of ``cases/flexlink-testbed.yaml``, plain and ``--free beta1``: its observer loops at rest;
 * writing the signals of a 200,000-step table (16 columns) as CSV and Parquet, against
   the former per-value CSV formatter, in this process.
 
@@ -409,6 +410,9 @@ def main(argv=None) -> int:
                 for m in ("flexlink-m2", "flexlink-m3")
             ]
             long.append(("analyze --attraction flexlink-m3", _dtctl("analyze", str(multimode / "flexlink-m3.yaml"), "--attraction")))
+            testbed = str(ROOT / "cases" / "flexlink-testbed.yaml")  # observer loops at rest (session 13; a tree before issue 15 refuses the case)
+            long += [("analyze flexlink-testbed", _dtctl("analyze", testbed)),
+                     ("analyze flexlink-testbed --free beta1", _dtctl("analyze", testbed, "--free", "beta1"))]
             for label, command in long:
                 new = _cpu_of(command, new_tree, args.timeout, cold)
                 old = _cpu_of(command, args.old, args.timeout)
