@@ -97,22 +97,30 @@ def test_joint_ekf_from_positions_only_on_the_chapter4_simulation():
     assert run.max_error[0] <= 1.05 * exact.max_error[0]
 
 
-def test_observer_loop_at_rest_on_the_link(testbed):
-    # the link behind the ZOH with the dlqe gain at rest: with the controller's M_L true the
-    # linearized (x, x_hat) loop separates into the exact-state loop and the observer error
-    from dtctl.observe.analysis import observer_loop
+def _link_observer(testbed):
+    """The link behind the ZOH, measured in x1 and x3: (spec, model, true values, period, the dlqe gain at rest)."""
     from dtctl.observe.design import kalman_filter_gain
     from dtctl.observe.model import build_observer_model
     from dtctl.observe.options import MEASUREMENT_COVARIANCE, PROCESS_COVARIANCE
     from dtctl.sim.observer import covariance_matrix
 
-    case, analysis, compiled = testbed
+    analysis = testbed[1]
     spec = _spec(testbed, (0.55,), 10)
     model = build_observer_model(analysis, ["x1", "x3"], "zoh", substeps=spec.testbed.substeps)
     values = spec.plant_values[0]
     T = float(spec.period[0])
     A = model.predict(np.zeros((1, 4)), np.zeros(1), values[None, :], np.array([T]))[1][0]
     K, _, _ = kalman_filter_gain(A, model.measurement_matrix(), covariance_matrix(PROCESS_COVARIANCE, 4), covariance_matrix(MEASUREMENT_COVARIANCE, 2))
+    return spec, model, values, T, K
+
+
+def test_observer_loop_at_rest_on_the_link(testbed):
+    # the link behind the ZOH with the dlqe gain at rest: with the controller's M_L true the
+    # linearized (x, x_hat) loop separates into the exact-state loop and the observer error
+    from dtctl.observe.analysis import observer_loop
+
+    compiled = testbed[2]
+    spec, model, values, T, K = _link_observer(testbed)
     exact = observer_loop(compiled, model, spec.alpha, K, values, values, np.zeros(4), T)
     # central differences with h ~ 1e-6 on an O(1) map: eigenvalues to ~1e-9 (dtctl.numeric.loop's bound)
     assert exact.separation_mismatch < 1e-7
@@ -160,18 +168,9 @@ def test_the_batched_jacobian_is_the_one_point_central_differences(testbed, esti
     # vector loops round a transcendental function differently by the array's length, one ulp of an
     # O(1) state (2.2e-16) divided by 2h (2e-6) is 1.1e-10 in an entry: hence atol 1e-9.
     from dtctl.observe.analysis import observer_loop
-    from dtctl.observe.design import kalman_filter_gain
-    from dtctl.observe.model import build_observer_model
-    from dtctl.observe.options import MEASUREMENT_COVARIANCE, PROCESS_COVARIANCE
-    from dtctl.sim.observer import covariance_matrix
 
-    case, analysis, compiled = testbed
-    spec = _spec(testbed, (0.55,), 10)
-    model = build_observer_model(analysis, ["x1", "x3"], "zoh", substeps=spec.testbed.substeps)
-    values = spec.plant_values[0]
-    T = float(spec.period[0])
-    A = model.predict(np.zeros((1, 4)), np.zeros(1), values[None, :], np.array([T]))[1][0]
-    K, _, _ = kalman_filter_gain(A, model.measurement_matrix(), covariance_matrix(PROCESS_COVARIANCE, 4), covariance_matrix(MEASUREMENT_COVARIANCE, 2))
+    compiled = testbed[2]
+    spec, model, values, T, K = _link_observer(testbed)
     law_values = values.copy()
     law_values[compiled.unknown_index] = estimate
     x_rest = np.zeros(4)
