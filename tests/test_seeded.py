@@ -9,6 +9,7 @@ a second or two, so none of them waits long.
 
 from __future__ import annotations
 
+import gc
 import signal
 import threading
 import time
@@ -148,6 +149,44 @@ def test_an_out_of_time_discarded_once_is_raised_again():
     assert len(discarded) == 1 and 0.4 < discarded[0] < 5  # the first alarm, at the deadline, was dropped ...
     assert time.monotonic() - started < 10  # ... and the next one ended the attempt
     assert not _watchers() and signal.getsignal(signal.SIGALRM) == signal.SIG_DFL
+
+
+@pytest.mark.parametrize("collector_on", [True, False])
+def test_no_alarm_lands_in_a_garbage_collection_callback(monkeypatch, collector_on):
+    """Session 13's CI failure: the OutOfTime was raised in hypothesis's gc callback, where Python reports
+    it as an ignored exception (and pytest fails the test). With a callback that sleeps, an alarm
+    while the collector runs would all but surely land in it; the collector is off while the deadline is
+    armed, and back as it was after."""
+    ignored, callback_calls, inside = [], [], []
+    monkeypatch.setattr("sys.unraisablehook", ignored.append)
+
+    def slow_callback(phase, info):
+        if inside:  # a collection during the attempt (one may run as the block ends and the collector is back)
+            callback_calls.append(phase)
+        time.sleep(0.005)
+
+    def makes_cyclic_garbage(expr):  # a collection every few hundred allocations, were the collector on
+        inside.append(True)
+        try:
+            started = time.monotonic()
+            while time.monotonic() - started < 3:
+                ring = []
+                ring.append(ring)
+            return "finished"
+        finally:
+            inside.clear()
+
+    was = gc.isenabled()
+    (gc.enable if collector_on else gc.disable)()
+    gc.callbacks.append(slow_callback)
+    try:
+        assert seeded.bounded(makes_cyclic_garbage, 1, _out_of_time, attempts=1, seconds=0.3) == "out of time"
+    finally:
+        gc.callbacks.remove(slow_callback)
+        state = gc.isenabled()
+        (gc.enable if was else gc.disable)()
+    assert ignored == [] and callback_calls == []  # no collection ran during the attempt, and nothing was ignored
+    assert state is collector_on  # the collector as the caller had it
 
 
 def test_a_caller_s_own_alarm_is_left_alone():

@@ -22,6 +22,7 @@ speed there; the generator's state is restored after each call.
 from __future__ import annotations
 
 import contextlib
+import gc
 import signal
 import threading
 
@@ -85,11 +86,19 @@ def _deadline(seconds: float):
     where Python discards exceptions (a destructor, a callback) does not end the attempt, and
     a single alarm then left a factorization with a bad seed running for over ten minutes in a
     CI run of session 12. The handler is restored however the block ends.
+
+    The collector is off while the deadline is armed (and back as it was after), so that no
+    alarm lands in a garbage-collection callback or a finalizer the collector runs: there Python
+    reports the ``OutOfTime`` as an ignored exception (session 13: one in hypothesis's
+    ``gc_callback`` failed a CI run through pytest's unraisable-exception check). An attempt lasts
+    :data:`ATTEMPT_SECONDS` at most; its cyclic garbage is collected after it.
     """
 
     def expire(signum, frame):
         raise OutOfTime
 
+    collecting = gc.isenabled()
+    gc.disable()
     previous = signal.signal(signal.SIGALRM, expire)
     target = threading.get_ident()
     cancelled = threading.Event()
@@ -110,6 +119,8 @@ def _deadline(seconds: float):
             watcher.join()  # after it, no alarm is on its way
         finally:
             signal.signal(signal.SIGALRM, previous)
+            if collecting:
+                gc.enable()
 
 
 def bounded(function, expr, fallback, *, attempts: int | None = None, seconds: float | None = None):
