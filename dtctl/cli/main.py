@@ -78,11 +78,10 @@ def _finite_option(ctx, param, value):
 
 def _analysis_dict(result, free) -> dict:
     """``result.to_dict()``, with the observer loops of a case that has observers (issue 15; only then is dtctl.observe loaded)."""
-    from dtctl.observe import has_observer_blocks
+    from dtctl.observe import result_has_observers
 
     data = result.to_dict()
-    case = getattr(result, "case", None)  # as in with_observer_loops: a result may come without its case
-    if case is None or not has_observer_blocks(case):
+    if not result_has_observers(result):
         return data
     from dtctl.observe.case_loops import with_observer_loops
 

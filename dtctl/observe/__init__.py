@@ -16,7 +16,7 @@ what is built around them, once per case:
 * :mod:`dtctl.observe.options`: the options compared on the test-bed.
 """
 
-__all__ = ["has_observer_blocks"]
+__all__ = ["has_observer_blocks", "result_has_observers"]
 
 
 def has_observer_blocks(case) -> bool:
@@ -32,3 +32,19 @@ def has_observer_blocks(case) -> bool:
     """
     spec = case.spec
     return getattr(spec, "observer", None) is not None or any(getattr(s, "observer", None) is not None for s in spec.scenarios.values())
+
+
+def result_has_observers(result) -> bool:
+    """Whether an analysis result comes with its case and that case has an ``observer:`` block (imports nothing).
+
+    Parameters
+    ----------
+    result : dtctl.analysis.AnalysisResult
+        A result may come without its case (``case`` None or absent): then False.
+
+    Returns
+    -------
+    bool
+    """
+    case = getattr(result, "case", None)
+    return case is not None and has_observer_blocks(case)

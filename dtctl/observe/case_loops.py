@@ -135,9 +135,15 @@ def case_observer_loops(case, analysis, compiled=None, *, free=()) -> list[dict]
     return out
 
 
+def _loop_key(model, alpha, K, plant_values, values, x_rest, period) -> tuple:
+    """What an observer loop at rest depends on, the model by identity: the key of the loops' and the intervals' memos."""
+    return (id(model), np.asarray(alpha, dtype=float).tobytes(), K.tobytes(), plant_values.tobytes(), values.tobytes(), x_rest.tobytes(),
+            float(period))
+
+
 def _shared_loop(memo, compiled, model, alpha, K, plant_values, values, x_rest, period) -> ObserverLoop:
     """:func:`~dtctl.observe.analysis.observer_loop`, computed once per distinct set of its numbers (``memo``: key -> (model, loop))."""
-    key = (id(model), np.asarray(alpha, dtype=float).tobytes(), K.tobytes(), plant_values.tobytes(), values.tobytes(), x_rest.tobytes(), float(period))
+    key = _loop_key(model, alpha, K, plant_values, values, x_rest, period)
     if key not in memo:  # the model is kept with its loop, so that its id cannot be reused while the memo lives
         memo[key] = (model, observer_loop(compiled, model, alpha, K, plant_values, values, x_rest, period))
     return memo[key][1]
@@ -147,7 +153,8 @@ def _separation_interval(compiled, spec, setup, K, values, x_rest, period, symbo
     """The stability intervals of ``symbol``: the exact-state loop's, the observer error's (fixed gain K), the observer loop's."""
     from dtctl.numeric.region import stability_interval
 
-    key = (symbol, id(setup.model), K.tobytes(), values.tobytes(), spec.plant_values[0].tobytes(), float(period), x_rest.tobytes())
+    # the loop's key with the symbol (the models stay alive in the loops' memo, so their ids are not reused)
+    key = (symbol, *_loop_key(setup.model, spec.alpha, K, spec.plant_values[0], values, x_rest, period))
     if key in memo:
         return memo[key]
 
@@ -215,10 +222,9 @@ def with_observer_loops(result, data: dict, free=()) -> dict:
     -------
     dict
     """
-    from dtctl.observe import has_observer_blocks
+    from dtctl.observe import result_has_observers
 
-    case = getattr(result, "case", None)
-    if case is None or not has_observer_blocks(case):
+    if not result_has_observers(result):
         return data
-    loops = case_observer_loops(case, result, free=free)
+    loops = case_observer_loops(result.case, result, free=free)
     return {**data, "observer_loops": loops} if loops else data
